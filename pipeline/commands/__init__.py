@@ -1,0 +1,1 @@
+"""One module per ``mlo`` subcommand (see :mod:`pipeline.cli`)."""
