@@ -164,7 +164,9 @@ class Contact:
                 )
                 raise ValueError(msg)
         if self.side not in ("port", "starboard"):
-            msg = f"contact {self.contact_id}: side must be 'port' or 'starboard', got {self.side!r}"
+            msg = (
+                f"contact {self.contact_id}: side must be 'port' or 'starboard', got {self.side!r}"
+            )
             raise ValueError(msg)
 
 

@@ -111,7 +111,13 @@ def make_leg(
             values = values.astype(np.float64)
         coords[name] = ("ping", values, {"units": units})
     ds = xr.Dataset(
-        {"intensity": (("side", "ping", "sample"), data, {"units": "1", "long_name": "linear intensity"})},
+        {
+            "intensity": (
+                ("side", "ping", "sample"),
+                data,
+                {"units": "1", "long_name": "linear intensity"},
+            )
+        },
         coords=coords,
         attrs=dict(attrs),
     )
