@@ -1,0 +1,458 @@
+"""Pipeline configuration: one dataclass section per stage, read from TOML.
+
+A configuration file has one table per stage, each optional, each key optional
+(an absent key keeps its documented default)::
+
+    [preprocess]
+    pixel_size_m = 0.1
+
+    [classify]
+    batch_size = 8
+
+    [fuse]
+    rule = "yager"
+
+Unknown sections, unknown keys and values of the wrong type are refused with a
+:class:`~mlo.errors.ConfigError` that names the file and lists the valid keys
+or values. Every section has a stable content hash (:meth:`PipelineConfig.section_hash`)
+so that the cache (:mod:`pipeline.cache`) can tell which stages a change affects:
+a stage's results are reused exactly when the file and every section it depends
+on (:data:`STAGE_DEPENDS`) are unchanged.
+
+Fields marked ``pipeline`` in their metadata steer the orchestration (batch
+sizes, hashing); all other fields are passed to the stage's function as keyword
+arguments (:meth:`Section.kwargs`), so their names and defaults are the stage
+function's own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+from mlo import __version__
+from mlo.errors import ConfigError
+
+__all__ = [
+    "SECTIONS",
+    "STAGE_DEPENDS",
+    "AssociateConfig",
+    "CacheConfig",
+    "ClassifyConfig",
+    "DetectConfig",
+    "EvidenceConfig",
+    "ExtractConfig",
+    "FuseConfig",
+    "GeoConfig",
+    "IOConfig",
+    "PipelineConfig",
+    "PreprocessConfig",
+    "ReportConfig",
+    "Section",
+]
+
+
+def _pipeline(default: Any, **bounds: float) -> Any:
+    """A field that steers the pipeline itself and is not a stage-function keyword."""
+    return field(default=default, metadata={"pipeline": True, **bounds})
+
+
+def _kw(default: Any, **bounds: float) -> Any:
+    """A stage-function keyword with optional bounds ``gt`` / ``ge`` / ``le``."""
+    return field(default=default, metadata=dict(bounds))
+
+
+class Section:
+    """Mixin of every configuration section: validation, kwargs, dict and hash."""
+
+    #: The section's name in TOML and in :class:`PipelineConfig`.
+    name: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            problem = _type_problem(value, hints[f.name])
+            if problem is None:
+                problem = _bound_problem(value, f.metadata)
+            if problem is not None:
+                msg = f"[{self.name}] {f.name} = {value!r}: {problem}"
+                raise ConfigError(msg)
+
+    @classmethod
+    def valid_keys(cls) -> list[str]:
+        """The keys this section accepts, in declaration order."""
+        return [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+
+    def to_dict(self) -> dict[str, Any]:
+        """All fields as a plain dict (JSON/TOML-able values)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
+
+    def kwargs(self) -> dict[str, Any]:
+        """The keyword arguments for this stage's function (pipeline-only fields left out)."""
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)  # type: ignore[arg-type]
+            if not f.metadata.get("pipeline", False)
+        }
+
+    def content_hash(self) -> str:
+        """A stable hash of the section's name, values and the software version (hex, 16 chars)."""
+        payload = json.dumps(
+            {"section": self.name, "values": self.to_dict(), "version": __version__},
+            sort_keys=True,
+        )
+        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def _type_problem(value: Any, tp: Any) -> str | None:
+    """Why ``value`` is not of annotated type ``tp`` (None when it is)."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value in choices and type(value) in {type(c) for c in choices}:
+            return None
+        return f"must be one of {list(choices)}"
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        problems = [_type_problem(value, a) for a in args]
+        if any(p is None for p in problems):
+            return None
+        return " or ".join(p for p in problems if p)
+    if tp is type(None):
+        return None if value is None else "must be absent (None)"
+    if tp is bool:
+        return None if isinstance(value, bool) else "must be a boolean (true/false)"
+    if tp is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        return None if ok else "must be an integer"
+    if tp is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if ok and not math.isfinite(value):
+            return "must be finite"
+        return None if ok else "must be a number"
+    if tp is str:
+        return None if isinstance(value, str) else "must be a string"
+    msg = f"unsupported annotation {tp!r} in a config section"
+    raise TypeError(msg)
+
+
+def _bound_problem(value: Any, meta: typing.Mapping[str, Any]) -> str | None:
+    if value is None or isinstance(value, (str, bool)):
+        return None
+    if "gt" in meta and not value > meta["gt"]:
+        return f"must be > {meta['gt']}"
+    if "ge" in meta and not value >= meta["ge"]:
+        return f"must be >= {meta['ge']}"
+    if "le" in meta and not value <= meta["le"]:
+        return f"must be <= {meta['le']}"
+    return None
+
+
+@dataclass(frozen=True)
+class IOConfig(Section):
+    """Reading legs (:func:`mlo.io.open_xtf`).
+
+    Attributes
+    ----------
+    block_pings : int, default 1000
+        Pings per dask block of the lazily read intensity; bounds the memory of one read.
+    """
+
+    name: ClassVar[str] = "io"
+    block_pings: int = _kw(1000, ge=1)
+
+
+@dataclass(frozen=True)
+class PreprocessConfig(Section):
+    """Normalisation and slant-to-ground-range conversion (:func:`mlo.preprocess.preprocess`).
+
+    Attributes
+    ----------
+    pixel_size_m : float or None, default None
+        Ground-range pixel size, metres; None uses the leg's own across-track resolution.
+    max_ground_range_m : float or None, default None
+        Cut the ground-range image at this range, metres; None keeps the whole swath.
+    """
+
+    name: ClassVar[str] = "preprocess"
+    pixel_size_m: float | None = _kw(None, gt=0.0)
+    max_ground_range_m: float | None = _kw(None, gt=0.0)
+
+
+@dataclass(frozen=True)
+class DetectConfig(Section):
+    """Detection (:func:`mlo.detect.detect`, called through :func:`mlo.extract.find_contacts`).
+
+    The detector's tuning parameters keep the module's defaults; this section
+    holds the ones a survey run may need to change.
+    """
+
+    name: ClassVar[str] = "detect"
+
+
+@dataclass(frozen=True)
+class ExtractConfig(Section):
+    """Extraction by cooperating snakes (:func:`mlo.extract.find_contacts`)."""
+
+    name: ClassVar[str] = "extract"
+
+
+@dataclass(frozen=True)
+class ClassifyConfig(Section):
+    """Shadow-matching classification (:func:`mlo.classify.classify_contacts`).
+
+    Attributes
+    ----------
+    batch_size : int, default 8
+        Contacts per classification task of the graph (pipeline only): smaller
+        batches spread one leg's contacts over more workers.
+    classify_false_alarms : bool, default False
+        Also classify contacts that extraction flagged as false alarms (pipeline
+        only). They are never associated or fused either way.
+    """
+
+    name: ClassVar[str] = "classify"
+    batch_size: int = _pipeline(8, ge=1)
+    classify_false_alarms: bool = _pipeline(False)
+
+
+@dataclass(frozen=True)
+class EvidenceConfig(Section):
+    """Masses from memberships (:func:`mlo.evidence.mass_from_memberships`, via classification).
+
+    Attributes
+    ----------
+    clutter_threshold : float, default 0.18
+        The paper's clutter threshold: memberships below it leave mass on clutter.
+    """
+
+    name: ClassVar[str] = "evidence"
+    clutter_threshold: float = _kw(0.18, ge=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class GeoConfig(Section):
+    """Georeferencing contacts (:class:`mlo.geo.Georeferencer`).
+
+    Attributes
+    ----------
+    layback_m : float, default 0.0
+        Distance of the sonar behind the navigation reference point, metres.
+    """
+
+    name: ClassVar[str] = "geo"
+    layback_m: float = _kw(0.0)
+
+
+@dataclass(frozen=True)
+class AssociateConfig(Section):
+    """Associating contacts across legs (:func:`pipeline.associate.associate`).
+
+    Attributes
+    ----------
+    gate_m : float, default 5.0
+        Gating distance between two views of one object, metres (navigation plus
+        detection error).
+    """
+
+    name: ClassVar[str] = "associate"
+    gate_m: float = _kw(5.0, gt=0.0)
+
+
+@dataclass(frozen=True)
+class FuseConfig(Section):
+    """Fusing the views of a target (:func:`pipeline.fuse.fuse_targets`).
+
+    Attributes
+    ----------
+    rule : {"dempster", "yager", "dubois_prade"}, default "dempster"
+        Combination rule.
+    discounting : str or None, default None
+        Per-view reliability discounting (see :func:`pipeline.fuse.fuse_targets`), None for none.
+    """
+
+    name: ClassVar[str] = "fuse"
+    rule: Literal["dempster", "yager", "dubois_prade"] = _kw("dempster")
+    discounting: str | None = _kw(None)
+
+
+@dataclass(frozen=True)
+class ReportConfig(Section):
+    """Writing the outputs (:func:`pipeline.report.write_outputs`).
+
+    Attributes
+    ----------
+    dpi : int, default 120
+        Resolution of ``survey.png``.
+    """
+
+    name: ClassVar[str] = "report"
+    dpi: int = _kw(120, ge=20, le=600)
+
+
+@dataclass(frozen=True)
+class CacheConfig(Section):
+    """The per-leg result cache (:mod:`pipeline.cache`).
+
+    Attributes
+    ----------
+    enabled : bool, default True
+        Reuse stage results of earlier runs.
+    file_hash : {"sampled", "full"}, default "sampled"
+        How a leg file is identified: ``"sampled"`` hashes its size and 1 MiB from
+        its start, its end and 14 evenly spaced places (fast on multi-GB files; a
+        same-size edit elsewhere goes unnoticed), ``"full"`` hashes every byte.
+    """
+
+    name: ClassVar[str] = "cache"
+    enabled: bool = _pipeline(True)
+    file_hash: Literal["sampled", "full"] = _pipeline("sampled")
+
+
+#: Section name -> section class, in pipeline order.
+SECTIONS: dict[str, type[Section]] = {
+    cls.name: cls
+    for cls in (
+        IOConfig,
+        PreprocessConfig,
+        DetectConfig,
+        ExtractConfig,
+        ClassifyConfig,
+        EvidenceConfig,
+        GeoConfig,
+        AssociateConfig,
+        FuseConfig,
+        ReportConfig,
+        CacheConfig,
+    )
+}
+
+#: Cached per-leg stage -> the configuration sections its result depends on.
+STAGE_DEPENDS: dict[str, tuple[str, ...]] = {
+    "contacts": ("io", "preprocess", "detect", "extract"),
+    "classify": ("io", "preprocess", "detect", "extract", "classify", "evidence"),
+    "georef": ("io", "preprocess", "detect", "extract", "geo"),
+}
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """The whole pipeline's configuration: one section per stage.
+
+    Every section defaults to its documented defaults, so ``PipelineConfig()`` is
+    a working configuration.
+    """
+
+    io: IOConfig = field(default_factory=IOConfig)
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    detect: DetectConfig = field(default_factory=DetectConfig)
+    extract: ExtractConfig = field(default_factory=ExtractConfig)
+    classify: ClassifyConfig = field(default_factory=ClassifyConfig)
+    evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
+    geo: GeoConfig = field(default_factory=GeoConfig)
+    associate: AssociateConfig = field(default_factory=AssociateConfig)
+    fuse: FuseConfig = field(default_factory=FuseConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
+    cache: CacheConfig = field(default_factory=CacheConfig)
+
+    def __post_init__(self) -> None:
+        for name, cls in SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                msg = f"section '{name}' must be a {cls.__name__}, got {type(getattr(self, name))}"
+                raise ConfigError(msg)
+
+    @classmethod
+    def from_dict(
+        cls, data: typing.Mapping[str, Any], *, path: str | Path | None = None
+    ) -> PipelineConfig:
+        """Build a configuration from nested mappings ``{section: {key: value}}``.
+
+        Raises
+        ------
+        ConfigError
+            On an unknown section or key (listing the valid ones) or a bad value.
+        """
+        unknown = sorted(set(data) - set(SECTIONS))
+        if unknown:
+            msg = f"unknown section(s) {unknown}; valid sections: {list(SECTIONS)}"
+            raise ConfigError(msg, path=path)
+        sections: dict[str, Section] = {}
+        for name, values in data.items():
+            section_cls = SECTIONS[name]
+            if not isinstance(values, typing.Mapping):
+                msg = f"[{name}] must be a table of keys, got {type(values).__name__}"
+                raise ConfigError(msg, path=path)
+            bad = sorted(set(values) - set(section_cls.valid_keys()))
+            if bad:
+                valid = section_cls.valid_keys() or "none (the stage uses its module defaults)"
+                msg = f"[{name}] unknown key(s) {bad}; valid keys: {valid}"
+                raise ConfigError(msg, path=path)
+            try:
+                sections[name] = section_cls(**values)
+            except ConfigError as exc:
+                raise ConfigError(exc.problem, path=path) from None
+        return cls(**sections)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> PipelineConfig:
+        """Read a TOML configuration file (see the module docstring for its layout)."""
+        path = Path(path)
+        try:
+            with path.open("rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            msg = "configuration file not found"
+            raise ConfigError(msg, path=path) from None
+        except tomllib.TOMLDecodeError as exc:
+            msg = f"not valid TOML: {exc}"
+            raise ConfigError(msg, path=path) from None
+        return cls.from_dict(data, path=path)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """``{section: {key: value}}`` for every section, defaults included."""
+        return {name: getattr(self, name).to_dict() for name in SECTIONS}
+
+    def to_toml(self) -> str:
+        """The configuration as TOML text (keys whose value is None are left out)."""
+        lines: list[str] = []
+        for name, values in self.to_dict().items():
+            lines.append(f"[{name}]")
+            for key, value in values.items():
+                if value is not None:
+                    lines.append(f"{key} = {json.dumps(value)}")
+            lines.append("")
+        return "\n".join(lines)
+
+    def replace(self, **changes: typing.Mapping[str, Any]) -> PipelineConfig:
+        """A copy with some keys changed, e.g. ``replace(fuse={"rule": "yager"})``."""
+        merged = self.to_dict()
+        for name, values in changes.items():
+            if name not in merged:
+                msg = f"unknown section {name!r}; valid sections: {list(SECTIONS)}"
+                raise ConfigError(msg)
+            merged[name] = {**merged[name], **dict(values)}
+        return PipelineConfig.from_dict(merged)
+
+    def section_hash(self, name: str) -> str:
+        """The content hash of one section (see :meth:`Section.content_hash`)."""
+        if name not in SECTIONS:
+            msg = f"unknown section {name!r}; valid sections: {list(SECTIONS)}"
+            raise ConfigError(msg)
+        return getattr(self, name).content_hash()
+
+    def stage_hash(self, stage: str) -> str:
+        """The hash of every section a cached stage depends on (:data:`STAGE_DEPENDS`)."""
+        if stage not in STAGE_DEPENDS:
+            msg = f"unknown stage {stage!r}; valid stages: {list(STAGE_DEPENDS)}"
+            raise ConfigError(msg)
+        parts = [f"{s}:{self.section_hash(s)}" for s in STAGE_DEPENDS[stage]]
+        return hashlib.sha256(";".join(parts).encode()).hexdigest()[:16]

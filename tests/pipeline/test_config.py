@@ -1,0 +1,145 @@
+"""PipelineConfig: defaults, TOML reading, validation messages, hashes."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+
+import pytest
+
+from mlo.errors import ConfigError, MLOError
+from pipeline.config import SECTIONS, STAGE_DEPENDS, PipelineConfig
+
+
+def test_defaults_are_valid_and_every_section_is_present():
+    config = PipelineConfig()
+    d = config.to_dict()
+    assert list(d) == list(SECTIONS)
+    for name in (
+        "io",
+        "preprocess",
+        "detect",
+        "extract",
+        "classify",
+        "evidence",
+        "associate",
+        "fuse",
+        "report",
+    ):
+        assert name in d
+    assert d["evidence"]["clutter_threshold"] == 0.18
+    assert d["fuse"]["rule"] == "dempster"
+
+
+def test_from_toml_reads_values(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(
+        '[preprocess]\npixel_size_m = 0.1\n[fuse]\nrule = "yager"\n[classify]\nbatch_size = 3\n'
+    )
+    config = PipelineConfig.from_toml(path)
+    assert config.preprocess.pixel_size_m == 0.1
+    assert config.fuse.rule == "yager"
+    assert config.classify.batch_size == 3
+    # untouched keys keep their defaults
+    assert config.io.block_pings == 1000
+
+
+def test_int_is_accepted_where_a_float_is_expected(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[associate]\ngate_m = 4\n")
+    assert PipelineConfig.from_toml(path).associate.gate_m == 4
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("[detector]\nx = 1\n", "valid sections: ['io', 'preprocess'"),
+        ("[fuse]\nrul = 'x'\n", "valid keys: ['rule', 'discounting']"),
+        ("[fuse]\nrule = 'average'\n", "must be one of ['dempster', 'yager', 'dubois_prade']"),
+        ("[io]\nblock_pings = 1.5\n", "must be an integer"),
+        ("[io]\nblock_pings = true\n", "must be an integer"),
+        ("[io]\nblock_pings = 0\n", "must be >= 1"),
+        ("[associate]\ngate_m = 'far'\n", "must be a number"),
+        ("[associate]\ngate_m = -1.0\n", "must be > 0.0"),
+        ("[associate]\ngate_m = nan\n", "must be finite"),
+        ("[cache]\nenabled = 1\n", "must be a boolean"),
+        ("io = 3\n", "[io] must be a table"),
+        ("[io\n", "not valid TOML"),
+    ],
+)
+def test_bad_files_are_refused_with_a_helpful_message(tmp_path, text, expected):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        PipelineConfig.from_toml(path)
+    assert expected in str(info.value)
+    assert str(path) in str(info.value)
+    assert isinstance(info.value, MLOError)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        PipelineConfig.from_toml(tmp_path / "absent.toml")
+
+
+def test_python_construction_is_validated_too():
+    with pytest.raises(ConfigError, match="clutter_threshold"):
+        SECTIONS["evidence"](clutter_threshold=1.5)
+    with pytest.raises(ConfigError, match="must be a FuseConfig"):
+        PipelineConfig(fuse={"rule": "dempster"})
+
+
+def test_to_toml_round_trips():
+    config = PipelineConfig().replace(
+        fuse={"rule": "dubois_prade"}, preprocess={"pixel_size_m": 0.2}
+    )
+    again = PipelineConfig.from_dict(tomllib.loads(config.to_toml()))
+    assert again == config
+
+
+def test_kwargs_leave_out_pipeline_only_fields():
+    config = PipelineConfig()
+    assert "batch_size" not in config.classify.kwargs()
+    assert "batch_size" in config.classify.to_dict()
+    assert config.evidence.kwargs() == {"clutter_threshold": 0.18}
+
+
+def test_section_hash_is_stable_and_changes_with_values():
+    a, b = PipelineConfig(), PipelineConfig()
+    for name in SECTIONS:
+        assert a.section_hash(name) == b.section_hash(name)
+        assert len(a.section_hash(name)) == 16
+    changed = a.replace(classify={"batch_size": 2})
+    assert changed.section_hash("classify") != a.section_hash("classify")
+    assert changed.section_hash("detect") == a.section_hash("detect")
+
+
+def test_stage_hash_changes_exactly_for_dependent_stages():
+    base = PipelineConfig()
+    # a classification change keeps the detections and the georeferencing
+    c = base.replace(evidence={"clutter_threshold": 0.3})
+    assert c.stage_hash("contacts") == base.stage_hash("contacts")
+    assert c.stage_hash("georef") == base.stage_hash("georef")
+    assert c.stage_hash("classify") != base.stage_hash("classify")
+    # a preprocessing change invalidates every cached stage
+    p = base.replace(preprocess={"pixel_size_m": 0.25})
+    for stage in STAGE_DEPENDS:
+        assert p.stage_hash(stage) != base.stage_hash(stage)
+    # a fusion change invalidates none of them (fusion is not cached)
+    f = base.replace(fuse={"rule": "yager"})
+    for stage in STAGE_DEPENDS:
+        assert f.stage_hash(stage) == base.stage_hash(stage)
+
+
+def test_unknown_stage_and_section_names():
+    with pytest.raises(ConfigError, match="valid stages"):
+        PipelineConfig().stage_hash("fuse")
+    with pytest.raises(ConfigError, match="valid sections"):
+        PipelineConfig().section_hash("nope")
+    with pytest.raises(ConfigError, match="valid sections"):
+        PipelineConfig().replace(nope={})
+
+
+def test_sections_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        PipelineConfig().fuse.rule = "yager"  # type: ignore[misc]
