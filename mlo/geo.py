@@ -1,0 +1,353 @@
+"""Georeferencing of sidescan pixels: (side, ping, ground range) <-> map coordinates.
+
+Geometry (flat seabed, beams perpendicular to the vehicle's axis):
+
+- the towfish is ``layback_m`` behind the GPS antenna along ``-heading``;
+- a pixel at ground range ``r`` lies at ``r`` from the towfish along heading + 90 deg
+  (starboard) or heading - 90 deg (port); heading in degrees true, clockwise
+  from north, easting = x, northing = y;
+- at a fractional ping the towfish position (projected) and the heading
+  (unwrapped) are linearly interpolated between the two neighbouring pings.
+
+:class:`Georeferencer` holds one :class:`pyproj.Transformer` (WGS84 lon/lat to
+the survey's projected CRS, ``always_xy=True``) reused for every conversion in
+both directions, and a KD-tree of the towfish track for the inverse mapping.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pyproj
+import xarray as xr
+from pyproj.aoi import AreaOfInterest
+from pyproj.database import query_utm_crs_info
+from scipy.spatial import cKDTree
+
+from mlo.errors import NavigationError
+from mlo.leg import SIDES
+
+__all__ = ["Georeferencer", "survey_crs"]
+
+_SIDE_SIGN: dict[str, float] = {"port": -1.0, "starboard": 1.0}
+
+
+def survey_crs(lon: Any, lat: Any) -> pyproj.CRS:
+    """The WGS84 UTM zone of a survey's centre, from pyproj's CRS database.
+
+    Parameters
+    ----------
+    lon, lat : float or array_like
+        Longitude(s) and latitude(s) in WGS84 degrees; the centre of their
+        bounding box is used.
+
+    Returns
+    -------
+    pyproj.CRS
+        The projected UTM CRS (EPSG:326xx north, 327xx south) whose area of use
+        contains the centre.
+
+    Raises
+    ------
+    NavigationError
+        When the coordinates are not finite WGS84 degrees or no UTM zone covers
+        the centre (beyond 84 N / 80 S).
+    """
+    lon = np.asarray(lon, dtype=np.float64)
+    lat = np.asarray(lat, dtype=np.float64)
+    if lon.size == 0 or lat.size == 0 or not (np.isfinite(lon).all() and np.isfinite(lat).all()):
+        msg = "survey_crs needs finite longitudes and latitudes"
+        raise NavigationError(msg)
+    lon_c = 0.5 * (float(lon.min()) + float(lon.max()))
+    lat_c = 0.5 * (float(lat.min()) + float(lat.max()))
+    if not (-180.0 <= lon_c <= 180.0 and -90.0 <= lat_c <= 90.0):
+        msg = f"survey centre ({lon_c:.6g}, {lat_c:.6g}) is not in WGS84 degrees"
+        raise NavigationError(msg)
+    infos = query_utm_crs_info(
+        datum_name="WGS 84",
+        area_of_interest=AreaOfInterest(lon_c, lat_c, lon_c, lat_c),
+    )
+    codes = sorted(
+        info.code
+        for info in infos
+        if info.auth_name == "EPSG" and info.code.startswith(("326", "327")) and not info.deprecated
+    )
+    if not codes:
+        msg = f"no WGS84 UTM zone covers the survey centre ({lon_c:.6f}, {lat_c:.6f})"
+        raise NavigationError(msg)
+    # On a zone boundary both zones qualify; the lower-numbered (western) one is taken.
+    return pyproj.CRS.from_epsg(int(codes[0]))
+
+
+class Georeferencer:
+    """Map pixels of one leg to projected and geographic coordinates, and back.
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        A Leg or GR leg: per-ping coords ``lat``, ``lon`` (WGS84 degrees) and
+        ``heading`` (degrees true) are used.
+    crs : pyproj.CRS, optional
+        Projected CRS for easting/northing; default :func:`survey_crs` of the leg.
+    layback_m : float, default 0.0
+        Horizontal distance of the towfish behind the GPS antenna (metres,
+        along ``-heading``); 0 for a hull-mounted sonar or an AUV whose nav is
+        the vehicle's own.
+    search_pings : int, optional
+        Half-width (pings) of the window around the nearest track point searched
+        by :meth:`lonlat_to_pixel`; default enough pings to travel 2 x the largest
+        ground range of the leg (at least 50).
+
+    Attributes
+    ----------
+    crs : pyproj.CRS
+    transformer : pyproj.Transformer
+        WGS84 (lon, lat) -> ``crs`` (easting, northing), ``always_xy=True``;
+        used in both directions.
+    x, y : ndarray, shape (n_pings,)
+        Towfish easting and northing (m) at each ping.
+    heading : ndarray, shape (n_pings,)
+        Unwrapped heading (degrees) at each ping.
+    """
+
+    def __init__(
+        self,
+        leg: xr.Dataset,
+        *,
+        crs: pyproj.CRS | None = None,
+        layback_m: float = 0.0,
+        search_pings: int | None = None,
+    ) -> None:
+        source = leg.attrs.get("source") if isinstance(leg.attrs.get("source"), str) else None
+        for name in ("lat", "lon", "heading"):
+            if name not in leg.coords:
+                msg = f"georeferencing needs the per-ping coordinate '{name}'"
+                raise NavigationError(msg, path=source)
+        lon = np.asarray(leg["lon"].values, dtype=np.float64)
+        lat = np.asarray(leg["lat"].values, dtype=np.float64)
+        heading = np.asarray(leg["heading"].values, dtype=np.float64)
+        if lon.size == 0:
+            msg = "georeferencing needs at least one ping"
+            raise NavigationError(msg, path=source)
+        bad = ~(np.isfinite(lon) & np.isfinite(lat) & np.isfinite(heading))
+        if bad.any():
+            msg = f"{int(bad.sum())} pings have non-finite lat, lon or heading"
+            raise NavigationError(msg, path=source)
+        if not np.isfinite(layback_m):
+            msg = f"layback_m must be finite, got {layback_m}"
+            raise ValueError(msg)
+        self.crs = survey_crs(lon, lat) if crs is None else pyproj.CRS.from_user_input(crs)
+        if not self.crs.is_projected:
+            msg = f"crs must be a projected CRS, got {self.crs.name}"
+            raise ValueError(msg)
+        self.transformer = pyproj.Transformer.from_crs("EPSG:4326", self.crs, always_xy=True)
+        self.layback_m = float(layback_m)
+        self.heading = np.unwrap(heading, period=360.0)
+        h = np.deg2rad(self.heading)
+        ax, ay = self.transformer.transform(lon, lat)
+        self.x = np.asarray(ax, dtype=np.float64) - self.layback_m * np.sin(h)
+        self.y = np.asarray(ay, dtype=np.float64) - self.layback_m * np.cos(h)
+        self.n_pings = lon.size
+        self._tree = cKDTree(np.column_stack([self.x, self.y]))
+        if search_pings is None:
+            search_pings = self._default_search_pings(leg)
+        if int(search_pings) < 1:
+            msg = f"search_pings must be >= 1, got {search_pings}"
+            raise ValueError(msg)
+        self.search_pings = int(search_pings)
+
+    def _default_search_pings(self, leg: xr.Dataset) -> int:
+        if "ground_range" in leg.coords:
+            reach = float(np.max(leg["ground_range"].values))
+        elif "slant_range_max_m" in leg.attrs:
+            reach = float(leg.attrs["slant_range_max_m"])
+        else:
+            reach = 100.0
+        steps = np.hypot(np.diff(self.x), np.diff(self.y))
+        track = float(steps.sum())
+        per_ping = track / max(self.n_pings - 1, 1)
+        if per_ping <= 0:
+            return max(self.n_pings, 1)
+        return max(50, int(np.ceil(2.0 * reach / per_ping)))
+
+    # --- forward ----------------------------------------------------------------------
+
+    def _check_pixel(self, side: Any, ping: Any, ground_range_m: Any):
+        side_arr = np.asarray(side)
+        ping_arr = np.asarray(ping, dtype=np.float64)
+        gr = np.asarray(ground_range_m, dtype=np.float64)
+        side_arr, ping_arr, gr = np.broadcast_arrays(side_arr, ping_arr, gr)
+        names = side_arr.astype(str)
+        unknown = sorted(set(np.unique(names).tolist()) - set(SIDES))
+        if unknown:
+            msg = f"unknown side(s) {unknown}; valid: {list(SIDES)}"
+            raise ValueError(msg)
+        outside = ~((ping_arr >= 0) & (ping_arr <= self.n_pings - 1))
+        if outside.any():
+            msg = (
+                f"{int(outside.sum())} ping indices outside the leg's [0, {self.n_pings - 1}] "
+                f"(or not finite)"
+            )
+            raise ValueError(msg)
+        sign = np.where(names == "starboard", 1.0, -1.0)
+        return sign, ping_arr, gr
+
+    def _track_at(self, ping: np.ndarray):
+        index = np.arange(self.n_pings, dtype=np.float64)
+        x = np.interp(ping, index, self.x)
+        y = np.interp(ping, index, self.y)
+        h = np.deg2rad(np.interp(ping, index, self.heading))
+        return x, y, h
+
+    def pixel_to_xy(
+        self, side: Any, ping: Any, ground_range_m: Any
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Easting and northing (m, in :attr:`crs`) of pixels.
+
+        Parameters
+        ----------
+        side : str or array_like of str
+            ``"port"`` or ``"starboard"``.
+        ping : float or array_like
+            Ping index, fractional allowed, in ``[0, n_pings - 1]``.
+        ground_range_m : float or array_like
+            Ground range from the towfish (m, >= 0; NaN gives NaN).
+
+        Returns
+        -------
+        easting, northing : ndarray
+            Broadcast shape of the inputs.
+        """
+        sign, ping_arr, gr = self._check_pixel(side, ping, ground_range_m)
+        x, y, h = self._track_at(ping_arr)
+        # Starboard unit vector is heading + 90 deg: (cos h, -sin h) in (east, north).
+        reach = sign * gr
+        return x + reach * np.cos(h), y - reach * np.sin(h)
+
+    def pixel_to_lonlat(
+        self, side: Any, ping: Any, ground_range_m: Any
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """WGS84 longitude and latitude (degrees) of pixels (arguments as :meth:`pixel_to_xy`)."""
+        x, y = self.pixel_to_xy(side, ping, ground_range_m)
+        lon, lat = self.transformer.transform(x, y, direction="INVERSE")
+        return np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)
+
+    # --- inverse ----------------------------------------------------------------------
+
+    def xy_to_pixel(
+        self, easting: Any, northing: Any, *, chunk: int = 4096
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Side, fractional ping and ground range of points given in :attr:`crs`.
+
+        The pixel of a point P is where P is abeam of the towfish: the along-heading
+        component ``g(s) = (P - T(s)) . u(s)`` vanishes (``T`` the interpolated
+        towfish position and ``u`` the unit heading vector at fractional ping
+        ``s``). The nearest track point (KD-tree, O(log n) per point) centres a
+        window of ``search_pings`` pings each way in which the sign changes of
+        ``g`` between consecutive pings are found (vectorised over points and
+        window); within each bracketing segment the root is refined by bisection
+        on the same interpolation the forward mapping uses, so the round trip is
+        exact to rounding. When several crossings exist (turns), the one with the
+        smallest ground range is returned.
+
+        Parameters
+        ----------
+        easting, northing : array_like
+            Projected coordinates (m), same shape.
+        chunk : int, default 4096
+            Points processed at a time (bounds memory to ``chunk x (2 search_pings + 1)``).
+
+        Returns
+        -------
+        side : ndarray of str
+            ``"port"`` or ``"starboard"`` (for points never abeam of the track: the
+            side at the nearest track point).
+        ping : ndarray of float
+            Fractional ping index; NaN where the point is never abeam of the
+            towfish within the leg (before its start or after its end).
+        ground_range_m : ndarray of float
+            Ground range (m, >= 0); NaN where ``ping`` is NaN.
+        """
+        px = np.asarray(easting, dtype=np.float64)
+        py = np.asarray(northing, dtype=np.float64)
+        px, py = np.broadcast_arrays(px, py)
+        shape = px.shape
+        px = px.ravel()
+        py = py.ravel()
+        side = np.empty(px.size, dtype="<U9")
+        ping = np.full(px.size, np.nan)
+        ground = np.full(px.size, np.nan)
+        for start in range(0, px.size, int(chunk)):
+            sl = slice(start, start + int(chunk))
+            side[sl], ping[sl], ground[sl] = self._invert(px[sl], py[sl])
+        return side.reshape(shape), ping.reshape(shape), ground.reshape(shape)
+
+    def lonlat_to_pixel(self, lon: Any, lat: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Side, fractional ping and ground range of WGS84 points (see :meth:`xy_to_pixel`)."""
+        x, y = self.transformer.transform(
+            np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)
+        )
+        return self.xy_to_pixel(x, y)
+
+    def _along(self, px, py, seg, t):
+        """Along-heading offset g and starboard offset of points at segment seg + fraction t."""
+        s = seg + t
+        x, y, h = self._track_at(s)
+        dx = px - x
+        dy = py - y
+        return dx * np.sin(h) + dy * np.cos(h), dx * np.cos(h) - dy * np.sin(h)
+
+    def _invert(self, px: np.ndarray, py: np.ndarray):
+        n = self.n_pings
+        finite = np.isfinite(px) & np.isfinite(py)
+        qx = np.where(finite, px, self.x[0])
+        qy = np.where(finite, py, self.y[0])
+        _, nearest = self._tree.query(np.column_stack([qx, qy]))
+        nearest = np.asarray(nearest, dtype=np.intp)
+        # Side at the nearest track point, the fallback for points never abeam.
+        h0 = np.deg2rad(self.heading[nearest])
+        cross0 = (qx - self.x[nearest]) * np.cos(h0) - (qy - self.y[nearest]) * np.sin(h0)
+        side = np.where(cross0 >= 0, "starboard", "port").astype("<U9")
+        ping = np.full(px.size, np.nan)
+        ground = np.full(px.size, np.nan)
+        if n < 2:
+            return side, ping, ground
+        w = min(self.search_pings, n - 1)
+        lo = np.clip(nearest - w, 0, n - 1 - 2 * w if n - 1 >= 2 * w else 0)
+        offsets = np.arange(min(2 * w + 1, n))
+        window = lo[:, None] + offsets[None, :]  # (points, window) ping indices
+        h = np.deg2rad(self.heading[window])
+        g = (qx[:, None] - self.x[window]) * np.sin(h) + (qy[:, None] - self.y[window]) * np.cos(h)
+        ga, gb = g[:, :-1], g[:, 1:]
+        crossing = ((ga >= 0) & (gb <= 0)) | ((ga <= 0) & (gb >= 0))
+        crossing &= ~((ga == 0) & (gb == 0))
+        # Linear estimate of each crossing's fraction, then its ground range, to choose
+        # the crossing nearest the towfish before refining it.
+        denom = np.where(crossing, ga - gb, 1.0)
+        frac = np.clip(np.where(crossing, ga / denom, 0.0), 0.0, 1.0)
+        seg_all = window[:, :-1]
+        _, c_est = self._along(qx[:, None], qy[:, None], seg_all, frac)
+        cost = np.where(crossing, np.abs(c_est), np.inf)
+        best = np.argmin(cost, axis=1)
+        rows = np.arange(px.size)
+        found = np.isfinite(cost[rows, best]) & finite
+        seg = seg_all[rows, best].astype(np.float64)
+        # Bisection on [0, 1] of the bracketing segment (g changes sign there); 50
+        # halvings bring the fraction to rounding precision.
+        t_lo = np.zeros(px.size)
+        t_hi = np.ones(px.size)
+        g_lo = ga[rows, best]
+        for _ in range(50):
+            t_mid = 0.5 * (t_lo + t_hi)
+            g_mid, _ = self._along(qx, qy, seg, t_mid)
+            same = np.sign(g_mid) == np.sign(g_lo)
+            t_lo = np.where(same, t_mid, t_lo)
+            g_lo = np.where(same, g_mid, g_lo)
+            t_hi = np.where(same, t_hi, t_mid)
+        t = 0.5 * (t_lo + t_hi)
+        _, cross = self._along(qx, qy, seg, t)
+        ping = np.where(found, seg + t, np.nan)
+        ground = np.where(found, np.abs(cross), np.nan)
+        side = np.where(found, np.where(cross >= 0, "starboard", "port"), side).astype("<U9")
+        return side, ping, ground

@@ -1,0 +1,503 @@
+"""Preprocessing: across-track normalisation and slant-range to ground-range resampling.
+
+The two steps of :func:`preprocess`:
+
+1. :func:`normalise` masks the water column (slant range shorter than the
+   altitude: before the first bottom return) with NaN and divides every range bin
+   by the gain / beam-pattern trend of its side, estimated robustly by
+   :func:`across_track_trend` (a median over pings per range bin, smoothed along
+   range, scaled so that the seabed background has mean ~1).
+2. :func:`to_ground_range` resamples every ping of both sides onto a uniform
+   ground-range grid, ``ground_range = sqrt(slant_range**2 - altitude**2)`` (flat
+   seabed, straight rays), by linear interpolation along each ping.
+
+Both work on numpy- and dask-backed legs; a dask-backed leg stays lazy.
+
+How the per-range-bin median meets dask
+---------------------------------------
+The trend of a range bin is a median over the pings of the whole leg, but a
+dask-backed leg is stored in blocks of pings and a several-GB leg must not be
+held in memory. The median is therefore taken over an evenly spaced subsample
+of at most ``max_trend_pings`` pings (every ping when the leg is shorter, as in
+the tests, so chunked and unchunked results agree exactly). The subsample is
+gathered from a *clone* of the leg's reading graph
+(:func:`dask.graph_manipulation.clone`): the file is read twice, once for the
+small trend (2 x ``max_trend_pings`` x samples) and once for the output, and no
+block is kept alive waiting for the trend. The result remains lazy; the trend is
+computed with the first output block.
+
+Speckle: the resampling interpolates (it does not average), so the per-pixel
+intensity statistics of the slant-range image are kept at every range.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import dask.array as da
+import numpy as np
+import xarray as xr
+from dask.graph_manipulation import clone
+from scipy import ndimage
+
+from mlo.errors import LegValidationError, SonarDataError
+from mlo.leg import SIDES
+from mlo.provenance import stamp
+
+__all__ = [
+    "PIXEL_SIZE_LIMITS_M",
+    "across_track_trend",
+    "default_pixel_size_m",
+    "normalise",
+    "ping_spacing_m",
+    "preprocess",
+    "slant_to_ground_range",
+    "to_ground_range",
+]
+
+#: Range to which the default ground-range pixel size is clipped (metres).
+PIXEL_SIZE_LIMITS_M: tuple[float, float] = (0.02, 0.5)
+
+
+def _is_dask(obj: xr.DataArray) -> bool:
+    return isinstance(obj.data, da.Array)
+
+
+def _source(leg: xr.Dataset) -> str | None:
+    source = leg.attrs.get("source")
+    return source if isinstance(source, str) else None
+
+
+def _require_slant_leg(leg: xr.Dataset, what: str) -> None:
+    if not isinstance(leg, xr.Dataset) or "intensity" not in leg:
+        msg = f"{what} needs a Leg (xarray.Dataset with 'intensity'), got {type(leg).__name__}"
+        raise LegValidationError([msg])
+    if "sample" not in leg["intensity"].dims or "slant_range" not in leg.coords:
+        msg = (
+            f"{what} needs a slant-range Leg (dim 'sample', coord 'slant_range'); "
+            f"got intensity dims {leg['intensity'].dims}"
+        )
+        raise LegValidationError([msg], path=_source(leg))
+    for name in ("altitude", "speed", "time"):
+        if name not in leg.coords:
+            msg = f"{what} needs the per-ping coordinate '{name}'"
+            raise LegValidationError([msg], path=_source(leg))
+
+
+def slant_to_ground_range(slant_range_m: Any, altitude_m: Any) -> np.ndarray:
+    """Ground range of a slant range over a flat seabed.
+
+    Parameters
+    ----------
+    slant_range_m : array_like
+        Slant range(s) in metres.
+    altitude_m : array_like
+        Altitude(s) of the sonar above the seabed in metres; broadcast against
+        ``slant_range_m``.
+
+    Returns
+    -------
+    ndarray of float64
+        ``sqrt(slant_range**2 - altitude**2)`` in metres; NaN in the water column
+        (slant range shorter than the altitude).
+    """
+    s = np.asarray(slant_range_m, dtype=np.float64)
+    a = np.asarray(altitude_m, dtype=np.float64)
+    diff = s * s - a * a
+    return np.sqrt(np.where(diff >= 0, diff, np.nan))
+
+
+def ping_spacing_m(leg: xr.Dataset) -> float:
+    """Along-track distance between consecutive pings (metres).
+
+    The median speed times the median ping interval. Both are medians so that
+    nav dropouts and ping-time jitter do not matter; positions are not used
+    because many files repeat each nav fix over several pings (the real Iver2
+    leg does: half of its consecutive positions are identical).
+
+    Raises
+    ------
+    SonarDataError
+        When the leg has fewer than 2 pings or its speed or ping times do not
+        give a positive spacing.
+    """
+    n = leg.sizes["ping"]
+    if n < 2:
+        msg = f"need at least 2 pings to find the ping spacing, the leg has {n}"
+        raise SonarDataError(msg, path=_source(leg))
+    t = leg["time"].values.astype("datetime64[ns]").astype(np.int64) * 1e-9
+    dt = float(np.median(np.diff(t)))
+    speed = float(np.median(leg["speed"].values))
+    spacing = speed * dt
+    if not (np.isfinite(spacing) and spacing > 0):
+        msg = (
+            f"cannot find the along-track ping spacing: median speed {speed:.6g} m/s, "
+            f"median ping interval {dt:.6g} s"
+        )
+        raise SonarDataError(msg, path=_source(leg))
+    return spacing
+
+
+def default_pixel_size_m(leg: xr.Dataset) -> float:
+    """The default ground-range pixel size of :func:`to_ground_range` (metres).
+
+    The along-track ping spacing (:func:`ping_spacing_m`), so pixels are square,
+    clipped to :data:`PIXEL_SIZE_LIMITS_M` and never finer than the slant-range bin.
+    """
+    slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
+    bin_m = float(np.median(np.diff(slant))) if slant.size > 1 else 0.0
+    lo, hi = PIXEL_SIZE_LIMITS_M
+    return float(max(np.clip(ping_spacing_m(leg), lo, hi), bin_m))
+
+
+def _water_masked(leg: xr.Dataset) -> xr.DataArray:
+    """Intensity with the water column (slant range < altitude) set to NaN."""
+    in_water = leg["slant_range"] < leg["altitude"]
+    return leg["intensity"].where(~in_water)
+
+
+def _trend_kernel(
+    sub: np.ndarray, *, smooth_bins: int, min_valid_fraction: float, source: str | None
+) -> np.ndarray:
+    """Trend per side and range bin from a (side, ping, sample) subsample (NaN = no data)."""
+    sub = np.asarray(sub, dtype=np.float64)
+    n_side, n_ping, n_sample = sub.shape
+    valid = np.isfinite(sub)
+    count = valid.sum(axis=1)
+    min_count = max(3, int(np.ceil(min_valid_fraction * n_ping)))
+    enough = count >= min_count
+    # Columns with too few samples are zeroed before nanmedian (which warns on
+    # all-NaN columns) and then filled from their neighbours below.
+    median = np.nanmedian(np.where(enough[:, None, :], sub, 0.0), axis=1)
+    enough &= median > 0
+    trend = np.empty((n_side, n_sample), dtype=np.float64)
+    bins = np.arange(n_sample)
+    for k in range(n_side):  # two sides: not a hot loop
+        ok = enough[k]
+        if not ok.any():
+            msg = (
+                f"no seabed on the {SIDES[k]} side: no range bin has {min_count} or more "
+                f"positive samples below the seabed in {n_ping} pings"
+            )
+            raise SonarDataError(msg, path=source)
+        # Bins seen in too few pings (near nadir, mostly water column) take the trend
+        # of the nearest well-sampled bins: interpolated inside, constant at the ends.
+        trend[k] = np.interp(bins, bins[ok], median[k, ok])
+    if smooth_bins > 1:
+        trend = ndimage.median_filter(trend, size=(1, smooth_bins), mode="nearest")
+    # The median of speckle is below its mean (ln 2 times it for exponential
+    # intensity); rescale so the seabed background has mean ~1. The median over
+    # bins of the per-bin means is robust to objects occupying a minority of bins.
+    ratio = np.where(valid, sub, 0.0) / trend[:, None, :]
+    per_bin_mean = ratio.sum(axis=1) / np.maximum(count, 1)
+    for k in range(n_side):
+        scale = float(np.median(per_bin_mean[k, enough[k]]))
+        trend[k] *= scale
+    return trend
+
+
+def across_track_trend(
+    leg: xr.Dataset,
+    *,
+    max_trend_pings: int = 2000,
+    smooth_bins: int = 9,
+    min_valid_fraction: float = 0.05,
+) -> xr.DataArray:
+    """The gain / beam-pattern trend of each side as a function of range bin.
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        A slant-range Leg (see :mod:`mlo.leg`), numpy- or dask-backed.
+    max_trend_pings : int, default 2000
+        The median is taken over at most this many pings, evenly spaced through
+        the leg (all pings of a shorter leg). The subsample's median estimates the
+        leg's with a relative standard error of about 1.25 / sqrt(max_trend_pings)
+        times the speckle contrast (~3 % at the default).
+    smooth_bins : int, default 9
+        Width (range bins) of the running median that smooths the trend along
+        range; 1 switches smoothing off.
+    min_valid_fraction : float, default 0.05
+        A range bin needs seabed (not water column) in at least this fraction of
+        the subsampled pings (and at least 3) for its own median; bins seen less
+        often take the trend of the nearest well-sampled bins.
+
+    Returns
+    -------
+    xarray.DataArray, shape (2, n_samples), dims (side, sample)
+        float32, in the intensity's units: the median over pings of each range
+        bin's seabed intensity, scaled so that intensity / trend has mean ~1 on
+        seabed background. Dask-backed (lazy) when the leg is.
+
+    Raises
+    ------
+    SonarDataError
+        When a side has no seabed samples at all.
+    """
+    _require_slant_leg(leg, "across_track_trend")
+    if int(max_trend_pings) < 1:
+        msg = f"max_trend_pings must be >= 1, got {max_trend_pings}"
+        raise ValueError(msg)
+    if int(smooth_bins) < 1:
+        msg = f"smooth_bins must be >= 1, got {smooth_bins}"
+        raise ValueError(msg)
+    if not 0.0 <= min_valid_fraction <= 1.0:
+        msg = f"min_valid_fraction must be in [0, 1], got {min_valid_fraction}"
+        raise ValueError(msg)
+    n_ping = leg.sizes["ping"]
+    if n_ping == 0:
+        msg = "the leg has no pings"
+        raise SonarDataError(msg, path=_source(leg))
+    idx = np.unique(np.linspace(0, n_ping - 1, min(n_ping, int(max_trend_pings))).round())
+    idx = idx.astype(np.intp)
+    masked = _water_masked(leg).transpose("side", "ping", "sample")
+    kernel_kw = {
+        "smooth_bins": int(smooth_bins),
+        "min_valid_fraction": float(min_valid_fraction),
+        "source": _source(leg),
+    }
+    if _is_dask(masked):
+        # A clone of the reading graph: see the module docstring.
+        sub = clone(masked.data)[:, idx, :].rechunk(-1)
+        trend = da.map_blocks(
+            _trend_kernel, sub, drop_axis=1, dtype=np.float64, meta=np.empty((0, 0)), **kernel_kw
+        )
+    else:
+        trend = _trend_kernel(masked.values[:, idx, :], **kernel_kw)
+    return xr.DataArray(
+        trend.astype(np.float32),
+        dims=("side", "sample"),
+        coords={"side": masked["side"], "slant_range": leg["slant_range"]},
+        attrs={"long_name": "across-track intensity trend", "n_trend_pings": int(idx.size)},
+        name="across_track_trend",
+    )
+
+
+def normalise(
+    leg: xr.Dataset,
+    *,
+    max_trend_pings: int = 2000,
+    trend_smooth_bins: int = 9,
+    min_valid_fraction: float = 0.05,
+    trend: xr.DataArray | None = None,
+) -> xr.Dataset:
+    """Remove the across-track gain / beam-pattern trend and mask the water column.
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        A slant-range Leg, numpy- or dask-backed (kept lazy).
+    max_trend_pings, trend_smooth_bins, min_valid_fraction
+        Passed to :func:`across_track_trend` (``trend_smooth_bins`` as ``smooth_bins``).
+    trend : xarray.DataArray, optional, dims (side, sample)
+        A trend computed beforehand (e.g. from another leg of the survey);
+        when given, the other trend parameters are not used.
+
+    Returns
+    -------
+    xarray.Dataset
+        The Leg with ``intensity`` divided by the trend (float32, seabed
+        background mean ~1), NaN where the slant range is below the altitude;
+        the trend as variable ``across_track_trend(side, sample)``; provenance
+        stage ``"normalise"``.
+    """
+    _require_slant_leg(leg, "normalise")
+    if trend is None:
+        trend = across_track_trend(
+            leg,
+            max_trend_pings=max_trend_pings,
+            smooth_bins=trend_smooth_bins,
+            min_valid_fraction=min_valid_fraction,
+        )
+        params: dict[str, Any] = {
+            "max_trend_pings": int(max_trend_pings),
+            "trend_smooth_bins": int(trend_smooth_bins),
+            "min_valid_fraction": float(min_valid_fraction),
+            "n_trend_pings": trend.attrs["n_trend_pings"],
+        }
+    else:
+        if trend.dims != ("side", "sample") or trend.shape != (2, leg.sizes["sample"]):
+            msg = (
+                f"trend must have dims ('side', 'sample') and shape (2, {leg.sizes['sample']}), "
+                f"got {trend.dims} {trend.shape}"
+            )
+            raise ValueError(msg)
+        params = {"trend": "given"}
+    trend = trend.astype(np.float32)
+    out = leg.copy()
+    intensity = (_water_masked(leg) / trend).astype(np.float32)
+    out["intensity"] = intensity.transpose("side", "ping", "sample")
+    out["intensity"].attrs = {
+        "units": "1",
+        "long_name": "intensity over across-track trend (seabed background mean ~1)",
+    }
+    out["across_track_trend"] = trend.drop_vars("slant_range")
+    return stamp(out, "normalise", params)
+
+
+def _ground_kernel(
+    intensity: np.ndarray, altitude: np.ndarray, *, slant: np.ndarray, ground: np.ndarray
+) -> np.ndarray:
+    """Resample (..., n_samples) slant-range pings onto ``ground`` (m); altitude (...,)."""
+    alt = np.maximum(np.asarray(altitude, dtype=np.float64), 0.0)
+    s = np.sqrt(ground**2 + alt[..., None] ** 2)
+    # Fractional sample index of each ground pixel's slant range (NaN outside the
+    # recorded slant ranges), then linear interpolation between its two samples.
+    pos = np.interp(s, slant, np.arange(slant.size, dtype=np.float64), left=np.nan, right=np.nan)
+    pos = np.broadcast_to(pos, (*intensity.shape[:-1], ground.size))
+    inside = np.isfinite(pos)
+    i0 = np.clip(np.floor(np.where(inside, pos, 0.0)).astype(np.intp), 0, max(slant.size - 2, 0))
+    i1 = np.minimum(i0 + 1, slant.size - 1)
+    w = np.where(inside, pos, 0.0) - i0
+    a = np.take_along_axis(intensity, i0, axis=-1)
+    b = np.take_along_axis(intensity, i1, axis=-1)
+    value = np.where(w > 0, a * (1.0 - w) + b * w, a)
+    return np.where(inside, value, np.nan).astype(np.float32)
+
+
+def to_ground_range(
+    leg: xr.Dataset,
+    *,
+    pixel_size_m: float | None = None,
+    max_ground_range_m: float | None = None,
+) -> xr.Dataset:
+    """Resample a slant-range Leg onto a uniform ground-range grid, per ping and side.
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        A slant-range Leg (normally the output of :func:`normalise`), numpy- or
+        dask-backed (kept lazy: one task per block of pings).
+    pixel_size_m : float, optional
+        Ground-range pixel size in metres; default :func:`default_pixel_size_m`
+        (the along-track ping spacing, clipped to :data:`PIXEL_SIZE_LIMITS_M`,
+        never finer than the slant-range bin).
+    max_ground_range_m : float, optional
+        Outer edge of the grid in metres; default the largest ground range any
+        ping records, ``sqrt(max_slant**2 - min_altitude**2)``.
+
+    Returns
+    -------
+    xarray.Dataset
+        A GR leg: ``intensity(side, ping, ground_range)`` float32, pixel centres
+        ``(j + 0.5) * pixel_size_m``; NaN in the water column and beyond the
+        slant range recorded by each ping. Per-ping coordinates and attrs of the
+        input, plus ``pixel_along_m`` (:func:`ping_spacing_m`), ``pixel_across_m``,
+        ``ground_range_max_m``; provenance stage ``"to_ground_range"``.
+
+    Raises
+    ------
+    LegValidationError
+        When ``leg`` is not a slant-range Leg.
+    SonarDataError
+        When no ground range is imaged (altitude beyond the slant range).
+    """
+    _require_slant_leg(leg, "to_ground_range")
+    if pixel_size_m is None:
+        pixel = default_pixel_size_m(leg)
+    else:
+        pixel = float(pixel_size_m)
+        if not (np.isfinite(pixel) and pixel > 0):
+            msg = f"pixel_size_m must be a positive number of metres, got {pixel_size_m}"
+            raise ValueError(msg)
+    slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
+    altitude = np.asarray(leg["altitude"].values, dtype=np.float64)
+    if max_ground_range_m is None:
+        alt_min = float(np.clip(altitude.min(), 0.0, None)) if altitude.size else 0.0
+        max_ground = float(slant_to_ground_range(slant[-1], alt_min))
+    else:
+        max_ground = float(max_ground_range_m)
+        if not (np.isfinite(max_ground) and max_ground > 0):
+            msg = (
+                f"max_ground_range_m must be a positive number of metres, got {max_ground_range_m}"
+            )
+            raise ValueError(msg)
+    n_ground = int(np.floor(max_ground / pixel + 1e-9)) if np.isfinite(max_ground) else 0
+    if n_ground < 1:
+        msg = (
+            f"no ground range imaged: slant range reaches {slant[-1]:.3f} m, minimum altitude "
+            f"{altitude.min():.3f} m, pixel {pixel:.3f} m"
+        )
+        raise SonarDataError(msg, path=_source(leg))
+    ground = (np.arange(n_ground, dtype=np.float64) + 0.5) * pixel
+    intensity = leg["intensity"].transpose("side", "ping", "sample")
+    if _is_dask(intensity):
+        intensity = intensity.chunk({"side": -1, "sample": -1})
+    altitude_da = xr.DataArray(altitude, dims=("ping",))
+    if _is_dask(intensity):
+        altitude_da = altitude_da.chunk({"ping": intensity.data.chunks[1]})
+    resampled = xr.apply_ufunc(
+        _ground_kernel,
+        intensity.drop_vars(list(intensity.coords)),
+        altitude_da,
+        input_core_dims=[["sample"], []],
+        output_core_dims=[["ground_range"]],
+        dask="parallelized",
+        output_dtypes=[np.float32],
+        dask_gufunc_kwargs={"output_sizes": {"ground_range": n_ground}},
+        kwargs={"slant": slant, "ground": ground},
+    )
+    ping_coords = {name: c for name, c in leg.coords.items() if c.dims == ("ping",)}
+    coords: dict[str, Any] = {
+        "side": ("side", list(SIDES)),
+        "ground_range": ("ground_range", ground, {"units": "m", "long_name": "ground range"}),
+        **ping_coords,
+    }
+    attrs = dict(leg.attrs)
+    attrs.update(
+        pixel_along_m=float(ping_spacing_m(leg)),
+        pixel_across_m=pixel,
+        ground_range_max_m=float(ground[-1] + 0.5 * pixel),
+    )
+    out = xr.Dataset(
+        {
+            "intensity": (
+                ("side", "ping", "ground_range"),
+                resampled.transpose("side", "ping", "ground_range").data,
+                dict(leg["intensity"].attrs),
+            )
+        },
+        coords=coords,
+        attrs=attrs,
+    )
+    params = {
+        "pixel_size_m": None if pixel_size_m is None else pixel,
+        "pixel_across_m": pixel,
+        "max_ground_range_m": None if max_ground_range_m is None else max_ground,
+        "n_ground_range": n_ground,
+    }
+    return stamp(out, "to_ground_range", params)
+
+
+def preprocess(
+    leg: xr.Dataset,
+    *,
+    pixel_size_m: float | None = None,
+    max_ground_range_m: float | None = None,
+    **kw: Any,
+) -> xr.Dataset:
+    """:func:`normalise` then :func:`to_ground_range`: a slant-range Leg to a GR leg.
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        A slant-range Leg, numpy- or dask-backed (kept lazy).
+    pixel_size_m, max_ground_range_m
+        Passed to :func:`to_ground_range`.
+    **kw
+        Passed to :func:`normalise` (``max_trend_pings``, ``trend_smooth_bins``,
+        ``min_valid_fraction``, ``trend``).
+
+    Returns
+    -------
+    xarray.Dataset
+        The GR leg (see :func:`to_ground_range`), seabed background mean ~1.
+    """
+    valid = {"max_trend_pings", "trend_smooth_bins", "min_valid_fraction", "trend"}
+    unknown = sorted(set(kw) - valid)
+    if unknown:
+        msg = f"unknown preprocess option(s) {unknown}; valid: {sorted(valid)}"
+        raise TypeError(msg)
+    return to_ground_range(
+        normalise(leg, **kw), pixel_size_m=pixel_size_m, max_ground_range_m=max_ground_range_m
+    )
