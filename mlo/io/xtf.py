@@ -1,0 +1,953 @@
+"""Read an XTF sidescan leg into a Leg (see :mod:`mlo.leg`).
+
+:func:`open_xtf` indexes the file in one pass (packet offsets, ping headers and
+channel headers; navigation is small and is read eagerly) and returns a Leg whose
+``intensity`` is a dask array read lazily in blocks of ``block_pings`` pings, so a
+leg of several GB needs only a few blocks of memory.
+
+Conventions applied (each recorded in the returned attrs):
+
+- Sonar channels are assigned to port/starboard from the file header's channel
+  information (``XTFChanInfo.TypeOfChannel``: 1 = port, 2 = starboard), never by
+  position; ping channel headers name their channel by ``ChannelNumber``, an index
+  into that table.
+- XTF stores port samples far-to-near (the order a waterfall display draws them)
+  and starboard near-to-far; :func:`open_xtf` reverses port so that sample 0 is at
+  the sonar on both sides (``port_order`` keyword). On the real Iver2 leg the
+  transmit pulse (saturated samples) is at the *last* stored port sample and the
+  *first* starboard sample, which confirms the convention.
+- ``SoundVelocity`` in the ping header is half the sound speed (XTF's convention,
+  so that range = SoundVelocity x time); it is doubled.
+- Frequencies are stored in kHz (``XTFChanInfo.Frequency``, float; the ping
+  channel header's uint16 ``Frequency`` as fallback); ``frequency_hz`` is in Hz.
+- Speeds are stored in knots; ``speed`` is in m/s.
+- Navigation is lat/lon degrees when the file header's ``NavUnits`` is 3, projected
+  metres otherwise, converted with the projection named in the header's
+  ``ProjectionType`` (or the ``crs`` keyword); with neither, :class:`NavigationError`.
+- A ping's navigation is *missing* when its position is (0, 0) or any of
+  position, heading, altitude, depth, speed, pitch, roll is not finite. Missing
+  pings bracketed by good ones are interpolated linearly in time (heading and
+  longitude unwrapped); missing pings at the ends are dropped. Counts go into
+  ``attrs["nav_pings_repaired"]`` and ``attrs["nav_pings_dropped"]`` and a
+  :class:`NavigationRepairWarning` is issued. ``file_ping`` (coordinate) keeps each
+  ping's index among the file's sonar pings, so every ping is accounted for.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import struct
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import dask
+import dask.array as da
+import numpy as np
+import pyproj
+import pyxtf
+import xarray as xr
+
+from mlo.errors import NavigationError, SonarDataError, XTFFormatError
+from mlo.leg import make_leg, validate_leg
+from mlo.provenance import stamp
+
+__all__ = [
+    "KNOT_M_S",
+    "NavigationRepairWarning",
+    "SonarDataWarning",
+    "XTFFileNotFoundError",
+    "XTFIndex",
+    "ctypes_dtype",
+    "index_xtf",
+    "open_xtf",
+]
+
+#: One knot in m/s (exact: 1852 m per hour).
+KNOT_M_S: float = 1852.0 / 3600.0
+
+XTF_MAGIC_FILE = 0x7B
+XTF_MAGIC_PACKET = 0xFACE
+CHANNEL_PORT = 1
+CHANNEL_STARBOARD = 2
+NAV_UNITS_LATLON = 3
+_MAX_CHANNELS = 6
+_PORT_ORDERS = ("far_to_near", "near_to_far")
+_NONFINITE = ("error", "mask")
+
+
+class NavigationRepairWarning(UserWarning):
+    """Some pings had missing navigation that was interpolated or dropped."""
+
+
+class SonarDataWarning(UserWarning):
+    """Some samples were not finite and were kept as NaN (``nonfinite="mask"``)."""
+
+
+class XTFFileNotFoundError(XTFFormatError, FileNotFoundError):
+    """The XTF file does not exist (also a :class:`FileNotFoundError`)."""
+
+
+_CTYPES_TO_NUMPY: dict[Any, str] = {
+    ctypes.c_uint8: "u1",
+    ctypes.c_int8: "i1",
+    ctypes.c_uint16: "<u2",
+    ctypes.c_int16: "<i2",
+    ctypes.c_uint32: "<u4",
+    ctypes.c_int32: "<i4",
+    ctypes.c_uint64: "<u8",
+    ctypes.c_int64: "<i8",
+    ctypes.c_float: "<f4",
+    ctypes.c_double: "<f8",
+}
+
+
+def ctypes_dtype(cls: type[ctypes.Structure]) -> np.dtype:
+    """A numpy structured dtype with the exact byte layout of a pyxtf ctypes structure.
+
+    Hand-written because ``np.dtype(cls)`` drops the fields a pyxtf packet class
+    inherits from ``XTFPacketStart`` (it lays out only the subclass's own
+    ``_fields_``, at the wrong offsets). Nested structures (arrays of ``XTFChanInfo``)
+    are skipped; read them with :func:`ctypes_dtype` of the nested class.
+
+    Parameters
+    ----------
+    cls : ctypes.Structure subclass
+        E.g. ``pyxtf.XTFPingHeader``.
+
+    Returns
+    -------
+    numpy.dtype
+        Structured, ``itemsize == ctypes.sizeof(cls)``.
+    """
+    names: list[str] = []
+    formats: list[Any] = []
+    offsets: list[int] = []
+    for klass in reversed(cls.__mro__):
+        for field in klass.__dict__.get("_fields_", []):
+            name, ctype = field[0], field[1]
+            offset = getattr(cls, name).offset
+            if ctype in _CTYPES_TO_NUMPY:
+                fmt: Any = _CTYPES_TO_NUMPY[ctype]
+            elif issubclass(ctype, ctypes.Array) and ctype._type_ is ctypes.c_char:
+                fmt = f"S{ctype._length_}"
+            elif issubclass(ctype, ctypes.Array) and ctype._type_ in _CTYPES_TO_NUMPY:
+                fmt = (_CTYPES_TO_NUMPY[ctype._type_], (ctype._length_,))
+            else:
+                continue
+            names.append(name)
+            formats.append(fmt)
+            offsets.append(offset)
+    return np.dtype(
+        {"names": names, "formats": formats, "offsets": offsets, "itemsize": ctypes.sizeof(cls)}
+    )
+
+
+FILE_HEADER_DTYPE = ctypes_dtype(pyxtf.XTFFileHeader)
+CHAN_INFO_DTYPE = ctypes_dtype(pyxtf.XTFChanInfo)
+PING_HEADER_DTYPE = ctypes_dtype(pyxtf.XTFPingHeader)
+PING_CHAN_DTYPE = ctypes_dtype(pyxtf.XTFPingChanHeader)
+FILE_HEADER_SIZE = ctypes.sizeof(pyxtf.XTFFileHeader)
+PING_HEADER_SIZE = ctypes.sizeof(pyxtf.XTFPingHeader)
+PING_CHAN_SIZE = ctypes.sizeof(pyxtf.XTFPingChanHeader)
+_CHAN_INFO_OFFSET = pyxtf.XTFFileHeader.ChanInfo.offset
+_PACKET_START = struct.Struct("<HBBH4xI")  # MagicNumber, HeaderType, SubChannel, NumChans, NumBytes
+_CHAN_NUMBER = struct.Struct("<H")
+_CHAN_NSAMPLES_OFFSET = pyxtf.XTFPingChanHeader.NumSamples.offset
+_CHAN_NSAMPLES = struct.Struct("<I")
+
+#: XTF SampleFormat -> numpy dtype (little-endian); 0 (legacy) falls back to BytesPerSample.
+_SAMPLE_FORMATS: dict[int, str] = {2: "<u4", 3: "<u2", 5: "<f4", 8: "u1"}
+_BYTES_PER_SAMPLE: dict[int, str] = {1: "u1", 2: "<u2", 4: "<u4"}
+
+
+@dataclass(frozen=True)
+class XTFIndex:
+    """Everything :func:`open_xtf` learns in its one pass over an XTF file.
+
+    Attributes
+    ----------
+    path : Path
+        The file.
+    file_size : int
+        Bytes.
+    file_header : numpy.void
+        The XTF file header (``FILE_HEADER_DTYPE``).
+    chan_info : numpy.ndarray, shape (n_channels,)
+        The file header's channel table (``CHAN_INFO_DTYPE``).
+    channels : tuple of int
+        (port, starboard) indices into ``chan_info``.
+    headers : numpy.ndarray, shape (n_pings,)
+        Ping headers (``PING_HEADER_DTYPE``) of the sonar pings holding those channels.
+    chan_headers : numpy.ndarray, shape (n_pings, 2)
+        Their (port, starboard) ping channel headers (``PING_CHAN_DTYPE``).
+    data_offsets : numpy.ndarray of int64, shape (n_pings, 2)
+        Absolute file offset of each channel's first sample.
+    n_samples : int
+        Samples per channel (the same for every ping and both sides).
+    sample_dtype : numpy.dtype
+        Stored sample type.
+    nonfinite : numpy.ndarray of int64, shape (n_pings,)
+        Non-finite samples per ping (floating-point sample formats only).
+    packet_counts : dict of str to int
+        Packets per XTF header type name.
+    """
+
+    path: Path
+    file_size: int
+    file_header: np.void
+    chan_info: np.ndarray
+    channels: tuple[int, int]
+    headers: np.ndarray
+    chan_headers: np.ndarray
+    data_offsets: np.ndarray
+    n_samples: int
+    sample_dtype: np.dtype
+    nonfinite: np.ndarray
+    packet_counts: dict[str, int]
+
+
+def _text(value: bytes) -> str:
+    return bytes(value).split(b"\x00", 1)[0].decode("ascii", errors="replace").strip()
+
+
+def _header_type_name(code: int) -> str:
+    try:
+        return pyxtf.XTFHeaderType(code).name
+    except ValueError:
+        return f"type_{code}"
+
+
+def _sample_dtype(info: np.void, path: Path, channel: int) -> np.dtype:
+    fmt = int(info["SampleFormat"])
+    bps = int(info["BytesPerSample"])
+    if fmt in _SAMPLE_FORMATS:
+        dtype = np.dtype(_SAMPLE_FORMATS[fmt])
+        if bps not in (0, dtype.itemsize):
+            msg = (
+                f"channel {channel}: SampleFormat {fmt} ({dtype.name}) disagrees with "
+                f"BytesPerSample {bps}"
+            )
+            raise XTFFormatError(msg, path=path)
+        return dtype
+    if fmt == 0 and bps in _BYTES_PER_SAMPLE:
+        return np.dtype(_BYTES_PER_SAMPLE[bps])
+    msg = (
+        f"channel {channel}: unsupported sample format (SampleFormat {fmt}, "
+        f"BytesPerSample {bps}); supported SampleFormat values are "
+        f"{sorted(_SAMPLE_FORMATS)} or 0 with BytesPerSample in {sorted(_BYTES_PER_SAMPLE)}"
+    )
+    raise SonarDataError(msg, path=path)
+
+
+def _read_file_header(f, path: Path, size: int) -> tuple[np.void, np.ndarray]:
+    if size == 0:
+        msg = "empty file (0 bytes): not an XTF file"
+        raise XTFFormatError(msg, path=path)
+    raw = f.read(FILE_HEADER_SIZE)
+    if raw[0] != XTF_MAGIC_FILE:
+        msg = (
+            f"not an XTF file: first byte is 0x{raw[0]:02X}, an XTF file starts with "
+            f"0x{XTF_MAGIC_FILE:02X}"
+        )
+        raise XTFFormatError(msg, path=path)
+    if len(raw) < FILE_HEADER_SIZE:
+        msg = (
+            f"truncated: the file is {size} bytes, shorter than the "
+            f"{FILE_HEADER_SIZE}-byte XTF file header"
+        )
+        raise XTFFormatError(msg, path=path)
+    header = np.frombuffer(raw, dtype=FILE_HEADER_DTYPE, count=1)[0]
+    counts = {
+        name: int(header[name])
+        for name in (
+            "NumberOfSonarChannels",
+            "NumberOfBathymetryChannels",
+            "NumberOfSnippetChannels",
+            "NumberOfForwardLookArrays",
+            "NumberOfEchoStrengthChannels",
+            "NumberOfInterferometryChannels",
+        )
+    }
+    n_channels = sum(counts.values())
+    if n_channels > _MAX_CHANNELS:
+        msg = (
+            f"{n_channels} channels in the file header ({counts}); files with more than "
+            f"{_MAX_CHANNELS} channels (extended channel tables) are not supported"
+        )
+        raise XTFFormatError(msg, path=path)
+    chan_info = np.frombuffer(
+        raw, dtype=CHAN_INFO_DTYPE, count=n_channels, offset=_CHAN_INFO_OFFSET
+    ).copy()
+    return header, chan_info
+
+
+def _select_channels(
+    chan_info: np.ndarray, path: Path, channels: tuple[int, int] | None
+) -> tuple[int, int]:
+    types = [int(t) for t in chan_info["TypeOfChannel"]]
+    described = ", ".join(
+        f"{i}: type {t} '{_text(chan_info['ChannelName'][i])}'" for i, t in enumerate(types)
+    )
+    if channels is None:
+        ports = [i for i, t in enumerate(types) if t == CHANNEL_PORT]
+        stbds = [i for i, t in enumerate(types) if t == CHANNEL_STARBOARD]
+        if not ports or not stbds:
+            missing = " and ".join(
+                name for name, found in (("port", ports), ("starboard", stbds)) if not found
+            )
+            msg = (
+                f"no sidescan channels: no {missing} channel in the file header's channel "
+                f"table [{described or 'empty'}] (XTF TypeOfChannel 1 = port, 2 = starboard)"
+            )
+            raise SonarDataError(msg, path=path)
+        return ports[0], stbds[0]
+    if len(channels) != 2:
+        msg = f"channels must be (port, starboard) channel indices, got {channels!r}"
+        raise ValueError(msg)
+    for index, want, side in zip(
+        channels, (CHANNEL_PORT, CHANNEL_STARBOARD), ("port", "starboard"), strict=True
+    ):
+        if not 0 <= index < len(types) or types[index] != want:
+            msg = (
+                f"channels={channels!r}: channel {index} is not a {side} channel; the file's "
+                f"channel table is [{described or 'empty'}]"
+            )
+            raise SonarDataError(msg, path=path)
+    return int(channels[0]), int(channels[1])
+
+
+def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = None) -> XTFIndex:
+    """Index an XTF file in one sequential pass.
+
+    Records the offset of every sonar ping's samples and copies its ping header
+    and channel headers; samples are not kept (floating-point samples are counted
+    for non-finite values on the way).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The XTF file.
+    channels : (int, int), optional
+        (port, starboard) indices into the file's channel table; default: the first
+        channel of type port and the first of type starboard.
+
+    Returns
+    -------
+    XTFIndex
+
+    Raises
+    ------
+    XTFFormatError
+        Missing, empty, not XTF, truncated or inconsistent file.
+    SonarDataError
+        No sidescan channels or no sonar pings.
+    """
+    path = Path(path)
+    if not path.is_file():
+        msg = "no such file" if not path.exists() else "not a regular file"
+        raise XTFFileNotFoundError(msg, path=path)
+    size = path.stat().st_size
+    # Hand-rolled packet walk with pyxtf's structures, rather than pyxtf.xtf_read_gen:
+    # xtf_read_gen materialises every ping's samples as numpy arrays (the whole file
+    # passes through Python objects), gives no file offsets for a later lazy read, and
+    # reports truncation or corruption as bare RuntimeErrors without a byte position.
+    with path.open("rb", buffering=1 << 20) as f:
+        header, chan_info = _read_file_header(f, path, size)
+        port, stbd = _select_channels(chan_info, path, channels)
+        dtypes = [_sample_dtype(chan_info[i], path, i) for i in range(len(chan_info))]
+        legacy_counts = [int(n) for n in chan_info["Reserved"]]
+        want = {port: 0, stbd: 1}
+        floating = dtypes[port].kind == "f" or dtypes[stbd].kind == "f"
+        pos = FILE_HEADER_SIZE
+        headers: list[bytes] = []
+        chan_headers: list[bytes] = []
+        offsets: list[tuple[int, int]] = []
+        n_samples_seen: list[tuple[int, int]] = []
+        nonfinite: list[int] = []
+        counts: dict[int, int] = {}
+        n_packet = 0
+        while True:
+            start = f.read(_PACKET_START.size)
+            if not start:
+                break
+            if len(start) < _PACKET_START.size:
+                msg = (
+                    f"truncated: the file ends {len(start)} bytes into packet {n_packet} "
+                    f"(byte {pos}) after {len(headers)} sonar pings"
+                )
+                raise XTFFormatError(msg, path=path)
+            magic, htype, _sub, n_chans, n_bytes = _PACKET_START.unpack(start)
+            if magic != XTF_MAGIC_PACKET:
+                msg = (
+                    f"corrupt: packet {n_packet} at byte {pos} starts with 0x{magic:04X} "
+                    f"instead of the XTF packet marker 0x{XTF_MAGIC_PACKET:04X}"
+                )
+                raise XTFFormatError(msg, path=path)
+            if n_bytes < _PACKET_START.size:
+                msg = f"corrupt: packet {n_packet} at byte {pos} claims a size of {n_bytes} bytes"
+                raise XTFFormatError(msg, path=path)
+            if pos + n_bytes > size:
+                msg = (
+                    f"truncated: packet {n_packet} at byte {pos} needs {n_bytes} bytes but "
+                    f"the file ends after {size - pos} (after {len(headers)} sonar pings)"
+                )
+                raise XTFFormatError(msg, path=path)
+            counts[htype] = counts.get(htype, 0) + 1
+            if htype != pyxtf.XTFHeaderType.sonar.value:
+                f.seek(pos + n_bytes)
+                pos += n_bytes
+                n_packet += 1
+                continue
+            packet = start + f.read(n_bytes - _PACKET_START.size)
+            if n_bytes < PING_HEADER_SIZE:
+                msg = f"corrupt: sonar packet {n_packet} at byte {pos} is only {n_bytes} bytes"
+                raise XTFFormatError(msg, path=path)
+            found: dict[int, tuple[int, int, bytes]] = {}
+            off = PING_HEADER_SIZE
+            for c in range(n_chans):
+                if off + PING_CHAN_SIZE > n_bytes:
+                    msg = (
+                        f"corrupt: sonar packet {n_packet} at byte {pos} ({n_bytes} bytes) "
+                        f"ends inside the header of its channel {c}"
+                    )
+                    raise XTFFormatError(msg, path=path)
+                (number,) = _CHAN_NUMBER.unpack_from(packet, off)
+                if number >= len(chan_info):
+                    msg = (
+                        f"corrupt: sonar packet {n_packet} at byte {pos} has data for channel "
+                        f"{number} but the file header lists {len(chan_info)} channels"
+                    )
+                    raise XTFFormatError(msg, path=path)
+                (n_samp,) = _CHAN_NSAMPLES.unpack_from(packet, off + _CHAN_NSAMPLES_OFFSET)
+                if n_samp == 0:
+                    n_samp = legacy_counts[number]
+                data_off = off + PING_CHAN_SIZE
+                end = data_off + n_samp * dtypes[number].itemsize
+                if end > n_bytes:
+                    msg = (
+                        f"corrupt: sonar packet {n_packet} at byte {pos} ({n_bytes} bytes) "
+                        f"claims {n_samp} samples for channel {number}, more than it holds"
+                    )
+                    raise XTFFormatError(msg, path=path)
+                if number in want:
+                    found[want[number]] = (data_off, n_samp, packet[off:data_off])
+                off = end
+            if len(found) == 2:
+                headers.append(packet[:PING_HEADER_SIZE])
+                chan_headers.append(found[0][2] + found[1][2])
+                offsets.append((pos + found[0][0], pos + found[1][0]))
+                n_samples_seen.append((found[0][1], found[1][1]))
+                if floating:
+                    bad = 0
+                    for side, number in enumerate((port, stbd)):
+                        values = np.frombuffer(
+                            packet, dtypes[number], found[side][1], found[side][0]
+                        )
+                        bad += int(values.size - np.count_nonzero(np.isfinite(values)))
+                    nonfinite.append(bad)
+            elif found:
+                side = "port" if 0 in found else "starboard"
+                msg = (
+                    f"sonar ping {len(headers)} (packet {n_packet}, byte {pos}) has data for "
+                    f"the {side} channel only"
+                )
+                raise SonarDataError(msg, path=path)
+            pos += n_bytes
+            n_packet += 1
+    packet_counts = {_header_type_name(k): v for k, v in sorted(counts.items())}
+    if not headers:
+        msg = (
+            f"no sonar pings with port and starboard data (packets found: "
+            f"{packet_counts or 'none'})"
+        )
+        raise SonarDataError(msg, path=path)
+    ns = np.asarray(n_samples_seen)
+    if np.any(ns != ns[0, 0]):
+        bad = int(np.argmax(np.any(ns != ns[0, 0], axis=1)))
+        msg = (
+            f"the number of samples changes within the leg (port/starboard {tuple(ns[0])} at "
+            f"ping 0, {tuple(ns[bad])} at ping {bad}); a Leg needs one sample grid: split "
+            "the file where it changes"
+        )
+        raise SonarDataError(msg, path=path)
+    if dtypes[port] != dtypes[stbd]:
+        msg = f"port and starboard samples differ in type ({dtypes[port]} vs {dtypes[stbd]})"
+        raise SonarDataError(msg, path=path)
+    n_pings = len(headers)
+    return XTFIndex(
+        path=path,
+        file_size=size,
+        file_header=header,
+        chan_info=chan_info,
+        channels=(port, stbd),
+        headers=np.frombuffer(b"".join(headers), dtype=PING_HEADER_DTYPE),
+        chan_headers=np.frombuffer(b"".join(chan_headers), dtype=PING_CHAN_DTYPE).reshape(
+            n_pings, 2
+        ),
+        data_offsets=np.asarray(offsets, dtype=np.int64),
+        n_samples=int(ns[0, 0]),
+        sample_dtype=dtypes[port],
+        nonfinite=np.asarray(nonfinite if floating else np.zeros(n_pings), dtype=np.int64),
+        packet_counts=packet_counts,
+    )
+
+
+def _ping_times(headers: np.ndarray, path: Path) -> np.ndarray:
+    """datetime64[ns] of each ping from its Year..Second and HSeconds fields."""
+    year = headers["Year"].astype(np.int64)
+    month = headers["Month"].astype(np.int64)
+    day = headers["Day"].astype(np.int64)
+    hour = headers["Hour"].astype(np.int64)
+    minute = headers["Minute"].astype(np.int64)
+    second = headers["Second"].astype(np.int64)
+    hsec = headers["HSeconds"].astype(np.int64)
+    valid = (
+        (year >= 1900)
+        & (month >= 1)
+        & (month <= 12)
+        & (day >= 1)
+        & (day <= 31)
+        & (hour < 24)
+        & (minute < 60)
+        & (second <= 60)
+        & (hsec < 100)
+    )
+    months = (year - 1970) * 12 + (month - 1)
+    first_of_month = np.where(valid, months, 0).astype("datetime64[M]").astype("datetime64[D]")
+    date = first_of_month + np.where(valid, day - 1, 0).astype("timedelta64[D]")
+    # A day past the month's end (e.g. 31 April) rolls into the next month: invalid.
+    valid &= date.astype("datetime64[M]") == first_of_month.astype("datetime64[M]")
+    if not np.all(valid):
+        bad = np.flatnonzero(~valid)
+        h = headers[bad[0]]
+        msg = (
+            f"{bad.size} sonar pings have an invalid time (first: ping {bad[0]}, "
+            f"{h['Year']}-{h['Month']}-{h['Day']} {h['Hour']}:{h['Minute']}:{h['Second']}."
+            f"{h['HSeconds']:02d})"
+        )
+        raise XTFFormatError(msg, path=path)
+    ns = (((hour * 60 + minute) * 60 + second) * 100 + hsec) * 10_000_000
+    return date.astype("datetime64[ns]") + ns.astype("timedelta64[ns]")
+
+
+def _file_crs(header: np.void, path: Path, crs: Any) -> pyproj.CRS:
+    if crs is not None:
+        try:
+            return pyproj.CRS.from_user_input(crs)
+        except pyproj.exceptions.CRSError as exc:
+            msg = f"crs={crs!r} is not a CRS pyproj understands: {exc}"
+            raise NavigationError(msg, path=path) from None
+    text = _text(np.asarray(header["ProjectionType"], dtype=np.uint8).tobytes())
+    if not text:
+        msg = (
+            f"navigation is in projected units (NavUnits {int(header['NavUnits'])}, not 3 = "
+            "lat/lon) but the file header names no projection (ProjectionType is empty); "
+            "pass crs= (e.g. 'EPSG:32619') to open_xtf"
+        )
+        raise NavigationError(msg, path=path)
+    try:
+        return pyproj.CRS.from_user_input(text)
+    except pyproj.exceptions.CRSError:
+        msg = (
+            f"navigation is in projected units but the file's ProjectionType {text!r} is not "
+            "a projection pyproj understands; pass crs= to open_xtf"
+        )
+        raise NavigationError(msg, path=path) from None
+
+
+def _positions(
+    headers: np.ndarray, header: np.void, path: Path, crs: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    """(lon, lat, has_position, attrs) of each ping, from sensor (else ship) coordinates."""
+    sx = headers["SensorXcoordinate"].astype(np.float64)
+    sy = headers["SensorYcoordinate"].astype(np.float64)
+    source = "sensor"
+    if not np.any((sx != 0) | (sy != 0)):
+        shx = headers["ShipXcoordinate"].astype(np.float64)
+        shy = headers["ShipYcoordinate"].astype(np.float64)
+        if np.any((shx != 0) | (shy != 0)):
+            sx, sy, source = shx, shy, "ship"
+    has = np.isfinite(sx) & np.isfinite(sy) & ((sx != 0) | (sy != 0))
+    nav_units = int(header["NavUnits"])
+    attrs: dict[str, Any] = {"nav_source": source, "nav_units": nav_units}
+    if nav_units == NAV_UNITS_LATLON:
+        inside = (np.abs(sy) <= 90) & (np.abs(sx) <= 180)
+        if np.any(has) and not np.any(has & inside):
+            i = int(np.flatnonzero(has)[0])
+            msg = (
+                "no usable navigation: the file header says lat/lon (NavUnits 3) but every "
+                f"position is outside +-90/+-180 degrees (first: x={sx[i]:.6g}, y={sy[i]:.6g}); "
+                "projected coordinates with a wrong NavUnits?"
+            )
+            raise NavigationError(msg, path=path)
+        attrs["nav_out_of_range"] = int(np.count_nonzero(has & ~inside))
+        return sx, sy, has & inside, attrs
+    crs_obj = _file_crs(header, path, crs)
+    transformer = pyproj.Transformer.from_crs(crs_obj, "EPSG:4326", always_xy=True)
+    lon = np.full(sx.shape, np.nan)
+    lat = np.full(sx.shape, np.nan)
+    lon[has], lat[has] = transformer.transform(sx[has], sy[has])
+    has &= np.isfinite(lon) & np.isfinite(lat)
+    attrs["nav_crs"] = crs_obj.to_string()
+    return lon, lat, has, attrs
+
+
+def _interp(
+    x: np.ndarray, good: np.ndarray, values: np.ndarray, period: float | None
+) -> np.ndarray:
+    out = values.copy()
+    src = values[good]
+    if period is not None:
+        src = np.unwrap(src, period=period)
+    out[~good] = np.interp(x[~good], x[good], src)
+    if period is not None:
+        if period == 360.0 and np.all(np.abs(values[good]) <= 180):
+            out[~good] = (out[~good] + 180.0) % 360.0 - 180.0
+        else:
+            out[~good] = out[~good] % period
+    return out
+
+
+def _navigation(
+    index: XTFIndex, crs: Any
+) -> tuple[dict[str, np.ndarray], slice, dict[str, Any], np.ndarray]:
+    """Per-ping nav (repaired), the slice of pings kept, attrs and the missing mask."""
+    h = index.headers
+    path = index.path
+    time = _ping_times(h, path)
+    lon, lat, has_position, attrs = _positions(h, index.file_header, path, crs)
+    nav = {
+        "lat": lat,
+        "lon": lon,
+        "heading": h["SensorHeading"].astype(np.float64) % 360.0,
+        "altitude": h["SensorPrimaryAltitude"].astype(np.float64),
+        "depth": h["SensorDepth"].astype(np.float64),
+        "speed": h["SensorSpeed"].astype(np.float64) * KNOT_M_S,
+        "pitch": h["SensorPitch"].astype(np.float64),
+        "roll": h["SensorRoll"].astype(np.float64),
+    }
+    good = has_position.copy()
+    for values in nav.values():
+        good &= np.isfinite(values)
+    n = good.size
+    n_good = int(np.count_nonzero(good))
+    if n_good < 2:
+        msg = (
+            f"no usable navigation: {n_good} of {n} sonar pings have a position and finite "
+            "attitude (positions (0, 0) or non-finite count as missing)"
+        )
+        raise NavigationError(msg, path=path)
+    first, last = int(np.argmax(good)), n - 1 - int(np.argmax(good[::-1]))
+    keep = slice(first, last + 1)
+    t_ns = time.astype(np.int64)
+    t_good = t_ns[good]
+    if np.all(np.diff(t_good) > 0):
+        x = (t_ns - t_ns[first]).astype(np.float64) * 1e-9
+        attrs["nav_interpolation"] = "time"
+    else:
+        x = np.arange(n, dtype=np.float64)
+        attrs["nav_interpolation"] = "ping (times not increasing)"
+    inner = good[keep]
+    repaired = int(np.count_nonzero(~inner))
+    out: dict[str, np.ndarray] = {"time": time[keep]}
+    for name, values in nav.items():
+        v = values[keep]
+        if repaired:
+            period = 360.0 if name in ("heading", "lon") else None
+            v = _interp(x[keep], inner, v, period)
+        out[name] = v
+    dropped = n - (last + 1 - first)
+    attrs["nav_pings_repaired"] = repaired
+    attrs["nav_pings_dropped"] = dropped
+    attrs["nav_pings_dropped_start"] = first
+    attrs["nav_pings_dropped_end"] = n - 1 - last
+    return out, keep, attrs, ~good
+
+
+def _read_block(
+    path: str,
+    offsets: np.ndarray,
+    n_samples: int,
+    dtype: str,
+    reverse_port: bool,
+    nonfinite: str,
+) -> np.ndarray:
+    """Intensity (2, n, n_samples) float32 of the pings whose sample offsets are given."""
+    dt = np.dtype(dtype)
+    n_bytes = n_samples * dt.itemsize
+    start = int(offsets.min())
+    span = int(offsets.max()) + n_bytes - start
+    try:
+        with open(path, "rb") as f:
+            f.seek(start)
+            buf = f.read(span)
+    except OSError as exc:
+        msg = f"cannot read samples: {exc.strerror or exc}"
+        raise XTFFormatError(msg, path=path) from None
+    if len(buf) < span:
+        msg = "truncated since it was indexed: samples end past the end of the file"
+        raise XTFFormatError(msg, path=path)
+    out = np.empty((2, offsets.shape[0], n_samples), dtype=np.float32)
+    rel = offsets - start
+    for side in range(2):
+        for i in range(offsets.shape[0]):
+            out[side, i] = np.frombuffer(buf, dt, n_samples, int(rel[i, side]))
+    if reverse_port:
+        out[0] = out[0, :, ::-1]
+    if dt.kind == "f":
+        bad = ~np.isfinite(out)
+        if np.any(bad):
+            if nonfinite == "error":
+                msg = f"{int(bad.sum())} non-finite samples found while reading"
+                raise SonarDataError(msg, path=path)
+            out[bad] = np.nan
+    return out
+
+
+def _positive(value: float | None, name: str) -> None:
+    if value is not None and not (np.isfinite(value) and value > 0):
+        msg = f"{name} must be a positive number, got {value!r}"
+        raise ValueError(msg)
+
+
+def open_xtf(
+    path: str | os.PathLike,
+    *,
+    block_pings: int = 1000,
+    leg_id: str | None = None,
+    channels: tuple[int, int] | None = None,
+    port_order: str = "far_to_near",
+    nonfinite: str = "error",
+    crs: Any = None,
+    frequency_hz: float | None = None,
+    sound_speed_m_s: float | None = None,
+) -> xr.Dataset:
+    """Open an XTF sidescan file as a Leg with lazily read intensity.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The XTF file.
+    block_pings : int, default 1000
+        Pings per dask block of ``intensity`` (memory per block: 2 x block_pings x
+        n_samples x 4 bytes).
+    leg_id : str, optional
+        Default: the file stem.
+    channels : (int, int), optional
+        (port, starboard) indices into the file's channel table (``XTFChanInfo``);
+        default: the first channel of type port (1) and the first of type starboard (2).
+    port_order : {"far_to_near", "near_to_far"}, default "far_to_near"
+        How the file stores port samples (XTF practice: far to near); port is
+        reversed when "far_to_near" so that sample 0 is at the sonar.
+    nonfinite : {"error", "mask"}, default "error"
+        Non-finite samples (possible only with floating-point sample formats):
+        "error" raises :class:`SonarDataError`; "mask" keeps them as NaN (inf
+        becomes NaN), counts them in ``attrs["nonfinite_samples"]`` and warns
+        :class:`SonarDataWarning`.
+    crs : str or pyproj.CRS, optional
+        Projection of projected navigation (NavUnits != 3), overriding the file's.
+    frequency_hz, sound_speed_m_s : float, optional
+        Used when the file does not record them (zero), or to override them.
+
+    Returns
+    -------
+    xarray.Dataset
+        A Leg (see :mod:`mlo.leg`): ``intensity`` (side, ping, sample) float32,
+        dask-backed in chunks of ``block_pings`` pings; extra per-ping coordinates
+        ``file_ping`` (index among the file's sonar pings) and ``ping_number`` (the
+        file's PingNumber); attrs as described in the module docstring.
+
+    Raises
+    ------
+    XTFFormatError
+        Missing (:class:`XTFFileNotFoundError`), empty, not-XTF, truncated or
+        corrupt file.
+    SonarDataError
+        No sidescan channels, no pings, changing sample grid, non-finite samples.
+    NavigationError
+        No usable navigation, or projected navigation without a projection.
+
+    Warns
+    -----
+    NavigationRepairWarning
+        When pings with missing navigation were interpolated or dropped.
+    """
+    if not isinstance(block_pings, (int, np.integer)) or block_pings < 1:
+        msg = f"block_pings must be a positive integer, got {block_pings!r}"
+        raise ValueError(msg)
+    if port_order not in _PORT_ORDERS:
+        msg = f"port_order must be one of {_PORT_ORDERS}, got {port_order!r}"
+        raise ValueError(msg)
+    if nonfinite not in _NONFINITE:
+        msg = f"nonfinite must be one of {_NONFINITE}, got {nonfinite!r}"
+        raise ValueError(msg)
+    _positive(frequency_hz, "frequency_hz")
+    _positive(sound_speed_m_s, "sound_speed_m_s")
+    path = Path(path)
+    index = index_xtf(path, channels=channels)
+    nav, keep, nav_attrs, missing = _navigation(index, crs)
+    n_file = index.headers.shape[0]
+    kept = np.arange(n_file)[keep]
+    headers = index.headers[keep]
+    chan = index.chan_headers[keep]
+
+    n_bad = int(index.nonfinite[keep].sum())
+    if n_bad and nonfinite == "error":
+        first = int(kept[np.flatnonzero(index.nonfinite[keep])[0]])
+        msg = (
+            f"{n_bad} non-finite (NaN or inf) samples in {np.count_nonzero(index.nonfinite[keep])} "
+            f"pings (first: ping {first}); open with nonfinite='mask' to keep them as NaN"
+        )
+        raise SonarDataError(msg, path=path)
+
+    # Sound speed: XTF's SoundVelocity is half the speed of sound.
+    half = headers["SoundVelocity"].astype(np.float64)
+    if sound_speed_m_s is None:
+        valid = np.isfinite(half) & (half > 0)
+        if not np.any(valid):
+            msg = (
+                "the ping headers record no sound speed (SoundVelocity is 0); pass sound_speed_m_s="
+            )
+            raise SonarDataError(msg, path=path)
+        sound_speed = float(2.0 * np.median(half[valid]))
+        sound_source = "file (2 x SoundVelocity)"
+    else:
+        sound_speed = float(sound_speed_m_s)
+        sound_source = "argument"
+
+    # Slant range from the ping channel headers.
+    sr = chan["SlantRange"].astype(np.float64)
+    delay = chan["TimeDelay"].astype(np.float64)
+    if np.all(sr > 0):
+        slant_source = "ping channel headers (SlantRange)"
+    else:
+        duration = chan["TimeDuration"].astype(np.float64)
+        if not np.all(duration > 0):
+            msg = (
+                "slant range unknown: the ping channel headers have neither SlantRange nor "
+                "TimeDuration"
+            )
+            raise SonarDataError(msg, path=path)
+        sr = np.where(sr > 0, sr, sound_speed * (delay + duration) / 2.0)
+        slant_source = "ping channel headers (TimeDelay + TimeDuration x sound speed / 2)"
+    r_max = float(np.median(sr))
+    if np.any(np.abs(sr - r_max) > 1e-3 * r_max):
+        bad = np.flatnonzero(np.any(np.abs(sr - r_max) > 1e-3 * r_max, axis=1))
+        msg = (
+            f"the slant range changes within the leg ({sr.min():.3f}..{sr.max():.3f} m; "
+            f"{bad.size} pings differ from the median {r_max:.3f} m, first ping "
+            f"{int(kept[bad[0]])}); a Leg needs one sample grid: split the file where it changes"
+        )
+        raise SonarDataError(msg, path=path)
+    r0 = float(np.median(delay)) * sound_speed / 2.0
+    ns = index.n_samples
+    dr = (r_max - r0) / ns
+    slant_range = r0 + (np.arange(ns) + 0.5) * dr
+
+    # Frequency (kHz in XTF).
+    freq_source = "argument"
+    frequency = frequency_hz
+    if frequency is None:
+        infos = index.chan_info[list(index.channels)]
+        khz = infos["Frequency"].astype(np.float64)
+        freq_source = "channel table (kHz)"
+        if not np.all(khz > 0):
+            khz = np.median(chan["Frequency"].astype(np.float64), axis=0)
+            freq_source = "ping channel headers (kHz)"
+        if not np.all(khz > 0):
+            msg = "the file records no sonar frequency; pass frequency_hz="
+            raise SonarDataError(msg, path=path)
+        frequency = float(np.max(khz)) * 1000.0
+
+    # Intensity: one delayed read per block of pings.
+    offsets = index.data_offsets[keep]
+    name = index.sample_dtype.str
+    reverse = port_order == "far_to_near"
+    token = dask.base.tokenize(str(path), index.file_size, path.stat().st_mtime_ns)
+    blocks = []
+    for i0 in range(0, offsets.shape[0], block_pings):
+        block = offsets[i0 : i0 + block_pings]
+        task = dask.delayed(_read_block, pure=True)(
+            str(path),
+            block,
+            ns,
+            name,
+            reverse,
+            nonfinite,
+            dask_key_name=f"open_xtf-{token}-{i0}",
+        )
+        blocks.append(da.from_delayed(task, shape=(2, block.shape[0], ns), dtype=np.float32))
+    intensity = da.concatenate(blocks, axis=1)
+
+    header = index.file_header
+    sonar = _text(header["SonarName"])
+    if not sonar:
+        code = int(header["SonarType"])
+        try:
+            sonar = f"XTF SonarType {code} ({pyxtf.XTFSonarType(code).name})"
+        except ValueError:
+            sonar = f"XTF SonarType {code}"
+    port, stbd = index.channels
+    attrs: dict[str, Any] = {
+        "frequency_hz": float(frequency),
+        "sound_speed_m_s": sound_speed,
+        "slant_range_max_m": r_max,
+        "sonar": sonar,
+        "source": str(path),
+        "leg_id": path.stem if leg_id is None else str(leg_id),
+        "recording_program": _text(header["RecordingProgramName"]),
+        "port_channel": port,
+        "starboard_channel": stbd,
+        "port_channel_name": _text(index.chan_info["ChannelName"][port]),
+        "starboard_channel_name": _text(index.chan_info["ChannelName"][stbd]),
+        "n_channels": int(index.chan_info.shape[0]),
+        "channel_types": ",".join(str(int(t)) for t in index.chan_info["TypeOfChannel"]),
+        "sample_format": index.sample_dtype.name,
+        "port_order_in_file": port_order,
+        "n_pings_file": int(n_file),
+        "nonfinite_samples": n_bad,
+        "sound_speed_source": sound_source,
+        "slant_range_source": slant_source,
+        "frequency_source": freq_source,
+        "time_delay_range_m": r0,
+        "packet_counts": ", ".join(f"{k}={v}" for k, v in index.packet_counts.items()),
+        **nav_attrs,
+    }
+    ds = make_leg(intensity, slant_range=slant_range, nav=nav, attrs=attrs)
+    ds = ds.assign_coords(
+        file_ping=("ping", kept.astype(np.int64), {"long_name": "index among the file's pings"}),
+        ping_number=(
+            "ping",
+            headers["PingNumber"].astype(np.int64),
+            {"long_name": "XTF PingNumber"},
+        ),
+    )
+    params = {
+        "block_pings": int(block_pings),
+        "leg_id": leg_id,
+        "channels": channels,
+        "port_order": port_order,
+        "nonfinite": nonfinite,
+        "crs": None if crs is None else str(crs),
+        "frequency_hz": frequency_hz,
+        "sound_speed_m_s": sound_speed_m_s,
+    }
+    stamp(ds, "io.open_xtf", params)
+    validate_leg(ds, path=str(path))
+    repaired, dropped = nav_attrs["nav_pings_repaired"], nav_attrs["nav_pings_dropped"]
+    if repaired or dropped:
+        msg = (
+            f"{path}: navigation missing (zero or non-finite position/attitude) for "
+            f"{int(missing.sum())} of {n_file} pings: {repaired} interpolated in "
+            f"{nav_attrs['nav_interpolation']}, {dropped} dropped at the ends "
+            f"({nav_attrs['nav_pings_dropped_start']} at the start, "
+            f"{nav_attrs['nav_pings_dropped_end']} at the end)"
+        )
+        warnings.warn(NavigationRepairWarning(msg), stacklevel=2)
+    if n_bad:
+        msg = f"{path}: {n_bad} non-finite samples kept as NaN (nonfinite='mask')"
+        warnings.warn(SonarDataWarning(msg), stacklevel=2)
+    return ds
