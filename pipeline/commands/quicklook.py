@@ -1,0 +1,177 @@
+"""``mlo quicklook FILE --out PNG``: ground-range waterfall of both sides with the nav track.
+
+The left panel is the waterfall as a sidescan display shows it: port mirrored on
+the left, starboard on the right, nadir in the middle, pings upwards, at the
+true aspect of the ground-range pixels; intensity is the normalised ground-range
+image (:func:`mlo.preprocess.preprocess`) in dB with a percentile contrast
+stretch (no-data pixels in dark blue). The right panel is the towfish track in
+the survey's UTM CRS (:class:`mlo.geo.Georeferencer`) with both swath edges.
+Drawn with :class:`matplotlib.figure.Figure` and the Agg canvas: no pyplot, no
+global rcParams changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import xarray as xr
+    from matplotlib.figure import Figure
+
+__all__ = ["add_arguments", "quicklook_figure", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``mlo quicklook``."""
+    parser.add_argument("file", type=Path, help="XTF file")
+    parser.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    parser.add_argument(
+        "--pixel-size",
+        type=float,
+        default=None,
+        metavar="M",
+        help="ground-range pixel size in metres (default: the along-track ping spacing)",
+    )
+    parser.add_argument(
+        "--percentiles",
+        type=float,
+        nargs=2,
+        default=(1.0, 99.5),
+        metavar=("LO", "HI"),
+        help="contrast stretch between these percentiles of the dB image (default 1 99.5)",
+    )
+    parser.add_argument(
+        "--layback", type=float, default=0.0, metavar="M", help="towfish layback in metres"
+    )
+    parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNG (default 120)")
+
+
+def _waterfall(gr_leg: xr.Dataset) -> np.ndarray:
+    """(ping, 2 x n_ground) image: port mirrored (far range first), then starboard."""
+    values = np.asarray(gr_leg["intensity"].transpose("side", "ping", "ground_range").values)
+    return np.concatenate([values[0][:, ::-1], values[1]], axis=1)
+
+
+def quicklook_figure(
+    gr_leg: xr.Dataset,
+    *,
+    percentiles: tuple[float, float] = (1.0, 99.5),
+    layback_m: float = 0.0,
+    title: str | None = None,
+) -> Figure:
+    """The quicklook figure of a computed (numpy-backed) GR leg.
+
+    Parameters
+    ----------
+    gr_leg : xarray.Dataset
+        A ground-range leg (see :func:`mlo.preprocess.to_ground_range`).
+    percentiles : (float, float), default (1.0, 99.5)
+        Contrast stretch limits, percentiles of the finite dB values, 0 <= lo < hi <= 100.
+    layback_m : float, default 0.0
+        Passed to :class:`mlo.geo.Georeferencer` for the track panel.
+    title : str, optional
+        Figure title; default the leg id with its size.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With an Agg canvas attached (``fig.savefig`` writes PNG).
+    """
+    # Imported here, not at module level: pipeline.cli imports every command module
+    # to build its parser, and `mlo --help` must not pay for matplotlib.
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from mlo.geo import Georeferencer
+
+    lo_pct, hi_pct = (float(p) for p in percentiles)
+    if not 0.0 <= lo_pct < hi_pct <= 100.0:
+        msg = f"percentiles must satisfy 0 <= lo < hi <= 100, got {percentiles}"
+        raise ValueError(msg)
+    image = _waterfall(gr_leg)
+    positive = np.isfinite(image) & (image > 0)
+    db = np.full(image.shape, np.nan, dtype=np.float32)
+    db[positive] = 10.0 * np.log10(image[positive])
+    if positive.any():
+        vmin, vmax = np.percentile(db[positive], [lo_pct, hi_pct])
+    else:
+        vmin, vmax = -10.0, 10.0
+    ground = np.asarray(gr_leg["ground_range"].values)
+    pixel = float(gr_leg.attrs["pixel_across_m"])
+    along = float(gr_leg.attrs["pixel_along_m"])
+    edge = float(ground[-1] + 0.5 * pixel)
+    n_ping = gr_leg.sizes["ping"]
+
+    fig = Figure(figsize=(13.0, 8.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_img, ax_nav = fig.subplots(1, 2, width_ratios=[1.6, 1.0])
+    cmap = matplotlib.colormaps["gray"].with_extremes(bad="midnightblue")
+    shown = ax_img.imshow(
+        db,
+        cmap=cmap,
+        vmin=vmin,
+        vmax=vmax,
+        origin="lower",
+        interpolation="antialiased",
+        extent=(-edge, edge, -0.5, n_ping - 0.5),
+        aspect=along,
+    )
+    ax_img.axvline(0.0, color="tab:orange", lw=0.6, alpha=0.6)
+    ax_img.set_xlabel("ground range (m): port  <-  nadir  ->  starboard")
+    ax_img.set_ylabel(f"ping (along track, {along:.3f} m per ping)")
+    ax_img.text(0.02, 0.98, "PORT", transform=ax_img.transAxes, va="top", color="w")
+    ax_img.text(
+        0.98, 0.98, "STARBOARD", transform=ax_img.transAxes, va="top", ha="right", color="w"
+    )
+    fig.colorbar(shown, ax=ax_img, shrink=0.6, label="normalised intensity (dB)")
+
+    geo = Georeferencer(gr_leg, layback_m=layback_m)
+    x0, y0 = geo.x[0], geo.y[0]
+    pings = np.arange(n_ping, dtype=np.float64)
+    ax_nav.plot(geo.x - x0, geo.y - y0, color="k", lw=1.2, label="towfish track")
+    for side, colour in (("port", "tab:red"), ("starboard", "tab:green")):
+        ex, ey = geo.pixel_to_xy(np.full(n_ping, side), pings, np.full(n_ping, edge))
+        ax_nav.plot(ex - x0, ey - y0, color=colour, lw=0.8, label=f"{side} swath edge")
+    ax_nav.plot(0.0, 0.0, "o", color="tab:blue", label="first ping")
+    ax_nav.plot(geo.x[-1] - x0, geo.y[-1] - y0, "s", color="tab:blue", label="last ping")
+    ax_nav.set_aspect("equal", adjustable="datalim")
+    ax_nav.set_xlabel(f"easting - {x0:.1f} (m)")
+    ax_nav.set_ylabel(f"northing - {y0:.1f} (m)")
+    ax_nav.set_title(f"navigation ({geo.crs.name})", fontsize="medium")
+    ax_nav.grid(True, lw=0.3)
+    ax_nav.legend(fontsize="small", loc="best")
+
+    if title is None:
+        title = (
+            f"{gr_leg.attrs.get('leg_id', '')}: {n_ping} pings, ground range 0-{edge:.1f} m, "
+            f"pixels {along:.3f} m x {pixel:.3f} m"
+        )
+    fig.suptitle(title)
+    return fig
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read the file, preprocess it, draw the quicklook and write the PNG."""
+    from mlo.io import open_xtf
+    from mlo.preprocess import preprocess
+
+    leg = open_xtf(args.file)
+    gr_leg = preprocess(leg, pixel_size_m=args.pixel_size).load()
+    fig = quicklook_figure(gr_leg, percentiles=tuple(args.percentiles), layback_m=args.layback)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, format="png", dpi=args.dpi)
+    summary: dict[str, Any] = {
+        "pings": gr_leg.sizes["ping"],
+        "ground_range_max_m": round(float(gr_leg.attrs["ground_range_max_m"]), 2),
+        "pixel_along_m": round(float(gr_leg.attrs["pixel_along_m"]), 4),
+        "pixel_across_m": round(float(gr_leg.attrs["pixel_across_m"]), 4),
+    }
+    details = ", ".join(f"{k} {v}" for k, v in summary.items())
+    print(f"wrote {out} ({details})")
+    return 0
