@@ -1,0 +1,270 @@
+"""Highlight-shadow pairs of mine-like size from an MRF label image (numpy kernels).
+
+A candidate is a group of highlight components and shadow components linked by the
+sidescan layout: on the same ping line (row) a shadow pixel lies at most ``gap_m``
+further in range (larger column) than a highlight pixel. Linked components are grouped
+(connected components of the bipartite highlight-shadow graph), so a highlight or a
+shadow broken into pieces by speckle gives one candidate.
+
+Sizes are judged in metres from the pixel sizes:
+
+- the highlight and the shadow must share their along-track extent (overlap of their
+  row spans at least ``min_overlap`` of the shorter one);
+- too small (speckle): along-track extent or shadow length under the minimum -> dropped;
+- too large for a mine (a wreck, a rock outcrop, a ripple field): along-track extent
+  over ``max_along_m``, highlight range extent over ``max_highlight_across_m``, or a
+  shadow longer than an object of height ``max_height_m`` can cast from this altitude
+  and range (``L = h R / (A - h)``, plus ``shadow_margin_m``) -> kept, with the reason
+  in ``Candidate.oversize``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from mlo.detect.mrf import HIGHLIGHT, SHADOW
+
+__all__ = ["Candidate", "SizeLimits", "find_pairs", "max_shadow_length_m"]
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class SizeLimits:
+    """Mine-like size limits, metres.
+
+    Attributes
+    ----------
+    min_along_m : float
+        Least along-track extent of highlight and shadow (default 0.25).
+    min_shadow_length_m : float
+        Least shadow extent in range (default 0.2).
+    min_highlight_area_m2 : float
+        Least highlight area (default 0.04).
+    max_along_m : float
+        Largest along-track extent of a mine's highlight or shadow (default 4.0: a
+        3 m cylinder seen broadside, plus speckle).
+    max_highlight_across_m : float
+        Largest highlight extent in range (default 3.0).
+    max_height_m : float
+        Tallest mine considered, for the shadow-length limit (default 1.5).
+    shadow_margin_m : float
+        Slack added to the geometric shadow-length limit (default 1.0).
+    gap_m : float
+        Largest range gap between a highlight pixel and the shadow behind it (default 0.5).
+    min_overlap : float
+        Least along-track overlap of highlight and shadow, as a fraction of the shorter
+        of the two row spans (default 0.5).
+    """
+
+    min_along_m: float = 0.25
+    min_shadow_length_m: float = 0.2
+    min_highlight_area_m2: float = 0.04
+    max_along_m: float = 4.0
+    max_highlight_across_m: float = 3.0
+    max_height_m: float = 1.5
+    shadow_margin_m: float = 1.0
+    gap_m: float = 0.5
+    min_overlap: float = 0.5
+
+
+@dataclass
+class Candidate:
+    """One highlight-shadow pair in one side's label image.
+
+    Attributes
+    ----------
+    side : str
+    bbox : tuple of 4 ints
+        ``(row0, row1, col0, col1)``, half-open, in the side image (rows = pings).
+    highlight_mask, shadow_mask : ndarray of bool, shape (row1 - row0, col1 - col0)
+    centroid_rc : tuple of float
+        Highlight centroid (row, col) in the side image.
+    sizes : dict of str to float
+        ``highlight_along_m``, ``highlight_across_m``, ``shadow_along_m``,
+        ``shadow_length_m``, ``max_shadow_length_m``, ``highlight_area_m2``,
+        ``shadow_area_m2``.
+    oversize : str or None
+        Why it is too large for a mine, or None.
+    """
+
+    side: str
+    bbox: tuple[int, int, int, int]
+    highlight_mask: np.ndarray
+    shadow_mask: np.ndarray
+    centroid_rc: tuple[float, float]
+    sizes: dict[str, float]
+    oversize: str | None = None
+
+
+def max_shadow_length_m(
+    ground_range_m: float | np.ndarray,
+    altitude_m: float | np.ndarray,
+    height_m: float,
+) -> np.ndarray:
+    """Longest shadow (m, in ground range) an object of ``height_m`` casts at that range.
+
+    Line of sight from a sonar at ``altitude_m``: ``L = h R / (A - h)``; infinite when the
+    object is as tall as the sonar is high.
+    """
+    r = np.asarray(ground_range_m, dtype=np.float64)
+    a = np.asarray(altitude_m, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(a > height_m, height_m * r / (a - height_m), np.inf)
+    return out
+
+
+def _row_span(mask: np.ndarray) -> tuple[int, int]:
+    rows = np.flatnonzero(mask.any(axis=1))
+    return int(rows[0]), int(rows[-1]) + 1
+
+
+def find_pairs(
+    labels: np.ndarray,
+    *,
+    side: str,
+    pixel_along_m: float,
+    pixel_across_m: float,
+    ground_range_m: np.ndarray,
+    altitude_m: np.ndarray,
+    limits: SizeLimits | None = None,
+) -> list[Candidate]:
+    """Highlight-shadow pairs in one side's labels.
+
+    Parameters
+    ----------
+    labels : ndarray of uint8, shape (n_pings, n_cols)
+        From :func:`mlo.detect.segment` (0 shadow, 1 background, 2 highlight).
+    side : {"port", "starboard"}
+    pixel_along_m, pixel_across_m : float
+        Pixel size along track (rows) and in range (columns), metres.
+    ground_range_m : ndarray, shape (n_cols,)
+        Ground range of each column, metres.
+    altitude_m : ndarray, shape (n_pings,)
+        Sonar altitude per ping, metres.
+    limits : SizeLimits, optional
+        Defaults to ``SizeLimits()``.
+
+    Returns
+    -------
+    list of Candidate
+        Sorted by (row, col) of the highlight centroid. Cost O(pixels) plus
+        O(components log components).
+    """
+    lim = SizeLimits() if limits is None else limits
+    lab_h, n_h = ndimage.label(labels == HIGHLIGHT, structure=_EIGHT)
+    lab_s, n_s = ndimage.label(labels == SHADOW, structure=_EIGHT)
+    if n_h == 0 or n_s == 0:
+        return []
+    n_cols = labels.shape[1]
+    gap_px = max(1, round(lim.gap_m / pixel_across_m))
+    # Links: a highlight pixel and a shadow pixel up to gap_px further on its row.
+    hr, hc = np.nonzero(lab_h)
+    hid = lab_h[hr, hc]
+    links_h, links_s = [], []
+    for d in range(1, gap_px + 1):
+        c = hc + d
+        ok = c < n_cols
+        sid = lab_s[hr[ok], c[ok]]
+        hit = sid > 0
+        links_h.append(hid[ok][hit])
+        links_s.append(sid[hit])
+    lh = np.concatenate(links_h)
+    ls = np.concatenate(links_s)
+    if lh.size == 0:
+        return []
+    # Bipartite graph: nodes 0..n_h-1 highlight comps, n_h..n_h+n_s-1 shadow comps.
+    n_nodes = n_h + n_s
+    graph = coo_matrix((np.ones(lh.size), (lh - 1, n_h + ls - 1)), shape=(n_nodes, n_nodes))
+    _, group = connected_components(graph, directed=False)
+    linked_h = np.zeros(n_h, dtype=bool)
+    linked_h[lh - 1] = True
+    linked_s = np.zeros(n_s, dtype=bool)
+    linked_s[ls - 1] = True
+    group_h = np.where(linked_h, group[:n_h], -1)
+    group_s = np.where(linked_s, group[n_h:], -1)
+    # Map each pixel to its group (-1 = unlinked) and take the bounding boxes.
+    pix_group = np.full(labels.shape, -1, dtype=np.int64)
+    pix_group[lab_h > 0] = group_h[lab_h[lab_h > 0] - 1]
+    pix_group[lab_s > 0] = group_s[lab_s[lab_s > 0] - 1]
+    groups = np.unique(pix_group[pix_group >= 0])
+    remap = np.zeros(int(groups.max()) + 2, dtype=np.int64)
+    remap[groups + 1] = np.arange(1, groups.size + 1)
+    glab = remap[pix_group + 1]
+    slices = ndimage.find_objects(glab)
+    px_area = pixel_along_m * pixel_across_m
+    out: list[Candidate] = []
+    for g, sl in enumerate(slices, start=1):
+        if sl is None:
+            continue
+        inside = glab[sl] == g
+        hm = inside & (labels[sl] == HIGHLIGHT)
+        sm = inside & (labels[sl] == SHADOW)
+        if not hm.any() or not sm.any():
+            continue
+        h0, h1 = _row_span(hm)
+        s0, s1 = _row_span(sm)
+        overlap = min(h1, s1) - max(h0, s0)
+        if overlap < lim.min_overlap * min(h1 - h0, s1 - s0):
+            continue
+        row_len_s = sm.sum(axis=1)
+        hcols = np.flatnonzero(hm.any(axis=0))
+        sizes = {
+            "highlight_along_m": (h1 - h0) * pixel_along_m,
+            "highlight_across_m": float(hcols[-1] - hcols[0] + 1) * pixel_across_m,
+            "shadow_along_m": (s1 - s0) * pixel_along_m,
+            "shadow_length_m": float(row_len_s.max()) * pixel_across_m,
+            "highlight_area_m2": float(hm.sum()) * px_area,
+            "shadow_area_m2": float(sm.sum()) * px_area,
+        }
+        if (
+            min(sizes["highlight_along_m"], sizes["shadow_along_m"]) < lim.min_along_m
+            or sizes["shadow_length_m"] < lim.min_shadow_length_m
+            or sizes["highlight_area_m2"] < lim.min_highlight_area_m2
+        ):
+            continue
+        rr, cc = np.nonzero(hm)
+        cen = (float(rr.mean()) + sl[0].start, float(cc.mean()) + sl[1].start)
+        far_col = min(sl[1].start + int(hcols[-1]), n_cols - 1)
+        alt = float(np.median(altitude_m[sl[0]]))
+        lmax = float(max_shadow_length_m(ground_range_m[far_col], alt, lim.max_height_m))
+        sizes["max_shadow_length_m"] = lmax + lim.shadow_margin_m
+        out.append(
+            Candidate(
+                side=side,
+                bbox=(sl[0].start, sl[0].stop, sl[1].start, sl[1].stop),
+                highlight_mask=hm,
+                shadow_mask=sm,
+                centroid_rc=cen,
+                sizes=sizes,
+                oversize=oversize_reason(sizes, lim),
+            )
+        )
+    out.sort(key=lambda c: c.centroid_rc)
+    return out
+
+
+def oversize_reason(sizes: dict[str, float], limits: SizeLimits) -> str | None:
+    """Why measured sizes (keys as in :attr:`Candidate.sizes`) exceed a mine's, or None."""
+    reasons = []
+    for key in ("highlight_along_m", "shadow_along_m"):
+        if sizes[key] > limits.max_along_m:
+            reasons.append(f"{key[:-2]} {sizes[key]:.1f} m > {limits.max_along_m:.1f} m")
+    if sizes["highlight_across_m"] > limits.max_highlight_across_m:
+        reasons.append(
+            f"highlight_across {sizes['highlight_across_m']:.1f} m > "
+            f"{limits.max_highlight_across_m:.1f} m"
+        )
+    if sizes["shadow_length_m"] > sizes["max_shadow_length_m"]:
+        reasons.append(
+            f"shadow_length {sizes['shadow_length_m']:.1f} m > "
+            f"{sizes['max_shadow_length_m']:.1f} m (a {limits.max_height_m:.1f} m tall object)"
+        )
+    if not reasons:
+        return None
+    return "too large for a mine: " + "; ".join(reasons)

@@ -1,0 +1,335 @@
+"""Unsupervised three-label Markov random field for sidescan images (numpy kernels).
+
+Labels: 0 shadow, 1 background (seabed reverberation), 2 highlight.
+
+Model
+-----
+Each class has a Gamma law for the (normalised) intensity, the usual speckle law of
+incoherently summed sidescan intensities (Chesnaud et al. 1999 use it for the snakes;
+Mignotte et al. 2000 use Weibull/Gaussian, which we do not need: the Gamma family
+covers exponential single-look speckle and multi-look averages with one shape
+parameter). The parameters (mean, shape) of each class are fitted to the image itself,
+without training, by iterated conditional estimation: labels -> method-of-moments Gamma
+fit per class -> labels by ICM -> ... (a hard-assignment variant of Pieczynski's ICE).
+
+The energy minimised at pixel ``s`` for label ``k`` is::
+
+    U_k(s) = - sum_{t in W(s)} log p_k(x_t)     # data term over a small window (multi-look)
+             - log pi_k                          # class prior
+             - beta * #{4-neighbours t of s with label k}      # Potts
+             - gamma_shadow    * [k == shadow]    * [highlight just before s on its ping line]
+             + gamma_highlight * [k == highlight] * [no shadow just after s on its ping line]
+
+The last two terms are the sidescan prior (Reed et al. 2003): along a ping line (a row,
+range increasing with the column index) an object's highlight is followed, further in
+range, by its shadow. ICM visits the pixels in a two-colour checkerboard (the coding of
+the 4-neighbourhood), all pixels of one colour at once: no per-pixel Python loop.
+
+NaN pixels are "no data": they take no part in the fit, the data term or the
+neighbourhood counts, and are returned with label 1 (background).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+from scipy.special import gammaln
+
+__all__ = [
+    "BACKGROUND",
+    "HIGHLIGHT",
+    "SHADOW",
+    "ClassLaw",
+    "SegmentResult",
+    "segment",
+    "segment_full",
+]
+
+SHADOW: int = 0
+BACKGROUND: int = 1
+HIGHLIGHT: int = 2
+
+#: Labels that mark a pixel excluded from everything (internal only).
+_NODATA = 255
+
+_SHAPE_LIMITS = (0.3, 100.0)
+
+
+@dataclass(frozen=True)
+class ClassLaw:
+    """Gamma law of one class: mean (in units of the image median) and shape."""
+
+    mean: float
+    shape: float
+
+    def loglik(self, x: np.ndarray, logx: np.ndarray) -> np.ndarray:
+        """Per-pixel log density of ``x`` (``logx = log(x)`` precomputed)."""
+        big_l = self.shape
+        const = big_l * np.log(big_l / self.mean) - gammaln(big_l)
+        return (const + (big_l - 1.0) * logx - (big_l / self.mean) * x).astype(np.float32)
+
+
+@dataclass
+class SegmentResult:
+    """Labels and the fitted model of one image.
+
+    Attributes
+    ----------
+    labels : ndarray of uint8, shape (n_rows, n_cols)
+        0 shadow, 1 background, 2 highlight (NaN pixels -> 1).
+    laws : tuple of ClassLaw
+        (shadow, background, highlight), means relative to ``scale``.
+    scale : float
+        The image median used for normalisation (image units).
+    info : dict
+        Iterations run, label fractions, whether the image was degenerate.
+    """
+
+    labels: np.ndarray
+    laws: tuple[ClassLaw, ClassLaw, ClassLaw]
+    scale: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _box_sum(a: np.ndarray, size: int) -> np.ndarray:
+    if size <= 1:
+        return a
+    return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * float(size * size)
+
+
+def _fit_law(x: np.ndarray, mask: np.ndarray) -> tuple[float, float, int]:
+    """Method-of-moments Gamma fit over ``x[mask]``: (mean, shape, n)."""
+    n = int(np.count_nonzero(mask))
+    if n < 2:
+        return float("nan"), float("nan"), n
+    v = x[mask].astype(np.float64)
+    mean = float(v.mean())
+    var = float(v.var())
+    shape = mean * mean / var if var > 0 else _SHAPE_LIMITS[1]
+    return mean, float(np.clip(shape, *_SHAPE_LIMITS)), n
+
+
+def _count_in_window(ind: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Per pixel, how many ``ind`` pixels lie at columns ``c + lo .. c + hi`` (inclusive) of its row.
+
+    ``lo <= hi`` may be negative (before the pixel in range) or positive (after it).
+    Cumulative sums along rows make this O(pixels) for any window length.
+    """
+    n_cols = ind.shape[1]
+    cs = np.zeros((ind.shape[0], n_cols + 1), dtype=np.int32)
+    np.cumsum(ind, axis=1, out=cs[:, 1:])
+    cols = np.arange(n_cols)
+    a = np.clip(cols + lo, 0, n_cols)
+    b = np.clip(cols + hi + 1, 0, n_cols)
+    return cs[:, b] - cs[:, a]
+
+
+_CROSS = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=np.uint8)
+
+
+def _icm(
+    labels: np.ndarray,
+    data: np.ndarray,
+    valid: np.ndarray,
+    *,
+    n_sweeps: int,
+    beta: float,
+    gamma_shadow: float,
+    gamma_highlight: float,
+    shadow_gap_px: int,
+    lookahead_px: int,
+) -> int:
+    """Checkerboard ICM in place on ``labels``; returns the number of label changes in the last sweep."""
+    n_rows, n_cols = labels.shape
+    colour = (np.add.outer(np.arange(n_rows), np.arange(n_cols)) % 2).astype(bool)
+    changed = 0
+    energy = np.empty((3, n_rows, n_cols), dtype=np.float32)
+    for _ in range(n_sweeps):
+        changed = 0
+        for c in (False, True):
+            upd = (colour == c) & valid
+            for k in range(3):
+                same = ndimage.correlate((labels == k).view(np.uint8), _CROSS, mode="constant")
+                np.subtract(data[k], beta * same.astype(np.float32), out=energy[k])
+            hl = labels == HIGHLIGHT
+            sh = labels == SHADOW
+            if gamma_shadow:
+                energy[SHADOW] -= gamma_shadow * (_count_in_window(hl, -shadow_gap_px, -1) > 0)
+            if gamma_highlight:
+                energy[HIGHLIGHT] += gamma_highlight * (_count_in_window(sh, 1, lookahead_px) == 0)
+            new = np.argmin(energy, axis=0).astype(np.uint8)
+            diff = upd & (new != labels)
+            changed += int(np.count_nonzero(diff))
+            labels[diff] = new[diff]
+        if changed == 0:
+            break
+    return changed
+
+
+def segment_full(
+    image: np.ndarray,
+    *,
+    n_iter: int = 3,
+    n_sweeps: int = 4,
+    data_window: int = 3,
+    beta: float = 1.5,
+    class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
+    init_window: int = 5,
+    init_shadow: float = 0.35,
+    init_highlight: float = 2.5,
+    shadow_max_ratio: float = 0.5,
+    highlight_min_ratio: float = 2.5,
+    gamma_shadow: float = 2.0,
+    gamma_highlight: float = 2.0,
+    shadow_gap_px: int = 4,
+    lookahead_px: int = 15,
+    min_class_px: int = 20,
+) -> SegmentResult:
+    """Segment one ground-range image into shadow, background and highlight.
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_rows, n_cols)
+        Rows are pings, columns ground range increasing away from the sonar.
+        Any positive intensity scale (it is divided by its median). NaN = no data.
+    n_iter : int
+        Rounds of (fit the class laws, run ICM). Default 3.
+    n_sweeps : int
+        Full ICM sweeps (both checkerboard colours) per round. Default 4.
+    data_window : int
+        Side (pixels, odd) of the window whose log-likelihoods are summed for the data
+        term (a multi-look data term; 1 = single pixel). Default 3.
+    beta : float
+        Potts weight per agreeing 4-neighbour. Default 1.5.
+    class_prior : tuple of 3 floats
+        Prior probabilities of (shadow, background, highlight). Default (0.05, 0.9, 0.05).
+    init_window, init_shadow, init_highlight : int, float, float
+        Initial labels: box mean over ``init_window`` pixels below ``init_shadow`` or above
+        ``init_highlight`` times the median. Defaults 5, 0.35, 2.5.
+    shadow_max_ratio : float
+        The shadow mean is held at most this fraction of the background mean. Default 0.5.
+    highlight_min_ratio : float
+        The highlight mean is held at least this multiple of the background mean. Default 2.5.
+    gamma_shadow : float
+        Energy bonus for shadow on a pixel with highlight within ``shadow_gap_px`` nearer
+        in range on the same row. Default 2.0.
+    gamma_highlight : float
+        Energy penalty for highlight on a pixel with no shadow within ``lookahead_px``
+        further in range on the same row. Default 2.0.
+    shadow_gap_px, lookahead_px : int
+        Lengths (pixels) of those windows. Defaults 4 and 15.
+    min_class_px : int
+        A class with fewer pixels than this keeps its default law (shadow 0.15, highlight
+        5 times the background mean). Default 20.
+
+    Returns
+    -------
+    SegmentResult
+    """
+    img = np.asarray(image)
+    if img.ndim != 2:
+        msg = f"segment: image must be 2-D (pings, ground range), got shape {img.shape}"
+        raise ValueError(msg)
+    if data_window < 1 or data_window % 2 == 0:
+        msg = f"segment: data_window must be a positive odd integer, got {data_window}"
+        raise ValueError(msg)
+    prior = np.asarray(class_prior, dtype=np.float64)
+    if prior.shape != (3,) or np.any(prior <= 0):
+        msg = f"segment: class_prior must be 3 positive numbers, got {class_prior}"
+        raise ValueError(msg)
+    for name, value in (("n_iter", n_iter), ("n_sweeps", n_sweeps)):
+        if value < 1:
+            msg = f"segment: {name} must be >= 1, got {value}"
+            raise ValueError(msg)
+    if not 0 < shadow_max_ratio < 1 < highlight_min_ratio:
+        msg = (
+            "segment: need 0 < shadow_max_ratio < 1 < highlight_min_ratio, got "
+            f"{shadow_max_ratio}, {highlight_min_ratio}"
+        )
+        raise ValueError(msg)
+    prior = prior / prior.sum()
+    x = img.astype(np.float32, copy=True)
+    valid = np.isfinite(x)
+    labels = np.full(x.shape, BACKGROUND, dtype=np.uint8)
+    default = (ClassLaw(0.15, 1.0), ClassLaw(1.0, 1.0), ClassLaw(5.0, 1.0))
+    vals = x[valid]
+    pos = vals[vals > 0]
+    if pos.size < min_class_px:
+        return SegmentResult(labels, default, 1.0, {"degenerate": "too few positive pixels"})
+    scale = float(np.median(pos)) if np.median(vals) > 0 else float(pos.mean())
+    x /= scale
+    # Floor at 1e-3 of the median: log(0) is not defined, and an exact zero is a
+    # quantised "below the noise floor" value, which the floor represents.
+    np.maximum(x, 1e-3, out=x, where=valid)
+    x[~valid] = 1.0
+    if float(np.ptp(x[valid])) == 0.0:
+        return SegmentResult(labels, default, scale, {"degenerate": "constant image"})
+    logx = np.log(x)
+    validf = valid.astype(np.float32)
+    smooth = _box_sum(x * validf, init_window) / np.maximum(_box_sum(validf, init_window), 1.0)
+    labels[valid & (smooth < init_shadow)] = SHADOW
+    labels[valid & (smooth > init_highlight)] = HIGHLIGHT
+    labels[~valid] = _NODATA
+    laws = default
+    changed = 0
+    for _ in range(n_iter):
+        mb, lb, nb = _fit_law(x, labels == BACKGROUND)
+        if nb < min_class_px:
+            mb, lb = _fit_law(x, valid)[:2]
+        bg = ClassLaw(mb, lb)
+        ms, ls, ns = _fit_law(x, labels == SHADOW)
+        sh = (
+            ClassLaw(min(ms, shadow_max_ratio * mb), ls)
+            if ns >= min_class_px
+            else ClassLaw(0.15 * mb, lb)
+        )
+        mh, lh, nh = _fit_law(x, labels == HIGHLIGHT)
+        hi = (
+            ClassLaw(max(mh, highlight_min_ratio * mb), lh)
+            if nh >= min_class_px
+            else ClassLaw(5.0 * mb, lb)
+        )
+        laws = (sh, bg, hi)
+        data = np.empty((3, *x.shape), dtype=np.float32)
+        for k, law in enumerate(laws):
+            ll = law.loglik(x, logx) * validf
+            data[k] = -_box_sum(ll, data_window) - np.float32(np.log(prior[k]))
+        changed = _icm(
+            labels,
+            data,
+            valid,
+            n_sweeps=n_sweeps,
+            beta=beta,
+            gamma_shadow=gamma_shadow,
+            gamma_highlight=gamma_highlight,
+            shadow_gap_px=shadow_gap_px,
+            lookahead_px=lookahead_px,
+        )
+    labels[~valid] = BACKGROUND
+    n_valid = max(int(valid.sum()), 1)
+    info = {
+        "last_sweep_changes": changed,
+        "fraction": [float(np.count_nonzero(labels[valid] == k)) / n_valid for k in range(3)],
+    }
+    return SegmentResult(labels, laws, scale, info)
+
+
+def segment(image: np.ndarray, **kw: Any) -> np.ndarray:
+    """Label each pixel of a ground-range image as shadow (0), background (1) or highlight (2).
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_rows, n_cols)
+        Rows are pings, columns ground range away from the sonar; NaN = no data.
+    **kw
+        Tuning parameters of :func:`segment_full` (keyword-only there, with defaults).
+
+    Returns
+    -------
+    ndarray of uint8, shape (n_rows, n_cols)
+        NaN pixels get 1 (background).
+    """
+    return segment_full(image, **kw).labels

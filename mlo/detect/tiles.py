@@ -1,0 +1,279 @@
+"""Detection over a whole ground-range leg: tiles with halos over dask, prescreen, pairs.
+
+Each side's image is cut into tiles of ``tile_pings x tile_cols`` pixels and segmented
+tile by tile with ``dask.array.map_overlap`` (a halo of ``halo_px`` pixels on every side,
+trimmed afterwards), so each tile's class laws are fitted to that tile's seabed. A cheap
+prescreen (a box mean after normalising the tile by its median; a tile none of whose
+pixels is darker than ``prescreen_shadow`` or brighter than ``prescreen_highlight``
+holds nothing but seabed) skips the MRF on plain tiles; they are labelled background
+and counted in ``Detections.stats``. The whole-leg labels are then searched for
+highlight-shadow pairs (:func:`mlo.detect.candidates.find_pairs`).
+
+No scheduler is chosen here: ``dask.compute`` uses whatever the caller has set up (the
+threaded default, or a ``distributed`` client).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import dask
+import dask.array as da
+import numpy as np
+import xarray as xr
+from scipy import ndimage
+
+from mlo.detect.candidates import Candidate, SizeLimits, find_pairs
+from mlo.detect.mrf import BACKGROUND, segment
+from mlo.errors import SonarDataError
+from mlo.leg import SIDES
+
+__all__ = ["Detections", "detect", "prescreen"]
+
+
+@dataclass
+class Detections:
+    """What :func:`detect` found in one ground-range leg.
+
+    Attributes
+    ----------
+    labels : xarray.DataArray of uint8, dims (side, ping, ground_range)
+        MRF labels (0 shadow, 1 background, 2 highlight), coords of the leg.
+    candidates : list of Candidate
+        Highlight-shadow pairs, both sides, those too large for a mine included
+        (``Candidate.oversize`` set).
+    stats : dict
+        ``tiles``, ``tiles_skipped``, ``pixels``, ``pixels_segmented``, ``seconds``,
+        ``megapixels_per_s``, ``candidates``, ``oversize``, per side and in total.
+    params : dict
+        The parameters used (for provenance).
+    """
+
+    labels: xr.DataArray
+    candidates: list[Candidate]
+    stats: dict[str, Any] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def prescreen(
+    tile: np.ndarray,
+    *,
+    window: int = 5,
+    shadow: float = 0.3,
+    highlight: float = 3.0,
+) -> bool:
+    """Whether a tile may hold an object (True) or nothing but seabed (False).
+
+    Parameters
+    ----------
+    tile : ndarray, shape (n_rows, n_cols)
+        Intensity, NaN = no data.
+    window : int
+        Side (pixels) of the box mean. Default 5.
+    shadow, highlight : float
+        Thresholds on the box mean, relative to the median box mean. Defaults 0.3 and 3.0
+        (for fully developed speckle a 5 x 5 box mean of plain seabed passes either
+        with probability below 1e-6).
+
+    Returns
+    -------
+    bool
+    """
+    x = np.asarray(tile, dtype=np.float32)
+    valid = np.isfinite(x)
+    if np.count_nonzero(valid) < window * window:
+        return False
+    vf = valid.astype(np.float32)
+    num = ndimage.uniform_filter(
+        np.where(valid, x, 0.0).astype(np.float32), window, mode="constant"
+    )
+    den = ndimage.uniform_filter(vf, window, mode="constant")
+    full = den > 0.5
+    mean = num[full] / den[full]
+    # The median of the box means is a robust estimate of the seabed mean (for
+    # speckle the pixel median is not: it is 0.69 of the mean for exponential speckle).
+    level = float(np.median(mean))
+    if not level > 0:
+        return bool(np.any(mean > 0))
+    mean /= level
+    return bool(np.any(mean < shadow) or np.any(mean > highlight))
+
+
+def _segment_block(
+    block: np.ndarray,
+    *,
+    use_prescreen: bool,
+    prescreen_params: Mapping[str, Any],
+    segment_params: Mapping[str, Any],
+) -> np.ndarray:
+    if use_prescreen and not prescreen(block, **prescreen_params):
+        return np.full(block.shape, BACKGROUND, dtype=np.uint8)
+    return segment(block, **segment_params)
+
+
+def _flag_block(
+    block: np.ndarray, *, use_prescreen: bool, prescreen_params: Mapping[str, Any]
+) -> np.ndarray:
+    ok = prescreen(block, **prescreen_params) if use_prescreen else True
+    return np.array([[ok]], dtype=bool)
+
+
+def detect(
+    gr_leg: xr.Dataset,
+    *,
+    tile_pings: int = 512,
+    tile_cols: int = 512,
+    halo_px: int = 32,
+    use_prescreen: bool = True,
+    prescreen_params: Mapping[str, Any] | None = None,
+    segment_params: Mapping[str, Any] | None = None,
+    limits: SizeLimits | None = None,
+) -> Detections:
+    """MRF labels and highlight-shadow candidates for both sides of a ground-range leg.
+
+    Parameters
+    ----------
+    gr_leg : xarray.Dataset
+        A ground-range leg (dims side, ping, ground_range; attrs ``pixel_along_m``,
+        ``pixel_across_m``; per-ping ``altitude``). Intensity may be dask-backed.
+    tile_pings, tile_cols : int
+        Tile size, pixels. Defaults 512 x 512.
+    halo_px : int
+        Halo on each side of a tile, pixels. Default 32.
+    use_prescreen : bool
+        Skip the MRF on tiles that :func:`prescreen` finds plain. Default True.
+    prescreen_params : mapping, optional
+        Keyword arguments of :func:`prescreen`.
+    segment_params : mapping, optional
+        Keyword arguments of :func:`mlo.detect.segment_full`.
+    limits : SizeLimits, optional
+        Mine-like size limits (metres). Default ``SizeLimits()``.
+
+    Returns
+    -------
+    Detections
+
+    Raises
+    ------
+    SonarDataError
+        If the leg is not a ground-range leg or lacks its pixel sizes.
+    """
+    leg_id = str(gr_leg.attrs.get("leg_id", "?"))
+    problems = []
+    if "ground_range" not in gr_leg.dims:
+        problems.append("no 'ground_range' dim (run mlo.preprocess.preprocess first)")
+    for key in ("pixel_along_m", "pixel_across_m"):
+        value = gr_leg.attrs.get(key)
+        if not isinstance(value, (int, float, np.number)) or not value > 0:
+            problems.append(f"attribute {key!r} must be a positive number, got {value!r}")
+    if "altitude" not in gr_leg.coords:
+        problems.append("per-ping coordinate 'altitude' is missing")
+    if problems:
+        msg = f"leg {leg_id}: not a ground-range leg: " + "; ".join(problems)
+        raise SonarDataError(msg)
+    for name, value in (("tile_pings", tile_pings), ("tile_cols", tile_cols)):
+        if value < 16:
+            msg = f"detect: {name} must be >= 16, got {value}"
+            raise ValueError(msg)
+    if halo_px < 0:
+        msg = f"detect: halo_px must be >= 0, got {halo_px}"
+        raise ValueError(msg)
+    pre = dict(prescreen_params or {})
+    seg = dict(segment_params or {})
+    lim = SizeLimits() if limits is None else limits
+    pix_al = float(gr_leg.attrs["pixel_along_m"])
+    pix_ac = float(gr_leg.attrs["pixel_across_m"])
+    gr = np.asarray(gr_leg["ground_range"].values, dtype=np.float64)
+    alt = np.asarray(gr_leg["altitude"].values, dtype=np.float64)
+    start = time.perf_counter()
+    label_arrays, flag_arrays = [], []
+    for side in SIDES:
+        arr = gr_leg["intensity"].sel(side=side).data
+        if not isinstance(arr, da.Array):
+            arr = da.from_array(np.asarray(arr), chunks=(tile_pings, tile_cols))
+        else:
+            arr = arr.rechunk((tile_pings, tile_cols))
+        depth = (min(halo_px, tile_pings // 2), min(halo_px, tile_cols // 2))
+        labs = da.map_overlap(
+            _segment_block,
+            arr,
+            depth={0: depth[0], 1: depth[1]},
+            boundary="none",
+            trim=True,
+            dtype=np.uint8,
+            use_prescreen=use_prescreen,
+            prescreen_params=pre,
+            segment_params=seg,
+        )
+        flags = da.map_overlap(
+            _flag_block,
+            arr,
+            depth={0: depth[0], 1: depth[1]},
+            boundary="none",
+            trim=False,
+            chunks=((1,) * arr.numblocks[0], (1,) * arr.numblocks[1]),
+            dtype=bool,
+            use_prescreen=use_prescreen,
+            prescreen_params=pre,
+        )
+        label_arrays.append(labs)
+        flag_arrays.append(flags)
+    computed = dask.compute(*label_arrays, *flag_arrays)
+    labels_np = np.stack(computed[: len(SIDES)])
+    flags_np = computed[len(SIDES) :]
+    seconds = time.perf_counter() - start
+    candidates: list[Candidate] = []
+    stats: dict[str, Any] = {"per_side": {}}
+    for k, side in enumerate(SIDES):
+        cands = find_pairs(
+            labels_np[k],
+            side=side,
+            pixel_along_m=pix_al,
+            pixel_across_m=pix_ac,
+            ground_range_m=gr,
+            altitude_m=alt,
+            limits=lim,
+        )
+        candidates.extend(cands)
+        stats["per_side"][side] = {
+            "tiles": int(flags_np[k].size),
+            "tiles_skipped": int(np.count_nonzero(~flags_np[k])),
+            "candidates": len(cands),
+            "oversize": sum(c.oversize is not None for c in cands),
+        }
+    n_pix = int(labels_np.size)
+    tiles = sum(s["tiles"] for s in stats["per_side"].values())
+    skipped = sum(s["tiles_skipped"] for s in stats["per_side"].values())
+    stats.update(
+        tiles=tiles,
+        tiles_skipped=skipped,
+        pixels=n_pix,
+        seconds=seconds,
+        megapixels_per_s=n_pix / 1e6 / seconds if seconds > 0 else float("inf"),
+        candidates=len(candidates),
+        oversize=sum(c.oversize is not None for c in candidates),
+    )
+    labels = xr.DataArray(
+        labels_np,
+        dims=("side", "ping", "ground_range"),
+        coords={
+            "side": list(SIDES),
+            "ping": gr_leg["ping"],
+            "ground_range": gr_leg["ground_range"],
+        },
+        name="labels",
+        attrs={"flag_values": [0, 1, 2], "flag_meanings": "shadow background highlight"},
+    )
+    params = {
+        "tile_pings": tile_pings,
+        "tile_cols": tile_cols,
+        "halo_px": halo_px,
+        "use_prescreen": use_prescreen,
+        "prescreen_params": pre,
+        "segment_params": seg,
+        "limits": lim.__dict__,
+    }
+    return Detections(labels=labels, candidates=candidates, stats=stats, params=params)

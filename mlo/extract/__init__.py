@@ -1,0 +1,29 @@
+"""Extraction: cooperating statistical snakes, false-alarm removal, Contacts.
+
+- :mod:`mlo.extract.snakes`: the kernel (row-interval contours, three-region Gamma
+  criterion of Chesnaud-Réfrégier-Boulet, greedy vectorised descent).
+- :mod:`mlo.extract.contacts`: :func:`extract` (detections of a leg -> contacts),
+  :func:`find_contacts` (detect + extract), :func:`extract_view` (one snippet).
+"""
+
+from mlo.extract.contacts import SnakeParams, extract, extract_view, find_contacts, judge
+from mlo.extract.snakes import (
+    SnakeState,
+    cooperating_snakes,
+    init_from_masks,
+    mask_contour,
+    state_masks,
+)
+
+__all__ = [
+    "SnakeParams",
+    "SnakeState",
+    "cooperating_snakes",
+    "extract",
+    "extract_view",
+    "find_contacts",
+    "init_from_masks",
+    "judge",
+    "mask_contour",
+    "state_masks",
+]

@@ -1,0 +1,489 @@
+"""Contacts from detections: snippets, cooperating snakes, false-alarm removal.
+
+:func:`extract` cuts a fixed-size snippet around each candidate of
+:func:`mlo.detect.detect` (``snippet_along_m`` along track centred on the highlight,
+``snippet_before_m`` in range before the highlight centroid and ``snippet_after_m``
+behind it, on the shadow side; a candidate too large for a mine gets a window that
+holds all of it), runs the cooperating snakes (:mod:`mlo.extract.snakes`) from the
+MRF masks, and builds a :class:`mlo.contact.Contact`. A contact is flagged, not dropped
+(``Contact.false_alarm`` = the reason) when
+
+- its shadow snake grows past mine-like size: along-track extent over
+  ``SizeLimits.max_along_m``, or a shadow longer than an object of
+  ``SizeLimits.max_height_m`` can cast from that altitude and range, or it runs into the
+  snippet's edge (uncontrolled growth);
+- detection already found it too large for a mine (``Candidate.oversize``);
+- the snakes' regions have no contrast: shadow mean over ``max_shadow_ratio`` of the
+  background mean, or highlight mean under ``min_highlight_ratio`` of it.
+
+Snippet rows and columns follow mlo/contact.py: rows pings, columns ground range away
+from the sonar; pixels outside the leg are NaN.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from mlo.contact import Contact, ContactGeometry
+from mlo.detect.candidates import Candidate, SizeLimits, find_pairs, max_shadow_length_m
+from mlo.detect.mrf import segment
+from mlo.detect.tiles import Detections, detect
+from mlo.extract.snakes import (
+    SnakeState,
+    cooperating_snakes,
+    init_from_masks,
+    mask_contour,
+    state_masks,
+)
+from mlo.leg import SIDES
+from mlo.provenance import provenance_record
+
+__all__ = ["SnakeParams", "extract", "extract_view", "find_contacts", "judge"]
+
+
+class SnakeParams(dict):
+    """Defaults of the snake stage (a dict, so it goes into provenance as is).
+
+    Keys
+    ----
+    smooth : float
+        Boundary smoothness weight (default 0.5).
+    max_iter : int
+        Most descent steps (default 300).
+    max_shadow_ratio : float
+        Largest shadow/background mean ratio of a real shadow (default 0.6).
+    min_highlight_ratio : float
+        Least highlight/background mean ratio of a real highlight (default 1.5).
+    """
+
+    DEFAULTS: Mapping[str, Any] = {
+        "smooth": 0.5,
+        "max_iter": 300,
+        "max_shadow_ratio": 0.6,
+        "min_highlight_ratio": 1.5,
+    }
+
+    def __init__(self, **kw: Any) -> None:
+        unknown = sorted(set(kw) - set(self.DEFAULTS))
+        if unknown:
+            msg = f"unknown snake parameter(s) {unknown}; valid: {sorted(self.DEFAULTS)}"
+            raise ValueError(msg)
+        super().__init__({**self.DEFAULTS, **kw})
+
+
+def _window(
+    centroid_rc: tuple[float, float],
+    bbox: tuple[int, int, int, int] | None,
+    *,
+    pixel_along_m: float,
+    pixel_across_m: float,
+    along_m: float,
+    before_m: float,
+    after_m: float,
+    margin_px: int,
+) -> tuple[int, int, int, int]:
+    half = round(along_m / pixel_along_m / 2)
+    r = round(centroid_rc[0])
+    c = round(centroid_rc[1])
+    rows = (r - half, r + half + 1)
+    cols = (c - round(before_m / pixel_across_m), c + round(after_m / pixel_across_m) + 1)
+    if bbox is not None:
+        rows = (min(rows[0], bbox[0] - margin_px), max(rows[1], bbox[1] + margin_px))
+        cols = (min(cols[0], bbox[2] - margin_px), max(cols[1], bbox[3] + margin_px))
+    return rows[0], rows[1], cols[0], cols[1]
+
+
+def _cut(image: np.ndarray, win: tuple[int, int, int, int]) -> np.ndarray:
+    """``image[r0:r1, c0:c1]`` with NaN where the window leaves the image."""
+    r0, r1, c0, c1 = win
+    out = np.full((r1 - r0, c1 - c0), np.nan, dtype=np.float32)
+    a0, a1 = max(r0, 0), min(r1, image.shape[0])
+    b0, b1 = max(c0, 0), min(c1, image.shape[1])
+    if a1 > a0 and b1 > b0:
+        out[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] = image[a0:a1, b0:b1]
+    return out
+
+
+def judge(
+    state: SnakeState,
+    info: Mapping[str, Any],
+    shape: tuple[int, int],
+    geometry: ContactGeometry,
+    *,
+    limits: SizeLimits,
+    max_shadow_ratio: float,
+    min_highlight_ratio: float,
+) -> tuple[str | None, dict[str, float]]:
+    """False-alarm reason (or None) and the measured sizes of a snake result."""
+    hm, sm = state_masks(state, shape)
+    rows = state.r1 - state.r0
+    r = np.arange(state.r0, state.r1)
+    sh_len = (state.s1[r] - state.s0[r]).max() if rows else 0
+    far = int(np.median(state.h1[r])) if rows else 0
+    rng = geometry.range0_m + far * geometry.pixel_across_m
+    lmax = float(max_shadow_length_m(rng, geometry.altitude_m, limits.max_height_m))
+    hcols = np.flatnonzero(hm.any(axis=0))
+    sizes = {
+        "along_m": rows * geometry.pixel_along_m,
+        "shadow_length_m": float(sh_len) * geometry.pixel_across_m,
+        "highlight_across_m": float(hcols[-1] - hcols[0] + 1) * geometry.pixel_across_m
+        if hcols.size
+        else 0.0,
+        "max_shadow_length_m": lmax + limits.shadow_margin_m,
+        "highlight_area_m2": float(hm.sum()) * geometry.pixel_along_m * geometry.pixel_across_m,
+        "shadow_area_m2": float(sm.sum()) * geometry.pixel_along_m * geometry.pixel_across_m,
+    }
+    reasons = []
+    if sizes["along_m"] > limits.max_along_m:
+        reasons.append(
+            f"shadow snake grew to {sizes['along_m']:.1f} m along track "
+            f"(> {limits.max_along_m:.1f} m)"
+        )
+    if sizes["shadow_length_m"] > sizes["max_shadow_length_m"]:
+        reasons.append(
+            f"shadow snake grew to {sizes['shadow_length_m']:.1f} m in range "
+            f"(> {sizes['max_shadow_length_m']:.1f} m for a {limits.max_height_m:.1f} m object)"
+        )
+    if rows and (state.r0 == 0 or state.r1 == shape[0] or state.s1[r].max() >= shape[1]):
+        reasons.append("shadow snake ran into the snippet edge")
+    mb = info["mean_background"]
+    if np.isfinite(mb) and mb > 0:
+        ratio_s = info["mean_shadow"] / mb
+        ratio_h = info["mean_highlight"] / mb
+        sizes["shadow_ratio"] = float(ratio_s)
+        sizes["highlight_ratio"] = float(ratio_h)
+        if not ratio_s <= max_shadow_ratio:
+            reasons.append(f"shadow not dark: mean {ratio_s:.2f} x background")
+        if not ratio_h >= min_highlight_ratio:
+            reasons.append(f"highlight not bright: mean {ratio_h:.2f} x background")
+    return ("; ".join(reasons) or None), sizes
+
+
+def _snake_contact(
+    snippet: np.ndarray,
+    hmask0: np.ndarray,
+    smask0: np.ndarray,
+    geometry: ContactGeometry,
+    *,
+    limits: SizeLimits,
+    params: SnakeParams,
+    contact_id: str,
+    leg_id: str,
+    row0: int,
+    ping_offset: float,
+    gr_of_col0: float,
+    prior_reason: str | None,
+    info: dict[str, Any],
+) -> Contact:
+    shape = snippet.shape
+    gap_px = max(1, round(limits.gap_m / geometry.pixel_across_m))
+    state = init_from_masks(hmask0, smask0, gap_px=gap_px)
+    reason = prior_reason
+    if state is None:
+        hm = np.zeros(shape, dtype=bool)
+        sm = np.zeros(shape, dtype=bool)
+        reason = reason or "no highlight-shadow pair found"
+        snake_info: dict[str, Any] = {}
+        sizes: dict[str, float] = {}
+    else:
+        max_rows = round(limits.max_along_m / geometry.pixel_along_m) + 2
+        state, snake_info = cooperating_snakes(
+            snippet,
+            state,
+            gap_px=gap_px,
+            smooth=params["smooth"],
+            max_iter=params["max_iter"],
+            max_rows=None if prior_reason else max_rows,
+        )
+        hm, sm = state_masks(state, shape)
+        fa, sizes = judge(
+            state,
+            snake_info,
+            shape,
+            geometry,
+            limits=limits,
+            max_shadow_ratio=params["max_shadow_ratio"],
+            min_highlight_ratio=params["min_highlight_ratio"],
+        )
+        reason = "; ".join(r for r in (prior_reason, fa) if r) or None
+    if hm.any():
+        rr, cc = np.nonzero(hm)
+        cen = (float(rr.mean()), float(cc.mean()))
+    elif hmask0.any():
+        rr, cc = np.nonzero(hmask0)
+        cen = (float(rr.mean()), float(cc.mean()))
+    else:
+        cen = ((shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0)
+    info = {**info, "extract": {"sizes": sizes, **snake_info}}
+    return Contact(
+        contact_id=contact_id,
+        leg_id=leg_id,
+        side=geometry.side,
+        ping=ping_offset + cen[0],
+        ground_range_m=gr_of_col0 + cen[1] * geometry.pixel_across_m,
+        geometry=geometry,
+        snippet=snippet.astype(np.float32),
+        highlight_mask=hm,
+        shadow_mask=sm,
+        highlight_contour=mask_contour(hm),
+        shadow_contour=mask_contour(sm),
+        row0=row0,
+        false_alarm=reason,
+        info=info,
+    )
+
+
+def extract(
+    gr_leg: xr.Dataset,
+    detections: Detections,
+    *,
+    snippet_along_m: float = 8.0,
+    snippet_before_m: float = 3.0,
+    snippet_after_m: float = 9.0,
+    limits: SizeLimits | None = None,
+    snake_params: Mapping[str, Any] | None = None,
+) -> list[Contact]:
+    """Cooperating snakes on every candidate; one Contact each (false alarms flagged).
+
+    Parameters
+    ----------
+    gr_leg : xarray.Dataset
+        The ground-range leg the detections came from.
+    detections : Detections
+        From :func:`mlo.detect.detect`.
+    snippet_along_m, snippet_before_m, snippet_after_m : float
+        Snippet window: along track (centred), and in range before / after the
+        highlight centroid. Defaults 8, 3 and 9 m.
+    limits : SizeLimits, optional
+        Mine-like size limits; default those of the detection run.
+    snake_params : mapping, optional
+        Keys of :class:`SnakeParams`.
+
+    Returns
+    -------
+    list of Contact
+        In the order of ``detections.candidates``; ``contact_id`` is
+        ``"<leg_id>-<p|s><index>"``; lat/lon NaN.
+    """
+    params = SnakeParams(**dict(snake_params or {}))
+    lim = SizeLimits(**detections.params["limits"]) if limits is None else limits
+    leg_id = str(gr_leg.attrs.get("leg_id", "leg"))
+    pix_al = float(gr_leg.attrs["pixel_along_m"])
+    pix_ac = float(gr_leg.attrs["pixel_across_m"])
+    gr = np.asarray(gr_leg["ground_range"].values, dtype=np.float64)
+    alt = np.asarray(gr_leg["altitude"].values, dtype=np.float64)
+    heading = np.asarray(gr_leg["heading"].values, dtype=np.float64)
+    record = provenance_record(
+        "extract",
+        {
+            "snippet_along_m": snippet_along_m,
+            "snippet_before_m": snippet_before_m,
+            "snippet_after_m": snippet_after_m,
+            "limits": lim.__dict__,
+            **params,
+        },
+    )
+    det_record = provenance_record("detect", detections.params)
+    contacts: list[Contact] = []
+    by_side: dict[str, list[Candidate]] = {s: [] for s in SIDES}
+    for cand in detections.candidates:
+        by_side[cand.side].append(cand)
+    for side, cands in by_side.items():
+        if not cands:
+            continue
+        image = np.asarray(gr_leg["intensity"].sel(side=side).values, dtype=np.float32)
+        labels = detections.labels.sel(side=side).values
+        for k, cand in enumerate(cands):
+            win = _window(
+                cand.centroid_rc,
+                cand.bbox if cand.oversize else None,
+                pixel_along_m=pix_al,
+                pixel_across_m=pix_ac,
+                along_m=snippet_along_m,
+                before_m=snippet_before_m,
+                after_m=snippet_after_m,
+                margin_px=10,
+            )
+            snippet = _cut(image, win)
+            # The candidate's own masks, placed in the snippet frame.
+            hm0 = np.zeros(snippet.shape, dtype=bool)
+            sm0 = np.zeros(snippet.shape, dtype=bool)
+            b = cand.bbox
+            lab_win = _cut(labels.astype(np.float32), win)
+            inside = np.zeros(snippet.shape, dtype=bool)
+            rs = slice(max(b[0] - win[0], 0), min(b[1] - win[0], snippet.shape[0]))
+            cs = slice(max(b[2] - win[2], 0), min(b[3] - win[2], snippet.shape[1]))
+            hsub = cand.highlight_mask[
+                rs.start + win[0] - b[0] : rs.stop + win[0] - b[0],
+                cs.start + win[2] - b[2] : cs.stop + win[2] - b[2],
+            ]
+            ssub = cand.shadow_mask[
+                rs.start + win[0] - b[0] : rs.stop + win[0] - b[0],
+                cs.start + win[2] - b[2] : cs.stop + win[2] - b[2],
+            ]
+            hm0[rs, cs] = hsub
+            sm0[rs, cs] = ssub
+            inside[rs, cs] = True
+            ping_c = int(np.clip(round(cand.centroid_rc[0]), 0, alt.size - 1))
+            geometry = ContactGeometry(
+                altitude_m=float(alt[ping_c]),
+                range0_m=float(gr[0] + win[2] * pix_ac),
+                pixel_along_m=pix_al,
+                pixel_across_m=pix_ac,
+                heading_deg=float(heading[ping_c]),
+                side=side,
+            )
+            contact = _snake_contact(
+                snippet,
+                hm0,
+                sm0,
+                geometry,
+                limits=lim,
+                params=params,
+                contact_id=f"{leg_id}-{side[0]}{k:04d}",
+                leg_id=leg_id,
+                row0=int(win[0]),
+                ping_offset=float(win[0]),
+                gr_of_col0=geometry.range0_m,
+                prior_reason=cand.oversize,
+                info={
+                    "detect": {
+                        "bbox": list(cand.bbox),
+                        "sizes": cand.sizes,
+                        "oversize": cand.oversize,
+                        "mrf_labels_in_snippet": int(np.isfinite(lab_win).sum()),
+                    }
+                },
+            )
+            contact.provenance.extend([det_record, record])
+            contacts.append(contact)
+    return contacts
+
+
+def find_contacts(
+    gr_leg: xr.Dataset,
+    *,
+    detect_params: Mapping[str, Any] | None = None,
+    **kw: Any,
+) -> list[Contact]:
+    """Detect and extract in one call (what the pipeline uses).
+
+    Parameters
+    ----------
+    gr_leg : xarray.Dataset
+        A ground-range leg.
+    detect_params : mapping, optional
+        Keyword arguments of :func:`mlo.detect.detect`.
+    **kw
+        Keyword arguments of :func:`extract`.
+
+    Returns
+    -------
+    list of Contact
+    """
+    detections = detect(gr_leg, **dict(detect_params or {}))
+    return extract(gr_leg, detections, **kw)
+
+
+def extract_view(
+    snippet: np.ndarray,
+    geometry: ContactGeometry,
+    *,
+    seed_rc: tuple[float, float] | None = None,
+    limits: SizeLimits | None = None,
+    segment_params: Mapping[str, Any] | None = None,
+    snake_params: Mapping[str, Any] | None = None,
+    contact_id: str = "view",
+    leg_id: str = "view",
+) -> Contact:
+    """MRF and cooperating snakes on one snippet (e.g. from :func:`mlo.sim.simulate_view`).
+
+    Parameters
+    ----------
+    snippet : ndarray, shape (n_rows, n_cols)
+        Ground-range intensity in the snippet frame of mlo/contact.py; NaN = no data.
+    geometry : ContactGeometry
+        How the snippet was seen (its ``range0_m``, pixel sizes, altitude, side).
+    seed_rc : (float, float), optional
+        Where the object is believed to be (row, col); the highlight-shadow pair nearest
+        to it is extracted. Default: the snippet centre.
+    limits : SizeLimits, optional
+    segment_params : mapping, optional
+        Keyword arguments of :func:`mlo.detect.segment_full`.
+    snake_params : mapping, optional
+        Keys of :class:`SnakeParams`.
+    contact_id, leg_id : str
+        Identifiers for the returned Contact.
+
+    Returns
+    -------
+    Contact
+        With ``row0 = 0`` and ``ping``/``ground_range_m`` in the snippet's own frame;
+        ``false_alarm = "no highlight-shadow pair found"`` (empty masks) when the MRF
+        finds none.
+    """
+    img = np.asarray(snippet, dtype=np.float32)
+    if img.ndim != 2:
+        msg = f"extract_view: snippet must be 2-D, got shape {img.shape}"
+        raise ValueError(msg)
+    lim = SizeLimits() if limits is None else limits
+    params = SnakeParams(**dict(snake_params or {}))
+    seg = dict(segment_params or {})
+    labels = segment(img, **seg)
+    cands = find_pairs(
+        labels,
+        side=geometry.side,
+        pixel_along_m=geometry.pixel_along_m,
+        pixel_across_m=geometry.pixel_across_m,
+        ground_range_m=geometry.ground_range(img.shape[1]),
+        altitude_m=np.full(img.shape[0], geometry.altitude_m),
+        limits=lim,
+    )
+    seed = ((img.shape[0] - 1) / 2.0, (img.shape[1] - 1) / 2.0) if seed_rc is None else seed_rc
+    hm0 = np.zeros(img.shape, dtype=bool)
+    sm0 = np.zeros(img.shape, dtype=bool)
+    oversize = None
+    chosen = None
+    if cands:
+        d2 = [
+            ((c.centroid_rc[0] - seed[0]) * geometry.pixel_along_m) ** 2
+            + ((c.centroid_rc[1] - seed[1]) * geometry.pixel_across_m) ** 2
+            for c in cands
+        ]
+        chosen = cands[int(np.argmin(d2))]
+        r0, r1, c0, c1 = chosen.bbox
+        hm0[r0:r1, c0:c1] = chosen.highlight_mask
+        sm0[r0:r1, c0:c1] = chosen.shadow_mask
+        oversize = chosen.oversize
+    contact = _snake_contact(
+        img,
+        hm0,
+        sm0,
+        geometry,
+        limits=lim,
+        params=params,
+        contact_id=contact_id,
+        leg_id=leg_id,
+        row0=0,
+        ping_offset=0.0,
+        gr_of_col0=geometry.range0_m,
+        prior_reason=oversize,
+        info={
+            "detect": {
+                "n_candidates": len(cands),
+                "sizes": None if chosen is None else chosen.sizes,
+                "oversize": oversize,
+            }
+        },
+    )
+    contact.provenance.append(
+        provenance_record(
+            "extract_view",
+            {"seed_rc": seed_rc, "limits": lim.__dict__, "segment_params": seg, **params},
+        )
+    )
+    return contact

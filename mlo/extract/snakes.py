@@ -1,0 +1,352 @@
+"""Cooperating statistical snakes on one snippet (numpy kernel).
+
+Representation
+--------------
+Both contours live on the same ping lines (rows ``r0 <= r < r1``, the shared along-track
+extent). On each row the highlight is the interval of columns ``[h0, h1)`` and the shadow
+the interval ``[s0, s1)`` behind it, with ``h0 <= h1 <= s0 <= h1 + gap`` and ``s0 < s1``:
+the shadow lies directly behind the highlight in range and spans the same rows. This is
+the highlight-shadow constraint of the cooperating snakes built into the parametrisation
+(a line-of-sight shadow is one interval per ping line, so nothing is lost for the
+objects we look for). The closed contour of each region is the polygon through its row
+boundaries; masks and perimeters follow from the intervals.
+
+Energy
+------
+The background is modelled, with the two objects' regions, as three homogeneous regions
+with Gamma speckle; the statistical snake criterion of Chesnaud, Réfrégier and Boulet
+(IEEE PAMI 1999) for that law, summed over the three regions, is::
+
+    J = N_h log(m_h) + N_s log(m_s) + N_b log(m_b)
+        + smooth * sum_rows (|dh0| + |dh1| + |ds0| + |ds1|)
+
+with N the pixel count and m the mean intensity of each region (background = every
+valid pixel of the snippet outside both), and a small first-difference penalty on the
+boundaries. Region sums come from per-row cumulative sums, so any move is scored in O(1).
+
+Optimisation
+------------
+Greedy descent. Each step scores, for every active row at once (vectorised), moves of
+each boundary by +-1 and +-2 columns and of the highlight/shadow interface (``h1`` and
+``s0`` together), keeps each row's best improving move, and applies them to the even
+rows then the odd rows (the smoothness term couples neighbours, as in a coding scheme).
+Moves of the shared row extent (grow or shrink ``r0``/``r1`` by one row, a new row copying
+its neighbour's intervals) are scored exactly and applied when they lower J. A step whose
+combined moves do not lower the exact J is replaced by its single best move.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from skimage import measure
+
+__all__ = ["SnakeState", "cooperating_snakes", "init_from_masks", "state_masks", "mask_contour"]
+
+
+@dataclass
+class SnakeState:
+    """Row intervals of the two contours (columns half-open), rows ``r0 <= r < r1`` active."""
+
+    r0: int
+    r1: int
+    h0: np.ndarray
+    h1: np.ndarray
+    s0: np.ndarray
+    s1: np.ndarray
+
+    def copy(self) -> SnakeState:
+        return SnakeState(
+            self.r0, self.r1, self.h0.copy(), self.h1.copy(), self.s0.copy(), self.s1.copy()
+        )
+
+
+def state_masks(state: SnakeState, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Highlight and shadow masks (bool, ``shape``) of a state."""
+    cols = np.arange(shape[1])[None, :]
+    active = np.zeros(shape[0], dtype=bool)
+    active[state.r0 : state.r1] = True
+    hm = (cols >= state.h0[:, None]) & (cols < state.h1[:, None]) & active[:, None]
+    sm = (cols >= state.s0[:, None]) & (cols < state.s1[:, None]) & active[:, None]
+    return hm, sm
+
+
+def mask_contour(mask: np.ndarray) -> np.ndarray:
+    """Closed perimeter (n, 2) of (row, col) of the largest region of ``mask``.
+
+    The iso-contour at level 0.5 of the zero-padded mask (skimage.measure.find_contours),
+    so it runs along pixel edges' midpoints and is closed (first point = last point).
+    Empty mask -> shape (0, 2).
+    """
+    if not mask.any():
+        return np.empty((0, 2))
+    padded = np.pad(mask.astype(np.float32), 1)
+    contours = measure.find_contours(padded, 0.5)
+    best = max(contours, key=len)
+    return best - 1.0
+
+
+def init_from_masks(highlight: np.ndarray, shadow: np.ndarray, *, gap_px: int) -> SnakeState | None:
+    """Initial intervals from (MRF) masks; None if they share no row.
+
+    Rows of the shared extent lacking either region get intervals interpolated from
+    their neighbours.
+    """
+    n_rows, n_cols = highlight.shape
+    hrows = highlight.any(axis=1)
+    srows = shadow.any(axis=1)
+    both = np.flatnonzero(hrows & srows)
+    if both.size == 0:
+        return None
+    r0 = int(both[0])
+    r1 = int(both[-1]) + 1
+    cols = np.arange(n_cols)
+    big = n_cols + 1
+    h0 = np.where(highlight, cols, big).min(axis=1)
+    h1 = np.where(highlight, cols + 1, -1).max(axis=1)
+    # The shadow on a row starts at the first shadow pixel behind the highlight's near edge.
+    behind = shadow & (cols[None, :] >= h0[:, None])
+    s0 = np.where(behind, cols, big).min(axis=1)
+    s1 = np.where(behind, cols + 1, -1).max(axis=1)
+    rows = np.arange(n_rows)
+    ok = hrows & behind.any(axis=1)
+    if not ok.any():
+        return None
+    out = []
+    for arr in (h0, h1, s0, s1):
+        out.append(np.rint(np.interp(rows, rows[ok], arr[ok])).astype(np.int64))
+    h0, h1, s0, s1 = out
+    h1 = np.maximum(h1, h0)
+    s0 = np.clip(s0, h1, h1 + gap_px)
+    s1 = np.clip(np.maximum(s1, s0 + 1), 0, n_cols)
+    s0 = np.minimum(s0, s1 - 1)
+    h1 = np.minimum(h1, s0)
+    h0 = np.minimum(h0, h1)
+    return SnakeState(r0, r1, h0, h1, s0, s1)
+
+
+def _xlogm(n: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """N log(mean) with 0 for empty regions (and means floored at 1e-12)."""
+    n = np.asarray(n, dtype=np.float64)
+    s = np.asarray(s, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(n > 0, n * np.log(np.maximum(s / np.maximum(n, 1), 1e-12)), 0.0)
+    return out
+
+
+class _Energy:
+    """Region sums from per-row cumulative sums of the snippet (NaN excluded)."""
+
+    def __init__(self, image: np.ndarray, smooth: float) -> None:
+        valid = np.isfinite(image)
+        x = np.where(valid, image, 0.0).astype(np.float64)
+        n_rows, n_cols = x.shape
+        self.P = np.zeros((n_rows, n_cols + 1))
+        self.Q = np.zeros((n_rows, n_cols + 1))
+        np.cumsum(x, axis=1, out=self.P[:, 1:])
+        np.cumsum(valid, axis=1, out=self.Q[:, 1:])
+        self.total_s = float(self.P[:, -1].sum())
+        self.total_n = float(self.Q[:, -1].sum())
+        self.smooth = smooth
+        self.rows = np.arange(n_rows)
+
+    def row_sums(self, r, a, b):
+        return self.P[r, b] - self.P[r, a], self.Q[r, b] - self.Q[r, a]
+
+    def totals(self, st: SnakeState) -> tuple[float, float, float, float]:
+        r = self.rows[st.r0 : st.r1]
+        sh, nh = self.row_sums(r, st.h0[r], st.h1[r])
+        ss, ns = self.row_sums(r, st.s0[r], st.s1[r])
+        return float(sh.sum()), float(nh.sum()), float(ss.sum()), float(ns.sum())
+
+    def j_of(self, sh, nh, ss, ns):
+        sb = self.total_s - sh - ss
+        nb = self.total_n - nh - ns
+        return _xlogm(nh, sh) + _xlogm(ns, ss) + _xlogm(nb, sb)
+
+    def smooth_of(self, st: SnakeState) -> float:
+        if st.r1 - st.r0 < 2:
+            return 0.0
+        sl = slice(st.r0, st.r1)
+        return self.smooth * float(
+            sum(np.abs(np.diff(a[sl])).sum() for a in (st.h0, st.h1, st.s0, st.s1))
+        )
+
+    def energy(self, st: SnakeState) -> float:
+        return float(self.j_of(*self.totals(st))) + self.smooth_of(st)
+
+
+# Moves: (which boundaries, step). 0 h0, 1 h1, 2 s0, 3 s1; (1, 2) = interface.
+_MOVES = [((k,), d) for k in range(4) for d in (-2, -1, 1, 2)] + [((1, 2), d) for d in (-1, 1)]
+
+
+def _row_smooth(arrs, r, r0, r1, smooth):
+    """Smoothness contribution of rows r (vector) with their active neighbours."""
+    out = np.zeros(r.shape, dtype=np.float64)
+    for a in arrs:
+        up = r - 1
+        dn = r + 1
+        m_up = up >= r0
+        m_dn = dn < r1
+        out += np.where(m_up, np.abs(a[r] - a[np.maximum(up, 0)]), 0)
+        out += np.where(m_dn, np.abs(a[r] - a[np.minimum(dn, len(a) - 1)]), 0)
+    return smooth * out
+
+
+def cooperating_snakes(
+    image: np.ndarray,
+    state: SnakeState,
+    *,
+    gap_px: int,
+    smooth: float = 0.5,
+    max_iter: int = 300,
+    max_rows: int | None = None,
+    max_shadow_px: int | None = None,
+) -> tuple[SnakeState, dict]:
+    """Move the two contours jointly to a local minimum of the three-region energy.
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_rows, n_cols)
+        Snippet intensity (any positive scale), NaN = no data.
+    state : SnakeState
+        Initial contours (see :func:`init_from_masks`).
+    gap_px : int
+        Largest range gap between the highlight's far edge and the shadow's near edge.
+    smooth : float
+        Weight of the boundary first-difference penalty (units of J). Default 0.5.
+    max_iter : int
+        Most descent steps. Default 300.
+    max_rows : int, optional
+        Stop growing the row extent past this many rows (growth past a mine's size is
+        then already decided; default: the snippet height).
+    max_shadow_px : int, optional
+        Likewise, stop the shadow growing in range past this many columns.
+
+    Returns
+    -------
+    state : SnakeState
+    info : dict
+        ``energy0``, ``energy``, ``iterations``, ``converged``, and the final region
+        means ``mean_highlight``, ``mean_shadow``, ``mean_background``.
+    """
+    img = np.asarray(image, dtype=np.float64)
+    n_rows, n_cols = img.shape
+    en = _Energy(img, smooth)
+    st = state.copy()
+    e_start = en.energy(st)
+    cap_rows = n_rows if max_rows is None else max_rows
+    cap_sh = n_cols if max_shadow_px is None else max_shadow_px
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        sh, nh, ss, ns = en.totals(st)
+        j0 = float(en.j_of(sh, nh, ss, ns))
+        e_now = j0 + en.smooth_of(st)
+        r = en.rows[st.r0 : st.r1]
+        arrs = [st.h0, st.h1, st.s0, st.s1]
+        cur_h = en.row_sums(r, st.h0[r], st.h1[r])
+        cur_s = en.row_sums(r, st.s0[r], st.s1[r])
+        base_smooth = _row_smooth(arrs, r, st.r0, st.r1, smooth)
+        best_d = np.zeros(r.size)
+        best_m = np.full(r.size, -1)
+        for m, (keys, d) in enumerate(_MOVES):
+            new = [a[r].copy() for a in arrs]
+            for k in keys:
+                new[k] = new[k] + d
+            h0, h1, s0, s1 = new
+            ok = (
+                (h0 >= 0)
+                & (h0 <= h1)
+                & (h1 <= s0)
+                & (s0 <= h1 + gap_px)
+                & (s0 < s1)
+                & (s1 <= n_cols)
+                & (s1 - s0 <= cap_sh)
+            )
+            nh_s, nh_n = en.row_sums(r, h0, h1)
+            ns_s, ns_n = en.row_sums(r, s0, s1)
+            j_new = en.j_of(
+                sh - cur_h[0] + nh_s,
+                nh - cur_h[1] + nh_n,
+                ss - cur_s[0] + ns_s,
+                ns - cur_s[1] + ns_n,
+            )
+            tmp = [a.copy() for a in arrs]
+            for k in keys:
+                tmp[k][r] = new[k]
+            dsm = _row_smooth(tmp, r, st.r0, st.r1, smooth) - base_smooth
+            delta = np.where(ok, j_new - j0 + dsm, np.inf)
+            better = delta < best_d - 1e-9
+            best_d = np.where(better, delta, best_d)
+            best_m = np.where(better, m, best_m)
+        moved = False
+        for parity in (0, 1):
+            sel = (best_m >= 0) & (r % 2 == parity)
+            if not sel.any():
+                continue
+            trial = st.copy()
+            for m in np.unique(best_m[sel]):
+                keys, d = _MOVES[m]
+                rows_m = r[sel & (best_m == m)]
+                for k in keys:
+                    [trial.h0, trial.h1, trial.s0, trial.s1][k][rows_m] += d
+            if en.energy(trial) < e_now - 1e-9:
+                st = trial
+                e_now = en.energy(st)
+                moved = True
+        if not moved and (best_m >= 0).any():
+            i = int(np.argmin(best_d))
+            keys, d = _MOVES[best_m[i]]
+            trial = st.copy()
+            for k in keys:
+                [trial.h0, trial.h1, trial.s0, trial.s1][k][r[i]] += d
+            e_t = en.energy(trial)
+            if e_t < e_now - 1e-9:
+                st = trial
+                e_now = e_t
+                moved = True
+        # Row-extent moves, each scored exactly.
+        trials = []
+        if st.r0 > 0 and st.r1 - st.r0 < cap_rows:
+            t = st.copy()
+            t.r0 -= 1
+            for a in (t.h0, t.h1, t.s0, t.s1):
+                a[t.r0] = a[t.r0 + 1]
+            trials.append(t)
+        if st.r1 < n_rows and st.r1 - st.r0 < cap_rows:
+            t = st.copy()
+            t.r1 += 1
+            for a in (t.h0, t.h1, t.s0, t.s1):
+                a[t.r1 - 1] = a[t.r1 - 2]
+            trials.append(t)
+        if st.r1 - st.r0 > 1:
+            t = st.copy()
+            t.r0 += 1
+            trials.append(t)
+            t = st.copy()
+            t.r1 -= 1
+            trials.append(t)
+        if trials:
+            energies = [en.energy(t) for t in trials]
+            k = int(np.argmin(energies))
+            if energies[k] < e_now - 1e-9:
+                st = trials[k]
+                e_now = energies[k]
+                moved = True
+        if not moved:
+            converged = True
+            break
+    sh, nh, ss, ns = en.totals(st)
+    nb = en.total_n - nh - ns
+    info = {
+        "energy0": e_start,
+        "energy": en.energy(st),
+        "iterations": it,
+        "converged": converged,
+        "mean_highlight": sh / nh if nh else float("nan"),
+        "mean_shadow": ss / ns if ns else float("nan"),
+        "mean_background": (en.total_s - sh - ss) / nb if nb else float("nan"),
+    }
+    return st, info
