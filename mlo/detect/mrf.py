@@ -113,7 +113,7 @@ def _fit_law(x: np.ndarray, mask: np.ndarray) -> tuple[float, float, int]:
 
 
 def _count_in_window(ind: np.ndarray, lo: int, hi: int) -> np.ndarray:
-    """Per pixel, how many ``ind`` pixels lie at columns ``c + lo .. c + hi`` (inclusive) of its row.
+    """Per pixel, the count of ``ind`` pixels at columns ``c + lo .. c + hi`` of its row.
 
     ``lo <= hi`` may be negative (before the pixel in range) or positive (after it).
     Cumulative sums along rows make this O(pixels) for any window length.
@@ -142,7 +142,7 @@ def _icm(
     shadow_gap_px: int,
     lookahead_px: int,
 ) -> int:
-    """Checkerboard ICM in place on ``labels``; returns the number of label changes in the last sweep."""
+    """Checkerboard ICM in place on ``labels``; returns the label changes of the last sweep."""
     n_rows, n_cols = labels.shape
     colour = (np.add.outer(np.arange(n_rows), np.arange(n_cols)) % 2).astype(bool)
     changed = 0

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from skimage import measure
 
-__all__ = ["SnakeState", "cooperating_snakes", "init_from_masks", "state_masks", "mask_contour"]
+__all__ = ["SnakeState", "cooperating_snakes", "init_from_masks", "mask_contour", "state_masks"]
 
 
 @dataclass
@@ -239,8 +239,9 @@ def cooperating_snakes(
     cap_rows = n_rows if max_rows is None else max_rows
     cap_sh = n_cols if max_shadow_px is None else max_shadow_px
     converged = False
-    it = 0
-    for it in range(1, max_iter + 1):
+    iterations = 0
+    for _ in range(max_iter):
+        iterations += 1
         sh, nh, ss, ns = en.totals(st)
         j0 = float(en.j_of(sh, nh, ss, ns))
         e_now = j0 + en.smooth_of(st)
@@ -343,7 +344,7 @@ def cooperating_snakes(
     info = {
         "energy0": e_start,
         "energy": en.energy(st),
-        "iterations": it,
+        "iterations": iterations,
         "converged": converged,
         "mean_highlight": sh / nh if nh else float("nan"),
         "mean_shadow": ss / ns if ns else float("nan"),
