@@ -468,9 +468,9 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
     if np.any(ns != ns[0, 0]):
         bad = int(np.argmax(np.any(ns != ns[0, 0], axis=1)))
         msg = (
-            f"the number of samples changes within the leg (port/starboard {tuple(ns[0])} at "
-            f"ping 0, {tuple(ns[bad])} at ping {bad}); a Leg needs one sample grid: split "
-            "the file where it changes"
+            "the number of samples changes within the leg (port/starboard "
+            f"{tuple(ns[0].tolist())} at ping 0, {tuple(ns[bad].tolist())} at ping {bad}); "
+            "a Leg needs one sample grid: split the file where it changes"
         )
         raise SonarDataError(msg, path=path)
     if dtypes[port] != dtypes[stbd]:
