@@ -1,0 +1,98 @@
+"""Association of synthetic contacts: time and grouping accuracy at 10k, 30k, 100k contacts.
+
+Synthetic truth: objects scattered at constant density (so the work per contact
+is the same at every size), 15 % of them placed 2-9 m from another object (the
+hard cases that force component splitting), each seen by each of 8 legs with
+probability 0.65; every leg has its own navigation offset (per-axis sigma 1.5 m)
+and every view a detection jitter (per-axis sigma 0.5 m). The gate comes from
+:func:`pipeline.associate.association_gate` with those same sigmas.
+
+Accuracy against the truth: pair precision and recall (pairs of contacts put in
+one group / truly of one object) and the share of objects whose views form
+exactly one group. ``python -m benchmarks associate [--quick]``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from pipeline.associate import associate, association_gate
+
+N_LEGS = 8
+P_SEEN = 0.65
+NAV_SIGMA_M = 1.5
+DET_SIGMA_M = 0.5
+OBJECTS_PER_KM2 = 400.0
+
+
+def synthetic_contacts(
+    n_contacts: int, *, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Synthetic contacts: x, y (m), leg ids (str) and the true object index of each."""
+    n_objects = round(n_contacts / (N_LEGS * P_SEEN))
+    side = np.sqrt(n_objects / OBJECTS_PER_KM2) * 1000.0
+    obj = rng.uniform(0, side, size=(n_objects, 2))
+    close = rng.random(n_objects) < 0.15
+    partner = rng.integers(0, n_objects, size=n_objects)
+    angle = rng.uniform(0, 2 * np.pi, size=n_objects)
+    dist = rng.uniform(2.0, 9.0, size=n_objects)
+    obj[close] = (
+        obj[partner[close]] + (dist[close] * [np.cos(angle[close]), np.sin(angle[close])]).T
+    )
+    seen = rng.random((n_objects, N_LEGS)) < P_SEEN
+    o_idx, l_idx = np.nonzero(seen)
+    nav = rng.normal(0, NAV_SIGMA_M, size=(N_LEGS, 2))
+    xy = obj[o_idx] + nav[l_idx] + rng.normal(0, DET_SIGMA_M, size=(len(o_idx), 2))
+    legs = np.array([f"leg_{i:02d}" for i in range(N_LEGS)])[l_idx]
+    return xy[:, 0], xy[:, 1], legs, o_idx
+
+
+def pair_scores(labels: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
+    """Pair precision, pair recall, share of true objects grouped exactly."""
+
+    def n_pairs(counts: np.ndarray) -> float:
+        return float(np.sum(counts * (counts - 1) / 2))
+
+    _, joint = np.unique(np.column_stack([labels, truth]), axis=0, return_counts=True)
+    _, by_label = np.unique(labels, return_counts=True)
+    _, by_truth = np.unique(truth, return_counts=True)
+    both = n_pairs(joint)
+    precision = both / max(n_pairs(by_label), 1.0)
+    recall = both / max(n_pairs(by_truth), 1.0)
+    # An object is grouped exactly when its views carry one label used by no other object.
+    pairs = np.unique(np.column_stack([truth, labels]), axis=0)
+    labels_per_obj = np.bincount(pairs[:, 0], minlength=truth.max() + 1)
+    objs_per_label = np.bincount(pairs[:, 1], minlength=labels.max() + 1)
+    objects, first = np.unique(truth, return_index=True)
+    exact = (labels_per_obj[objects] == 1) & (objs_per_label[labels[first]] == 1)
+    return precision, recall, float(exact.mean())
+
+
+def main(quick: bool = False) -> None:
+    sizes = [2_000, 6_000, 20_000] if quick else [10_000, 30_000, 100_000]
+    gate = association_gate(nav_sigma_m=NAV_SIGMA_M, detection_sigma_m=DET_SIGMA_M)
+    print(f"gate {gate:.2f} m (nav sigma {NAV_SIGMA_M} m, detection sigma {DET_SIGMA_M} m)")
+    print(
+        f"{'contacts':>9} {'objects':>8} {'time s':>7} {'us/contact':>10} "
+        f"{'pair prec':>9} {'pair rec':>8} {'exact':>6}"
+    )
+    rows = []
+    for n in sizes:
+        rng = np.random.default_rng(n)
+        x, y, legs, truth = synthetic_contacts(n, rng=rng)
+        start = time.perf_counter()
+        labels = associate(x, y, legs, gate_m=gate)
+        elapsed = time.perf_counter() - start
+        precision, recall, exact = pair_scores(labels, truth)
+        rows.append((len(x), elapsed))
+        print(
+            f"{len(x):9d} {truth.max() + 1:8d} {elapsed:7.2f} {1e6 * elapsed / len(x):10.1f} "
+            f"{precision:9.4f} {recall:8.4f} {exact:6.3f}"
+        )
+    (n0, t0), (n1, t1) = rows[0], rows[-1]
+    print(
+        f"scaling: {n1 / n0:.1f}x contacts took {t1 / t0:.1f}x time "
+        f"(linear would be {n1 / n0:.1f}x, quadratic {(n1 / n0) ** 2:.0f}x)"
+    )

@@ -1,0 +1,154 @@
+"""Tests of pipeline.associate: gating, one contact per leg, splitting, synthetic accuracy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.associate import (
+    AssociationError,
+    associate,
+    association_gate,
+    candidate_graph,
+    is_valid_group,
+)
+
+
+def groups_of(labels: np.ndarray) -> set[frozenset[int]]:
+    return {frozenset(np.flatnonzero(labels == k).tolist()) for k in np.unique(labels)}
+
+
+def synthetic(rng, n_objects=300, n_legs=6, spacing_m=60.0, nav_sigma=1.5, det_sigma=0.5):
+    """Objects on a jittered grid (never closer than ~spacing/2), seen by random legs."""
+    side = int(np.ceil(np.sqrt(n_objects)))
+    grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n_objects]
+    obj = grid * spacing_m + rng.uniform(-spacing_m / 4, spacing_m / 4, size=(n_objects, 2))
+    seen = rng.random((n_objects, n_legs)) < 0.7
+    o, leg = np.nonzero(seen)
+    nav = rng.normal(0, nav_sigma, size=(n_legs, 2))
+    xy = obj[o] + nav[leg] + rng.normal(0, det_sigma, size=(len(o), 2))
+    perm = rng.permutation(len(o))
+    return xy[perm, 0], xy[perm, 1], np.array([f"L{i}" for i in leg[perm]]), o[perm]
+
+
+def test_groups_views_of_one_object():
+    x = [0.0, 0.8, -0.5, 100.0, 100.4]
+    y = [0.0, 0.3, 0.6, 50.0, 49.2]
+    legs = ["a", "b", "c", "a", "b"]
+    labels = associate(x, y, legs, gate_m=5.0)
+    assert labels.tolist() == [0, 0, 0, 1, 1]
+
+
+def test_never_within_a_leg():
+    labels = associate([0.0, 0.1, 0.2], [0.0, 0.0, 0.0], ["a", "a", "a"], gate_m=5.0)
+    assert sorted(labels.tolist()) == [0, 1, 2]
+
+
+def test_at_most_one_contact_per_leg_nearest_wins():
+    # Leg b has two contacts near leg a's: the nearer one joins it.
+    x = [0.0, 1.0, -3.0]
+    y = [0.0, 0.0, 0.0]
+    labels = associate(x, y, ["a", "b", "b"], gate_m=5.0)
+    assert labels[0] == labels[1]
+    assert labels[2] != labels[0]
+
+
+def test_chain_is_split_by_complete_linkage():
+    # A-B 4 m, B-C 4.5 m, A-C 8.5 m > gate: B pairs with its nearer neighbour A.
+    x = [0.0, 4.0, 8.5]
+    labels = associate(x, [0.0, 0.0, 0.0], ["a", "b", "c"], gate_m=6.0)
+    assert groups_of(labels) == {frozenset({0, 1}), frozenset({2})}
+
+
+def test_two_close_objects_seen_by_the_same_legs_are_separated():
+    # Objects 5 m apart (gate 6 m), both seen by legs a, b, c with sub-metre error.
+    rng = np.random.default_rng(1)
+    obj = np.array([[0.0, 0.0], [5.0, 0.0]])
+    o = np.repeat([0, 1], 3)
+    legs = np.tile(["a", "b", "c"], 2)
+    xy = obj[o] + rng.normal(0, 0.3, size=(6, 2))
+    labels = associate(xy[:, 0], xy[:, 1], legs, gate_m=6.0)
+    assert groups_of(labels) == {frozenset({0, 1, 2}), frozenset({3, 4, 5})}
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_accuracy_on_synthetic_truth(seed):
+    rng = np.random.default_rng(seed)
+    x, y, legs, truth = synthetic(rng)
+    labels = associate(x, y, legs, gate_m=association_gate(nav_sigma_m=1.5, detection_sigma_m=0.5))
+    # Every group: one contact per leg.
+    for k in np.unique(labels):
+        members = legs[labels == k]
+        assert len(set(members)) == len(members)
+    # Well-separated objects: grouping equals the truth exactly.
+    assert groups_of(labels) == groups_of(truth)
+
+
+def test_labels_contiguous_in_order_of_first_contact():
+    rng = np.random.default_rng(7)
+    x, y, legs, _ = synthetic(rng, n_objects=50)
+    labels = associate(x, y, legs, gate_m=8.0)
+    assert labels.min() == 0
+    assert set(labels.tolist()) == set(range(labels.max() + 1))
+    _, first = np.unique(labels, return_index=True)
+    assert np.all(np.diff(first) > 0)
+
+
+def test_permutation_invariant():
+    rng = np.random.default_rng(8)
+    x, y, legs, _ = synthetic(rng, n_objects=80)
+    labels = associate(x, y, legs, gate_m=8.0)
+    perm = rng.permutation(len(x))
+    labels_p = associate(x[perm], y[perm], legs[perm], gate_m=8.0)
+    back = np.empty_like(labels_p)
+    back[perm] = labels_p
+    assert groups_of(back) == groups_of(labels)
+
+
+def test_candidate_graph_and_group_validity():
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [50.0, 0.0]])
+    codes = np.array([0, 1, 0, 1])
+    graph = candidate_graph(xy, codes, 3.0)
+    assert set(map(frozenset, graph.edges())) == {frozenset({0, 1}), frozenset({1, 2})}
+    assert graph.edges[0, 1]["weight"] == pytest.approx(1.0)
+    assert is_valid_group(graph, {0, 1})
+    assert not is_valid_group(graph, {0, 1, 2})  # two contacts of leg 0
+
+
+def test_empty_and_single():
+    assert associate([], [], [], gate_m=5.0).shape == (0,)
+    assert associate([1.0], [2.0], ["a"], gate_m=5.0).tolist() == [0]
+
+
+@pytest.mark.parametrize(
+    ("args", "kwargs", "match"),
+    [
+        (([0.0, 1.0], [0.0], ["a", "b"]), {"gate_m": 5.0}, "one length"),
+        (([0.0, np.nan], [0.0, 1.0], ["a", "b"]), {"gate_m": 5.0}, "NaN"),
+        (([0.0, 1.0], [0.0, 1.0], ["a", "b"]), {"gate_m": 0.0}, "gate_m"),
+        (([0.0, 1.0], [0.0, 1.0], ["a", "b"]), {"gate_m": np.inf}, "gate_m"),
+    ],
+)
+def test_bad_input(args, kwargs, match):
+    with pytest.raises(AssociationError, match=match):
+        associate(*args, **kwargs)
+
+
+def test_gate_formula_and_coverage():
+    gate = association_gate(
+        nav_sigma_m=1.0, detection_sigma_m=0.0, heading_sigma_deg=0.0, p_gate=0.95
+    )
+    assert gate == pytest.approx(np.sqrt(2) * np.sqrt(-2 * np.log(0.05)))
+    # Monte Carlo: the share of same-object pairs within the gate is p_gate.
+    rng = np.random.default_rng(0)
+    sigma = np.hypot(1.5, 0.5)
+    d = np.hypot(*(rng.normal(0, sigma, (2, 200_000)) - rng.normal(0, sigma, (2, 200_000))))
+    for p in (0.9, 0.99):
+        g = association_gate(
+            nav_sigma_m=1.5, detection_sigma_m=0.5, heading_sigma_deg=0.0, p_gate=p
+        )
+        assert np.mean(d <= g) == pytest.approx(p, abs=0.003)
+    with pytest.raises(AssociationError, match="p_gate"):
+        association_gate(p_gate=1.0)
+    with pytest.raises(AssociationError, match="nav_sigma_m"):
+        association_gate(nav_sigma_m=-1.0)
