@@ -7,7 +7,7 @@ A configuration file has one table per stage, each optional, each key optional
     pixel_size_m = 0.1
 
     [classify]
-    batch_size = 8
+    batches_per_leg = 2
 
     [fuse]
     rule = "yager"
@@ -60,9 +60,13 @@ __all__ = [
 ]
 
 
-def _pipeline(default: Any, **bounds: float) -> Any:
-    """A field that steers the pipeline itself and is not a stage-function keyword."""
-    return field(default=default, metadata={"pipeline": True, **bounds})
+def _pipeline(default: Any, *, hashed: bool = True, **bounds: float) -> Any:
+    """A field that steers the pipeline itself and is not a stage-function keyword.
+
+    ``hashed=False`` leaves it out of the section's content hash: for fields that
+    change how the work is spread, not its results.
+    """
+    return field(default=default, metadata={"pipeline": True, "hashed": hashed, **bounds})
 
 
 def _kw(default: Any, **bounds: float) -> Any:
@@ -105,9 +109,18 @@ class Section:
         }
 
     def content_hash(self) -> str:
-        """A stable hash of the section's name, values and the software version (hex, 16 chars)."""
+        """A stable hash of the section's name, values and the software version (hex, 16 chars).
+
+        Fields that only spread the work (``hashed=False``) are left out, so changing
+        them reuses cached results.
+        """
+        values = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)  # type: ignore[arg-type]
+            if f.metadata.get("hashed", True)
+        }
         payload = json.dumps(
-            {"section": self.name, "values": self.to_dict(), "version": __version__},
+            {"section": self.name, "values": values, "version": __version__},
             sort_keys=True,
         )
         return hashlib.sha256(payload.encode()).hexdigest()[:16]
@@ -141,6 +154,12 @@ def _type_problem(value: Any, tp: Any) -> str | None:
         return None if ok else "must be a number"
     if tp is str:
         return None if isinstance(value, str) else "must be a string"
+    if tp is dict or typing.get_origin(tp) is dict:
+        if not isinstance(value, typing.Mapping):
+            return "must be a table of keys"
+        if not all(isinstance(k, str) for k in value):
+            return "must have string keys"
+        return None
     msg = f"unsupported annotation {tp!r} in a config section"
     raise TypeError(msg)
 
@@ -155,6 +174,16 @@ def _bound_problem(value: Any, meta: typing.Mapping[str, Any]) -> str | None:
     if "le" in meta and not value <= meta["le"]:
         return f"must be <= {meta['le']}"
     return None
+
+
+def _toml_value(value: Any) -> str:
+    """A TOML literal (inline table for mappings; JSON's strings and numbers are TOML's)."""
+    if isinstance(value, typing.Mapping):
+        inner = ", ".join(f"{json.dumps(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + inner + " }" if inner else "{}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return json.dumps(value)
 
 
 @dataclass(frozen=True)
@@ -190,20 +219,53 @@ class PreprocessConfig(Section):
 
 @dataclass(frozen=True)
 class DetectConfig(Section):
-    """Detection (:func:`mlo.detect.detect`, called through :func:`mlo.extract.find_contacts`).
+    """Detection (:func:`mlo.detect.detect`).
 
-    The detector's tuning parameters keep the module's defaults; this section
-    holds the ones a survey run may need to change.
+    Attributes
+    ----------
+    tile_pings, tile_cols : int, default 512 and 512
+        Tile size, pixels.
+    halo_px : int, default 32
+        Halo on each side of a tile, pixels.
+    use_prescreen : bool, default True
+        Skip the MRF on tiles that hold nothing but seabed.
+    prescreen_params, segment_params : table, optional
+        Keywords of :func:`mlo.detect.prescreen` and :func:`mlo.detect.segment_full`.
+    limits : table, optional
+        Fields of :class:`mlo.detect.SizeLimits` (mine-like sizes, metres), also used
+        by extraction.
     """
 
     name: ClassVar[str] = "detect"
+    tile_pings: int = _kw(512, ge=16)
+    tile_cols: int = _kw(512, ge=16)
+    halo_px: int = _kw(32, ge=0)
+    use_prescreen: bool = _kw(True)
+    prescreen_params: dict[str, Any] | None = field(default=None)
+    segment_params: dict[str, Any] | None = field(default=None)
+    limits: dict[str, Any] | None = field(default=None)
 
 
 @dataclass(frozen=True)
 class ExtractConfig(Section):
-    """Extraction by cooperating snakes (:func:`mlo.extract.find_contacts`)."""
+    """Extraction by cooperating snakes (:func:`mlo.extract.extract`).
+
+    Attributes
+    ----------
+    snippet_along_m, snippet_before_m, snippet_after_m : float, default 8, 3 and 9
+        Snippet window, metres: along track (centred) and in range before / after
+        the highlight centroid.
+    snake_params : table, optional
+        Keys of :class:`mlo.extract.snakes.SnakeParams`.
+
+    The mine-like size limits are those of ``[detect] limits``.
+    """
 
     name: ClassVar[str] = "extract"
+    snippet_along_m: float = _kw(8.0, gt=0.0)
+    snippet_before_m: float = _kw(3.0, gt=0.0)
+    snippet_after_m: float = _kw(9.0, gt=0.0)
+    snake_params: dict[str, Any] | None = field(default=None)
 
 
 @dataclass(frozen=True)
@@ -212,17 +274,47 @@ class ClassifyConfig(Section):
 
     Attributes
     ----------
-    batch_size : int, default 8
-        Contacts per classification task of the graph (pipeline only): smaller
-        batches spread one leg's contacts over more workers.
+    batches_per_leg : int, default 4
+        Classification tasks per leg (pipeline only): a leg's contacts are dealt
+        round-robin into this many batches, which run in parallel. Not part of
+        the cache key (it changes how the work is spread, not its results).
     classify_false_alarms : bool, default False
         Also classify contacts that extraction flagged as false alarms (pipeline
         only). They are never associated or fused either way.
+    haus_expected_m, haus_sigma_m : float, default 0.3 and 0.25
+        Hausdorff membership (:func:`mlo.classify.omega_haus`), metres.
+    skip_cheap_zero : bool, default True
+        Skip a class whose cheap membership factors are already zero (lossless).
+    early_abandon : bool, default True
+        Early abandonment in the Hausdorff matcher (lossless).
+    radius_margin, length_margin : float, default 2.5 and 2.0
+        Search-range factors around the initial estimates.
+    max_steps, max_sweeps : int, default 14 and 4
+        Grid steps per parameter and coordinate-descent sweeps (cylinder).
+    crop_margin_m : float, default 1.0
+        Margin around the shadow kept for matching, metres.
+    pad_px : int, default 8
+        Padding of the synthetic height map, pixels.
+    cone_model : str, default "paper"
+        Cone parameterisation (see :func:`mlo.classify.classify_contact`).
+
+    The clutter threshold is ``[evidence] clutter_threshold``.
     """
 
     name: ClassVar[str] = "classify"
-    batch_size: int = _pipeline(8, ge=1)
+    batches_per_leg: int = _pipeline(4, hashed=False, ge=1)
     classify_false_alarms: bool = _pipeline(False)
+    haus_expected_m: float = _kw(0.3, gt=0.0)
+    haus_sigma_m: float = _kw(0.25, gt=0.0)
+    skip_cheap_zero: bool = _kw(True)
+    early_abandon: bool = _kw(True)
+    radius_margin: float = _kw(2.5, gt=1.0)
+    length_margin: float = _kw(2.0, gt=1.0)
+    max_steps: int = _kw(14, ge=1)
+    max_sweeps: int = _kw(4, ge=1)
+    crop_margin_m: float = _kw(1.0, gt=0.0)
+    pad_px: int = _kw(8, ge=0)
+    cone_model: str = _kw("paper")
 
 
 @dataclass(frozen=True)
@@ -282,7 +374,7 @@ class FuseConfig(Section):
 
     name: ClassVar[str] = "fuse"
     rule: Literal["dempster", "yager", "dubois_prade"] = _kw("dempster")
-    discounting: str | None = _kw(None)
+    discounting: str | None = field(default=None)
 
 
 @dataclass(frozen=True)
@@ -314,8 +406,8 @@ class CacheConfig(Section):
     """
 
     name: ClassVar[str] = "cache"
-    enabled: bool = _pipeline(True)
-    file_hash: Literal["sampled", "full"] = _pipeline("sampled")
+    enabled: bool = _pipeline(True, hashed=False)
+    file_hash: Literal["sampled", "full"] = _pipeline("sampled", hashed=False)
 
 
 #: Section name -> section class, in pipeline order.
@@ -428,7 +520,7 @@ class PipelineConfig:
             lines.append(f"[{name}]")
             for key, value in values.items():
                 if value is not None:
-                    lines.append(f"{key} = {json.dumps(value)}")
+                    lines.append(f"{key} = {_toml_value(value)}")
             lines.append("")
         return "\n".join(lines)
 

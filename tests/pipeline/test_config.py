@@ -34,12 +34,13 @@ def test_defaults_are_valid_and_every_section_is_present():
 def test_from_toml_reads_values(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text(
-        '[preprocess]\npixel_size_m = 0.1\n[fuse]\nrule = "yager"\n[classify]\nbatch_size = 3\n'
+        '[preprocess]\npixel_size_m = 0.1\n[fuse]\nrule = "yager"\n'
+        "[classify]\nbatches_per_leg = 3\n"
     )
     config = PipelineConfig.from_toml(path)
     assert config.preprocess.pixel_size_m == 0.1
     assert config.fuse.rule == "yager"
-    assert config.classify.batch_size == 3
+    assert config.classify.batches_per_leg == 3
     # untouched keys keep their defaults
     assert config.io.block_pings == 1000
 
@@ -99,8 +100,8 @@ def test_to_toml_round_trips():
 
 def test_kwargs_leave_out_pipeline_only_fields():
     config = PipelineConfig()
-    assert "batch_size" not in config.classify.kwargs()
-    assert "batch_size" in config.classify.to_dict()
+    assert "batches_per_leg" not in config.classify.kwargs()
+    assert "batches_per_leg" in config.classify.to_dict()
     assert config.evidence.kwargs() == {"clutter_threshold": 0.18}
 
 
@@ -109,9 +110,12 @@ def test_section_hash_is_stable_and_changes_with_values():
     for name in SECTIONS:
         assert a.section_hash(name) == b.section_hash(name)
         assert len(a.section_hash(name)) == 16
-    changed = a.replace(classify={"batch_size": 2})
+    changed = a.replace(classify={"classify_false_alarms": True})
     assert changed.section_hash("classify") != a.section_hash("classify")
     assert changed.section_hash("detect") == a.section_hash("detect")
+    # how the work is spread is not part of the hash
+    spread = a.replace(classify={"batches_per_leg": 1})
+    assert spread.section_hash("classify") == a.section_hash("classify")
 
 
 def test_stage_hash_changes_exactly_for_dependent_stages():

@@ -1,0 +1,846 @@
+"""One dask graph per survey: every leg's stages, then association, fusion and the report.
+
+Per leg (one chain of :func:`dask.delayed` tasks each)::
+
+    open (mlo.io.open_xtf, lazy) ─► preprocess (mlo.preprocess.preprocess, lazy)
+      ─► find contacts (mlo.detect.detect + mlo.extract.extract: the leg is read here)
+      ─► classify, in ``classify.batches_per_leg`` parallel batches (mlo.classify.classify_contacts)
+      ─► merge ─► georeference (mlo.geo.Georeferencer)
+
+then one survey task gathers the legs, projects every contact into the survey's
+CRS (:func:`mlo.geo.survey_crs`, one reused pyproj Transformer), associates
+(:func:`pipeline.associate.associate`) and fuses (:func:`pipeline.fuse.fuse_targets`).
+The whole graph is built lazily and computed once; :func:`run_survey` then writes
+the outputs (:func:`pipeline.report.write_outputs`) where it runs.
+
+Failures: every per-leg task returns a :class:`LegState`, never raises. A stage
+that fails (any :class:`~mlo.errors.MLOError`, or an unexpected exception) records
+its error in the state, the later stages of that leg pass it through, and the
+other legs complete; the run summary lists each failure with its message.
+
+Cache: while building the graph, each leg's cached results (:mod:`pipeline.cache`)
+are looked up; a leg whose classified contacts are cached is loaded instead of
+being read and processed again, a leg whose detections are cached is only
+re-classified, and so on. Which stages were reused is reported per leg.
+
+Schedulers: the graph runs unchanged on dask's local threaded, process or
+synchronous scheduler, on a :class:`distributed.LocalCluster` (``workers=N``) or
+on an existing scheduler (``scheduler="tcp://host:port"``). Inside a task, a
+stage's own dask arrays (the lazily read leg) are computed by whatever scheduler
+runs the task (on a cluster: the cluster itself).
+
+Stage table: :data:`STAGES` maps every stage to the function that does it
+(:func:`stage_functions` builds a table with some entries replaced, e.g. by tests);
+the defaults import their ``mlo`` / ``pipeline`` module on first use.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+import platform
+import time
+import traceback
+import uuid
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import dask
+import numpy as np
+
+from mlo import __version__
+from mlo.contact import Contact
+from mlo.errors import MLOError
+from pipeline.cache import StageCache, file_key
+from pipeline.config import PipelineConfig
+from pipeline.report import RunSummary, Track, write_outputs
+
+__all__ = [
+    "LOCAL_SCHEDULERS",
+    "STAGES",
+    "LegState",
+    "SurveyOutcome",
+    "build_graph",
+    "expand_inputs",
+    "run_survey",
+    "stage_functions",
+]
+
+#: dask's local schedulers accepted by ``run_survey(scheduler=...)``.
+LOCAL_SCHEDULERS: tuple[str, ...] = ("threads", "processes", "synchronous")
+
+
+# ----------------------------------------------------------------------------- default stages
+
+
+def _open(path: Path, *, leg_id: str, **kw: Any) -> Any:
+    from mlo.io import open_xtf
+
+    return open_xtf(path, leg_id=leg_id, **kw)
+
+
+def _preprocess(leg: Any, **kw: Any) -> Any:
+    from mlo.preprocess import preprocess
+
+    return preprocess(leg, **kw)
+
+
+def _find_contacts(
+    gr_leg: Any, *, detect: Mapping[str, Any], extract: Mapping[str, Any]
+) -> tuple[list[Contact], dict[str, int]]:
+    from mlo.detect import SizeLimits
+    from mlo.detect import detect as run_detect
+    from mlo.extract import extract as run_extract
+
+    detect = dict(detect)
+    if detect.get("limits") is not None:
+        detect["limits"] = SizeLimits(**detect["limits"])
+    detections = run_detect(gr_leg, **detect)
+    contacts = run_extract(gr_leg, detections, **extract)
+    stats = detections.stats
+    skipped = {"empty tiles (prescreen)": int(stats.get("tiles_skipped", 0))}
+    return contacts, skipped
+
+
+def _classify(contacts: list[Contact], **kw: Any) -> list[Contact]:
+    from mlo.classify import classify_contacts
+
+    return classify_contacts(contacts, **kw)
+
+
+def _georeference(
+    leg: Any, contacts: Sequence[Contact], **kw: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    from mlo.geo import Georeferencer
+
+    geo = Georeferencer(leg, **kw)
+    sides = np.array([c.side for c in contacts], dtype=object)
+    pings = np.array([c.ping for c in contacts], dtype=np.float64)
+    ranges = np.array([c.ground_range_m for c in contacts], dtype=np.float64)
+    lon, lat = geo.pixel_to_lonlat(sides, pings, ranges)
+    return np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)
+
+
+def _survey_crs(lon: float, lat: float) -> Any:
+    from mlo.geo import survey_crs
+
+    return survey_crs(lon, lat)
+
+
+def _associate(x: np.ndarray, y: np.ndarray, legs: np.ndarray, **kw: Any) -> np.ndarray:
+    from pipeline.associate import associate
+
+    return associate(x, y, legs, **kw)
+
+
+def _fuse(contacts: list[Contact], labels: np.ndarray, x: np.ndarray, y: np.ndarray, **kw: Any):
+    from pipeline.fuse import fuse_targets
+
+    return fuse_targets(contacts, labels, x, y, **kw)
+
+
+#: Stage name -> function. Signatures:
+#: ``open(path, *, leg_id, **io) -> Leg``; ``preprocess(leg, **preprocess) -> GR leg``;
+#: ``find_contacts(gr_leg, *, detect, extract) -> (contacts, skipped)``;
+#: ``classify(contacts, **kw) -> contacts``; ``georeference(leg, contacts, **geo) -> (lon, lat)``;
+#: ``survey_crs(lon, lat) -> CRS``; ``associate(x, y, legs, **associate) -> labels``;
+#: ``fuse(contacts, labels, x, y, **fuse) -> targets``.
+STAGES: dict[str, Callable[..., Any]] = {
+    "open": _open,
+    "preprocess": _preprocess,
+    "find_contacts": _find_contacts,
+    "classify": _classify,
+    "georeference": _georeference,
+    "survey_crs": _survey_crs,
+    "associate": _associate,
+    "fuse": _fuse,
+}
+
+
+def stage_functions(overrides: Mapping[str, Callable[..., Any]] | None = None) -> dict[str, Any]:
+    """The stage table with some entries replaced.
+
+    Raises
+    ------
+    ValueError
+        On a name that is not a stage (listing the valid ones).
+    """
+    overrides = dict(overrides or {})
+    unknown = sorted(set(overrides) - set(STAGES))
+    if unknown:
+        msg = f"unknown stage(s) {unknown}; valid stages: {list(STAGES)}"
+        raise ValueError(msg)
+    return {**STAGES, **overrides}
+
+
+# ----------------------------------------------------------------------------- per-leg state
+
+
+@dataclass
+class LegState:
+    """A leg on its way through the graph (result or error, never an exception).
+
+    Attributes
+    ----------
+    leg_id, path : str
+    leg, gr_leg : xarray.Dataset or None
+        The (lazy) leg and ground-range leg while they are needed.
+    contacts : list of Contact or None
+    track : Track or None
+    n_pings : int
+    seconds : dict of str to float
+        Time spent per stage.
+    skipped : dict of str to int
+        Work not done, by reason.
+    reused : list of str
+        Stages whose result came from the cache.
+    error : dict or None
+        ``stage``, ``type``, ``message`` (and ``traceback`` for unexpected errors).
+    """
+
+    leg_id: str
+    path: str
+    leg: Any = None
+    gr_leg: Any = None
+    contacts: list[Contact] | None = None
+    track: Track | None = None
+    n_pings: int = 0
+    seconds: dict[str, float] = field(default_factory=dict)
+    skipped: dict[str, int] = field(default_factory=dict)
+    reused: list[str] = field(default_factory=list)
+    error: dict[str, str] | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether no stage of this leg has failed."""
+        return self.error is None
+
+    def evolve(self, **changes: Any) -> LegState:
+        """A shallow copy with some fields changed (tasks never mutate their inputs)."""
+        new = dataclasses.replace(self, **changes)
+        new.seconds = {**self.seconds, **changes.get("seconds", {})}
+        new.skipped = {**self.skipped, **changes.get("skipped", {})}
+        new.reused = list(changes.get("reused", self.reused))
+        return new
+
+
+def _error_record(stage: str, exc: BaseException) -> dict[str, str]:
+    record = {"stage": stage, "type": type(exc).__name__, "message": str(exc)}
+    if not isinstance(exc, MLOError):
+        record["traceback"] = "".join(traceback.format_exception(exc)[-6:])
+    return record
+
+
+def _add(counts: Mapping[str, int], more: Mapping[str, int]) -> dict[str, int]:
+    out = dict(counts)
+    for key, value in more.items():
+        if value:
+            out[key] = out.get(key, 0) + int(value)
+    return out
+
+
+def _timed(state: LegState, stage: str, fn: Callable[[], Any]) -> tuple[Any, LegState]:
+    """Run ``fn``; on failure return ``(None, state with the error)``."""
+    start = time.perf_counter()
+    try:
+        value = fn()
+    except Exception as exc:  # any failure of one leg is reported, never raised through
+        return None, state.evolve(
+            error=_error_record(stage, exc),
+            seconds={stage: time.perf_counter() - start},
+            leg=None,
+            gr_leg=None,
+        )
+    seconds = {stage: state.seconds.get(stage, 0.0) + time.perf_counter() - start}
+    return value, state.evolve(seconds=seconds)
+
+
+# ----------------------------------------------------------------------------- per-leg tasks
+
+
+def _task_open(state: LegState, config: PipelineConfig, stages: Mapping[str, Any]) -> LegState:
+    leg, state = _timed(
+        state,
+        "open",
+        lambda: stages["open"](Path(state.path), leg_id=state.leg_id, **config.io.kwargs()),
+    )
+    if not state.ok:
+        return state
+    return state.evolve(leg=leg, n_pings=int(leg.sizes["ping"]))
+
+
+def _task_preprocess(
+    state: LegState, config: PipelineConfig, stages: Mapping[str, Any]
+) -> LegState:
+    if not state.ok:
+        return state
+    gr, state = _timed(
+        state, "preprocess", lambda: stages["preprocess"](state.leg, **config.preprocess.kwargs())
+    )
+    if not state.ok:
+        return state
+    return state.evolve(gr_leg=gr)
+
+
+def _track(gr_leg: Any) -> Track:
+    swath = float(np.nanmax(np.asarray(gr_leg["ground_range"].values))) if gr_leg.sizes else 0.0
+    return Track.from_leg(gr_leg, swath_m=swath)
+
+
+def _task_find_contacts(
+    state: LegState,
+    config: PipelineConfig,
+    stages: Mapping[str, Any],
+    cache: StageCache,
+    key: str,
+) -> LegState:
+    if not state.ok:
+        return state
+
+    def work() -> tuple[list[Contact], dict[str, int], Track]:
+        contacts, skipped = stages["find_contacts"](
+            state.gr_leg, detect=config.detect.kwargs(), extract=config.extract.kwargs()
+        )
+        return list(contacts), dict(skipped), _track(state.gr_leg)
+
+    value, state = _timed(state, "find_contacts", work)
+    if not state.ok:
+        return state
+    contacts, skipped, track = value
+    ids = [c.contact_id for c in contacts]
+    if len(set(ids)) != len(ids):
+        msg = f"leg {state.leg_id}: contact ids are not unique"
+        return state.evolve(error=_error_record("find_contacts", MLOError(msg)), gr_leg=None)
+    state = state.evolve(
+        contacts=contacts, skipped=_add(state.skipped, skipped), track=track, gr_leg=None
+    )
+    cache.store("contacts", key, _cacheable(state))
+    return state
+
+
+def _cacheable(state: LegState) -> dict[str, Any]:
+    return {
+        "contacts": state.contacts,
+        "track": state.track,
+        "n_pings": state.n_pings,
+        "skipped": state.skipped,
+        "seconds": state.seconds,
+    }
+
+
+def _task_load(state: LegState, cache: StageCache, stage: str, key: str) -> LegState:
+    """Load a cached stage result into the state (the graph only holds this when it exists)."""
+    start = time.perf_counter()
+    value = cache.load(stage, key)
+    if value is None:
+        msg = f"cache entry {cache.path(stage, key)} could not be read; run again to recompute it"
+        return state.evolve(error=_error_record(f"load {stage}", MLOError(msg)))
+    return state.evolve(
+        contacts=value["contacts"],
+        track=value["track"],
+        n_pings=value["n_pings"],
+        skipped=value["skipped"],
+        reused=[*state.reused, stage],
+        seconds={f"load {stage}": time.perf_counter() - start},
+    )
+
+
+def _task_classify_batch(
+    state: LegState, index: int, n_batches: int, config: PipelineConfig, stages: Mapping[str, Any]
+) -> tuple[list[Contact], dict[str, int], float, dict[str, str] | None]:
+    """Classify contacts ``index::n_batches`` of the leg: (contacts, skipped, seconds, error)."""
+    if not state.ok:
+        return [], {}, 0.0, None
+    chosen = [
+        copy.copy(c)
+        for c in state.contacts[index::n_batches]
+        if config.classify.classify_false_alarms or c.false_alarm is None
+    ]
+    if not chosen:
+        return [], {}, 0.0, None
+    kw = {**config.classify.kwargs(), **config.evidence.kwargs()}
+    start = time.perf_counter()
+    try:
+        done = list(stages["classify"](chosen, **kw))
+    except Exception as exc:  # reported for the leg, like any other stage failure
+        return [], {}, time.perf_counter() - start, _error_record("classify", exc)
+    skipped: dict[str, int] = {}
+    for c in done:
+        for fit in c.fits.values():
+            if fit.skipped:
+                reason = f"class searches skipped ({fit.skipped})"
+                skipped[reason] = skipped.get(reason, 0) + 1
+    return done, skipped, time.perf_counter() - start, None
+
+
+def _task_merge_classified(
+    state: LegState,
+    batches: list[tuple[list[Contact], dict[str, int], float, dict[str, str] | None]],
+    config: PipelineConfig,
+    cache: StageCache,
+    key: str,
+) -> LegState:
+    if not state.ok:
+        return state
+    errors = [b[3] for b in batches if b[3] is not None]
+    seconds = {"classify": state.seconds.get("classify", 0.0) + sum(b[2] for b in batches)}
+    if errors:
+        return state.evolve(error=errors[0], seconds=seconds)
+    classified = {c.contact_id: c for b in batches for c in b[0]}
+    contacts = [classified.get(c.contact_id, c) for c in state.contacts]
+    skipped = state.skipped
+    for b in batches:
+        skipped = _add(skipped, b[1])
+    n_flagged = sum(c.false_alarm is not None for c in state.contacts)
+    if n_flagged and not config.classify.classify_false_alarms:
+        skipped = _add(skipped, {"false alarms not classified": n_flagged})
+    if not state.contacts:
+        skipped = _add(skipped, {"legs with no contacts": 1})
+    state = state.evolve(contacts=contacts, skipped=skipped, seconds=seconds)
+    cache.store("classify", key, _cacheable(state))
+    return state
+
+
+def _task_georeference(
+    state: LegState,
+    opened: LegState | None,
+    config: PipelineConfig,
+    stages: Mapping[str, Any],
+    cache: StageCache,
+    key: str,
+) -> LegState:
+    if not state.ok:
+        return state
+    if not state.contacts:
+        return state.evolve(leg=None)
+    cached = cache.load("georef", key)
+    ids = [c.contact_id for c in state.contacts]
+    if cached is not None and list(cached["contact_ids"]) == ids:
+        lon, lat = cached["lon"], cached["lat"]
+        state = state.evolve(reused=[*state.reused, "georef"])
+    else:
+        if opened is None:
+            msg = f"cache entry {cache.path('georef', key)} vanished during the run; run again"
+            return state.evolve(error=_error_record("georeference", MLOError(msg)))
+        if not opened.ok:
+            return state.evolve(error=opened.error, seconds=opened.seconds)
+        value, state = _timed(
+            state,
+            "georeference",
+            lambda: stages["georeference"](opened.leg, state.contacts, **config.geo.kwargs()),
+        )
+        if not state.ok:
+            return state
+        lon, lat = value
+        cache.store("georef", key, {"contact_ids": ids, "lon": lon, "lat": lat})
+    contacts = [
+        dataclasses.replace(c, lat=float(la), lon=float(lo))
+        for c, lo, la in zip(state.contacts, lon, lat, strict=True)
+    ]
+    return state.evolve(contacts=contacts, leg=None)
+
+
+# ----------------------------------------------------------------------------- survey task
+
+
+@dataclass
+class SurveyOutcome:
+    """What the survey graph computes: per-leg states, contacts, targets, CRS, timings."""
+
+    legs: list[LegState]
+    contacts: list[Contact]
+    targets: list[Any]
+    crs: str | None
+    seconds: dict[str, float]
+
+
+def _task_survey(
+    states: list[LegState], config: PipelineConfig, stages: Mapping[str, Any]
+) -> SurveyOutcome:
+    contacts = [c for s in states if s.ok for c in (s.contacts or [])]
+    fusable = [c for c in contacts if c.false_alarm is None and c.mass is not None]
+    seconds: dict[str, float] = {}
+    lon = np.array([c.lon for c in fusable], dtype=np.float64)
+    lat = np.array([c.lat for c in fusable], dtype=np.float64)
+    good = np.isfinite(lon) & np.isfinite(lat)
+    fusable = [c for c, g in zip(fusable, good, strict=True) if g]
+    lon, lat = lon[good], lat[good]
+    if not fusable:
+        return SurveyOutcome(states, contacts, [], None, seconds)
+    import pyproj
+
+    start = time.perf_counter()
+    crs = stages["survey_crs"](float(np.mean(lon)), float(np.mean(lat)))
+    transformer = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    x, y = transformer.transform(lon, lat)
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    legs = np.array([c.leg_id for c in fusable], dtype=object)
+    labels = np.asarray(stages["associate"](x, y, legs, **config.associate.kwargs()))
+    seconds["associate"] = time.perf_counter() - start
+    start = time.perf_counter()
+    targets = list(stages["fuse"](fusable, labels, x, y, **config.fuse.kwargs()))
+    seconds["fuse"] = time.perf_counter() - start
+    crs_name = pyproj.CRS(crs).to_string()
+    return SurveyOutcome(states, contacts, targets, crs_name, seconds)
+
+
+# ----------------------------------------------------------------------------- graph
+
+
+def expand_inputs(inputs: Iterable[str | os.PathLike]) -> list[Path]:
+    """XTF files from files and folders (a folder gives its ``*.xtf`` files, recursively, sorted).
+
+    Raises
+    ------
+    MLOError
+        When an input does not exist, or a folder holds no XTF file, or nothing is given.
+    """
+    paths: list[Path] = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() == ".xtf")
+            if not found:
+                msg = "folder holds no .xtf file"
+                raise MLOError(msg, path=p)
+            paths.extend(found)
+        elif p.exists():
+            paths.append(p)
+        else:
+            msg = "no such file or folder"
+            raise MLOError(msg, path=p)
+    if not paths:
+        msg = "no input legs given"
+        raise MLOError(msg)
+    unique: dict[Path, None] = {}
+    for p in paths:
+        unique.setdefault(p.resolve(), None)
+    return list(unique)
+
+
+def _leg_ids(paths: Sequence[Path]) -> list[str]:
+    """File stems, made unique with ``-2``, ``-3``... in input order."""
+    seen: dict[str, int] = {}
+    ids = []
+    for p in paths:
+        stem = p.stem
+        seen[stem] = seen.get(stem, 0) + 1
+        ids.append(stem if seen[stem] == 1 else f"{stem}-{seen[stem]}")
+    return ids
+
+
+@dataclass
+class _Plan:
+    """What the graph will do for one leg, decided from the cache while building it."""
+
+    leg_id: str
+    path: Path
+    file_hash: str | None
+    reuse: str | None  # "classify", "contacts" or None
+
+
+def build_graph(
+    paths: Sequence[str | os.PathLike],
+    config: PipelineConfig | None = None,
+    *,
+    cache: StageCache | None = None,
+    stages: Mapping[str, Callable[..., Any]] | None = None,
+) -> Any:
+    """The survey's lazy task graph.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        XTF legs (see :func:`expand_inputs` for folders).
+    config : PipelineConfig, optional
+        Default ``PipelineConfig()``.
+    cache : StageCache, optional
+        Where cached stage results are looked up and stored; None: no cache.
+    stages : mapping, optional
+        Replacements for entries of :data:`STAGES`.
+
+    Returns
+    -------
+    dask.delayed.Delayed
+        Computes to a :class:`SurveyOutcome`. Nothing runs until it is computed.
+    """
+    from dask import delayed
+
+    config = PipelineConfig() if config is None else config
+    table = stage_functions(stages)
+    cache = StageCache(os.devnull, enabled=False) if cache is None else cache
+    paths = [Path(p) for p in paths]
+    token = uuid.uuid4().hex[:8]  # task keys unique per build, so a shared cluster never mixes runs
+    finals = []
+    for plan in _plans(paths, config, cache):
+        name = f"{plan.leg_id}-{token}"
+        state = LegState(plan.leg_id, str(plan.path))
+        keys = {
+            stage: (
+                cache.key(plan.leg_id, plan.file_hash, config.stage_hash(stage))
+                if plan.file_hash is not None
+                else ""
+            )
+            for stage in ("contacts", "classify", "georef")
+        }
+        opened = None
+        if plan.reuse == "classify":
+            classified = delayed(_task_load, pure=False)(
+                state, cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
+            )
+        else:
+            if plan.reuse == "contacts":
+                found = delayed(_task_load, pure=False)(
+                    state, cache, "contacts", keys["contacts"], dask_key_name=f"load-{name}"
+                )
+            else:
+                opened = delayed(_task_open, pure=False)(
+                    state, config, table, dask_key_name=f"open-{name}"
+                )
+                gr = delayed(_task_preprocess, pure=False)(
+                    opened, config, table, dask_key_name=f"preprocess-{name}"
+                )
+                found = delayed(_task_find_contacts, pure=False)(
+                    gr, config, table, cache, keys["contacts"], dask_key_name=f"contacts-{name}"
+                )
+            n = config.classify.batches_per_leg
+            batches = [
+                delayed(_task_classify_batch, pure=False)(
+                    found, i, n, config, table, dask_key_name=f"classify-{name}-{i}"
+                )
+                for i in range(n)
+            ]
+            classified = delayed(_task_merge_classified, pure=False)(
+                found, batches, config, cache, keys["classify"], dask_key_name=f"merge-{name}"
+            )
+        if opened is None and not cache.has("georef", keys["georef"]):
+            opened = delayed(_task_open, pure=False)(
+                state, config, table, dask_key_name=f"open-{name}"
+            )
+        finals.append(
+            delayed(_task_georeference, pure=False)(
+                classified,
+                opened,
+                config,
+                table,
+                cache,
+                keys["georef"],
+                dask_key_name=f"georef-{name}",
+            )
+        )
+    return delayed(_task_survey, pure=False)(finals, config, table, dask_key_name=f"survey-{token}")
+
+
+def _plans(paths: Sequence[Path], config: PipelineConfig, cache: StageCache) -> list[_Plan]:
+    plans = []
+    for leg_id, path in zip(_leg_ids(paths), paths, strict=True):
+        file_hash = None
+        reuse = None
+        if cache.enabled and path.is_file():
+            try:
+                file_hash = file_key(path, mode=config.cache.file_hash)
+            except OSError:
+                file_hash = None  # unreadable: the open stage will report why
+        if file_hash is not None:
+            for stage in ("classify", "contacts"):
+                if cache.has(stage, cache.key(leg_id, file_hash, config.stage_hash(stage))):
+                    reuse = stage
+                    break
+        plans.append(_Plan(leg_id, path, file_hash, reuse))
+    return plans
+
+
+# ----------------------------------------------------------------------------- running
+
+
+def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool) -> tuple[Any, str]:
+    """Compute the graph on the chosen scheduler; return (result, scheduler description)."""
+    if scheduler is not None and not isinstance(scheduler, str):
+        from distributed import Client
+
+        if isinstance(scheduler, Client):
+            address = scheduler.scheduler.address
+            return _compute_distributed(scheduler, graph, progress), f"distributed {address}"
+    if isinstance(scheduler, str) and "://" in scheduler:
+        from distributed import Client
+
+        with Client(scheduler) as client:
+            return _compute_distributed(client, graph, progress), f"distributed {scheduler}"
+    if scheduler is not None and scheduler not in LOCAL_SCHEDULERS:
+        msg = (
+            f"scheduler must be one of {list(LOCAL_SCHEDULERS)}, a scheduler address "
+            f"'tcp://HOST:PORT' or a distributed.Client, got {scheduler!r}"
+        )
+        raise ValueError(msg)
+    if scheduler is None and workers is not None:
+        if workers < 1:
+            msg = f"workers must be >= 1, got {workers}"
+            raise ValueError(msg)
+        from distributed import Client, LocalCluster
+
+        with (
+            LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=40,
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            return _compute_distributed(client, graph, progress), f"LocalCluster({workers} workers)"
+    name = scheduler or "threads"
+    if progress:
+        from dask.diagnostics import ProgressBar
+
+        with ProgressBar(minimum=2.0):
+            (result,) = dask.compute(graph, scheduler=name)
+    else:
+        (result,) = dask.compute(graph, scheduler=name)
+    return result, f"local {name}"
+
+
+def _compute_distributed(client: Any, graph: Any, progress: bool) -> Any:
+    future = client.compute(graph)
+    if progress:
+        from distributed import progress as show_progress
+
+        show_progress(future)
+        print(flush=True)
+    return future.result()
+
+
+def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
+    legs = []
+    failures = []
+    stage_seconds: dict[str, float] = {}
+    skipped: dict[str, int] = {}
+    for s in outcome.legs:
+        contacts = s.contacts or []
+        legs.append(
+            {
+                "leg_id": s.leg_id,
+                "path": s.path,
+                "status": "ok" if s.ok else "failed",
+                "n_pings": s.n_pings,
+                "n_contacts": len(contacts) if s.ok else 0,
+                "n_false_alarms": sum(c.false_alarm is not None for c in contacts) if s.ok else 0,
+                "reused": list(s.reused),
+                "seconds": dict(s.seconds),
+                "skipped": dict(s.skipped),
+                "error": s.error,
+            }
+        )
+        if not s.ok:
+            failures.append({"leg_id": s.leg_id, "path": s.path, **(s.error or {})})
+        for stage, sec in s.seconds.items():
+            stage_seconds[stage] = stage_seconds.get(stage, 0.0) + sec
+        skipped = _add(skipped, s.skipped)
+        if s.reused:
+            skipped = _add(skipped, {f"leg stages reused from cache ({st})": 1 for st in s.reused})
+    stage_seconds.update(outcome.seconds)
+    return RunSummary(
+        legs=legs,
+        n_contacts=len(outcome.contacts),
+        n_targets=len(outcome.targets),
+        stage_seconds=stage_seconds,
+        skipped=skipped,
+        failures=failures,
+        crs=outcome.crs,
+        tracks=[s.track for s in outcome.legs if s.ok and s.track is not None],
+        provenance={
+            "software": "mlo",
+            "version": __version__,
+            "python": platform.python_version(),
+            "dask": dask.__version__,
+            "config": config.to_dict(),
+        },
+    )
+
+
+def run_survey(
+    paths: Sequence[str | os.PathLike],
+    out_dir: str | os.PathLike,
+    config: PipelineConfig | None = None,
+    *,
+    workers: int | None = None,
+    scheduler: Any = None,
+    cache_dir: str | os.PathLike | None = None,
+    progress: bool = False,
+    stages: Mapping[str, Callable[..., Any]] | None = None,
+) -> RunSummary:
+    """Run the whole pipeline on a survey and write its outputs.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        XTF files or folders of them (:func:`expand_inputs`).
+    out_dir : path-like
+        Outputs (:mod:`pipeline.report`) and, by default, the cache (``out_dir/.cache``).
+    config : PipelineConfig, optional
+        Default ``PipelineConfig()``.
+    workers : int, optional
+        Run on a fresh :class:`distributed.LocalCluster` of this many single-threaded
+        worker processes.
+    scheduler : str or distributed.Client, optional
+        ``"threads"``, ``"processes"``, ``"synchronous"`` (dask's local schedulers),
+        an address ``"tcp://HOST:PORT"`` of a running scheduler, or a connected
+        Client. With neither ``workers`` nor ``scheduler``: local threads.
+    cache_dir : path-like, optional
+        Cache folder (default ``out_dir/.cache``; disabled by ``config.cache.enabled``).
+    progress : bool, default False
+        Show a progress bar (dask's ProgressBar locally, ``distributed.progress`` on a cluster).
+    stages : mapping, optional
+        Replacements for entries of :data:`STAGES`.
+
+    Returns
+    -------
+    RunSummary
+        Also written to ``out_dir/summary.json``.
+
+    Raises
+    ------
+    MLOError
+        On bad inputs (missing files, empty folders). A leg that fails while
+        running does not raise: it is in ``summary.failures``.
+    ValueError
+        On both ``workers`` and ``scheduler`` given, or an unknown scheduler.
+    """
+    if workers is not None and scheduler is not None:
+        msg = "give workers (a new LocalCluster) or scheduler (an existing one), not both"
+        raise ValueError(msg)
+    config = PipelineConfig() if config is None else config
+    out_dir = Path(out_dir)
+    legs = expand_inputs(paths)
+    cache = StageCache(
+        out_dir / ".cache" if cache_dir is None else cache_dir, enabled=config.cache.enabled
+    )
+    started = datetime.now(UTC)
+    wall = time.perf_counter()
+    start = time.perf_counter()
+    graph = build_graph(legs, config, cache=cache, stages=stages)
+    build_seconds = time.perf_counter() - start
+    outcome, where = _compute(graph, workers=workers, scheduler=scheduler, progress=progress)
+    summary = _summarise(outcome, config)
+    summary.stage_seconds = {
+        "plan (hash legs, look up cache)": build_seconds,
+        **summary.stage_seconds,
+    }
+    summary.provenance.update(
+        {
+            "scheduler": where,
+            "started": started.isoformat(timespec="seconds"),
+            "cache": str(cache.root),
+        }
+    )
+    # summary.json covers the run up to writing the outputs; the returned summary adds the writing
+    summary.wall_seconds = time.perf_counter() - wall
+    start = time.perf_counter()
+    write_outputs(out_dir, outcome.targets, outcome.contacts, summary, dpi=config.report.dpi)
+    summary.stage_seconds["report"] = time.perf_counter() - start
+    summary.wall_seconds = time.perf_counter() - wall
+    return summary

@@ -1,0 +1,654 @@
+"""Outputs of a survey run, written atomically.
+
+:func:`write_outputs` writes into ``out_dir``:
+
+``targets.csv``
+    One row per fused target: ``target_id, lat, lon, decision, bel_cylinder,
+    bel_sphere, bel_cone, bel_clutter, n_views``, then ``pl_*`` (plausibilities),
+    ``conflict``, ``radius_m, length_m, orientation_deg, burial_m``, ``position_sigma_m``,
+    ``legs`` and ``contact_ids`` (``;``-separated).
+``contacts.csv``
+    One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
+    then ``pl_*``, ``side, ping, ground_range_m, false_alarm``, and per class
+    ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``<class>_omega_par``,
+    ``<class>_omega_high``, ``<class>_omega_final``, ``<class>_skipped`` and the
+    fitted parameters ``<class>_<param>`` (e.g. ``cylinder_length_m``).
+    Contacts flagged as false alarms by extraction have no target (empty
+    ``target_id``); when they were not classified their beliefs are empty and
+    their decision is ``clutter`` (the extractor already called them not-mine).
+``targets.geojson``
+    RFC 7946 FeatureCollection of Points (``[lon, lat]``, WGS84), properties as in
+    ``targets.csv``.
+``contacts.nc``
+    NetCDF4 (h5netcdf engine): per contact the snippet, highlight and shadow masks
+    (padded to the largest snippet, ``n_rows``/``n_cols`` give each one's size),
+    the mass function and geometry; per target its fused mass.
+``survey.png``
+    Tracks, swaths and targets coloured by decision.
+``summary.json``
+    The run summary (:class:`RunSummary`) with the SHA-256 of every other output.
+
+Atomicity: everything is first written into a hidden temporary folder inside
+``out_dir``; then the old ``summary.json`` is removed, every file is moved into
+place with :func:`os.replace` (atomic on one file system), and ``summary.json``
+comes last. A run that crashes or is killed leaves the previous outputs (or
+none): never a half-written file. ``summary.json`` is the mark of a complete set,
+and its ``outputs`` hashes tell which run each file came from.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from mlo.contact import CLASSES, Contact
+
+__all__ = [
+    "DECISION_COLOURS",
+    "FRAME",
+    "OUTPUT_FILES",
+    "WRITERS",
+    "RunSummary",
+    "Track",
+    "contacts_table",
+    "targets_table",
+    "write_outputs",
+]
+
+#: The frame of discernment, in bitmask order (bit i = FRAME[i]); see mlo.evidence.
+FRAME: tuple[str, ...] = (*CLASSES, "clutter")
+_SINGLETONS = {name: 1 << i for i, name in enumerate(FRAME)}
+
+#: Colour of each decision on the survey picture.
+DECISION_COLOURS: dict[str, str] = {
+    "cylinder": "#d62728",
+    "sphere": "#ff7f0e",
+    "cone": "#9467bd",
+    "clutter": "#7f7f7f",
+}
+
+#: Every output file, in the order they are written; summary.json is always last.
+OUTPUT_FILES: tuple[str, ...] = (
+    "targets.csv",
+    "contacts.csv",
+    "targets.geojson",
+    "contacts.nc",
+    "survey.png",
+    "summary.json",
+)
+
+_TMP_PREFIX = ".mlo-tmp-"
+
+
+@dataclass
+class Track:
+    """A leg's navigation track for the survey picture.
+
+    Attributes
+    ----------
+    leg_id : str
+    lat, lon, heading : ndarray, shape (n,)
+        WGS84 degrees and degrees true, subsampled along the leg.
+    swath_m : float
+        Largest ground range imaged on each side, metres.
+    """
+
+    leg_id: str
+    lat: np.ndarray
+    lon: np.ndarray
+    heading: np.ndarray
+    swath_m: float
+
+    @classmethod
+    def from_leg(cls, leg: xr.Dataset, *, swath_m: float, max_points: int = 400) -> Track:
+        """The track of a Leg (or ground-range leg), at most ``max_points`` points."""
+        n = leg.sizes["ping"]
+        idx = np.unique(np.linspace(0, max(n - 1, 0), min(n, max_points)).round().astype(int))
+        lat = np.asarray(leg["lat"].values, dtype=np.float64)[idx]
+        lon = np.asarray(leg["lon"].values, dtype=np.float64)[idx]
+        heading = np.asarray(leg["heading"].values, dtype=np.float64)[idx]
+        return cls(str(leg.attrs["leg_id"]), lat, lon, heading, float(swath_m))
+
+
+@dataclass
+class RunSummary:
+    """What a run did: legs, counts, time per stage, work skipped, failures, provenance.
+
+    Attributes
+    ----------
+    legs : list of dict
+        Per leg: ``leg_id``, ``path``, ``status`` (``"ok"`` or ``"failed"``),
+        ``n_contacts``, ``n_false_alarms``, ``reused`` (cached stages), ``seconds``
+        (per stage), ``skipped`` (reason -> count) and ``error`` (None or a dict
+        with ``stage``, ``type``, ``message``).
+    n_contacts, n_targets : int
+    stage_seconds : dict of str to float
+        Seconds per stage, summed over legs for per-leg stages (so they can exceed
+        the wall time when legs run in parallel).
+    wall_seconds : float
+    skipped : dict of str to int
+        Work not done, by reason (empty tiles, class searches, cached stages, ...).
+    failures : list of dict
+        One per failed leg: ``leg_id``, ``path``, ``stage``, ``type``, ``message``.
+    provenance : dict
+        Software, version, configuration, scheduler and times of the run.
+    crs : str or None
+        The projected CRS used for association.
+    outputs : dict of str to str
+        Output file -> SHA-256 (filled in by :func:`write_outputs`).
+    tracks : list of Track
+        Not written to JSON; drawn on the survey picture.
+    """
+
+    legs: list[dict[str, Any]] = field(default_factory=list)
+    n_contacts: int = 0
+    n_targets: int = 0
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+    wall_seconds: float = 0.0
+    skipped: dict[str, int] = field(default_factory=dict)
+    failures: list[dict[str, Any]] = field(default_factory=list)
+    provenance: dict[str, Any] = field(default_factory=dict)
+    crs: str | None = None
+    outputs: dict[str, str] = field(default_factory=dict)
+    tracks: list[Track] = field(default_factory=list, repr=False)
+
+    @property
+    def n_legs(self) -> int:
+        """Number of legs given to the run (failed ones included)."""
+        return len(self.legs)
+
+    @property
+    def n_failed(self) -> int:
+        """Number of legs that failed."""
+        return len(self.failures)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-able summary (tracks left out)."""
+        return _jsonable(
+            {
+                "n_legs": self.n_legs,
+                "n_failed": self.n_failed,
+                "n_contacts": self.n_contacts,
+                "n_targets": self.n_targets,
+                "wall_seconds": self.wall_seconds,
+                "stage_seconds": self.stage_seconds,
+                "skipped": self.skipped,
+                "failures": self.failures,
+                "legs": self.legs,
+                "crs": self.crs,
+                "provenance": self.provenance,
+                "outputs": self.outputs,
+            }
+        )
+
+    def format(self) -> str:
+        """A few human-readable lines: counts, reuse, skips, failures, time per stage."""
+        lines = [
+            f"{self.n_legs} legs ({self.n_failed} failed), {self.n_contacts} contacts, "
+            f"{self.n_targets} targets in {self.wall_seconds:.1f} s"
+        ]
+        reused = [
+            f"{leg['leg_id']} ({', '.join(leg['reused'])})" for leg in self.legs if leg["reused"]
+        ]
+        if reused:
+            lines.append("reused from cache: " + "; ".join(reused))
+        if self.skipped:
+            lines.append(
+                "work skipped: " + ", ".join(f"{k}: {v}" for k, v in sorted(self.skipped.items()))
+            )
+        for failure in self.failures:
+            lines.append(
+                f"FAILED {failure['leg_id']} at {failure['stage']}: "
+                f"{failure['type']}: {failure['message']}"
+            )
+        if self.stage_seconds:
+            lines.append(
+                "seconds per stage: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in self.stage_seconds.items())
+            )
+        return "\n".join(lines)
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON types; NaN and inf become None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    return repr(value)
+
+
+# ----------------------------------------------------------------------------- tables
+
+
+def _evidence(mass: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+    """Beliefs and plausibilities of the singletons, and the decision, of one mass."""
+    from mlo.evidence import belief, decide, plausibility
+
+    bel = belief(mass)
+    pl = plausibility(mass)
+    idx = [_SINGLETONS[c] for c in FRAME]
+    return bel[idx], pl[idx], decide(mass)
+
+
+def _target_of(targets: Iterable[Any]) -> dict[str, str]:
+    return {cid: t.target_id for t in targets for cid in t.contact_ids}
+
+
+def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
+    """One row per target (see the module docstring for the columns).
+
+    Parameters
+    ----------
+    targets : sequence of pipeline.fuse.Target
+    """
+    rows = []
+    for t in targets:
+        bel, pl, decision = _evidence(np.asarray(t.mass, dtype=np.float64))
+        row: dict[str, Any] = {
+            "target_id": t.target_id,
+            "lat": float(t.lat),
+            "lon": float(t.lon),
+            "decision": decision,
+        }
+        row.update({f"bel_{c}": float(b) for c, b in zip(FRAME, bel, strict=True)})
+        row["n_views"] = len(t.contact_ids)
+        row.update({f"pl_{c}": float(p) for c, p in zip(FRAME, pl, strict=True)})
+        row["conflict"] = float(t.conflict)
+        params = t.params or {}
+        for key in ("radius_m", "length_m", "orientation_deg", "burial_m"):
+            row[key] = float(params.get(key, np.nan))
+        row["position_sigma_m"] = float(t.position_sigma_m)
+        row["legs"] = ";".join(t.legs)
+        row["contact_ids"] = ";".join(t.contact_ids)
+        rows.append(row)
+    columns = [
+        "target_id",
+        "lat",
+        "lon",
+        "decision",
+        *(f"bel_{c}" for c in FRAME),
+        "n_views",
+        *(f"pl_{c}" for c in FRAME),
+        "conflict",
+        "radius_m",
+        "length_m",
+        "orientation_deg",
+        "burial_m",
+        "position_sigma_m",
+        "legs",
+        "contact_ids",
+    ]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> pd.DataFrame:
+    """One row per contact (see the module docstring for the columns).
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+        Georeferenced, and classified unless flagged as false alarms.
+    targets : sequence of pipeline.fuse.Target
+        Gives each contact its ``target_id`` (empty when it is in no target).
+    """
+    target_of = _target_of(targets)
+    param_names: dict[str, list[str]] = {c: [] for c in CLASSES}
+    for contact in contacts:
+        for cls, fit in contact.fits.items():
+            for key in fit.params:
+                if key not in param_names.setdefault(cls, []):
+                    param_names[cls].append(key)
+    rows = []
+    for c in contacts:
+        row: dict[str, Any] = {
+            "contact_id": c.contact_id,
+            "target_id": target_of.get(c.contact_id, ""),
+            "leg": c.leg_id,
+            "lat": float(c.lat),
+            "lon": float(c.lon),
+        }
+        if c.mass is not None:
+            bel, pl, decision = _evidence(np.asarray(c.mass, dtype=np.float64))
+        else:
+            bel = pl = np.full(len(FRAME), np.nan)
+            decision = "clutter"
+        row["decision"] = decision
+        row.update({f"bel_{k}": float(b) for k, b in zip(FRAME, bel, strict=True)})
+        row.update({f"pl_{k}": float(p) for k, p in zip(FRAME, pl, strict=True)})
+        row.update(
+            {
+                "side": c.side,
+                "ping": float(c.ping),
+                "ground_range_m": float(c.ground_range_m),
+                "false_alarm": c.false_alarm or "",
+            }
+        )
+        for cls in CLASSES:
+            fit = c.fits.get(cls)
+            for attr in ("hausdorff_m", "omega_haus", "omega_par", "omega_high", "omega_final"):
+                row[f"{cls}_{attr}"] = np.nan if fit is None else float(getattr(fit, attr))
+            row[f"{cls}_skipped"] = "" if fit is None or fit.skipped is None else fit.skipped
+            for key in param_names[cls]:
+                value = np.nan if fit is None else fit.params.get(key, np.nan)
+                row[f"{cls}_{key}"] = float(value)
+        rows.append(row)
+    if rows:
+        return pd.DataFrame(rows)
+    columns = ["contact_id", "target_id", "leg", "lat", "lon", "decision"]
+    columns += [f"bel_{k}" for k in FRAME]
+    return pd.DataFrame(columns=columns)
+
+
+# ----------------------------------------------------------------------------- writers
+
+
+@dataclass
+class _Run:
+    """Everything the writers need."""
+
+    targets: Sequence[Any]
+    contacts: Sequence[Contact]
+    summary: RunSummary
+    targets_df: pd.DataFrame
+    contacts_df: pd.DataFrame
+    dpi: int
+
+
+def _write_targets_csv(run: _Run, path: Path) -> None:
+    run.targets_df.to_csv(path, index=False)
+
+
+def _write_contacts_csv(run: _Run, path: Path) -> None:
+    run.contacts_df.to_csv(path, index=False)
+
+
+def _write_geojson(run: _Run, path: Path) -> None:
+    features = []
+    for row in run.targets_df.to_dict(orient="records"):
+        props = _jsonable(row)
+        lon, lat = row["lon"], row["lat"]
+        geometry = (
+            {"type": "Point", "coordinates": [round(float(lon), 8), round(float(lat), 8)]}
+            if math.isfinite(lon) and math.isfinite(lat)
+            else None
+        )
+        features.append({"type": "Feature", "geometry": geometry, "properties": props})
+    collection = {"type": "FeatureCollection", "features": features}
+    path.write_text(json.dumps(collection, indent=1, allow_nan=False))
+
+
+def _contacts_dataset(run: _Run) -> xr.Dataset:
+    contacts = run.contacts
+    n = len(contacts)
+    n_rows = np.array([c.snippet.shape[0] for c in contacts], dtype=np.int32)
+    n_cols = np.array([c.snippet.shape[1] for c in contacts], dtype=np.int32)
+    rmax = int(n_rows.max()) if n else 0
+    cmax = int(n_cols.max()) if n else 0
+    snippet = np.full((n, rmax, cmax), np.nan, dtype=np.float32)
+    highlight = np.zeros((n, rmax, cmax), dtype=np.int8)
+    shadow = np.zeros((n, rmax, cmax), dtype=np.int8)
+    mass = np.full((n, 16), np.nan, dtype=np.float64)
+    for i, c in enumerate(contacts):
+        r, k = c.snippet.shape
+        snippet[i, :r, :k] = c.snippet
+        highlight[i, :r, :k] = c.highlight_mask
+        shadow[i, :r, :k] = c.shadow_mask
+        if c.mass is not None:
+            mass[i] = c.mass
+    target_of = _target_of(run.targets)
+
+    def per_contact(values: list[Any], dtype: Any) -> np.ndarray:
+        return np.asarray(values, dtype=dtype).reshape(n)
+
+    geometry = {
+        key: per_contact([getattr(c.geometry, key) for c in contacts], np.float64)
+        for key in ("altitude_m", "range0_m", "pixel_along_m", "pixel_across_m", "heading_deg")
+    }
+    ds = xr.Dataset(
+        {
+            "snippet": (
+                ("contact", "row", "col"),
+                snippet,
+                {"long_name": "ground-range intensity"},
+            ),
+            "highlight_mask": (("contact", "row", "col"), highlight),
+            "shadow_mask": (("contact", "row", "col"), shadow),
+            "mass": (
+                ("contact", "subset"),
+                mass,
+                {"long_name": "mass function over bitmask subsets of " + ",".join(FRAME)},
+            ),
+            "n_rows": (("contact",), n_rows),
+            "n_cols": (("contact",), n_cols),
+            "row0": (("contact",), per_contact([c.row0 for c in contacts], np.int64)),
+            **{
+                k: (("contact",), v, {"units": "m" if k.endswith("_m") else "degrees"})
+                for k, v in geometry.items()
+            },
+            "target_mass": (
+                ("target", "subset"),
+                np.asarray([t.mass for t in run.targets], dtype=np.float64).reshape(-1, 16),
+            ),
+            "target_conflict": (
+                ("target",),
+                np.asarray([t.conflict for t in run.targets], dtype=np.float64),
+            ),
+        },
+        coords={
+            "contact_id": (("contact",), per_contact([c.contact_id for c in contacts], object)),
+            "leg": (("contact",), per_contact([c.leg_id for c in contacts], object)),
+            "target_id": (
+                ("contact",),
+                per_contact([target_of.get(c.contact_id, "") for c in contacts], object),
+            ),
+            "side": (("contact",), per_contact([c.side for c in contacts], object)),
+            "lat": (("contact",), per_contact([c.lat for c in contacts], np.float64)),
+            "lon": (("contact",), per_contact([c.lon for c in contacts], np.float64)),
+            "ping": (("contact",), per_contact([c.ping for c in contacts], np.float64)),
+            "subset": (("subset",), np.arange(16, dtype=np.int8)),
+            "target": (
+                ("target",),
+                np.asarray([t.target_id for t in run.targets], dtype=object).reshape(-1),
+            ),
+        },
+        attrs={
+            "title": "mlo contacts: snippets, masks and masses",
+            "frame": ",".join(FRAME),
+            "mask_convention": "1 inside the region, 0 outside or padding",
+            "config": json.dumps(run.summary.provenance.get("config", {}), sort_keys=True),
+            "software_version": str(run.summary.provenance.get("version", "")),
+        },
+    )
+    return ds
+
+
+def _write_contacts_nc(run: _Run, path: Path) -> None:
+    ds = _contacts_dataset(run)
+    encoding = {
+        name: {"compression": "gzip", "compression_opts": 4}
+        for name in ("snippet", "highlight_mask", "shadow_mask")
+        if ds[name].size
+    }
+    ds.to_netcdf(path, engine="h5netcdf", encoding=encoding, invalid_netcdf=False)
+
+
+def _swath_polygon(track: Track) -> tuple[np.ndarray, np.ndarray]:
+    """Lon/lat of the swath outline: starboard edge forward, port edge back."""
+    from pyproj import Geod
+
+    geod = Geod(ellps="WGS84")
+    dist = np.full(track.lon.shape, track.swath_m)
+    slon, slat, _ = geod.fwd(track.lon, track.lat, track.heading + 90.0, dist)
+    plon, plat, _ = geod.fwd(track.lon, track.lat, track.heading - 90.0, dist)
+    return np.concatenate([slon, plon[::-1]]), np.concatenate([slat, plat[::-1]])
+
+
+def _write_png(run: _Run, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    lats: list[np.ndarray] = []
+    for i, track in enumerate(run.summary.tracks):
+        if track.lon.size == 0:
+            continue
+        xs, ys = _swath_polygon(track)
+        ax.fill(xs, ys, color="#1f77b4", alpha=0.12, linewidth=0, label="swath" if i == 0 else None)
+        ax.plot(track.lon, track.lat, color="#1f77b4", lw=1.0, label="track" if i == 0 else None)
+        ax.annotate(track.leg_id, (track.lon[0], track.lat[0]), fontsize=7, color="#1f77b4")
+        lats.append(track.lat)
+    df = run.targets_df
+    for decision, colour in DECISION_COLOURS.items():
+        sel = df[df["decision"] == decision]
+        if len(sel):
+            ax.scatter(
+                sel["lon"],
+                sel["lat"],
+                s=20 + 15 * sel["n_views"].to_numpy(dtype=float),
+                c=colour,
+                edgecolors="black",
+                linewidths=0.5,
+                label=f"{decision} ({len(sel)})",
+                zorder=3,
+            )
+    lats.append(df["lat"].to_numpy(dtype=float))
+    all_lat = np.concatenate(lats) if lats else np.array([])
+    all_lat = all_lat[np.isfinite(all_lat)]
+    if all_lat.size:
+        # equal metres on both axes near the survey's latitude
+        ax.set_aspect(1.0 / math.cos(math.radians(float(np.mean(all_lat)))))
+    ax.set_xlabel("longitude (degrees east)")
+    ax.set_ylabel("latitude (degrees north)")
+    ax.ticklabel_format(useOffset=False)
+    s = run.summary
+    ax.set_title(
+        f"{s.n_legs} legs, {s.n_contacts} contacts, {s.n_targets} targets "
+        "(marker size: number of views)"
+    )
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best", fontsize=8)
+    ax.grid(True, lw=0.3)
+    fig.savefig(path, dpi=run.dpi)
+
+
+def _write_summary(run: _Run, path: Path) -> None:
+    path.write_text(json.dumps(run.summary.to_dict(), indent=2, allow_nan=False))
+
+
+#: Output file -> writer(run, path); summary.json must stay last.
+WRITERS: dict[str, Callable[[_Run, Path], None]] = {
+    "targets.csv": _write_targets_csv,
+    "contacts.csv": _write_contacts_csv,
+    "targets.geojson": _write_geojson,
+    "contacts.nc": _write_contacts_nc,
+    "survey.png": _write_png,
+    "summary.json": _write_summary,
+}
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale_temporaries(out_dir: Path) -> None:
+    """Remove temporary folders left by runs that were killed while writing."""
+    for tmp in out_dir.glob(_TMP_PREFIX + "*"):
+        pid_text = tmp.name[len(_TMP_PREFIX) :].split("-", 1)[0]
+        if not pid_text.isdigit() or not _pid_alive(int(pid_text)) or int(pid_text) == os.getpid():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_outputs(
+    out_dir: str | Path,
+    targets: Sequence[Any],
+    contacts: Sequence[Contact],
+    summary: RunSummary,
+    *,
+    dpi: int = 120,
+) -> dict[str, Path]:
+    """Write every output of a run into ``out_dir``, atomically.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Created if needed. Other files in it (cache, legs) are left alone.
+    targets : sequence of pipeline.fuse.Target
+    contacts : sequence of Contact
+        Every contact of every leg that completed, georeferenced.
+    summary : RunSummary
+        Its ``outputs`` is filled in with each file's SHA-256.
+    dpi : int, default 120
+        Resolution of ``survey.png``.
+
+    Returns
+    -------
+    dict of str to Path
+        Output name -> final path, for every file of :data:`OUTPUT_FILES`.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(out_dir)
+    run = _Run(
+        targets, contacts, summary, targets_table(targets), contacts_table(contacts, targets), dpi
+    )
+    tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-", dir=out_dir))
+    try:
+        staged: dict[str, Path] = {}
+        for name, writer in WRITERS.items():
+            if name == "summary.json":
+                continue
+            writer(run, tmp / name)
+            staged[name] = tmp / name
+        summary.outputs = {name: _sha256(p) for name, p in staged.items()}
+        WRITERS["summary.json"](run, tmp / "summary.json")
+        staged["summary.json"] = tmp / "summary.json"
+        # Commit: withdraw the old completeness mark, move files in, mark complete.
+        with contextlib.suppress(FileNotFoundError):
+            (out_dir / "summary.json").unlink()
+        final = {}
+        for name in OUTPUT_FILES:
+            os.replace(staged[name], out_dir / name)
+            final[name] = out_dir / name
+        return final
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
