@@ -35,6 +35,7 @@ Conventions applied (each recorded in the returned attrs):
 
 from __future__ import annotations
 
+import array
 import ctypes
 import os
 import struct
@@ -46,6 +47,7 @@ from typing import Any
 import dask
 import dask.array as da
 import numpy as np
+import numpy.lib.recfunctions as rfn
 import pyproj
 import pyxtf
 import xarray as xr
@@ -158,6 +160,79 @@ _CHAN_NUMBER = struct.Struct("<H")
 _CHAN_NSAMPLES_OFFSET = pyxtf.XTFPingChanHeader.NumSamples.offset
 _CHAN_NSAMPLES = struct.Struct("<I")
 
+#: The ping header fields :func:`index_xtf` keeps (time, nav, attitude, sound speed).
+PING_FIELDS: list[str] = [
+    "Year",
+    "Month",
+    "Day",
+    "Hour",
+    "Minute",
+    "Second",
+    "HSeconds",
+    "PingNumber",
+    "SoundVelocity",
+    "SensorXcoordinate",
+    "SensorYcoordinate",
+    "ShipXcoordinate",
+    "ShipYcoordinate",
+    "SensorSpeed",
+    "SensorHeading",
+    "SensorPrimaryAltitude",
+    "SensorDepth",
+    "SensorPitch",
+    "SensorRoll",
+]
+#: The ping channel header fields :func:`index_xtf` keeps.
+CHAN_FIELDS: list[str] = [
+    "ChannelNumber",
+    "SlantRange",
+    "TimeDelay",
+    "TimeDuration",
+    "Frequency",
+    "NumSamples",
+]
+
+
+class _Records:
+    """Fixed-size binary records gathered into a compact array of selected fields.
+
+    Raw records are buffered and converted every ``flush_every`` records, so that
+    indexing a multi-GB file keeps ~100 bytes per ping instead of its 384 header bytes.
+    """
+
+    def __init__(self, dtype: np.dtype, fields: list[str], flush_every: int = 8192) -> None:
+        self._dtype = dtype
+        self._fields = fields
+        self._flush_every = flush_every
+        self._raw = bytearray()
+        self._pending = 0
+        self._parts: list[np.ndarray] = []
+        self._count = 0
+
+    def append(self, record: bytes) -> None:
+        self._raw += record
+        self._pending += 1
+        self._count += 1
+        if self._pending == self._flush_every:
+            self._flush()
+
+    def __len__(self) -> int:
+        return self._count
+
+    def _flush(self) -> None:
+        if self._pending:
+            raw = np.frombuffer(self._raw, dtype=self._dtype)
+            self._parts.append(rfn.repack_fields(raw[self._fields]))
+            self._raw = bytearray()
+            self._pending = 0
+
+    def array(self) -> np.ndarray:
+        self._flush()
+        if not self._parts:
+            return rfn.repack_fields(np.zeros(0, dtype=self._dtype)[self._fields])
+        return np.concatenate(self._parts)
+
+
 #: XTF SampleFormat -> numpy dtype (little-endian); 0 (legacy) falls back to BytesPerSample.
 _SAMPLE_FORMATS: dict[int, str] = {2: "<u4", 3: "<u2", 5: "<f4", 8: "u1"}
 _BYTES_PER_SAMPLE: dict[int, str] = {1: "u1", 2: "<u2", 4: "<u4"}
@@ -180,9 +255,10 @@ class XTFIndex:
     channels : tuple of int
         (port, starboard) indices into ``chan_info``.
     headers : numpy.ndarray, shape (n_pings,)
-        Ping headers (``PING_HEADER_DTYPE``) of the sonar pings holding those channels.
+        Ping headers of the sonar pings holding those channels (the fields
+        ``PING_FIELDS`` of ``PING_HEADER_DTYPE``).
     chan_headers : numpy.ndarray, shape (n_pings, 2)
-        Their (port, starboard) ping channel headers (``PING_CHAN_DTYPE``).
+        Their (port, starboard) ping channel headers (fields ``CHAN_FIELDS``).
     data_offsets : numpy.ndarray of int64, shape (n_pings, 2)
         Absolute file offset of each channel's first sample.
     n_samples : int
@@ -362,11 +438,11 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
         want = {port: 0, stbd: 1}
         floating = dtypes[port].kind == "f" or dtypes[stbd].kind == "f"
         pos = FILE_HEADER_SIZE
-        headers: list[bytes] = []
-        chan_headers: list[bytes] = []
-        offsets: list[tuple[int, int]] = []
-        n_samples_seen: list[tuple[int, int]] = []
-        nonfinite: list[int] = []
+        headers = _Records(PING_HEADER_DTYPE, PING_FIELDS)
+        chan_headers = _Records(PING_CHAN_DTYPE, CHAN_FIELDS)
+        offsets = array.array("q")
+        n_samples_seen = array.array("q")
+        nonfinite = array.array("q")
         counts: dict[int, int] = {}
         n_packet = 0
         while True:
@@ -437,9 +513,10 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
                 off = end
             if len(found) == 2:
                 headers.append(packet[:PING_HEADER_SIZE])
-                chan_headers.append(found[0][2] + found[1][2])
-                offsets.append((pos + found[0][0], pos + found[1][0]))
-                n_samples_seen.append((found[0][1], found[1][1]))
+                chan_headers.append(found[0][2])
+                chan_headers.append(found[1][2])
+                offsets.extend((pos + found[0][0], pos + found[1][0]))
+                n_samples_seen.extend((found[0][1], found[1][1]))
                 if floating:
                     bad = 0
                     for side, number in enumerate((port, stbd)):
@@ -458,13 +535,13 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
             pos += n_bytes
             n_packet += 1
     packet_counts = {_header_type_name(k): v for k, v in sorted(counts.items())}
-    if not headers:
+    if not len(headers):
         msg = (
             f"no sonar pings with port and starboard data (packets found: "
             f"{packet_counts or 'none'})"
         )
         raise SonarDataError(msg, path=path)
-    ns = np.asarray(n_samples_seen)
+    ns = np.frombuffer(n_samples_seen, dtype=np.int64).reshape(-1, 2)
     if np.any(ns != ns[0, 0]):
         bad = int(np.argmax(np.any(ns != ns[0, 0], axis=1)))
         msg = (
@@ -483,14 +560,14 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
         file_header=header,
         chan_info=chan_info,
         channels=(port, stbd),
-        headers=np.frombuffer(b"".join(headers), dtype=PING_HEADER_DTYPE),
-        chan_headers=np.frombuffer(b"".join(chan_headers), dtype=PING_CHAN_DTYPE).reshape(
-            n_pings, 2
-        ),
-        data_offsets=np.asarray(offsets, dtype=np.int64),
+        headers=headers.array(),
+        chan_headers=chan_headers.array().reshape(n_pings, 2),
+        data_offsets=np.frombuffer(offsets, dtype=np.int64).reshape(n_pings, 2).copy(),
         n_samples=int(ns[0, 0]),
         sample_dtype=dtypes[port],
-        nonfinite=np.asarray(nonfinite if floating else np.zeros(n_pings), dtype=np.int64),
+        nonfinite=np.frombuffer(nonfinite, dtype=np.int64).copy()
+        if floating
+        else np.zeros(n_pings, dtype=np.int64),
         packet_counts=packet_counts,
     )
 
@@ -866,7 +943,9 @@ def open_xtf(
     offsets = index.data_offsets[keep]
     name = index.sample_dtype.str
     reverse = port_order == "far_to_near"
-    token = dask.base.tokenize(str(path), index.file_size, path.stat().st_mtime_ns)
+    token = dask.base.tokenize(
+        str(path), index.file_size, path.stat().st_mtime_ns, offsets, reverse, nonfinite
+    )
     blocks = []
     for i0 in range(0, offsets.shape[0], block_pings):
         block = offsets[i0 : i0 + block_pings]
