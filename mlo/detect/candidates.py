@@ -11,11 +11,13 @@ Sizes are judged in metres from the pixel sizes:
 - the highlight and the shadow must share their along-track extent (overlap of their
   row spans at least ``min_overlap`` of the shorter one);
 - too small (speckle): along-track extent or shadow length under the minimum -> dropped;
+- inside the bounding box of a candidate too large for a mine -> kept, flagged as part
+  of it;
 - too large for a mine (a wreck, a rock outcrop, a ripple field): along-track extent
   over ``max_along_m``, highlight range extent over ``max_highlight_across_m``, or a
   shadow longer than an object of height ``max_height_m`` can cast from this altitude
   and range (``L = h R / (A - h)``, plus ``shadow_margin_m``) -> kept, with the reason
-  in ``Candidate.oversize``.
+  in ``Candidate.flag``.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ class SizeLimits:
     Attributes
     ----------
     min_along_m : float
-        Least along-track extent of highlight and shadow (default 0.25).
+        Least along-track extent of highlight and shadow (default 0.2).
     min_shadow_length_m : float
         Least shadow extent in range (default 0.2).
     min_highlight_area_m2 : float
@@ -56,20 +58,20 @@ class SizeLimits:
     shadow_margin_m : float
         Slack added to the geometric shadow-length limit (default 1.0).
     gap_m : float
-        Largest range gap between a highlight pixel and the shadow behind it (default 0.5).
+        Largest range gap between a highlight pixel and the shadow behind it (default 1.0).
     min_overlap : float
         Least along-track overlap of highlight and shadow, as a fraction of the shorter
         of the two row spans (default 0.5).
     """
 
-    min_along_m: float = 0.25
+    min_along_m: float = 0.2
     min_shadow_length_m: float = 0.2
     min_highlight_area_m2: float = 0.04
     max_along_m: float = 4.0
     max_highlight_across_m: float = 3.0
     max_height_m: float = 1.5
     shadow_margin_m: float = 1.0
-    gap_m: float = 0.5
+    gap_m: float = 1.0
     min_overlap: float = 0.5
 
 
@@ -89,8 +91,9 @@ class Candidate:
         ``highlight_along_m``, ``highlight_across_m``, ``shadow_along_m``,
         ``shadow_length_m``, ``max_shadow_length_m``, ``highlight_area_m2``,
         ``shadow_area_m2``.
-    oversize : str or None
-        Why it is too large for a mine, or None.
+    flag : str or None
+        Why it is not a mine-like candidate although it is a highlight-shadow pair (too
+        large for a mine; shadow running into no data), or None.
     """
 
     side: str
@@ -99,7 +102,7 @@ class Candidate:
     shadow_mask: np.ndarray
     centroid_rc: tuple[float, float]
     sizes: dict[str, float]
-    oversize: str | None = None
+    flag: str | None = None
 
 
 def max_shadow_length_m(
@@ -132,6 +135,7 @@ def find_pairs(
     pixel_across_m: float,
     ground_range_m: np.ndarray,
     altitude_m: np.ndarray,
+    valid: np.ndarray | None = None,
     limits: SizeLimits | None = None,
 ) -> list[Candidate]:
     """Highlight-shadow pairs in one side's labels.
@@ -147,6 +151,9 @@ def find_pairs(
         Ground range of each column, metres.
     altitude_m : ndarray, shape (n_pings,)
         Sonar altitude per ping, metres.
+    valid : ndarray of bool, shape (n_pings, n_cols), optional
+        Where the image has data. A shadow that touches no data or the image's first or
+        last column is open (its length unknown): the candidate is flagged.
     limits : SizeLimits, optional
         Defaults to ``SizeLimits()``.
 
@@ -228,6 +235,7 @@ def find_pairs(
             or sizes["highlight_area_m2"] < lim.min_highlight_area_m2
         ):
             continue
+        touches = _touches_no_data(sm, sl, valid, labels.shape)
         rr, cc = np.nonzero(hm)
         cen = (float(rr.mean()) + sl[0].start, float(cc.mean()) + sl[1].start)
         far_col = min(sl[1].start + int(hcols[-1]), n_cols - 1)
@@ -242,11 +250,57 @@ def find_pairs(
                 shadow_mask=sm,
                 centroid_rc=cen,
                 sizes=sizes,
-                oversize=oversize_reason(sizes, lim),
+                flag=_flag(sizes, lim, touches),
             )
         )
+    _flag_parts(out)
     out.sort(key=lambda c: c.centroid_rc)
     return out
+
+
+def _flag_parts(cands: list[Candidate]) -> None:
+    """Flag candidates whose highlight centroid lies inside a too-large candidate's box.
+
+    A pair inside a wreck's outline is a piece of the wreck (debris, structure), not a
+    separate object. Cost O(n_candidates x n_large).
+    """
+    large = [c for c in cands if c.flag and c.flag.startswith("too large")]
+    for c in cands:
+        if c.flag:
+            continue
+        r, col = c.centroid_rc
+        for big in large:
+            r0, r1, c0, c1 = big.bbox
+            if r0 <= r < r1 and c0 <= col < c1:
+                c.flag = f"part of a larger object (rows {r0}-{r1}, columns {c0}-{c1})"
+                break
+
+
+def _touches_no_data(
+    sm: np.ndarray, sl: tuple[slice, slice], valid: np.ndarray | None, shape: tuple[int, int]
+) -> bool:
+    if sl[1].start == 0 and sm[:, 0].any():
+        return True
+    if sl[1].stop == shape[1] and sm[:, -1].any():
+        return True
+    if valid is None:
+        return False
+    r0, r1 = max(sl[0].start - 1, 0), min(sl[0].stop + 1, shape[0])
+    c0, c1 = max(sl[1].start - 1, 0), min(sl[1].stop + 1, shape[1])
+    big = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    big[sl[0].start - r0 : sl[0].stop - r0, sl[1].start - c0 : sl[1].stop - c0] = sm
+    grown = ndimage.binary_dilation(big, structure=_EIGHT)
+    return bool(np.any(grown & ~valid[r0:r1, c0:c1]))
+
+
+def _flag(sizes: dict[str, float], limits: SizeLimits, touches: bool) -> str | None:
+    reasons = []
+    big = oversize_reason(sizes, limits)
+    if big:
+        reasons.append(big)
+    if touches:
+        reasons.append("shadow runs into no data (open shadow)")
+    return "; ".join(reasons) or None
 
 
 def oversize_reason(sizes: dict[str, float], limits: SizeLimits) -> str | None:

@@ -100,6 +100,32 @@ def _box_sum(a: np.ndarray, size: int) -> np.ndarray:
     return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * float(size * size)
 
 
+def background_level(
+    x: np.ndarray, valid: np.ndarray, block: int, clip: tuple[float, float]
+) -> np.ndarray:
+    """Slowly varying seabed level: bilinear interpolation of ``block``-pixel block medians.
+
+    Block medians are robust to objects smaller than a block; they are clipped to
+    ``clip`` times the median over the image so that a region larger than a block (a
+    wreck's shadow) is damped, not erased. Returns an array of ``x.shape`` (NaN pixels are
+    ignored; blocks without data take the image median).
+    """
+    n_rows, n_cols = x.shape
+    nb0 = -(-n_rows // block)
+    nb1 = -(-n_cols // block)
+    pad = np.full((nb0 * block, nb1 * block), np.nan, dtype=np.float32)
+    pad[:n_rows, :n_cols] = np.where(valid, x, np.nan)
+    blocks = pad.reshape(nb0, block, nb1, block).transpose(0, 2, 1, 3).reshape(nb0, nb1, -1)
+    empty = ~np.isfinite(blocks).any(axis=-1)
+    overall = float(np.median(x[valid]))
+    blocks[empty] = overall
+    med = np.clip(np.nanmedian(blocks, axis=-1), clip[0] * overall, clip[1] * overall)
+    rr = (np.arange(n_rows) + 0.5) / block - 0.5
+    cc = (np.arange(n_cols) + 0.5) / block - 0.5
+    coords = np.meshgrid(rr, cc, indexing="ij")
+    return ndimage.map_coordinates(med, coords, order=1, mode="nearest").astype(np.float32)
+
+
 def _fit_law(x: np.ndarray, mask: np.ndarray) -> tuple[float, float, int]:
     """Method-of-moments Gamma fit over ``x[mask]``: (mean, shape, n)."""
     n = int(np.count_nonzero(mask))
@@ -187,6 +213,8 @@ def segment_full(
     shadow_gap_px: int = 4,
     lookahead_px: int = 15,
     min_class_px: int = 20,
+    background_block: int = 0,
+    background_clip: tuple[float, float] = (0.5, 2.0),
 ) -> SegmentResult:
     """Segment one ground-range image into shadow, background and highlight.
 
@@ -224,6 +252,12 @@ def segment_full(
     min_class_px : int
         A class with fewer pixels than this keeps its default law (shadow 0.15, highlight
         5 times the background mean). Default 20.
+    background_block : int
+        If > 0, first divide the image by :func:`background_level` with blocks of this
+        many pixels (local normalisation against slow seabed and gain changes). Default 0
+        (off; the image is only divided by its median).
+    background_clip : (float, float)
+        Clip of the block medians relative to the image median. Default (0.5, 2.0).
 
     Returns
     -------
@@ -261,6 +295,8 @@ def segment_full(
         return SegmentResult(labels, default, 1.0, {"degenerate": "too few positive pixels"})
     scale = float(np.median(pos)) if np.median(vals) > 0 else float(pos.mean())
     x /= scale
+    if background_block > 0:
+        x /= background_level(x, valid, background_block, background_clip)
     # Floor at 1e-3 of the median: log(0) is not defined, and an exact zero is a
     # quantised "below the noise floor" value, which the floor represents.
     np.maximum(x, 1e-3, out=x, where=valid)

@@ -44,10 +44,10 @@ class Detections:
         MRF labels (0 shadow, 1 background, 2 highlight), coords of the leg.
     candidates : list of Candidate
         Highlight-shadow pairs, both sides, those too large for a mine included
-        (``Candidate.oversize`` set).
+        (``Candidate.flag`` set).
     stats : dict
         ``tiles``, ``tiles_skipped``, ``pixels``, ``pixels_segmented``, ``seconds``,
-        ``megapixels_per_s``, ``candidates``, ``oversize``, per side and in total.
+        ``megapixels_per_s``, ``candidates``, ``flagged``, per side and in total.
     params : dict
         The parameters used (for provenance).
     """
@@ -131,6 +131,8 @@ def detect(
     prescreen_params: Mapping[str, Any] | None = None,
     segment_params: Mapping[str, Any] | None = None,
     limits: SizeLimits | None = None,
+    background_m: float = 8.0,
+    lookahead_m: float = 1.5,
 ) -> Detections:
     """MRF labels and highlight-shadow candidates for both sides of a ground-range leg.
 
@@ -151,6 +153,13 @@ def detect(
         Keyword arguments of :func:`mlo.detect.segment_full`.
     limits : SizeLimits, optional
         Mine-like size limits (metres). Default ``SizeLimits()``.
+    background_m : float
+        Block size (metres) of the MRF's local normalisation (``background_block`` of
+        :func:`mlo.detect.segment_full`, unless ``segment_params`` sets it). Default 8.
+    lookahead_m : float
+        Range (metres) behind a highlight pixel in which the MRF's sidescan prior looks
+        for shadow (``lookahead_px``); the highlight-to-shadow window ``shadow_gap_px`` is
+        ``limits.gap_m``. Default 1.5.
 
     Returns
     -------
@@ -188,8 +197,11 @@ def detect(
     pix_ac = float(gr_leg.attrs["pixel_across_m"])
     gr = np.asarray(gr_leg["ground_range"].values, dtype=np.float64)
     alt = np.asarray(gr_leg["altitude"].values, dtype=np.float64)
+    seg.setdefault("background_block", max(0, round(background_m / pix_ac)))
+    seg.setdefault("lookahead_px", max(1, round(lookahead_m / pix_ac)))
+    seg.setdefault("shadow_gap_px", max(1, round(lim.gap_m / pix_ac)))
     start = time.perf_counter()
-    label_arrays, flag_arrays = [], []
+    label_arrays, flag_arrays, valid_arrays = [], [], []
     for side in SIDES:
         arr = gr_leg["intensity"].sel(side=side).data
         if not isinstance(arr, da.Array):
@@ -221,9 +233,12 @@ def detect(
         )
         label_arrays.append(labs)
         flag_arrays.append(flags)
-    computed = dask.compute(*label_arrays, *flag_arrays)
-    labels_np = np.stack(computed[: len(SIDES)])
-    flags_np = computed[len(SIDES) :]
+        valid_arrays.append(da.isfinite(arr))
+    computed = dask.compute(*label_arrays, *flag_arrays, *valid_arrays)
+    n = len(SIDES)
+    labels_np = np.stack(computed[:n])
+    flags_np = computed[n : 2 * n]
+    valid_np = computed[2 * n :]
     seconds = time.perf_counter() - start
     candidates: list[Candidate] = []
     stats: dict[str, Any] = {"per_side": {}}
@@ -235,6 +250,7 @@ def detect(
             pixel_across_m=pix_ac,
             ground_range_m=gr,
             altitude_m=alt,
+            valid=valid_np[k],
             limits=lim,
         )
         candidates.extend(cands)
@@ -242,7 +258,7 @@ def detect(
             "tiles": int(flags_np[k].size),
             "tiles_skipped": int(np.count_nonzero(~flags_np[k])),
             "candidates": len(cands),
-            "oversize": sum(c.oversize is not None for c in cands),
+            "flagged": sum(c.flag is not None for c in cands),
         }
     n_pix = int(labels_np.size)
     tiles = sum(s["tiles"] for s in stats["per_side"].values())
@@ -254,7 +270,7 @@ def detect(
         seconds=seconds,
         megapixels_per_s=n_pix / 1e6 / seconds if seconds > 0 else float("inf"),
         candidates=len(candidates),
-        oversize=sum(c.oversize is not None for c in candidates),
+        flagged=sum(c.flag is not None for c in candidates),
     )
     labels = xr.DataArray(
         labels_np,

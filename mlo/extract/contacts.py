@@ -12,7 +12,7 @@ MRF masks, and builds a :class:`mlo.contact.Contact`. A contact is flagged, not 
   ``SizeLimits.max_along_m``, or a shadow longer than an object of
   ``SizeLimits.max_height_m`` can cast from that altitude and range, or it runs into the
   snippet's edge (uncontrolled growth);
-- detection already found it too large for a mine (``Candidate.oversize``);
+- detection already found it too large for a mine (``Candidate.flag``);
 - the snakes' regions have no contrast: shadow mean over ``max_shadow_ratio`` of the
   background mean, or highlight mean under ``min_highlight_ratio`` of it.
 
@@ -300,7 +300,7 @@ def extract(
         for k, cand in enumerate(cands):
             win = _window(
                 cand.centroid_rc,
-                cand.bbox if cand.oversize else None,
+                cand.bbox if cand.flag else None,
                 pixel_along_m=pix_al,
                 pixel_across_m=pix_ac,
                 along_m=snippet_along_m,
@@ -349,12 +349,12 @@ def extract(
                 row0=int(win[0]),
                 ping_offset=float(win[0]),
                 gr_of_col0=geometry.range0_m,
-                prior_reason=cand.oversize,
+                prior_reason=cand.flag,
                 info={
                     "detect": {
                         "bbox": list(cand.bbox),
                         "sizes": cand.sizes,
-                        "oversize": cand.oversize,
+                        "flag": cand.flag,
                         "mrf_labels_in_snippet": int(np.isfinite(lab_win).sum()),
                     }
                 },
@@ -458,7 +458,7 @@ def extract_view(
         r0, r1, c0, c1 = chosen.bbox
         hm0[r0:r1, c0:c1] = chosen.highlight_mask
         sm0[r0:r1, c0:c1] = chosen.shadow_mask
-        oversize = chosen.oversize
+        oversize = chosen.flag
     contact = _snake_contact(
         img,
         hm0,

@@ -152,6 +152,11 @@ class _Energy:
         self.rows = np.arange(n_rows)
 
     def row_sums(self, r, a, b):
+        # Moves are scored before their validity mask is applied: clip so that an
+        # out-of-range candidate reads a harmless (and then discarded) value.
+        n = self.P.shape[1] - 1
+        a = np.clip(a, 0, n)
+        b = np.clip(b, 0, n)
         return self.P[r, b] - self.P[r, a], self.Q[r, b] - self.Q[r, a]
 
     def totals(self, st: SnakeState) -> tuple[float, float, float, float]:
