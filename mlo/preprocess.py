@@ -15,16 +15,18 @@ Both work on numpy- and dask-backed legs; a dask-backed leg stays lazy.
 
 How the per-range-bin median meets dask
 ---------------------------------------
-The trend of a range bin is a median over the pings of the whole leg, but a
-dask-backed leg is stored in blocks of pings and a several-GB leg must not be
-held in memory. The median is therefore taken over an evenly spaced subsample
-of at most ``max_trend_pings`` pings (every ping when the leg is shorter, as in
-the tests, so chunked and unchunked results agree exactly). The subsample is
-gathered from a *clone* of the leg's reading graph
-(:func:`dask.graph_manipulation.clone`): the file is read twice, once for the
-small trend (2 x ``max_trend_pings`` x samples) and once for the output, and no
-block is kept alive waiting for the trend. The result remains lazy; the trend is
-computed with the first output block.
+The trend of a range bin is a median over pings, and pings arrive in dask blocks.
+The median is taken in half-overlapping windows of ``window_pings`` pings
+(:func:`trend_windows`, fixed by ping index, never by chunking), each over at
+most ``max_trend_pings`` evenly spaced pings of its window, and interpolated
+linearly along track between window centres. Every window's median is exact on
+its subsample, so chunked and unchunked legs give identical results (tested).
+Each output block depends only on the windows that bracket its pings, so a long
+leg streams through memory a few windows at a time and stays lazy.
+``window_pings=None`` takes one median over the whole leg: still lazy, but when
+computed in one graph every block is held until the trend is known; for a
+several-GB leg compute the trend first (:func:`across_track_trend`, a small
+array) and pass it to :func:`normalise` as ``trend`` (two passes over the file).
 
 Speckle: the resampling interpolates (it does not average), so the per-pixel
 intensity statistics of the slant-range image are kept at every range.
@@ -37,7 +39,6 @@ from typing import Any
 import dask.array as da
 import numpy as np
 import xarray as xr
-from dask.graph_manipulation import clone
 from scipy import ndimage
 
 from mlo.errors import LegValidationError, SonarDataError
@@ -53,6 +54,7 @@ __all__ = [
     "preprocess",
     "slant_to_ground_range",
     "to_ground_range",
+    "trend_windows",
 ]
 
 #: Range to which the default ground-range pixel size is clipped (metres).
@@ -196,9 +198,26 @@ def _trend_kernel(
     return trend
 
 
+def trend_windows(n_pings: int, window_pings: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """Ping windows of the trend estimate: (starts, stops), half-overlapping.
+
+    Windows of ``window_pings`` pings start every ``window_pings // 2`` pings; the
+    last ends at the leg's end. One window covers the whole leg when
+    ``window_pings`` is None or not shorter than the leg. The windows depend on
+    the ping index only, never on how the leg is chunked.
+    """
+    if window_pings is None or window_pings >= n_pings:
+        return np.array([0]), np.array([n_pings])
+    step = max(window_pings // 2, 1)
+    n_windows = int(np.ceil((n_pings - window_pings) / step)) + 1
+    starts = np.minimum(np.arange(n_windows) * step, n_pings - window_pings)
+    return starts, starts + window_pings
+
+
 def across_track_trend(
     leg: xr.Dataset,
     *,
+    window_pings: int | None = 200,
     max_trend_pings: int = 2000,
     smooth_bins: int = 9,
     min_valid_fraction: float = 0.05,
@@ -209,32 +228,43 @@ def across_track_trend(
     ----------
     leg : xarray.Dataset
         A slant-range Leg (see :mod:`mlo.leg`), numpy- or dask-backed.
+    window_pings : int or None, default 200
+        The trend is estimated in half-overlapping windows of this many pings
+        (:func:`trend_windows`) and interpolated linearly along track between the
+        window centres, so that it follows changes of altitude (grazing angle) and
+        gain along the leg; None takes one trend over the whole leg. Objects
+        longer than about half a window along track (a large wreck) bias their
+        own range bins' median in that window and are partly normalised away.
     max_trend_pings : int, default 2000
-        The median is taken over at most this many pings, evenly spaced through
-        the leg (all pings of a shorter leg). The subsample's median estimates the
-        leg's with a relative standard error of about 1.25 / sqrt(max_trend_pings)
-        times the speckle contrast (~3 % at the default).
+        Each window's median is taken over at most this many pings, evenly spaced
+        through the window (all pings of a shorter window). The subsample's median
+        estimates the window's with a relative standard error of about
+        1.25 / sqrt(max_trend_pings) times the speckle contrast.
     smooth_bins : int, default 9
         Width (range bins) of the running median that smooths the trend along
         range; 1 switches smoothing off.
     min_valid_fraction : float, default 0.05
         A range bin needs seabed (not water column) in at least this fraction of
-        the subsampled pings (and at least 3) for its own median; bins seen less
-        often take the trend of the nearest well-sampled bins.
+        a window's subsampled pings (and at least 3) for its own median; bins seen
+        less often take the trend of the nearest well-sampled bins.
 
     Returns
     -------
-    xarray.DataArray, shape (2, n_samples), dims (side, sample)
-        float32, in the intensity's units: the median over pings of each range
-        bin's seabed intensity, scaled so that intensity / trend has mean ~1 on
-        seabed background. Dask-backed (lazy) when the leg is.
+    xarray.DataArray, shape (2, n_windows, n_samples), dims (side, trend_ping, sample)
+        float32, in the intensity's units: per window the median over pings of each
+        range bin's seabed intensity, scaled so that intensity / trend has mean ~1
+        on seabed background. Coordinate ``trend_ping``: the window centres (ping
+        index). Dask-backed (lazy) when the leg is.
 
     Raises
     ------
     SonarDataError
-        When a side has no seabed samples at all.
+        When a side of a window has no seabed samples at all.
     """
     _require_slant_leg(leg, "across_track_trend")
+    if window_pings is not None and int(window_pings) < 2:
+        msg = f"window_pings must be None or >= 2, got {window_pings}"
+        raise ValueError(msg)
     if int(max_trend_pings) < 1:
         msg = f"max_trend_pings must be >= 1, got {max_trend_pings}"
         raise ValueError(msg)
@@ -248,34 +278,95 @@ def across_track_trend(
     if n_ping == 0:
         msg = "the leg has no pings"
         raise SonarDataError(msg, path=_source(leg))
-    idx = np.unique(np.linspace(0, n_ping - 1, min(n_ping, int(max_trend_pings))).round())
-    idx = idx.astype(np.intp)
+    starts, stops = trend_windows(n_ping, None if window_pings is None else int(window_pings))
     masked = _water_masked(leg).transpose("side", "ping", "sample")
     kernel_kw = {
         "smooth_bins": int(smooth_bins),
         "min_valid_fraction": float(min_valid_fraction),
         "source": _source(leg),
     }
-    if _is_dask(masked):
-        # A clone of the reading graph: see the module docstring.
-        sub = clone(masked.data)[:, idx, :].rechunk(-1)
-        trend = da.map_blocks(
-            _trend_kernel, sub, drop_axis=1, dtype=np.float64, meta=np.empty((0, 0)), **kernel_kw
-        )
-    else:
-        trend = _trend_kernel(masked.values[:, idx, :], **kernel_kw)
+    lazy = _is_dask(masked)
+    data = masked.data if lazy else masked.values
+    trends = []
+    n_used = 0
+    for start, stop in zip(starts, stops, strict=True):  # one iteration per window
+        count = min(int(stop - start), int(max_trend_pings))
+        idx = np.unique(np.linspace(start, stop - 1, count).round()).astype(np.intp)
+        n_used = max(n_used, idx.size)
+        if lazy:
+            trends.append(
+                da.map_blocks(
+                    _trend_kernel,
+                    data[:, idx, :].rechunk(-1),
+                    drop_axis=1,
+                    dtype=np.float64,
+                    meta=np.empty((0, 0)),
+                    **kernel_kw,
+                )
+            )
+        else:
+            trends.append(_trend_kernel(data[:, idx, :], **kernel_kw))
+    trend = da.stack(trends, axis=1) if lazy else np.stack(trends, axis=1)
+    centres = 0.5 * (starts + stops - 1).astype(np.float64)
     return xr.DataArray(
         trend.astype(np.float32),
-        dims=("side", "sample"),
-        coords={"side": masked["side"], "slant_range": leg["slant_range"]},
-        attrs={"long_name": "across-track intensity trend", "n_trend_pings": int(idx.size)},
+        dims=("side", "trend_ping", "sample"),
+        coords={
+            "side": masked["side"],
+            "trend_ping": ("trend_ping", centres, {"long_name": "window centre (ping index)"}),
+            "slant_range": leg["slant_range"],
+        },
+        attrs={"long_name": "across-track intensity trend", "n_trend_pings": int(n_used)},
         name="across_track_trend",
     )
+
+
+def _divide_numpy(
+    block: np.ndarray, trend: np.ndarray, centres: np.ndarray, pings: np.ndarray
+) -> np.ndarray:
+    if centres.size == 1:
+        local = trend[:, :1, :]
+    else:
+        # Linear interpolation between window centres, constant beyond the ends.
+        j = np.clip(np.searchsorted(centres, pings, side="right") - 1, 0, centres.size - 2)
+        w = np.clip((pings - centres[j]) / (centres[j + 1] - centres[j]), 0.0, 1.0)
+        local = trend[:, j, :] * (1.0 - w)[None, :, None] + trend[:, j + 1, :] * w[None, :, None]
+    return (block / local).astype(np.float32)
+
+
+def _divide_lazy(data: da.Array, trend: da.Array, centres: np.ndarray) -> da.Array:
+    """Divide a dask (side, ping, sample) array by its trend, block by block.
+
+    Each block of pings depends only on the trend windows whose centres bracket
+    its pings, so a long leg streams through memory window by window.
+    """
+    trend = trend.rechunk({0: -1, 1: 1, 2: -1})
+    pieces = []
+    p0 = 0
+    for size in data.chunks[1]:  # one iteration per block of pings, not per pixel
+        p1 = p0 + size
+        j_lo = max(int(np.searchsorted(centres, p0, side="right")) - 1, 0)
+        j_hi = min(int(np.searchsorted(centres, p1 - 1, side="left")), centres.size - 1)
+        j_hi = max(j_hi, min(j_lo + 1, centres.size - 1))
+        pieces.append(
+            da.map_blocks(
+                _divide_numpy,
+                data[:, p0:p1, :],
+                trend[:, j_lo : j_hi + 1, :].rechunk({1: -1}),
+                centres=centres[j_lo : j_hi + 1],
+                pings=np.arange(p0, p1, dtype=np.float64),
+                dtype=np.float32,
+                meta=np.empty((0, 0, 0), dtype=np.float32),
+            )
+        )
+        p0 = p1
+    return da.concatenate(pieces, axis=1)
 
 
 def normalise(
     leg: xr.Dataset,
     *,
+    window_pings: int | None = 200,
     max_trend_pings: int = 2000,
     trend_smooth_bins: int = 9,
     min_valid_fraction: float = 0.05,
@@ -287,50 +378,70 @@ def normalise(
     ----------
     leg : xarray.Dataset
         A slant-range Leg, numpy- or dask-backed (kept lazy).
-    max_trend_pings, trend_smooth_bins, min_valid_fraction
+    window_pings, max_trend_pings, trend_smooth_bins, min_valid_fraction
         Passed to :func:`across_track_trend` (``trend_smooth_bins`` as ``smooth_bins``).
-    trend : xarray.DataArray, optional, dims (side, sample)
-        A trend computed beforehand (e.g. from another leg of the survey);
-        when given, the other trend parameters are not used.
+    trend : xarray.DataArray, optional, dims (side, trend_ping, sample)
+        A trend computed beforehand (e.g. by :func:`across_track_trend` on another
+        leg of the survey, with ``window_pings=None``); when given, the other
+        trend parameters are not used.
 
     Returns
     -------
     xarray.Dataset
         The Leg with ``intensity`` divided by the trend (float32, seabed
         background mean ~1), NaN where the slant range is below the altitude;
-        the trend as variable ``across_track_trend(side, sample)``; provenance
-        stage ``"normalise"``.
+        the trend as variable ``across_track_trend(side, trend_ping, sample)``;
+        provenance stage ``"normalise"``.
     """
     _require_slant_leg(leg, "normalise")
     if trend is None:
         trend = across_track_trend(
             leg,
+            window_pings=window_pings,
             max_trend_pings=max_trend_pings,
             smooth_bins=trend_smooth_bins,
             min_valid_fraction=min_valid_fraction,
         )
         params: dict[str, Any] = {
+            "window_pings": window_pings,
             "max_trend_pings": int(max_trend_pings),
             "trend_smooth_bins": int(trend_smooth_bins),
             "min_valid_fraction": float(min_valid_fraction),
             "n_trend_pings": trend.attrs["n_trend_pings"],
+            "n_trend_windows": int(trend.sizes["trend_ping"]),
         }
     else:
-        if trend.dims != ("side", "sample") or trend.shape != (2, leg.sizes["sample"]):
+        n_sample = leg.sizes["sample"]
+        if (
+            trend.dims != ("side", "trend_ping", "sample")
+            or trend.shape[0] != 2
+            or trend.shape[2] != n_sample
+            or "trend_ping" not in trend.coords
+        ):
             msg = (
-                f"trend must have dims ('side', 'sample') and shape (2, {leg.sizes['sample']}), "
-                f"got {trend.dims} {trend.shape}"
+                "trend must have dims ('side', 'trend_ping', 'sample'), shape (2, n, "
+                f"{n_sample}) and a 'trend_ping' coordinate; got {trend.dims} {trend.shape}"
             )
             raise ValueError(msg)
-        params = {"trend": "given"}
+        params = {"trend": "given", "n_trend_windows": int(trend.sizes["trend_ping"])}
     trend = trend.astype(np.float32)
+    centres = np.asarray(trend["trend_ping"].values, dtype=np.float64)
+    masked = _water_masked(leg).transpose("side", "ping", "sample")
+    if _is_dask(masked):
+        trend_data = trend.data if isinstance(trend.data, da.Array) else da.from_array(trend.data)
+        divided = _divide_lazy(masked.data, trend_data, centres)
+    else:
+        pings = np.arange(leg.sizes["ping"], dtype=np.float64)
+        divided = _divide_numpy(masked.values, np.asarray(trend.values), centres, pings)
     out = leg.copy()
-    intensity = (_water_masked(leg) / trend).astype(np.float32)
-    out["intensity"] = intensity.transpose("side", "ping", "sample")
-    out["intensity"].attrs = {
-        "units": "1",
-        "long_name": "intensity over across-track trend (seabed background mean ~1)",
-    }
+    out["intensity"] = (
+        ("side", "ping", "sample"),
+        divided,
+        {
+            "units": "1",
+            "long_name": "intensity over across-track trend (seabed background mean ~1)",
+        },
+    )
     out["across_track_trend"] = trend.drop_vars("slant_range")
     return stamp(out, "normalise", params)
 
@@ -485,7 +596,7 @@ def preprocess(
     pixel_size_m, max_ground_range_m
         Passed to :func:`to_ground_range`.
     **kw
-        Passed to :func:`normalise` (``max_trend_pings``, ``trend_smooth_bins``,
+        Passed to :func:`normalise` (``window_pings``, ``max_trend_pings``, ``trend_smooth_bins``,
         ``min_valid_fraction``, ``trend``).
 
     Returns
@@ -493,7 +604,13 @@ def preprocess(
     xarray.Dataset
         The GR leg (see :func:`to_ground_range`), seabed background mean ~1.
     """
-    valid = {"max_trend_pings", "trend_smooth_bins", "min_valid_fraction", "trend"}
+    valid = {
+        "window_pings",
+        "max_trend_pings",
+        "trend_smooth_bins",
+        "min_valid_fraction",
+        "trend",
+    }
     unknown = sorted(set(kw) - valid)
     if unknown:
         msg = f"unknown preprocess option(s) {unknown}; valid: {sorted(valid)}"
