@@ -1,0 +1,448 @@
+"""Image formation: sidescan pings of a scene, by ray casting.
+
+Per ping and side, the horizontal beam is split into a few sub-beams (azimuth
+offsets weighted by the two-way horizontal beam pattern). Each sub-beam is a
+fan of rays in its vertical plane, one ray per seabed sample along ground
+range (jittered, finer than a range bin). For each ray:
+
+- the seabed sample is visible when no nearer seabed sample of the same fan
+  rises above the ray (running minimum of the depression angle: seabed
+  self-shadowing behind ripples and rocks);
+- every object whose bounding sphere is near the fan is intersected
+  analytically (:mod:`mlo.sim.solids`); a ray that enters an object before it
+  reaches the seabed returns from the object (unless the seabed hides that
+  point: buried parts, ripple crests in front) and leaves the seabed sample in
+  shadow. Shadows are never painted: they are the seabed samples no ray reaches.
+
+The energy of each hit is ``sigma(incidence) * area * B(depression)^2 *
+w_sub * R^-4 * 10^(-2 a R / 10)``: Lambert plus specular backscatter on the
+local normal (rough, rippled seabed), the vertical beam pattern tilted by roll,
+two-way spreading and absorption. Hits are summed coherently into raw
+slant-range bins with complex Gaussian scattering coefficients (Rayleigh
+speckle; the seabed's gamma texture makes it K-distributed), with volume
+reverberation in the water column and electronic noise, convolved with the
+pulse envelope, detected (envelope), averaged to the recorded samples and
+amplified by a time-varied gain that does not match the true losses (an
+imperfect TVG, as in real systems). Output is envelope amplitude in counts.
+
+Everything is vectorised over pings, sides, sub-beams and samples (blocks of
+pings bound the memory); the only Python loops are over ping blocks and objects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from mlo.sim.scene import Scene
+
+__all__ = ["RenderResult", "SonarSpec", "quantise", "render_pings", "tvg_amplitude"]
+
+_LN2 = np.log(2.0)
+
+
+@dataclass(frozen=True)
+class SonarSpec:
+    """The sonar and the signal chain.
+
+    Attributes
+    ----------
+    frequency_hz, sound_speed_m_s : float
+        Recorded in the legs (sound speed also sets nothing else: isovelocity).
+    slant_range_max_m : float
+        Range of the last recorded sample.
+    n_samples : int
+        Recorded samples per side.
+    oversample : int
+        Raw range bins per recorded sample (the envelope is averaged over them).
+    ground_step : float
+        Seabed sample spacing along each fan, as a fraction of a recorded sample
+        (the sub-beams' samples are staggered, so together they are denser).
+    horizontal_beamwidth_deg : float
+        One-way -3 dB horizontal beam width.
+    vertical_beamwidth_deg, depression_deg : float
+        One-way -3 dB vertical beam width and the depression of the beam axis.
+    sidelobe_level : float
+        One-way power floor of the vertical pattern (so nadir still returns).
+    absorption_db_m : float
+        True one-way absorption.
+    tvg_log_factor, tvg_absorption_db_m : float
+        The gain applied: ``tvg_log_factor * log10(R) + 2 * tvg_absorption * R`` dB
+        (power); true losses are ``40 log10 R + 2 a R`` less the growing footprint,
+        so the mismatch leaves a range trend, as in real data.
+    volume_scatter : float
+        Water-column reverberation per raw bin at 1 m (before spreading).
+    noise_power : float
+        Electronic noise power per raw bin (before TVG).
+    pulse_bins : float
+        Width of the Hann pulse envelope, in raw bins.
+    counts_gain : float
+        Amplitude gain to counts (recorded values are uint16 counts).
+    """
+
+    frequency_hz: float = 600e3
+    sound_speed_m_s: float = 1500.0
+    slant_range_max_m: float = 50.0
+    n_samples: int = 1000
+    oversample: int = 2
+    ground_step: float = 0.8
+    horizontal_beamwidth_deg: float = 0.8
+    vertical_beamwidth_deg: float = 50.0
+    depression_deg: float = 15.0
+    sidelobe_level: float = 0.02
+    absorption_db_m: float = 0.15
+    tvg_log_factor: float = 27.0
+    tvg_absorption_db_m: float = 0.10
+    volume_scatter: float = 3e-9
+    noise_power: float = 5e-15
+    pulse_bins: float = 3.0
+    counts_gain: float = 1.2e7
+
+    def __post_init__(self) -> None:
+        if self.n_samples < 2 or self.oversample < 1 or self.slant_range_max_m <= 0:
+            msg = "n_samples >= 2, oversample >= 1 and slant_range_max_m > 0 are required"
+            raise ValueError(msg)
+
+    @property
+    def slant_range(self) -> np.ndarray:
+        """Recorded sample centres, metres, shape (n_samples,)."""
+        d = self.slant_range_max_m / self.n_samples
+        return (np.arange(self.n_samples) + 0.5) * d
+
+    def subbeams(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Sub-beam azimuth offsets (rad), weights and azimuth width each represents (rad)."""
+        beta = np.deg2rad(self.horizontal_beamwidth_deg)
+        offsets = np.array([-0.5, 0.0, 0.5]) * beta
+        weights = np.exp(-8.0 * _LN2 * (offsets / beta) ** 2)  # two-way power pattern
+        return offsets, weights, beta / 2.0
+
+
+@dataclass
+class RenderResult:
+    """What :func:`render_pings` returns.
+
+    Attributes
+    ----------
+    amplitude : ndarray, shape (2, n_pings, n_samples)
+        Envelope after TVG, in counts (float, not yet rounded).
+    slant_range : ndarray, shape (n_samples,)
+    components : dict of str to ndarray (2, n_pings, n_samples)
+        With ``components=True``: expected (speckle-free) power per recorded
+        sample of the visible seabed (``"seabed"``), of the objects
+        (``"objects"``), and of the seabed with objects removed
+        (``"seabed_unoccluded"``), before TVG.
+    """
+
+    amplitude: np.ndarray
+    slant_range: np.ndarray
+    components: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def quantise(amplitude: np.ndarray) -> np.ndarray:
+    """Round and clip to the uint16 range, as float32 (exact through an XTF round trip)."""
+    return np.clip(np.rint(amplitude), 0, 65535).astype(np.float32)
+
+
+def tvg_amplitude(spec: SonarSpec, slant_range_m: np.ndarray) -> np.ndarray:
+    """Amplitude gain (counts per unit envelope) applied at each slant range, metres."""
+    r = np.asarray(slant_range_m, dtype=np.float64)
+    tvg_db = spec.tvg_log_factor * np.log10(r) + 2.0 * spec.tvg_absorption_db_m * r
+    return spec.counts_gain * 10 ** (tvg_db / 20.0)
+
+
+def _vertical_pattern(alpha: np.ndarray, axis: np.ndarray, spec: SonarSpec) -> np.ndarray:
+    """One-way power of the vertical beam pattern at depression ``alpha`` (rad)."""
+    bw = np.deg2rad(spec.vertical_beamwidth_deg)
+    main = np.exp(-4.0 * _LN2 * ((alpha - axis) / bw) ** 2)
+    return spec.sidelobe_level + (1.0 - spec.sidelobe_level) * main
+
+
+def render_pings(
+    scene: Scene,
+    position: np.ndarray,
+    heading_deg: np.ndarray,
+    *,
+    altitude_m: np.ndarray,
+    pitch_deg: np.ndarray | None = None,
+    roll_deg: np.ndarray | None = None,
+    spec: SonarSpec | None = None,
+    rng: np.random.Generator,
+    ground_window_m: tuple[float, float] | None = None,
+    sides: Sequence[str] = ("port", "starboard"),
+    components: bool = False,
+    block_pings: int = 96,
+) -> RenderResult:
+    """Render sidescan pings of a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    position : ndarray, shape (n_pings, 3)
+        True sonar position (x east, y north, z up), scene metres.
+    heading_deg : ndarray, shape (n_pings,)
+        Vehicle heading (grid bearing); the beams are perpendicular to it.
+    altitude_m : ndarray, shape (n_pings,)
+        Height of the sonar above the seabed below it (sets the nominal ray tube).
+    pitch_deg, roll_deg : ndarray, shape (n_pings,), optional
+        Attitude (default 0). Pitch shifts the footprint along track, roll tilts
+        the vertical beam pattern (positive = starboard down).
+    spec : SonarSpec, optional
+        Default ``SonarSpec()``.
+    rng : numpy.random.Generator
+        All randomness (jitter, speckle, noise) comes from it.
+    ground_window_m : (float, float), optional
+        Only seabed samples in this ground-range interval are cast (for small
+        views); default from 0 to the ground range of the last sample.
+    sides : sequence of {"port", "starboard"}
+        Sides to render; the others are left as noise only.
+    components : bool
+        Also return the speckle-free power components (see :class:`RenderResult`).
+    block_pings : int
+        Pings rendered at once (memory bound).
+
+    Returns
+    -------
+    RenderResult
+    """
+    spec = SonarSpec() if spec is None else spec
+    bad = [s for s in sides if s not in ("port", "starboard")]
+    if bad:
+        msg = f"unknown side(s) {bad}; valid: ['port', 'starboard']"
+        raise ValueError(msg)
+    position = np.asarray(position, dtype=np.float64)
+    n_pings = position.shape[0]
+    heading = np.asarray(heading_deg, dtype=np.float64)
+    altitude = np.asarray(altitude_m, dtype=np.float64)
+    pitch = np.zeros(n_pings) if pitch_deg is None else np.asarray(pitch_deg, dtype=np.float64)
+    roll = np.zeros(n_pings) if roll_deg is None else np.asarray(roll_deg, dtype=np.float64)
+    for name, arr in (("heading_deg", heading), ("altitude_m", altitude), ("pitch", pitch)):
+        if arr.shape != (n_pings,):
+            msg = f"{name} has shape {arr.shape}, expected ({n_pings},) like position"
+            raise ValueError(msg)
+    if np.any(altitude <= 0):
+        msg = "altitude_m must be positive"
+        raise ValueError(msg)
+
+    n_raw = spec.n_samples * spec.oversample
+    d_raw = spec.slant_range_max_m / n_raw
+    dg = spec.ground_step * spec.slant_range_max_m / spec.n_samples
+    g_far = float(np.sqrt(max(spec.slant_range_max_m**2 - altitude.min() ** 2, 1.0)))
+    g_lo, g_hi = (0.0, g_far) if ground_window_m is None else ground_window_m
+    g_hi = min(g_hi, g_far)
+    n_g = max(int(np.ceil((g_hi - g_lo) / dg)), 1)
+    offsets, weights, dphi = spec.subbeams()
+    side_sign = np.array([-1.0, 1.0])
+    active = np.array([s in sides for s in ("port", "starboard")])
+
+    field_c = np.zeros((2, n_pings, n_raw), dtype=np.complex128)
+    comp = {k: np.zeros((2, n_pings, n_raw)) for k in ("seabed", "objects", "seabed_unoccluded")}
+    r_raw = (np.arange(n_raw) + 0.5) * d_raw
+    for start in range(0, n_pings, block_pings):
+        sl = slice(start, min(start + block_pings, n_pings))
+        _render_block(
+            scene,
+            position[sl],
+            heading[sl],
+            altitude[sl],
+            pitch[sl],
+            roll[sl],
+            spec=spec,
+            rng=rng,
+            g_lo=g_lo,
+            dg=dg,
+            n_g=n_g,
+            d_raw=d_raw,
+            n_raw=n_raw,
+            offsets=offsets,
+            weights=weights,
+            dphi=dphi,
+            side_sign=side_sign,
+            active=active,
+            field_out=field_c[:, sl],
+            comp_out={k: v[:, sl] for k, v in comp.items()} if components else None,
+        )
+    # water-column volume reverberation (everywhere, dominant only before the bottom
+    # return) and electronic noise, both complex Gaussian
+    vol = spec.volume_scatter * d_raw / r_raw**2 * 10 ** (-2 * spec.absorption_db_m * r_raw / 10)
+    power = vol[None, None, :] + spec.noise_power
+    shape = field_c.shape
+    noise = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
+    field_c += np.sqrt(power / 2.0) * noise
+    # pulse envelope (unit energy kernel keeps the mean power)
+    n_k = max(int(np.ceil(spec.pulse_bins)), 1)
+    kernel = np.hanning(n_k + 2)[1:-1]
+    kernel /= np.sqrt(np.sum(kernel**2))
+    field_c = ndimage.convolve1d(field_c.real, kernel, axis=-1, mode="constant") + 1j * (
+        ndimage.convolve1d(field_c.imag, kernel, axis=-1, mode="constant")
+    )
+    envelope = np.abs(field_c).reshape(2, n_pings, spec.n_samples, spec.oversample).mean(axis=-1)
+    r = spec.slant_range
+    amplitude = envelope * tvg_amplitude(spec, r)[None, None, :]
+    out_comp = {}
+    if components:
+        for k, v in comp.items():
+            out_comp[k] = v.reshape(2, n_pings, spec.n_samples, spec.oversample).sum(axis=-1)
+    return RenderResult(amplitude=amplitude, slant_range=r, components=out_comp)
+
+
+def _render_block(
+    scene: Scene,
+    pos: np.ndarray,
+    heading: np.ndarray,
+    altitude: np.ndarray,
+    pitch: np.ndarray,
+    roll: np.ndarray,
+    *,
+    spec: SonarSpec,
+    rng: np.random.Generator,
+    g_lo: float,
+    dg: float,
+    n_g: int,
+    d_raw: float,
+    n_raw: int,
+    offsets: np.ndarray,
+    weights: np.ndarray,
+    dphi: float,
+    side_sign: np.ndarray,
+    active: np.ndarray,
+    field_out: np.ndarray,
+    comp_out: dict[str, np.ndarray] | None,
+) -> None:
+    """Cast the rays of a block of pings and add their returns into ``field_out``."""
+    n_p = pos.shape[0]
+    n_k = offsets.size
+    shape = (n_p, 2, n_k, n_g)
+    hd = np.deg2rad(heading)[:, None, None]
+    bearing = hd + side_sign[None, :, None] * np.pi / 2 + offsets[None, None, :]  # (P, 2, K)
+    ux, uy = np.sin(bearing), np.cos(bearing)
+    ax, ay = np.sin(hd), np.cos(hd)
+    shift = (altitude * np.tan(np.deg2rad(pitch)))[:, None, None]  # along-track footprint shift
+    stagger = (np.arange(n_k) / n_k)[None, None, :, None]
+    g = g_lo + dg * (np.arange(n_g) + stagger + rng.uniform(0.0, 1.0 / n_k, shape))
+    sx = pos[:, 0, None, None, None]
+    sy = pos[:, 1, None, None, None]
+    sz = pos[:, 2, None, None, None]
+    px = sx + g * ux[..., None] + (shift * ax)[..., None]
+    py = sy + g * uy[..., None] + (shift * ay)[..., None]
+    h, hx, hy, lam, tex = scene.seabed.sample(px, py)
+    gh = np.sqrt(g * g + shift[..., None] ** 2)
+    dz = sz - h
+    rng_sb = np.sqrt(gh * gh + dz * dz)
+    alpha = np.arctan2(dz, gh)
+    run_min = np.minimum.accumulate(alpha, axis=-1)
+    visible = alpha <= run_min
+    # local normal and incidence
+    nz = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
+    vx, vy, vz = (sx - px) / rng_sb, (sy - py) / rng_sb, dz / rng_sb
+    cos_i = np.clip((-hx * vx - hy * vy + vz) * nz, 0.0, 1.0)
+    inc = np.arccos(cos_i)
+    sigma = lam * tex * cos_i**2 + scene.seabed.specular * np.exp(
+        -0.5 * (inc / np.deg2rad(scene.seabed.specular_width_deg)) ** 2
+    )
+    axis = (
+        np.deg2rad(spec.depression_deg)
+        + side_sign[None, :, None, None] * np.deg2rad(roll)[:, None, None, None]
+    )
+    beam2 = _vertical_pattern(alpha, axis, spec) ** 2
+    w = weights[None, None, :, None]
+    loss = rng_sb**-4 * 10 ** (-2 * spec.absorption_db_m * rng_sb / 10)
+    area = g * dphi * dg / nz
+    e_sb = sigma * area * beam2 * w * loss
+    e_sb = np.where(visible & (cos_i > 0), e_sb, 0.0)
+    e_sb[:, ~active] = 0.0
+
+    # objects: analytic intersection of the rays of the fans that pass near each one
+    t_obj = np.full(shape, np.inf)
+    e_obj = np.zeros(shape)
+    alt = altitude[:, None, None, None]
+    r_nom = np.sqrt(g * g + alt * alt)
+    omega = g * alt * dg * dphi / r_nom**3  # solid angle of each ray tube (flat reference)
+    for solid in scene.solids:
+        c = solid.center
+        rel_x = c[0] - pos[:, 0, None, None]
+        rel_y = c[1] - pos[:, 1, None, None]
+        fwd = rel_x * ux + rel_y * uy
+        perp = rel_x * uy - rel_y * ux
+        near = (np.abs(perp) < solid.bound_radius + np.abs(shift) + 0.05) & (
+            fwd > -solid.bound_radius
+        )
+        near &= active[None, :, None]
+        if not near.any():
+            continue
+        ip, isd, ik = np.nonzero(near)
+        o = np.stack([pos[ip, 0], pos[ip, 1], pos[ip, 2]], axis=-1)
+        o = np.repeat(o, n_g, axis=0)
+        tx = (px[ip, isd, ik] - pos[ip, 0, None]).ravel()
+        ty = (py[ip, isd, ik] - pos[ip, 1, None]).ravel()
+        tz = (h[ip, isd, ik] - pos[ip, 2, None]).ravel()
+        dist = np.sqrt(tx * tx + ty * ty + tz * tz)
+        d = np.stack([tx, ty, tz], axis=-1) / dist[:, None]
+        t, nrm = solid.intersect(o, d)
+        t = t.reshape(ip.size, n_g)
+        closer = t < np.minimum(dist.reshape(ip.size, n_g), t_obj[ip, isd, ik]) - 1e-6
+        if not closer.any():
+            continue
+        # is the hit hidden by seabed in front of it (or is it below the seabed)?
+        g_hit = np.where(closer, t, 0.0) * np.cos(alpha[ip, isd, ik])
+        idx = np.clip(((g_hit - g_lo) / dg).astype(np.intp), 0, n_g - 1)
+        rm = np.take_along_axis(run_min[ip, isd, ik], idx, axis=-1)
+        hidden = rm < alpha[ip, isd, ik] - 1e-9
+        cos_o = np.clip(-np.einsum("ij,ij->i", nrm, d), 0.0, 1.0).reshape(ip.size, n_g)
+        tt = np.where(closer, t, 1.0)
+        e = (
+            solid.material.sigma_over_cos(cos_o)
+            * tt**2
+            * omega[ip, isd, ik]
+            * beam2[ip, isd, ik]
+            * weights[ik][:, None]
+            * tt**-4
+            * 10 ** (-2 * spec.absorption_db_m * tt / 10)
+        )
+        e = np.where(hidden | (cos_o <= 0), 0.0, e)
+        t_cur = t_obj[ip, isd, ik]
+        e_cur = e_obj[ip, isd, ik]
+        t_obj[ip, isd, ik] = np.where(closer, t, t_cur)
+        e_obj[ip, isd, ik] = np.where(closer, e, e_cur)
+
+    occluded = t_obj < rng_sb
+    e_sb_vis = np.where(occluded, 0.0, e_sb)
+    _accumulate(field_out, rng_sb, e_sb_vis, d_raw, n_raw, rng, comp_out, "seabed")
+    has_obj = np.isfinite(t_obj) & (e_obj > 0)
+    if has_obj.any():
+        _accumulate(
+            field_out, np.where(has_obj, t_obj, 0.0), e_obj, d_raw, n_raw, rng, comp_out, "objects"
+        )
+    if comp_out is not None:
+        _accumulate(None, rng_sb, e_sb, d_raw, n_raw, rng, comp_out, "seabed_unoccluded")
+
+
+def _accumulate(
+    field_out: np.ndarray | None,
+    ranges: np.ndarray,
+    energy: np.ndarray,
+    d_raw: float,
+    n_raw: int,
+    rng: np.random.Generator,
+    comp_out: dict[str, np.ndarray] | None,
+    name: str,
+) -> None:
+    """Sum ray returns (shape (P, 2, K, G)) into raw bins (2, P, n_raw) coherently."""
+    n_p = ranges.shape[0]
+    b = np.floor(ranges / d_raw).astype(np.intp)
+    keep = (energy > 0) & (b >= 0) & (b < n_raw)
+    p_idx = np.broadcast_to(np.arange(n_p)[:, None, None, None], ranges.shape)[keep]
+    s_idx = np.broadcast_to(np.arange(2)[None, :, None, None], ranges.shape)[keep]
+    flat = (s_idx * n_p + p_idx) * n_raw + b[keep]
+    e = energy[keep]
+    size = 2 * n_p * n_raw
+    if comp_out is not None:
+        comp_out[name] += np.bincount(flat, weights=e, minlength=size).reshape(2, n_p, n_raw)
+    if field_out is None:
+        return
+    amp = np.sqrt(e / 2.0)
+    re = np.bincount(flat, weights=amp * rng.standard_normal(e.size), minlength=size)
+    im = np.bincount(flat, weights=amp * rng.standard_normal(e.size), minlength=size)
+    field_out += (re + 1j * im).reshape(2, n_p, n_raw)

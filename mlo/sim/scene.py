@@ -1,0 +1,587 @@
+"""Scenes: a seabed height and reflectivity field, and the objects lying on it.
+
+The seabed is ``z = h(x, y)`` in the scene frame (x east, y north, z up,
+metres), the sum of
+
+- a plane (regional slope),
+- sand-ripple fields (analytic, exact at any resolution): wavelength, amplitude,
+  crest orientation, asymmetry, crest sinuosity, each inside a soft-edged disc,
+- random roughness (a Gaussian random field on a grid, bilinear in between),
+- rocky patches: extra, rougher relief inside soft-edged discs,
+
+with a reflectivity field per sediment kind (Lambert coefficient, K-distribution
+texture shape ``nu``: the gamma texture multiplies the Rayleigh speckle of
+:mod:`mlo.sim.render`, so returns are K-distributed, nearly Rayleigh on mud,
+heavy-tailed on rock).
+
+Objects are described by *truth dicts* (the ``objects`` entries of truth.json:
+``class``, ``subtype``, ``params``, position) and turned into analytic solids
+by :func:`make_solid`; :func:`random_object` draws mines and clutter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import ndimage, special
+
+from mlo.sim.solids import (
+    Box,
+    Compound,
+    Ellipsoid,
+    HorizontalCylinder,
+    Material,
+    Solid,
+    VerticalFrustum,
+)
+
+__all__ = [
+    "CLUTTER_SUBTYPES",
+    "MATERIALS",
+    "SEABED_PRESETS",
+    "SEDIMENTS",
+    "RippleField",
+    "Scene",
+    "Seabed",
+    "SeabedSpec",
+    "SedimentPatch",
+    "build_seabed",
+    "make_solid",
+    "random_object",
+    "seabed_preset",
+    "top_height",
+]
+
+#: Sediment kinds: Lambert coefficient (dB), K texture shape nu, extra relief (rms m, corr m).
+SEDIMENTS: dict[str, dict[str, float]] = {
+    "mud": {"lambert_db": -32.0, "nu": 30.0, "relief_rms_m": 0.0, "relief_corr_m": 1.0},
+    "sand": {"lambert_db": -26.0, "nu": 8.0, "relief_rms_m": 0.0, "relief_corr_m": 1.0},
+    "gravel": {"lambert_db": -21.0, "nu": 3.0, "relief_rms_m": 0.03, "relief_corr_m": 0.4},
+    "rock": {"lambert_db": -17.0, "nu": 1.2, "relief_rms_m": 0.10, "relief_corr_m": 0.5},
+}
+
+#: Object surface materials.
+MATERIALS: dict[str, Material] = {
+    "metal": Material(lambert=0.03, specular=0.6, specular_width_deg=5.0),
+    "stone": Material(lambert=0.015, specular=0.03, specular_width_deg=15.0),
+    "rubber": Material(lambert=0.006, specular=0.05, specular_width_deg=8.0),
+    "wood": Material(lambert=0.006, specular=0.04, specular_width_deg=10.0),
+}
+
+#: Clutter subtypes drawn by :func:`random_object`.
+CLUTTER_SUBTYPES: tuple[str, ...] = ("rock", "boulder", "box", "tyre", "pipe", "log")
+
+_MINE_CLASSES = ("cylinder", "sphere", "cone")
+
+
+@dataclass(frozen=True)
+class RippleField:
+    """A field of sand ripples inside a soft-edged disc.
+
+    Attributes
+    ----------
+    center_m : (float, float)
+        Disc centre (x, y), metres.
+    radius_m : float
+        Disc radius; the amplitude ramps to zero over ``edge_m`` inside it.
+    wavelength_m, amplitude_m : float
+        Crest spacing and half the crest-to-trough height.
+    crest_bearing_deg : float
+        Bearing of the crest lines (degrees clockwise from north).
+    asymmetry : float
+        Second-harmonic weight (0 = sinusoid; ~0.3 = steep lee faces).
+    sinuosity : float
+        Rms phase wander of the crests, in wavelengths.
+    edge_m : float
+    """
+
+    center_m: tuple[float, float] = (0.0, 0.0)
+    radius_m: float = 1e9
+    wavelength_m: float = 0.8
+    amplitude_m: float = 0.05
+    crest_bearing_deg: float = 0.0
+    asymmetry: float = 0.3
+    sinuosity: float = 0.2
+    edge_m: float = 5.0
+
+
+@dataclass(frozen=True)
+class SedimentPatch:
+    """A soft-edged disc of another sediment kind (see :data:`SEDIMENTS`)."""
+
+    center_m: tuple[float, float]
+    radius_m: float
+    kind: str = "gravel"
+    edge_m: float = 3.0
+
+
+@dataclass(frozen=True)
+class SeabedSpec:
+    """Everything that defines a seabed; :func:`build_seabed` draws one.
+
+    Attributes
+    ----------
+    extent_m : (xmin, xmax, ymin, ymax)
+        Area covered by the gridded fields; outside it the edge values repeat.
+    grid_m : float
+        Spacing of the roughness/reflectivity grids (ripples are analytic).
+    base : str
+        Sediment kind outside every patch (key of :data:`SEDIMENTS`).
+    slope : (float, float)
+        dz/dx and dz/dy of the regional plane.
+    roughness_rms_m, roughness_corr_m : float
+        Rms height and correlation length (Gaussian kernel sigma) of the roughness.
+    ripples : tuple of RippleField
+    patches : tuple of SedimentPatch
+    texture_corr_m : float
+        Correlation length of the K-distribution texture.
+    reflectivity_variation_db, reflectivity_corr_m : float
+        Rms and correlation length of slow reflectivity variation.
+    """
+
+    extent_m: tuple[float, float, float, float] = (-20.0, 20.0, -20.0, 20.0)
+    grid_m: float = 0.2
+    base: str = "sand"
+    slope: tuple[float, float] = (0.0, 0.0)
+    roughness_rms_m: float = 0.02
+    roughness_corr_m: float = 1.0
+    ripples: tuple[RippleField, ...] = ()
+    patches: tuple[SedimentPatch, ...] = ()
+    texture_corr_m: float = 0.3
+    reflectivity_variation_db: float = 1.0
+    reflectivity_corr_m: float = 6.0
+
+    def __post_init__(self) -> None:
+        kinds = [self.base, *(p.kind for p in self.patches)]
+        bad = [k for k in kinds if k not in SEDIMENTS]
+        if bad:
+            msg = f"unknown sediment kind(s) {bad}; valid: {sorted(SEDIMENTS)}"
+            raise ValueError(msg)
+        xmin, xmax, ymin, ymax = self.extent_m
+        if not (xmax > xmin and ymax > ymin and self.grid_m > 0):
+            msg = f"extent_m {self.extent_m} must be (xmin < xmax, ymin < ymax), grid_m > 0"
+            raise ValueError(msg)
+
+
+#: Named seabeds for :func:`mlo.sim.simulate_view` (extent is replaced by the caller).
+SEABED_PRESETS: dict[str, dict[str, Any]] = {
+    "flat": {"roughness_rms_m": 0.0, "reflectivity_variation_db": 0.0},
+    "sand": {"roughness_rms_m": 0.02},
+    "mud": {"base": "mud", "roughness_rms_m": 0.01},
+    "ripples": {
+        "roughness_rms_m": 0.015,
+        "ripples": (RippleField(wavelength_m=0.9, amplitude_m=0.05, crest_bearing_deg=20.0),),
+    },
+    "rocky": {
+        "base": "gravel",
+        "roughness_rms_m": 0.03,
+        "patches": (SedimentPatch(center_m=(0.0, 0.0), radius_m=1e9, kind="rock"),),
+    },
+}
+
+
+def seabed_preset(name: str, extent_m: tuple[float, float, float, float]) -> SeabedSpec:
+    """A :class:`SeabedSpec` from :data:`SEABED_PRESETS` covering ``extent_m``."""
+    if name not in SEABED_PRESETS:
+        msg = f"unknown seabed preset {name!r}; valid: {sorted(SEABED_PRESETS)}"
+        raise ValueError(msg)
+    return SeabedSpec(extent_m=extent_m, **SEABED_PRESETS[name])
+
+
+def _smooth_disc(x: np.ndarray, y: np.ndarray, center, radius: float, edge: float) -> np.ndarray:
+    dist = np.hypot(x - center[0], y - center[1])
+    s = np.clip((radius - dist) / max(edge, 1e-6), 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+def _gaussian_field(rng: np.random.Generator, shape, sigma_cells: float) -> np.ndarray:
+    """Zero-mean, unit-variance Gaussian random field with a Gaussian correlation."""
+    white = rng.standard_normal(shape)
+    if sigma_cells <= 0.3:
+        return white
+    f = ndimage.gaussian_filter(white, sigma_cells, mode="wrap")
+    return f / (f.std() + 1e-12)
+
+
+@dataclass
+class Seabed:
+    """A drawn seabed: call :meth:`sample` for heights, slopes and reflectivity.
+
+    Built by :func:`build_seabed`; ``grids`` has shape (ny, nx, 4), float32: relief
+    height (m), Lambert coefficient (linear), gamma texture (mean 1) and the
+    crest-wander field of the ripples (wavelengths per unit sinuosity).
+    """
+
+    spec: SeabedSpec
+    grids: np.ndarray
+    specular: float = 0.02
+    specular_width_deg: float = 10.0
+
+    def _bilinear(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bilinear values of every channel of ``grids`` and the x, y gradient of channel 0."""
+        # hand-written bilinear gather on the flattened grid so that all channels share
+        # one index computation and the relief gradient comes from the same four corners
+        # (scipy.ndimage.map_coordinates would recompute the weights per channel)
+        xmin, _, ymin, _ = self.spec.extent_m
+        g = self.spec.grid_m
+        ny, nx, nc = self.grids.shape
+        fx = np.clip((x - xmin) / g, 0.0, nx - 1.000001)
+        fy = np.clip((y - ymin) / g, 0.0, ny - 1.000001)
+        ix = fx.astype(np.intp)
+        iy = fy.astype(np.intp)
+        wx = (fx - ix).astype(np.float32)[..., None]
+        wy = (fy - iy).astype(np.float32)[..., None]
+        flat = self.grids.reshape(-1, nc)
+        i00 = iy * nx + ix
+        g00 = flat[i00]
+        g01 = flat[i00 + 1]
+        g10 = flat[i00 + nx]
+        g11 = flat[i00 + nx + 1]
+        top = g00 + (g01 - g00) * wx
+        bottom = g10 + (g11 - g10) * wx
+        vals = top + (bottom - top) * wy
+        dhx = ((g01 - g00) * (1 - wy) + (g11 - g10) * wy)[..., 0] / g
+        dhy = (bottom - top)[..., 0] / g
+        return vals, dhx, dhy
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Seabed height (m) at scene points, any shape."""
+        return self.sample(x, y)[0]
+
+    def sample(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Height, gradient, Lambert coefficient and texture at scene points.
+
+        Parameters
+        ----------
+        x, y : ndarray, same shape
+            Scene coordinates, metres.
+
+        Returns
+        -------
+        h, hx, hy, lambert, texture : ndarray, same shape as ``x``
+            Height (m), dh/dx, dh/dy, Lambert coefficient (linear), K texture (mean 1).
+        """
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        vals, dhx, dhy = self._bilinear(x, y)
+        h = vals[..., 0] + self.spec.slope[0] * x + self.spec.slope[1] * y
+        hx = dhx + self.spec.slope[0]
+        hy = dhy + self.spec.slope[1]
+        if self.spec.ripples:
+            wander = vals[..., 3]
+            for rf in self.spec.ripples:
+                w = _smooth_disc(x, y, rf.center_m, rf.radius_m, rf.edge_m)
+                bearing = np.deg2rad(rf.crest_bearing_deg + 90.0)
+                kx = 2 * np.pi / rf.wavelength_m * np.sin(bearing)
+                ky = 2 * np.pi / rf.wavelength_m * np.cos(bearing)
+                phase = kx * x + ky * y + 2 * np.pi * rf.sinuosity * wander
+                amp = rf.amplitude_m * w
+                h = h + amp * (np.sin(phase) + 0.5 * rf.asymmetry * np.sin(2 * phase))
+                dphase = amp * (np.cos(phase) + rf.asymmetry * np.cos(2 * phase))
+                hx = hx + dphase * kx
+                hy = hy + dphase * ky
+        return h, hx, hy, vals[..., 1], vals[..., 2]
+
+
+def build_seabed(spec: SeabedSpec, rng: np.random.Generator) -> Seabed:
+    """Draw the random fields of a seabed.
+
+    Parameters
+    ----------
+    spec : SeabedSpec
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    Seabed
+    """
+    xmin, xmax, ymin, ymax = spec.extent_m
+    g = spec.grid_m
+    nx = int(np.ceil((xmax - xmin) / g)) + 2
+    ny = int(np.ceil((ymax - ymin) / g)) + 2
+    xs = xmin + g * np.arange(nx)
+    ys = ymin + g * np.arange(ny)
+    xx, yy = np.meshgrid(xs, ys)
+    relief = spec.roughness_rms_m * _gaussian_field(rng, (ny, nx), spec.roughness_corr_m / g)
+    lambert_db = np.full((ny, nx), SEDIMENTS[spec.base]["lambert_db"])
+    nu = np.full((ny, nx), SEDIMENTS[spec.base]["nu"])
+    base_relief = SEDIMENTS[spec.base]
+    if base_relief["relief_rms_m"] > 0:
+        relief += base_relief["relief_rms_m"] * _gaussian_field(
+            rng, (ny, nx), base_relief["relief_corr_m"] / g
+        )
+    for patch in spec.patches:
+        w = _smooth_disc(xx, yy, patch.center_m, patch.radius_m, patch.edge_m)
+        sed = SEDIMENTS[patch.kind]
+        lambert_db = lambert_db * (1 - w) + sed["lambert_db"] * w
+        nu = nu * (1 - w) + sed["nu"] * w
+        if sed["relief_rms_m"] > 0:
+            relief += (
+                w * sed["relief_rms_m"] * _gaussian_field(rng, (ny, nx), sed["relief_corr_m"] / g)
+            )
+    if spec.reflectivity_variation_db > 0:
+        lambert_db = lambert_db + spec.reflectivity_variation_db * _gaussian_field(
+            rng, (ny, nx), spec.reflectivity_corr_m / g
+        )
+    # gamma texture with shape nu and mean 1: exact quantile transform of a correlated
+    # Gaussian field, so the product with Rayleigh speckle is K-distributed
+    gauss = _gaussian_field(rng, (ny, nx), spec.texture_corr_m / g)
+    u = np.clip(special.ndtr(gauss), 1e-9, 1 - 1e-9)
+    texture = special.gammaincinv(nu, u) / nu
+    wander = _gaussian_field(rng, (ny, nx), 4.0 / g)
+    grids = np.stack([relief, 10.0 ** (lambert_db / 10.0), texture, wander], axis=-1)
+    return Seabed(spec=spec, grids=grids.astype(np.float32))
+
+
+# ----------------------------------------------------------------------------- objects
+
+
+def _ellipsoid_top(e: Ellipsoid) -> float:
+    """Highest z of a rotated ellipsoid."""
+    return float(e.center[2] + np.sqrt(np.sum((e._rot[2] * e._scale) ** 2)))
+
+
+def make_solid(obj: Mapping[str, Any], seabed: Seabed | None = None) -> Solid:
+    """The analytic solid of a truth-dict object, placed on the seabed.
+
+    Parameters
+    ----------
+    obj : mapping
+        ``{"class": ..., "subtype": ..., "x": east m, "y": north m, "params": {...}}``
+        (``x``/``y`` default 0). ``params`` as in truth.json; rocks and boulders
+        also carry ``parts`` (rows of dx, dy, dz, a, b, c, bearing, tilt) and every
+        object a ``material`` (key of :data:`MATERIALS`). ``orientation_deg`` is
+        the bearing of the object's long axis in the scene frame.
+    seabed : Seabed, optional
+        The object rests on ``seabed.height`` at its centre (0 when None).
+
+    Returns
+    -------
+    Solid
+    """
+    cls = obj["class"]
+    subtype = obj.get("subtype", "mine")
+    p = obj["params"]
+    x0 = float(obj.get("x", 0.0))
+    y0 = float(obj.get("y", 0.0))
+    z0 = 0.0 if seabed is None else float(seabed.height(np.array(x0), np.array(y0)))
+    mat_name = p.get("material", "metal")
+    if mat_name not in MATERIALS:
+        msg = f"unknown material {mat_name!r}; valid: {sorted(MATERIALS)}"
+        raise ValueError(msg)
+    mat = MATERIALS[mat_name]
+    burial = float(p.get("burial_m", 0.0))
+    if cls == "sphere":
+        r = float(p["radius_m"])
+        c = np.array([x0, y0, z0 + r - burial])
+        return Ellipsoid(center=c, bound_radius=r, material=mat, semi_axes=(r, r, r))
+    if cls == "cylinder" or subtype in ("pipe", "log"):
+        r = float(p["radius_m"])
+        length = float(p["length_m"])
+        c = np.array([x0, y0, z0 + r - burial])
+        return HorizontalCylinder(
+            center=c,
+            bound_radius=float(np.hypot(r, length / 2)),
+            material=mat,
+            radius=r,
+            length=length,
+            bearing_deg=float(p["orientation_deg"]),
+        )
+    if cls == "cone" or subtype == "tyre":
+        r0 = float(p["radius_m"])
+        h = float(p["height_m"])
+        r1 = float(p.get("top_radius_m", r0))
+        base = np.array([x0, y0, z0 - burial])
+        return VerticalFrustum(
+            center=base + np.array([0.0, 0.0, h / 2]),
+            bound_radius=float(np.hypot(max(r0, r1), h / 2)),
+            material=mat,
+            base=base,
+            base_radius=r0,
+            top_radius=r1,
+            height=h,
+            inner_radius=float(p.get("inner_radius_m", 0.0)),
+        )
+    if subtype == "box":
+        size = (float(p["length_m"]), float(p["width_m"]), float(p["height_m"]))
+        c = np.array([x0, y0, z0 + size[2] / 2 - burial])
+        return Box(
+            center=c,
+            bound_radius=float(np.linalg.norm(size) / 2),
+            material=mat,
+            size=size,
+            bearing_deg=float(p["orientation_deg"]),
+        )
+    if subtype in ("rock", "boulder"):
+        parts = []
+        for dx, dy, dz, a, b, cc, bearing, tilt in p["parts"]:
+            parts.append(
+                Ellipsoid(
+                    center=np.array([x0 + dx, y0 + dy, z0 + dz]),
+                    bound_radius=max(a, b, cc),
+                    material=mat,
+                    semi_axes=(a, b, cc),
+                    bearing_deg=bearing,
+                    tilt_deg=tilt,
+                )
+            )
+        reach = max(np.hypot(q.center[0] - x0, q.center[1] - y0) + q.bound_radius for q in parts)
+        return Compound(
+            center=np.array([x0, y0, z0]),
+            bound_radius=float(reach),
+            material=mat,
+            parts=tuple(parts),
+        )
+    msg = (
+        f"cannot build object of class {cls!r} subtype {subtype!r}; valid: classes "
+        f"{list(_MINE_CLASSES)} or class 'clutter' with subtype in {list(CLUTTER_SUBTYPES)}"
+    )
+    raise ValueError(msg)
+
+
+def top_height(solid: Solid, ground_z: float = 0.0) -> float:
+    """Height (m) of the solid's highest point above ``ground_z``."""
+    if isinstance(solid, Ellipsoid):
+        return _ellipsoid_top(solid) - ground_z
+    if isinstance(solid, HorizontalCylinder):
+        return float(solid.center[2] + solid.radius) - ground_z
+    if isinstance(solid, VerticalFrustum):
+        return float(solid.base[2] + solid.height) - ground_z
+    if isinstance(solid, Box):
+        return float(solid.center[2] + solid.size[2] / 2) - ground_z
+    if isinstance(solid, Compound):
+        return max(top_height(q, ground_z) for q in solid.parts)
+    msg = f"unknown solid type {type(solid).__name__}"
+    raise TypeError(msg)
+
+
+def _rock_parts(rng: np.random.Generator, size_m: float) -> list[list[float]]:
+    """An irregular rock: a union of 2-5 rotated, partly buried ellipsoids."""
+    n = int(rng.integers(2, 6))
+    parts = []
+    for i in range(n):
+        a = size_m * rng.uniform(0.25, 0.5)
+        b = a * rng.uniform(0.5, 1.0)
+        c = a * rng.uniform(0.35, 0.8)
+        spread = 0.0 if i == 0 else size_m * 0.3
+        dx, dy = rng.uniform(-spread, spread, 2)
+        dz = c * rng.uniform(0.0, 0.6)  # centre height: partly buried
+        parts.append(
+            [
+                float(dx),
+                float(dy),
+                float(dz),
+                float(a),
+                float(b),
+                float(c),
+                float(rng.uniform(0, 180)),
+                float(rng.uniform(-20, 20)),
+            ]
+        )
+    return parts
+
+
+def random_object(cls: str, subtype: str, rng: np.random.Generator) -> dict[str, Any]:
+    """Draw one object's class, subtype and parameters (position left to the caller).
+
+    Parameters
+    ----------
+    cls : {"cylinder", "sphere", "cone", "clutter"}
+    subtype : str
+        ``"mine"`` for the three mine classes, else one of :data:`CLUTTER_SUBTYPES`.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    dict
+        ``{"class", "subtype", "params"}``.
+    """
+    u = rng.uniform
+    if cls in _MINE_CLASSES and subtype != "mine":
+        msg = f"class {cls!r} takes subtype 'mine', got {subtype!r}"
+        raise ValueError(msg)
+    if cls == "cylinder":
+        r = u(0.25, 0.5)
+        params = {
+            "radius_m": r,
+            "length_m": u(1.2, 3.0),
+            "orientation_deg": u(0, 180),
+            "burial_m": r * u(0.0, 0.4),
+        }
+    elif cls == "sphere":
+        r = u(0.3, 0.7)
+        params = {"radius_m": r, "burial_m": r * u(0.0, 0.4)}
+    elif cls == "cone":
+        r = u(0.4, 0.9)
+        params = {
+            "radius_m": r,
+            "top_radius_m": r * u(0.2, 0.8),
+            "height_m": r * u(0.5, 1.2),
+            "burial_m": 0.0,
+        }
+    elif cls == "clutter":
+        if subtype in ("rock", "boulder"):
+            size = u(0.4, 1.8) if subtype == "rock" else u(2.5, 4.5)
+            params = {"size_m": size, "parts": _rock_parts(rng, size), "material": "stone"}
+        elif subtype == "box":
+            params = {
+                "length_m": u(0.8, 2.2),
+                "width_m": u(0.5, 1.2),
+                "height_m": u(0.3, 0.9),
+                "orientation_deg": u(0, 180),
+                "burial_m": 0.0,
+            }
+        elif subtype == "tyre":
+            r = u(0.3, 0.6)
+            params = {
+                "radius_m": r,
+                "top_radius_m": r,
+                "inner_radius_m": r * u(0.5, 0.65),
+                "height_m": u(0.15, 0.35),
+                "burial_m": 0.0,
+                "material": "rubber",
+            }
+        elif subtype in ("pipe", "log"):
+            r = u(0.12, 0.35)
+            params = {
+                "radius_m": r,
+                "length_m": u(3.5, 9.0),
+                "orientation_deg": u(0, 180),
+                "burial_m": r * u(0.0, 0.5),
+                "material": "metal" if subtype == "pipe" else "wood",
+            }
+        else:
+            msg = f"unknown clutter subtype {subtype!r}; valid: {list(CLUTTER_SUBTYPES)}"
+            raise ValueError(msg)
+    else:
+        msg = f"unknown class {cls!r}; valid: {[*_MINE_CLASSES, 'clutter']}"
+        raise ValueError(msg)
+    params = {k: (float(v) if isinstance(v, float | np.floating) else v) for k, v in params.items()}
+    return {"class": cls, "subtype": subtype, "params": params}
+
+
+@dataclass
+class Scene:
+    """A seabed and the objects on it.
+
+    Attributes
+    ----------
+    seabed : Seabed
+    objects : list of dict
+        Truth dicts (``class``, ``subtype``, ``x``, ``y``, ``params``, ``id``).
+    solids : list of Solid
+        ``make_solid`` of each object, in the same order.
+    """
+
+    seabed: Seabed
+    objects: list[dict[str, Any]] = field(default_factory=list)
+    solids: list[Solid] = field(default_factory=list)
+
+    @classmethod
+    def from_objects(cls, seabed: Seabed, objects: Sequence[Mapping[str, Any]]) -> Scene:
+        """Place every object on the seabed."""
+        objs = [dict(o) for o in objects]
+        return cls(seabed=seabed, objects=objs, solids=[make_solid(o, seabed) for o in objs])
