@@ -1,0 +1,186 @@
+import csv
+
+import numpy as np
+import pyproj
+import pytest
+
+from mlo.errors import NavigationError
+from mlo.geo import Georeferencer, survey_crs
+from mlo.io import NavigationRepairWarning, open_xtf
+from mlo.preprocess import slant_to_ground_range
+from tests.mlo.test_preprocess import synthetic_leg
+
+GEOD = pyproj.Geod(ellps="WGS84")
+
+
+@pytest.mark.parametrize(
+    ("lon", "lat", "epsg"),
+    [(-68.83, 48.44, 32619), (3.0 + 1e-6, 51.0, 32631), (151.2, -33.9, 32756), (-0.5, 0.1, 32630)],
+)
+def test_survey_crs_is_the_utm_zone_of_the_centre(lon, lat, epsg):
+    assert survey_crs(lon, lat).to_epsg() == epsg
+    assert survey_crs(np.array([lon - 0.01, lon + 0.01]), np.array([lat, lat])).to_epsg() == epsg
+
+
+def test_survey_crs_bad_input():
+    with pytest.raises(NavigationError, match="finite"):
+        survey_crs(np.nan, 10.0)
+    with pytest.raises(NavigationError, match="no WGS84 UTM zone"):
+        survey_crs(10.0, 89.0)
+
+
+def track_leg(seed, *, n=400, heading=None, curve=0.0):
+    """A leg whose towfish follows a known track: from lon/lat by geodesic steps."""
+    rng = np.random.default_rng(seed)
+    if heading is None:
+        heading = (30.0 + 90.0 * seed + curve * np.linspace(0, 1, n)) % 360.0
+    leg = synthetic_leg(seed, n_ping=n)
+    lon = np.empty(n)
+    lat = np.empty(n)
+    lon[0], lat[0] = -4.0 + 0.1 * seed, 50.0 - 0.2 * seed
+    step = 0.15 + 0.01 * rng.standard_normal(n)
+    for i in range(1, n):  # building test input, not a hot path
+        lon[i], lat[i], _ = GEOD.fwd(lon[i - 1], lat[i - 1], heading[i - 1], step[i])
+    wobble = heading + rng.normal(0.0, 1.5, n)  # crab / yaw noise on the recorded heading
+    leg = leg.assign_coords(lon=("ping", lon), lat=("ping", lat), heading=("ping", wobble % 360))
+    return leg
+
+
+@pytest.mark.parametrize("heading", [0.0, 90.0, 200.0, 359.0])
+def test_pixel_direction_and_distance_against_geodesics(heading):
+    leg = track_leg(0, n=50, heading=np.full(50, heading))
+    leg = leg.assign_coords(heading=("ping", np.full(50, heading)))
+    geo = Georeferencer(leg)
+    for side, offset in (("starboard", 90.0), ("port", -90.0)):
+        lon, lat = geo.pixel_to_lonlat(side, 20.0, 25.0)
+        az, _, dist = GEOD.inv(leg["lon"].values[20], leg["lat"].values[20], lon, lat)
+        # UTM scale error near the central meridian is < 0.1 %: < 3 cm at 25 m.
+        assert dist == pytest.approx(25.0, abs=0.03)
+        # Grid convergence of UTM at <= 3 deg from the central meridian: < 2.5 deg.
+        assert ((az - (heading + offset) + 180.0) % 360.0 - 180.0) == pytest.approx(0.0, abs=2.5)
+
+
+def test_layback_puts_the_towfish_behind_the_antenna():
+    leg = track_leg(1, n=30, heading=np.full(30, 45.0))
+    leg = leg.assign_coords(heading=("ping", np.full(30, 45.0)))
+    plain = Georeferencer(leg)
+    towed = Georeferencer(leg, layback_m=12.0, crs=plain.crs)
+    dx = towed.x - plain.x
+    dy = towed.y - plain.y
+    np.testing.assert_allclose(np.hypot(dx, dy), 12.0, atol=1e-6)
+    np.testing.assert_allclose(np.rad2deg(np.arctan2(dx, dy)) % 360.0, 225.0, atol=1e-9)
+    x0, y0 = plain.pixel_to_xy("starboard", 10.0, 0.0)
+    x1, y1 = towed.pixel_to_xy("starboard", 10.0, 0.0)
+    assert np.hypot(x1 - x0, y1 - y0) == pytest.approx(12.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_round_trip_lonlat_pixel_lonlat(seed):
+    rng = np.random.default_rng(100 + seed)
+    leg = track_leg(seed, curve=40.0)
+    geo = Georeferencer(leg)
+    # Points in the swath: made by the forward map from random pixels, so they are
+    # imaged by the leg; the round trip starts from their lon/lat.
+    n = 3000
+    side = rng.choice(["port", "starboard"], n)
+    ping = rng.uniform(30, leg.sizes["ping"] - 30, n)
+    ground = rng.uniform(0.5, 40.0, n)
+    lon, lat = geo.pixel_to_lonlat(side, ping, ground)
+    side2, ping2, ground2 = geo.lonlat_to_pixel(lon, lat)
+    assert not np.isnan(ping2).any()
+    lon3, lat3 = geo.pixel_to_lonlat(side2, ping2, ground2)
+    _, _, dist = GEOD.inv(lon, lat, lon3, lat3)
+    assert dist.max() < 0.1
+    assert dist.max() < 1e-6  # in fact exact to rounding
+    # The recovered pixel is abeam of the point: the same side, and the same ground
+    # range wherever the point is abeam of a single ping.
+    assert np.all(side2 == side)
+
+
+def test_inverse_recovers_the_pixel_on_a_straight_track():
+    rng = np.random.default_rng(7)
+    leg = track_leg(0, n=300, heading=np.full(300, 70.0))
+    leg = leg.assign_coords(heading=("ping", np.full(300, 70.0)))
+    geo = Georeferencer(leg)
+    side = rng.choice(["port", "starboard"], 500)
+    ping = rng.uniform(0, 299, 500)
+    ground = rng.uniform(0.1, 40.0, 500)
+    x, y = geo.pixel_to_xy(side, ping, ground)
+    side2, ping2, ground2 = geo.xy_to_pixel(x, y)
+    assert np.all(side2 == side)
+    np.testing.assert_allclose(ping2, ping, atol=1e-6)
+    np.testing.assert_allclose(ground2, ground, atol=1e-6)
+
+
+def test_points_never_abeam_have_no_ping():
+    leg = track_leg(0, n=100, heading=np.full(100, 0.0))
+    leg = leg.assign_coords(heading=("ping", np.zeros(100)))
+    geo = Georeferencer(leg)
+    ahead_x, ahead_y = geo.x[-1] + 5.0, geo.y[-1] + 50.0
+    behind_x, behind_y = geo.x[0] - 5.0, geo.y[0] - 50.0
+    side, ping, ground = geo.xy_to_pixel([ahead_x, behind_x], [ahead_y, behind_y])
+    assert np.isnan(ping).all() and np.isnan(ground).all()
+    assert side.tolist() == ["starboard", "port"]
+
+
+def test_one_transformer_reused_and_bad_pixels():
+    leg = track_leg(2, n=20)
+    geo = Georeferencer(leg)
+    assert isinstance(geo.transformer, pyproj.Transformer)
+    before = geo.transformer
+    geo.pixel_to_lonlat(["port", "starboard"], [1.0, 2.0], [3.0, 4.0])
+    geo.lonlat_to_pixel(leg["lon"].values[:3], leg["lat"].values[:3])
+    assert geo.transformer is before
+    with pytest.raises(ValueError, match=r"unknown side\(s\) \['left'\]"):
+        geo.pixel_to_xy("left", 1.0, 1.0)
+    with pytest.raises(ValueError, match="ping indices outside"):
+        geo.pixel_to_xy("port", 19.5, 1.0)
+    with pytest.raises(ValueError, match="projected CRS"):
+        Georeferencer(leg, crs=pyproj.CRS("EPSG:4326"))
+    broken = leg.assign_coords(lat=("ping", np.where(np.arange(20) == 3, np.nan, leg["lat"])))
+    with pytest.raises(NavigationError, match="1 pings have non-finite"):
+        Georeferencer(broken)
+
+
+def _caris_points(shared_data):
+    with (shared_data / "scotsman" / "wreck_reference_points_caris.csv").open() as fh:
+        rows = list(csv.DictReader(fh, skipinitialspace=True))
+    return np.array([float(r["longitude"]) for r in rows]), np.array(
+        [float(r["latitude"]) for r in rows]
+    )
+
+
+@pytest.mark.realdata
+def test_opensidescan_pick_lies_on_the_caris_wreck(scotsman_xtf, shared_data):
+    with pytest.warns(NavigationRepairWarning):
+        leg = open_xtf(scotsman_xtf)
+    channel, sample, file_ping = map(
+        int, (scotsman_xtf.with_suffix(".xtf.hits")).read_text().split()
+    )
+    assert (channel, sample, file_ping) == (1, 138, 281)
+    # The hit counts pings from the file's first ping; the reader dropped ping 0 (no
+    # nav) and records each ping's index in the file as `file_ping`.
+    assert leg.attrs["nav_pings_dropped_start"] == 1
+    (ping,) = np.flatnonzero(leg["file_ping"].values == file_ping)
+    assert ping == file_ping - 1
+    # Channel 1 is starboard, stored near to far: the sample index is the Leg's.
+    side = "starboard"
+    # The wreck's first return is at the pick: the starboard ping is dark before it
+    # (water) and bright just after it.
+    row = leg["intensity"].sel(side=side).values[ping]
+    assert np.median(row[sample + 10 : sample + 60]) > 20 * np.median(row[60:120])
+    slant = float(leg["slant_range"].values[sample])
+    ground = float(slant_to_ground_range(slant, float(leg["altitude"].values[ping])))
+    assert 0.0 <= ground < 3.0
+    geo = Georeferencer(leg)
+    x, y = geo.pixel_to_xy(side, ping, ground)
+    cx, cy = geo.transformer.transform(*_caris_points(shared_data))
+    nearest = float(np.min(np.hypot(cx - x, cy - y)))
+    centroid = float(np.hypot(cx.mean() - x, cy.mean() - y))
+    print(f"pick -> nearest CARIS point {nearest:.1f} m, CARIS centroid {centroid:.1f} m")
+    assert nearest < 30.0
+    assert centroid < 30.0
+    lon, lat = geo.pixel_to_lonlat(side, ping, ground)
+    side2, ping2, ground2 = geo.lonlat_to_pixel(lon, lat)
+    lon2, lat2 = geo.pixel_to_lonlat(side2, ping2, ground2)
+    assert GEOD.inv(lon, lat, lon2, lat2)[2] < 0.1
