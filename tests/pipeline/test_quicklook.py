@@ -1,0 +1,57 @@
+import argparse
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from mlo.io import NavigationRepairWarning, write_xtf
+from mlo.preprocess import to_ground_range
+from pipeline.commands import quicklook
+from tests.mlo.test_preprocess import synthetic_leg
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _run(argv):
+    parser = argparse.ArgumentParser(prog="mlo quicklook")
+    quicklook.add_arguments(parser)
+    return quicklook.run(parser.parse_args([str(a) for a in argv]))
+
+
+def test_quicklook_writes_a_png_of_a_synthetic_leg(tmp_path, capsys):
+    leg = synthetic_leg(0, n_ping=120)
+    xtf = write_xtf(leg, tmp_path / "leg.xtf")
+    out = tmp_path / "figs" / "leg.png"
+    assert _run([xtf, "--out", out, "--dpi", 50]) == 0
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    image = imread(out)
+    assert image.shape == (400, 650, 4)  # 13 x 8 inches at 50 dpi
+    assert np.ptp(image[..., :3]) > 0.5  # not a blank canvas
+    assert f"wrote {out}" in capsys.readouterr().out
+
+
+def test_waterfall_mirrors_port_so_nadir_is_in_the_middle():
+    leg = synthetic_leg(1, n_ping=10, intensity=np.ones((2, 10, 400)))
+    gr = to_ground_range(leg, pixel_size_m=0.5)
+    values = gr["intensity"].values.copy()
+    values[0, :, -1] = 7.0  # port, far range
+    values[1, :, -1] = 9.0  # starboard, far range
+    gr["intensity"] = (gr["intensity"].dims, values)
+    image = quicklook._waterfall(gr)
+    assert image.shape == (10, 2 * gr.sizes["ground_range"])
+    assert np.all(image[:, 0] == 7.0) and np.all(image[:, -1] == 9.0)
+
+
+def test_bad_percentiles():
+    gr = to_ground_range(synthetic_leg(2, n_ping=10))
+    with pytest.raises(ValueError, match="percentiles must satisfy"):
+        quicklook.quicklook_figure(gr, percentiles=(50.0, 10.0))
+
+
+@pytest.mark.realdata
+def test_quicklook_of_the_real_leg(scotsman_xtf, tmp_path):
+    out = tmp_path / "scotsman.png"
+    with pytest.warns(NavigationRepairWarning):
+        assert _run([scotsman_xtf, "--out", out, "--dpi", 40]) == 0
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    assert imread(out).shape == (320, 520, 4)
