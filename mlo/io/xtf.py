@@ -72,6 +72,7 @@ KNOT_M_S: float = 1852.0 / 3600.0
 
 XTF_MAGIC_FILE = 0x7B
 XTF_MAGIC_PACKET = 0xFACE
+_SONAR = int(pyxtf.XTFHeaderType.sonar)
 CHANNEL_PORT = 1
 CHANNEL_STARBOARD = 2
 NAV_UNITS_LATLON = 3
@@ -472,7 +473,7 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
                 )
                 raise XTFFormatError(msg, path=path)
             counts[htype] = counts.get(htype, 0) + 1
-            if htype != pyxtf.XTFHeaderType.sonar.value:
+            if htype != _SONAR:
                 f.seek(pos + n_bytes)
                 pos += n_bytes
                 n_packet += 1
@@ -767,11 +768,24 @@ def _read_block(
     if len(buf) < span:
         msg = "truncated since it was indexed: samples end past the end of the file"
         raise XTFFormatError(msg, path=path)
-    out = np.empty((2, offsets.shape[0], n_samples), dtype=np.float32)
+    n = offsets.shape[0]
+    out = np.empty((2, n, n_samples), dtype=np.float32)
     rel = offsets - start
     for side in range(2):
-        for i in range(offsets.shape[0]):
-            out[side, i] = np.frombuffer(buf, dt, n_samples, int(rel[i, side]))
+        steps = np.diff(rel[:, side])
+        if n > 1 and np.all(steps == steps[0]) and steps[0] >= n_bytes:
+            # Pings evenly spaced in the file (the usual case): one strided view, one copy.
+            stride = int(steps[0])
+            out[side] = np.ndarray(
+                (n, n_samples),
+                dt,
+                buffer=buf,
+                offset=int(rel[0, side]),
+                strides=(stride, dt.itemsize),
+            )
+        else:
+            for i in range(n):
+                out[side, i] = np.frombuffer(buf, dt, n_samples, int(rel[i, side]))
     if reverse_port:
         out[0] = out[0, :, ::-1]
     if dt.kind == "f":
