@@ -420,10 +420,13 @@ def combine_many(masses: Any, *, rule: str = "dempster") -> tuple[np.ndarray, fl
         msg = f"masses must have shape (n_views, ..., 16) with n_views >= 1, got {arr.shape}"
         raise MassError(msg)
     views = list(arr)
+    if len(views) == 1:
+        conflict0 = np.zeros(arr.shape[1:-1])
+        return arr[0].copy(), float(conflict0) if conflict0.ndim == 0 else conflict0
     f, e = _conjunctive_ext(views)
     conflict = _conflict_ext(f, e)
     if rule == "dubois_prade":
-        out = _normalise_ext(*_dubois_prade_ext(views)) if len(views) > 1 else arr[0].copy()
+        out = _normalise_ext(*_dubois_prade_ext(views))
     elif rule == "yager":
         full = _normalise_ext(f, e, keep_empty=True)
         out = full.copy()

@@ -1,0 +1,427 @@
+"""Fusion of the views of each target: Dempster-Shafer masses, position, parameters.
+
+For each group of contacts that :func:`pipeline.associate.associate` labelled
+as one object, :func:`fuse_targets` combines the views' mass functions with
+:func:`mlo.evidence.combine_many` (Dempster's rule by default; Yager or
+Dubois-Prade as conflict-robust options), optionally after discounting each view
+by a reliability, and reports the conflict, the beliefs and plausibilities, the
+maximum-belief decision, a fused position with its uncertainty and fused shape
+parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mlo import evidence
+from mlo.contact import CLASSES, Contact, orientation_to_bearing
+from mlo.errors import MLOError
+from mlo.provenance import provenance_record
+
+__all__ = [
+    "DISCOUNTING",
+    "FusionError",
+    "Target",
+    "fuse_parameters",
+    "fuse_position",
+    "fuse_targets",
+    "view_reliability",
+]
+
+
+class FusionError(MLOError, ValueError):
+    """Bad input to fusion (unclassified contact, mismatched labels, bad option)."""
+
+
+@dataclass
+class Target:
+    """One seabed object: an associated group of views and their fused evidence.
+
+    Attributes
+    ----------
+    target_id : str
+        ``"T0001"``, ... in order of the association labels.
+    contact_ids : list of str
+        The views, at most one per leg.
+    legs : list of str
+        Leg of each view (same order as ``contact_ids``).
+    mass : ndarray, shape (16,)
+        Fused mass over bitmask subsets (see :mod:`mlo.evidence`).
+    beliefs, plausibilities : dict of str to float
+        Bel and Pl of each class of :data:`mlo.evidence.FRAME`.
+    decision : str
+        Class of maximum belief.
+    conflict : float
+        Total conflict K of the views (0 for a single view).
+    x, y : float
+        Fused easting and northing in the survey CRS, metres.
+    lat, lon : float
+        Fused WGS84 position, degrees.
+    position_sigma_m : float
+        Radial 1-sigma uncertainty of the fused position, metres.
+    params : dict of str to float
+        Fused parameters of the decided class (``radius_m``, ``length_m``,
+        ``orientation_deg`` as a true bearing in [0, 180), ``burial_m``, and
+        ``top_radius_m``/``height_m`` where fitted); empty for clutter.
+    rule : str
+        Combination rule used.
+    info : dict
+        Per-view reliabilities and parameter weights.
+    provenance : list of dict
+    """
+
+    target_id: str
+    contact_ids: list[str]
+    legs: list[str]
+    mass: np.ndarray
+    beliefs: dict[str, float]
+    plausibilities: dict[str, float]
+    decision: str
+    conflict: float
+    x: float
+    y: float
+    lat: float
+    lon: float
+    position_sigma_m: float
+    params: dict[str, float] = field(default_factory=dict)
+    rule: str = "dempster"
+    info: dict[str, Any] = field(default_factory=dict)
+    provenance: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def n_views(self) -> int:
+        """Number of views fused."""
+        return len(self.contact_ids)
+
+
+# ------------------------------------------------------------------ reliabilities
+
+
+def _ramp(value: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """0 at ``lo``, 1 at ``hi``, linear between (lo > hi gives a falling ramp)."""
+    return np.clip((value - lo) / (hi - lo), 0.0, 1.0)
+
+
+def _by_range(contact: Contact, alpha_min: float) -> float:
+    # Far views have lower signal-to-noise and coarser across-track sampling of
+    # the shadow relative to its length: full trust to 30 m, alpha_min from 60 m.
+    return alpha_min + (1 - alpha_min) * float(_ramp(np.float64(contact.ground_range_m), 60, 30))
+
+
+def _by_grazing(contact: Contact, alpha_min: float) -> float:
+    # Shadow length is h * r / (H - h), i.e. roughly h / tan(grazing): at steep
+    # grazing (near nadir) the shadow is a few pixels and says little about the
+    # shape. Full trust once cot(grazing) >= 3 (grazing <= 18.4 deg), alpha_min
+    # at cot(grazing) <= 0.5 (grazing >= 63 deg).
+    altitude = max(float(contact.geometry.altitude_m), 1e-6)
+    cot = float(contact.ground_range_m) / altitude
+    return alpha_min + (1 - alpha_min) * float(_ramp(np.float64(cot), 0.5, 3.0))
+
+
+def _by_fit(contact: Contact, alpha_min: float) -> float:
+    # The Hausdorff membership of the best-matching class: a view whose shadow no
+    # model reproduces well is an unreliable witness of its class.
+    if not contact.fits:
+        return alpha_min
+    best = max(float(f.omega_haus) for f in contact.fits.values() if np.isfinite(f.omega_haus))
+    return alpha_min + (1 - alpha_min) * float(np.clip(best, 0.0, 1.0))
+
+
+#: Discounting options of :func:`fuse_targets` (name -> reliability(contact, alpha_min)).
+DISCOUNTING: dict[str, Callable[[Contact, float], float]] = {
+    "range": _by_range,
+    "grazing": _by_grazing,
+    "fit": _by_fit,
+}
+
+
+def view_reliability(
+    contact: Contact,
+    discounting: str | Callable[[Contact], float] | None,
+    *,
+    alpha_min: float = 0.5,
+) -> float:
+    """Reliability alpha in [0, 1] of one view for Shafer discounting.
+
+    Parameters
+    ----------
+    contact : Contact
+    discounting : {"range", "grazing", "fit"}, callable or None
+        ``None``: 1. ``"range"``: 1 up to 30 m ground range falling linearly to
+        ``alpha_min`` at 60 m. ``"grazing"``: rises with the cotangent of the
+        grazing angle (range / altitude), ``alpha_min`` at 0.5 to 1 at 3.
+        ``"fit"``: ``alpha_min + (1 - alpha_min) * max_j omega_haus_j``.
+        A callable gets the contact and returns alpha.
+    alpha_min : float, default 0.5
+        Floor of the named reliabilities, in [0, 1].
+    """
+    if discounting is None:
+        return 1.0
+    if callable(discounting):
+        alpha = float(discounting(contact))
+    else:
+        alpha = DISCOUNTING[discounting](contact, alpha_min)
+    if not 0.0 <= alpha <= 1.0:
+        msg = f"reliability of contact {contact.contact_id} is {alpha!r}, not in [0, 1]"
+        raise FusionError(msg)
+    return alpha
+
+
+# ------------------------------------------------------------- position and parameters
+
+
+def fuse_position(
+    x: np.ndarray,
+    y: np.ndarray,
+    lat: np.ndarray,
+    lon: np.ndarray,
+    *,
+    view_sigma_m: float = 1.6,
+) -> tuple[float, float, float, float, float]:
+    """Mean position of a target's views and its radial 1-sigma uncertainty.
+
+    Parameters
+    ----------
+    x, y : ndarray, shape (n,)
+        Projected positions of the views, metres.
+    lat, lon : ndarray, shape (n,)
+        WGS84 positions of the same views, degrees (averaged with the same
+        weights; over a target's few metres this equals inverse-projecting the
+        projected mean to well under a millimetre).
+    view_sigma_m : float, default 1.6
+        Prior per-axis error of one view (navigation and detection, as in
+        :func:`pipeline.associate.association_gate`).
+
+    Returns
+    -------
+    x, y, lat, lon, sigma_m : float
+        ``sigma_m`` is ``sqrt(2 * s2 / n)`` with the per-axis variance
+        ``s2 = ((n - 1) * sample_var + view_sigma^2) / n``: the views' own scatter
+        (pooled over both axes), shrunk towards the prior with the weight of one
+        view, so one view gives ``sqrt(2) * view_sigma`` and many views their
+        standard error.
+    """
+    n = len(x)
+    lon = np.asarray(lon, dtype=np.float64)
+    lon = lon[0] + (lon - lon[0] + 180.0) % 360.0 - 180.0  # unwrap around the first view
+    sample_var = 0.0
+    if n > 1:
+        sample_var = 0.5 * (np.var(x, ddof=1) + np.var(y, ddof=1))
+    s2 = ((n - 1) * sample_var + view_sigma_m**2) / n
+    lon_mean = (float(np.mean(lon)) + 180.0) % 360.0 - 180.0
+    return (
+        float(np.mean(x)),
+        float(np.mean(y)),
+        float(np.mean(lat)),
+        lon_mean,
+        float(np.sqrt(2.0 * s2 / n)),
+    )
+
+
+def fuse_parameters(
+    contacts: Sequence[Contact], decision: str, weights: np.ndarray
+) -> tuple[dict[str, float], np.ndarray]:
+    """Weighted parameters of the decided class over a target's views.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+        The views (with ``fits``).
+    decision : str
+        Decided class; clutter gives no parameters.
+    weights : ndarray, shape (n,)
+        Each view's weight (its belief in the decided class, see
+        :func:`fuse_targets`).
+
+    Returns
+    -------
+    params : dict of str to float
+        Weighted means; ``orientation_deg`` is converted per view to a true
+        bearing (:func:`mlo.contact.orientation_to_bearing`) and averaged as an
+        axis (circular mean of twice the angle, halved, modulo 180).
+    weights : ndarray, shape (n,)
+        The weights actually used (0 for views without a fit of the class).
+    """
+    if decision not in CLASSES:
+        return {}, np.zeros(len(contacts))
+    fits = [c.fits.get(decision) for c in contacts]
+    has = np.array([f is not None and bool(f.params) for f in fits])
+    w = np.where(has, np.asarray(weights, dtype=np.float64), 0.0)
+    if not np.any(w > 0):
+        return {}, w
+    keys = sorted({k for f, h in zip(fits, has, strict=True) if h for k in f.params})
+    params: dict[str, float] = {}
+    for key in keys:
+        values = np.array(
+            [f.params.get(key, np.nan) if h else np.nan for f, h in zip(fits, has, strict=True)]
+        )
+        if key == "orientation_deg":
+            values = np.array(
+                [
+                    orientation_to_bearing(v, c.geometry.heading_deg, c.side)
+                    if np.isfinite(v)
+                    else np.nan
+                    for v, c in zip(values, contacts, strict=True)
+                ]
+            )
+        ok = np.isfinite(values) & (w > 0)
+        if not np.any(ok):
+            continue
+        if key == "orientation_deg":
+            doubled = np.deg2rad(2.0 * values[ok])
+            angle = np.arctan2(np.sum(w[ok] * np.sin(doubled)), np.sum(w[ok] * np.cos(doubled)))
+            params[key] = float(np.mod(np.rad2deg(angle) / 2.0, 180.0))
+        else:
+            params[key] = float(np.average(values[ok], weights=w[ok]))
+    return params, w
+
+
+# ---------------------------------------------------------------------- fusion
+
+
+def fuse_targets(
+    contacts: Sequence[Contact],
+    labels: Any,
+    x: Any,
+    y: Any,
+    *,
+    rule: str = "dempster",
+    discounting: str | Callable[[Contact], float] | None = None,
+    alpha_min: float = 0.5,
+    view_sigma_m: float = 1.6,
+) -> list[Target]:
+    """Fuse each labelled group of views into a :class:`Target`.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact, length n
+        Classified, georeferenced views (``mass`` set, ``lat``/``lon`` finite).
+    labels : array_like of int, shape (n,)
+        Target label of each view (from :func:`pipeline.associate.associate`).
+    x, y : array_like, shape (n,)
+        Projected positions of the views, metres.
+    rule : {"dempster", "yager", "dubois_prade"}, default "dempster"
+        Combination rule (:func:`mlo.evidence.combine_many`).
+    discounting : {"range", "grazing", "fit"}, callable or None, default None
+        Per-view reliability discounting (see :func:`view_reliability`).
+    alpha_min : float, default 0.5
+        Floor of the named reliabilities.
+    view_sigma_m : float, default 1.6
+        Prior per-axis position error of one view (see :func:`fuse_position`).
+
+    Returns
+    -------
+    list of Target
+        One per label, in label order.
+
+    Notes
+    -----
+    Fused parameters are those of the decided class, each view weighted by its
+    own belief in that class (a view that thinks the object is something else
+    says little about its dimensions as that class); when no view has positive
+    belief in it (possible after fusion of views that each only plausibly
+    support it), the views' plausibilities of that class are the weights.
+    Cost O(n) masses combined, O(n_views) per target.
+    """
+    if rule not in evidence.RULES:
+        msg = f"unknown combination rule {rule!r}; valid: {list(evidence.RULES)}"
+        raise FusionError(msg)
+    if discounting is not None and not callable(discounting) and discounting not in DISCOUNTING:
+        msg = (
+            f"unknown discounting {discounting!r}; valid: None, {sorted(DISCOUNTING)} or a callable"
+        )
+        raise FusionError(msg)
+    if not 0.0 <= alpha_min <= 1.0:
+        msg = f"alpha_min must be in [0, 1], got {alpha_min!r}"
+        raise FusionError(msg)
+    labels = np.asarray(labels)
+    xa = np.asarray(x, dtype=np.float64)
+    ya = np.asarray(y, dtype=np.float64)
+    n = len(contacts)
+    if labels.shape != (n,) or xa.shape != (n,) or ya.shape != (n,):
+        msg = (
+            f"labels, x and y must have one entry per contact ({n}), got shapes "
+            f"{labels.shape}, {xa.shape}, {ya.shape}"
+        )
+        raise FusionError(msg)
+    if n and (not np.issubdtype(labels.dtype, np.integer) or labels.min() < 0):
+        msg = "labels must be non-negative integers"
+        raise FusionError(msg)
+    for c in contacts:
+        if c.mass is None:
+            msg = f"contact {c.contact_id} has no mass function (classify it first)"
+            raise FusionError(msg)
+        if not (np.isfinite(c.lat) and np.isfinite(c.lon)):
+            msg = f"contact {c.contact_id} is not georeferenced (lat/lon NaN)"
+            raise FusionError(msg)
+    if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(ya))):
+        msg = "x and y must be finite"
+        raise FusionError(msg)
+    named = discounting is None or isinstance(discounting, str)
+    params_record = {
+        "rule": rule,
+        "discounting": discounting if named else repr(discounting),
+        "alpha_min": alpha_min,
+        "view_sigma_m": view_sigma_m,
+    }
+    if n == 0:
+        return []
+    masses = np.stack(
+        [evidence.validate_mass(c.mass, name=f"mass of {c.contact_id}") for c in contacts]
+    )
+    reliab = np.array([view_reliability(c, discounting, alpha_min=alpha_min) for c in contacts])
+    masses = evidence.discount(masses, reliab)
+    view_bel = evidence.singleton_beliefs(masses)
+    view_pl = evidence.singleton_plausibilities(masses)
+    lat = np.array([c.lat for c in contacts], dtype=np.float64)
+    lon = np.array([c.lon for c in contacts], dtype=np.float64)
+
+    targets = []
+    order = np.argsort(labels, kind="stable")
+    uniq, starts = np.unique(labels[order], return_index=True)
+    for label, idx in zip(uniq, np.split(order, starts[1:]), strict=True):
+        group = [contacts[i] for i in idx]
+        mass, conflict = evidence.combine_many(masses[idx], rule=rule)
+        bel = evidence.singleton_beliefs(mass)
+        pl = evidence.singleton_plausibilities(mass)
+        decision = evidence.decide(mass)
+        fx, fy, flat, flon, sigma = fuse_position(
+            xa[idx], ya[idx], lat[idx], lon[idx], view_sigma_m=view_sigma_m
+        )
+        params: dict[str, float] = {}
+        weights = np.zeros(len(idx))
+        if decision in CLASSES:
+            k = evidence.FRAME.index(decision)
+            w = view_bel[idx, k]
+            if not np.any(w > 0):
+                w = view_pl[idx, k]
+            params, weights = fuse_parameters(group, decision, w)
+        target = Target(
+            target_id=f"T{int(label) + 1:04d}",
+            contact_ids=[c.contact_id for c in group],
+            legs=[c.leg_id for c in group],
+            mass=mass,
+            beliefs=dict(zip(evidence.FRAME, map(float, bel), strict=True)),
+            plausibilities=dict(zip(evidence.FRAME, map(float, pl), strict=True)),
+            decision=decision,
+            conflict=float(conflict),
+            x=fx,
+            y=fy,
+            lat=flat,
+            lon=flon,
+            position_sigma_m=sigma,
+            params=params,
+            rule=rule,
+            info={
+                "reliability": reliab[idx].tolist(),
+                "param_weights": weights.tolist(),
+                "view_decisions": [str(evidence.decide(m)) for m in masses[idx]],
+            },
+        )
+        target.provenance.append(provenance_record("fuse", params_record))
+        targets.append(target)
+    return targets
