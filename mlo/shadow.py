@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["elevation_angle", "line_of_sight_shadow", "shadow_length_flat"]
+__all__ = ["elevation_angle", "line_of_sight_shadow", "object_shadow", "shadow_length_flat"]
 
 
 def _validate(height_map: np.ndarray, ground_range_m: np.ndarray, altitude_m: float) -> None:
@@ -97,6 +97,59 @@ def line_of_sight_shadow(
     # Cell j is shadowed by the maximum over cells 0..j-1 (exclusive of itself).
     shadow[..., 1:] = angle[..., 1:] < running[..., :-1]
     return shadow
+
+
+def object_shadow(
+    window_heights: np.ndarray,
+    col0: int,
+    ground_range_m: np.ndarray,
+    altitude_m: float,
+    *,
+    check_input: bool = True,
+) -> np.ndarray:
+    """Shadow of an object that occupies only a window of columns of a flat seabed.
+
+    Equal to :func:`line_of_sight_shadow` of the full height map (zeros outside
+    the window) but costs O(window) for the elevation angles and the running
+    maximum: beyond the window the seabed is flat, so a cell there is in shadow
+    exactly when its flat-seabed elevation angle is below the running maximum at
+    the window's last column; before the window nothing casts a shadow.
+
+    Parameters
+    ----------
+    window_heights : ndarray, shape (..., n_rows, w)
+        Heights (m) of columns ``col0 .. col0 + w - 1``; 0 elsewhere.
+    col0 : int
+        First column of the window, ``0 <= col0`` and ``col0 + w <= n_cols``.
+    ground_range_m : ndarray, shape (n_cols,)
+        Ground range of every column of the full grid, increasing strictly, >= 0.
+    altitude_m : float
+        Sonar altitude (m), >= 0.
+    check_input : bool, default True
+        Validate the arrays (finite heights, increasing ranges); the classifier's
+        inner loop, which builds them itself, turns it off.
+
+    Returns
+    -------
+    ndarray of bool, shape (..., n_rows, n_cols)
+    """
+    win = np.asarray(window_heights)
+    ground = np.asarray(ground_range_m)
+    width = win.shape[-1]
+    if not (col0 >= 0 and col0 + width <= ground.size):
+        msg = f"window [{col0}, {col0 + width}) does not fit in {ground.size} columns"
+        raise ValueError(msg)
+    dtype = np.result_type(win.dtype, np.float32)
+    ground = ground.astype(dtype)
+    if check_input:
+        _validate(win, ground[col0 : col0 + width], float(altitude_m))
+    angle = np.arctan2(win.astype(dtype) - dtype.type(altitude_m), ground[col0 : col0 + width])
+    running = np.maximum.accumulate(angle, axis=-1)
+    out = np.zeros((*win.shape[:-1], ground.size), dtype=bool)
+    out[..., col0 + 1 : col0 + width] = angle[..., 1:] < running[..., :-1]
+    beyond = np.arctan2(-dtype.type(altitude_m), ground[col0 + width :])
+    out[..., col0 + width :] = beyond < running[..., -1:]
+    return out
 
 
 def shadow_length_flat(height_m: float, ground_range_m: float, altitude_m: float) -> float:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mlo.shadow import line_of_sight_shadow, shadow_length_flat
+from mlo.shadow import line_of_sight_shadow, object_shadow, shadow_length_flat
 from mlo.shapes import cylinder_height
 
 
@@ -99,3 +99,17 @@ def test_bad_input():
     with pytest.raises(ValueError, match="2-D"):
         line_of_sight_shadow(np.zeros(10), ground, 5.0)
     assert shadow_length_flat(5.0, 10.0, 5.0) == np.inf
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_object_shadow_window_equals_full_grid(dtype):
+    rng = np.random.default_rng(5)
+    ground = np.linspace(5.0, 30.0, 80)
+    full = np.zeros((2, 6, 80))
+    full[..., 20:35] = rng.random((2, 6, 15)) * 1.5
+    window = full[..., 20:35].astype(dtype)
+    np.testing.assert_array_equal(
+        object_shadow(window, 20, ground, 7.0), line_of_sight_shadow(full, ground, 7.0)
+    )
+    with pytest.raises(ValueError, match="does not fit"):
+        object_shadow(window, 70, ground, 7.0)

@@ -1,0 +1,984 @@
+"""Model-based classification of one contact (paper sections 3.4, 3.5; DESIGN 4.4, 4.5).
+
+For each shape class (cylinder, sphere, truncated cone) the classifier searches
+the parameters whose line-of-sight shadow (:mod:`mlo.shadow` over a height map of
+:mod:`mlo.shapes`) best matches the contact's extracted shadow in the Hausdorff
+sense (:mod:`mlo.match`), then turns the best distance, the fitted dimensions and
+the highlight's elongation into fuzzy memberships (eq. 2) and those into a mass
+function (:func:`mlo.evidence.mass_from_memberships`).
+
+Search
+------
+*Initial values* come from the image moments of the highlight
+(:func:`skimage.measure.regionprops` in metres: ellipse axes, orientation,
+elongation) and from the shadow: its length ``L`` behind an object at ground
+range ``r`` seen from altitude ``H`` gives the object's visible height
+``h = L H / (r + L)`` (similar triangles, ``L = h r / (H - h)``); the burial is
+then the class's full height at the initial radius minus ``h``.
+
+The *parameter space* is discretised with steps no finer than the larger pixel
+size (``max_steps`` caps the count per axis by coarsening the step), over wide
+margins around the initial values (``radius_margin``, ``length_margin``: factors
+below and above), burial from 0 to the full height, and every axis orientation
+in [0, 180). Sphere and cone (radius x burial) are searched exhaustively; the
+4-D cylinder by coordinate descent, a greedy maximum-likelihood-style search
+(the Hausdorff distance as negative log-likelihood): every value of one axis is
+evaluated with the others fixed, the best is taken, axes in turn until a full
+sweep improves nothing, from the moment-based start and from a restart with the
+axis turned by 90 degrees (a highlight is ambiguous between the length and the
+diameter of a cylinder seen end-on).
+
+*Position* is not a search parameter: every synthetic shadow is registered to the
+real one by an integer-pixel translation (rows: the centre of the shadow's row
+extent; columns: the median over ping lines of the shadow's near edge), after
+simulating the object at a nominal centre on a grid padded by ``pad_px``. The
+simulation and the match work on the bounding box of the contact's highlight
+and shadow plus ``crop_margin_m``: cells further away cannot improve a match.
+
+*Ties* (equal best distance, within 1e-9 m) go to the most mine-like dimensions:
+the largest ``omega_par``, then the nearest to the middle of the plausible ranges.
+
+Memberships
+-----------
+- ``omega_haus(H)``: 1 up to the expected modelling error ``haus_expected_m``,
+  then a Gaussian fall-off of width ``haus_sigma_m`` (the paper's Gaussian around a
+  non-zero Hausdorff value, relaxed for what the simple simulator leaves out).
+- ``omega_par(Theta)``: product over the fitted dimensions of trapezoids (1 inside
+  the plausible range for real mines, linear to 0 over a ramp), see
+  :data:`MINE_DIMENSIONS`.
+- ``omega_high(alpha)``: piecewise-linear in the highlight elongation ``alpha``
+  (major / minor ellipse axis): rising for the cylinder, falling for sphere and
+  cone, see :data:`ELONGATION`.
+- ``omega_final`` = the product. A class whose cheap factors are already zero
+  (``omega_high``, or ``omega_par`` everywhere on its search grid) is not searched
+  at all: the product would be zero whatever the Hausdorff distance. The skip is
+  lossless; it is recorded in ``ClassFit.skipped`` and counted in
+  ``contact.info["classify"]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+from skimage.measure import regionprops
+
+from mlo.contact import CLASSES, ClassFit, Contact
+from mlo.errors import ConfigError, MLOError
+from mlo.evidence import mass_from_memberships
+from mlo.match import ShadowMatcher
+from mlo.provenance import provenance_record
+from mlo.shadow import object_shadow
+from mlo.shapes import (
+    CONE_HEIGHT_RATIO,
+    CONE_TOP_RATIO,
+    cone_heights,
+    cylinder_heights,
+    sphere_heights,
+)
+
+__all__ = [
+    "CONE_MODELS",
+    "ELONGATION",
+    "MINE_DIMENSIONS",
+    "ClassificationError",
+    "InitialEstimates",
+    "classify_contact",
+    "classify_contacts",
+    "fit_class",
+    "initial_estimates",
+    "omega_haus",
+    "omega_high",
+    "omega_par",
+]
+
+#: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres.
+#: ``omega_par`` is 1 on [low, high] and falls linearly to 0 at ``low - ramp`` and
+#: ``high + ramp``. Chosen for general ground mines: cylinders (e.g. MK-36/Manta-like
+#: ground mines, Rockan excluded) of radius 0.2-0.6 m and length 1-3.5 m; spherical
+#: moored/ground mines of radius 0.3-1.0 m; truncated cones (Manta, Sigeel-like) of base
+#: radius 0.4-1.2 m.
+MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
+    "cylinder": {"radius_m": (0.2, 0.6, 0.1), "length_m": (1.0, 3.5, 0.5)},
+    "sphere": {"radius_m": (0.3, 1.0, 0.15)},
+    "cone": {"radius_m": (0.4, 1.2, 0.2)},
+}
+
+#: ``omega_high`` per class as (alpha_at_0, alpha_at_1, floor): linear between the
+#: elongations where it is ``floor`` and 1 (rising when ``alpha_at_1 > alpha_at_0``,
+#: falling otherwise), constant outside. A floor > 0 keeps a class possible whatever
+#: the highlight says (an end-on cylinder's highlight is short).
+ELONGATION: dict[str, tuple[float, float, float]] = {
+    "cylinder": (1.6, 3.0, 0.0),
+    "sphere": (5.0, 2.5, 0.0),
+    "cone": (5.0, 2.5, 0.0),
+}
+
+#: Cone models: the paper's one-parameter cone (top = 0.5 x base, height = 0.8 x base)
+#: or a three-parameter cone with the top and height ratios searched too.
+CONE_MODELS: tuple[str, str] = ("paper", "three_parameter")
+
+#: Ratios searched by the three-parameter cone: top / base and height / base.
+_CONE_TOP_RATIOS = (0.3, 0.5, 0.7)
+_CONE_HEIGHT_RATIOS = (0.5, 0.8, 1.1)
+
+_TIE_M = 1e-9
+_MOVE_PX = 2  # column shifts above this re-simulate the object at the shifted range
+_BATCH = 64  # candidates simulated per vectorised call (memory ~ 64 x crop cells)
+
+
+class ClassificationError(MLOError):
+    """A contact cannot be classified (bad geometry or masks)."""
+
+
+# ---------------------------------------------------------------------------
+# Memberships
+
+
+def _ramp(x: np.ndarray, x0: float, x1: float) -> np.ndarray:
+    """0 at x0, 1 at x1, linear between, clipped (x0 > x1 gives a falling ramp)."""
+    return np.clip((np.asarray(x, dtype=np.float64) - x0) / (x1 - x0), 0.0, 1.0)
+
+
+def omega_haus(
+    hausdorff_m: float | np.ndarray, *, expected_m: float = 0.3, sigma_m: float = 0.25
+) -> np.ndarray:
+    """Membership of a best Hausdorff distance.
+
+    Parameters
+    ----------
+    hausdorff_m : float or ndarray
+        Best Hausdorff distance(s), metres (inf gives 0).
+    expected_m : float, default 0.3
+        Distance the simple simulator is expected to leave even for the right class
+        (modelling error: beam spreading, speckle, rough seabed, extraction); below it
+        the membership is 1.
+    sigma_m : float, default 0.25
+        Width of the Gaussian fall-off beyond ``expected_m``.
+
+    Returns
+    -------
+    ndarray
+        Memberships in [0, 1], shape of ``hausdorff_m``.
+    """
+    h = np.asarray(hausdorff_m, dtype=np.float64)
+    excess = np.maximum(np.where(np.isfinite(h), h, np.inf) - expected_m, 0.0)
+    return np.exp(-0.5 * (excess / sigma_m) ** 2)
+
+
+def omega_par(
+    cls: str,
+    params: Mapping[str, float | np.ndarray],
+    *,
+    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
+) -> np.ndarray:
+    """Plausibility of fitted dimensions for a real mine of class ``cls``.
+
+    Parameters
+    ----------
+    cls : {"cylinder", "sphere", "cone"}
+    params : mapping of str to float or ndarray
+        Fitted parameters (at least those in ``dimensions[cls]``), metres.
+    dimensions : mapping, default :data:`MINE_DIMENSIONS`
+        ``cls -> parameter -> (low, high, ramp)``.
+
+    Returns
+    -------
+    ndarray
+        Product of one trapezoid per parameter, in [0, 1].
+    """
+    _check_class(cls)
+    out = np.float64(1.0)
+    for name, (lo, hi, ramp) in dimensions[cls].items():
+        x = np.asarray(params[name], dtype=np.float64)
+        out = out * np.minimum(_ramp(x, lo - ramp, lo), _ramp(x, hi + ramp, hi))
+    return np.asarray(out)
+
+
+def omega_high(
+    cls: str,
+    elongation: float,
+    *,
+    elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
+) -> float:
+    """Membership of the highlight elongation ``alpha`` (>= 1) for class ``cls``.
+
+    Parameters
+    ----------
+    cls : {"cylinder", "sphere", "cone"}
+    elongation : float
+        Major over minor axis of the highlight's moment ellipse; NaN (no usable
+        highlight) gives 1: no evidence either way.
+    elongation_table : mapping, default :data:`ELONGATION`
+
+    Returns
+    -------
+    float
+        Membership in [0, 1].
+    """
+    _check_class(cls)
+    if not np.isfinite(elongation):
+        return 1.0
+    a0, a1, floor = elongation_table[cls]
+    return float(floor + (1.0 - floor) * _ramp(elongation, a0, a1))
+
+
+def _check_class(cls: str) -> None:
+    if cls not in CLASSES:
+        msg = f"unknown class {cls!r}; valid classes: {list(CLASSES)}"
+        raise ConfigError(msg)
+
+
+# ---------------------------------------------------------------------------
+# Initial estimates
+
+
+@dataclasses.dataclass(frozen=True)
+class InitialEstimates:
+    """What the highlight and shadow say before any simulation.
+
+    Attributes
+    ----------
+    major_m, minor_m : float
+        Highlight moment-ellipse axes (full lengths), metres (NaN without highlight).
+    orientation_deg : float
+        Highlight major-axis angle from along track towards away-from-sonar, [0, 180).
+    elongation : float
+        ``major_m / minor_m`` (minor at least one pixel), NaN without highlight.
+    shadow_length_m : float
+        Shadow length along range (90th percentile over ping lines), metres.
+    shadow_width_m : float
+        Along-track extent of the shadow, metres.
+    near_range_m : float
+        Ground range of the shadow's near edge (median over ping lines), metres.
+    height_m : float
+        Visible object height from the shadow, ``L H / (r + L)``, metres.
+    center_row, near_col : float
+        Shadow row-extent centre and near-edge column (snippet pixels).
+    """
+
+    major_m: float
+    minor_m: float
+    orientation_deg: float
+    elongation: float
+    shadow_length_m: float
+    shadow_width_m: float
+    near_range_m: float
+    height_m: float
+    center_row: float
+    near_col: float
+
+
+def initial_estimates(contact: Contact) -> InitialEstimates:
+    """Moment- and shadow-based first guesses for a contact (paper section 3.4).
+
+    Raises
+    ------
+    ClassificationError
+        If the shadow mask is empty.
+    """
+    g = contact.geometry
+    pa, pc = g.pixel_along_m, g.pixel_across_m
+    shadow = np.asarray(contact.shadow_mask, dtype=bool)
+    if not shadow.any():
+        msg = f"contact {contact.contact_id}: empty shadow mask, nothing to match"
+        raise ClassificationError(msg)
+    rows = np.nonzero(shadow.any(axis=1))[0]
+    per_row = shadow[rows]
+    first = np.argmax(per_row, axis=1)
+    last = per_row.shape[1] - 1 - np.argmax(per_row[:, ::-1], axis=1)
+    lengths = (last - first + 1) * pc
+    shadow_length = float(np.percentile(lengths, 90))
+    near_col = float(np.median(first))
+    near_range = g.range0_m + near_col * pc
+    altitude = g.altitude_m
+    height = shadow_length * altitude / (near_range + shadow_length)
+
+    highlight = np.asarray(contact.highlight_mask, dtype=bool)
+    if highlight.sum() >= 3:
+        props = regionprops(highlight.astype(np.uint8), spacing=(pa, pc))[0]
+        major = float(props.axis_major_length)
+        minor = float(props.axis_minor_length)
+        orientation = float(np.rad2deg(props.orientation) % 180.0)
+        orientation = 0.0 if orientation >= 180.0 - 1e-9 else orientation  # -0 wraps to 180
+        elongation = major / max(minor, min(pa, pc))
+    else:
+        major = minor = orientation = elongation = float("nan")
+    return InitialEstimates(
+        major_m=major,
+        minor_m=minor,
+        orientation_deg=orientation,
+        elongation=elongation,
+        shadow_length_m=shadow_length,
+        shadow_width_m=float((rows[-1] - rows[0] + 1) * pa),
+        near_range_m=float(near_range),
+        height_m=float(height),
+        center_row=float(0.5 * (rows[0] + rows[-1])),
+        near_col=near_col,
+    )
+
+
+# ---------------------------------------------------------------------------
+# The prepared problem: crop, padded simulation grid, matcher, registration
+
+
+class _Problem:
+    """One contact's shadow, prepared for batches of candidates."""
+
+    def __init__(
+        self, contact: Contact, est: InitialEstimates, *, crop_margin_m: float, pad_px: int
+    ):
+        g = contact.geometry
+        self.pa, self.pc = g.pixel_along_m, g.pixel_across_m
+        self.altitude = g.altitude_m
+        shadow = np.asarray(contact.shadow_mask, dtype=bool)
+        union = shadow | np.asarray(contact.highlight_mask, dtype=bool)
+        rr, cc = np.nonzero(union)
+        mr = int(np.ceil(crop_margin_m / self.pa))
+        mc = int(np.ceil(crop_margin_m / self.pc))
+        n_rows, n_cols = shadow.shape
+        self.r0, self.r1 = max(rr.min() - mr, 0), min(rr.max() + mr + 1, n_rows)
+        self.c0, self.c1 = max(cc.min() - mc, 0), min(cc.max() + mc + 1, n_cols)
+        real = shadow[self.r0 : self.r1, self.c0 : self.c1]
+        self.matcher = ShadowMatcher(real, self.pa, self.pc)
+        self.shape = real.shape
+        self.pad = int(pad_px)
+        # Padded grid; columns may not reach behind nadir.
+        self.pad_c0 = min(self.pad, int(np.floor((g.range0_m + self.c0 * self.pc) / self.pc)))
+        cols = np.arange(self.c0 - self.pad_c0, self.c1 + self.pad)
+        self.ground = (g.range0_m + cols * self.pc).astype(np.float32)
+        self.ground = np.maximum(self.ground, 0.0)
+        # Nominal centre (padded-grid pixels): shadow row centre, shadow near edge.
+        self.center_rc = (est.center_row - self.r0 + self.pad, est.near_col - self.c0 + self.pad_c0)
+        n_pr = self.shape[0] + 2 * self.pad
+        self.dy = ((np.arange(n_pr) - self.center_rc[0]) * self.pa).astype(np.float32)[:, None]
+        self.dx = ((np.arange(cols.size) - self.center_rc[1]) * self.pc).astype(np.float32)[None]
+        # Registration targets, in padded-grid pixels.
+        rows = np.nonzero(real.any(axis=1))[0]
+        self.target_row = 0.5 * (rows[0] + rows[-1]) + self.pad
+        self.target_col = float(np.median(np.argmax(real[rows], axis=1))) + self.pad_c0
+
+    def _simulate(self, cls: str, p: np.ndarray, move_c: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """Shadows of candidates ``p`` centred ``move_c`` columns beyond the nominal centre.
+
+        Heights are built only over the window of the grid the batch's objects can
+        cover (their footprints' extents); :func:`mlo.shadow.object_shadow` extends
+        the shadow over the flat seabed beyond. Returns the shadows of rows
+        ``ra .. rb`` of the padded grid (other rows have none) and ``ra``, ``rb``.
+        """
+        if cls == "cylinder":
+            theta = np.deg2rad(p[:, 2])
+            half_l, rad = 0.5 * p[:, 1], p[:, 0]
+            ext_r = half_l * np.abs(np.cos(theta)) + rad * np.abs(np.sin(theta))
+            ext_c = half_l * np.abs(np.sin(theta)) + rad * np.abs(np.cos(theta))
+        else:
+            ext_r = ext_c = p[:, 0]
+        n_pr, n_pc = self.dy.shape[0], self.dx.shape[1]
+        hr = int(np.ceil(ext_r.max() / self.pa)) + 1
+        hc = int(np.ceil(ext_c.max() / self.pc)) + 1
+        cr, cc = round(self.center_rc[0]), round(self.center_rc[1])
+        ra, rb = max(cr - hr, 0), min(cr + hr + 1, n_pr)
+        ca = int(np.clip(cc + np.floor(move_c.min()) - hc, 0, n_pc - 1))
+        cb = int(np.clip(cc + np.ceil(move_c.max()) + hc + 1, ca + 1, n_pc))
+        dx = self.dx[:, ca:cb][None] - (move_c * self.pc).astype(np.float32)[:, None, None]
+        heights = _heights(self.dy[ra:rb], dx, cls, p)
+        shadow = object_shadow(heights, ca, self.ground, self.altitude, check_input=False)
+        return shadow, ra, rb
+
+    def _register(self, sh: np.ndarray, ra: int, rb: int) -> tuple[np.ndarray, np.ndarray]:
+        """Integer (row, col) shifts that align each shadow with the real one (0 if empty)."""
+        n_pc = sh.shape[2]
+        has_row = sh.any(axis=2)
+        any_shadow = has_row.any(axis=1)
+        top = ra + np.argmax(has_row, axis=1)
+        bottom = rb - 1 - np.argmax(has_row[:, ::-1], axis=1)
+        first = np.where(has_row, np.argmax(sh, axis=2), n_pc).astype(np.float64)
+        first.sort(axis=1)
+        mid = np.maximum((has_row.sum(axis=1) - 1) // 2, 0)
+        near = np.take_along_axis(first, mid[:, None], axis=1)[:, 0]
+        dr = np.where(any_shadow, np.rint(self.target_row - 0.5 * (top + bottom)), 0)
+        dc = np.where(any_shadow, np.rint(self.target_col - near), 0)
+        return dr.astype(np.intp), dc.astype(np.intp)
+
+    def _paste(
+        self,
+        out: np.ndarray,
+        sel: np.ndarray,
+        sh: np.ndarray,
+        ra: int,
+        rb: int,
+        dr: np.ndarray,
+        dc: np.ndarray,
+    ) -> None:
+        """Shift shadows into the crop: padded cell (s, t) -> crop (s - pad + dr, t - pad_c0 + dc).
+
+        One slice copy per candidate (a fancy-index gather over the batch is several
+        times slower).
+        """
+        n_r, n_c = self.shape
+        n_pc = sh.shape[2]
+        for i, k in enumerate(sel):
+            r_off = ra - self.pad + int(dr[i])
+            c_off = -self.pad_c0 + int(dc[i])
+            s0, s1 = max(0, -r_off), min(rb - ra, n_r - r_off)
+            t0, t1 = max(0, -c_off), min(n_pc, n_c - c_off)
+            if s1 > s0 and t1 > t0:
+                out[k, s0 + r_off : s1 + r_off, t0 + c_off : t1 + c_off] = sh[i, s0:s1, t0:t1]
+
+    def shadows(self, cls: str, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Registered synthetic shadows on the crop, and the (row, col) object shifts.
+
+        Pass 1 simulates every candidate at the nominal centre and measures the
+        registration shift. A candidate whose column shift exceeds ``_MOVE_PX``
+        (e.g. a cylinder pointing at the sonar, whose shadow starts at its far end)
+        is simulated again with the object itself moved by that shift, so that its
+        shadow is cast from the right range; the residual shift is then applied to
+        the image (clipped to the padding).
+        """
+        n = len(p)
+        move = np.zeros(n)
+        sh, ra, rb = self._simulate(cls, p, move)
+        dr, dc = self._register(sh, ra, rb)
+        out = np.zeros((n, *self.shape), dtype=bool)
+        small = np.abs(dc) <= _MOVE_PX
+        dr = np.clip(dr, -self.pad, self.pad)
+        self._paste(out, np.nonzero(small)[0], sh[small], ra, rb, dr[small], dc[small])
+        shift_r, shift_c = dr.astype(np.float64), dc.astype(np.float64)
+        big = np.nonzero(~small)[0]
+        if big.size:
+            move[big] = dc[big]
+            sh2, ra2, rb2 = self._simulate(cls, p[big], move[big])
+            dr2, dc2 = self._register(sh2, ra2, rb2)
+            dr2 = np.clip(dr2, -self.pad, self.pad)
+            dc2 = np.clip(dc2, -self.pad_c0, self.pad)
+            self._paste(out, big, sh2, ra2, rb2, dr2, dc2)
+            shift_r[big] = dr2
+            shift_c[big] = move[big] + dc2
+        return out, np.stack([shift_r, shift_c], axis=1)
+
+
+# ---------------------------------------------------------------------------
+# Per-class models: parameter names, height kernels, grids
+
+
+def _heights(dy: np.ndarray, dx: np.ndarray, cls: str, p: np.ndarray) -> np.ndarray:
+    """Batch of height maps (n, rows, cols) for a parameter array ``p`` of shape (n, k)."""
+    col = [p[:, i, None, None].astype(np.float32) for i in range(p.shape[1])]
+    if cls == "cylinder":
+        return cylinder_heights(dy, dx, col[0], col[1], col[2], col[3])
+    if cls == "sphere":
+        return sphere_heights(dy, dx, col[0], col[1])
+    # cone: radius, burial, top ratio, height ratio
+    return cone_heights(dy, dx, col[0], col[0] * col[2], col[0] * col[3], col[1])
+
+
+def _full_height(
+    cls: str, radius: np.ndarray, height_ratio: np.ndarray | float = 1.0
+) -> np.ndarray:
+    if cls == "cone":
+        return np.asarray(radius) * height_ratio
+    return 2.0 * np.asarray(radius)
+
+
+def _axis(lo: float, hi: float, step: float, max_steps: int) -> np.ndarray:
+    """Values from lo to hi with step >= ``step`` and at most ``max_steps`` values."""
+    step = max(step, (hi - lo) / max(max_steps - 1, 1))
+    n = int(np.floor((hi - lo) / step + 1e-9)) + 1
+    return lo + step * np.arange(n)
+
+
+def _params_dict(cls: str, p: np.ndarray, cone_model: str) -> dict[str, float]:
+    if cls == "cylinder":
+        return {
+            "radius_m": float(p[0]),
+            "length_m": float(p[1]),
+            "orientation_deg": float(p[2] % 180.0),
+            "burial_m": float(p[3]),
+        }
+    if cls == "sphere":
+        return {"radius_m": float(p[0]), "burial_m": float(p[1])}
+    return {
+        "radius_m": float(p[0]),
+        "burial_m": float(p[1]),
+        "top_radius_m": float(p[0] * p[2]),
+        "height_m": float(p[0] * p[3]),
+    }
+
+
+class _Search:
+    """Evaluates candidates of one class, keeps the best with the mine-like tie-break."""
+
+    def __init__(self, problem: _Problem, cls: str, *, cone_model: str, early_abandon: bool):
+        self.problem, self.cls = problem, cls
+        self.cone_model = cone_model
+        self.early_abandon = early_abandon
+        self.n_evaluated = 0
+        self.n_abandoned = 0
+        self.best_h = np.inf
+        self.best_p: np.ndarray | None = None
+        self.best_key = (-np.inf, -np.inf)
+        self.best_shift = np.zeros(2)
+        mid = {k: 0.5 * (lo + hi) for k, (lo, hi, _) in MINE_DIMENSIONS[cls].items()}
+        span = {k: hi - lo for k, (lo, hi, _) in MINE_DIMENSIONS[cls].items()}
+        self._mid, self._span = mid, span
+
+    def _tie_key(self, p: np.ndarray) -> tuple[float, float]:
+        d = _params_dict(self.cls, p, self.cone_model)
+        typical = -sum(abs(d[k] - self._mid[k]) / self._span[k] for k in self._mid)
+        return (float(omega_par(self.cls, d)), typical)
+
+    def evaluate(self, p: np.ndarray, best_m: float) -> tuple[np.ndarray, float]:
+        """Distances of candidates ``p`` (n, k); returns (distances, best after them)."""
+        dist = np.full(len(p), np.inf)
+        full = _full_height(self.cls, p[:, 0], p[:, 3] if self.cls == "cone" else 1.0)
+        valid = p[:, {"cylinder": 3, "sphere": 1, "cone": 1}[self.cls]] < full - 1e-6
+        idx = np.nonzero(valid)[0]
+        # Batches of similar size share a tight simulation window.
+        size = p[idx, 0] + (0.5 * p[idx, 1] if self.cls == "cylinder" else 0.0)
+        idx = idx[np.argsort(size, kind="stable")]
+        best = best_m
+        for start in range(0, idx.size, _BATCH):
+            sel = idx[start : start + _BATCH]
+            masks, shifts = self.problem.shadows(self.cls, p[sel])
+            res = self.problem.matcher.match(masks, best_m=best, early_abandon=self.early_abandon)
+            self.n_evaluated += sel.size
+            self.n_abandoned += int(res.abandoned.sum())
+            dist[sel] = res.distance_m
+            best = min(best, res.best_m)
+            for k in np.nonzero(np.isfinite(res.distance_m))[0]:
+                self._offer(res.distance_m[k], p[sel[k]], shifts[k])
+        return dist, best
+
+    def _offer(self, h: float, p: np.ndarray, shift: np.ndarray) -> None:
+        if h < self.best_h - _TIE_M:
+            self.best_h, self.best_p, self.best_key = h, p.copy(), self._tie_key(p)
+            self.best_shift = shift
+        elif h <= self.best_h + _TIE_M:
+            key = self._tie_key(p)
+            if key > self.best_key:
+                self.best_h, self.best_p, self.best_key = h, p.copy(), key
+                self.best_shift = shift
+
+
+def _size_cap(cls: str, name: str) -> float:
+    """Largest size searched, metres: 1.5 x the outer edge of the plausible range.
+
+    An object clearly too big for a mine can still win the match (and get
+    ``omega_par = 0``) while the grid stays bounded.
+    """
+    _lo, hi, ramp = MINE_DIMENSIONS[cls][name]
+    return 1.5 * (hi + ramp)
+
+
+def _start(cls: str, est: InitialEstimates, step: float) -> dict[str, float]:
+    """Moment- and shadow-based initial parameters of a class."""
+    size = est.major_m if np.isfinite(est.major_m) else est.shadow_width_m
+    if cls == "cylinder":
+        minor = est.minor_m if np.isfinite(est.minor_m) else est.height_m
+        radius = max(0.5 * max(est.height_m, minor), step)
+        theta = est.orientation_deg if np.isfinite(est.orientation_deg) else 0.0
+        return {
+            "radius_m": min(radius, _size_cap(cls, "radius_m")),
+            "length_m": min(max(size, 2 * step), _size_cap(cls, "length_m")),
+            "orientation_deg": theta,
+            "burial_m": max(2 * radius - est.height_m, 0.0),
+        }
+    radius = max(0.5 * max(size, est.shadow_width_m), step)
+    radius = min(radius, _size_cap(cls, "radius_m"))
+    full = CONE_HEIGHT_RATIO * radius if cls == "cone" else 2 * radius
+    return {"radius_m": radius, "burial_m": float(np.clip(full - est.height_m, 0.0, full - step))}
+
+
+def _grids(
+    cls: str,
+    est: InitialEstimates,
+    step: float,
+    *,
+    radius_margin: float,
+    length_margin: float,
+    max_steps: int,
+    cone_model: str,
+) -> dict[str, np.ndarray]:
+    """The coarse search axes of a class: wide margins around the initial values."""
+    start = _start(cls, est, step)
+    r0 = start["radius_m"]
+    r_hi = min(r0 * radius_margin, _size_cap(cls, "radius_m"))
+    radius = _axis(max(step, r0 / radius_margin), max(r_hi, step), step, max_steps)
+    if cls == "cylinder":
+        l0 = start["length_m"]
+        l_hi = min(l0 * length_margin, _size_cap(cls, "length_m"))
+        length = _axis(max(2 * step, l0 / length_margin), max(l_hi, 2 * step), step, max_steps)
+        orientation = np.arange(0.0, 180.0 - 1e-9, 180.0 / np.ceil(180.0 / _dtheta(step, l0)))
+        burial = _axis(0.0, max(2 * radius[-1] - 2 * step, 0.0), step, max_steps)
+        return {
+            "radius_m": radius,
+            "length_m": length,
+            "orientation_deg": orientation,
+            "burial_m": burial,
+        }
+    h_ratio = CONE_HEIGHT_RATIO if cls == "cone" else 2.0
+    if cls == "cone" and cone_model == "three_parameter":
+        h_ratio = max(_CONE_HEIGHT_RATIOS)
+    burial = _axis(0.0, max(h_ratio * radius[-1] - 2 * step, 0.0), step, max_steps)
+    return {"radius_m": radius, "burial_m": burial}
+
+
+def _dtheta(step: float, length_m: float) -> float:
+    """Orientation step (deg) that moves the cylinder's ends by about one pixel, 4-15 deg."""
+    return float(np.clip(np.rad2deg(step / (0.5 * max(length_m, step))), 4.0, 15.0))
+
+
+def _local(axis: np.ndarray, value: float, step: float, *, lo: float) -> np.ndarray:
+    """Pixel-step values within one coarse step of ``value`` (never below ``lo``)."""
+    coarse = float(np.diff(axis).max()) if axis.size > 1 else step
+    k = int(np.ceil(coarse / step - 1e-9))
+    vals = value + step * np.arange(-k, k + 1)
+    return vals[vals >= lo - 1e-12]
+
+
+def fit_class(
+    contact: Contact,
+    cls: str,
+    *,
+    estimates: InitialEstimates | None = None,
+    radius_margin: float = 2.5,
+    length_margin: float = 2.0,
+    max_steps: int = 10,
+    max_sweeps: int = 4,
+    crop_margin_m: float = 1.0,
+    pad_px: int = 8,
+    cone_model: str = "paper",
+    early_abandon: bool = True,
+    refine: bool = True,
+    _problem: _Problem | None = None,
+) -> tuple[dict[str, float], float, dict[str, Any]]:
+    """Best-matching parameters of one class for a contact's shadow.
+
+    Parameters
+    ----------
+    contact : Contact
+    cls : {"cylinder", "sphere", "cone"}
+    estimates : InitialEstimates, optional
+        Default :func:`initial_estimates` of the contact.
+    radius_margin, length_margin : float, default 2.5 and 2.0
+        Coarse search from initial / margin to initial x margin (capped at 1.5 x the
+        largest plausible mine size).
+    max_steps : int, default 10
+        Most values per size axis of the coarse grid (its step is the pixel size or
+        coarser); the refinement then searches pixel steps within one coarse step of
+        the coarse best.
+    max_sweeps : int, default 4
+        Coordinate-descent sweeps per start (cylinder).
+    crop_margin_m : float, default 1.0
+        Margin around the highlight and shadow's bounding box, metres.
+    pad_px : int, default 8
+        Padding of the simulation grid, pixels: the largest registration shift.
+    cone_model : {"paper", "three_parameter"}
+    early_abandon : bool, default True
+        Stop candidates that can no longer beat the best (exact: same result).
+    refine : bool, default True
+        Pixel-step refinement around the coarse best.
+
+    Returns
+    -------
+    params : dict of str to float
+        Best parameters (empty if nothing cast a shadow).
+    hausdorff_m : float
+        Best symmetric Hausdorff distance, metres (inf if nothing matched).
+    info : dict
+        ``n_evaluated``, ``n_abandoned``, ``shift_rc`` (registration of the best) and
+        ``center_rc`` (the fitted object's centre in snippet pixels).
+    """
+    _check_class(cls)
+    _check_choice("cone_model", cone_model, CONE_MODELS)
+    est = initial_estimates(contact) if estimates is None else estimates
+    g = contact.geometry
+    problem = _problem or _Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
+    step = max(g.pixel_along_m, g.pixel_across_m)
+    grids = _grids(
+        cls,
+        est,
+        step,
+        radius_margin=radius_margin,
+        length_margin=length_margin,
+        max_steps=max_steps,
+        cone_model=cone_model,
+    )
+    search = _Search(problem, cls, cone_model=cone_model, early_abandon=early_abandon)
+    if cls == "cylinder":
+        start = _start(cls, est, step)
+        names = ("radius_m", "length_m", "orientation_deg", "burial_m")
+        axes = [grids[n] for n in names]
+        for turn in (0.0, 90.0):
+            s = dict(start, orientation_deg=(start["orientation_deg"] + turn) % 180.0)
+            _coordinate_descent(search, axes, [s[n] for n in names], max_sweeps=max_sweeps)
+        if refine and search.best_p is not None:
+            r, length, theta, b = search.best_p
+            dth = _dtheta(step, length)
+            fine = [
+                _local(axes[0], r, step, lo=step),
+                _local(axes[1], length, step, lo=2 * step),
+                theta + dth * np.arange(-2, 3),
+                _local(axes[3], b, step, lo=0.0),
+            ]
+            _coordinate_descent(search, fine, list(search.best_p), max_sweeps=max_sweeps)
+    else:
+        if cls == "cone" and cone_model == "three_parameter":
+            ratios = [(t, h) for t in _CONE_TOP_RATIOS for h in _CONE_HEIGHT_RATIOS]
+        else:
+            ratios = [(CONE_TOP_RATIO, CONE_HEIGHT_RATIO)]
+        _exhaustive(search, grids["radius_m"], grids["burial_m"], ratios)
+        if refine and search.best_p is not None:
+            best = search.best_p
+            ratio = [(best[2], best[3])] if cls == "cone" else ratios
+            _exhaustive(
+                search,
+                _local(grids["radius_m"], best[0], step, lo=step),
+                _local(grids["burial_m"], best[1], step, lo=0.0),
+                ratio,
+            )
+    info: dict[str, Any] = {"n_evaluated": search.n_evaluated, "n_abandoned": search.n_abandoned}
+    if search.best_p is None:
+        return {}, float("inf"), info
+    dr, dc = (int(v) for v in search.best_shift)
+    info["shift_rc"] = [dr, dc]
+    info["center_rc"] = [
+        problem.center_rc[0] + dr - problem.pad + problem.r0,
+        problem.center_rc[1] + dc - problem.pad_c0 + problem.c0,
+    ]
+    return _params_dict(cls, search.best_p, cone_model), float(search.best_h), info
+
+
+def _exhaustive(
+    search: _Search,
+    radius: np.ndarray,
+    burial: np.ndarray,
+    ratios: list[tuple[float, float]],
+) -> None:
+    """Every (radius, burial[, cone ratios]) combination, in one batched evaluation."""
+    mesh = np.stack(np.meshgrid(radius, burial, indexing="ij"), -1).reshape(-1, 2)
+    if search.cls == "cone":
+        mesh = np.concatenate([np.column_stack([mesh, np.tile(r, (len(mesh), 1))]) for r in ratios])
+    search.evaluate(mesh, search.best_h)
+
+
+def _coordinate_descent(
+    search: _Search, axes: list[np.ndarray], start: list[float], *, max_sweeps: int
+) -> None:
+    """Greedy axis-by-axis descent of the Hausdorff distance over a 4-D grid.
+
+    Every value of one axis is evaluated with the others fixed (one batch), the
+    best is kept, and the axes are visited in turn until a sweep improves nothing.
+    Visited grid points are cached.
+    """
+    idx = [int(np.argmin(np.abs(ax - v))) for ax, v in zip(axes, start, strict=True)]
+    seen: dict[tuple[int, ...], float] = {}
+    best = np.inf
+    for _ in range(max_sweeps):
+        moved = False
+        for a, ax in enumerate(axes):
+            keys = [tuple([*idx[:a], v, *idx[a + 1 :]]) for v in range(ax.size)]
+            todo = [k for k in keys if k not in seen]
+            if todo:
+                p = np.array([[axes[i][k[i]] for i in range(len(axes))] for k in todo])
+                dist, best = search.evaluate(p, best)
+                seen.update(zip(todo, dist.tolist(), strict=True))
+            line = np.array([seen[k] for k in keys])
+            current = seen.get(tuple(idx), np.inf)
+            if np.isfinite(line.min()) and line.min() < current - _TIE_M:
+                idx[a] = int(np.argmin(line))
+                moved = True
+        if not moved:
+            break
+
+
+def _check_choice(name: str, value: str, valid: Iterable[str]) -> None:
+    valid = tuple(valid)
+    if value not in valid:
+        msg = f"{name} must be one of {list(valid)}, got {value!r}"
+        raise ConfigError(msg)
+
+
+def _check_contact(contact: Contact) -> None:
+    g = contact.geometry
+    problems = []
+    if not (np.isfinite(g.altitude_m) and g.altitude_m > 0):
+        problems.append(f"altitude_m must be finite and > 0, got {g.altitude_m}")
+    for name in ("pixel_along_m", "pixel_across_m"):
+        v = getattr(g, name)
+        if not (np.isfinite(v) and v > 0):
+            problems.append(f"{name} must be finite and > 0, got {v}")
+    if not (np.isfinite(g.range0_m) and g.range0_m >= 0):
+        problems.append(f"range0_m must be finite and >= 0, got {g.range0_m}")
+    if problems:
+        msg = f"contact {contact.contact_id}: " + "; ".join(problems)
+        raise ClassificationError(msg)
+
+
+# ---------------------------------------------------------------------------
+# Public entry points
+
+
+def classify_contact(
+    contact: Contact,
+    *,
+    clutter_threshold: float = 0.18,
+    haus_expected_m: float = 0.3,
+    haus_sigma_m: float = 0.25,
+    skip_cheap_zero: bool = True,
+    early_abandon: bool = True,
+    radius_margin: float = 2.5,
+    length_margin: float = 2.0,
+    max_steps: int = 10,
+    max_sweeps: int = 4,
+    crop_margin_m: float = 1.0,
+    pad_px: int = 8,
+    cone_model: str = "paper",
+    refine: bool = True,
+) -> Contact:
+    """Classify one contact: per-class shadow fits, memberships and a mass function.
+
+    Parameters
+    ----------
+    contact : Contact
+        Needs ``shadow_mask``, ``highlight_mask`` and ``geometry``.
+    clutter_threshold : float, default 0.18
+        Passed to :func:`mlo.evidence.mass_from_memberships` (the paper's threshold).
+    haus_expected_m, haus_sigma_m : float, default 0.3 and 0.25
+        :func:`omega_haus` parameters.
+    skip_cheap_zero : bool, default True
+        Do not search a class whose ``omega_high`` or best possible ``omega_par`` on
+        its grid is zero (lossless).
+    early_abandon : bool, default True
+        Early abandonment in the Hausdorff matcher (lossless).
+    radius_margin, length_margin, max_steps, max_sweeps, crop_margin_m, pad_px, cone_model, refine
+        Search settings, see :func:`fit_class`.
+
+    Returns
+    -------
+    Contact
+        A copy with ``fits`` (class -> :class:`~mlo.contact.ClassFit`), ``mass`` (16,)
+        from :func:`mlo.evidence.mass_from_memberships`, ``info["classify"]`` (initial
+        estimates, skipped classes, evaluations, time) and a provenance record.
+        A contact with an empty shadow gets zero memberships for every class.
+
+    Raises
+    ------
+    ClassificationError
+        Bad geometry (altitude or pixel size not positive, ...).
+    ConfigError
+        Bad keyword values.
+    """
+    params = {
+        "clutter_threshold": clutter_threshold,
+        "haus_expected_m": haus_expected_m,
+        "haus_sigma_m": haus_sigma_m,
+        "skip_cheap_zero": skip_cheap_zero,
+        "early_abandon": early_abandon,
+        "radius_margin": radius_margin,
+        "length_margin": length_margin,
+        "max_steps": max_steps,
+        "max_sweeps": max_sweeps,
+        "crop_margin_m": crop_margin_m,
+        "pad_px": pad_px,
+        "cone_model": cone_model,
+        "refine": refine,
+    }
+    _check_choice("cone_model", cone_model, CONE_MODELS)
+    if not 0.0 <= clutter_threshold <= 1.0:
+        msg = f"clutter_threshold must be in [0, 1], got {clutter_threshold}"
+        raise ConfigError(msg)
+    for name in ("haus_expected_m", "haus_sigma_m", "crop_margin_m"):
+        if not params[name] > 0:
+            msg = f"{name} must be > 0, got {params[name]}"
+            raise ConfigError(msg)
+    for name in ("radius_margin", "length_margin"):
+        if not params[name] > 1:
+            msg = f"{name} must be > 1, got {params[name]}"
+            raise ConfigError(msg)
+    for name in ("max_steps", "max_sweeps", "pad_px"):
+        if int(params[name]) != params[name] or params[name] < 1:
+            msg = f"{name} must be an integer >= 1, got {params[name]}"
+            raise ConfigError(msg)
+    _check_contact(contact)
+    t0 = time.perf_counter()
+    fits: dict[str, ClassFit] = {}
+    record: dict[str, Any] = {"skipped": [], "n_evaluated": {}, "n_abandoned": {}, "center_rc": {}}
+    if not np.asarray(contact.shadow_mask).any():
+        for cls in CLASSES:
+            fits[cls] = ClassFit(np.inf, {}, 0.0, 0.0, 0.0, 0.0, 0, "empty shadow")
+            record["skipped"].append(cls)
+        record["initial"] = None
+    else:
+        est = initial_estimates(contact)
+        record["initial"] = dataclasses.asdict(est)
+        problem = _Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
+        step = max(contact.geometry.pixel_along_m, contact.geometry.pixel_across_m)
+        for cls in CLASSES:
+            w_high = omega_high(cls, est.elongation)
+            grids = _grids(
+                cls,
+                est,
+                step,
+                radius_margin=radius_margin,
+                length_margin=length_margin,
+                max_steps=max_steps,
+                cone_model=cone_model,
+            )
+            best_par = 1.0
+            for name, (lo, hi, ramp) in MINE_DIMENSIONS[cls].items():
+                tr = np.minimum(
+                    _ramp(grids[name], lo - ramp, lo), _ramp(grids[name], hi + ramp, hi)
+                )
+                best_par *= float(tr.max())
+            if skip_cheap_zero and w_high * best_par == 0.0:
+                reason = (
+                    f"cheap factors zero (omega_high={w_high:.3g}, max omega_par={best_par:.3g})"
+                )
+                fits[cls] = ClassFit(np.inf, {}, 0.0, best_par, w_high, 0.0, 0, reason)
+                record["skipped"].append(cls)
+                continue
+            fitted, h, info = fit_class(
+                contact,
+                cls,
+                estimates=est,
+                radius_margin=radius_margin,
+                length_margin=length_margin,
+                max_steps=max_steps,
+                max_sweeps=max_sweeps,
+                cone_model=cone_model,
+                early_abandon=early_abandon,
+                _problem=problem,
+            )
+            w_haus = float(omega_haus(h, expected_m=haus_expected_m, sigma_m=haus_sigma_m))
+            w_par = float(omega_par(cls, fitted)) if fitted else 0.0
+            fits[cls] = ClassFit(
+                h, fitted, w_haus, w_par, w_high, w_haus * w_par * w_high, info["n_evaluated"]
+            )
+            record["n_evaluated"][cls] = info["n_evaluated"]
+            record["n_abandoned"][cls] = info["n_abandoned"]
+            if "center_rc" in info:
+                record["center_rc"][cls] = info["center_rc"]
+    record["n_skipped"] = len(record["skipped"])
+    record["time_s"] = time.perf_counter() - t0
+    mass = _mass(fits, clutter_threshold)
+    info_out = {**contact.info, "classify": record}
+    prov = [*contact.provenance, provenance_record("classify", params)]
+    return dataclasses.replace(contact, fits=fits, mass=mass, info=info_out, provenance=prov)
+
+
+def _mass(fits: Mapping[str, ClassFit], clutter_threshold: float) -> np.ndarray:
+    return mass_from_memberships(
+        fits["cylinder"].omega_final,
+        fits["sphere"].omega_final,
+        fits["cone"].omega_final,
+        clutter_threshold=clutter_threshold,
+    )
+
+
+def classify_contacts(contacts: Iterable[Contact], **kwargs: Any) -> list[Contact]:
+    """:func:`classify_contact` over many contacts (same keywords)."""
+    return [classify_contact(c, **kwargs) for c in contacts]

@@ -1,0 +1,183 @@
+"""The classifier's search and memberships on analytic cases.
+
+These tests check that the search recovers what its own forward model produced
+(an identifiability check of the search, not an accuracy measure: accuracy is
+measured in benchmarks/classify.py on the independent rich simulator).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mlo import shapes
+from mlo.classify import (
+    ClassificationError,
+    _Problem,
+    _Search,
+    classify_contact,
+    classify_contacts,
+    initial_estimates,
+    omega_haus,
+    omega_high,
+    omega_par,
+)
+from mlo.contact import CLASSES, Contact, ContactGeometry
+from mlo.errors import ConfigError
+from mlo.evidence import FRAME
+from mlo.shadow import line_of_sight_shadow
+
+PA, PC = 0.08, 0.05
+_FN = {"cylinder": shapes.cylinder_height, "sphere": shapes.sphere_height,
+       "cone": shapes.cone_height}  # fmt: skip
+
+
+def _own_model_contact(cls, params, *, ground=20.0, altitude=8.0, shape=(60, 140)):
+    range0 = ground - 1.5
+    geom = ContactGeometry(altitude, range0, PA, PC, 0.0, "starboard")
+    h = _FN[cls](shape, PA, PC, center_rc=(shape[0] / 2, 1.5 / PC), **params)
+    shadow = line_of_sight_shadow(h, geom.ground_range(shape[1]), altitude)
+    highlight = (h > 0) & ~shadow
+    snippet = np.ones(shape, np.float32)
+    return Contact("c1", "L", "starboard", 30.0, ground, geom, snippet, highlight, shadow)
+
+
+@pytest.fixture(scope="module")
+def cylinder_contact():
+    return _own_model_contact(
+        "cylinder", {"radius_m": 0.3, "length_m": 2.0, "orientation_deg": 20.0, "burial_m": 0.05}
+    )
+
+
+@pytest.mark.parametrize(
+    ("cls", "params"),
+    [
+        ("sphere", {"radius_m": 0.5, "burial_m": 0.1}),
+        ("cone", {"radius_m": 0.6}),
+        ("cylinder", {"radius_m": 0.3, "length_m": 2.0, "orientation_deg": 80.0, "burial_m": 0.0}),
+        ("cylinder", {"radius_m": 0.4, "length_m": 1.6, "orientation_deg": 135.0, "burial_m": 0.1}),
+    ],
+)
+def test_search_recovers_its_own_model(cls, params):
+    out = classify_contact(_own_model_contact(cls, params))
+    fit = out.fits[cls]
+    assert fit.hausdorff_m <= 0.15  # a couple of pixels: grid steps and registration
+    assert fit.params["radius_m"] == pytest.approx(params["radius_m"], abs=0.15)
+    if cls == "cylinder":
+        assert fit.params["length_m"] == pytest.approx(params["length_m"], abs=0.3)
+        diff = (fit.params["orientation_deg"] - params["orientation_deg"] + 90) % 180 - 90
+        assert abs(diff) <= 12.0
+    assert fit.omega_final > 0.5
+    assert out.mass.shape == (16,)
+    assert out.mass.sum() == pytest.approx(1.0)
+
+
+def test_early_abandonment_and_skipping_are_lossless(cylinder_contact):
+    fast = classify_contact(cylinder_contact)
+    slow = classify_contact(cylinder_contact, early_abandon=False, skip_cheap_zero=False)
+    for cls in CLASSES:
+        assert fast.fits[cls].omega_final == pytest.approx(slow.fits[cls].omega_final)
+        if fast.fits[cls].skipped is None:
+            assert fast.fits[cls].hausdorff_m == slow.fits[cls].hausdorff_m
+            assert fast.fits[cls].params == slow.fits[cls].params
+    rec = fast.info["classify"]
+    assert sum(rec["n_abandoned"].values()) > 0
+    assert sum(slow.info["classify"]["n_abandoned"].values()) == 0
+    np.testing.assert_allclose(fast.mass, slow.mass)
+
+
+def test_skip_is_recorded():
+    sph = _own_model_contact("sphere", {"radius_m": 0.5})
+    out = classify_contact(sph)
+    rec = out.info["classify"]
+    assert out.fits["cylinder"].skipped.startswith("cheap factors zero")
+    assert out.fits["cylinder"].n_evaluated == 0
+    assert rec["n_skipped"] == len(rec["skipped"]) == 1
+    assert out.fits["cylinder"].omega_final == 0.0
+
+
+def test_contact_is_not_mutated_and_provenance_appended(cylinder_contact):
+    before = dataclasses.replace(cylinder_contact)
+    out = classify_contacts([cylinder_contact])[0]
+    assert cylinder_contact.fits == {} and cylinder_contact.mass is None
+    assert cylinder_contact.provenance == before.provenance == []
+    assert out.provenance[-1]["stage"] == "classify"
+    assert out.provenance[-1]["params"]["clutter_threshold"] == 0.18
+    assert set(out.fits) == set(CLASSES)
+
+
+def test_empty_shadow_is_all_clutter():
+    c = _own_model_contact("sphere", {"radius_m": 0.5})
+    c = dataclasses.replace(c, shadow_mask=np.zeros_like(c.shadow_mask))
+    out = classify_contact(c)
+    assert all(f.omega_final == 0.0 and f.skipped == "empty shadow" for f in out.fits.values())
+    assert out.mass[1 << FRAME.index("clutter")] == pytest.approx(out.mass.max())
+
+
+def test_initial_height_from_shadow_length():
+    # A rectangular shadow of length L at range r: h = L H / (r + L).
+    shape, altitude, range0 = (40, 120), 9.0, 15.0
+    geom = ContactGeometry(altitude, range0, PA, PC, 0.0, "port")
+    shadow = np.zeros(shape, bool)
+    shadow[10:30, 40:100] = True
+    highlight = np.zeros(shape, bool)
+    highlight[12:28, 36:40] = True
+    c = Contact("c", "L", "port", 20.0, 17.0, geom, np.ones(shape, np.float32), highlight, shadow)
+    est = initial_estimates(c)
+    length, r = 60 * PC, range0 + 40 * PC
+    assert est.shadow_length_m == pytest.approx(length)
+    assert est.height_m == pytest.approx(length * altitude / (r + length))
+    assert est.orientation_deg == pytest.approx(0.0, abs=1e-6)
+    assert est.major_m > est.minor_m and est.elongation > 1
+
+
+def test_ties_go_to_the_most_mine_like(cylinder_contact):
+    est = initial_estimates(cylinder_contact)
+    problem = _Problem(cylinder_contact, est, crop_margin_m=1.0, pad_px=8)
+    search = _Search(problem, "sphere", cone_model="paper", early_abandon=True)
+    search._offer(0.2, np.array([1.6, 0.0]), np.zeros(2))  # implausibly big sphere
+    search._offer(0.2, np.array([0.6, 0.1]), np.zeros(2))  # same distance, mine-like
+    search._offer(0.2, np.array([0.9, 0.1]), np.zeros(2))  # plausible but less typical
+    assert search.best_p.tolist() == [0.6, 0.1]
+    search._offer(0.19, np.array([1.6, 0.0]), np.zeros(2))  # strictly better wins
+    assert search.best_p.tolist() == [1.6, 0.0]
+
+
+def test_memberships():
+    assert omega_haus(0.1) == 1.0 and omega_haus(np.inf) == 0.0
+    np.testing.assert_allclose(omega_haus(0.55, expected_m=0.3, sigma_m=0.25), np.exp(-0.5))
+    h = np.linspace(0, 3, 31)
+    assert np.all(np.diff(omega_haus(h)) <= 0)
+    assert omega_par("cylinder", {"radius_m": 0.4, "length_m": 2.0}) == 1.0
+    assert omega_par("cylinder", {"radius_m": 0.15, "length_m": 2.0}) == pytest.approx(0.5)
+    assert omega_par("cylinder", {"radius_m": 0.4, "length_m": 5.0}) == 0.0
+    assert omega_par("sphere", {"radius_m": 1.075}) == pytest.approx(0.5)
+    assert omega_high("cylinder", 1.0) == 0.0 and omega_high("cylinder", 6.0) == 1.0
+    assert omega_high("sphere", 1.0) == 1.0 and omega_high("sphere", 6.0) == 0.0
+    assert omega_high("cone", float("nan")) == 1.0
+    with pytest.raises(ConfigError, match="valid classes"):
+        omega_high("torus", 1.0)
+
+
+def test_bad_input(cylinder_contact):
+    bad = dataclasses.replace(
+        cylinder_contact, geometry=dataclasses.replace(cylinder_contact.geometry, altitude_m=0.0)
+    )
+    with pytest.raises(ClassificationError, match="altitude_m"):
+        classify_contact(bad)
+    with pytest.raises(ConfigError, match="cone_model must be one of"):
+        classify_contact(cylinder_contact, cone_model="round")
+    with pytest.raises(ConfigError, match="clutter_threshold"):
+        classify_contact(cylinder_contact, clutter_threshold=2.0)
+    with pytest.raises(ConfigError, match="max_steps"):
+        classify_contact(cylinder_contact, max_steps=0)
+
+
+def test_three_parameter_cone_option():
+    c = _own_model_contact("cone", {"radius_m": 0.6, "top_radius_m": 0.2, "height_m": 0.6})
+    paper = classify_contact(c)
+    three = classify_contact(c, cone_model="three_parameter")
+    assert three.fits["cone"].hausdorff_m <= paper.fits["cone"].hausdorff_m
+    assert {"top_radius_m", "height_m"} <= set(three.fits["cone"].params)
