@@ -62,7 +62,7 @@ def prescreen(
     tile: np.ndarray,
     *,
     window: int = 5,
-    shadow: float = 0.3,
+    shadow: float = 0.2,
     highlight: float = 3.0,
 ) -> bool:
     """Whether a tile may hold an object (True) or nothing but seabed (False).
@@ -74,9 +74,9 @@ def prescreen(
     window : int
         Side (pixels) of the box mean. Default 5.
     shadow, highlight : float
-        Thresholds on the box mean, relative to the median box mean. Defaults 0.3 and 3.0
-        (for fully developed speckle a 5 x 5 box mean of plain seabed passes either
-        with probability below 1e-6).
+        Thresholds on the box mean, relative to the median box mean. Defaults 0.2 and 3.0
+        (over a 512 x 512 tile of fully developed, exponential speckle the 5 x 5 box means
+        span about 0.26 to 2.5, so plain seabed passes neither).
 
     Returns
     -------
