@@ -133,7 +133,7 @@ def child_mlo(path: str, block_pings: str) -> dict:
             sums += np.where(finite, img, 0.0).sum(axis=1)
             counts += finite.sum(axis=1)
             first = (-offset) % 1000
-            waterfall.append(img[:, first::1000])
+            waterfall.append(img[:, first::1000].copy())  # a view would keep img alive
             offset += img.shape[1]
     end = time.perf_counter()
     profile = sums / np.maximum(counts, 1)
