@@ -46,6 +46,7 @@ from mlo.leg import SIDES
 from mlo.provenance import stamp
 
 __all__ = [
+    "ALTITUDE_SOURCES",
     "PIXEL_SIZE_LIMITS_M",
     "across_track_trend",
     "default_pixel_size_m",
@@ -54,7 +55,9 @@ __all__ = [
     "preprocess",
     "slant_to_ground_range",
     "to_ground_range",
+    "track_bottom",
     "trend_windows",
+    "with_bottom_track",
 ]
 
 #: Range to which the default ground-range pixel size is clipped (metres).
@@ -214,12 +217,20 @@ def trend_windows(n_pings: int, window_pings: int | None) -> tuple[np.ndarray, n
     return starts, starts + window_pings
 
 
+def _odd_bins(length_m: float, leg: xr.Dataset) -> int:
+    """An odd number of slant-range bins spanning about ``length_m``."""
+    slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
+    bin_m = float(np.median(np.diff(slant))) if slant.size > 1 else 1.0
+    half = round(0.5 * length_m / bin_m)
+    return 2 * half + 1
+
+
 def across_track_trend(
     leg: xr.Dataset,
     *,
     window_pings: int | None = 200,
     max_trend_pings: int = 2000,
-    smooth_bins: int = 9,
+    smooth_m: float = 1.5,
     min_valid_fraction: float = 0.05,
 ) -> xr.DataArray:
     """The gain / beam-pattern trend of each side as a function of range bin.
@@ -240,9 +251,12 @@ def across_track_trend(
         through the window (all pings of a shorter window). The subsample's median
         estimates the window's with a relative standard error of about
         1.25 / sqrt(max_trend_pings) times the speckle contrast.
-    smooth_bins : int, default 9
-        Width (range bins) of the running median that smooths the trend along
-        range; 1 switches smoothing off.
+    smooth_m : float, default 1.5
+        Length (m of slant range) of the running median that smooths the trend
+        along range (an odd number of bins, at least 1; 0 switches smoothing
+        off). The beam pattern varies over metres; a median over 1.5 m removes
+        the speckle of the estimate and narrow bands where an object's highlight
+        or shadow fills most of a window's pings.
     min_valid_fraction : float, default 0.05
         A range bin needs seabed (not water column) in at least this fraction of
         a window's subsampled pings (and at least 3) for its own median; bins seen
@@ -268,8 +282,8 @@ def across_track_trend(
     if int(max_trend_pings) < 1:
         msg = f"max_trend_pings must be >= 1, got {max_trend_pings}"
         raise ValueError(msg)
-    if int(smooth_bins) < 1:
-        msg = f"smooth_bins must be >= 1, got {smooth_bins}"
+    if not (np.isfinite(smooth_m) and smooth_m >= 0):
+        msg = f"smooth_m must be a finite length >= 0 (m), got {smooth_m}"
         raise ValueError(msg)
     if not 0.0 <= min_valid_fraction <= 1.0:
         msg = f"min_valid_fraction must be in [0, 1], got {min_valid_fraction}"
@@ -281,7 +295,7 @@ def across_track_trend(
     starts, stops = trend_windows(n_ping, None if window_pings is None else int(window_pings))
     masked = _water_masked(leg).transpose("side", "ping", "sample")
     kernel_kw = {
-        "smooth_bins": int(smooth_bins),
+        "smooth_bins": _odd_bins(smooth_m, leg),
         "min_valid_fraction": float(min_valid_fraction),
         "source": _source(leg),
     }
@@ -368,7 +382,7 @@ def normalise(
     *,
     window_pings: int | None = 200,
     max_trend_pings: int = 2000,
-    trend_smooth_bins: int = 9,
+    trend_smooth_m: float = 1.5,
     min_valid_fraction: float = 0.05,
     trend: xr.DataArray | None = None,
 ) -> xr.Dataset:
@@ -378,8 +392,8 @@ def normalise(
     ----------
     leg : xarray.Dataset
         A slant-range Leg, numpy- or dask-backed (kept lazy).
-    window_pings, max_trend_pings, trend_smooth_bins, min_valid_fraction
-        Passed to :func:`across_track_trend` (``trend_smooth_bins`` as ``smooth_bins``).
+    window_pings, max_trend_pings, trend_smooth_m, min_valid_fraction
+        Passed to :func:`across_track_trend` (``trend_smooth_m`` as ``smooth_m``).
     trend : xarray.DataArray, optional, dims (side, trend_ping, sample)
         A trend computed beforehand (e.g. by :func:`across_track_trend` on another
         leg of the survey, with ``window_pings=None``); when given, the other
@@ -399,13 +413,13 @@ def normalise(
             leg,
             window_pings=window_pings,
             max_trend_pings=max_trend_pings,
-            smooth_bins=trend_smooth_bins,
+            smooth_m=trend_smooth_m,
             min_valid_fraction=min_valid_fraction,
         )
         params: dict[str, Any] = {
             "window_pings": window_pings,
             "max_trend_pings": int(max_trend_pings),
-            "trend_smooth_bins": int(trend_smooth_bins),
+            "trend_smooth_m": float(trend_smooth_m),
             "min_valid_fraction": float(min_valid_fraction),
             "n_trend_pings": trend.attrs["n_trend_pings"],
             "n_trend_windows": int(trend.sizes["trend_ping"]),
@@ -580,11 +594,163 @@ def to_ground_range(
     return stamp(out, "to_ground_range", params)
 
 
+def _first_return(
+    block: np.ndarray, *, slant: np.ndarray, smooth_bins: int, min_bin: int, min_contrast: float
+) -> np.ndarray:
+    """First bottom return (slant range, m) of each (side, ping) of a block; NaN if none."""
+    # Trailing mean over the last smooth_bins samples (a cumulative sum: scipy's
+    # centred box filters would find the edge early, leaving water column unmasked;
+    # a trailing one finds it up to smooth_bins samples late, masking a little seabed).
+    values = np.asarray(block, dtype=np.float64)
+    csum = np.cumsum(values, axis=-1)
+    lagged = np.zeros_like(csum)
+    lagged[..., smooth_bins:] = csum[..., :-smooth_bins]
+    count = np.minimum(np.arange(1, values.shape[-1] + 1), smooth_bins)
+    smooth = ((csum - lagged) / count)[..., min_bin:]
+    # Per ping: water level = 5th percentile, seabed level = 90th percentile of the
+    # smoothed ping; the first return is the first crossing of their geometric mean.
+    lo, hi = np.percentile(smooth, [5.0, 90.0], axis=-1)
+    lo = np.maximum(lo, 1e-12 * np.maximum(hi, 1e-30))
+    threshold = np.sqrt(lo * hi)
+    above = smooth > threshold[..., None]
+    found = above.any(axis=-1) & (hi >= min_contrast * lo)
+    first = np.argmax(above, axis=-1) + min_bin
+    return np.where(found, slant[first], np.nan)
+
+
+def track_bottom(
+    leg: xr.Dataset,
+    *,
+    smooth_m: float = 0.15,
+    min_range_m: float = 0.5,
+    along_pings: int = 5,
+    min_contrast: float = 4.0,
+    max_deviation: float = 0.5,
+) -> xr.DataArray:
+    """Altitude from the first bottom return of each ping (a bottom track).
+
+    Altimeter readings and the sidescan's own first return can disagree (on the
+    real Iver2 leg the first return is 12-16 % beyond the recorded altitude, the
+    same on both sides), which leaves unmasked water column and distorts ground
+    ranges near nadir. Per ping and side the intensity is smoothed along range
+    over the last ``smooth_m``; the first return is the first sample (beyond
+    ``min_range_m``) above the geometric mean of the ping's water level (5th
+    percentile) and seabed level (90th percentile). The nearer of the two sides
+    is taken (the seabed nearest the sonar, as an altimeter measures it), then a
+    running median over ``along_pings`` pings.
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        A slant-range Leg; a dask-backed leg is read block by block (one pass,
+        memory bounded by a block), and the result is computed.
+    smooth_m : float, default 0.15
+        Smoothing length along range (m): a trailing mean, so the edge is found
+        up to this much late (never early).
+    min_range_m : float, default 0.5
+        Samples nearer than this are ignored (transmit pulse, first-sample glitches).
+    along_pings : int, default 5
+        Running-median length along track (pings), 1 for none.
+    min_contrast : float, default 4.0
+        A side's ping without a seabed level at least this many times its water
+        level has no first return.
+    max_deviation : float, default 0.5
+        Where the recorded altitude is positive, a track outside
+        ``[(1 - max_deviation), (1 + max_deviation)] x altitude`` (+- 1 m) is
+        rejected for that ping.
+
+    Returns
+    -------
+    xarray.DataArray, dims (ping,)
+        Altitude in metres (numpy-backed): the bottom track, or the recorded
+        altitude at pings where no first return was found or it was rejected;
+        their number is in ``attrs["fallback_pings"]``.
+    """
+    _require_slant_leg(leg, "track_bottom")
+    if not (np.isfinite(smooth_m) and smooth_m >= 0 and np.isfinite(min_range_m)):
+        msg = f"smooth_m and min_range_m must be finite and >= 0, got {smooth_m}, {min_range_m}"
+        raise ValueError(msg)
+    if int(along_pings) < 1 or min_contrast <= 1.0 or max_deviation <= 0:
+        msg = (
+            "need along_pings >= 1, min_contrast > 1 and max_deviation > 0, got "
+            f"{along_pings}, {min_contrast}, {max_deviation}"
+        )
+        raise ValueError(msg)
+    slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
+    bin_m = float(np.median(np.diff(slant))) if slant.size > 1 else 1.0
+    min_bin = int(np.searchsorted(slant, min_range_m))
+    if min_bin >= slant.size - 1:
+        msg = f"min_range_m {min_range_m} leaves no samples (slant range ends at {slant[-1]:.3f} m)"
+        raise ValueError(msg)
+    kernel_kw = {
+        "slant": slant,
+        "smooth_bins": max(1, round(smooth_m / bin_m)),
+        "min_bin": min_bin,
+        "min_contrast": float(min_contrast),
+    }
+    intensity = leg["intensity"].transpose("side", "ping", "sample")
+    if _is_dask(intensity):
+        data = intensity.data.rechunk({0: -1, 2: -1})
+        first = da.map_blocks(
+            _first_return, data, drop_axis=2, dtype=np.float64, **kernel_kw
+        ).compute()
+    else:
+        first = _first_return(intensity.values, **kernel_kw)
+    # Both sides NaN: no track at this ping (fmin of two NaNs is NaN, silently).
+    tracked = np.fmin(first[0], first[1])
+    nav = np.asarray(leg["altitude"].values, dtype=np.float64)
+    check = nav > 0
+    band = max_deviation * nav + 1.0
+    rejected = check & (np.abs(tracked - nav) > band)
+    missing = ~np.isfinite(tracked) | rejected
+    if int(along_pings) > 1 and (~missing).any():
+        filled = np.where(
+            missing,
+            np.interp(np.arange(tracked.size), np.flatnonzero(~missing), tracked[~missing]),
+            tracked,
+        )
+        tracked = ndimage.median_filter(filled, size=int(along_pings), mode="nearest")
+    altitude = np.where(missing, nav, tracked)
+    return xr.DataArray(
+        altitude,
+        dims=("ping",),
+        attrs={
+            "units": "m",
+            "long_name": "altitude from the sidescan's first bottom return",
+            "fallback_pings": int(missing.sum()),
+            "median_track_minus_recorded_m": float(np.median(altitude - nav)),
+        },
+        name="altitude",
+    )
+
+
+def with_bottom_track(leg: xr.Dataset, **kw: Any) -> xr.Dataset:
+    """The leg with ``altitude`` replaced by :func:`track_bottom` (``**kw`` passed on).
+
+    The recorded altitude is kept as coordinate ``altitude_recorded``; provenance
+    stage ``"track_bottom"`` records the parameters and the fallback count.
+    """
+    track = track_bottom(leg, **kw)
+    out = leg.assign_coords(
+        altitude_recorded=("ping", np.asarray(leg["altitude"].values), leg["altitude"].attrs),
+        altitude=("ping", track.values, {"units": "m", "long_name": track.attrs["long_name"]}),
+    )
+    params = dict(kw)
+    params["fallback_pings"] = track.attrs["fallback_pings"]
+    params["median_track_minus_recorded_m"] = track.attrs["median_track_minus_recorded_m"]
+    return stamp(out, "track_bottom", params)
+
+
+#: Valid values of ``preprocess(altitude=...)``.
+ALTITUDE_SOURCES: tuple[str, ...] = ("recorded", "bottom_track")
+
+
 def preprocess(
     leg: xr.Dataset,
     *,
     pixel_size_m: float | None = None,
     max_ground_range_m: float | None = None,
+    altitude: str = "recorded",
     **kw: Any,
 ) -> xr.Dataset:
     """:func:`normalise` then :func:`to_ground_range`: a slant-range Leg to a GR leg.
@@ -595,8 +761,12 @@ def preprocess(
         A slant-range Leg, numpy- or dask-backed (kept lazy).
     pixel_size_m, max_ground_range_m
         Passed to :func:`to_ground_range`.
+    altitude : {"recorded", "bottom_track"}, default "recorded"
+        The altitude that masks the water column and maps slant to ground range:
+        the leg's own ``altitude`` coordinate, or :func:`with_bottom_track` (one
+        extra pass over the leg's data, computed here; default parameters).
     **kw
-        Passed to :func:`normalise` (``window_pings``, ``max_trend_pings``, ``trend_smooth_bins``,
+        Passed to :func:`normalise` (``window_pings``, ``max_trend_pings``, ``trend_smooth_m``,
         ``min_valid_fraction``, ``trend``).
 
     Returns
@@ -607,7 +777,7 @@ def preprocess(
     valid = {
         "window_pings",
         "max_trend_pings",
-        "trend_smooth_bins",
+        "trend_smooth_m",
         "min_valid_fraction",
         "trend",
     }
@@ -615,6 +785,11 @@ def preprocess(
     if unknown:
         msg = f"unknown preprocess option(s) {unknown}; valid: {sorted(valid)}"
         raise TypeError(msg)
+    if altitude not in ALTITUDE_SOURCES:
+        msg = f"altitude must be one of {ALTITUDE_SOURCES}, got {altitude!r}"
+        raise ValueError(msg)
+    if altitude == "bottom_track":
+        leg = with_bottom_track(leg)
     return to_ground_range(
         normalise(leg, **kw), pixel_size_m=pixel_size_m, max_ground_range_m=max_ground_range_m
     )

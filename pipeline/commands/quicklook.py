@@ -3,8 +3,9 @@
 The left panel is the waterfall as a sidescan display shows it: port mirrored on
 the left, starboard on the right, nadir in the middle, pings upwards, at the
 true aspect of the ground-range pixels; intensity is the normalised ground-range
-image (:func:`mlo.preprocess.preprocess`) in dB with a percentile contrast
-stretch (no-data pixels in dark blue). The right panel is the towfish track in
+image (:func:`mlo.preprocess.preprocess`, by default with the altitude from the
+sonar's own first bottom return, ``--altitude bottom_track``) in dB with a
+percentile contrast stretch (no-data pixels in dark blue). The right panel is the towfish track in
 the survey's UTM CRS (:class:`mlo.geo.Georeferencer`) with both swath edges.
 Drawn with :class:`matplotlib.figure.Figure` and the Agg canvas: no pyplot, no
 global rcParams changes.
@@ -43,6 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=(1.0, 99.5),
         metavar=("LO", "HI"),
         help="contrast stretch between these percentiles of the dB image (default 1 99.5)",
+    )
+    parser.add_argument(
+        "--altitude",
+        choices=("recorded", "bottom_track"),
+        default="bottom_track",
+        help="altitude for the water column and ground range: the file's, or the sonar's "
+        "own first bottom return (default bottom_track)",
     )
     parser.add_argument(
         "--layback", type=float, default=0.0, metavar="M", help="towfish layback in metres"
@@ -161,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     from mlo.preprocess import preprocess
 
     leg = open_xtf(args.file)
-    gr_leg = preprocess(leg, pixel_size_m=args.pixel_size).load()
+    gr_leg = preprocess(leg, pixel_size_m=args.pixel_size, altitude=args.altitude).load()
     fig = quicklook_figure(gr_leg, percentiles=tuple(args.percentiles), layback_m=args.layback)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -171,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
         "ground_range_max_m": round(float(gr_leg.attrs["ground_range_max_m"]), 2),
         "pixel_along_m": round(float(gr_leg.attrs["pixel_along_m"]), 4),
         "pixel_across_m": round(float(gr_leg.attrs["pixel_across_m"]), 4),
+        "altitude": args.altitude,
     }
     details = ", ".join(f"{k} {v}" for k, v in summary.items())
     print(f"wrote {out} ({details})")

@@ -14,7 +14,9 @@ from mlo.preprocess import (
     preprocess,
     slant_to_ground_range,
     to_ground_range,
+    track_bottom,
     trend_windows,
+    with_bottom_track,
 )
 from mlo.provenance import read_provenance
 
@@ -70,8 +72,8 @@ def test_trend_recovers_the_beam_pattern(seed):
     seen = SLANT > 7.5  # seabed in every ping (altitude <= 7 m)
     ratio = trend[:, seen] / truth[:, seen]
     # Exponential speckle, 240 pings: the median of a bin has a relative standard
-    # error of ~9 %, ~4 % after the 9-bin smoothing; the worst of ~650 bins stays < 15 %.
-    assert np.all(np.abs(ratio - 1.0) < 0.15)
+    # error of ~9 %, ~3 % after the 1.5 m (15-bin) running median; worst bin < 10 %.
+    assert np.all(np.abs(ratio - 1.0) < 0.10)
     assert np.all(np.abs(ratio.mean(axis=1) - 1.0) < 0.03)
     out = normalise(leg, window_pings=None)["intensity"].values
     assert np.all(np.abs(np.nanmean(out[:, :, seen], axis=(1, 2)) - 1.0) < 0.03)
@@ -108,6 +110,42 @@ def test_trend_windows_cover_the_leg_by_ping_index():
     assert np.all(np.diff(starts) <= 100)
     assert trend_windows(150, 200)[0].tolist() == [0]
     assert trend_windows(150, None)[1].tolist() == [150]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bottom_track_finds_the_true_altitude_under_a_wrong_altimeter(seed):
+    leg = synthetic_leg(seed)
+    true_altitude = leg["altitude"].values.copy()
+    # The recorded altitude is 15 % short, as on the real Iver2 leg.
+    recorded = leg.assign_coords(altitude=("ping", 0.85 * true_altitude))
+    track = track_bottom(recorded)
+    assert track.attrs["fallback_pings"] == 0
+    # The first seabed sample (0.1 m bins; the trailing mean is never early).
+    assert np.all(track.values >= true_altitude - 1e-9)
+    assert np.all(track.values < true_altitude + 0.2)
+    lazy = recorded.copy()
+    lazy["intensity"] = lazy["intensity"].chunk({"ping": 50})
+    np.testing.assert_array_equal(track_bottom(lazy).values, track.values)
+    fixed = with_bottom_track(recorded)
+    np.testing.assert_array_equal(fixed["altitude_recorded"].values, 0.85 * true_altitude)
+    assert read_provenance(fixed.attrs)[-1]["stage"] == "track_bottom"
+    out = preprocess(recorded, altitude="bottom_track")["intensity"].values
+    ref = preprocess(leg)["intensity"].values
+    # Same water column and geometry as with the true altitude, to a bin or so: the
+    # few pixels only one of them has are seabed (normalised ~1), not water (~0.005).
+    assert np.mean(np.isnan(out) != np.isnan(ref)) < 0.03
+    assert np.nanmean(np.where(np.isnan(ref), out, np.nan)) > 0.5
+
+
+def test_bottom_track_falls_back_to_the_recorded_altitude_when_implausible():
+    leg = synthetic_leg(4)
+    true_altitude = leg["altitude"].values
+    wrong = leg.assign_coords(altitude=("ping", 3.0 * true_altitude + 2.0))
+    track = track_bottom(wrong)
+    assert track.attrs["fallback_pings"] == leg.sizes["ping"]
+    np.testing.assert_array_equal(track.values, wrong["altitude"].values)
+    with pytest.raises(ValueError, match="altitude must be one of"):
+        preprocess(leg, altitude="sonar")
 
 
 def test_slant_to_ground_range():
@@ -240,3 +278,28 @@ def test_real_leg_ground_range_image(scotsman_xtf):
     beyond = (g > 12) & (g < 16)
     assert np.nanmean(v[1, 200:240][:, hull]) > 2.0 * np.nanmean(v[0, 200:240][:, hull])
     assert np.nanmean(v[1, 240:320][:, beyond]) < 0.6 * np.nanmean(v[0, 240:320][:, beyond])
+
+
+@pytest.mark.realdata
+def test_real_leg_bottom_track(scotsman_xtf):
+    with pytest.warns(NavigationRepairWarning):
+        leg = open_xtf(scotsman_xtf, block_pings=128)
+    track = track_bottom(leg)
+    recorded = leg["altitude"].values
+    assert track.attrs["fallback_pings"] == 0
+    # The Iver2's first return lies 12-18 % beyond its recorded altitude (2.6-11.5 m).
+    ratio = track.values / recorded
+    assert 1.08 < np.median(ratio) < 1.2
+    assert np.all((ratio > 1.0) & (ratio < 1.3))
+    gr = preprocess(leg, altitude="bottom_track").load()
+    g = gr["ground_range"].values
+    v = gr["intensity"].values
+    # No dark water-column band left near nadir over the first half of the leg:
+    # 3-6 m ground range is seabed, at least a third of the far-range level.
+    near = np.nanmean(v[:, :200][:, :, (g > 3) & (g < 6)])
+    far = np.nanmean(v[:, :200][:, :, (g > 14) & (g < 28)])
+    recorded_gr = preprocess(leg).load()["intensity"].values
+    near_recorded = np.nanmean(recorded_gr[:, :200][:, :, (g > 3) & (g < 6)])
+    print(f"3-6 m over 14-28 m: bottom track {near / far:.2f}, recorded {near_recorded / far:.2f}")
+    assert near > 0.45 * far
+    assert near_recorded < 0.3 * far
