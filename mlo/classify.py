@@ -71,7 +71,7 @@ from mlo.errors import ConfigError, MLOError
 from mlo.evidence import mass_from_memberships
 from mlo.match import ShadowMatcher
 from mlo.provenance import provenance_record
-from mlo.shadow import object_shadow
+from mlo.shadow import object_shadow_range_first
 from mlo.shapes import (
     CONE_HEIGHT_RATIO,
     CONE_TOP_RATIO,
@@ -354,8 +354,9 @@ class _Problem:
         # Nominal centre (padded-grid pixels): shadow row centre, shadow near edge.
         self.center_rc = (est.center_row - self.r0 + self.pad, est.near_col - self.c0 + self.pad_c0)
         n_pr = self.shape[0] + 2 * self.pad
-        self.dy = ((np.arange(n_pr) - self.center_rc[0]) * self.pa).astype(np.float32)[:, None]
-        self.dx = ((np.arange(cols.size) - self.center_rc[1]) * self.pc).astype(np.float32)[None]
+        # Range-first layout (columns, candidates, rows): see _simulate.
+        self.dy = ((np.arange(n_pr) - self.center_rc[0]) * self.pa).astype(np.float32)
+        self.dx = ((np.arange(cols.size) - self.center_rc[1]) * self.pc).astype(np.float32)
         # Registration targets, in padded-grid pixels.
         rows = np.nonzero(real.any(axis=1))[0]
         self.target_row = 0.5 * (rows[0] + rows[-1]) + self.pad
@@ -365,9 +366,11 @@ class _Problem:
         """Shadows of candidates ``p`` centred ``move_c`` columns beyond the nominal centre.
 
         Heights are built only over the window of the grid the batch's objects can
-        cover (their footprints' extents); :func:`mlo.shadow.object_shadow` extends
-        the shadow over the flat seabed beyond. Returns the shadows of rows
-        ``ra .. rb`` of the padded grid (other rows have none) and ``ra``, ``rb``.
+        cover (their footprints' extents), in the range-first layout
+        ``(columns, candidates, rows)`` of :func:`mlo.shadow.object_shadow_range_first`,
+        which extends the shadow over the flat seabed beyond the window. Returns the
+        shadows ``(n_cols, n, rb - ra)`` of rows ``ra .. rb`` of the padded grid
+        (other rows have none) and ``ra``, ``rb``.
         """
         if cls == "cylinder":
             theta = np.deg2rad(p[:, 2])
@@ -376,26 +379,35 @@ class _Problem:
             ext_c = half_l * np.abs(np.sin(theta)) + rad * np.abs(np.cos(theta))
         else:
             ext_r = ext_c = p[:, 0]
-        n_pr, n_pc = self.dy.shape[0], self.dx.shape[1]
+        n_pr, n_pc = self.dy.size, self.dx.size
         hr = int(np.ceil(ext_r.max() / self.pa)) + 1
         hc = int(np.ceil(ext_c.max() / self.pc)) + 1
         cr, cc = round(self.center_rc[0]), round(self.center_rc[1])
         ra, rb = max(cr - hr, 0), min(cr + hr + 1, n_pr)
         ca = int(np.clip(cc + np.floor(move_c.min()) - hc, 0, n_pc - 1))
         cb = int(np.clip(cc + np.ceil(move_c.max()) + hc + 1, ca + 1, n_pc))
-        dx = self.dx[:, ca:cb][None] - (move_c * self.pc).astype(np.float32)[:, None, None]
-        heights = _heights(self.dy[ra:rb], dx, cls, p)
-        shadow = object_shadow(heights, ca, self.ground, self.altitude, check_input=False)
+        dy = self.dy[None, None, ra:rb]
+        if np.all(move_c == move_c[0]):  # one shared grid for the batch
+            dx = (self.dx[ca:cb] - np.float32(move_c[0] * self.pc))[:, None, None]
+        else:
+            dx = self.dx[ca:cb, None, None] - (move_c * self.pc).astype(np.float32)[None, :, None]
+        heights = _heights(dy, dx, cls, p)
+        shadow = object_shadow_range_first(
+            heights, ca, self.ground, self.altitude, check_input=False
+        )
         return shadow, ra, rb
 
     def _register(self, sh: np.ndarray, ra: int, rb: int) -> tuple[np.ndarray, np.ndarray]:
-        """Integer (row, col) shifts that align each shadow with the real one (0 if empty)."""
-        n_pc = sh.shape[2]
-        has_row = sh.any(axis=2)
+        """Integer (row, col) shifts that align each shadow with the real one (0 if empty).
+
+        ``sh`` has the range-first layout ``(n_cols, n, rows)`` of :meth:`_simulate`.
+        """
+        n_pc = sh.shape[0]
+        has_row = sh.any(axis=0)  # (n, rows)
         any_shadow = has_row.any(axis=1)
         top = ra + np.argmax(has_row, axis=1)
         bottom = rb - 1 - np.argmax(has_row[:, ::-1], axis=1)
-        first = np.where(has_row, np.argmax(sh, axis=2), n_pc).astype(np.float64)
+        first = np.where(has_row, np.argmax(sh, axis=0), n_pc).astype(np.float64)
         first.sort(axis=1)
         mid = np.maximum((has_row.sum(axis=1) - 1) // 2, 0)
         near = np.take_along_axis(first, mid[:, None], axis=1)[:, 0]
@@ -415,18 +427,19 @@ class _Problem:
     ) -> None:
         """Shift shadows into the crop: padded cell (s, t) -> crop (s - pad + dr, t - pad_c0 + dc).
 
+        ``sh`` is range-first ``(n_cols, len(sel), rows)``; ``out`` is (n, rows, cols).
         One slice copy per candidate (a fancy-index gather over the batch is several
         times slower).
         """
         n_r, n_c = self.shape
-        n_pc = sh.shape[2]
+        n_pc = sh.shape[0]
         for i, k in enumerate(sel):
             r_off = ra - self.pad + int(dr[i])
             c_off = -self.pad_c0 + int(dc[i])
             s0, s1 = max(0, -r_off), min(rb - ra, n_r - r_off)
             t0, t1 = max(0, -c_off), min(n_pc, n_c - c_off)
             if s1 > s0 and t1 > t0:
-                out[k, s0 + r_off : s1 + r_off, t0 + c_off : t1 + c_off] = sh[i, s0:s1, t0:t1]
+                out[k, s0 + r_off : s1 + r_off, t0 + c_off : t1 + c_off] = sh[t0:t1, i, s0:s1].T
 
     def shadows(self, cls: str, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Registered synthetic shadows on the crop, and the (row, col) object shifts.
@@ -445,7 +458,7 @@ class _Problem:
         out = np.zeros((n, *self.shape), dtype=bool)
         small = np.abs(dc) <= _MOVE_PX
         dr = np.clip(dr, -self.pad, self.pad)
-        self._paste(out, np.nonzero(small)[0], sh[small], ra, rb, dr[small], dc[small])
+        self._paste(out, np.nonzero(small)[0], sh[:, small], ra, rb, dr[small], dc[small])
         shift_r, shift_c = dr.astype(np.float64), dc.astype(np.float64)
         big = np.nonzero(~small)[0]
         if big.size:
@@ -465,8 +478,8 @@ class _Problem:
 
 
 def _heights(dy: np.ndarray, dx: np.ndarray, cls: str, p: np.ndarray) -> np.ndarray:
-    """Batch of height maps (n, rows, cols) for a parameter array ``p`` of shape (n, k)."""
-    col = [p[:, i, None, None].astype(np.float32) for i in range(p.shape[1])]
+    """Batch of height maps for parameters ``p`` (n, k), range-first: (cols, n, rows)."""
+    col = [p[None, :, i, None].astype(np.float32) for i in range(p.shape[1])]
     if cls == "cylinder":
         return cylinder_heights(dy, dx, col[0], col[1], col[2], col[3])
     if cls == "sphere":
@@ -564,13 +577,13 @@ class _Search:
 
 
 def _size_cap(cls: str, name: str) -> float:
-    """Largest size searched, metres: 1.5 x the outer edge of the plausible range.
+    """Largest size searched, metres: 1.25 x the outer edge of the plausible range.
 
     An object clearly too big for a mine can still win the match (and get
     ``omega_par = 0``) while the grid stays bounded.
     """
     _lo, hi, ramp = MINE_DIMENSIONS[cls][name]
-    return 1.5 * (hi + ramp)
+    return 1.25 * (hi + ramp)
 
 
 def _start(cls: str, est: InitialEstimates, step: float) -> dict[str, float]:
@@ -632,9 +645,9 @@ def _dtheta(step: float, length_m: float) -> float:
 
 
 def _local(axis: np.ndarray, value: float, step: float, *, lo: float) -> np.ndarray:
-    """Pixel-step values within one coarse step of ``value`` (never below ``lo``)."""
+    """Pixel-step values within half a coarse step of ``value`` (never below ``lo``)."""
     coarse = float(np.diff(axis).max()) if axis.size > 1 else step
-    k = int(np.ceil(coarse / step - 1e-9))
+    k = int(np.ceil(0.5 * coarse / step - 1e-9))
     vals = value + step * np.arange(-k, k + 1)
     return vals[vals >= lo - 1e-12]
 
@@ -664,12 +677,12 @@ def fit_class(
     estimates : InitialEstimates, optional
         Default :func:`initial_estimates` of the contact.
     radius_margin, length_margin : float, default 2.5 and 2.0
-        Coarse search from initial / margin to initial x margin (capped at 1.5 x the
+        Coarse search from initial / margin to initial x margin (capped at 1.25 x the
         largest plausible mine size).
     max_steps : int, default 10
         Most values per size axis of the coarse grid (its step is the pixel size or
-        coarser); the refinement then searches pixel steps within one coarse step of
-        the coarse best.
+        coarser); the refinement then searches pixel steps within half a coarse step
+        of the coarse best.
     max_sweeps : int, default 4
         Coordinate-descent sweeps per start (cylinder).
     crop_margin_m : float, default 1.0

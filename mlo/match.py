@@ -27,9 +27,11 @@ distance map at every synthetic perimeter pixel: O(points), vectorised over the
 batch. ``h(V, Y)`` is a lower bound of ``H``, so candidates are visited in
 increasing order of it and the visit stops as soon as it exceeds the best ``H``
 so far (*early abandonment*: every remaining candidate is worse). For the
-survivors ``h(Y, V)`` comes from a k-d tree of the synthetic perimeter queried with
-``distance_upper_bound`` = best so far: a real point with no synthetic point that
-near also abandons the candidate.
+survivors a second bound, the distance from the real perimeter's 8 extreme points
+(in the directions of the axes and diagonals) to the synthetic perimeter, abandons
+most of the rest for 8 x ``|V|`` distances; ``h(Y, V)`` then comes from a k-d
+tree of the synthetic perimeter queried with ``distance_upper_bound`` = best so
+far (a real point with no synthetic point that near also abandons the candidate).
 """
 
 from __future__ import annotations
@@ -205,6 +207,15 @@ class ShadowMatcher:
             self.distance_map_m = np.full(mask.shape, np.inf)
         else:
             self.distance_map_m = distance_transform_edt(~self.perimeter, sampling=self.sampling)
+        # Extreme real points in 8 directions: their distances to a synthetic perimeter
+        # bound h(Y, V) from below at the cost of 8 x |V| distances.
+        if self.empty:
+            self.key_points_m = self.points_m
+        else:
+            y, x = self.points_m[:, 0], self.points_m[:, 1]
+            dirs = (y, -y, x, -x, y + x, y - x, x - y, -x - y)
+            keys = np.unique([int(np.argmax(d)) for d in dirs])
+            self.key_points_m = self.points_m[keys]
 
     def distance(self, synthetic_mask: np.ndarray) -> float:
         """Symmetric Hausdorff distance (m) of one synthetic shadow, without abandonment."""
@@ -250,9 +261,15 @@ class ShadowMatcher:
         abandoned = np.zeros(n, dtype=bool)
         if self.empty or n == 0:
             return MatchResult(dist, np.full(n, np.inf), abandoned, float(best_m))
-        perims = perimeter(masks)
-        lower = directed_hausdorff_map(self.distance_map_m, perims)
-        lower = np.where(np.isfinite(lower), lower, np.inf)  # empty synthetic shadow: no match
+        kk, rr, cc = np.nonzero(perimeter(masks))  # every candidate's perimeter, grouped by k
+        pts = np.column_stack([rr * self.sampling[0], cc * self.sampling[1]])
+        starts = np.searchsorted(kk, np.arange(n + 1))
+        # h(V, Y) per candidate: the distance map's maximum over its perimeter pixels.
+        lower = np.full(n, np.inf)  # an empty synthetic shadow matches nothing
+        filled = starts[1:] > starts[:-1]
+        if kk.size:
+            per_pixel = self.distance_map_m[rr, cc]
+            lower[filled] = np.maximum.reduceat(per_pixel, starts[:-1][filled])
         best = float(best_m)
         completed = 0
         order = np.argsort(lower, kind="stable")
@@ -264,8 +281,14 @@ class ShadowMatcher:
                 rest = order[pos:]
                 abandoned[rest] = np.isfinite(lower[rest])
                 break
-            synth_pts = np.argwhere(perims[k]) * np.asarray(self.sampling)
+            synth_pts = pts[starts[k] : starts[k + 1]]
             bound = best + tolerance_m if early_abandon and np.isfinite(best) else np.inf
+            if np.isfinite(bound):
+                diff = self.key_points_m[:, None, :] - synth_pts[None, :, :]
+                key_d = np.sqrt((diff * diff).sum(axis=2).min(axis=1).max())
+                if key_d > bound:
+                    abandoned[k] = True
+                    continue
             d, _ = cKDTree(synth_pts).query(self.points_m, distance_upper_bound=bound)
             completed += 1
             if not np.all(np.isfinite(d)):

@@ -165,8 +165,8 @@ def cone_heights(
     rho = np.sqrt(dy * dy + dx * dx)
     # Fraction of the full height at distance rho: 1 on the top, 0 at the base edge.
     frac = np.clip((rb - rho) / (rb - rt), 0.0, 1.0)
-    top = np.asarray(height_m) * frac - burial_m
-    return np.where(rho <= rb, np.maximum(top, 0.0), 0.0)
+    # frac is 0 outside the base, so top <= -burial <= 0 there: no mask needed.
+    return np.maximum(np.asarray(height_m) * frac - burial_m, 0.0)
 
 
 def cylinder_height(
