@@ -138,24 +138,6 @@ def _fit_law(x: np.ndarray, mask: np.ndarray) -> tuple[float, float, int]:
     return mean, float(np.clip(shape, *_SHAPE_LIMITS)), n
 
 
-def _count_in_window(ind: np.ndarray, lo: int, hi: int) -> np.ndarray:
-    """Per pixel, the count of ``ind`` pixels at columns ``c + lo .. c + hi`` of its row.
-
-    ``lo <= hi`` may be negative (before the pixel in range) or positive (after it).
-    Cumulative sums along rows make this O(pixels) for any window length.
-    """
-    n_cols = ind.shape[1]
-    cs = np.zeros((ind.shape[0], n_cols + 1), dtype=np.int32)
-    np.cumsum(ind, axis=1, out=cs[:, 1:])
-    cols = np.arange(n_cols)
-    a = np.clip(cols + lo, 0, n_cols)
-    b = np.clip(cols + hi + 1, 0, n_cols)
-    return cs[:, b] - cs[:, a]
-
-
-_CROSS = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=np.uint8)
-
-
 def _icm(
     labels: np.ndarray,
     data: np.ndarray,
@@ -168,30 +150,86 @@ def _icm(
     shadow_gap_px: int,
     lookahead_px: int,
 ) -> int:
-    """Checkerboard ICM in place on ``labels``; returns the label changes of the last sweep."""
+    """Checkerboard ICM in place on ``labels``; returns the label changes of the last sweep.
+
+    Hand-written (rather than full-image convolutions per pass) to visit only the pixels
+    that can change:
+
+    - a pixel whose data-term margin (second best minus best class) is at least the
+      largest swing the other terms can give (4 beta + gamma_shadow + gamma_highlight)
+      always takes its data-term label: it is set once and never visited;
+    - after the first sweep, a pixel is revisited only if a label changed among its 4
+      neighbours or in the row windows of the sidescan prior.
+
+    Each pass updates one colour of the checkerboard at once, gathering the 4 neighbours
+    from a padded flat copy of the labels and the prior from per-row cumulative counts on
+    the rows concerned.
+    """
     n_rows, n_cols = labels.shape
-    colour = (np.add.outer(np.arange(n_rows), np.arange(n_cols)) % 2).astype(bool)
+    lo = data.min(axis=0)
+    mid = data.sum(axis=0) - lo - data.max(axis=0)
+    best = np.argmin(data, axis=0).astype(np.uint8)
+    swing = 4.0 * beta + gamma_shadow + gamma_highlight
+    active = valid & ((mid - lo) < swing)
+    fixed = valid & ~active
+    labels[fixed] = best[fixed]
+    ar, ac = np.nonzero(active)
+    if ar.size == 0:
+        return 0
+    width = n_cols + 2
+    padded = np.full((n_rows + 2, width), _NODATA, dtype=np.uint8)
+    padded[1:-1, 1:-1] = labels
+    flat = padded.reshape(-1)
+    idx = (ar + 1) * width + (ac + 1)
+    pos = np.full(padded.size, -1, dtype=np.int64)
+    pos[idx] = np.arange(idx.size)
+    d_act = data[:, ar, ac]
+    colour = ((ar + ac) % 2).astype(bool)
+    g = shadow_gap_px
+    la = lookahead_px
+    # Offsets (in padded flat indices) of the pixels whose energy a change at i affects.
+    offsets = np.concatenate([np.arange(-la, g + 1), [-width, width]])
+    todo = np.ones(idx.size, dtype=bool)
     changed = 0
-    energy = np.empty((3, n_rows, n_cols), dtype=np.float32)
     for _ in range(n_sweeps):
         changed = 0
+        marks = np.zeros(idx.size, dtype=bool)
         for c in (False, True):
-            upd = (colour == c) & valid
+            sel = np.flatnonzero(todo & (colour == c))
+            if sel.size == 0:
+                continue
+            i = idx[sel]
+            neigh = np.stack([flat[i - 1], flat[i + 1], flat[i - width], flat[i + width]])
+            energy = d_act[:, sel].copy()
             for k in range(3):
-                same = ndimage.correlate((labels == k).view(np.uint8), _CROSS, mode="constant")
-                np.subtract(data[k], beta * same.astype(np.float32), out=energy[k])
-            hl = labels == HIGHLIGHT
-            sh = labels == SHADOW
+                energy[k] -= beta * np.count_nonzero(neigh == k, axis=0)
+            rows_u, rp = np.unique(ar[sel], return_inverse=True)
+            block = padded[rows_u + 1, 1:-1]
+            cs = np.zeros((rows_u.size, n_cols + 1), dtype=np.int32)
+            cc = ac[sel]
             if gamma_shadow:
-                energy[SHADOW] -= gamma_shadow * (_count_in_window(hl, -shadow_gap_px, -1) > 0)
+                np.cumsum(block == HIGHLIGHT, axis=1, out=cs[:, 1:])
+                before = cs[rp, cc] - cs[rp, np.maximum(cc - g, 0)]
+                energy[SHADOW] -= gamma_shadow * (before > 0)
             if gamma_highlight:
-                energy[HIGHLIGHT] += gamma_highlight * (_count_in_window(sh, 1, lookahead_px) == 0)
+                np.cumsum(block == SHADOW, axis=1, out=cs[:, 1:])
+                after = cs[rp, np.minimum(cc + la + 1, n_cols)] - cs[rp, np.minimum(cc + 1, n_cols)]
+                energy[HIGHLIGHT] += gamma_highlight * (after == 0)
             new = np.argmin(energy, axis=0).astype(np.uint8)
-            diff = upd & (new != labels)
-            changed += int(np.count_nonzero(diff))
-            labels[diff] = new[diff]
+            diff = new != flat[i]
+            n_diff = int(np.count_nonzero(diff))
+            changed += n_diff
+            if n_diff:
+                flat[i[diff]] = new[diff]
+                hit = (i[diff][:, None] + offsets[None, :]).reshape(-1)
+                hit = pos[np.clip(hit, 0, pos.size - 1)]
+                hit = hit[hit >= 0]
+                marks[hit] = True
+                todo[hit] = True
         if changed == 0:
             break
+        todo = marks
+    labels[ar, ac] = flat[idx]
     return changed
 
 
