@@ -351,13 +351,26 @@ class AssociateConfig(Section):
 
     Attributes
     ----------
-    gate_m : float, default 5.0
-        Gating distance between two views of one object, metres (navigation plus
-        detection error).
+    gate_m : float or None, default None
+        Gating distance between two views of one object, metres. None derives it
+        from the error terms below and the survey's largest ground range with
+        :func:`pipeline.associate.association_gate`.
+    nav_sigma_m : float, default 1.5
+        Per-axis navigation error of a leg, metres.
+    detection_sigma_m : float, default 0.5
+        Per-axis error of a contact's position within its image, metres.
+    heading_sigma_deg : float, default 0.5
+        Heading error, degrees.
+    p_gate : float, default 0.997
+        Probability that two views of one object fall within the gate.
     """
 
     name: ClassVar[str] = "associate"
-    gate_m: float = _kw(5.0, gt=0.0)
+    gate_m: float | None = _kw(None, gt=0.0)
+    nav_sigma_m: float = _kw(1.5, ge=0.0)
+    detection_sigma_m: float = _kw(0.5, ge=0.0)
+    heading_sigma_deg: float = _kw(0.5, ge=0.0)
+    p_gate: float = _kw(0.997, gt=0.0, le=0.999999)
 
 
 @dataclass(frozen=True)

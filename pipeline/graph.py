@@ -131,10 +131,20 @@ def _survey_crs(lon: float, lat: float) -> Any:
     return survey_crs(lon, lat)
 
 
-def _associate(x: np.ndarray, y: np.ndarray, legs: np.ndarray, **kw: Any) -> np.ndarray:
-    from pipeline.associate import associate
+def _associate(
+    x: np.ndarray,
+    y: np.ndarray,
+    legs: np.ndarray,
+    *,
+    gate_m: float | None,
+    max_range_m: float,
+    **gate_kw: Any,
+) -> np.ndarray:
+    from pipeline.associate import associate, association_gate
 
-    return associate(x, y, legs, **kw)
+    if gate_m is None:
+        gate_m = association_gate(max_range_m=max_range_m, **gate_kw)
+    return associate(x, y, legs, gate_m=gate_m)
 
 
 def _fuse(contacts: list[Contact], labels: np.ndarray, x: np.ndarray, y: np.ndarray, **kw: Any):
@@ -147,7 +157,8 @@ def _fuse(contacts: list[Contact], labels: np.ndarray, x: np.ndarray, y: np.ndar
 #: ``open(path, *, leg_id, **io) -> Leg``; ``preprocess(leg, **preprocess) -> GR leg``;
 #: ``find_contacts(gr_leg, *, detect, extract) -> (contacts, skipped)``;
 #: ``classify(contacts, **kw) -> contacts``; ``georeference(leg, contacts, **geo) -> (lon, lat)``;
-#: ``survey_crs(lon, lat) -> CRS``; ``associate(x, y, legs, **associate) -> labels``;
+#: ``survey_crs(lon, lat) -> CRS``;
+#: ``associate(x, y, legs, *, max_range_m, **associate) -> labels``;
 #: ``fuse(contacts, labels, x, y, **fuse) -> targets``.
 STAGES: dict[str, Callable[..., Any]] = {
     "open": _open,
@@ -479,7 +490,11 @@ def _task_survey(
     x, y = transformer.transform(lon, lat)
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     legs = np.array([c.leg_id for c in fusable], dtype=object)
-    labels = np.asarray(stages["associate"](x, y, legs, **config.associate.kwargs()))
+    swaths = [s.track.swath_m for s in states if s.ok and s.track is not None]
+    max_range = max(swaths) if swaths else float(np.max([c.ground_range_m for c in fusable]))
+    labels = np.asarray(
+        stages["associate"](x, y, legs, max_range_m=max_range, **config.associate.kwargs())
+    )
     seconds["associate"] = time.perf_counter() - start
     start = time.perf_counter()
     targets = list(stages["fuse"](fusable, labels, x, y, **config.fuse.kwargs()))

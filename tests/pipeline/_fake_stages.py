@@ -5,8 +5,8 @@ A fake leg file is JSON: ``{"lat0": ..., "lon0": ..., "objects": [[dnorth_m, dea
 "sleep": seconds}``. Every object becomes one contact; the fake georeferencer puts it
 back at its true position, so contacts of one object on different legs coincide
 and association groups them. Stage calls are counted per process in ``CALLS``
-(threaded/synchronous scheduler) and appended to the file named by ``CALL_LOG``
-when that is set (any scheduler).
+(threaded/synchronous scheduler); a leg whose spec has ``"log": path`` appends a
+line to that file whenever its detection starts (any scheduler, any process).
 """
 
 from __future__ import annotations
@@ -27,23 +27,18 @@ from mlo.evidence import FRAME, combine_many
 from mlo.leg import make_leg
 
 CALLS: Counter[str] = Counter()
-CALL_LOG: str | None = None
 
 M_PER_DEG = 111_320.0
 
 
 def _count(stage: str, leg_id: str) -> None:
     CALLS[stage] += 1
-    log = CALL_LOG or os.environ.get("MLO_FAKE_CALL_LOG")
-    if log:
-        with open(log, "a") as fh:
-            fh.write(f"{stage} {leg_id}\n")
 
 
-def write_leg(path: Path, objects, *, lat0=48.0, lon0=-4.5, fail=None, sleep=0.0) -> Path:
-    path.write_text(
-        json.dumps({"lat0": lat0, "lon0": lon0, "objects": objects, "fail": fail, "sleep": sleep})
-    )
+def write_leg(path: Path, objects, *, lat0=48.0, lon0=-4.5, fail=None, sleep=0.0, log=None) -> Path:
+    spec = {"lat0": lat0, "lon0": lon0, "objects": objects, "fail": fail, "sleep": sleep}
+    spec["log"] = None if log is None else str(log)
+    path.write_text(json.dumps(spec))
     return path
 
 
@@ -98,6 +93,9 @@ def fake_find_contacts(gr_leg, *, detect, extract):
     leg_id = gr_leg.attrs["leg_id"]
     _count("find_contacts", leg_id)
     spec = json.loads(gr_leg.attrs["spec"])
+    if spec["log"]:  # a log named by the leg itself reaches any worker process
+        with open(spec["log"], "a") as fh:
+            fh.write(f"find_contacts {leg_id} {os.getpid()}\n")
     time.sleep(spec["sleep"])
     if spec["fail"] == "crash":
         raise ZeroDivisionError("unexpected failure inside a stage")
@@ -176,8 +174,9 @@ def fake_survey_crs(lon, lat):
     return pyproj.CRS.from_epsg(32630)
 
 
-def fake_associate(x, y, legs, *, gate_m):
-    """Groups by rounding positions to a grid of gate_m (adequate for well-separated objects)."""
+def fake_associate(x, y, legs, *, gate_m, max_range_m, **kw):
+    """Groups by rounding positions to a grid of 5 m (adequate for well-separated objects)."""
+    gate_m = 5.0 if gate_m is None else gate_m
     keys = [(round(a / gate_m), round(b / gate_m)) for a, b in zip(x, y, strict=True)]
     uniq = {k: i for i, k in enumerate(dict.fromkeys(keys))}
     return np.array([uniq[k] for k in keys])

@@ -1,0 +1,276 @@
+"""pipeline.graph with stand-in stages: laziness, results, failures per leg, schedulers.
+
+The stand-ins (tests/pipeline/_fake_stages.py) replace the sonar processing so
+that the orchestration is tested on its own; the real stages are exercised by
+tests/pipeline/test_cli_run.py.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import dask
+import pandas as pd
+import pytest
+
+from mlo.errors import MLOError
+from pipeline.config import PipelineConfig
+from pipeline.graph import STAGES, build_graph, expand_inputs, run_survey, stage_functions
+from tests.pipeline import _fake_stages as fk
+
+# Workers of a distributed cluster import the stand-ins by name (the tests
+# package is importable from the project root, the workers' working directory).
+
+
+def _no_cache():
+    return PipelineConfig().replace(cache={"enabled": False})
+
+
+def _check_three_objects(summary, out, n_legs=3, n_failed=0):
+    assert summary.n_failed == n_failed
+    assert summary.n_contacts == 4 * n_legs
+    assert summary.n_targets == 3
+    t = pd.read_csv(out / "targets.csv")
+    assert sorted(t["decision"]) == ["clutter", "cylinder", "sphere"]
+    assert (t["n_views"] == n_legs).all()
+    for legs in t["legs"]:
+        assert sorted(legs.split(";")) == [f"leg_{i:02d}" for i in range(n_legs)]
+
+
+def test_the_graph_is_lazy_and_computes_once(tmp_path):
+    paths = fk.survey(tmp_path)
+    fk.CALLS.clear()
+    graph = build_graph(paths, _no_cache(), stages=fk.FAKE_STAGES)
+    assert sum(fk.CALLS.values()) == 0  # building runs nothing
+    outcome = dask.compute(graph, scheduler="synchronous")[0]
+    assert fk.CALLS["open"] == 3 and fk.CALLS["find_contacts"] == 3
+    assert fk.CALLS["classify"] == 9  # false alarms are not classified
+    assert len(outcome.targets) == 3
+    assert outcome.crs == "EPSG:32630"
+
+
+def test_run_survey_threads(tmp_path):
+    paths = fk.survey(tmp_path)
+    summary = run_survey(paths, tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    _check_three_objects(summary, tmp_path / "out")
+    assert summary.skipped["false alarms not classified"] == 3
+    assert summary.skipped["empty tiles (prescreen)"] == 9
+    assert summary.skipped["class searches skipped (cheap factors zero)"] == 21  # 2 + 2 + 3 per leg
+    assert {"open", "find_contacts", "classify", "georeference", "associate", "fuse"} <= set(
+        summary.stage_seconds
+    )
+    assert summary.provenance["scheduler"] == "local threads"
+    assert summary.provenance["config"]["fuse"]["rule"] == "dempster"
+
+
+def test_classification_batches_do_not_change_the_result(tmp_path):
+    paths = fk.survey(tmp_path)
+    outs = []
+    for n in (1, 3, 7):
+        config = _no_cache().replace(classify={"batches_per_leg": n})
+        out = tmp_path / f"out{n}"
+        run_survey(paths, out, config, stages=fk.FAKE_STAGES)
+        outs.append(pd.read_csv(out / "contacts.csv"))
+    pd.testing.assert_frame_equal(outs[0], outs[1])
+    pd.testing.assert_frame_equal(outs[0], outs[2])
+
+
+def test_stage_parameters_reach_the_stage(tmp_path):
+    paths = fk.survey(tmp_path, n_legs=1)
+    config = _no_cache().replace(evidence={"clutter_threshold": 0.3}, classify={"max_steps": 5})
+    outcome = dask.compute(build_graph(paths, config, stages=fk.FAKE_STAGES), scheduler="sync")[0]
+    kw = outcome.contacts[0].info["kw"]
+    assert kw["clutter_threshold"] == 0.3 and kw["max_steps"] == 5
+    assert "batches_per_leg" not in kw  # pipeline-only fields stay out
+
+
+@pytest.mark.parametrize(
+    ("fail", "stage", "kind"),
+    [
+        ("open", "open", "SonarDataError"),
+        ("find_contacts", "find_contacts", "SonarDataError"),
+        ("crash", "find_contacts", "ZeroDivisionError"),
+    ],
+)
+def test_a_failing_leg_is_reported_and_the_others_complete(tmp_path, fail, stage, kind):
+    paths = fk.survey(tmp_path)
+    bad = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[0, 0, "cylinder"]], fail=fail)
+    summary = run_survey([*paths, bad], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    _check_three_objects(summary, tmp_path / "out", n_failed=1)
+    assert summary.n_legs == 4
+    (failure,) = summary.failures
+    assert failure["leg_id"] == "leg_zz" and failure["stage"] == stage and failure["type"] == kind
+    if kind == "SonarDataError":
+        assert str(bad) in failure["message"]  # the error names the file
+        assert "traceback" not in failure
+    else:
+        assert "ZeroDivisionError" in failure["traceback"]  # unexpected: keep where it happened
+    statuses = {leg["leg_id"]: leg["status"] for leg in summary.legs}
+    assert statuses == {"leg_00": "ok", "leg_01": "ok", "leg_02": "ok", "leg_zz": "failed"}
+
+
+def test_a_failing_classification_fails_only_its_leg(tmp_path):
+    paths = fk.survey(tmp_path)
+    bad = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[5, 5, "raise"]])
+    summary = run_survey([*paths, bad], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    _check_three_objects(summary, tmp_path / "out", n_failed=1)
+    (failure,) = summary.failures
+    assert failure["stage"] == "classify" and failure["message"] == "classifier failed"
+
+
+def test_a_corrupt_file_among_good_ones(tmp_path):
+    paths = fk.survey(tmp_path)
+    corrupt = tmp_path / "legs" / "corrupt.xtf"
+    corrupt.write_bytes(os.urandom(4096))
+    summary = run_survey([tmp_path / "legs"], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    assert len(paths) == 3 and summary.n_legs == 4
+    _check_three_objects(summary, tmp_path / "out", n_failed=1)
+    (failure,) = summary.failures
+    assert failure["type"] == "XTFFormatError" and str(corrupt) in failure["message"]
+
+
+def test_every_leg_failing_still_writes_outputs(tmp_path):
+    legs = [fk.write_leg(tmp_path / f"l{i}.xtf", [], fail="open") for i in range(2)]
+    summary = run_survey(legs, tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    assert summary.n_failed == 2 and summary.n_targets == 0
+    assert (tmp_path / "out" / "summary.json").exists()
+
+
+def test_legs_with_no_contacts_are_counted(tmp_path):
+    paths = fk.survey(tmp_path, n_legs=2)
+    empty = fk.write_leg(tmp_path / "legs" / "empty.xtf", [])
+    summary = run_survey([*paths, empty], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    assert summary.n_failed == 0
+    assert summary.skipped["legs with no contacts"] == 1
+
+
+def test_expand_inputs(tmp_path):
+    a = fk.write_leg(tmp_path / "a.XTF", [])
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    b = fk.write_leg(sub / "b.xtf", [])
+    (sub / "notes.txt").write_text("not a leg")
+    assert expand_inputs([tmp_path]) == [a.resolve(), b.resolve()]
+    assert expand_inputs([b, sub]) == [b.resolve()]  # duplicates dropped
+    with pytest.raises(MLOError, match="no such file"):
+        expand_inputs([tmp_path / "absent.xtf"])
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(MLOError, match=r"holds no \.xtf"):
+        expand_inputs([empty])
+
+
+def test_same_stem_in_two_folders_gives_two_legs(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    objects = [[0.0, 0.0, "sphere"]]
+    legs = [fk.write_leg(tmp_path / d / "leg.xtf", objects) for d in ("a", "b")]
+    summary = run_survey(legs, tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    assert [leg["leg_id"] for leg in summary.legs] == ["leg", "leg-2"]
+    assert summary.n_targets == 1
+    assert pd.read_csv(tmp_path / "out" / "targets.csv")["n_views"].tolist() == [2]
+
+
+def test_bad_scheduler_arguments(tmp_path):
+    paths = fk.survey(tmp_path, n_legs=1)
+    with pytest.raises(ValueError, match="not both"):
+        run_survey(paths, tmp_path / "o", workers=2, scheduler="threads")
+    with pytest.raises(ValueError, match="scheduler must be one of"):
+        run_survey(paths, tmp_path / "o", scheduler="gpu", stages=fk.FAKE_STAGES)
+    with pytest.raises(ValueError, match="valid stages"):
+        stage_functions({"detect": print})
+    assert stage_functions()["open"] is STAGES["open"]
+
+
+@pytest.mark.parametrize("scheduler", ["synchronous", "processes"])
+def test_local_schedulers_agree(tmp_path, scheduler):
+    paths = fk.survey(tmp_path)
+    out = tmp_path / scheduler
+    summary = run_survey(paths, out, _no_cache(), scheduler=scheduler, stages=fk.FAKE_STAGES)
+    _check_three_objects(summary, out)
+    assert summary.provenance["scheduler"] == f"local {scheduler}"
+
+
+def _local_cluster():
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=50,
+    )
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import Client
+
+    with _local_cluster() as cluster, Client(cluster) as client:
+        yield cluster, client
+
+
+@pytest.mark.slow
+def test_distributed_client_and_address_agree(tmp_path, cluster):
+    local_cluster, client = cluster
+    paths = fk.survey(tmp_path)
+    summary = run_survey(
+        paths, tmp_path / "a", _no_cache(), scheduler=client, stages=fk.FAKE_STAGES
+    )
+    _check_three_objects(summary, tmp_path / "a")
+    address = local_cluster.scheduler_address
+    summary = run_survey(
+        paths, tmp_path / "b", _no_cache(), scheduler=address, stages=fk.FAKE_STAGES
+    )
+    _check_three_objects(summary, tmp_path / "b")
+    assert summary.provenance["scheduler"] == f"distributed {address}"
+    pd.testing.assert_frame_equal(
+        pd.read_csv(tmp_path / "a" / "contacts.csv"), pd.read_csv(tmp_path / "b" / "contacts.csv")
+    )
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_run_does_not_stop_the_run(tmp_path, cluster):
+    """Kill the worker process running a leg's detection; distributed reruns it elsewhere."""
+    _, client = cluster
+    log = tmp_path / "calls.log"
+    paths = fk.survey(tmp_path, n_legs=2, sleep=2.0, log=log)
+    killed: list[int] = []
+    errors: list[BaseException] = []
+
+    def kill_a_busy_worker():
+        try:
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline:
+                processing = client.processing()
+                busy = [w for w, keys in processing.items() if any("contacts-" in k for k in keys)]
+                if busy:
+                    time.sleep(0.5)  # let the task start running
+                    pids = client.run(os.getpid, workers=busy[:1])
+                    pid = next(iter(pids.values()))
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
+                time.sleep(0.05)
+        except BaseException as exc:  # reported by the test below
+            errors.append(exc)
+
+    killer = threading.Thread(target=kill_a_busy_worker)
+    killer.start()
+    summary = run_survey(
+        paths, tmp_path / "out", _no_cache(), scheduler=client, stages=fk.FAKE_STAGES
+    )
+    killer.join()
+    assert not errors, errors
+    assert killed, "no worker was seen running a detection task"
+    assert summary.n_failed == 0
+    _check_three_objects(summary, tmp_path / "out", n_legs=2)
+    calls = [line.split() for line in log.read_text().splitlines()]
+    # two legs, and the killed worker's detection started again in another process
+    assert len(calls) == 3
+    assert killed[0] in {int(pid) for _, _, pid in calls}
+    client.wait_for_workers(2, timeout=30)  # the nanny restarted the killed worker
