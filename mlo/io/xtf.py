@@ -31,6 +31,9 @@ Conventions applied (each recorded in the returned attrs):
   ``attrs["nav_pings_repaired"]`` and ``attrs["nav_pings_dropped"]`` and a
   :class:`NavigationRepairWarning` is issued. ``file_ping`` (coordinate) keeps each
   ping's index among the file's sonar pings, so every ping is accounted for.
+- ``attrs["layback_m"]`` is the median of the ping headers' ``Layback`` (0 when the
+  file does not record one); positions are those in the file (sensor position when
+  recorded, else ship position: ``attrs["nav_source"]``), with no layback applied.
 """
 
 from __future__ import annotations
@@ -79,6 +82,8 @@ NAV_UNITS_LATLON = 3
 _MAX_CHANNELS = 6
 _PORT_ORDERS = ("far_to_near", "near_to_far")
 _NONFINITE = ("error", "mask")
+#: Angles interpolated on the circle: name -> (lowest value, period), degrees.
+_WRAP: dict[str, tuple[float, float]] = {"heading": (0.0, 360.0), "lon": (-180.0, 360.0)}
 
 
 class NavigationRepairWarning(UserWarning):
@@ -182,6 +187,7 @@ PING_FIELDS: list[str] = [
     "SensorDepth",
     "SensorPitch",
     "SensorRoll",
+    "Layback",
 ]
 #: The ping channel header fields :func:`index_xtf` keeps.
 CHAN_FIELDS: list[str] = [
@@ -674,18 +680,18 @@ def _positions(
 
 
 def _interp(
-    x: np.ndarray, good: np.ndarray, values: np.ndarray, period: float | None
+    x: np.ndarray, good: np.ndarray, values: np.ndarray, wrap: tuple[float, float] | None
 ) -> np.ndarray:
+    """Fill ``values[~good]`` linearly in ``x``; angles (``wrap`` = (low, period)) unwrapped."""
     out = values.copy()
     src = values[good]
-    if period is not None:
+    if wrap is not None:
+        low, period = wrap
         src = np.unwrap(src, period=period)
-    out[~good] = np.interp(x[~good], x[good], src)
-    if period is not None:
-        if period == 360.0 and np.all(np.abs(values[good]) <= 180):
-            out[~good] = (out[~good] + 180.0) % 360.0 - 180.0
-        else:
-            out[~good] = out[~good] % period
+    filled = np.interp(x[~good], x[good], src)
+    if wrap is not None:
+        filled = (filled - low) % period + low
+    out[~good] = filled
     return out
 
 
@@ -734,8 +740,7 @@ def _navigation(
     for name, values in nav.items():
         v = values[keep]
         if repaired:
-            period = 360.0 if name in ("heading", "lon") else None
-            v = _interp(x[keep], inner, v, period)
+            v = _interp(x[keep], inner, v, _WRAP.get(name))
         out[name] = v
     dropped = n - (last + 1 - first)
     attrs["nav_pings_repaired"] = repaired
@@ -1006,6 +1011,7 @@ def open_xtf(
         "slant_range_source": slant_source,
         "frequency_source": freq_source,
         "time_delay_range_m": r0,
+        "layback_m": float(np.median(headers["Layback"].astype(np.float64))),
         "packet_counts": ", ".join(f"{k}={v}" for k, v in index.packet_counts.items()),
         **nav_attrs,
     }

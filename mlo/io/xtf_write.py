@@ -17,6 +17,7 @@ What an XTF file can hold, and so what a round trip keeps:
   the sound speed are float32 fields; lat/lon are float64.
 - frequency is stored in kHz (float32 in the channel table).
 - port samples are stored far-to-near, as XTF recorders do.
+- ``attrs["layback_m"]`` (optional) goes into every ping's Layback field.
 """
 
 from __future__ import annotations
@@ -246,6 +247,8 @@ def write_xtf(
         for name in ("lat", "lon", "heading", "altitude", "depth", "speed", "pitch", "roll")
     }
     tfields = _time_fields(times)
+    # optional attr (legs read from XTF carry it; simulated legs need not)
+    layback = float(leg.attrs["layback_m"]) if "layback_m" in leg.attrs else 0.0
 
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
@@ -278,6 +281,7 @@ def write_xtf(
                 hdr["SensorDepth"] = nav["depth"][sl]
                 hdr["SensorPitch"] = nav["pitch"][sl]
                 hdr["SensorRoll"] = nav["roll"][sl]
+                hdr["Layback"] = layback
                 block["d0"] = values[0, :, ::-1]  # port far-to-near, as XTF stores it
                 block["d1"] = values[1]
                 f.write(block.tobytes())

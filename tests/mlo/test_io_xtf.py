@@ -252,6 +252,21 @@ def test_missing_navigation_interpolated_in_time_and_dropped_at_ends(tmp_path):
     np.testing.assert_allclose(leg["altitude"].values[[3, 4]], 5.0 + 0.1 * (3 + w * 3), atol=1e-5)
 
 
+def test_longitude_interpolated_across_the_antimeridian(tmp_path):
+    x = np.array([179.9998, 179.9999, 0.0, -179.9999, -179.9998])
+    y = np.array([10.0, 10.0, 0.0, 10.0, 10.0])
+    heading = np.array([358.0, 359.0, 0.0, 1.0, 2.0])
+    times_cs = np.arange(5) * 10
+    path = raw_xtf(tmp_path / "a.xtf", n_pings=5, x=x, y=y, heading=heading, times_cs=times_cs)
+    with pytest.warns(NavigationRepairWarning, match="1 interpolated"):
+        leg = open_xtf(path)
+    assert abs(abs(leg["lon"].values[2]) - 180.0) < 1e-9
+    assert -180.0 <= leg["lon"].values[2] < 180.0
+    assert leg["lat"].values[2] == pytest.approx(10.0)
+    # the missing ping's heading (recorded as 0 with the zero position) is interpolated too
+    assert leg["heading"].values[2] == pytest.approx(0.0, abs=1e-9)  # 359 -> 1 via north
+
+
 def test_projected_navigation_uses_file_projection(tmp_path):
     crs = pyproj.CRS("EPSG:32619")
     to_utm = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
