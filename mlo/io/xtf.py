@@ -437,7 +437,12 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
     # xtf_read_gen materialises every ping's samples as numpy arrays (the whole file
     # passes through Python objects), gives no file offsets for a later lazy read, and
     # reports truncation or corruption as bare RuntimeErrors without a byte position.
-    with path.open("rb", buffering=1 << 20) as f:
+    try:
+        stream = path.open("rb", buffering=1 << 20)
+    except OSError as exc:
+        msg = f"cannot open: {exc.strerror or exc}"
+        raise XTFFormatError(msg, path=path) from None
+    with stream as f:
         header, chan_info = _read_file_header(f, path, size)
         port, stbd = _select_channels(chan_info, path, channels)
         dtypes = [_sample_dtype(chan_info[i], path, i) for i in range(len(chan_info))]

@@ -7,7 +7,7 @@ import pytest
 import pyxtf
 
 from mlo.errors import LegValidationError, SonarDataError
-from mlo.io import SonarDataWarning, open_xtf, write_xtf
+from mlo.io import NavigationRepairWarning, SonarDataWarning, open_xtf, write_xtf
 from mlo.io.xtf import KNOT_M_S
 from mlo.leg import make_leg, validate_leg
 from mlo.provenance import read_provenance
@@ -172,3 +172,49 @@ def test_writer_rejects_what_xtf_cannot_hold(tmp_path):
         write_xtf(leg.drop_vars("heading"), tmp_path / "h.xtf")
     with pytest.raises(ValueError, match=r"sample_format must be one of \('uint16', 'float32'\)"):
         write_xtf(leg, tmp_path / "x.xtf", sample_format="int8")
+
+
+def test_random_times_round_trip_to_the_hundredth(tmp_path):
+    """Calendar decomposition (leap years, month ends, year ends) in the writer and reader."""
+    rng = np.random.default_rng(9)
+    lo = np.datetime64("1990-01-01", "s").astype(np.int64)
+    hi = np.datetime64("2060-01-01", "s").astype(np.int64)
+    cs = np.sort(rng.integers(lo * 100, hi * 100, size=300))
+    cs[:4] = [
+        np.datetime64("2000-02-29T23:59:59.99", "ms").astype(np.int64) // 10,
+        np.datetime64("2000-03-01T00:00:00.00", "ms").astype(np.int64) // 10,
+        np.datetime64("2016-12-31T23:59:59.99", "ms").astype(np.int64) // 10,
+        np.datetime64("2017-01-01T00:00:00.01", "ms").astype(np.int64) // 10,
+    ]
+    cs = np.sort(cs)
+    leg = synthetic_leg(rng, n_pings=cs.size, n_samples=4)
+    times = (cs * 10_000_000).astype("datetime64[ns]")
+    leg = leg.assign_coords(time=("ping", times))
+    back = open_xtf(write_xtf(leg, tmp_path / "r.xtf"))
+    np.testing.assert_array_equal(back["time"].values, times)
+
+
+@pytest.mark.realdata
+def test_real_leg_round_trips_through_the_writer(scotsman_xtf, tmp_path):
+    with pytest.warns(NavigationRepairWarning):
+        real = open_xtf(scotsman_xtf)
+    back = open_xtf(write_xtf(real, tmp_path / "copy.xtf"))
+    assert back.sizes == real.sizes
+    np.testing.assert_array_equal(back["intensity"].values, real["intensity"].values)
+    np.testing.assert_array_equal(back["time"].values, real["time"].values)
+    for key in NAV_KEYS:
+        np.testing.assert_allclose(back[key].values, real[key].values, rtol=1e-6, atol=1e-9)
+    for key in ("frequency_hz", "sound_speed_m_s", "slant_range_max_m", "sonar"):
+        assert back.attrs[key] == real.attrs[key]
+    np.testing.assert_array_equal(back["ping_number"].values, real["ping_number"].values)
+
+
+def test_lazy_leg_pickles_for_distributed_workers(tmp_path):
+    import pickle
+
+    rng = np.random.default_rng(10)
+    leg = synthetic_leg(rng, n_pings=30, n_samples=20)
+    lazy = open_xtf(write_xtf(leg, tmp_path / "k.xtf"), block_pings=8)
+    clone = pickle.loads(pickle.dumps(lazy))
+    assert clone["intensity"].chunks == lazy["intensity"].chunks
+    np.testing.assert_array_equal(clone["intensity"].values, leg["intensity"].values)
