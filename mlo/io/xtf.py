@@ -24,8 +24,9 @@ Conventions applied (each recorded in the returned attrs):
 - Navigation is lat/lon degrees when the file header's ``NavUnits`` is 3, projected
   metres otherwise, converted with the projection named in the header's
   ``ProjectionType`` (or the ``crs`` keyword); with neither, :class:`NavigationError`.
-- A ping's navigation is *missing* when its position is (0, 0) or any of
-  position, heading, altitude, depth, speed, pitch, roll is not finite. Missing
+- A ping's navigation is *missing* when its position is (0, 0), its altitude is
+  negative (no bottom lock), or any of position, heading, altitude, depth, speed,
+  pitch, roll is not finite. Missing
   pings bracketed by good ones are interpolated linearly in time (heading and
   longitude unwrapped); missing pings at the ends are dropped. Counts go into
   ``attrs["nav_pings_repaired"]`` and ``attrs["nav_pings_dropped"]`` and a
@@ -718,7 +719,7 @@ def _navigation(
         "pitch": h["SensorPitch"].astype(np.float64),
         "roll": h["SensorRoll"].astype(np.float64),
     }
-    good = has_position.copy()
+    good = has_position & (nav["altitude"] >= 0)  # negative: no bottom lock (e.g. -1)
     for values in nav.values():
         good &= np.isfinite(values)
     n = good.size
@@ -726,7 +727,8 @@ def _navigation(
     if n_good < 2:
         msg = (
             f"no usable navigation: {n_good} of {n} sonar pings have a position and finite "
-            "attitude (positions (0, 0) or non-finite count as missing)"
+            "attitude (positions (0, 0), negative altitudes and non-finite values count as "
+            "missing)"
         )
         raise NavigationError(msg, path=path)
     first, last = int(np.argmax(good)), n - 1 - int(np.argmax(good[::-1]))
@@ -1044,7 +1046,8 @@ def open_xtf(
     repaired, dropped = nav_attrs["nav_pings_repaired"], nav_attrs["nav_pings_dropped"]
     if repaired or dropped:
         msg = (
-            f"{path}: navigation missing (zero or non-finite position/attitude) for "
+            f"{path}: navigation missing (zero position, negative altitude or non-finite "
+            f"values) for "
             f"{int(missing.sum())} of {n_file} pings: {repaired} interpolated in "
             f"{nav_attrs['nav_interpolation']}, {dropped} dropped at the ends "
             f"({nav_attrs['nav_pings_dropped_start']} at the start, "

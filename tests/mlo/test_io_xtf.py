@@ -252,6 +252,18 @@ def test_missing_navigation_interpolated_in_time_and_dropped_at_ends(tmp_path):
     np.testing.assert_allclose(leg["altitude"].values[[3, 4]], 5.0 + 0.1 * (3 + w * 3), atol=1e-5)
 
 
+def test_negative_altitude_counts_as_missing(tmp_path):
+    path = raw_xtf(tmp_path / "alt.xtf", n_pings=6)
+    raw = bytearray(path.read_bytes())
+    ping = (len(raw) - 1024) // 6
+    offset = 1024 + 2 * ping + pyxtf.XTFPingHeader.SensorPrimaryAltitude.offset
+    raw[offset : offset + 4] = np.float32(-1.0).tobytes()
+    path.write_bytes(bytes(raw))
+    with pytest.warns(NavigationRepairWarning, match="1 of 6 pings: 1 interpolated"):
+        leg = open_xtf(path)
+    assert leg["altitude"].values[2] == pytest.approx(5.2)  # 5.0 + 0.1 * ping
+
+
 def test_longitude_interpolated_across_the_antimeridian(tmp_path):
     x = np.array([179.9998, 179.9999, 0.0, -179.9999, -179.9998])
     y = np.array([10.0, 10.0, 0.0, 10.0, 10.0])
