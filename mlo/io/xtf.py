@@ -21,6 +21,8 @@ Conventions applied (each recorded in the returned attrs):
 - Frequencies are stored in kHz (``XTFChanInfo.Frequency``, float; the ping
   channel header's uint16 ``Frequency`` as fallback); ``frequency_hz`` is in Hz.
 - Speeds are stored in knots; ``speed`` is in m/s.
+- Samples (uint8/16/32 or float32 in the file) become float32 intensity, exactly
+  for 8- and 16-bit samples (uint32 above 2**24 is rounded to float32).
 - Navigation is lat/lon degrees when the file header's ``NavUnits`` is 3, projected
   metres otherwise, converted with the projection named in the header's
   ``ProjectionType`` (or the ``crs`` keyword); with neither, :class:`NavigationError`.
