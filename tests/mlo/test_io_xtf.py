@@ -430,3 +430,34 @@ def test_info_through_the_cli(tmp_path, capsys):
     assert "20 in the leg of 20 in the file; 32 samples per side (uint16)" in out
     assert main(["info", str(tmp_path / "missing.xtf")]) == 2
     assert "missing.xtf: no such file" in capsys.readouterr().err
+
+
+def test_other_packets_between_pings_are_skipped(tmp_path):
+    """Attitude, notes and unknown vendor packets interleaved: pings unevenly spaced."""
+    n, ns = 10, 24
+    rng = np.random.default_rng(12)
+    data = rng.integers(0, 65535, size=(2, n, ns))
+    plain = raw_xtf(tmp_path / "plain.xtf", n_pings=n, n_samples=ns, data=data).read_bytes()
+    ping = (len(plain) - 1024) // n
+    attitude = pyxtf.XTFAttitudeData()
+    attitude.NumBytesThisRecord = ctypes.sizeof(attitude)
+    notes = pyxtf.XTFNotesHeader()
+    notes.NumBytesThisRecord = ctypes.sizeof(notes)
+    vendor = pyxtf.XTFPacketStart()
+    vendor.HeaderType = 199
+    vendor.NumBytesThisRecord = ctypes.sizeof(vendor) + 37
+    extras = [bytes(attitude), bytes(notes), bytes(vendor) + bytes(37)]
+    parts = [plain[:1024]]
+    for i in range(n):
+        parts.append(extras[i % 3] * (i % 4))
+        parts.append(plain[1024 + i * ping : 1024 + (i + 1) * ping])
+    path = tmp_path / "mixed.xtf"
+    path.write_bytes(b"".join(parts))
+    leg = open_xtf(path, block_pings=4)
+    np.testing.assert_array_equal(leg["intensity"].values[1], data[1])
+    np.testing.assert_array_equal(leg["intensity"].values[0], data[0][:, ::-1])
+    counts = dict(item.split("=") for item in leg.attrs["packet_counts"].split(", "))
+    assert counts["sonar"] == "10"
+    assert int(counts["attitude"]) + int(counts["notes"]) + int(
+        counts["custom_vendor_data"]
+    ) == sum(i % 4 for i in range(n))
