@@ -381,13 +381,20 @@ class FuseConfig(Section):
     ----------
     rule : {"dempster", "yager", "dubois_prade"}, default "dempster"
         Combination rule.
-    discounting : str or None, default None
-        Per-view reliability discounting (see :func:`pipeline.fuse.fuse_targets`), None for none.
+    discounting : {"range", "grazing", "fit"} or None, default None
+        Per-view reliability discounting (:func:`pipeline.fuse.view_reliability`);
+        None (absent from the file) for none.
+    alpha_min : float, default 0.5
+        Floor of the per-view reliabilities when discounting.
+    view_sigma_m : float, default 1.6
+        Prior per-axis position error of one view, metres (fused position).
     """
 
     name: ClassVar[str] = "fuse"
     rule: Literal["dempster", "yager", "dubois_prade"] = _kw("dempster")
-    discounting: str | None = field(default=None)
+    discounting: Literal["range", "grazing", "fit"] | None = _kw(None)
+    alpha_min: float = _kw(0.5, ge=0.0, le=1.0)
+    view_sigma_m: float = _kw(1.6, gt=0.0)
 
 
 @dataclass(frozen=True)

@@ -363,7 +363,16 @@ def _task_load(state: LegState, cache: StageCache, stage: str, key: str) -> LegS
 def _task_classify_batch(
     state: LegState, index: int, n_batches: int, config: PipelineConfig, stages: Mapping[str, Any]
 ) -> tuple[list[Contact], dict[str, int], float, dict[str, str] | None]:
-    """Classify contacts ``index::n_batches`` of the leg: (contacts, skipped, seconds, error)."""
+    """Classify contacts ``index::n_batches`` of the leg: (contacts, skipped, seconds, error).
+
+    Contacts are classified one at a time so that one contact the classifier
+    refuses (e.g. bad geometry) costs only that contact: it keeps no mass, its
+    error goes into ``contact.info["classify_error"]`` and it is not fused. A
+    :class:`~mlo.errors.ConfigError` (bad parameters: every contact would fail)
+    fails the leg instead.
+    """
+    from mlo.errors import ConfigError
+
     if not state.ok:
         return [], {}, 0.0, None
     chosen = [
@@ -371,20 +380,26 @@ def _task_classify_batch(
         for c in state.contacts[index::n_batches]
         if config.classify.classify_false_alarms or c.false_alarm is None
     ]
-    if not chosen:
-        return [], {}, 0.0, None
     kw = {**config.classify.kwargs(), **config.evidence.kwargs()}
     start = time.perf_counter()
-    try:
-        done = list(stages["classify"](chosen, **kw))
-    except Exception as exc:  # reported for the leg, like any other stage failure
-        return [], {}, time.perf_counter() - start, _error_record("classify", exc)
+    done: list[Contact] = []
     skipped: dict[str, int] = {}
-    for c in done:
-        for fit in c.fits.values():
+    for contact in chosen:
+        try:
+            (result,) = stages["classify"]([contact], **kw)
+        except ConfigError as exc:
+            return [], {}, time.perf_counter() - start, _error_record("classify", exc)
+        except Exception as exc:  # one contact's failure is recorded on it; the leg goes on
+            contact.info = {**contact.info, "classify_error": _error_record("classify", exc)}
+            contact.mass = None
+            done.append(contact)
+            skipped = _add(skipped, {"contacts not classified (classifier error)": 1})
+            continue
+        for fit in result.fits.values():
             if fit.skipped:
-                reason = f"class searches skipped ({fit.skipped})"
-                skipped[reason] = skipped.get(reason, 0) + 1
+                reason = f"class searches skipped ({fit.skipped.split(' (')[0]})"
+                skipped = _add(skipped, {reason: 1})
+        done.append(result)
     return done, skipped, time.perf_counter() - start, None
 
 

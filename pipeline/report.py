@@ -9,7 +9,9 @@
     ``legs`` and ``contact_ids`` (``;``-separated).
 ``contacts.csv``
     One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
-    then ``pl_*``, ``side, ping, ground_range_m, false_alarm``, and per class
+    then ``pl_*``, ``side, ping, ground_range_m, false_alarm``, ``error`` (why the
+    classifier refused the contact, if it did: such a contact has no mass and no
+    target), and per class
     ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``<class>_omega_par``,
     ``<class>_omega_high``, ``<class>_omega_final``, ``<class>_skipped`` and the
     fitted parameters ``<class>_<param>`` (e.g. ``cylinder_length_m``).
@@ -305,6 +307,10 @@ def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=columns)
 
 
+def _error_text(record: dict[str, str] | None) -> str:
+    return "" if record is None else f"{record['type']}: {record['message']}"
+
+
 def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> pd.DataFrame:
     """One row per contact (see the module docstring for the columns).
 
@@ -345,6 +351,7 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
                 "ping": float(c.ping),
                 "ground_range_m": float(c.ground_range_m),
                 "false_alarm": c.false_alarm or "",
+                "error": _error_text(c.info.get("classify_error")),
             }
         )
         for cls in CLASSES:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from mlo.contact import ClassFit, Contact, ContactGeometry
-from mlo.errors import SonarDataError, XTFFormatError
+from mlo.errors import ConfigError, SonarDataError, XTFFormatError
 from mlo.evidence import FRAME, combine_many
 from mlo.leg import make_leg
 
@@ -134,6 +134,8 @@ def fake_classify(contacts, **kw: Any):
         spec_cls = c.info["truth"][2]
         if spec_cls == "raise":
             raise ValueError("classifier failed")
+        if spec_cls == "bad_config":
+            raise ConfigError("max_steps must be >= 1, got 0")
         m = np.zeros(16)
         m[1 << FRAME.index(spec_cls)] = 0.7
         m[15] = 0.3
@@ -195,7 +197,7 @@ class FakeTarget:
     position_sigma_m: float
 
 
-def fake_fuse(contacts, labels, x, y, *, rule, discounting):
+def fake_fuse(contacts, labels, x, y, *, rule, discounting, **kw):
     targets = []
     for t, label in enumerate(sorted(set(labels.tolist()))):
         members = [c for c, lab in zip(contacts, labels, strict=True) if lab == label]

@@ -55,7 +55,8 @@ def test_int_is_accepted_where_a_float_is_expected(tmp_path):
     ("text", "expected"),
     [
         ("[detector]\nx = 1\n", "valid sections: ['io', 'preprocess'"),
-        ("[fuse]\nrul = 'x'\n", "valid keys: ['rule', 'discounting']"),
+        ("[fuse]\nrul = 'x'\n", "valid keys: ['rule', 'discounting', 'alpha_min', 'view_sigma_m']"),
+        ("[fuse]\ndiscounting = 'weight'\n", "must be one of ['range', 'grazing', 'fit']"),
         ("[fuse]\nrule = 'average'\n", "must be one of ['dempster', 'yager', 'dubois_prade']"),
         ("[io]\nblock_pings = 1.5\n", "must be an integer"),
         ("[io]\nblock_pings = true\n", "must be an integer"),

@@ -112,13 +112,28 @@ def test_a_failing_leg_is_reported_and_the_others_complete(tmp_path, fail, stage
     assert statuses == {"leg_00": "ok", "leg_01": "ok", "leg_02": "ok", "leg_zz": "failed"}
 
 
-def test_a_failing_classification_fails_only_its_leg(tmp_path):
+def test_a_contact_the_classifier_refuses_costs_only_that_contact(tmp_path):
     paths = fk.survey(tmp_path)
-    bad = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[5, 5, "raise"]])
+    odd = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[0, 0, "cylinder"], [5, 5, "raise"]])
+    summary = run_survey([*paths, odd], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    assert summary.n_failed == 0
+    assert summary.skipped["contacts not classified (classifier error)"] == 1
+    t = pd.read_csv(tmp_path / "out" / "targets.csv")
+    cyl = t[t["decision"] == "cylinder"].iloc[0]
+    assert cyl["n_views"] == 4  # the good contact of leg_zz was fused
+    c = pd.read_csv(tmp_path / "out" / "contacts.csv", keep_default_na=False, na_values=[""])
+    bad = c[c["contact_id"] == "leg_zz-s0001"].iloc[0]
+    assert bad["error"] == "ValueError: classifier failed"
+    assert pd.isna(bad["target_id"]) and pd.isna(bad["bel_cylinder"])
+
+
+def test_bad_classifier_parameters_fail_the_leg(tmp_path):
+    paths = fk.survey(tmp_path)
+    bad = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[5, 5, "bad_config"]])
     summary = run_survey([*paths, bad], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
     _check_three_objects(summary, tmp_path / "out", n_failed=1)
     (failure,) = summary.failures
-    assert failure["stage"] == "classify" and failure["message"] == "classifier failed"
+    assert failure["stage"] == "classify" and failure["type"] == "ConfigError"
 
 
 def test_a_corrupt_file_among_good_ones(tmp_path):
