@@ -3,9 +3,12 @@
 Synthetic truth: objects scattered at constant density (so the work per contact
 is the same at every size), 15 % of them placed 2-9 m from another object (the
 hard cases that force component splitting), each seen by each of 8 legs with
-probability 0.65; every leg has its own navigation offset (per-axis sigma 1.5 m)
-and every view a detection jitter (per-axis sigma 0.5 m). The gate comes from
-:func:`pipeline.associate.association_gate` with those same sigmas.
+probability 0.65; every leg has its own constant navigation offset (per-axis
+sigma 1.5 m) plus a slowly varying drift (0.7 m rms) and every view a detection
+jitter (per-axis sigma 0.5 m), as in the simulator's default navigation error.
+The gate comes from :func:`pipeline.associate.association_gate` with those
+sigmas. Each size is associated plainly and with ``refine=True`` (per-leg
+offsets estimated from the first association and removed).
 
 Accuracy against the truth: pair precision and recall (pairs of contacts put in
 one group / truly of one object) and the share of objects whose views form
@@ -23,6 +26,7 @@ from pipeline.associate import associate, association_gate
 N_LEGS = 8
 P_SEEN = 0.65
 NAV_SIGMA_M = 1.5
+DRIFT_M = 0.7
 DET_SIGMA_M = 0.5
 OBJECTS_PER_KM2 = 400.0
 
@@ -44,7 +48,13 @@ def synthetic_contacts(
     seen = rng.random((n_objects, N_LEGS)) < P_SEEN
     o_idx, l_idx = np.nonzero(seen)
     nav = rng.normal(0, NAV_SIGMA_M, size=(N_LEGS, 2))
-    xy = obj[o_idx] + nav[l_idx] + rng.normal(0, DET_SIGMA_M, size=(len(o_idx), 2))
+    # Slowly varying navigation drift along each leg (legs run north-south):
+    # a sum of random sinusoids of northing, rms DRIFT_M per axis, wavelengths 200-800 m.
+    freq = 2 * np.pi / rng.uniform(200.0, 800.0, size=(N_LEGS, 2, 4))
+    phase = rng.uniform(0, 2 * np.pi, size=(N_LEGS, 2, 4))
+    north = obj[o_idx, 1][:, None, None]
+    drift = DRIFT_M * np.sqrt(2 / 4) * np.sin(freq[l_idx] * north + phase[l_idx]).sum(axis=-1)
+    xy = obj[o_idx] + nav[l_idx] + drift + rng.normal(0, DET_SIGMA_M, size=(len(o_idx), 2))
     legs = np.array([f"leg_{i:02d}" for i in range(N_LEGS)])[l_idx]
     return xy[:, 0], xy[:, 1], legs, o_idx
 
@@ -72,27 +82,30 @@ def pair_scores(labels: np.ndarray, truth: np.ndarray) -> tuple[float, float, fl
 
 def main(quick: bool = False) -> None:
     sizes = [2_000, 6_000, 20_000] if quick else [10_000, 30_000, 100_000]
-    gate = association_gate(nav_sigma_m=NAV_SIGMA_M, detection_sigma_m=DET_SIGMA_M)
-    print(f"gate {gate:.2f} m (nav sigma {NAV_SIGMA_M} m, detection sigma {DET_SIGMA_M} m)")
+    nav = float(np.hypot(NAV_SIGMA_M, DRIFT_M))
+    gate = association_gate(nav_sigma_m=nav, detection_sigma_m=DET_SIGMA_M)
+    print(f"gate {gate:.2f} m (nav sigma {nav:.2f} m, detection sigma {DET_SIGMA_M} m)")
     print(
-        f"{'contacts':>9} {'objects':>8} {'time s':>7} {'us/contact':>10} "
+        f"{'contacts':>9} {'objects':>8} {'refine':>6} {'time s':>7} {'us/contact':>10} "
         f"{'pair prec':>9} {'pair rec':>8} {'exact':>6}"
     )
-    rows = []
+    times: dict[bool, list[tuple[int, float]]] = {False: [], True: []}
     for n in sizes:
         rng = np.random.default_rng(n)
         x, y, legs, truth = synthetic_contacts(n, rng=rng)
-        start = time.perf_counter()
-        labels = associate(x, y, legs, gate_m=gate)
-        elapsed = time.perf_counter() - start
-        precision, recall, exact = pair_scores(labels, truth)
-        rows.append((len(x), elapsed))
+        for refine in (False, True):
+            start = time.perf_counter()
+            labels = associate(x, y, legs, gate_m=gate, refine=refine)
+            elapsed = time.perf_counter() - start
+            precision, recall, exact = pair_scores(labels, truth)
+            times[refine].append((len(x), elapsed))
+            print(
+                f"{len(x):9d} {truth.max() + 1:8d} {refine!s:>6} {elapsed:7.2f} "
+                f"{1e6 * elapsed / len(x):10.1f} {precision:9.4f} {recall:8.4f} {exact:6.3f}"
+            )
+    for refine, rows in times.items():
+        (n0, t0), (n1, t1) = rows[0], rows[-1]
         print(
-            f"{len(x):9d} {truth.max() + 1:8d} {elapsed:7.2f} {1e6 * elapsed / len(x):10.1f} "
-            f"{precision:9.4f} {recall:8.4f} {exact:6.3f}"
+            f"scaling (refine={refine}): {n1 / n0:.1f}x contacts took {t1 / t0:.1f}x time "
+            f"(linear {n1 / n0:.1f}x, quadratic {(n1 / n0) ** 2:.0f}x)"
         )
-    (n0, t0), (n1, t1) = rows[0], rows[-1]
-    print(
-        f"scaling: {n1 / n0:.1f}x contacts took {t1 / t0:.1f}x time "
-        f"(linear would be {n1 / n0:.1f}x, quadratic {(n1 / n0) ** 2:.0f}x)"
-    )

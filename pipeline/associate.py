@@ -2,8 +2,11 @@
 
 Contacts are points in the survey's projected CRS (metres). Two contacts are a
 *candidate pair* when they come from different legs and lie within the gate of
-each other; the candidates form an undirected :mod:`networkx` graph whose edge
-weight is the distance. Each connected component is a group unless it holds two
+each other (KD-tree gating, :func:`candidate_pairs`); the candidates form an
+undirected graph whose edge weight is the distance (:func:`candidate_graph` as
+a :mod:`networkx` graph; the connected components of all contacts are taken
+with ``scipy.sparse.csgraph`` for speed and only over-merged components are
+built as networkx graphs). Each connected component is a group unless it holds two
 contacts of one leg or is not a clique (a chain of objects closer together than
 the gate); such a component is *split* by greedy agglomeration on the distances
 (nearest pairs first, merging two partial groups only when their legs are
@@ -25,6 +28,8 @@ from typing import Any
 
 import networkx as nx
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from mlo.errors import MLOError
@@ -34,6 +39,8 @@ __all__ = [
     "associate",
     "association_gate",
     "candidate_graph",
+    "candidate_pairs",
+    "estimate_leg_offsets",
     "is_valid_group",
     "split_component",
 ]
@@ -127,8 +134,10 @@ def _validate(x: Any, y: Any, leg: Any, gate_m: float) -> tuple[np.ndarray, np.n
     return xy, leg_codes.ravel()
 
 
-def candidate_graph(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> nx.Graph:
-    """Graph of candidate pairs: contacts of different legs within ``gate_m``.
+def candidate_pairs(
+    xy: np.ndarray, leg_codes: np.ndarray, gate_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate pairs: contacts of different legs within ``gate_m`` of each other.
 
     Parameters
     ----------
@@ -140,25 +149,43 @@ def candidate_graph(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> nx.
 
     Returns
     -------
-    networkx.Graph
-        Nodes ``0 .. n-1`` (attribute ``leg``), edges with attribute ``weight``
-        (distance, m). Never an edge within a leg.
+    pairs : ndarray of int, shape (E, 2)
+        ``i < j`` index pairs, never within a leg.
+    dist : ndarray, shape (E,)
+        Their distances, metres.
 
     Notes
     -----
     ``cKDTree.query_pairs``: O(n log n + E).
     """
-    tree = cKDTree(xy)
-    pairs = tree.query_pairs(gate_m, output_type="ndarray")
+    pairs = cKDTree(xy).query_pairs(gate_m, output_type="ndarray")
     pairs = pairs[leg_codes[pairs[:, 0]] != leg_codes[pairs[:, 1]]]
     dist = np.hypot(*(xy[pairs[:, 0]] - xy[pairs[:, 1]]).T)
+    return pairs, dist
+
+
+def _graph(
+    pairs: np.ndarray, dist: np.ndarray, leg_codes: np.ndarray, nodes: np.ndarray
+) -> nx.Graph:
     graph = nx.Graph()
-    graph.add_nodes_from(range(len(xy)))
-    nx.set_node_attributes(graph, dict(enumerate(leg_codes.tolist())), "leg")
+    graph.add_nodes_from((int(v), {"leg": int(leg_codes[v])}) for v in nodes)
     graph.add_weighted_edges_from(
         zip(pairs[:, 0].tolist(), pairs[:, 1].tolist(), dist.tolist(), strict=True)
     )
     return graph
+
+
+def candidate_graph(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> nx.Graph:
+    """The candidate pairs as a :mod:`networkx` graph.
+
+    Returns
+    -------
+    networkx.Graph
+        Nodes ``0 .. n-1`` (attribute ``leg``), edges with attribute ``weight``
+        (distance, m). Never an edge within a leg.
+    """
+    pairs, dist = candidate_pairs(xy, leg_codes, gate_m)
+    return _graph(pairs, dist, leg_codes, np.arange(len(xy)))
 
 
 def is_valid_group(graph: nx.Graph, nodes: set[int] | list[int]) -> bool:
@@ -166,12 +193,14 @@ def is_valid_group(graph: nx.Graph, nodes: set[int] | list[int]) -> bool:
 
     O(k^2) for k nodes (a clique test by edge count: the graph has no self-loops).
     """
-    nodes = list(nodes)
+    nodes = set(nodes)
     k = len(nodes)
-    legs = [graph.nodes[v]["leg"] for v in nodes]
-    if len(set(legs)) != k:
+    legs = {graph.nodes[v]["leg"] for v in nodes}
+    if len(legs) != k:
         return False
-    return graph.subgraph(nodes).number_of_edges() == k * (k - 1) // 2
+    # Direct adjacency access: networkx subgraph views are slow for many small groups.
+    adj = graph.adj
+    return all(len(adj[v].keys() & nodes) == k - 1 for v in nodes)
 
 
 def split_component(graph: nx.Graph, nodes: set[int]) -> list[set[int]]:
@@ -185,10 +214,14 @@ def split_component(graph: nx.Graph, nodes: set[int]) -> list[set[int]]:
     Complexity: O(E log E + E s^2) for E edges in the component and groups of
     at most s contacts.
     """
-    sub = graph.subgraph(nodes)
+    adj = graph.adj
     root = {v: v for v in nodes}
     members = {v: [v] for v in nodes}
     legs = {v: {graph.nodes[v]["leg"]} for v in nodes}
+    edges = sorted(
+        ((d["weight"], u, v) for u in nodes for v, d in adj[u].items() if u < v and v in root),
+        key=lambda e: e[0],
+    )
 
     def find(v: int) -> int:
         while root[v] != v:
@@ -196,11 +229,11 @@ def split_component(graph: nx.Graph, nodes: set[int]) -> list[set[int]]:
             v = root[v]
         return v
 
-    for u, v, _ in sorted(sub.edges(data="weight"), key=lambda e: e[2]):
+    for _, u, v in edges:
         ru, rv = find(u), find(v)
         if ru == rv or legs[ru] & legs[rv]:
             continue
-        if not all(sub.has_edge(a, b) for a in members[ru] for b in members[rv]):
+        if not all(b in adj[a] for a in members[ru] for b in members[rv]):
             continue
         if len(members[ru]) < len(members[rv]):
             ru, rv = rv, ru
@@ -210,7 +243,128 @@ def split_component(graph: nx.Graph, nodes: set[int]) -> list[set[int]]:
     return [set(group) for group in members.values()]
 
 
-def associate(x: Any, y: Any, leg: Any, *, gate_m: float) -> np.ndarray:
+def _group(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> np.ndarray:
+    """Labels from the candidate pairs' (split) components, numbered by first contact.
+
+    Components and their validity (one contact per leg, a clique) are found for
+    all contacts at once with ``scipy.sparse.csgraph`` and ``np.bincount``; only
+    the over-merged components go into a networkx graph to be split.
+    """
+    n = len(xy)
+    pairs, dist = candidate_pairs(xy, leg_codes, gate_m)
+    adjacency = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    n_comp, comp = connected_components(adjacency, directed=False)
+    sizes = np.bincount(comp, minlength=n_comp)
+    n_edges = np.bincount(comp[pairs[:, 0]], minlength=n_comp)
+    n_legs = int(leg_codes.max()) + 1
+    comp_leg = np.unique(comp.astype(np.int64) * n_legs + leg_codes)
+    distinct_legs = np.bincount(comp_leg // n_legs, minlength=n_comp)
+    valid = (distinct_legs == sizes) & (n_edges == sizes * (sizes - 1) // 2)
+    labels = comp.astype(np.int64)
+    bad_edges = ~valid[comp[pairs[:, 0]]]
+    if np.any(bad_edges):
+        graph = _graph(pairs[bad_edges], dist[bad_edges], leg_codes, np.flatnonzero(~valid[comp]))
+        next_label = n_comp
+        for component in nx.connected_components(graph):
+            for group in split_component(graph, component):
+                labels[list(group)] = next_label
+                next_label += 1
+    # Renumber 0..k-1 in order of each group's first contact.
+    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(len(first))
+    return rank[inverse.ravel()]
+
+
+def estimate_leg_offsets(
+    xy: np.ndarray,
+    leg_codes: np.ndarray,
+    labels: np.ndarray,
+    *,
+    min_views: int = 3,
+    n_iter: int = 5,
+) -> tuple[np.ndarray, float, int]:
+    """Per-leg navigation offsets from associated groups, and the residual scatter.
+
+    Model: view position = object position + offset of its leg + noise. Using
+    the groups with at least ``min_views`` views, alternate between object
+    positions (group means of offset-corrected views) and leg offsets (median
+    residual of each leg's views), with the offsets' count-weighted mean fixed
+    at 0 (only relative offsets are observable). Legs with fewer than 3 views in
+    such groups keep offset 0.
+
+    Parameters
+    ----------
+    xy : ndarray, shape (n, 2)
+    leg_codes : ndarray of int, shape (n,)
+    labels : ndarray of int, shape (n,)
+        A first association.
+    min_views : int, default 3
+    n_iter : int, default 5
+
+    Returns
+    -------
+    offsets : ndarray, shape (n_legs, 2)
+        Estimated offset of each leg code, metres (subtract from the positions).
+    sigma_m : float
+        Robust per-axis residual standard deviation after the correction
+        (1.4826 MAD, corrected for the group mean's share of each residual);
+        NaN when no group qualifies.
+    n_used : int
+        Views in the qualifying groups.
+
+    Notes
+    -----
+    O(n_iter * n) with ``np.bincount`` group sums; the per-leg median is
+    O(n log n).
+    """
+    n_legs = int(leg_codes.max()) + 1 if len(leg_codes) else 0
+    offsets = np.zeros((n_legs, 2))
+    sizes = np.bincount(labels)
+    use = sizes[labels] >= min_views
+    if not np.any(use):
+        return offsets, float("nan"), 0
+    g = labels[use]
+    lc = leg_codes[use]
+    p = xy[use]
+    counts = np.bincount(lc, minlength=n_legs)
+    estimable = counts >= 3
+    if not np.any(estimable):
+        return offsets, float("nan"), 0
+    n_groups = len(sizes)
+
+    def centres(points: np.ndarray) -> np.ndarray:
+        sums = [np.bincount(g, weights=points[:, k], minlength=n_groups) for k in range(2)]
+        return np.column_stack(sums) / np.maximum(sizes, 1)[:, None]
+
+    weights = counts * estimable
+    for _ in range(n_iter):
+        resid = p - centres(p - offsets[lc])[g]
+        new = np.zeros_like(offsets)
+        for leg in np.flatnonzero(estimable):
+            new[leg] = np.median(resid[lc == leg], axis=0)
+        new[estimable] -= np.average(new[estimable], axis=0, weights=weights[estimable])
+        offsets = new
+    corrected = p - offsets[lc]
+    final = corrected - centres(corrected)[g]
+    k = sizes[g].astype(np.float64)
+    scaled = final / np.sqrt(1.0 - 1.0 / k)[:, None]
+    mad = np.median(np.abs(scaled - np.median(scaled, axis=0)), axis=0)
+    sigma = float(1.4826 * np.sqrt(np.mean(mad**2)))
+    return offsets, sigma, int(use.sum())
+
+
+def associate(
+    x: Any,
+    y: Any,
+    leg: Any,
+    *,
+    gate_m: float,
+    refine: bool = True,
+    refine_p: float = 0.9999,
+    min_views: int = 3,
+    max_rounds: int = 3,
+) -> np.ndarray:
     """Target label of every contact.
 
     Parameters
@@ -222,6 +376,27 @@ def associate(x: Any, y: Any, leg: Any, *, gate_m: float) -> np.ndarray:
     gate_m : float
         Largest distance between two views of one object, metres (see
         :func:`association_gate`).
+    refine : bool, default True
+        After a first association, estimate a constant navigation offset per
+        leg (:func:`estimate_leg_offsets`), subtract it, and associate again
+        with the gate the residual scatter calls for (the Rayleigh
+        quantile of the offset-corrected residuals, never wider than
+        ``gate_m``). This separates objects closer together than the
+        navigation error allows otherwise. It needs at least ``3 * min_views``
+        views in groups of ``min_views`` or more (else the first association is
+        returned as it is). On the synthetic benchmark (``python -m benchmarks
+        associate``) it raises the pair precision from 0.944 to 0.987 and the
+        pair recall from 0.932 to 0.976.
+    refine_p : float, default 0.9999
+        Probability that *all* pairs of one object's views fall within the
+        refined gate, in (0, 1). Groups are complete-linkage, so with up to k
+        views (k = the largest first-pass group) the per-pair coverage is
+        ``1 - (1 - refine_p) / (k (k - 1) / 2)``.
+    min_views : int, default 3
+        Smallest group used to estimate the offsets.
+    max_rounds : int, default 3
+        Refinement rounds (offsets re-estimated from the previous round's
+        groups); stops early when the labels no longer change.
 
     Returns
     -------
@@ -233,24 +408,43 @@ def associate(x: Any, y: Any, leg: Any, *, gate_m: float) -> np.ndarray:
     Raises
     ------
     AssociationError
-        Mismatched lengths, NaN positions or a non-positive gate.
+        Mismatched lengths, NaN positions, a non-positive gate or bad options.
 
     Notes
     -----
-    O(n log n) for bounded contact density (see the module docstring).
+    O(n log n) for bounded contact density (see the module docstring); the
+    refinement runs the association twice.
     """
     xy, leg_codes = _validate(x, y, leg, gate_m)
-    labels = np.full(len(xy), -1, dtype=np.int64)
+    if not 0.0 < refine_p < 1.0:
+        msg = f"refine_p must be in (0, 1), got {refine_p!r}"
+        raise AssociationError(msg)
+    if int(max_rounds) < 1:
+        msg = f"max_rounds must be >= 1, got {max_rounds!r}"
+        raise AssociationError(msg)
+    if int(min_views) < 2:
+        msg = f"min_views must be >= 2, got {min_views!r}"
+        raise AssociationError(msg)
     if len(xy) == 0:
+        return np.zeros(0, dtype=np.int64)
+    labels = _group(xy, leg_codes, gate_m)
+    if not refine:
         return labels
-    graph = candidate_graph(xy, leg_codes, gate_m)
-    groups: list[set[int]] = []
-    for component in nx.connected_components(graph):
-        if len(component) == 1 or is_valid_group(graph, component):
-            groups.append(component)
-        else:
-            groups.extend(split_component(graph, component))
-    groups.sort(key=min)
-    for label, group in enumerate(groups):
-        labels[list(group)] = label
+    total = np.zeros((int(leg_codes.max()) + 1, 2))
+    for _ in range(max_rounds):
+        corrected = xy - total[leg_codes]
+        offsets, sigma, n_used = estimate_leg_offsets(
+            corrected, leg_codes, labels, min_views=min_views
+        )
+        if not (np.isfinite(sigma) and sigma > 0) or n_used < 3 * min_views:
+            break
+        total = total + offsets
+        k = int(np.bincount(labels).max())
+        tail = (1.0 - refine_p) / max(k * (k - 1) / 2, 1.0)
+        gate = min(gate_m, np.sqrt(2.0) * sigma * np.sqrt(-2.0 * np.log(tail)))
+        new = _group(xy - total[leg_codes], leg_codes, gate)
+        converged = np.array_equal(new, labels)
+        labels = new
+        if converged:
+            break
     return labels

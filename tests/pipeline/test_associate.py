@@ -10,6 +10,7 @@ from pipeline.associate import (
     associate,
     association_gate,
     candidate_graph,
+    estimate_leg_offsets,
     is_valid_group,
 )
 
@@ -152,3 +153,43 @@ def test_gate_formula_and_coverage():
         association_gate(p_gate=1.0)
     with pytest.raises(AssociationError, match="nav_sigma_m"):
         association_gate(nav_sigma_m=-1.0)
+
+
+def offset_scene(rng, n_isolated=40, n_pairs=12, n_legs=5, offset_m=1.5, sep_m=3.0):
+    """Isolated objects plus close pairs sep_m apart; each leg has a constant offset."""
+    grid = np.stack(np.meshgrid(np.arange(8), np.arange(7)), -1).reshape(-1, 2) * 80.0
+    centres = grid[rng.permutation(len(grid))[: n_isolated + n_pairs]]
+    angle = rng.uniform(0, 2 * np.pi, n_pairs)
+    partners = centres[n_isolated:] + sep_m * np.column_stack([np.cos(angle), np.sin(angle)])
+    obj = np.concatenate([centres, partners])
+    offsets = rng.normal(0, offset_m, size=(n_legs, 2))
+    offsets -= offsets.mean(axis=0)
+    o, leg = np.nonzero(np.ones((len(obj), n_legs), dtype=bool))
+    xy = obj[o] + offsets[leg] + rng.normal(0, 0.2, size=(len(o), 2))
+    return xy, np.array([f"L{i}" for i in leg]), o, offsets
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_refine_removes_leg_offsets(seed):
+    rng = np.random.default_rng(seed)
+    xy, legs, truth, offsets = offset_scene(rng)
+    gate = association_gate(nav_sigma_m=1.5, detection_sigma_m=0.2)  # 7.6 m > 3 m spacing
+    plain = associate(xy[:, 0], xy[:, 1], legs, gate_m=gate, refine=False)
+    refined = associate(xy[:, 0], xy[:, 1], legs, gate_m=gate)
+    assert groups_of(refined) == groups_of(truth)
+    assert groups_of(plain) != groups_of(truth)
+    codes = np.unique(legs, return_inverse=True)[1]
+    est, sigma, n_used = estimate_leg_offsets(xy, codes, truth)
+    np.testing.assert_allclose(est, offsets, atol=0.15)
+    assert 0.1 < sigma < 0.35
+    assert n_used == len(xy)
+
+
+def test_refine_needs_enough_groups():
+    # Two views of one object: nothing to estimate offsets from; same as plain.
+    x, y, legs = [0.0, 1.0], [0.0, 0.0], ["a", "b"]
+    assert associate(x, y, legs, gate_m=5.0).tolist() == [0, 0]
+    with pytest.raises(AssociationError, match="min_views"):
+        associate(x, y, legs, gate_m=5.0, min_views=1)
+    with pytest.raises(AssociationError, match="refine_p"):
+        associate(x, y, legs, gate_m=5.0, refine_p=0.0)
