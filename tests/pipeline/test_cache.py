@@ -1,0 +1,235 @@
+"""pipeline.cache: file keys, entries, and what a re-run reuses after each kind of change."""
+
+from __future__ import annotations
+
+import os
+import pickle
+
+import pandas as pd
+import pytest
+
+from pipeline.cache import SAMPLE_BYTES, StageCache, file_key
+from pipeline.config import PipelineConfig
+from pipeline.graph import run_survey
+from tests.pipeline import _fake_stages as fk
+
+# ----------------------------------------------------------------------------- file keys
+
+
+def test_file_key_is_content_not_name_or_time(tmp_path):
+    a = tmp_path / "a.xtf"
+    a.write_bytes(b"x" * 1000)
+    b = tmp_path / "b.xtf"
+    b.write_bytes(b"x" * 1000)
+    os.utime(b, (0, 0))
+    assert file_key(a) == file_key(b)
+    assert file_key(a, mode="full") == file_key(b, mode="full")
+    assert file_key(a) != file_key(a, mode="full")  # the mode is part of the key
+    b.write_bytes(b"x" * 999 + b"y")
+    assert file_key(a) != file_key(b)
+    with pytest.raises(ValueError, match="'sampled', 'full'"):
+        file_key(a, mode="quick")
+
+
+@pytest.fixture(scope="module")
+def big_file(tmp_path_factory):
+    """A 40 MiB file: large enough to be sampled rather than read whole."""
+    path = tmp_path_factory.mktemp("big") / "big.xtf"
+    with path.open("wb") as fh:
+        fh.write(os.urandom(40 * SAMPLE_BYTES))
+    return path
+
+
+def _flip(path, offset):
+    with path.open("r+b") as fh:
+        fh.seek(offset)
+        byte = fh.read(1)
+        fh.seek(offset)
+        fh.write(bytes([byte[0] ^ 0xFF]))
+
+
+def test_sampled_key_sees_the_ends_and_the_size(tmp_path, big_file):
+    path = tmp_path / "f.xtf"
+    path.write_bytes(big_file.read_bytes())
+    base_sampled, base_full = file_key(path), file_key(path, mode="full")
+    for offset in (0, path.stat().st_size - 1):  # first and last byte are always sampled
+        _flip(path, offset)
+        assert file_key(path) != base_sampled
+        _flip(path, offset)
+    assert file_key(path) == base_sampled
+    with path.open("ab") as fh:
+        fh.write(b"\0")
+    assert file_key(path) != base_sampled
+    # the documented limitation: a same-size edit between the samples is seen only by "full"
+    path.write_bytes(big_file.read_bytes())
+    gap = SAMPLE_BYTES + (path.stat().st_size - SAMPLE_BYTES) // 15 // 2
+    _flip(path, gap)
+    assert file_key(path) == base_sampled
+    assert file_key(path, mode="full") != base_full
+
+
+# ----------------------------------------------------------------------------- entries
+
+
+def test_store_and_load(tmp_path):
+    cache = StageCache(tmp_path / "c")
+    key = StageCache.key("leg", "ab" * 32, "0123456789abcdef")
+    assert not cache.has("contacts", key) and cache.load("contacts", key) is None
+    cache.store("contacts", key, {"contacts": [1, 2]})
+    assert cache.has("contacts", key)
+    assert cache.load("contacts", key) == {"contacts": [1, 2]}
+    assert cache.load("classify", key) is None  # another stage
+    assert [p.name for p in (tmp_path / "c").iterdir()] == [f"contacts-{key}.pkl"]  # no temp
+    assert cache.clear() == 1 and not cache.has("contacts", key)
+
+
+def test_an_unreadable_entry_is_a_miss_and_is_removed(tmp_path):
+    cache = StageCache(tmp_path)
+    key = StageCache.key("leg", "cd" * 32, "0123456789abcdef")
+    cache.path("contacts", key).write_bytes(b"\x80\x05truncated")
+    assert cache.load("contacts", key) is None
+    assert not cache.path("contacts", key).exists()
+    # a readable pickle of another format version is a miss too
+    cache.path("contacts", key).write_bytes(
+        pickle.dumps({"format": -1, "stage": "contacts", "key": key, "value": 1})
+    )
+    assert cache.load("contacts", key) is None
+
+
+def test_a_disabled_cache_stores_nothing(tmp_path):
+    cache = StageCache(tmp_path / "c", enabled=False)
+    assert cache.store("contacts", "k", 1) is None
+    assert cache.load("contacts", "k") is None
+    assert not (tmp_path / "c").exists()
+
+
+# ----------------------------------------------------------------------------- re-runs
+
+
+def _run(paths, out, config=None, **kw):
+    fk.CALLS.clear()
+    summary = run_survey(paths, out, config, stages=fk.FAKE_STAGES, **kw)
+    return summary, dict(fk.CALLS)
+
+
+def _reused(summary):
+    return {leg["leg_id"]: leg["reused"] for leg in summary.legs}
+
+
+@pytest.fixture
+def first_run(tmp_path):
+    paths = fk.survey(tmp_path)
+    out = tmp_path / "out"
+    summary, calls = _run(paths, out)
+    assert calls["find_contacts"] == 3 and calls["classify"] == 9
+    assert all(not r for r in _reused(summary).values())
+    return paths, out
+
+
+def test_the_same_run_again_reuses_everything(first_run):
+    paths, out = first_run
+    before = pd.read_csv(out / "contacts.csv")
+    summary, calls = _run(paths, out)
+    assert calls == {}  # not even opened
+    assert set(map(tuple, _reused(summary).values())) == {("classify", "georef")}
+    assert summary.skipped["leg stages reused from cache (classify)"] == 3
+    assert "reused from cache: leg_00 (classify, georef)" in summary.format()
+    pd.testing.assert_frame_equal(pd.read_csv(out / "contacts.csv"), before)
+    assert summary.n_targets == 3
+
+
+def test_a_classification_change_reuses_the_detections(first_run):
+    paths, out = first_run
+    config = PipelineConfig().replace(evidence={"clutter_threshold": 0.25})
+    summary, calls = _run(paths, out, config)
+    assert "find_contacts" not in calls and "open" not in calls and "preprocess" not in calls
+    assert calls["classify"] == 9
+    assert set(map(tuple, _reused(summary).values())) == {("contacts", "georef")}
+    contacts = pd.read_csv(out / "contacts.csv")
+    assert len(contacts) == 12
+    # and then that configuration is cached too
+    summary, calls = _run(paths, out, config)
+    assert calls == {}
+
+
+def test_a_preprocessing_change_reruns_every_stage(first_run):
+    paths, out = first_run
+    config = PipelineConfig().replace(preprocess={"pixel_size_m": 0.3})
+    summary, calls = _run(paths, out, config)
+    assert calls["open"] == 3 and calls["find_contacts"] == 3 and calls["classify"] == 9
+    assert calls["georeference"] == 3
+    assert all(not r for r in _reused(summary).values())
+
+
+def test_a_georeferencing_change_reruns_only_georeferencing(first_run):
+    paths, out = first_run
+    config = PipelineConfig().replace(geo={"layback_m": 4.0})
+    summary, calls = _run(paths, out, config)
+    assert calls == {"open": 3, "georeference": 3}  # opened for its navigation only
+    assert set(map(tuple, _reused(summary).values())) == {("classify",)}
+
+
+def test_a_fusion_change_reruns_no_leg_stage(first_run):
+    paths, out = first_run
+    config = PipelineConfig().replace(fuse={"rule": "yager"}, associate={"gate_m": 3.0})
+    summary, calls = _run(paths, out, config)
+    assert calls == {}
+    assert summary.provenance["config"]["fuse"]["rule"] == "yager"
+
+
+def test_spreading_the_work_differently_reuses_the_cache(first_run):
+    paths, out = first_run
+    _, calls = _run(paths, out, PipelineConfig().replace(classify={"batches_per_leg": 1}))
+    assert calls == {}
+
+
+def test_a_changed_file_reruns_only_its_leg(first_run):
+    paths, out = first_run
+    fk.write_leg(paths[1], [[0.0, 0.0, "cylinder"]])
+    summary, calls = _run(paths, out)
+    assert calls["find_contacts"] == 1
+    assert _reused(summary)["leg_01"] == []
+    assert _reused(summary)["leg_00"] == ["classify", "georef"]
+    assert summary.n_contacts == 9
+
+
+def test_a_failed_leg_is_not_cached(tmp_path):
+    paths = fk.survey(tmp_path, n_legs=1)
+    bad = fk.write_leg(tmp_path / "legs" / "bad.xtf", [], fail="find_contacts")
+    _run([*paths, bad], tmp_path / "out")
+    summary, calls = _run([*paths, bad], tmp_path / "out")
+    assert calls == {"open": 1, "preprocess": 1, "find_contacts": 1}  # tried again
+    assert summary.n_failed == 1
+
+
+def test_disabled_cache_and_explicit_cache_dir(tmp_path):
+    paths = fk.survey(tmp_path, n_legs=1)
+    off = PipelineConfig().replace(cache={"enabled": False})
+    _run(paths, tmp_path / "a", off)
+    _, calls = _run(paths, tmp_path / "a", off)
+    assert calls["find_contacts"] == 1
+    assert not (tmp_path / "a" / ".cache").exists()
+    _run(paths, tmp_path / "b", cache_dir=tmp_path / "shared-cache")
+    _, calls = _run(paths, tmp_path / "c", cache_dir=tmp_path / "shared-cache")
+    assert calls == {}  # another output folder, same cache
+    assert not (tmp_path / "b" / ".cache").exists()
+
+
+def test_a_cache_entry_removed_after_planning_is_reported(first_run, monkeypatch):
+    """The plan said 'cached'; if the entry vanishes before the task reads it, the leg says so."""
+    paths, out = first_run
+    from pipeline import graph
+
+    real_load = graph._task_load
+
+    def load_after_removal(state, cache, stage, key):
+        cache.path(stage, key).unlink()
+        return real_load(state, cache, stage, key)
+
+    monkeypatch.setattr(graph, "_task_load", load_after_removal)
+    summary, _ = _run(paths, out)
+    assert summary.n_failed == 3
+    assert "run again to recompute it" in summary.failures[0]["message"]
+    monkeypatch.undo()
+    summary, calls = _run(paths, out)  # the next run recomputes it from the detections
+    assert summary.n_failed == 0 and calls == {"classify": 9}
