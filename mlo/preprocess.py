@@ -16,10 +16,10 @@ Both work on numpy- and dask-backed legs; a dask-backed leg stays lazy.
 How the per-range-bin median meets dask
 ---------------------------------------
 The trend of a range bin is a median over pings, and pings arrive in dask blocks.
-The median is taken in half-overlapping windows of ``window_pings`` pings
-(:func:`trend_windows`, fixed by ping index, never by chunking), each over at
-most ``max_trend_pings`` evenly spaced pings of its window, and interpolated
-linearly along track between window centres. Every window's median is exact on
+The median is taken in consecutive windows of ``window_pings`` pings
+(:func:`trend_windows`, fixed by ping index, never by chunking; one dask task
+each), each over at most ``max_trend_pings`` evenly spaced pings of its window,
+and interpolated linearly along track between window centres. Every window's median is exact on
 its subsample, so chunked and unchunked legs give identical results (tested).
 Each output block depends only on the windows that bracket its pings, so a long
 leg streams through memory a few windows at a time and stays lazy.
@@ -161,6 +161,21 @@ def _water_masked(leg: xr.Dataset) -> xr.DataArray:
     return leg["intensity"].where(~in_water)
 
 
+def _nanmedian_pings(x: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Median over axis 1 ignoring NaN, given the finite count per column (side, sample).
+
+    Hand-written because np.nanmedian takes a slow masked-array path for short
+    axes (a window of a few hundred pings) and warns on all-NaN columns: np.sort
+    puts NaN last, so the median is read at the middle of each column's finite part.
+    Columns without finite values give NaN.
+    """
+    ordered = np.sort(x, axis=1)
+    c = np.maximum(count, 1)
+    lo = np.take_along_axis(ordered, ((c - 1) // 2)[:, None, :], axis=1)[:, 0, :]
+    hi = np.take_along_axis(ordered, (c // 2)[:, None, :], axis=1)[:, 0, :]
+    return np.where(count > 0, 0.5 * (lo + hi), np.nan)
+
+
 def _trend_kernel(
     sub: np.ndarray, *, smooth_bins: int, min_valid_fraction: float, source: str | None
 ) -> np.ndarray:
@@ -171,9 +186,7 @@ def _trend_kernel(
     count = valid.sum(axis=1)
     min_count = max(3, int(np.ceil(min_valid_fraction * n_ping)))
     enough = count >= min_count
-    # Columns with too few samples are zeroed before nanmedian (which warns on
-    # all-NaN columns) and then filled from their neighbours below.
-    median = np.nanmedian(np.where(enough[:, None, :], sub, 0.0), axis=1)
+    median = _nanmedian_pings(sub, count)
     enough &= median > 0
     trend = np.empty((n_side, n_sample), dtype=np.float64)
     bins = np.arange(n_sample)
@@ -202,19 +215,26 @@ def _trend_kernel(
 
 
 def trend_windows(n_pings: int, window_pings: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """Ping windows of the trend estimate: (starts, stops), half-overlapping.
+    """Ping windows of the trend estimate: (starts, stops), contiguous.
 
-    Windows of ``window_pings`` pings start every ``window_pings // 2`` pings; the
-    last ends at the leg's end. One window covers the whole leg when
-    ``window_pings`` is None or not shorter than the leg. The windows depend on
-    the ping index only, never on how the leg is chunked.
+    Consecutive windows of ``window_pings`` pings from ping 0; a remainder shorter
+    than half a window joins the last window. One window covers the whole leg
+    when ``window_pings`` is None or not shorter than the leg. The windows depend
+    on the ping index only, never on how the leg is chunked.
     """
     if window_pings is None or window_pings >= n_pings:
         return np.array([0]), np.array([n_pings])
-    step = max(window_pings // 2, 1)
-    n_windows = int(np.ceil((n_pings - window_pings) / step)) + 1
-    starts = np.minimum(np.arange(n_windows) * step, n_pings - window_pings)
-    return starts, starts + window_pings
+    n_windows = max(1, int(np.floor(n_pings / window_pings + 0.5)))
+    starts = np.arange(n_windows) * window_pings
+    stops = np.append(starts[1:], n_pings)
+    return starts, stops
+
+
+def _trend_block(block: np.ndarray, *, max_trend_pings: int, **kernel_kw: Any) -> np.ndarray:
+    """Trend (side, 1, sample) of one window of pings, over an evenly spaced subsample."""
+    n = block.shape[1]
+    idx = np.unique(np.linspace(0, n - 1, min(n, max_trend_pings)).round()).astype(np.intp)
+    return _trend_kernel(block[:, idx, :], **kernel_kw)[:, None, :]
 
 
 def _odd_bins(length_m: float, leg: xr.Dataset) -> int:
@@ -240,7 +260,7 @@ def across_track_trend(
     leg : xarray.Dataset
         A slant-range Leg (see :mod:`mlo.leg`), numpy- or dask-backed.
     window_pings : int or None, default 200
-        The trend is estimated in half-overlapping windows of this many pings
+        The trend is estimated in consecutive windows of this many pings
         (:func:`trend_windows`) and interpolated linearly along track between the
         window centres, so that it follows changes of altitude (grazing angle) and
         gain along the leg; None takes one trend over the whole leg. Objects
@@ -299,28 +319,30 @@ def across_track_trend(
         "min_valid_fraction": float(min_valid_fraction),
         "source": _source(leg),
     }
-    lazy = _is_dask(masked)
-    data = masked.data if lazy else masked.values
-    trends = []
-    n_used = 0
-    for start, stop in zip(starts, stops, strict=True):  # one iteration per window
-        count = min(int(stop - start), int(max_trend_pings))
-        idx = np.unique(np.linspace(start, stop - 1, count).round()).astype(np.intp)
-        n_used = max(n_used, idx.size)
-        if lazy:
-            trends.append(
-                da.map_blocks(
-                    _trend_kernel,
-                    data[:, idx, :].rechunk(-1),
-                    drop_axis=1,
-                    dtype=np.float64,
-                    meta=np.empty((0, 0)),
-                    **kernel_kw,
-                )
-            )
-        else:
-            trends.append(_trend_kernel(data[:, idx, :], **kernel_kw))
-    trend = da.stack(trends, axis=1) if lazy else np.stack(trends, axis=1)
+    kernel_kw["max_trend_pings"] = int(max_trend_pings)
+    sizes = tuple(int(n) for n in stops - starts)
+    if _is_dask(masked):
+        # One task per window: the leg is rechunked to the windows (aligned to the
+        # ping index, so chunk-invariant) and each window's trend is one block.
+        windows = masked.data.rechunk({0: -1, 1: sizes, 2: -1})
+        trend = da.map_blocks(
+            _trend_block,
+            windows,
+            chunks=((2,), (1,) * len(sizes), (leg.sizes["sample"],)),
+            dtype=np.float64,
+            meta=np.empty((0, 0, 0)),
+            **kernel_kw,
+        )
+    else:
+        values = masked.values
+        trend = np.concatenate(
+            [
+                _trend_block(values[:, a:b, :], **kernel_kw)
+                for a, b in zip(starts, stops, strict=True)
+            ],
+            axis=1,
+        )
+    n_used = min(max(sizes), int(max_trend_pings))
     centres = 0.5 * (starts + stops - 1).astype(np.float64)
     return xr.DataArray(
         trend.astype(np.float32),

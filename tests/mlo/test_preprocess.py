@@ -105,9 +105,11 @@ def test_windowed_trend_follows_an_along_track_gain_change():
 
 def test_trend_windows_cover_the_leg_by_ping_index():
     starts, stops = trend_windows(1000, 200)
-    assert starts[0] == 0 and stops[-1] == 1000
-    assert np.all(stops - starts == 200)
-    assert np.all(np.diff(starts) <= 100)
+    assert starts.tolist() == [0, 200, 400, 600, 800] and stops[-1] == 1000
+    assert np.array_equal(stops[:-1], starts[1:])
+    # A remainder under half a window joins the last window; from half, its own.
+    assert (trend_windows(1090, 200)[1] - trend_windows(1090, 200)[0]).tolist()[-1] == 290
+    assert (trend_windows(1110, 200)[1] - trend_windows(1110, 200)[0]).tolist()[-1] == 110
     assert trend_windows(150, 200)[0].tolist() == [0]
     assert trend_windows(150, None)[1].tolist() == [150]
 
@@ -146,6 +148,19 @@ def test_bottom_track_falls_back_to_the_recorded_altitude_when_implausible():
     np.testing.assert_array_equal(track.values, wrong["altitude"].values)
     with pytest.raises(ValueError, match="altitude must be one of"):
         preprocess(leg, altitude="sonar")
+
+
+def test_nanmedian_over_pings_matches_numpy():
+    from mlo.preprocess import _nanmedian_pings
+
+    rng = np.random.default_rng(8)
+    x = rng.random((2, 57, 30))
+    x[rng.random(x.shape) < 0.4] = np.nan
+    x[:, 0, :] = 0.5  # every column keeps a finite value (np.nanmedian warns otherwise)
+    count = np.isfinite(x).sum(axis=1)
+    np.testing.assert_allclose(_nanmedian_pings(x, count), np.nanmedian(x, axis=1))
+    x[0, :, 3] = np.nan
+    assert np.isnan(_nanmedian_pings(x, np.isfinite(x).sum(axis=1))[0, 3])
 
 
 def test_slant_to_ground_range():
@@ -276,8 +291,11 @@ def test_real_leg_ground_range_image(scotsman_xtf):
     # same places on the port side.
     hull = (g > 4) & (g < 6)
     beyond = (g > 12) & (g < 16)
-    assert np.nanmean(v[1, 200:240][:, hull]) > 2.0 * np.nanmean(v[0, 200:240][:, hull])
-    assert np.nanmean(v[1, 240:320][:, beyond]) < 0.6 * np.nanmean(v[0, 240:320][:, beyond])
+    # The hull fills most of its 200-ping trend window in these bins, so its median
+    # level is partly normalised away (documented); its bright returns stay.
+    p99 = [np.nanpercentile(v[side, 200:240][:, hull], 99) for side in (0, 1)]
+    assert p99[1] > 1.5 * p99[0]
+    assert np.nanmean(v[1, 240:320][:, beyond]) < 0.4 * np.nanmean(v[0, 240:320][:, beyond])
 
 
 @pytest.mark.realdata
