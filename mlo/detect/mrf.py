@@ -279,6 +279,9 @@ def segment_full(
         The shadow mean is held at most this fraction of the background mean. Default 0.5.
     highlight_min_ratio : float
         The highlight mean is held at least this multiple of the background mean. Default 2.5.
+        Its shape parameter is also held at least the background's: a broader highlight
+        law would explain dark pixels better than the seabed law does, and the windowed
+        data term would then ring every shadow with "highlight".
     gamma_shadow : float
         Energy bonus for shadow on a pixel with highlight within ``shadow_gap_px`` nearer
         in range on the same row. Default 2.0.
@@ -362,7 +365,7 @@ def segment_full(
         )
         mh, lh, nh = _fit_law(x, labels == HIGHLIGHT)
         hi = (
-            ClassLaw(max(mh, highlight_min_ratio * mb), lh)
+            ClassLaw(max(mh, highlight_min_ratio * mb), max(lh, lb))
             if nh >= min_class_px
             else ClassLaw(5.0 * mb, lb)
         )

@@ -1,0 +1,329 @@
+"""Tests of mlo.extract: cooperating snakes, false-alarm removal, Contacts, real data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mlo.contact import Contact, ContactGeometry
+from mlo.detect import SizeLimits, detect, segment
+from mlo.extract import (
+    cooperating_snakes,
+    extract,
+    extract_view,
+    find_contacts,
+    init_from_masks,
+    judge,
+    mask_contour,
+    state_masks,
+)
+from tests.mlo.test_detect import PIX, iou, make_gr_leg, make_scene
+
+GEOM = ContactGeometry(
+    altitude_m=10.0,
+    range0_m=20.0,
+    pixel_along_m=PIX,
+    pixel_across_m=PIX,
+    heading_deg=45.0,
+    side="starboard",
+)
+
+
+def snippet_scene(seed: int, looks: float = 1.0, **kw):
+    return make_scene(
+        np.random.default_rng(seed), shape=(81, 121), objects=((33, 30),), looks=looks, **kw
+    )
+
+
+# ---------------------------------------------------------------- snakes kernel
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("looks", [1.0, 4.0])
+def test_snakes_refine_mrf_masks(seed, looks):
+    img, hm, sm = snippet_scene(seed, looks)
+    labels = segment(img)
+    init = init_from_masks(labels == 2, labels == 0, gap_px=5)
+    assert init is not None
+    _h0, s0 = state_masks(init, img.shape)
+    state, info = cooperating_snakes(img, init, gap_px=5)
+    h, s = state_masks(state, img.shape)
+    assert info["converged"]
+    assert info["energy"] <= info["energy0"]
+    assert iou(s, sm) > 0.88
+    assert iou(s, sm) >= iou(s0, sm)
+    assert iou(h, hm) > 0.6
+    # The highlight-shadow constraint: same rows, shadow directly behind the highlight.
+    rows = np.arange(state.r0, state.r1)
+    assert np.all(state.s0[rows] >= state.h1[rows])
+    assert np.all(state.s0[rows] - state.h1[rows] <= 5)
+    assert np.array_equal(h.any(axis=1) | s.any(axis=1), s.any(axis=1))
+
+
+def test_snake_grows_without_control_on_a_long_trough_and_is_flagged():
+    # A dark trough 8 m along track (a ripple), a bright crest in front of it: the MRF
+    # might see a mine-sized piece; the snakes grow along it past mine size.
+    rng = np.random.default_rng(5)
+    mean = np.ones((121, 121))
+    mean[:, 30:34] = 4.0
+    mean[:, 34:50] = 0.2
+    img = rng.gamma(2.0, mean / 2.0)
+    hm = np.zeros(img.shape, dtype=bool)
+    sm = np.zeros(img.shape, dtype=bool)
+    hm[55:65, 30:34] = True  # the MRF's mine-sized piece
+    sm[55:65, 34:50] = True
+    init = init_from_masks(hm, sm, gap_px=5)
+    state, info = cooperating_snakes(img, init, gap_px=5)
+    assert state.r1 - state.r0 > 60
+    reason, sizes = judge(
+        state,
+        info,
+        img.shape,
+        GEOM,
+        limits=SizeLimits(),
+        max_shadow_ratio=0.6,
+        min_highlight_ratio=1.5,
+    )
+    assert reason is not None
+    assert "shadow snake grew to" in reason
+    assert sizes["along_m"] > 6.0
+
+
+def test_mask_contour_is_closed_and_on_the_boundary():
+    mask = np.zeros((20, 30), dtype=bool)
+    mask[5:12, 8:20] = True
+    c = mask_contour(mask)
+    assert c.shape[1] == 2
+    np.testing.assert_allclose(c[0], c[-1])
+    # Every contour point is half a pixel from the mask's edge pixels.
+    assert c[:, 0].min() == pytest.approx(4.5)
+    assert c[:, 0].max() == pytest.approx(11.5)
+    assert c[:, 1].min() == pytest.approx(7.5)
+    assert c[:, 1].max() == pytest.approx(19.5)
+    assert mask_contour(np.zeros((5, 5), dtype=bool)).shape == (0, 2)
+
+
+def test_snake_state_masks_and_nan_pixels():
+    img, _, sm = snippet_scene(7)
+    img[:, 100:] = np.nan  # beyond max range
+    labels = segment(img)
+    init = init_from_masks(labels == 2, labels == 0, gap_px=5)
+    state, info = cooperating_snakes(img, init, gap_px=5)
+    _, s = state_masks(state, img.shape)
+    assert iou(s, sm) > 0.85
+    assert np.isfinite(info["energy"])
+
+
+# ---------------------------------------------------------------- extract_view
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_extract_view_gives_a_clean_contact(seed):
+    img, hm, sm = snippet_scene(seed)
+    c = extract_view(img, GEOM)
+    assert isinstance(c, Contact)
+    assert c.false_alarm is None
+    assert c.geometry == GEOM
+    assert c.side == "starboard"
+    assert c.snippet.shape == img.shape
+    assert c.snippet.dtype == np.float32
+    assert iou(c.shadow_mask, sm) > 0.88
+    assert iou(c.highlight_mask, hm) > 0.6
+    # Highlight centroid in the snippet frame: rows 33..47, cols 30..35.
+    assert c.ping == pytest.approx(40.0, abs=1.5)
+    assert c.ground_range_m == pytest.approx(GEOM.range0_m + 32.5 * PIX, abs=0.2)
+    for contour, mask in (
+        (c.shadow_contour, c.shadow_mask),
+        (c.highlight_contour, c.highlight_mask),
+    ):
+        assert contour.shape[1] == 2
+        np.testing.assert_allclose(contour[0], contour[-1])
+        rr = np.rint(contour[:, 0]).astype(int).clip(0, mask.shape[0] - 1)
+        assert rr.min() >= np.flatnonzero(mask.any(axis=1))[0] - 1
+    assert c.info["extract"]["sizes"]["shadow_length_m"] == pytest.approx(3.0, abs=0.4)
+    assert [p["stage"] for p in c.provenance] == ["extract_view"]
+    assert c.provenance[0]["version"]
+
+
+def test_extract_view_seed_picks_the_nearer_object():
+    rng = np.random.default_rng(8)
+    img, _, _ = make_scene(rng, shape=(160, 121), objects=((20, 30), (110, 40)))
+    top = extract_view(img, GEOM, seed_rc=(25, 32))
+    bottom = extract_view(img, GEOM, seed_rc=(118, 42))
+    assert top.ping == pytest.approx(27, abs=2)
+    assert bottom.ping == pytest.approx(117, abs=2)
+
+
+@pytest.mark.parametrize("kind", ["plain", "constant", "all_nan", "saturated"])
+def test_extract_view_without_object_is_flagged(kind):
+    rng = np.random.default_rng(9)
+    img = {
+        "plain": rng.gamma(1.0, 1.0, (81, 121)),
+        "constant": np.full((81, 121), 1.0),
+        "all_nan": np.full((81, 121), np.nan),
+        "saturated": np.minimum(rng.gamma(1.0, 1.0, (81, 121)) * 10.0, 2.0),
+    }[kind]
+    c = extract_view(img, GEOM)
+    assert c.false_alarm is not None
+    if c.false_alarm == "no highlight-shadow pair found":
+        assert not c.highlight_mask.any()
+        assert not c.shadow_mask.any()
+        assert c.shadow_contour.shape == (0, 2)
+
+
+def test_extract_view_flags_a_shadow_too_long_for_a_mine():
+    # 12 px = 1.2 m highlight, 8 m shadow at 23 m range from 10 m altitude: a 1.5 m object
+    # casts at most 4 m (+1 m margin).
+    img, _, _ = make_scene(
+        np.random.default_rng(10), shape=(81, 160), objects=((33, 30),), size_px=(15, 6, 80)
+    )
+    c = extract_view(img, GEOM)
+    assert c.false_alarm is not None
+    assert "in range" in c.false_alarm or "too large" in c.false_alarm
+
+
+def test_extract_view_rejects_bad_input():
+    with pytest.raises(ValueError, match="2-D"):
+        extract_view(np.ones((3, 4, 5)), GEOM)
+    with pytest.raises(ValueError, match="unknown snake parameter"):
+        extract_view(np.ones((30, 40)), GEOM, snake_params={"smoothness": 1.0})
+
+
+# ---------------------------------------------------------------- extract over a leg
+
+OBJECTS = ((100, 150), (500, 400), (800, 250))
+
+
+@pytest.fixture(scope="module")
+def leg_contacts():
+    rng = np.random.default_rng(20)
+    port, hm, sm = make_scene(rng, shape=(1000, 700), objects=OBJECTS)
+    stbd, _, _ = make_scene(rng, shape=(1000, 700), objects=())
+    leg = make_gr_leg(np.stack([port, stbd]), leg_id="L7")
+    return leg, find_contacts(leg), hm, sm
+
+
+def test_find_contacts_on_a_leg(leg_contacts):
+    leg, contacts, _, sm = leg_contacts
+    assert [c.contact_id for c in contacts] == ["L7-p0000", "L7-p0001", "L7-p0002"]
+    assert all(c.false_alarm is None for c in contacts)
+    port = leg["intensity"].sel(side="port").values
+    for c, (r, col) in zip(contacts, OBJECTS, strict=True):
+        assert c.leg_id == "L7"
+        assert c.side == "port"
+        assert abs(c.ping - (r + 7)) * PIX < 0.3
+        assert c.ground_range_m == pytest.approx(PIX / 2 + (col + 2.5) * PIX, abs=0.3)
+        # Fixed snippet: 8 m x 12 m at 0.1 m.
+        assert c.snippet.shape == (81, 121)
+        c0 = round((c.geometry.range0_m - PIX / 2) / PIX)
+        np.testing.assert_array_equal(c.snippet, port[c.row0 : c.row0 + 81, c0 : c0 + 121])
+        assert c.geometry.altitude_m == 10.0
+        assert c.geometry.heading_deg == 90.0
+        assert c.geometry.pixel_along_m == PIX
+        assert np.isnan(c.lat) and np.isnan(c.lon)
+        true_s = sm[c.row0 : c.row0 + 81, c0 : c0 + 121]
+        assert iou(c.shadow_mask, true_s) > 0.85
+        assert [p["stage"] for p in c.provenance] == ["detect", "extract"]
+
+
+def test_extract_pads_snippets_at_the_leg_edge():
+    rng = np.random.default_rng(21)
+    port, _, _ = make_scene(rng, shape=(300, 400), objects=((2, 10),))
+    leg = make_gr_leg(np.stack([port, port]))
+    contacts = find_contacts(leg)
+    assert len(contacts) == 2
+    c = contacts[0]
+    assert c.snippet.shape == (81, 121)
+    assert c.row0 < 0
+    assert c.geometry.range0_m < 0
+    n_rows_out = -c.row0
+    n_cols_out = round(-(c.geometry.range0_m - PIX / 2) / PIX)
+    assert np.all(np.isnan(c.snippet[:n_rows_out]))
+    assert np.all(np.isnan(c.snippet[:, :n_cols_out]))
+    assert np.all(np.isfinite(c.snippet[n_rows_out:, n_cols_out:]))
+    # 1.3 m from nadir, a 1.5 m object casts no 3 m shadow from 10 m up: flagged.
+    assert "in range" in c.false_alarm
+
+
+def test_extract_keeps_oversize_objects_flagged():
+    rng = np.random.default_rng(22)
+    mean = np.ones((600, 500))
+    mean[100:200, 150:170] = 8.0  # a 10 m wreck
+    mean[100:200, 170:260] = 0.05
+    mean[400:415, 300:306] = 6.0  # and a mine
+    mean[400:415, 306:336] = 0.1
+    img = rng.gamma(1.0, mean).astype(np.float32)
+    leg = make_gr_leg(np.stack([img, img]))
+    contacts = find_contacts(leg)
+    wrecks = [c for c in contacts if c.false_alarm and c.false_alarm.startswith("too large")]
+    mines = [c for c in contacts if c.false_alarm is None]
+    assert len(mines) == 2  # one per side
+    assert all(abs(c.ping - 407) < 3 for c in mines)
+    assert {c.side for c in wrecks} == {"port", "starboard"}
+    for c in wrecks:
+        assert 100 <= c.ping <= 200
+        assert c.snippet.shape[0] >= 100  # the window holds all of it
+
+
+def test_extract_edge_cases_give_no_contacts():
+    for img in (np.ones((200, 300)), np.zeros((200, 300)), np.full((200, 300), np.nan)):
+        leg = make_gr_leg(np.stack([img, img]))
+        assert find_contacts(leg) == []
+
+
+def test_extract_uses_detections_limits(leg_contacts):
+    leg = leg_contacts[0]
+    det = detect(leg, limits=SizeLimits(max_along_m=1.0))
+    contacts = extract(leg, det)
+    assert len(contacts) == 3
+    assert all(c.false_alarm for c in contacts)
+
+
+# ---------------------------------------------------------------- real data
+
+
+@pytest.mark.realdata
+def test_scotsman_wreck_flagged_and_port_objects_found(scotsman_xtf):
+    from mlo.io import open_xtf
+    from mlo.preprocess import preprocess
+
+    with pytest.warns(UserWarning):  # ping 0 has no navigation and is dropped
+        leg = open_xtf(scotsman_xtf)
+    gr = preprocess(leg).load()
+    contacts = find_contacts(gr)
+    # The OpenSidescan pick: starboard, ping 281 of the file (ping 280 once ping 0 is dropped).
+    wreck = [
+        c
+        for c in contacts
+        if c.side == "starboard"
+        and c.false_alarm
+        and c.false_alarm.startswith("too large for a mine")
+        and abs(c.ping - 280) < 60
+    ]
+    assert wreck
+    port = [c for c in contacts if c.side == "port" and c.false_alarm is None]
+    assert len(port) >= 2
+    for c in port:
+        sizes = c.info["extract"]["sizes"]
+        assert sizes["along_m"] < 2.0
+        assert c.ground_range_m > 5.0
+
+
+@pytest.mark.realdata
+def test_sdvd_highlight_iou(sdvd_dir):
+    from scipy import ndimage
+    from skimage import io
+
+    scores = []
+    for path in sorted((sdvd_dir / "images").glob("*.png")):
+        img = io.imread(path).astype(np.float32)
+        img = img[..., 0] if img.ndim == 3 else img
+        mask = io.imread(sdvd_dir / "masks" / path.name)
+        mask = (mask[..., 0] if mask.ndim == 3 else mask) > 127
+        labels = segment(img + 1.0, background_block=64)
+        comps, _ = ndimage.label(labels == 2, structure=np.ones((3, 3)))
+        at_target = np.isin(comps, np.unique(comps[mask & (comps > 0)])) & (comps > 0)
+        scores.append(iou(at_target, mask))
+    assert len(scores) == 46
+    # The MRF's highlight at the hand-marked target (benchmarks/detect.py prints more).
+    assert np.median(scores) > 0.35
