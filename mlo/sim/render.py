@@ -88,7 +88,7 @@ class SonarSpec:
     slant_range_max_m: float = 50.0
     n_samples: int = 1000
     oversample: int = 2
-    ground_step: float = 0.8
+    ground_step: float = 1.0
     horizontal_beamwidth_deg: float = 0.8
     vertical_beamwidth_deg: float = 50.0
     depression_deg: float = 15.0
@@ -99,7 +99,7 @@ class SonarSpec:
     volume_scatter: float = 3e-9
     noise_power: float = 5e-15
     pulse_bins: float = 3.0
-    counts_gain: float = 1.2e7
+    counts_gain: float = 8.0e7
 
     def __post_init__(self) -> None:
         if self.n_samples < 2 or self.oversample < 1 or self.slant_range_max_m <= 0:
@@ -373,39 +373,46 @@ def _render_block(
         if not near.any():
             continue
         ip, isd, ik = np.nonzero(near)
-        o = np.stack([pos[ip, 0], pos[ip, 1], pos[ip, 2]], axis=-1)
-        o = np.repeat(o, n_g, axis=0)
-        tx = (px[ip, isd, ik] - pos[ip, 0, None]).ravel()
-        ty = (py[ip, isd, ik] - pos[ip, 1, None]).ravel()
-        tz = (h[ip, isd, ik] - pos[ip, 2, None]).ravel()
+        # rays that can reach the object: seabed sample beyond its near side, and the ray
+        # not yet above the object's bounding sphere at its far side
+        gg = g[ip, isd, ik]
+        zs = pos[ip, 2][:, None]
+        f_c = fwd[ip, isd, ik][:, None]
+        reach = solid.bound_radius
+        z_top = c[2] + reach
+        can = (gg >= f_c - reach) & (zs - (f_c + reach) * (zs - h[ip, isd, ik]) / gg <= z_top)
+        ci, cj = np.nonzero(can)
+        if ci.size == 0:
+            continue
+        sel = (ip[ci], isd[ci], ik[ci], cj)
+        o = pos[ip[ci]]
+        tx = px[sel] - o[:, 0]
+        ty = py[sel] - o[:, 1]
+        tz = h[sel] - o[:, 2]
         dist = np.sqrt(tx * tx + ty * ty + tz * tz)
         d = np.stack([tx, ty, tz], axis=-1) / dist[:, None]
         t, nrm = solid.intersect(o, d)
-        t = t.reshape(ip.size, n_g)
-        closer = t < np.minimum(dist.reshape(ip.size, n_g), t_obj[ip, isd, ik]) - 1e-6
+        closer = t < np.minimum(dist, t_obj[sel]) - 1e-6
         if not closer.any():
             continue
+        sel = tuple(v[closer] for v in sel)
+        t, nrm, d = t[closer], nrm[closer], d[closer]
         # is the hit hidden by seabed in front of it (or is it below the seabed)?
-        g_hit = np.where(closer, t, 0.0) * np.cos(alpha[ip, isd, ik])
+        a_ray = alpha[sel]
+        g_hit = t * np.cos(a_ray)
         idx = np.clip(((g_hit - g_lo) / dg).astype(np.intp), 0, n_g - 1)
-        rm = np.take_along_axis(run_min[ip, isd, ik], idx, axis=-1)
-        hidden = rm < alpha[ip, isd, ik] - 1e-9
-        cos_o = np.clip(-np.einsum("ij,ij->i", nrm, d), 0.0, 1.0).reshape(ip.size, n_g)
-        tt = np.where(closer, t, 1.0)
+        hidden = run_min[sel[0], sel[1], sel[2], idx] < a_ray - 1e-9
+        cos_o = np.clip(-np.einsum("ij,ij->i", nrm, d), 0.0, 1.0)
         e = (
             solid.material.sigma_over_cos(cos_o)
-            * tt**2
-            * omega[ip, isd, ik]
-            * beam2[ip, isd, ik]
-            * weights[ik][:, None]
-            * tt**-4
-            * 10 ** (-2 * spec.absorption_db_m * tt / 10)
+            * omega[sel]
+            * beam2[sel]
+            * weights[sel[2]]
+            * t**-2
+            * 10 ** (-2 * spec.absorption_db_m * t / 10)
         )
-        e = np.where(hidden | (cos_o <= 0), 0.0, e)
-        t_cur = t_obj[ip, isd, ik]
-        e_cur = e_obj[ip, isd, ik]
-        t_obj[ip, isd, ik] = np.where(closer, t, t_cur)
-        e_obj[ip, isd, ik] = np.where(closer, e, e_cur)
+        t_obj[sel] = t
+        e_obj[sel] = np.where(hidden | (cos_o <= 0), 0.0, e)
 
     occluded = t_obj < rng_sb
     e_sb_vis = np.where(occluded, 0.0, e_sb)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import ndimage, special
+from scipy import fft as sfft
 
 from mlo.sim.solids import (
     Box,
@@ -198,11 +198,18 @@ def _smooth_disc(x: np.ndarray, y: np.ndarray, center, radius: float, edge: floa
 
 
 def _gaussian_field(rng: np.random.Generator, shape, sigma_cells: float) -> np.ndarray:
-    """Zero-mean, unit-variance Gaussian random field with a Gaussian correlation."""
+    """Zero-mean, unit-variance Gaussian random field with a Gaussian correlation.
+
+    White noise low-passed in the Fourier domain (periodic, like a wrapped Gaussian
+    filter, but its cost does not grow with the correlation length).
+    """
     white = rng.standard_normal(shape)
     if sigma_cells <= 0.3:
         return white
-    f = ndimage.gaussian_filter(white, sigma_cells, mode="wrap")
+    ky = np.fft.fftfreq(shape[0])[:, None]
+    kx = np.fft.rfftfreq(shape[1])[None, :]
+    spectrum = sfft.rfft2(white) * np.exp(-2.0 * (np.pi * sigma_cells) ** 2 * (kx**2 + ky**2))
+    f = sfft.irfft2(spectrum, s=shape)
     return f / (f.std() + 1e-12)
 
 
@@ -210,41 +217,51 @@ def _gaussian_field(rng: np.random.Generator, shape, sigma_cells: float) -> np.n
 class Seabed:
     """A drawn seabed: call :meth:`sample` for heights, slopes and reflectivity.
 
-    Built by :func:`build_seabed`; ``grids`` has shape (ny, nx, 4), float32: relief
-    height (m), Lambert coefficient (linear), gamma texture (mean 1) and the
-    crest-wander field of the ripples (wavelengths per unit sinuosity).
+    Built by :func:`build_seabed`. ``fine`` (spacing ``spec.grid_m``) holds relief
+    height (m) and gamma texture (mean 1); ``coarse`` (spacing ``coarse_m``) holds the
+    slowly varying fields: Lambert coefficient (linear), the crest-wander field of the
+    ripples (wavelengths per unit sinuosity) and the soft window of each ripple field.
+    Both are float32, shape (n_channels, ny, nx).
     """
 
     spec: SeabedSpec
-    grids: np.ndarray
+    fine: np.ndarray
+    coarse: np.ndarray
+    coarse_m: float = 1.0
     specular: float = 0.02
     specular_width_deg: float = 10.0
 
-    def _bilinear(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bilinear values of every channel of ``grids`` and the x, y gradient of channel 0."""
-        # hand-written bilinear gather on the flattened grid so that all channels share
-        # one index computation and the relief gradient comes from the same four corners
-        # (scipy.ndimage.map_coordinates would recompute the weights per channel)
+    def _bilinear(
+        self, x: np.ndarray, y: np.ndarray, grid: np.ndarray, spacing: float, gradient: bool
+    ) -> tuple[list[np.ndarray], np.ndarray | None, np.ndarray | None]:
+        """Bilinear values of every channel (flat) and optionally the gradient of channel 0."""
+        # hand-written bilinear gather (np.take on each contiguous channel, int32 indices):
+        # all channels share one index computation and the relief gradient comes from the
+        # same four corners; ~2x faster than scipy.ndimage.map_coordinates per channel
         xmin, _, ymin, _ = self.spec.extent_m
-        g = self.spec.grid_m
-        ny, nx, nc = self.grids.shape
-        fx = np.clip((x - xmin) / g, 0.0, nx - 1.000001)
-        fy = np.clip((y - ymin) / g, 0.0, ny - 1.000001)
-        ix = fx.astype(np.intp)
-        iy = fy.astype(np.intp)
-        wx = (fx - ix).astype(np.float32)[..., None]
-        wy = (fy - iy).astype(np.float32)[..., None]
-        flat = self.grids.reshape(-1, nc)
-        i00 = iy * nx + ix
-        g00 = flat[i00]
-        g01 = flat[i00 + 1]
-        g10 = flat[i00 + nx]
-        g11 = flat[i00 + nx + 1]
-        top = g00 + (g01 - g00) * wx
-        bottom = g10 + (g11 - g10) * wx
-        vals = top + (bottom - top) * wy
-        dhx = ((g01 - g00) * (1 - wy) + (g11 - g10) * wy)[..., 0] / g
-        dhy = (bottom - top)[..., 0] / g
+        _, ny, nx = grid.shape
+        fx = (x.ravel() - xmin) * (1.0 / spacing)
+        np.clip(fx, 0.0, nx - 1.000001, out=fx)
+        fy = (y.ravel() - ymin) * (1.0 / spacing)
+        np.clip(fy, 0.0, ny - 1.000001, out=fy)
+        ix = fx.astype(np.int32)
+        iy = fy.astype(np.int32)
+        wx = (fx - ix).astype(np.float32)
+        wy = (fy - iy).astype(np.float32)
+        i00 = iy * np.int32(nx) + ix
+        i10 = i00 + np.int32(nx)
+        vals = []
+        dhx = dhy = None
+        for c in range(grid.shape[0]):
+            ch = grid[c].ravel()
+            g00, g01 = ch.take(i00), ch.take(i00 + 1)
+            g10, g11 = ch.take(i10), ch.take(i10 + 1)
+            top = g00 + (g01 - g00) * wx
+            bottom = g10 + (g11 - g10) * wx
+            vals.append(top + (bottom - top) * wy)
+            if gradient and c == 0:
+                dhx = ((g01 - g00) * (1 - wy) + (g11 - g10) * wy) / np.float32(spacing)
+                dhy = (bottom - top) / np.float32(spacing)
         return vals, dhx, dhy
 
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -264,26 +281,32 @@ class Seabed:
         h, hx, hy, lambert, texture : ndarray, same shape as ``x``
             Height (m), dh/dx, dh/dy, Lambert coefficient (linear), K texture (mean 1).
         """
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        vals, dhx, dhy = self._bilinear(x, y)
-        h = vals[..., 0] + self.spec.slope[0] * x + self.spec.slope[1] * y
+        shape = np.shape(x)
+        x = np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel()
+        y = np.atleast_1d(np.asarray(y, dtype=np.float64)).ravel()
+        fine, dhx, dhy = self._bilinear(x, y, self.fine, self.spec.grid_m, True)
+        coarse, _, _ = self._bilinear(x, y, self.coarse, self.coarse_m, False)
+        h = fine[0] + (self.spec.slope[0] * x + self.spec.slope[1] * y)
         hx = dhx + self.spec.slope[0]
         hy = dhy + self.spec.slope[1]
-        if self.spec.ripples:
-            wander = vals[..., 3]
-            for rf in self.spec.ripples:
-                w = _smooth_disc(x, y, rf.center_m, rf.radius_m, rf.edge_m)
-                bearing = np.deg2rad(rf.crest_bearing_deg + 90.0)
-                kx = 2 * np.pi / rf.wavelength_m * np.sin(bearing)
-                ky = 2 * np.pi / rf.wavelength_m * np.cos(bearing)
-                phase = kx * x + ky * y + 2 * np.pi * rf.sinuosity * wander
-                amp = rf.amplitude_m * w
-                h = h + amp * (np.sin(phase) + 0.5 * rf.asymmetry * np.sin(2 * phase))
-                dphase = amp * (np.cos(phase) + rf.asymmetry * np.cos(2 * phase))
-                hx = hx + dphase * kx
-                hy = hy + dphase * ky
-        return h, hx, hy, vals[..., 1], vals[..., 2]
+        for i, rf in enumerate(self.spec.ripples):
+            # evaluated only where the field's window is non-zero
+            where = np.nonzero(coarse[2 + i] > 0)[0]
+            if where.size == 0:
+                continue
+            amp = rf.amplitude_m * coarse[2 + i][where]
+            bearing = np.deg2rad(rf.crest_bearing_deg + 90.0)
+            kx = 2 * np.pi / rf.wavelength_m * np.sin(bearing)
+            ky = 2 * np.pi / rf.wavelength_m * np.cos(bearing)
+            phase = kx * x[where] + ky * y[where] + 2 * np.pi * rf.sinuosity * coarse[1][where]
+            sin_p, cos_p = np.sin(phase), np.cos(phase)
+            # sin 2p = 2 sin p cos p, cos 2p = 1 - 2 sin^2 p: two transcendentals, not four
+            h[where] += amp * (sin_p + rf.asymmetry * sin_p * cos_p)
+            slope = amp * (cos_p + rf.asymmetry * (1.0 - 2.0 * sin_p * sin_p))
+            hx[where] += slope * kx
+            hy[where] += slope * ky
+        out = (h, hx, hy, coarse[0], fine[1])
+        return tuple(v.reshape(shape) for v in out)
 
 
 def build_seabed(spec: SeabedSpec, rng: np.random.Generator) -> Seabed:
@@ -326,14 +349,22 @@ def build_seabed(spec: SeabedSpec, rng: np.random.Generator) -> Seabed:
         lambert_db = lambert_db + spec.reflectivity_variation_db * _gaussian_field(
             rng, (ny, nx), spec.reflectivity_corr_m / g
         )
-    # gamma texture with shape nu and mean 1: exact quantile transform of a correlated
-    # Gaussian field, so the product with Rayleigh speckle is K-distributed
+    # gamma texture with shape nu and mean 1 from a correlated Gaussian field by the
+    # Wilson-Hilferty transform (the exact quantile transform, gammaincinv, is ~50x
+    # slower on a survey-sized grid and differs little for nu >= 1), so the product
+    # with Rayleigh speckle is K-distributed
     gauss = _gaussian_field(rng, (ny, nx), spec.texture_corr_m / g)
-    u = np.clip(special.ndtr(gauss), 1e-9, 1 - 1e-9)
-    texture = special.gammaincinv(nu, u) / nu
-    wander = _gaussian_field(rng, (ny, nx), 4.0 / g)
-    grids = np.stack([relief, 10.0 ** (lambert_db / 10.0), texture, wander], axis=-1)
-    return Seabed(spec=spec, grids=grids.astype(np.float32))
+    texture = np.clip(1.0 - 1.0 / (9.0 * nu) + gauss / (3.0 * np.sqrt(nu)), 0.0, None) ** 3
+    fine = np.stack([relief, texture]).astype(np.float32)
+    # slowly varying fields on a coarse grid (small enough to stay in cache)
+    coarse_m = 1.0
+    step = max(round(coarse_m / g), 1)
+    cx, cy = xx[::step, ::step], yy[::step, ::step]
+    wander = _gaussian_field(rng, cx.shape, 4.0 / (g * step))
+    windows = [_smooth_disc(cx, cy, rf.center_m, rf.radius_m, rf.edge_m) for rf in spec.ripples]
+    lambert = 10.0 ** (lambert_db[::step, ::step] / 10.0)
+    coarse = np.stack([lambert, wander, *windows]).astype(np.float32)
+    return Seabed(spec=spec, fine=fine, coarse=coarse, coarse_m=g * step)
 
 
 # ----------------------------------------------------------------------------- objects

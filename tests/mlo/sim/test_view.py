@@ -98,3 +98,70 @@ def test_view_bad_input():
             rng=np.random.default_rng(0),
             side="up",
         )
+
+
+H = 8.0
+BOX = {
+    "class": "clutter",
+    "subtype": "box",
+    "params": {
+        "length_m": 1.5,
+        "width_m": 0.8,
+        "height_m": 0.6,
+        "orientation_deg": 0.0,
+        "burial_m": 0.0,
+    },
+}
+CONE = {
+    "class": "cone",
+    "subtype": "mine",
+    "params": {"radius_m": 0.6, "top_radius_m": 0.3, "height_m": 0.5, "burial_m": 0.0},
+}
+
+
+def _far_shadow_edge(v):
+    row = round(v.object["center_rc"][0])
+    cols = np.nonzero(v.true_shadow_mask[row])[0]
+    assert cols.size, "no shadow on the object's centre row"
+    return v.ground_range[cols.max()], v.ground_range[cols.min()]
+
+
+@pytest.mark.parametrize("r", [10.0, 25.0, 45.0])
+@pytest.mark.parametrize(("obj", "h", "half_top"), [(BOX, 0.6, 0.4), (CONE, 0.5, 0.3)])
+def test_shadow_length_matches_geometry(r, obj, h, half_top):
+    """Flat-topped objects: shadow from the far top edge is h*r/(H-h) within 2 pixels."""
+    px = 0.1
+    v = simulate_view(
+        obj,
+        altitude_m=H,
+        ground_range_m=r,
+        aspect_deg=0.0,
+        seabed="flat",
+        pixel_m=px,
+        rng=np.random.default_rng(int(r)),
+    )
+    far, near = _far_shadow_edge(v)
+    r_top = r + half_top  # ground range of the top's far edge (centre row)
+    expected = h * r_top / (H - h)
+    assert abs((far - r_top) - expected) <= 2 * px
+    # the dark region in the image begins no later than the object's far side
+    assert near <= r_top + px
+
+
+@pytest.mark.parametrize("r", [12.0, 30.0, 45.0])
+def test_sphere_shadow_ends_at_tangent_ray(r):
+    """A sphere's shadow ends where the ray grazing its top meets the seabed (2 pixels)."""
+    a, px = 0.5, 0.1
+    sphere = {"class": "sphere", "subtype": "mine", "params": {"radius_m": a, "burial_m": 0.0}}
+    v = simulate_view(
+        sphere,
+        altitude_m=H,
+        ground_range_m=r,
+        aspect_deg=0.0,
+        seabed="flat",
+        pixel_m=px,
+        rng=np.random.default_rng(7),
+    )
+    far, _ = _far_shadow_edge(v)
+    depression = np.arctan2(H - a, r) - np.arcsin(a / np.hypot(r, H - a))
+    assert abs(far - H / np.tan(depression)) <= 2 * px

@@ -1,0 +1,352 @@
+"""Simulate a whole survey: scene, legs through the renderer, XTF files and truth.json.
+
+:func:`default_survey` is the built-in survey that ``mlo demo`` uses;
+:func:`simulate_survey` runs any :class:`mlo.sim.survey.SurveySpec`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from mlo.leg import make_leg, validate_leg
+from mlo.provenance import stamp
+from mlo.sim.io import write_leg, write_truth
+from mlo.sim.render import quantise, render_pings
+from mlo.sim.scene import (
+    CLUTTER_SUBTYPES,
+    Scene,
+    build_seabed,
+    make_solid,
+    random_object,
+    top_height,
+)
+from mlo.sim.survey import LegPlan, LocalGrid, SurveySpec, Track, lawnmower_plan, simulate_track
+from mlo.sim.truth import object_views
+
+__all__ = ["SurveyResult", "default_survey", "place_objects", "simulate_survey", "survey_spec"]
+
+_MINES = ("cylinder", "sphere", "cone")
+#: Every class and clutter kind, placed first so that any survey with >= 9 objects has all.
+_EVERY_KIND: tuple[tuple[str, str], ...] = (
+    *((c, "mine") for c in _MINES),
+    *(("clutter", s) for s in CLUTTER_SUBTYPES),
+)
+
+
+@dataclass
+class SurveyResult:
+    """A simulated survey.
+
+    Attributes
+    ----------
+    legs : list of xarray.Dataset
+        The Legs as written (intensity integer-valued float32, recorded nav).
+    truth : dict
+        As written to truth.json (schema in the project's contracts).
+    paths : list of pathlib.Path
+        The XTF files, in leg order (empty with ``write=False``).
+    truth_path : pathlib.Path or None
+    scene : Scene
+    tracks : list of Track
+        True and recorded motion of each leg.
+    plans : list of LegPlan
+    """
+
+    legs: list[xr.Dataset]
+    truth: dict[str, Any]
+    paths: list[Path] = field(default_factory=list)
+    truth_path: Path | None = None
+    scene: Scene | None = None
+    tracks: list[Track] = field(default_factory=list)
+    plans: list[LegPlan] = field(default_factory=list)
+
+
+def default_survey() -> SurveySpec:
+    """The built-in survey: fixed seed, 6 legs (4 lines + 2 cross lines), 24 objects.
+
+    Every class (cylinder, sphere, cone) and every clutter kind (rock, boulder,
+    box, tyre, pipe, log) is present; the seabed has two ripple fields, mud,
+    gravel and rock patches and a gentle slope.
+    """
+    return SurveySpec()
+
+
+def survey_spec(
+    *,
+    seed: int | None = None,
+    legs: int | None = None,
+    objects: int | None = None,
+    base: SurveySpec | None = None,
+) -> SurveySpec:
+    """The default survey with another seed, number of legs or number of objects.
+
+    ``legs`` legs are split into ``legs - legs // 3`` parallel lines and ``legs // 3``
+    cross lines.
+    """
+    spec = default_survey() if base is None else base
+    changes: dict[str, Any] = {}
+    if seed is not None:
+        changes["seed"] = int(seed)
+    if legs is not None:
+        if legs < 1:
+            msg = f"legs must be >= 1, got {legs}"
+            raise ValueError(msg)
+        changes["n_cross_lines"] = legs // 3
+        changes["n_lines"] = legs - legs // 3
+    if objects is not None:
+        changes["n_objects"] = int(objects)
+    return replace(spec, **changes)
+
+
+def place_objects(spec: SurveySpec, rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Draw the survey's objects and their positions.
+
+    The first nine are one of each class and clutter kind; the rest are mines
+    and clutter half and half. Positions are uniform in ``spec.object_area_m``
+    with at least ``min_separation_m`` plus both objects' sizes between centres.
+
+    Returns
+    -------
+    list of dict
+        Truth dicts with ``id``, ``class``, ``subtype``, ``x``, ``y`` and ``params``.
+    """
+    kinds = list(_EVERY_KIND[: spec.n_objects])
+    while len(kinds) < spec.n_objects:
+        if rng.uniform() < 0.5:
+            kinds.append((_MINES[int(rng.integers(3))], "mine"))
+        else:
+            kinds.append(("clutter", CLUTTER_SUBTYPES[int(rng.integers(len(CLUTTER_SUBTYPES)))]))
+    order = rng.permutation(len(kinds))
+    objects: list[dict[str, Any]] = []
+    placed: list[tuple[float, float, float]] = []
+    ax, ay = spec.object_area_m
+    for n, k in enumerate(order):
+        cls, subtype = kinds[k]
+        obj = random_object(cls, subtype, rng)
+        reach = make_solid(obj, None).bound_radius
+        for _ in range(2000):
+            x, y = rng.uniform(-ax, ax), rng.uniform(-ay, ay)
+            if all(
+                np.hypot(x - px, y - py) >= spec.min_separation_m + reach + pr
+                for px, py, pr in placed
+            ):
+                break
+        else:
+            msg = (
+                f"cannot place {spec.n_objects} objects {spec.min_separation_m} m apart in "
+                f"+-{spec.object_area_m} m; lower n_objects or min_separation_m"
+            )
+            raise ValueError(msg)
+        placed.append((x, y, reach))
+        obj.update({"id": f"O{n + 1:03d}", "x": float(x), "y": float(y)})
+        objects.append(obj)
+    return objects
+
+
+def _axis_bearing(obj: dict[str, Any]) -> float:
+    p = obj["params"]
+    if "orientation_deg" in p and obj["class"] != "sphere":
+        return float(p["orientation_deg"])
+    return float("nan")
+
+
+def _swath_area_km2(tracks: list[Track], g_max: float) -> float:
+    """Area covered by the union of the swaths (1 m raster)."""
+    xy = np.concatenate([t.xy for t in tracks])
+    lo = xy.min(axis=0) - g_max - 1
+    hi = xy.max(axis=0) + g_max + 1
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], 1.0), np.arange(lo[1], hi[1], 1.0))
+    covered = np.zeros(gx.shape, dtype=bool)
+    for t in tracks:
+        step = max(1, t.xy.shape[0] // 200)
+        for x, y in t.xy[::step]:
+            covered |= np.hypot(gx - x, gy - y) <= g_max
+    return float(covered.sum() / 1e6)
+
+
+def simulate_survey(
+    spec: SurveySpec, out_dir: str | Path | None, *, write: bool = True
+) -> SurveyResult:
+    """Simulate a survey: render every leg, write ``leg_XX.xtf`` and ``truth.json``.
+
+    Parameters
+    ----------
+    spec : SurveySpec
+        E.g. :func:`default_survey` or :func:`survey_spec`.
+    out_dir : str or Path or None
+        Folder for the files (created if needed); may be None with ``write=False``.
+    write : bool
+        Write the files (default). With False the legs and truth are only returned.
+
+    Returns
+    -------
+    SurveyResult
+    """
+    if write and out_dir is None:
+        msg = "out_dir is required when write=True"
+        raise ValueError(msg)
+    seeds = np.random.SeedSequence(spec.seed)
+    s_scene, s_objects, s_legs = seeds.spawn(3)
+    seabed = build_seabed(spec.seabed, np.random.default_rng(s_scene))
+    objects = place_objects(spec, np.random.default_rng(s_objects))
+    scene = Scene.from_objects(seabed, objects)
+    grid = LocalGrid(spec.origin_lat, spec.origin_lon)
+    plans = lawnmower_plan(spec)
+    sonar = spec.sonar
+    out = None if out_dir is None else Path(out_dir)
+    if write:
+        out.mkdir(parents=True, exist_ok=True)
+    obj_xy = np.array([[o["x"], o["y"]] for o in objects]).reshape(-1, 2)
+    ground_z = seabed.height(obj_xy[:, 0], obj_xy[:, 1]) if objects else np.zeros(0)
+    tops = np.array([top_height(s, float(z)) for s, z in zip(scene.solids, ground_z, strict=True)])
+    bearings = np.array([_axis_bearing(o) for o in objects])
+    legs, paths, tracks, leg_entries = [], [], [], []
+    views: list[list[dict[str, Any]]] = [[] for _ in objects]
+    t0 = np.datetime64(spec.start_time, "ns")
+    leg_seeds = s_legs.spawn(len(plans))
+    params = {"spec": dataclasses.asdict(spec)}
+    for plan, leg_seed in zip(plans, leg_seeds, strict=True):
+        rng = np.random.default_rng(leg_seed)
+        track = simulate_track(plan, spec, rng)
+        z_bed = seabed.height(track.xy[:, 0], track.xy[:, 1])
+        z_sonar = z_bed + track.altitude_m
+        res = render_pings(
+            scene,
+            np.column_stack([track.xy, z_sonar]),
+            track.heading_deg,
+            altitude_m=track.altitude_m,
+            pitch_deg=track.pitch_deg,
+            roll_deg=track.roll_deg,
+            spec=sonar,
+            rng=rng,
+        )
+        intensity = quantise(res.amplitude)
+        lon, lat = grid.to_lonlat(track.nav_xy[:, 0], track.nav_xy[:, 1])
+        north = grid.grid_north_bearing(track.nav_xy[:, 0], track.nav_xy[:, 1])
+        true_north = grid.grid_north_bearing(track.xy[:, 0], track.xy[:, 1])
+        time = t0 + np.round(track.time_s * 100).astype(np.int64) * np.timedelta64(10, "ms")
+        # values as an XTF file stores them (float32 fields), so a round trip is exact
+        f32 = np.float32
+        nav = {
+            "time": time,
+            "lat": lat,
+            "lon": lon,
+            "heading": np.mod(track.nav_heading_deg + north, 360.0).astype(f32),
+            "altitude": track.altitude_m.astype(f32),
+            "depth": (spec.water_depth_m - z_sonar).astype(f32),
+            "speed": track.speed_m_s.astype(f32),
+            "pitch": track.pitch_deg.astype(f32),
+            "roll": track.roll_deg.astype(f32),
+        }
+        leg = make_leg(
+            intensity,
+            slant_range=res.slant_range,
+            nav=nav,
+            attrs={
+                "frequency_hz": float(sonar.frequency_hz),
+                "sound_speed_m_s": float(sonar.sound_speed_m_s),
+                "slant_range_max_m": float(sonar.slant_range_max_m),
+                "sonar": "mlo.sim",
+                "source": f"mlo.sim simulated survey, seed {spec.seed}",
+                "leg_id": plan.leg_id,
+            },
+        )
+        stamp(leg, "mlo.sim.simulate_survey", {**params, "leg": dataclasses.asdict(plan)})
+        validate_leg(leg)
+        legs.append(leg)
+        tracks.append(track)
+        file = f"{plan.leg_id}.xtf"
+        if write:
+            paths.append(write_leg(leg, out / file))
+        if objects:
+            for i, v in enumerate(
+                object_views(
+                    obj_xy,
+                    ground_z,
+                    tops,
+                    bearings,
+                    track,
+                    z_sonar,
+                    leg_id=plan.leg_id,
+                    slant_range_max_m=sonar.slant_range_max_m,
+                    n_samples=sonar.n_samples,
+                    heading_true_offset_deg=true_north,
+                )
+            ):
+                views[i].append(v)
+        plan_heading_true = float(
+            np.mod(plan.heading_deg + grid.grid_north_bearing(*plan.start_xy)[0], 360.0)
+        )
+        leg_entries.append(
+            {
+                "leg_id": plan.leg_id,
+                "file": file,
+                "heading_deg": plan_heading_true,
+                "n_pings": int(track.xy.shape[0]),
+                "start_time": str(time[0]),
+                "length_m": plan.length_m,
+                "nav_error_rms_m": float(np.sqrt(np.mean((track.nav_xy - track.xy) ** 2))),
+            }
+        )
+        t0 = time[-1] + np.timedelta64(int(spec.leg_gap_s * 1e3), "ms")
+    g_max = float(np.sqrt(sonar.slant_range_max_m**2 - spec.motion.altitude_m**2))
+    truth = {
+        "seed": int(spec.seed),
+        "crs": grid.epsg,
+        "area_km2": _swath_area_km2(tracks, g_max),
+        "origin": {
+            "lat": spec.origin_lat,
+            "lon": spec.origin_lon,
+            "easting": float(grid.e0),
+            "northing": float(grid.n0),
+        },
+        "sonar": dataclasses.asdict(sonar),
+        "legs": leg_entries,
+        "objects": [
+            _truth_object(o, grid, float(z), float(top), v)
+            for o, z, top, v in zip(objects, ground_z, tops, views, strict=True)
+        ],
+    }
+    truth_path = write_truth(truth, out / "truth.json") if write else None
+    return SurveyResult(
+        legs=legs,
+        truth=truth,
+        paths=paths,
+        truth_path=truth_path,
+        scene=scene,
+        tracks=tracks,
+        plans=plans,
+    )
+
+
+def _truth_object(
+    obj: dict[str, Any], grid: LocalGrid, ground_z: float, top: float, views: list[dict]
+) -> dict[str, Any]:
+    lon, lat = grid.to_lonlat(obj["x"], obj["y"])
+    params = dict(obj["params"])
+    if "orientation_deg" in params:
+        # scene bearings are grid bearings; truth gives true bearings of the axis
+        north = float(grid.grid_north_bearing(obj["x"], obj["y"])[0])
+        params["orientation_deg"] = float(np.mod(params["orientation_deg"] + north, 180.0))
+        params["orientation_grid_deg"] = float(obj["params"]["orientation_deg"])
+    return {
+        "id": obj["id"],
+        "class": obj["class"],
+        "subtype": obj["subtype"],
+        "lat": float(lat),
+        "lon": float(lon),
+        "easting": float(obj["x"] + grid.e0),
+        "northing": float(obj["y"] + grid.n0),
+        "x_m": float(obj["x"]),
+        "y_m": float(obj["y"]),
+        "seabed_z_m": ground_z,
+        "top_height_m": top,
+        "params": params,
+        "views": views,
+    }
