@@ -327,3 +327,49 @@ def test_sdvd_highlight_iou(sdvd_dir):
     assert len(scores) == 46
     # The MRF's highlight at the hand-marked target (benchmarks/detect.py prints more).
     assert np.median(scores) > 0.35
+
+
+# ---------------------------------------------------------------- mlo detect
+
+
+def test_detect_command_outputs(leg_contacts, tmp_path):
+    from pipeline.commands.detect import contacts_figure, contacts_table
+
+    leg, contacts, _, _ = leg_contacts
+    table = contacts_table(contacts)
+    assert list(table["contact_id"]) == [c.contact_id for c in contacts]
+    assert (table["false_alarm"] == "").all()
+    assert table["shadow_length_m"].between(2.5, 3.5).all()
+    fig = contacts_figure(leg, contacts, title="L7")
+    fig.savefig(tmp_path / "c.png", format="png", dpi=40)
+    assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+@pytest.mark.realdata
+def test_detect_command_on_scotsman(scotsman_xtf, tmp_path):
+    import argparse
+    import json
+
+    import pandas as pd
+
+    from pipeline.commands import detect as cmd
+
+    parser = argparse.ArgumentParser()
+    cmd.add_arguments(parser)
+    args = parser.parse_args([str(scotsman_xtf), "--out", str(tmp_path / "out"), "--dpi", "40"])
+    with pytest.warns(UserWarning):
+        assert cmd.run(args) == 0
+    out = tmp_path / "out"
+    table = pd.read_csv(out / "contacts.csv", keep_default_na=False)
+    assert (
+        table["false_alarm"].str.startswith("too large for a mine") & (table["side"] == "starboard")
+    ).any()
+    assert ((table["false_alarm"] == "") & (table["side"] == "port")).sum() >= 2
+    arrays = np.load(out / "contacts.npz")
+    first = table["contact_id"][0]
+    assert arrays[f"{first}__snippet"].ndim == 2
+    assert arrays[f"{first}__shadow_contour"].shape[1] == 2
+    summary = json.loads((out / "detect.json").read_text())
+    assert summary["stats"]["tiles"] >= 2
+    assert summary["software"].startswith("mlo ")
+    assert (out / "contacts.png").stat().st_size > 10_000
