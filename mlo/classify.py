@@ -40,9 +40,10 @@ the largest ``omega_par``, then the nearest to the middle of the plausible range
 
 Memberships
 -----------
-- ``omega_haus(H)``: 1 up to the expected modelling error ``haus_expected_m``,
-  then a Gaussian fall-off of width ``haus_sigma_m`` (the paper's Gaussian around a
-  non-zero Hausdorff value, relaxed for what the simple simulator leaves out).
+- ``omega_haus(H)``: one-sided Gaussians around a non-zero expected Hausdorff
+  distance (the paper's, relaxed for what the simple simulator leaves out): the
+  expected distance of a contact is the larger of a fixed modelling error and the
+  best distance any still-possible class reached on it; see :func:`omega_haus`.
 - ``omega_par(Theta)``: product over the fitted dimensions of trapezoids (1 inside
   the plausible range for real mines, linear to 0 over a ramp), see
   :data:`MINE_DIMENSIONS`.
@@ -112,7 +113,7 @@ MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
 #: falling otherwise), constant outside. A floor > 0 keeps a class possible whatever
 #: the highlight says (an end-on cylinder's highlight is short).
 ELONGATION: dict[str, tuple[float, float, float]] = {
-    "cylinder": (1.6, 3.0, 0.0),
+    "cylinder": (1.5, 4.0, 0.2),
     "sphere": (5.0, 2.5, 0.0),
     "cone": (5.0, 2.5, 0.0),
 }
@@ -144,29 +145,60 @@ def _ramp(x: np.ndarray, x0: float, x1: float) -> np.ndarray:
 
 
 def omega_haus(
-    hausdorff_m: float | np.ndarray, *, expected_m: float = 0.3, sigma_m: float = 0.25
+    hausdorff_m: float | np.ndarray,
+    *,
+    best_m: float | None = None,
+    expected_m: float = 0.2,
+    sigma_m: float = 0.4,
+    relative_sigma_m: float = 0.2,
 ) -> np.ndarray:
-    """Membership of a best Hausdorff distance.
+    """Membership of a best Hausdorff distance (paper section 3.5, relaxed).
+
+    The paper's simple simulator leaves Gaussian-distributed, non-zero distances
+    even for the right class. Here the expected distance of a contact is
+    ``max(expected_m, best_m)``: at least the modelling error every view has, and at
+    least what the best-fitting plausible class achieved on this very contact
+    (beam spreading, ripples and extraction make some views fit worse than others).
+    Two one-sided Gaussians: an absolute one on the best fit (a contact that no
+    class fits is clutter-like) and a relative one on how much worse this class
+    fits than the best::
+
+        omega = g(best - expected_m; sigma_m) * g(H - max(expected_m, best); relative_sigma_m)
+        g(x; s) = exp(-x+^2 / (2 s^2))
 
     Parameters
     ----------
     hausdorff_m : float or ndarray
-        Best Hausdorff distance(s), metres (inf gives 0).
-    expected_m : float, default 0.3
-        Distance the simple simulator is expected to leave even for the right class
-        (modelling error: beam spreading, speckle, rough seabed, extraction); below it
-        the membership is 1.
-    sigma_m : float, default 0.25
-        Width of the Gaussian fall-off beyond ``expected_m``.
+        Best Hausdorff distance(s) of the class, metres (inf gives 0).
+    best_m : float, optional
+        Best distance over the classes of the contact still possible after the cheap
+        factors; default ``hausdorff_m`` itself (no relative term).
+    expected_m : float, default 0.2
+        Modelling error expected of every view (2 pixels of 0.1 m), metres.
+    sigma_m : float, default 0.4
+        Absolute fall-off of the best fit beyond ``expected_m``.
+    relative_sigma_m : float, default 0.2
+        Fall-off of this class's distance beyond the contact's expected distance.
 
     Returns
     -------
     ndarray
         Memberships in [0, 1], shape of ``hausdorff_m``.
+
+    Notes
+    -----
+    Defaults were calibrated on simulated single views of seeds 1 and 2 of the
+    benchmark's scene generator (rich simulator, true masks); the benchmark reports
+    accuracy on other seeds.
     """
-    h = np.asarray(hausdorff_m, dtype=np.float64)
-    excess = np.maximum(np.where(np.isfinite(h), h, np.inf) - expected_m, 0.0)
-    return np.exp(-0.5 * (excess / sigma_m) ** 2)
+    raw = np.asarray(hausdorff_m, dtype=np.float64)
+    finite = np.isfinite(raw)
+    h = np.where(finite, raw, 0.0)  # inf -> membership 0 below, without inf - inf
+    best = h if best_m is None or not np.isfinite(best_m) else np.minimum(np.float64(best_m), h)
+    absolute = np.exp(-0.5 * (np.maximum(best - expected_m, 0.0) / sigma_m) ** 2)
+    excess = np.maximum(h - np.maximum(expected_m, best), 0.0)
+    relative = np.exp(-0.5 * (excess / relative_sigma_m) ** 2)
+    return np.where(finite, absolute * relative, 0.0)
 
 
 def omega_par(
@@ -839,8 +871,9 @@ def classify_contact(
     contact: Contact,
     *,
     clutter_threshold: float = 0.18,
-    haus_expected_m: float = 0.3,
-    haus_sigma_m: float = 0.25,
+    haus_expected_m: float = 0.2,
+    haus_sigma_m: float = 0.4,
+    haus_relative_sigma_m: float = 0.2,
     skip_cheap_zero: bool = True,
     early_abandon: bool = True,
     radius_margin: float = 2.5,
@@ -860,8 +893,8 @@ def classify_contact(
         Needs ``shadow_mask``, ``highlight_mask`` and ``geometry``.
     clutter_threshold : float, default 0.18
         Passed to :func:`mlo.evidence.mass_from_memberships` (the paper's threshold).
-    haus_expected_m, haus_sigma_m : float, default 0.3 and 0.25
-        :func:`omega_haus` parameters.
+    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, default 0.2, 0.4, 0.2
+        :func:`omega_haus` parameters (``expected_m``, ``sigma_m``, ``relative_sigma_m``).
     skip_cheap_zero : bool, default True
         Do not search a class whose ``omega_high`` or best possible ``omega_par`` on
         its grid is zero (lossless).
@@ -889,6 +922,7 @@ def classify_contact(
         "clutter_threshold": clutter_threshold,
         "haus_expected_m": haus_expected_m,
         "haus_sigma_m": haus_sigma_m,
+        "haus_relative_sigma_m": haus_relative_sigma_m,
         "skip_cheap_zero": skip_cheap_zero,
         "early_abandon": early_abandon,
         "radius_margin": radius_margin,
@@ -904,7 +938,7 @@ def classify_contact(
     if not 0.0 <= clutter_threshold <= 1.0:
         msg = f"clutter_threshold must be in [0, 1], got {clutter_threshold}"
         raise ConfigError(msg)
-    for name in ("haus_expected_m", "haus_sigma_m", "crop_margin_m"):
+    for name in ("haus_expected_m", "haus_sigma_m", "haus_relative_sigma_m", "crop_margin_m"):
         if not params[name] > 0:
             msg = f"{name} must be > 0, got {params[name]}"
             raise ConfigError(msg)
@@ -930,6 +964,8 @@ def classify_contact(
         record["initial"] = dataclasses.asdict(est)
         problem = _Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
         step = max(contact.geometry.pixel_along_m, contact.geometry.pixel_across_m)
+        searched: dict[str, tuple[dict[str, float], float, dict[str, Any]]] = {}
+        cheap: dict[str, tuple[float, float]] = {}
         for cls in CLASSES:
             w_high = omega_high(cls, est.elongation)
             grids = _grids(
@@ -947,6 +983,7 @@ def classify_contact(
                     _ramp(grids[name], lo - ramp, lo), _ramp(grids[name], hi + ramp, hi)
                 )
                 best_par *= float(tr.max())
+            cheap[cls] = (w_high, best_par)
             if skip_cheap_zero and w_high * best_par == 0.0:
                 reason = (
                     f"cheap factors zero (omega_high={w_high:.3g}, max omega_par={best_par:.3g})"
@@ -954,7 +991,7 @@ def classify_contact(
                 fits[cls] = ClassFit(np.inf, {}, 0.0, best_par, w_high, 0.0, 0, reason)
                 record["skipped"].append(cls)
                 continue
-            fitted, h, info = fit_class(
+            searched[cls] = fit_class(
                 contact,
                 cls,
                 estimates=est,
@@ -964,9 +1001,25 @@ def classify_contact(
                 max_sweeps=max_sweeps,
                 cone_model=cone_model,
                 early_abandon=early_abandon,
+                refine=refine,
                 _problem=problem,
             )
-            w_haus = float(omega_haus(h, expected_m=haus_expected_m, sigma_m=haus_sigma_m))
+        # The reference fit: the best distance among the classes the cheap factors
+        # leave possible (so that skipping them changes nothing).
+        possible = [searched[c][1] for c in searched if cheap[c][0] * cheap[c][1] > 0]
+        best_h = min(possible, default=np.inf)
+        record["best_hausdorff_m"] = best_h
+        for cls, (fitted, h, info) in searched.items():
+            w_high = cheap[cls][0]
+            w_haus = float(
+                omega_haus(
+                    h,
+                    best_m=best_h,
+                    expected_m=haus_expected_m,
+                    sigma_m=haus_sigma_m,
+                    relative_sigma_m=haus_relative_sigma_m,
+                )
+            )
             w_par = float(omega_par(cls, fitted)) if fitted else 0.0
             fits[cls] = ClassFit(
                 h, fitted, w_haus, w_par, w_high, w_haus * w_par * w_high, info["n_evaluated"]
@@ -975,6 +1028,7 @@ def classify_contact(
             record["n_abandoned"][cls] = info["n_abandoned"]
             if "center_rc" in info:
                 record["center_rc"][cls] = info["center_rc"]
+        fits = {cls: fits[cls] for cls in CLASSES}
     record["n_skipped"] = len(record["skipped"])
     record["time_s"] = time.perf_counter() - t0
     mass = _mass(fits, clutter_threshold)

@@ -89,13 +89,21 @@ def test_early_abandonment_and_skipping_are_lossless(cylinder_contact):
 
 
 def test_skip_is_recorded():
-    sph = _own_model_contact("sphere", {"radius_m": 0.5})
-    out = classify_contact(sph)
+    # A long thin cylinder: its highlight is too elongated for a sphere or a cone.
+    pipe = _own_model_contact(
+        "cylinder", {"radius_m": 0.15, "length_m": 3.0, "orientation_deg": 0.0}
+    )
+    out = classify_contact(pipe)
     rec = out.info["classify"]
-    assert out.fits["cylinder"].skipped.startswith("cheap factors zero")
-    assert out.fits["cylinder"].n_evaluated == 0
-    assert rec["n_skipped"] == len(rec["skipped"]) == 1
-    assert out.fits["cylinder"].omega_final == 0.0
+    assert rec["initial"]["elongation"] > 5.0
+    for cls in ("sphere", "cone"):
+        assert out.fits[cls].skipped.startswith("cheap factors zero")
+        assert out.fits[cls].n_evaluated == 0 and out.fits[cls].omega_final == 0.0
+    assert rec["n_skipped"] == len(rec["skipped"]) == 2
+    assert out.fits["cylinder"].skipped is None and out.fits["cylinder"].n_evaluated > 0
+    full = classify_contact(pipe, skip_cheap_zero=False)
+    assert full.fits["cylinder"] == out.fits["cylinder"]
+    np.testing.assert_allclose(full.mass, out.mass)
 
 
 def test_contact_is_not_mutated_and_provenance_appended(cylinder_contact):
@@ -154,7 +162,10 @@ def test_memberships():
     assert omega_par("cylinder", {"radius_m": 0.15, "length_m": 2.0}) == pytest.approx(0.5)
     assert omega_par("cylinder", {"radius_m": 0.4, "length_m": 5.0}) == 0.0
     assert omega_par("sphere", {"radius_m": 1.075}) == pytest.approx(0.5)
-    assert omega_high("cylinder", 1.0) == 0.0 and omega_high("cylinder", 6.0) == 1.0
+    assert omega_high("cylinder", 1.0) == pytest.approx(0.2) and omega_high("cylinder", 6.0) == 1.0
+    # Relative term: 0.2 m worse than the contact's best fit costs exp(-1/2).
+    assert omega_haus(0.5, best_m=0.3) == pytest.approx(np.exp(-0.5 * (0.1 / 0.4) ** 2 - 0.5))
+    assert omega_haus(0.3, best_m=0.3) == omega_haus(0.3)
     assert omega_high("sphere", 1.0) == 1.0 and omega_high("sphere", 6.0) == 0.0
     assert omega_high("cone", float("nan")) == 1.0
     with pytest.raises(ConfigError, match="valid classes"):
