@@ -196,6 +196,12 @@ def validate_mass(m: Any, *, name: str = "mass", atol: float = 1e-9) -> np.ndarr
     if arr.ndim == 0 or arr.shape[-1] != N_SUBSETS:
         msg = f"{name} must have last axis of length {N_SUBSETS}, got shape {arr.shape}"
         raise MassError(msg)
+    if arr.size == 0:
+        return arr
+    total = arr.sum(axis=-1)
+    # One cheap test for the common case; the detailed checks only name the problem.
+    if arr.min() >= 0 and not arr[..., 0].any() and np.abs(total - 1.0).max() <= atol:
+        return arr
     if not np.all(np.isfinite(arr)):
         msg = f"{name} contains NaN or inf"
         raise MassError(msg)
@@ -208,12 +214,9 @@ def validate_mass(m: Any, *, name: str = "mass", atol: float = 1e-9) -> np.ndarr
             "masses must be normalised"
         )
         raise MassError(msg)
-    total = arr.sum(axis=-1)
-    if np.any(np.abs(total - 1.0) > atol):
-        worst = total.flat[np.argmax(np.abs(total - 1.0))]
-        msg = f"{name} must sum to 1 (within {atol}), got a sum of {worst!r}"
-        raise MassError(msg)
-    return arr
+    worst = total.flat[np.argmax(np.abs(total - 1.0))]
+    msg = f"{name} must sum to 1 (within {atol}), got a sum of {worst!r}"
+    raise MassError(msg)
 
 
 # ------------------------------------------------------ extended-exponent arithmetic
@@ -386,6 +389,133 @@ def combine(m1: Any, m2: Any, *, rule: str = "dempster") -> tuple[np.ndarray, fl
     return combine_many(np.stack([np.broadcast_to(a, shape), np.broadcast_to(b, shape)]), rule=rule)
 
 
+#: Flattened target tables of the 256 pair products (and 4096 joint-state products).
+_INTER_FLAT = _INTER.ravel()
+_DP_FLAT = np.where(_INTER != 0, _INTER, _UNION).ravel()
+_JOINT_STEP_FLAT = (
+    (_JOINT_I[:, None] & _IDX[None, :]) * N_SUBSETS + (_JOINT_U[:, None] | _IDX[None, :])
+).ravel()
+_JOINT_FINAL_FLAT = np.where(_JOINT_I != 0, _JOINT_I, _JOINT_U)
+#: Rows combined at once in the linear path (bounds the (rows, 4096) temporaries).
+_CHUNK = 2048
+#: A step whose non-conflicting mass is below this is redone in extended arithmetic
+#: (products smaller than 1e-308 that plain float64 flushes could then matter).
+_SAFE_NONCONFLICT = 1e-200
+
+
+#: One-hot incidence matrices of the 256 pair products onto their 16 targets:
+#: the scatter-add is then one matrix product (exact: the other terms are zeros).
+_ONEHOT_INTER = (_INTER_FLAT[:, None] == _IDX[None, :]).astype(np.float64)
+_ONEHOT_DP = (_DP_FLAT[:, None] == _IDX[None, :]).astype(np.float64)
+
+
+def _scatter(values: np.ndarray, targets: np.ndarray, n_targets: int) -> np.ndarray:
+    """Row-wise scatter-add: ``out[b, targets[k]] += values[b, k]`` with one ``np.bincount``."""
+    rows = values.shape[0]
+    idx = (np.arange(rows)[:, None] * n_targets + targets[None, :]).ravel()
+    out = np.bincount(idx, weights=values.ravel(), minlength=rows * n_targets)
+    return out.reshape(rows, n_targets)
+
+
+def _scatter16(values: np.ndarray, targets: np.ndarray, onehot: np.ndarray) -> np.ndarray:
+    """Scatter-add of 256 pair products onto 16 subsets.
+
+    A product with the one-hot incidence matrix is fastest for a few rows; for
+    many rows ``np.bincount`` is faster and does not depend on BLAS threads.
+    """
+    if values.shape[0] <= 64:
+        return values @ onehot
+    return _scatter(values, targets, N_SUBSETS)
+
+
+def _conjunctive_linear(views: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sequential conjunctive combination in plain float64, renormalised each step.
+
+    Parameters
+    ----------
+    views : ndarray, shape (n, rows, 16)
+
+    Returns
+    -------
+    state : ndarray, shape (rows, 16)
+        Dempster's combination (zero rows where a step had no non-conflicting mass).
+    log_nonconflict : ndarray, shape (rows,)
+        Sum over steps of log(1 - K_i), so that 1 - K = exp(log_nonconflict).
+    min_nonconflict : ndarray, shape (rows,)
+        Smallest 1 - K_i of any step (decides whether the result is trusted).
+    """
+    state = views[0].copy()
+    rows = state.shape[0]
+    log_s = np.zeros(rows)
+    min_s = np.ones(rows)
+    for m in views[1:]:
+        prod = (state[:, :, None] * m[:, None, :]).reshape(rows, -1)
+        comb = _scatter16(prod, _INTER_FLAT, _ONEHOT_INTER)
+        k = comb[:, 0].copy()
+        comb[:, 0] = 0.0
+        s = comb.sum(axis=-1)
+        np.minimum(min_s, s, out=min_s)
+        pos = s > 0
+        # log(1 - K_i) from whichever of K_i and 1 - K_i is the accurate one.
+        small = pos & (k < 0.5)
+        log_s[small] += np.log1p(-k[small])
+        large = pos & ~small
+        log_s[large] += np.log(s[large])
+        state = np.divide(comb, s[:, None], out=np.zeros_like(comb), where=pos[:, None])
+    return state, log_s, min_s
+
+
+def _dubois_prade_linear(views: np.ndarray) -> np.ndarray:
+    """n-ary Dubois-Prade rule in plain float64 (no normaliser, so nothing to lose).
+
+    The joint (intersection, union) state is carried through the views (see
+    :func:`_dubois_prade_ext`); mass is conserved at every step, so flushing
+    products below 1e-308 costs at most that much absolute mass.
+    """
+    n, rows, _ = views.shape
+    if n == 2:
+        prod = (views[0][:, :, None] * views[1][:, None, :]).reshape(rows, -1)
+        return _scatter16(prod, _DP_FLAT, _ONEHOT_DP)
+    state = np.zeros((rows, N_SUBSETS * N_SUBSETS))
+    state[:, _IDX * N_SUBSETS + _IDX] = views[0]
+    for m in views[1:]:
+        prod = (state[:, :, None] * m[:, None, :]).reshape(rows, -1)
+        state = _scatter(prod, _JOINT_STEP_FLAT, N_SUBSETS * N_SUBSETS)
+    out = _scatter(state, _JOINT_FINAL_FLAT, N_SUBSETS)
+    return out / out.sum(axis=-1, keepdims=True)
+
+
+def _combine_rows(views: np.ndarray, rule: str) -> tuple[np.ndarray, np.ndarray]:
+    """Combine ``views`` of shape (n, rows, 16): fast float64 path, exact fallback."""
+    state, log_s, min_s = _conjunctive_linear(views)
+    conflict = -np.expm1(log_s)
+    if rule == "dubois_prade":
+        out = _dubois_prade_linear(views)
+    elif rule == "yager":
+        out = state * np.exp(log_s)[:, None]
+        out[:, THETA] += conflict
+    else:
+        out = state
+    redo = np.flatnonzero(min_s < _SAFE_NONCONFLICT)
+    if redo.size:
+        sub = [v[redo] for v in views]
+        f, e = _conjunctive_ext(sub)
+        conflict[redo] = _conflict_ext(f, e)
+        if rule == "yager":
+            full = _normalise_ext(f, e, keep_empty=True)
+            full[:, THETA] += full[:, 0]
+            full[:, 0] = 0.0
+            out[redo] = full
+        elif rule == "dempster":
+            exact = _normalise_ext(f, e)
+            total = ~np.any(f[:, 1:] > 0, axis=-1)
+            if np.any(total):
+                exact[total] = _normalise_ext(*_dubois_prade_ext([v[total] for v in sub]))
+                conflict[redo[total]] = 1.0
+            out[redo] = exact
+    return out, conflict
+
+
 def combine_many(masses: Any, *, rule: str = "dempster") -> tuple[np.ndarray, float | np.ndarray]:
     """Combine any number of views' mass functions.
 
@@ -409,38 +539,36 @@ def combine_many(masses: Any, *, rule: str = "dempster") -> tuple[np.ndarray, fl
 
     Notes
     -----
-    Cost: O(n_views * 256) for Dempster and Yager, O(n_views * 4096) for
-    Dubois-Prade (and for Dempster's fallback at total conflict). Robust to
-    thousands of views and to masses near 1e-300 (extended-exponent products,
-    see the module docstring).
+    Two paths give the same result. The fast one multiplies in plain float64,
+    scattering the 256 products of each step with one ``np.bincount`` and
+    renormalising after every view (Dempster's rule is associative, so this is
+    the n-ary rule); it is trusted when every step keeps a non-conflicting mass
+    of at least 1e-200, since all it can lose are products below 1e-308. Rows
+    where some step conflicts more are recomputed in the extended-exponent
+    arithmetic of the module docstring, which also detects exact total conflict.
+    Cost: O(n_views * 256) per row for Dempster and Yager, O(n_views * 4096)
+    for Dubois-Prade (and for Dempster's fallback at total conflict).
     """
     _check_rule(rule)
     arr = validate_mass(masses, name="masses")
     if arr.ndim < 2 or arr.shape[0] < 1:
         msg = f"masses must have shape (n_views, ..., 16) with n_views >= 1, got {arr.shape}"
         raise MassError(msg)
-    views = list(arr)
-    if len(views) == 1:
-        conflict0 = np.zeros(arr.shape[1:-1])
-        return arr[0].copy(), float(conflict0) if conflict0.ndim == 0 else conflict0
-    f, e = _conjunctive_ext(views)
-    conflict = _conflict_ext(f, e)
-    if rule == "dubois_prade":
-        out = _normalise_ext(*_dubois_prade_ext(views))
-    elif rule == "yager":
-        full = _normalise_ext(f, e, keep_empty=True)
-        out = full.copy()
-        out[..., THETA] += out[..., 0]
-        out[..., 0] = 0.0
+    batch = arr.shape[1:-1]
+    if arr.shape[0] == 1:
+        out, conflict = arr[0].copy(), np.zeros(batch)
     else:
-        out = _normalise_ext(f, e)
-        total = np.any(f[..., 1:] > 0, axis=-1)
-        if not np.all(total):
-            fallback = _normalise_ext(*_dubois_prade_ext(views))
-            out = np.where(total[..., None], out, fallback)
-            conflict = np.where(total, conflict, 1.0)
-    if np.ndim(conflict) == 0:
-        conflict = float(conflict)
+        views = arr.reshape(arr.shape[0], -1, N_SUBSETS)
+        rows = views.shape[1]
+        out = np.empty((rows, N_SUBSETS))
+        conflict = np.empty(rows)
+        for start in range(0, rows, _CHUNK):
+            sl = slice(start, start + _CHUNK)
+            out[sl], conflict[sl] = _combine_rows(views[:, sl], rule)
+        out = out.reshape(*batch, N_SUBSETS)
+        conflict = conflict.reshape(batch)
+    if conflict.ndim == 0:
+        return out, float(conflict)
     return out, conflict
 
 
