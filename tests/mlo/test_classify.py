@@ -30,8 +30,11 @@ from mlo.evidence import FRAME
 from mlo.shadow import line_of_sight_shadow
 
 PA, PC = 0.08, 0.05
-_FN = {"cylinder": shapes.cylinder_height, "sphere": shapes.sphere_height,
-       "cone": shapes.cone_height}  # fmt: skip
+_FN = {
+    "cylinder": shapes.cylinder_height,
+    "sphere": shapes.sphere_height,
+    "cone": shapes.cone_height,
+}
 
 
 def _own_model_contact(cls, params, *, ground=20.0, altitude=8.0, shape=(60, 140)):
@@ -192,3 +195,50 @@ def test_three_parameter_cone_option():
     three = classify_contact(c, cone_model="three_parameter")
     assert three.fits["cone"].hausdorff_m <= paper.fits["cone"].hausdorff_m
     assert {"top_radius_m", "height_m"} <= set(three.fits["cone"].params)
+
+
+def _write_detect_dir(folder, contacts):
+    """A folder in the format of ``mlo detect`` (pipeline/commands/detect.py)."""
+    from pipeline.commands.detect import contacts_table
+
+    contacts_table(contacts).to_csv(folder / "contacts.csv", index=False)
+    arrays = {}
+    for c in contacts:
+        for name in (
+            "snippet",
+            "highlight_mask",
+            "shadow_mask",
+            "highlight_contour",
+            "shadow_contour",
+        ):
+            arrays[f"{c.contact_id}__{name}"] = np.asarray(getattr(c, name))
+    np.savez_compressed(folder / "contacts.npz", **arrays)
+
+
+def test_cli_classify_reads_detect_output(tmp_path, cylinder_contact, capsys):
+    import json
+
+    import pandas as pd
+
+    from pipeline.cli import main
+
+    flagged = dataclasses.replace(cylinder_contact, contact_id="c2", false_alarm="too big")
+    _write_detect_dir(tmp_path, [cylinder_contact, flagged])
+    assert main(["classify", str(tmp_path)]) == 0
+    table = pd.read_csv(tmp_path / "classified.csv")
+    assert table["contact_id"].tolist() == ["c1"]
+    assert table["decision"].iloc[0] == "cylinder"
+    assert table["cylinder_radius_m"].iloc[0] == pytest.approx(0.3, abs=0.1)
+    summary = json.loads((tmp_path / "classify.json").read_text())
+    assert summary["classified"] == 1 and summary["false_alarms_not_classified"] == 1
+    assert "classified 1 of 2" in capsys.readouterr().out
+    assert main(["classify", str(tmp_path), "--include-false-alarms"]) == 0
+    assert len(pd.read_csv(tmp_path / "classified.csv")) == 2
+
+
+def test_cli_classify_missing_files(tmp_path, capsys):
+    from pipeline.cli import main
+
+    assert main(["classify", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "contacts.csv" in err and "not the output folder of 'mlo detect'" in err

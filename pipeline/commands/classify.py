@@ -1,0 +1,222 @@
+"""``mlo classify DIR``: classify the contacts that ``mlo detect`` wrote into DIR.
+
+Reads ``DIR/contacts.csv`` and ``DIR/contacts.npz`` (the format of
+:mod:`pipeline.commands.detect`), rebuilds each :class:`~mlo.contact.Contact`, runs
+:func:`mlo.classify.classify_contacts` on those not flagged as false alarms (all of
+them with ``--include-false-alarms``) and writes into DIR:
+
+- ``classified.csv``: one row per classified contact: ``contact_id, leg, side, ping,
+  ground_range_m, decision, bel_cylinder, bel_sphere, bel_cone, bel_clutter, pl_*``,
+  then per class ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``_omega_par``,
+  ``_omega_high``, ``_omega_final``, ``_skipped``, the fitted parameters
+  (``<class>_radius_m``, ...), and ``time_ms``;
+- ``classify.json``: parameters, software version, counts per decision, skipped
+  classes, evaluations and timing.
+
+Both files are written to a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from mlo.errors import MLOError
+
+__all__ = ["add_arguments", "classified_table", "read_detect_dir", "run"]
+
+_ARRAYS = ("snippet", "highlight_mask", "shadow_mask", "highlight_contour", "shadow_contour")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``mlo classify``."""
+    parser.add_argument("dir", type=Path, help="output folder of 'mlo detect'")
+    parser.add_argument(
+        "--clutter-threshold",
+        type=float,
+        default=0.18,
+        metavar="T",
+        help="clutter threshold of the mass function (default 0.18, as in the paper)",
+    )
+    parser.add_argument(
+        "--cone-model",
+        choices=("paper", "three_parameter"),
+        default="paper",
+        help="truncated cone: the paper's fixed ratios (default) or three parameters",
+    )
+    parser.add_argument(
+        "--include-false-alarms",
+        action="store_true",
+        help="also classify contacts that extraction flagged as false alarms",
+    )
+
+
+def read_detect_dir(folder: Path) -> list[Any]:
+    """The contacts written by ``mlo detect`` into ``folder``.
+
+    Raises
+    ------
+    MLOError
+        A file is missing or does not hold what ``mlo detect`` writes (naming it).
+    """
+    import pandas as pd
+
+    from mlo.contact import Contact, ContactGeometry
+
+    table_path, arrays_path = folder / "contacts.csv", folder / "contacts.npz"
+    for path in (table_path, arrays_path):
+        if not path.is_file():
+            msg = "missing: not the output folder of 'mlo detect'"
+            raise MLOError(msg, path=path)
+    try:
+        table = pd.read_csv(table_path, keep_default_na=False, dtype={"false_alarm": str})
+    except (ValueError, pd.errors.ParserError) as exc:
+        msg = f"cannot read the contacts table: {exc}"
+        raise MLOError(msg, path=table_path) from exc
+    needed = {
+        "contact_id",
+        "leg",
+        "side",
+        "ping",
+        "ground_range_m",
+        "row0",
+        "range0_m",
+        "altitude_m",
+        "heading_deg",
+        "pixel_along_m",
+        "pixel_across_m",
+        "false_alarm",
+    }
+    missing = sorted(needed - set(table.columns))
+    if missing:
+        msg = f"columns {missing} missing"
+        raise MLOError(msg, path=table_path)
+    contacts = []
+    try:
+        with np.load(arrays_path, allow_pickle=False) as arrays:
+            for row in table.itertuples(index=False):
+                cid = str(row.contact_id)
+                keys = [f"{cid}__{name}" for name in _ARRAYS]
+                absent = [k for k in keys if k not in arrays.files]
+                if absent:
+                    msg = f"arrays {absent} missing"
+                    raise MLOError(msg, path=arrays_path)
+                geometry = ContactGeometry(
+                    altitude_m=float(row.altitude_m),
+                    range0_m=float(row.range0_m),
+                    pixel_along_m=float(row.pixel_along_m),
+                    pixel_across_m=float(row.pixel_across_m),
+                    heading_deg=float(row.heading_deg),
+                    side=str(row.side),
+                )
+                contacts.append(
+                    Contact(
+                        contact_id=cid,
+                        leg_id=str(row.leg),
+                        side=str(row.side),
+                        ping=float(row.ping),
+                        ground_range_m=float(row.ground_range_m),
+                        geometry=geometry,
+                        snippet=arrays[keys[0]],
+                        highlight_mask=arrays[keys[1]].astype(bool),
+                        shadow_mask=arrays[keys[2]].astype(bool),
+                        highlight_contour=arrays[keys[3]],
+                        shadow_contour=arrays[keys[4]],
+                        row0=int(row.row0),
+                        false_alarm=str(row.false_alarm) or None,
+                    )
+                )
+    except (OSError, ValueError) as exc:
+        msg = f"cannot read the contact arrays: {exc}"
+        raise MLOError(msg, path=arrays_path) from exc
+    return contacts
+
+
+def classified_table(contacts: list[Any]) -> Any:
+    """A :class:`pandas.DataFrame`, one row per classified contact (module doc columns)."""
+    import pandas as pd
+
+    from mlo.contact import CLASSES
+    from mlo.evidence import FRAME, belief, decide, plausibility
+
+    rows = []
+    for c in contacts:
+        bel, pl = belief(c.mass), plausibility(c.mass)
+        row: dict[str, Any] = {
+            "contact_id": c.contact_id,
+            "leg": c.leg_id,
+            "side": c.side,
+            "ping": c.ping,
+            "ground_range_m": c.ground_range_m,
+            "decision": decide(c.mass),
+        }
+        row.update({f"bel_{name}": float(bel[1 << i]) for i, name in enumerate(FRAME)})
+        row.update({f"pl_{name}": float(pl[1 << i]) for i, name in enumerate(FRAME)})
+        for cls in CLASSES:
+            fit = c.fits[cls]
+            row[f"{cls}_hausdorff_m"] = fit.hausdorff_m
+            for name in ("omega_haus", "omega_par", "omega_high", "omega_final"):
+                row[f"{cls}_{name}"] = getattr(fit, name)
+            row[f"{cls}_skipped"] = fit.skipped or ""
+            row.update({f"{cls}_{k}": v for k, v in fit.params.items()})
+        row["time_ms"] = 1e3 * c.info["classify"]["time_s"]
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    """Classify the contacts of a detect folder; write ``classified.csv`` and ``classify.json``."""
+    from mlo import __version__
+    from mlo.classify import classify_contacts
+
+    folder = Path(args.dir)
+    contacts = read_detect_dir(folder)
+    todo = [c for c in contacts if args.include_false_alarms or c.false_alarm is None]
+    kwargs = {"clutter_threshold": args.clutter_threshold, "cone_model": args.cone_model}
+    start = time.perf_counter()
+    done = classify_contacts(todo, **kwargs)
+    elapsed = time.perf_counter() - start
+    table = classified_table(done)
+    _atomic_write(folder / "classified.csv", lambda f: f.write(table.to_csv(index=False).encode()))
+    decisions = table["decision"].value_counts().to_dict() if len(table) else {}
+    summary = {
+        "dir": str(folder),
+        "software": f"mlo {__version__}",
+        "params": kwargs,
+        "contacts": len(contacts),
+        "classified": len(done),
+        "false_alarms_not_classified": len(contacts) - len(done),
+        "decisions": {str(k): int(v) for k, v in decisions.items()},
+        "skipped_classes": sum(c.info["classify"]["n_skipped"] for c in done),
+        "evaluations": sum(sum(c.info["classify"]["n_evaluated"].values()) for c in done),
+        "time_s": elapsed,
+        "median_ms_per_contact": float(np.median(table["time_ms"])) if len(table) else 0.0,
+    }
+    _atomic_write(
+        folder / "classify.json", lambda f: f.write(json.dumps(summary, indent=2).encode())
+    )
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(summary["decisions"].items())) or "none"
+    print(
+        f"{folder}: classified {len(done)} of {len(contacts)} contacts ({counts}) in "
+        f"{elapsed:.2f} s; wrote {folder}/classified.csv, classify.json"
+    )
+    return 0
