@@ -12,22 +12,26 @@ Combination
 -----------
 Dempster's rule on bitmasks is the outer product of two mass vectors (256
 products) scattered onto the index table ``A & B`` (a precomputed 16 x 16
-``np.bitwise_and`` grid); no dicts of frozensets. The scatter-add is done with a
-sort-by-target permutation and ``np.add.reduceat`` so that it vectorises over
-batches.
+``np.bitwise_and`` grid); no dicts of frozensets. The scatter-add is one
+``np.bincount`` over the batch (or, for a few rows, a product with the 256 x 16
+one-hot incidence matrix of that table).
 
-Products are formed in an *extended-exponent* arithmetic: every mass is split by
-``np.frexp`` into a mantissa in [0.5, 1) and an integer exponent, products
+:func:`combine_many` combines the views one after the other in float64,
+renormalising the non-conflicting mass after each view (Dempster's rule is
+associative, so this is the n-ary rule, and each step's ``1 - K_i`` is summed
+directly from the non-conflicting products, never computed as ``1 - K``). That
+is exact to rounding unless some step keeps less than 1e-200 of non-conflicting
+mass, where products flushed below float64's range (1e-308) could matter. Such
+rows are recomputed in an *extended-exponent* arithmetic: every mass is split
+by ``np.frexp`` into a mantissa in [0.5, 1) and an integer exponent, products
 multiply mantissas and add exponents, and each target subset is summed after
-aligning its terms to that subset's largest exponent (``np.ldexp``). Nothing
-underflows, however small the masses (1e-300 times 1e-300 is kept as 1e-600),
-and nothing is lost when the conflict is within 1e-300 of 1: the normalisation
-divides the non-conflicting masses by their own sum, never by ``1 - K``. This is
-the "log-domain scaling" of the mantissa/exponent kind; unlike ``log``/``exp`` it
-keeps full float64 relative precision. :func:`combine_many` accumulates the
-unnormalised conjunctive combination of all views in this form and normalises
-once at the end, so the result does not depend on the order of the views (the
-conjunctive rule is commutative and associative) beyond rounding.
+aligning its terms to that subset's largest exponent (``np.ldexp``, with a
+sort-by-target permutation and ``np.add.reduceat``). Nothing underflows however
+small the masses (1e-300 times 1e-300 is kept as 1e-600) and conflict within
+1e-300 of 1 is still resolved exactly; this is the "log-domain scaling" of the
+mantissa/exponent kind, which, unlike ``log``/``exp``, keeps full float64
+relative precision. Either way the result does not depend on the order of the
+views beyond rounding (~1e-15).
 
 Total conflict
 --------------
