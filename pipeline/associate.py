@@ -385,8 +385,8 @@ def associate(
         navigation error allows otherwise. It needs at least ``3 * min_views``
         views in groups of ``min_views`` or more (else the first association is
         returned as it is). On the synthetic benchmark (``python -m benchmarks
-        associate``) it raises the pair precision from 0.944 to 0.987 and the
-        pair recall from 0.932 to 0.976.
+        associate``, 100,000 contacts) it raises the pair precision from 0.944 to
+        0.984 and the pair recall from 0.932 to 0.981.
     refine_p : float, default 0.9999
         Probability that *all* pairs of one object's views fall within the
         refined gate, in (0, 1). Groups are complete-linkage, so with up to k
