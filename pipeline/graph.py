@@ -717,7 +717,7 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                dashboard_address=":0",  # any free port: never clashes with another cluster
                 silence_logs=40,
             ) as cluster,
             Client(cluster) as client,

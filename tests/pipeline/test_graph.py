@@ -216,7 +216,7 @@ def _local_cluster():
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # any free port: never clashes with another cluster
         silence_logs=50,
     )
 
