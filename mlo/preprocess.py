@@ -156,9 +156,21 @@ def default_pixel_size_m(leg: xr.Dataset) -> float:
 
 
 def _water_masked(leg: xr.Dataset) -> xr.DataArray:
-    """Intensity with the water column (slant range < altitude) set to NaN."""
-    in_water = leg["slant_range"] < leg["altitude"]
-    return leg["intensity"].where(~in_water)
+    """Intensity (side, ping, sample) with the water column (slant range < altitude) NaN."""
+    intensity = leg["intensity"].transpose("side", "ping", "sample")
+    slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
+    altitude = np.asarray(leg["altitude"].values, dtype=np.float64)
+    if _is_dask(intensity):
+        # The (ping, sample) mask is built block by block: as a numpy array it would
+        # take pings x samples bytes of memory before anything is computed.
+        data = intensity.data
+        alt = da.from_array(altitude, chunks=(data.chunks[1],))
+        water = slant[None, None, :] < alt[None, :, None]
+        masked = da.where(water, np.float32(np.nan), data)
+    else:
+        water = slant[None, None, :] < altitude[None, :, None]
+        masked = np.where(water, np.float32(np.nan), intensity.values)
+    return intensity.copy(data=masked.astype(np.float32))
 
 
 def _nanmedian_pings(x: np.ndarray, count: np.ndarray) -> np.ndarray:
@@ -245,6 +257,42 @@ def _odd_bins(length_m: float, leg: xr.Dataset) -> int:
     return 2 * half + 1
 
 
+def _trend_setup(
+    leg: xr.Dataset,
+    *,
+    window_pings: int | None,
+    max_trend_pings: int,
+    smooth_m: float,
+    min_valid_fraction: float,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Validate the trend parameters; the windows and the kernel keywords."""
+    _require_slant_leg(leg, "across_track_trend")
+    if window_pings is not None and int(window_pings) < 2:
+        msg = f"window_pings must be None or >= 2, got {window_pings}"
+        raise ValueError(msg)
+    if int(max_trend_pings) < 1:
+        msg = f"max_trend_pings must be >= 1, got {max_trend_pings}"
+        raise ValueError(msg)
+    if not (np.isfinite(smooth_m) and smooth_m >= 0):
+        msg = f"smooth_m must be a finite length >= 0 (m), got {smooth_m}"
+        raise ValueError(msg)
+    if not 0.0 <= min_valid_fraction <= 1.0:
+        msg = f"min_valid_fraction must be in [0, 1], got {min_valid_fraction}"
+        raise ValueError(msg)
+    n_ping = leg.sizes["ping"]
+    if n_ping == 0:
+        msg = "the leg has no pings"
+        raise SonarDataError(msg, path=_source(leg))
+    starts, stops = trend_windows(n_ping, None if window_pings is None else int(window_pings))
+    kernel_kw = {
+        "smooth_bins": _odd_bins(smooth_m, leg),
+        "min_valid_fraction": float(min_valid_fraction),
+        "source": _source(leg),
+    }
+    kernel_kw["max_trend_pings"] = int(max_trend_pings)
+    return starts, stops, kernel_kw
+
+
 def across_track_trend(
     leg: xr.Dataset,
     *,
@@ -295,31 +343,14 @@ def across_track_trend(
     SonarDataError
         When a side of a window has no seabed samples at all.
     """
-    _require_slant_leg(leg, "across_track_trend")
-    if window_pings is not None and int(window_pings) < 2:
-        msg = f"window_pings must be None or >= 2, got {window_pings}"
-        raise ValueError(msg)
-    if int(max_trend_pings) < 1:
-        msg = f"max_trend_pings must be >= 1, got {max_trend_pings}"
-        raise ValueError(msg)
-    if not (np.isfinite(smooth_m) and smooth_m >= 0):
-        msg = f"smooth_m must be a finite length >= 0 (m), got {smooth_m}"
-        raise ValueError(msg)
-    if not 0.0 <= min_valid_fraction <= 1.0:
-        msg = f"min_valid_fraction must be in [0, 1], got {min_valid_fraction}"
-        raise ValueError(msg)
-    n_ping = leg.sizes["ping"]
-    if n_ping == 0:
-        msg = "the leg has no pings"
-        raise SonarDataError(msg, path=_source(leg))
-    starts, stops = trend_windows(n_ping, None if window_pings is None else int(window_pings))
+    starts, stops, kernel_kw = _trend_setup(
+        leg,
+        window_pings=window_pings,
+        max_trend_pings=max_trend_pings,
+        smooth_m=smooth_m,
+        min_valid_fraction=min_valid_fraction,
+    )
     masked = _water_masked(leg).transpose("side", "ping", "sample")
-    kernel_kw = {
-        "smooth_bins": _odd_bins(smooth_m, leg),
-        "min_valid_fraction": float(min_valid_fraction),
-        "source": _source(leg),
-    }
-    kernel_kw["max_trend_pings"] = int(max_trend_pings)
     sizes = tuple(int(n) for n in stops - starts)
     if _is_dask(masked):
         # One task per window: the leg is rechunked to the windows (aligned to the
@@ -370,6 +401,72 @@ def _divide_numpy(
     return (block / local).astype(np.float32)
 
 
+def _bracket(centres: np.ndarray, p0: int, p1: int) -> tuple[int, int]:
+    """First and last window whose centres bracket pings p0..p1-1 (inclusive indices)."""
+    j_lo = max(int(np.searchsorted(centres, p0, side="right")) - 1, 0)
+    j_hi = min(int(np.searchsorted(centres, p1 - 1, side="left")), centres.size - 1)
+    return j_lo, max(j_hi, min(j_lo + 1, centres.size - 1))
+
+
+def _normalise_span(
+    span: np.ndarray,
+    *,
+    win_starts: np.ndarray,
+    win_stops: np.ndarray,
+    row0: int,
+    row1: int,
+    **kernel_kw: Any,
+) -> np.ndarray:
+    """Trends of the windows in a span of pings, then rows row0:row1 divided by them."""
+    trend = np.concatenate(
+        [
+            _trend_block(span[:, a:b, :], **kernel_kw)
+            for a, b in zip(win_starts, win_stops, strict=True)  # a few windows per span
+        ],
+        axis=1,
+    ).astype(np.float32)
+    centres = 0.5 * (win_starts + win_stops - 1).astype(np.float64)
+    pings = np.arange(row0, row1, dtype=np.float64)
+    return _divide_numpy(span[:, row0:row1, :], trend, centres, pings)
+
+
+def _normalise_lazy_local(
+    data: da.Array, starts: np.ndarray, stops: np.ndarray, kernel_kw: dict[str, Any]
+) -> da.Array:
+    """Normalise a dask (side, ping, sample) array block by block with local trends.
+
+    Each output block is one task over the span of the trend windows that bracket
+    its pings: it computes those windows' trends itself (a neighbour's windows are
+    computed again by the neighbour) and divides. No task depends on anything
+    beyond its span, so a long leg streams through memory.
+    """
+    centres = 0.5 * (starts + stops - 1).astype(np.float64)
+    n_sample = data.shape[2]
+    pieces = []
+    p0 = 0
+    for size in data.chunks[1]:  # one iteration per block of pings, not per pixel
+        p1 = p0 + size
+        j_lo, j_hi = _bracket(centres, p0, p1)
+        a, b = int(starts[j_lo]), int(stops[j_hi])
+        span = data[:, a:b, :].rechunk({0: -1, 1: -1, 2: -1})
+        pieces.append(
+            da.map_blocks(
+                _normalise_span,
+                span,
+                chunks=((2,), (size,), (n_sample,)),
+                dtype=np.float32,
+                meta=np.empty((0, 0, 0), dtype=np.float32),
+                win_starts=starts[j_lo : j_hi + 1] - a,
+                win_stops=stops[j_lo : j_hi + 1] - a,
+                row0=p0 - a,
+                row1=p1 - a,
+                **kernel_kw,
+            )
+        )
+        p0 = p1
+    return da.concatenate(pieces, axis=1)
+
+
 def _divide_lazy(data: da.Array, trend: da.Array, centres: np.ndarray) -> da.Array:
     """Divide a dask (side, ping, sample) array by its trend, block by block.
 
@@ -381,9 +478,7 @@ def _divide_lazy(data: da.Array, trend: da.Array, centres: np.ndarray) -> da.Arr
     p0 = 0
     for size in data.chunks[1]:  # one iteration per block of pings, not per pixel
         p1 = p0 + size
-        j_lo = max(int(np.searchsorted(centres, p0, side="right")) - 1, 0)
-        j_hi = min(int(np.searchsorted(centres, p1 - 1, side="left")), centres.size - 1)
-        j_hi = max(j_hi, min(j_lo + 1, centres.size - 1))
+        j_lo, j_hi = _bracket(centres, p0, p1)
         pieces.append(
             da.map_blocks(
                 _divide_numpy,
@@ -426,12 +521,14 @@ def normalise(
     xarray.Dataset
         The Leg with ``intensity`` divided by the trend (float32, seabed
         background mean ~1), NaN where the slant range is below the altitude;
-        the trend as variable ``across_track_trend(side, trend_ping, sample)``;
-        provenance stage ``"normalise"``.
+        provenance stage ``"normalise"``. The trend itself is
+        :func:`across_track_trend` of the leg (not stored: on a dask-backed leg
+        with several windows each block computes the trends it needs itself).
     """
     _require_slant_leg(leg, "normalise")
+    masked = _water_masked(leg).transpose("side", "ping", "sample")
     if trend is None:
-        trend = across_track_trend(
+        starts, stops, kernel_kw = _trend_setup(
             leg,
             window_pings=window_pings,
             max_trend_pings=max_trend_pings,
@@ -443,9 +540,18 @@ def normalise(
             "max_trend_pings": int(max_trend_pings),
             "trend_smooth_m": float(trend_smooth_m),
             "min_valid_fraction": float(min_valid_fraction),
-            "n_trend_pings": trend.attrs["n_trend_pings"],
-            "n_trend_windows": int(trend.sizes["trend_ping"]),
+            "n_trend_windows": int(starts.size),
         }
+        if _is_dask(masked) and starts.size > 1:
+            divided = _normalise_lazy_local(masked.data, starts, stops, kernel_kw)
+        else:
+            trend = across_track_trend(
+                leg,
+                window_pings=window_pings,
+                max_trend_pings=max_trend_pings,
+                smooth_m=trend_smooth_m,
+                min_valid_fraction=min_valid_fraction,
+            )
     else:
         n_sample = leg.sizes["sample"]
         if (
@@ -460,15 +566,15 @@ def normalise(
             )
             raise ValueError(msg)
         params = {"trend": "given", "n_trend_windows": int(trend.sizes["trend_ping"])}
-    trend = trend.astype(np.float32)
-    centres = np.asarray(trend["trend_ping"].values, dtype=np.float64)
-    masked = _water_masked(leg).transpose("side", "ping", "sample")
-    if _is_dask(masked):
-        trend_data = trend.data if isinstance(trend.data, da.Array) else da.from_array(trend.data)
-        divided = _divide_lazy(masked.data, trend_data, centres)
-    else:
-        pings = np.arange(leg.sizes["ping"], dtype=np.float64)
-        divided = _divide_numpy(masked.values, np.asarray(trend.values), centres, pings)
+    if trend is not None:
+        trend = trend.astype(np.float32)
+        centres = np.asarray(trend["trend_ping"].values, dtype=np.float64)
+        if _is_dask(masked):
+            data = trend.data if isinstance(trend.data, da.Array) else da.from_array(trend.data)
+            divided = _divide_lazy(masked.data, data, centres)
+        else:
+            pings = np.arange(leg.sizes["ping"], dtype=np.float64)
+            divided = _divide_numpy(masked.values, np.asarray(trend.values), centres, pings)
     out = leg.copy()
     out["intensity"] = (
         ("side", "ping", "sample"),
@@ -478,7 +584,6 @@ def normalise(
             "long_name": "intensity over across-track trend (seabed background mean ~1)",
         },
     )
-    out["across_track_trend"] = trend.drop_vars("slant_range")
     return stamp(out, "normalise", params)
 
 
