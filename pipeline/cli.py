@@ -30,15 +30,20 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser with every subcommand's arguments."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The top-level parser.
+
+    Only the module of ``command`` (when given) is imported to add its arguments,
+    so one command's import cost or failure never touches another command.
+    """
     parser = argparse.ArgumentParser(prog="mlo", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"mlo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (module, help_text) in COMMANDS.items():
         sp = sub.add_parser(name, help=help_text, description=help_text)
         sp.set_defaults(_module=module)
-        _load(module).add_arguments(sp)
+        if name == command:
+            _load(module).add_arguments(sp)
     return parser
 
 
@@ -49,7 +54,8 @@ def _load(module: str):
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mlo`` console script."""
     argv = sys.argv[1:] if argv is None else argv
-    parser = build_parser()
+    command = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)
     try:
         return int(_load(args._module).run(args) or 0)

@@ -1,0 +1,29 @@
+import importlib
+
+import pytest
+
+from pipeline.cli import COMMANDS, build_parser, main
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_command_module_has_the_interface(name):
+    module = importlib.import_module(f"pipeline.commands.{COMMANDS[name][0]}")
+    assert callable(module.add_arguments)
+    assert callable(module.run)
+    # Its arguments build without touching any other command's module.
+    build_parser(name)
+
+
+def test_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for name in COMMANDS:
+        assert name in out
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.startswith("mlo ")
