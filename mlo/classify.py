@@ -375,6 +375,7 @@ class _Problem:
         self.r0, self.r1 = max(rr.min() - mr, 0), min(rr.max() + mr + 1, n_rows)
         self.c0, self.c1 = max(cc.min() - mc, 0), min(cc.max() + mc + 1, n_cols)
         real = shadow[self.r0 : self.r1, self.c0 : self.c1]
+        self.real = real  # the real shadow on the crop
         self.matcher = ShadowMatcher(real, self.pa, self.pc)
         self.shape = real.shape
         self.pad = int(pad_px)

@@ -1,0 +1,384 @@
+"""mlo.classify on single simulated views: accuracy against truth, threshold sweep, speed.
+
+``python -m benchmarks classify [--quick]`` prints
+
+1. the confusion matrix (truth class x decision at the default clutter threshold 0.18)
+   of single views made by the *rich* simulator (:func:`mlo.sim.simulate_view`:
+   ray-cast solids with undersides, sub-beams, speckle, rough and rippled seabeds,
+   rocky patches, burial, every aspect, ground ranges 10-45 m, altitudes 6-12 m,
+   hard clutter: rocks, boulders, boxes, tyres, pipes, logs), never by the
+   classifier's own line-of-sight model (no inverse crime). The contact's masks
+   are the simulator's true shadow and highlight masks (its own occlusion); a
+   second matrix uses the masks that :func:`mlo.extract.extract_view` (MRF +
+   snakes) extracts from the simulated image, where it finds a pair;
+2. mine / not-mine figures, clutter rejection, and the fitted parameters' errors
+   (radius, length, orientation, burial) against the truth of correctly classified
+   mines;
+3. a sweep of the clutter threshold (like the paper's Figure 7), printed and
+   plotted to ``$MLO_BENCH_OUT/classify_threshold_sweep.png`` (default: the system
+   temporary folder);
+4. the median time to classify one contact (all classes, default search, one
+   core), side by side with a straightforward reference over the same search:
+   per-pixel ray casting in a Python loop and
+   :func:`scipy.spatial.distance.directed_hausdorff` on
+   :func:`skimage.segmentation.find_boundaries` perimeters, no early abandonment,
+   no skipping (and the largest difference of the two best distances);
+5. what skipping and early abandonment do to time and to error.
+
+The membership defaults of :mod:`mlo.classify` were calibrated on scene seeds 1
+and 2 of the generator below; this benchmark evaluates seeds 10 and up.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.distance import directed_hausdorff
+from skimage.segmentation import find_boundaries
+
+from mlo import classify as mc
+from mlo.contact import CLASSES, Contact
+from mlo.evidence import decide, mass_from_memberships
+from mlo.match import MatchResult
+from mlo.sim import simulate_view
+from mlo.sim.scene import random_object
+
+KINDS = [
+    ("cylinder", "mine"),
+    ("sphere", "mine"),
+    ("cone", "mine"),
+    ("clutter", "rock"),
+    ("clutter", "boulder"),
+    ("clutter", "box"),
+    ("clutter", "tyre"),
+    ("clutter", "pipe"),
+    ("clutter", "log"),
+]
+SEABEDS = ("sand", "mud", "ripples", "rocky")
+LABELS = (*CLASSES, "clutter")
+THRESHOLDS = (0.02, 0.05, 0.1, 0.14, 0.18, 0.22, 0.26, 0.3, 0.35, 0.4, 0.5, 0.6)
+
+
+def make_views(seed: int, n_per_mine_class: int) -> list[dict[str, Any]]:
+    """Simulated single views: n per mine class and n/2 per clutter kind."""
+    rng = np.random.default_rng(seed)
+    views = []
+    for cls, sub in KINDS:
+        n = n_per_mine_class if cls != "clutter" else max(1, n_per_mine_class // 2)
+        for _ in range(n):
+            obj = random_object(cls, sub, rng)
+            view = simulate_view(
+                obj,
+                altitude_m=float(rng.uniform(6.0, 12.0)),
+                ground_range_m=float(rng.uniform(10.0, 45.0)),
+                aspect_deg=float(rng.uniform(0.0, 180.0)),
+                seabed=SEABEDS[int(rng.integers(len(SEABEDS)))],
+                pixel_m=0.1,
+                rng=rng,
+                side=("port", "starboard")[int(rng.integers(2))],
+            )
+            views.append({"cls": cls, "sub": sub, "view": view})
+    return views
+
+
+def true_mask_contact(view: Any, cid: str) -> Contact:
+    g = view.geometry
+    return Contact(
+        cid,
+        "sim",
+        g.side,
+        0.0,
+        float(view.object["ground_range_m"]),
+        g,
+        view.snippet,
+        view.true_highlight_mask,
+        view.true_shadow_mask,
+    )
+
+
+def _decisions(contacts: list[Contact], threshold: float) -> list[str]:
+    out = []
+    for c in contacts:
+        w = [c.fits[k].omega_final for k in CLASSES]
+        out.append(decide(mass_from_memberships(*w, clutter_threshold=threshold)))
+    return out
+
+
+def _scores(truth: list[str], dec: list[str]) -> dict[str, float]:
+    truth_a, dec_a = np.array(truth), np.array(dec)
+    mine = truth_a != "clutter"
+    said_mine = dec_a != "clutter"
+    return {
+        "correct_class_mines": float(np.mean(dec_a[mine] == truth_a[mine])),
+        "mines_called_mine": float(np.mean(said_mine[mine])),
+        "clutter_rejected": float(np.mean(~said_mine[~mine])) if (~mine).any() else np.nan,
+        "mine_not_mine_all": float(np.mean(said_mine == mine)),
+    }
+
+
+def _confusion(truth: list[str], dec: list[str], title: str) -> None:
+    print(f"\n{title}")
+    print("  " + "truth / decision".ljust(18) + "".join(f"{d:>10s}" for d in LABELS) + f"{'n':>6s}")
+    for t in LABELS:
+        row = [sum(1 for a, b in zip(truth, dec, strict=True) if a == t and b == d) for d in LABELS]
+        print(f"  {t:18s}" + "".join(f"{v:10d}" for v in row) + f"{sum(row):6d}")
+    s = _scores(truth, dec)
+    print(
+        f"  correct class of mines {100 * s['correct_class_mines']:.1f} % (target >= 85), "
+        f"mines called mine {100 * s['mines_called_mine']:.1f} % (target >= 95), "
+        f"clutter rejected {100 * s['clutter_rejected']:.1f} %, "
+        f"mine/not-mine over all views {100 * s['mine_not_mine_all']:.1f} %"
+    )
+
+
+def _parameter_errors(items: list[dict[str, Any]], contacts: list[Contact], dec: list[str]) -> None:
+    print(
+        "\nParameter errors of correctly classified mines (fitted - true): median |err|, 90th pct"
+    )
+    errs: dict[tuple[str, str], list[float]] = {}
+    for item, c, d in zip(items, contacts, dec, strict=True):
+        cls = item["cls"]
+        if cls == "clutter" or d != cls:
+            continue
+        truth = item["view"].object["params"]
+        fit = c.fits[cls].params
+        errs.setdefault((cls, "radius_m"), []).append(fit["radius_m"] - truth["radius_m"])
+        errs.setdefault((cls, "burial_m"), []).append(fit["burial_m"] - truth["burial_m"])
+        if cls == "cylinder":
+            errs.setdefault((cls, "length_m"), []).append(fit["length_m"] - truth["length_m"])
+            aspect = item["view"].object["aspect_deg"]
+            diff = (fit["orientation_deg"] - aspect + 90.0) % 180.0 - 90.0
+            errs.setdefault((cls, "orientation_deg"), []).append(diff)
+    for (cls, name), values in errs.items():
+        a = np.abs(np.array(values))
+        bias = float(np.median(values))
+        print(
+            f"  {cls:9s} {name:16s} n={a.size:3d}  median {np.median(a):6.3f}  "
+            f"p90 {np.percentile(a, 90):6.3f}  median signed {bias:+.3f}"
+        )
+
+
+def _sweep(truth: list[str], contacts: list[Contact]) -> list[dict[str, float]]:
+    print("\nClutter threshold sweep (paper Figure 7): % of views")
+    print(
+        f"  {'threshold':>9s} {'correct class (mines)':>22s} {'mine/not-mine (mines)':>22s} "
+        f"{'clutter rejected':>17s} {'mine/not-mine (all)':>20s}"
+    )
+    rows = []
+    for t in THRESHOLDS:
+        s = _scores(truth, _decisions(contacts, t))
+        rows.append({"threshold": t, **s})
+        print(
+            f"  {t:9.2f} {100 * s['correct_class_mines']:22.1f} "
+            f"{100 * s['mines_called_mine']:22.1f} {100 * s['clutter_rejected']:17.1f} "
+            f"{100 * s['mine_not_mine_all']:20.1f}"
+        )
+    return rows
+
+
+def _plot_sweep(rows: list[dict[str, float]]) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    out = Path(os.environ.get("MLO_BENCH_OUT", tempfile.gettempdir()))
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "classify_threshold_sweep.png"
+    fig = Figure(figsize=(6.5, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    t = [r["threshold"] for r in rows]
+    ax.plot(t, [100 * r["mines_called_mine"] for r in rows], "o-", label="mines called mine")
+    ax.plot(t, [100 * r["correct_class_mines"] for r in rows], "s-", label="mines, correct class")
+    ax.plot(t, [100 * r["clutter_rejected"] for r in rows], "^-", label="clutter rejected")
+    ax.axvline(0.18, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("clutter threshold")
+    ax.set_ylabel("% of views")
+    ax.set_ylim(0, 102)
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title("Single-view classification vs clutter threshold (rich simulator)")
+    fig.savefig(path, dpi=110)
+    return path
+
+
+# ---------------------------------------------------------------------------
+# The straightforward reference: same search, naive kernels
+
+
+def _ray_cast_loop(heights: np.ndarray, ground: np.ndarray, altitude: float) -> np.ndarray:
+    """Per-pixel line of sight: for every cell, the steepest nearer cell on its row."""
+    n_rows, n_cols = heights.shape
+    out = np.zeros((n_rows, n_cols), dtype=bool)
+    for i in range(n_rows):
+        steepest = -np.inf
+        for j in range(n_cols):
+            angle = np.arctan2(heights[i, j] - altitude, ground[j])
+            out[i, j] = angle < steepest
+            steepest = max(steepest, angle)
+    return out
+
+
+class _ReferenceMatcher:
+    """Both directed Hausdorff distances with scipy, every candidate, no abandonment."""
+
+    def __init__(self, real: np.ndarray, pa: float, pc: float):
+        self.scale = np.array([pa, pc])
+        self.real_pts = np.argwhere(find_boundaries(real, mode="inner")) * self.scale
+
+    def match(self, masks: np.ndarray, *, best_m: float = np.inf, early_abandon: bool = False):
+        dist = np.full(len(masks), np.inf)
+        for k, m in enumerate(masks):
+            pts = np.argwhere(find_boundaries(m, mode="inner")) * self.scale
+            if len(pts) and len(self.real_pts):
+                dist[k] = max(
+                    directed_hausdorff(pts, self.real_pts)[0],
+                    directed_hausdorff(self.real_pts, pts)[0],
+                )
+        best = min(best_m, float(dist.min())) if len(dist) else best_m
+        return MatchResult(dist, dist.copy(), np.zeros(len(masks), bool), best, len(masks))
+
+
+class _ReferenceProblem(mc._Problem):
+    """The classifier's problem with per-candidate scalar height maps and ray casting."""
+
+    def __init__(self, *args: Any, **kw: Any):
+        super().__init__(*args, **kw)
+        self.matcher = _ReferenceMatcher(self.real, self.pa, self.pc)
+
+    def _simulate(self, cls: str, p: np.ndarray, move_c: np.ndarray):
+        n_pr, n_pc = self.dy.size, self.dx.size
+        out = np.zeros((n_pc, len(p), n_pr), dtype=bool)
+        for k in range(len(p)):
+            dy = self.dy[None, None, :]
+            dx = (self.dx - move_c[k] * self.pc)[:, None, None]
+            heights = mc._heights(dy, dx, cls, p[k : k + 1])[:, 0, :].T  # (rows, cols)
+            out[:, k, :] = _ray_cast_loop(heights, self.ground, self.altitude).T
+        return out, 0, n_pr
+
+
+def _reference_fit(contact: Contact) -> tuple[float, dict[str, float]]:
+    """Time (s) and best distances of the naive reference over the same search."""
+    est = mc.initial_estimates(contact)
+    t0 = time.process_time()
+    problem = _ReferenceProblem(contact, est, crop_margin_m=1.0, pad_px=8)
+    best = {}
+    for cls in CLASSES:
+        _, h, _ = mc.fit_class(contact, cls, estimates=est, early_abandon=False, _problem=problem)
+        best[cls] = h
+    return time.process_time() - t0, best
+
+
+# ---------------------------------------------------------------------------
+
+
+def main(quick: bool = False) -> None:
+    seeds = [10] if quick else [10, 11, 12, 13]
+    n_per = 6 if quick else 14
+    t0 = time.perf_counter()
+    items = [it for s in seeds for it in make_views(s, n_per)]
+    print(f"{len(items)} simulated views (seeds {seeds}) in {time.perf_counter() - t0:.1f} s")
+
+    contacts = [true_mask_contact(it["view"], f"v{i}") for i, it in enumerate(items)]
+    truth = [it["cls"] for it in items]
+    times, done = [], []
+    for c in contacts:
+        t = time.process_time()
+        done.append(mc.classify_contact(c))
+        times.append(time.process_time() - t)
+    dec = _decisions(done, 0.18)
+    _confusion(truth, dec, "Confusion, true masks of the rich simulator, threshold 0.18")
+    by_sub: dict[str, list[bool]] = {}
+    for it, d in zip(items, dec, strict=True):
+        if it["cls"] == "clutter":
+            by_sub.setdefault(it["sub"], []).append(d == "clutter")
+    print(
+        "  clutter rejected by kind: "
+        + ", ".join(f"{k} {sum(v)}/{len(v)}" for k, v in by_sub.items())
+    )
+    _parameter_errors(items, done, dec)
+    rows = _sweep(truth, done)
+    print(f"  plot: {_plot_sweep(rows)}")
+
+    # Extracted masks (MRF + snakes on the simulated image), where a pair is found.
+    from mlo.extract import extract_view
+
+    ext_truth, ext_done, n_fail = [], [], 0
+    subset = items if not quick else items[::2]
+    for i, it in enumerate(subset):
+        v = it["view"]
+        c = extract_view(
+            v.snippet, v.geometry, seed_rc=tuple(v.object["center_rc"]), contact_id=f"x{i}"
+        )
+        if not (c.shadow_mask.any() and c.highlight_mask.any()):
+            n_fail += 1
+            continue
+        ext_truth.append(it["cls"])
+        ext_done.append(mc.classify_contact(c))
+    print(
+        f"\nExtracted masks: a highlight-shadow pair found in {len(ext_done)} of {len(subset)} "
+        f"views ({n_fail} without)"
+    )
+    if ext_done:
+        _confusion(ext_truth, _decisions(ext_done, 0.18), "Confusion, extracted masks, 0.18")
+
+    # Speed: ours vs the naive reference over the same search, one core.
+    n_ref = 1 if quick else 5
+    ref_idx = np.linspace(0, len(contacts) - 1, n_ref).round().astype(int)
+    ref_t, fast_t, worst = [], [], 0.0
+    for i in ref_idx:
+        t_ref, best = _reference_fit(contacts[i])
+        t = time.process_time()
+        ours = mc.classify_contact(contacts[i], skip_cheap_zero=False)
+        fast_t.append(time.process_time() - t)
+        ref_t.append(t_ref)
+        for cls in CLASSES:
+            a, b = ours.fits[cls].hausdorff_m, best[cls]
+            if np.isfinite(a) or np.isfinite(b):
+                worst = max(worst, abs(a - b))
+    print("\nSpeed, one contact, all classes, default search (CPU time, one core)")
+    print(
+        f"  ours, all {len(times)} contacts: median {1e3 * np.median(times):.1f} ms, "
+        f"p90 {1e3 * np.percentile(times, 90):.1f} ms"
+    )
+    print(
+        f"  on the {n_ref} reference contacts: ours (no skipping) median "
+        f"{1e3 * np.median(fast_t):.1f} ms, reference (per-pixel ray casting + scipy "
+        f"directed_hausdorff, same search) median {1e3 * np.median(ref_t):.0f} ms, "
+        f"speed-up {np.median(ref_t) / np.median(fast_t):.0f}x; "
+        f"largest best-distance difference {worst:.2e} m"
+    )
+
+    # Skipping and early abandonment: time and error.
+    print("\nSkipping and early abandonment (same contacts): time and error")
+    print(
+        f"  {'skip':>5s} {'abandon':>8s} {'median ms':>10s} {'evaluations':>12s} "
+        f"{'skipped':>8s} {'correct class %':>16s} {'max |dH| m':>11s}"
+    )
+    sub = contacts if not quick else contacts[::2]
+    sub_truth = truth if not quick else truth[::2]
+    reference = None
+    for skip, abandon in ((False, False), (True, False), (False, True), (True, True)):
+        ts, outs = [], []
+        for c in sub:
+            t = time.process_time()
+            outs.append(mc.classify_contact(c, skip_cheap_zero=skip, early_abandon=abandon))
+            ts.append(time.process_time() - t)
+        if reference is None:
+            reference = outs
+        d_h = 0.0
+        for a, b in zip(outs, reference, strict=True):
+            for cls in CLASSES:
+                if a.fits[cls].skipped is None and np.isfinite(a.fits[cls].hausdorff_m):
+                    d_h = max(d_h, abs(a.fits[cls].hausdorff_m - b.fits[cls].hausdorff_m))
+        n_eval = sum(sum(o.info["classify"]["n_evaluated"].values()) for o in outs)
+        n_skip = sum(o.info["classify"]["n_skipped"] for o in outs)
+        s = _scores(sub_truth, _decisions(outs, 0.18))
+        print(
+            f"  {skip!s:>5s} {abandon!s:>8s} {1e3 * np.median(ts):10.1f} {n_eval:12d} "
+            f"{n_skip:8d} {100 * s['correct_class_mines']:16.1f} {d_h:11.2e}"
+        )
