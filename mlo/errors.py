@@ -13,8 +13,12 @@ __all__ = [
     "ConfigError",
     "LegValidationError",
     "MLOError",
+    "MLOWarning",
     "NavigationError",
+    "NavigationRepairWarning",
     "SonarDataError",
+    "SonarDataWarning",
+    "XTFFileNotFoundError",
     "XTFFormatError",
 ]
 
@@ -39,6 +43,10 @@ class MLOError(Exception):
 
 class XTFFormatError(MLOError):
     """The file is not XTF, is truncated, or its headers are inconsistent."""
+
+
+class XTFFileNotFoundError(XTFFormatError, FileNotFoundError):
+    """The XTF file does not exist (also a :class:`FileNotFoundError`)."""
 
 
 class SonarDataError(MLOError):
@@ -66,3 +74,15 @@ class LegValidationError(MLOError):
 
 class ConfigError(MLOError):
     """A configuration value is missing, of the wrong type or out of range."""
+
+
+class MLOWarning(UserWarning):
+    """Base class of the package's warnings about input it repaired."""
+
+
+class NavigationRepairWarning(MLOWarning):
+    """Some pings had missing navigation that was interpolated or dropped."""
+
+
+class SonarDataWarning(MLOWarning):
+    """Some samples were not finite and were kept as NaN (``nonfinite="mask"``)."""

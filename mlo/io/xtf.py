@@ -58,7 +58,14 @@ import pyproj
 import pyxtf
 import xarray as xr
 
-from mlo.errors import NavigationError, SonarDataError, XTFFormatError
+from mlo.errors import (
+    NavigationError,
+    NavigationRepairWarning,
+    SonarDataError,
+    SonarDataWarning,
+    XTFFileNotFoundError,
+    XTFFormatError,
+)
 from mlo.leg import make_leg, validate_leg
 from mlo.provenance import stamp
 
@@ -87,18 +94,6 @@ _PORT_ORDERS = ("far_to_near", "near_to_far")
 _NONFINITE = ("error", "mask")
 #: Angles interpolated on the circle: name -> (lowest value, period), degrees.
 _WRAP: dict[str, tuple[float, float]] = {"heading": (0.0, 360.0), "lon": (-180.0, 360.0)}
-
-
-class NavigationRepairWarning(UserWarning):
-    """Some pings had missing navigation that was interpolated or dropped."""
-
-
-class SonarDataWarning(UserWarning):
-    """Some samples were not finite and were kept as NaN (``nonfinite="mask"``)."""
-
-
-class XTFFileNotFoundError(XTFFormatError, FileNotFoundError):
-    """The XTF file does not exist (also a :class:`FileNotFoundError`)."""
 
 
 _CTYPES_TO_NUMPY: dict[Any, str] = {
