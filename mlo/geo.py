@@ -236,7 +236,7 @@ class Georeferencer:
     # --- inverse ----------------------------------------------------------------------
 
     def xy_to_pixel(
-        self, easting: Any, northing: Any, *, chunk: int = 4096
+        self, easting: Any, northing: Any, *, chunk: int = 1024
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Side, fractional ping and ground range of points given in :attr:`crs`.
 
@@ -255,7 +255,7 @@ class Georeferencer:
         ----------
         easting, northing : array_like
             Projected coordinates (m), same shape.
-        chunk : int, default 4096
+        chunk : int, default 1024
             Points processed at a time (bounds memory to ``chunk x (2 search_pings + 1)``).
 
         Returns

@@ -157,10 +157,15 @@ def quicklook_figure(
     if title is None:
         title = (
             f"{gr_leg.attrs.get('leg_id', '')}: {n_ping} pings, ground range 0-{edge:.1f} m, "
-            f"pixels {along:.3f} m x {pixel:.3f} m"
+            f"pixels {along:.3f} m x {pixel:.3f} m, altitude: {_altitude_source(gr_leg)}"
         )
     fig.suptitle(title)
     return fig
+
+
+def _altitude_source(gr_leg: xr.Dataset) -> str:
+    """'bottom track' when the leg's altitude came from mlo.preprocess.track_bottom."""
+    return "bottom track" if "altitude_recorded" in gr_leg.coords else "recorded"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -103,6 +103,27 @@ def test_windowed_trend_follows_an_along_track_gain_change():
     assert abs(ratio_windowed - 1.0) < 0.05
 
 
+@pytest.mark.parametrize("window", [None, 50])
+def test_a_given_trend_is_applied_as_computed(window):
+    leg = synthetic_leg(9)
+    trend = across_track_trend(leg, window_pings=window)
+    given = normalise(leg, trend=trend)
+    np.testing.assert_array_equal(
+        given["intensity"].values, normalise(leg, window_pings=window)["intensity"].values
+    )
+    lazy = leg.copy()
+    lazy["intensity"] = lazy["intensity"].chunk({"ping": 40})
+    np.testing.assert_allclose(
+        normalise(lazy, trend=trend)["intensity"].values,
+        given["intensity"].values,
+        rtol=1e-6,
+        equal_nan=True,
+    )
+    assert read_provenance(given.attrs)[-1]["params"]["trend"] == "given"
+    with pytest.raises(ValueError, match="trend must have dims"):
+        normalise(leg, trend=trend.isel(sample=slice(0, 10)))
+
+
 def test_trend_windows_cover_the_leg_by_ping_index():
     starts, stops = trend_windows(1000, 200)
     assert starts.tolist() == [0, 200, 400, 600, 800] and stops[-1] == 1000
