@@ -17,16 +17,24 @@ How the per-range-bin median meets dask
 ---------------------------------------
 The trend of a range bin is a median over pings, and pings arrive in dask blocks.
 The median is taken in consecutive windows of ``window_pings`` pings
-(:func:`trend_windows`, fixed by ping index, never by chunking; one dask task
-each), each over at most ``max_trend_pings`` evenly spaced pings of its window,
-and interpolated linearly along track between window centres. Every window's median is exact on
+(:func:`trend_windows`: fixed by ping index, never by chunking), each over at
+most ``max_trend_pings`` evenly spaced pings of its window, and interpolated
+linearly along track between window centres. Every window's median is exact on
 its subsample, so chunked and unchunked legs give identical results (tested).
-Each output block depends only on the windows that bracket its pings, so a long
-leg streams through memory a few windows at a time and stays lazy.
-``window_pings=None`` takes one median over the whole leg: still lazy, but when
-computed in one graph every block is held until the trend is known; for a
-several-GB leg compute the trend first (:func:`across_track_trend`, a small
+On a dask-backed leg each output block is one task over the span of the windows
+bracketing its pings, which computes those trends itself (neighbouring blocks
+recompute the windows they share): no task depends on anything beyond its
+span, so a long leg streams through memory (measured: a 1.3 GB lazily generated
+leg of 400 000 pings normalised and resampled with a peak RSS of 357 MB) and
+stays lazy. ``window_pings=None`` takes one median over the whole leg: still
+lazy, but when computed in one graph every block is held until the trend is
+known; for a several-GB leg, compute :func:`across_track_trend` first (a small
 array) and pass it to :func:`normalise` as ``trend`` (two passes over the file).
+
+Water column: by default the leg's recorded ``altitude``; :func:`track_bottom`
+(``preprocess(..., altitude="bottom_track")``) finds the first bottom return in
+the data instead, for altimeters that disagree with the sonar (the real Iver2
+leg: 12-18 % short).
 
 Speckle: the resampling interpolates (it does not average), so the per-pixel
 intensity statistics of the slant-range image are kept at every range.
