@@ -17,13 +17,15 @@ range (jittered, finer than a range bin). For each ray:
 The energy of each hit is ``sigma(incidence) * area * B(depression)^2 *
 w_sub * R^-4 * 10^(-2 a R / 10)``: Lambert plus specular backscatter on the
 local normal (rough, rippled seabed), the vertical beam pattern tilted by roll,
-two-way spreading and absorption. Hits are summed coherently into raw
-slant-range bins with complex Gaussian scattering coefficients (Rayleigh
-speckle; the seabed's gamma texture makes it K-distributed), with volume
-reverberation in the water column and electronic noise, convolved with the
-pulse envelope, detected (envelope), averaged to the recorded samples and
-amplified by a time-varied gain that does not match the true losses (an
-imperfect TVG, as in real systems). Output is envelope amplitude in counts.
+two-way spreading and absorption. Hit energies are summed into raw
+slant-range bins with volume reverberation in the water column and electronic
+noise, spread over the pulse envelope and summed to the recorded samples. Each
+recorded envelope is the root of that power times fully developed speckle (the
+mean of a few independent Rayleigh looks, as a recorder averaging its
+oversampled envelope); with the seabed's gamma texture in the power the
+returns are K-distributed. A time-varied gain that does not match the true
+losses (an imperfect TVG, as in real systems) is applied. Output is envelope
+amplitude in counts.
 
 Everything is vectorised over pings, sides, sub-beams and samples (blocks of
 pings bound the memory); the only Python loops are over ping blocks and objects.
@@ -79,6 +81,9 @@ class SonarSpec:
         Electronic noise power per raw bin (before TVG).
     pulse_bins : float
         Width of the Hann pulse envelope, in raw bins.
+    looks : int
+        Independent speckle looks averaged into each recorded sample (a recorder
+        that averages its oversampled envelope; 1 = single-look Rayleigh).
     counts_gain : float
         Amplitude gain to counts (recorded values are uint16 counts).
     """
@@ -99,7 +104,8 @@ class SonarSpec:
     volume_scatter: float = 3e-9
     noise_power: float = 5e-15
     pulse_bins: float = 3.0
-    counts_gain: float = 8.0e7
+    looks: int = 1
+    counts_gain: float = 3.0e7
 
     def __post_init__(self) -> None:
         if self.n_samples < 2 or self.oversample < 1 or self.slant_range_max_m <= 0:
@@ -237,7 +243,7 @@ def render_pings(
     side_sign = np.array([-1.0, 1.0])
     active = np.array([s in sides for s in ("port", "starboard")])
 
-    field_c = np.zeros((2, n_pings, n_raw), dtype=np.complex128)
+    power_raw = np.zeros((2, n_pings, n_raw))
     comp = {k: np.zeros((2, n_pings, n_raw)) for k in ("seabed", "objects", "seabed_unoccluded")}
     r_raw = (np.arange(n_raw) + 0.5) * d_raw
     for start in range(0, n_pings, block_pings):
@@ -261,24 +267,32 @@ def render_pings(
             dphi=dphi,
             side_sign=side_sign,
             active=active,
-            field_out=field_c[:, sl],
+            power_out=power_raw[:, sl],
             comp_out={k: v[:, sl] for k, v in comp.items()} if components else None,
         )
     # water-column volume reverberation (everywhere, dominant only before the bottom
-    # return) and electronic noise, both complex Gaussian
+    # return) and electronic noise
     vol = spec.volume_scatter * d_raw / r_raw**2 * 10 ** (-2 * spec.absorption_db_m * r_raw / 10)
-    power = vol[None, None, :] + spec.noise_power
-    shape = field_c.shape
-    noise = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
-    field_c += np.sqrt(power / 2.0) * noise
-    # pulse envelope (unit energy kernel keeps the mean power)
+    power_raw += vol[None, None, :] + spec.noise_power
+    # pulse envelope: the returns of a bin spread over the pulse length (power kernel, sum 1)
     n_k = max(int(np.ceil(spec.pulse_bins)), 1)
-    kernel = np.hanning(n_k + 2)[1:-1]
-    kernel /= np.sqrt(np.sum(kernel**2))
-    field_c = ndimage.convolve1d(field_c.real, kernel, axis=-1, mode="constant") + 1j * (
-        ndimage.convolve1d(field_c.imag, kernel, axis=-1, mode="constant")
-    )
-    envelope = np.abs(field_c).reshape(2, n_pings, spec.n_samples, spec.oversample).mean(axis=-1)
+    kernel = np.hanning(n_k + 2)[1:-1] ** 2
+    kernel /= kernel.sum()
+    power_raw = ndimage.convolve1d(power_raw, kernel, axis=-1, mode="constant")
+    power = power_raw.reshape(2, n_pings, spec.n_samples, spec.oversample).sum(axis=-1)
+    # speckle: the recorded envelope is the root of the expected power times the mean of
+    # `looks` independent Rayleigh looks (unit mean square) per raw bin, averaged over a
+    # window one raw bin wider than a sample (so neighbouring samples share a little
+    # speckle, as the pulse makes them do); with the seabed's gamma texture in the power
+    # the returns are K-distributed
+    raw = rng.rayleigh(scale=np.sqrt(0.5), size=(spec.looks, 2, n_pings, n_raw)).mean(axis=0)
+    window = np.ones(spec.oversample + 1)
+    window[[0, -1]] = 0.5
+    window /= window.sum()
+    raw = ndimage.convolve1d(raw, window, axis=-1, mode="nearest")
+    start = spec.oversample // 2
+    speckle = raw[..., start :: spec.oversample][..., : spec.n_samples]
+    envelope = np.sqrt(power) * speckle
     r = spec.slant_range
     amplitude = envelope * tvg_amplitude(spec, r)[None, None, :]
     out_comp = {}
@@ -308,10 +322,10 @@ def _render_block(
     dphi: float,
     side_sign: np.ndarray,
     active: np.ndarray,
-    field_out: np.ndarray,
+    power_out: np.ndarray,
     comp_out: dict[str, np.ndarray] | None,
 ) -> None:
-    """Cast the rays of a block of pings and add their returns into ``field_out``."""
+    """Cast the rays of a block of pings and add their returns into ``power_out``."""
     n_p = pos.shape[0]
     n_k = offsets.size
     shape = (n_p, 2, n_k, n_g)
@@ -416,40 +430,35 @@ def _render_block(
 
     occluded = t_obj < rng_sb
     e_sb_vis = np.where(occluded, 0.0, e_sb)
-    _accumulate(field_out, rng_sb, e_sb_vis, d_raw, n_raw, rng, comp_out, "seabed")
+    _accumulate(power_out, rng_sb, e_sb_vis, d_raw, n_raw, comp_out, "seabed")
     has_obj = np.isfinite(t_obj) & (e_obj > 0)
     if has_obj.any():
         _accumulate(
-            field_out, np.where(has_obj, t_obj, 0.0), e_obj, d_raw, n_raw, rng, comp_out, "objects"
+            power_out, np.where(has_obj, t_obj, 0.0), e_obj, d_raw, n_raw, comp_out, "objects"
         )
     if comp_out is not None:
-        _accumulate(None, rng_sb, e_sb, d_raw, n_raw, rng, comp_out, "seabed_unoccluded")
+        _accumulate(None, rng_sb, e_sb, d_raw, n_raw, comp_out, "seabed_unoccluded")
 
 
 def _accumulate(
-    field_out: np.ndarray | None,
+    power_out: np.ndarray | None,
     ranges: np.ndarray,
     energy: np.ndarray,
     d_raw: float,
     n_raw: int,
-    rng: np.random.Generator,
     comp_out: dict[str, np.ndarray] | None,
     name: str,
 ) -> None:
-    """Sum ray returns (shape (P, 2, K, G)) into raw bins (2, P, n_raw) coherently."""
+    """Sum ray energies (shape (P, 2, K, G)) into raw slant-range bins (2, P, n_raw)."""
     n_p = ranges.shape[0]
     b = np.floor(ranges / d_raw).astype(np.intp)
     keep = (energy > 0) & (b >= 0) & (b < n_raw)
     p_idx = np.broadcast_to(np.arange(n_p)[:, None, None, None], ranges.shape)[keep]
     s_idx = np.broadcast_to(np.arange(2)[None, :, None, None], ranges.shape)[keep]
     flat = (s_idx * n_p + p_idx) * n_raw + b[keep]
-    e = energy[keep]
-    size = 2 * n_p * n_raw
+    binned = np.bincount(flat, weights=energy[keep], minlength=2 * n_p * n_raw)
+    binned = binned.reshape(2, n_p, n_raw)
     if comp_out is not None:
-        comp_out[name] += np.bincount(flat, weights=e, minlength=size).reshape(2, n_p, n_raw)
-    if field_out is None:
-        return
-    amp = np.sqrt(e / 2.0)
-    re = np.bincount(flat, weights=amp * rng.standard_normal(e.size), minlength=size)
-    im = np.bincount(flat, weights=amp * rng.standard_normal(e.size), minlength=size)
-    field_out += (re + 1j * im).reshape(2, n_p, n_raw)
+        comp_out[name] += binned
+    if power_out is not None:
+        power_out += binned

@@ -57,10 +57,10 @@ __all__ = [
 
 #: Sediment kinds: Lambert coefficient (dB), K texture shape nu, extra relief (rms m, corr m).
 SEDIMENTS: dict[str, dict[str, float]] = {
-    "mud": {"lambert_db": -32.0, "nu": 30.0, "relief_rms_m": 0.0, "relief_corr_m": 1.0},
-    "sand": {"lambert_db": -26.0, "nu": 8.0, "relief_rms_m": 0.0, "relief_corr_m": 1.0},
-    "gravel": {"lambert_db": -21.0, "nu": 3.0, "relief_rms_m": 0.03, "relief_corr_m": 0.4},
-    "rock": {"lambert_db": -17.0, "nu": 1.2, "relief_rms_m": 0.10, "relief_corr_m": 0.5},
+    "mud": {"lambert_db": -32.0, "nu": 40.0, "relief_rms_m": 0.0, "relief_corr_m": 1.0},
+    "sand": {"lambert_db": -26.0, "nu": 15.0, "relief_rms_m": 0.0, "relief_corr_m": 1.0},
+    "gravel": {"lambert_db": -21.0, "nu": 4.0, "relief_rms_m": 0.03, "relief_corr_m": 0.4},
+    "rock": {"lambert_db": -17.0, "nu": 1.5, "relief_rms_m": 0.10, "relief_corr_m": 0.5},
 }
 
 #: Object surface materials.
@@ -150,7 +150,7 @@ class SeabedSpec:
     roughness_corr_m: float = 1.0
     ripples: tuple[RippleField, ...] = ()
     patches: tuple[SedimentPatch, ...] = ()
-    texture_corr_m: float = 0.3
+    texture_corr_m: float = 0.12
     reflectivity_variation_db: float = 1.0
     reflectivity_corr_m: float = 6.0
 

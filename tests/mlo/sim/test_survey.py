@@ -23,7 +23,7 @@ def small_spec(seed: int):
     seabed = SeabedSpec(
         **{
             **{k: getattr(seabed, k) for k in seabed.__dataclass_fields__},
-            "extent_m": (-75.0, 75.0, -75.0, 75.0),
+            "extent_m": (-65.0, 65.0, -65.0, 65.0),
         }
     )
     return replace(
@@ -32,7 +32,7 @@ def small_spec(seed: int):
         n_lines=2,
         n_cross_lines=1,
         line_spacing_m=30.0,
-        line_length_m=36.0,
+        line_length_m=30.0,
         n_objects=5,
         object_area_m=(12.0, 12.0),
         min_separation_m=3.0,

@@ -1,0 +1,198 @@
+"""Realism statistics: compare simulated legs with a real one by the same measurements.
+
+Every function takes a 2-D slant-range image (rows pings, columns samples) and
+boxes in it, so the same code measures a real XTF leg and a simulated one:
+
+- :func:`local_normalise`: divide by a smooth local mean (removes TVG, beam
+  pattern and slow reflectivity changes, leaves speckle and texture);
+- :func:`fit_families`: Weibull, Gamma and Rayleigh fits (``scipy.stats``) to the
+  normalised intensity of a flat-seabed box, with Kolmogorov-Smirnov distances;
+- :func:`k_shape_moments`: the K-distribution shape from the normalised second
+  and fourth moments of the amplitude (a method-of-moments estimate);
+- :func:`correlation_length`: lags at which the speckle autocorrelation falls
+  to 1/e along samples and along pings;
+- :func:`region_ratio`: mean of a box (shadow, or the brightest pixels of a
+  highlight box) over the mean of the seabed beside it, along track.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy import ndimage, stats
+
+__all__ = [
+    "correlation_length",
+    "fit_families",
+    "k_shape_moments",
+    "local_normalise",
+    "region_ratio",
+]
+
+Box = tuple[slice, slice]
+
+
+def local_normalise(image: np.ndarray, *, size: tuple[int, int] = (31, 61)) -> np.ndarray:
+    """Image divided by its local mean over a (pings, samples) window.
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_pings, n_samples)
+    size : (int, int)
+        Window of the local mean, pings by samples.
+
+    Returns
+    -------
+    ndarray, same shape, float64 (NaN where the local mean is 0).
+    """
+    a = np.asarray(image, dtype=np.float64)
+    m = ndimage.uniform_filter(a, size=size, mode="reflect")
+    return np.where(m > 0, a / np.where(m > 0, m, 1.0), np.nan)
+
+
+def fit_families(values: np.ndarray) -> dict[str, dict[str, float]]:
+    """Fit Weibull, Gamma and Rayleigh laws (location 0) to positive values.
+
+    Parameters
+    ----------
+    values : ndarray
+        Normalised intensities (any shape; non-finite and non-positive are dropped).
+
+    Returns
+    -------
+    dict
+        Per family ``{"shape": ..., "scale": ..., "ks": ...}`` (Rayleigh has no shape),
+        plus ``"moments": {"mean", "cv", "skew"}``.
+    """
+    v = np.asarray(values, dtype=np.float64).ravel()
+    v = v[np.isfinite(v) & (v > 0)]
+    if v.size < 50:
+        msg = f"need at least 50 positive values to fit, got {v.size}"
+        raise ValueError(msg)
+    out: dict[str, dict[str, float]] = {}
+    k, _, lam = stats.weibull_min.fit(v, floc=0)
+    out["weibull"] = {
+        "shape": float(k),
+        "scale": float(lam),
+        "ks": float(stats.kstest(v, "weibull_min", args=(k, 0, lam)).statistic),
+    }
+    a, _, th = stats.gamma.fit(v, floc=0)
+    out["gamma"] = {
+        "shape": float(a),
+        "scale": float(th),
+        "ks": float(stats.kstest(v, "gamma", args=(a, 0, th)).statistic),
+    }
+    _, sig = stats.rayleigh.fit(v, floc=0)
+    out["rayleigh"] = {
+        "scale": float(sig),
+        "ks": float(stats.kstest(v, "rayleigh", args=(0, sig)).statistic),
+    }
+    out["moments"] = {
+        "mean": float(v.mean()),
+        "cv": float(v.std() / v.mean()),
+        "skew": float(stats.skew(v)),
+    }
+    return out
+
+
+def k_shape_moments(amplitude: np.ndarray) -> float:
+    """K-distribution shape nu of amplitude data from its moments.
+
+    For K-distributed intensity ``I = A**2`` the normalised second moment is
+    ``<I^2>/<I>^2 = 2 (1 + 1/nu)``; ``inf`` (Rayleigh) when the ratio is <= 2.
+    Speckle averaging of the recorder lowers the ratio, so compare like with like.
+    """
+    a = np.asarray(amplitude, dtype=np.float64).ravel()
+    a = a[np.isfinite(a) & (a > 0)]
+    i = a * a
+    ratio = float(np.mean(i * i) / np.mean(i) ** 2)
+    return float("inf") if ratio <= 2.0 else 1.0 / (ratio / 2.0 - 1.0)
+
+
+def correlation_length(normalised: np.ndarray, *, max_lag: int = 20) -> dict[str, Any]:
+    """Speckle autocorrelation along samples (range) and along pings.
+
+    Parameters
+    ----------
+    normalised : ndarray, shape (n_pings, n_samples)
+        A locally normalised flat-seabed box (:func:`local_normalise`).
+    max_lag : int
+
+    Returns
+    -------
+    dict
+        ``acf_range``, ``acf_along`` (lists, lag 0..max_lag) and ``len_range``,
+        ``len_along``: the lag (in samples / pings, linearly interpolated) where
+        the autocorrelation first falls below 1/e.
+    """
+    x = np.asarray(normalised, dtype=np.float64)
+    x = x - np.nanmean(x)
+    x = np.where(np.isfinite(x), x, 0.0)
+    var = np.mean(x * x)
+    out: dict[str, Any] = {}
+    for name, axis in (("range", 1), ("along", 0)):
+        n = x.shape[axis]
+        lags = range(min(max_lag, n - 1) + 1)
+        acf = []
+        for lag in lags:
+            a = np.take(x, np.arange(0, n - lag), axis=axis)
+            b = np.take(x, np.arange(lag, n), axis=axis)
+            acf.append(float(np.mean(a * b) / var))
+        acf_arr = np.array(acf)
+        below = np.nonzero(acf_arr < np.exp(-1))[0]
+        if below.size == 0:
+            length = float("inf")
+        else:
+            j = int(below[0])
+            a0, a1 = acf_arr[j - 1], acf_arr[j]
+            length = float(j - 1 + (a0 - np.exp(-1)) / (a0 - a1))
+        out[f"acf_{name}"] = acf
+        out[f"len_{name}"] = length
+    return out
+
+
+def region_ratio(
+    image: np.ndarray,
+    box: Box,
+    *,
+    background_offset: int = 12,
+    background_rows: int = 20,
+    top_fraction: float | None = None,
+) -> float:
+    """Mean of a box over the mean of the seabed beside it (same samples, along track).
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_pings, n_samples)
+        Intensity (not normalised: the background is taken at the same ranges).
+    box : (slice, slice)
+        Rows (pings) and columns (samples) of the region.
+    background_offset, background_rows : int
+        The background is ``background_rows`` rows on each side of the box,
+        starting ``background_offset`` rows away from it.
+    top_fraction : float, optional
+        Use only the brightest fraction of the box (for highlights).
+
+    Returns
+    -------
+    float
+    """
+    rows, cols = box
+    region = np.asarray(image[rows, cols], dtype=np.float64).ravel()
+    if top_fraction is not None:
+        k = max(int(np.ceil(top_fraction * region.size)), 1)
+        region = np.sort(region)[-k:]
+    r0, r1 = rows.start, rows.stop
+    n = image.shape[0]
+    before = image[
+        max(r0 - background_offset - background_rows, 0) : max(r0 - background_offset, 0), cols
+    ]
+    after = image[
+        min(r1 + background_offset, n) : min(r1 + background_offset + background_rows, n), cols
+    ]
+    bg = np.concatenate([np.ravel(before), np.ravel(after)]).astype(np.float64)
+    if bg.size == 0:
+        msg = "no background rows beside the box"
+        raise ValueError(msg)
+    return float(region.mean() / bg.mean())
