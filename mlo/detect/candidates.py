@@ -137,6 +137,10 @@ def find_pairs(
     altitude_m: np.ndarray,
     valid: np.ndarray | None = None,
     limits: SizeLimits | None = None,
+    image: np.ndarray | None = None,
+    weak_shadow_ratio: float = 0.85,
+    weak_zone_m: float = 1.0,
+    strong_highlight_ratio: float = 3.0,
 ) -> list[Candidate]:
     """Highlight-shadow pairs in one side's labels.
 
@@ -156,6 +160,18 @@ def find_pairs(
         last column is open (its length unknown): the candidate is flagged.
     limits : SizeLimits, optional
         Defaults to ``SizeLimits()``.
+    image : ndarray, shape (n_pings, n_cols), optional
+        The intensity the labels came from. When given, a mine-sized highlight with no
+        MRF shadow behind it is still a candidate if the zone of ``weak_zone_m`` just
+        behind it on its rows is darker, by the ratio ``weak_shadow_ratio`` or more,
+        than the seabed on the same rows 1-3 m before and beyond (a faint shadow, as at
+        long range, where beam spreading and noise fill it in; the snakes then outline
+        it by region statistics). Its ``sizes["weak_shadow_ratio"]`` holds the ratio.
+        So is a mine-sized highlight whose mean is at least ``strong_highlight_ratio``
+        times that seabed's, if the zone behind it is no brighter than the seabed: far
+        out, the shadow of a mine can vanish in the noise while its highlight stays.
+    weak_shadow_ratio, weak_zone_m, strong_highlight_ratio : float
+        Defaults 0.85, 1.0 m and 3.0.
 
     Returns
     -------
@@ -166,7 +182,7 @@ def find_pairs(
     lim = SizeLimits() if limits is None else limits
     lab_h, n_h = ndimage.label(labels == HIGHLIGHT, structure=_EIGHT)
     lab_s, n_s = ndimage.label(labels == SHADOW, structure=_EIGHT)
-    if n_h == 0 or n_s == 0:
+    if n_h == 0:
         return []
     n_cols = labels.shape[1]
     gap_px = max(1, round(lim.gap_m / pixel_across_m))
@@ -183,8 +199,70 @@ def find_pairs(
         links_s.append(sid[hit])
     lh = np.concatenate(links_h)
     ls = np.concatenate(links_s)
-    if lh.size == 0:
-        return []
+    out: list[Candidate] = []
+    if lh.size:
+        out.extend(
+            _linked(
+                labels,
+                lab_h,
+                lab_s,
+                n_h,
+                n_s,
+                lh,
+                ls,
+                side=side,
+                pixel_along_m=pixel_along_m,
+                pixel_across_m=pixel_across_m,
+                ground_range_m=ground_range_m,
+                altitude_m=altitude_m,
+                valid=valid,
+                lim=lim,
+            )
+        )
+    if image is not None:
+        linked = np.zeros(n_h + 1, dtype=bool)
+        linked[lh] = True
+        out.extend(
+            _weak(
+                labels,
+                lab_h,
+                linked,
+                image,
+                side=side,
+                pixel_along_m=pixel_along_m,
+                pixel_across_m=pixel_across_m,
+                ground_range_m=ground_range_m,
+                altitude_m=altitude_m,
+                lim=lim,
+                ratio=weak_shadow_ratio,
+                zone_m=weak_zone_m,
+                strong=strong_highlight_ratio,
+            )
+        )
+    _flag_parts(out)
+    out.sort(key=lambda c: c.centroid_rc)
+    return out
+
+
+def _linked(
+    labels,
+    lab_h,
+    lab_s,
+    n_h,
+    n_s,
+    lh,
+    ls,
+    *,
+    side,
+    pixel_along_m,
+    pixel_across_m,
+    ground_range_m,
+    altitude_m,
+    valid,
+    lim,
+) -> list[Candidate]:
+    """Candidates from MRF highlight and shadow components linked along range."""
+    n_cols = labels.shape[1]
     # Bipartite graph: nodes 0..n_h-1 highlight comps, n_h..n_h+n_s-1 shadow comps.
     n_nodes = n_h + n_s
     graph = coo_matrix((np.ones(lh.size), (lh - 1, n_h + ls - 1)), shape=(n_nodes, n_nodes))
@@ -253,8 +331,108 @@ def find_pairs(
                 flag=_flag(sizes, lim, touches),
             )
         )
-    _flag_parts(out)
-    out.sort(key=lambda c: c.centroid_rc)
+    return out
+
+
+def _weak(
+    labels,
+    lab_h,
+    linked,
+    image,
+    *,
+    side,
+    pixel_along_m,
+    pixel_across_m,
+    ground_range_m,
+    altitude_m,
+    lim,
+    ratio,
+    zone_m,
+    strong,
+) -> list[Candidate]:
+    """Candidates from mine-sized unlinked highlights with a faint shadow behind them."""
+    n_rows, n_cols = labels.shape
+    x = np.where(np.isfinite(image), image, 0.0).astype(np.float64)
+    ok = np.isfinite(image)
+    cs_x = np.zeros((n_rows, n_cols + 1))
+    cs_n = np.zeros((n_rows, n_cols + 1))
+    np.cumsum(x, axis=1, out=cs_x[:, 1:])
+    np.cumsum(ok, axis=1, out=cs_n[:, 1:])
+    zone = max(2, round(zone_m / pixel_across_m))
+    ref0 = round(1.0 / pixel_across_m)
+    ref1 = round(3.0 / pixel_across_m)
+    px_area = pixel_along_m * pixel_across_m
+    out: list[Candidate] = []
+    for k, sl in enumerate(ndimage.find_objects(lab_h), start=1):
+        if sl is None or linked[k]:
+            continue
+        hm = lab_h[sl] == k
+        h_rows = sl[0].stop - sl[0].start
+        area = float(hm.sum()) * px_area
+        along = h_rows * pixel_along_m
+        across = (sl[1].stop - sl[1].start) * pixel_across_m
+        if (
+            along < max(lim.min_along_m, 0.3)
+            or area < 2 * lim.min_highlight_area_m2
+            or along > lim.max_along_m
+            or across > lim.max_highlight_across_m
+        ):
+            continue
+        rows = np.arange(sl[0].start, sl[0].stop)
+        has = hm.any(axis=1)
+        rows = rows[has]
+        cols = np.arange(sl[1].start, sl[1].stop)
+        far = np.where(hm[has], cols[None, :] + 1, 0).max(axis=1)
+        near = np.where(hm[has], cols[None, :], n_cols).min(axis=1)
+
+        def total(a, b, rows=rows):
+            a = np.clip(a, 0, n_cols)
+            b = np.clip(b, 0, n_cols)
+            return (cs_x[rows, b] - cs_x[rows, a]).sum(), (cs_n[rows, b] - cs_n[rows, a]).sum()
+
+        zs, zn = total(far, far + zone)
+        rs1, rn1 = total(far + zone + ref0, far + zone + ref1)
+        rs2, rn2 = total(near - ref1, near - ref0)
+        if zn < 0.8 * zone * rows.size or rn1 + rn2 < zone * rows.size:
+            continue
+        ref = (rs1 + rs2) / (rn1 + rn2)
+        r = (zs / zn) / ref
+        hl_ratio = float(image[sl][hm].mean()) / ref if ref > 0 else 0.0
+        if not (r < ratio or (hl_ratio >= strong and r < 1.0)):
+            continue
+        r0, r1 = int(rows[0]), int(rows[-1]) + 1
+        c0, c1 = sl[1].start, min(int(far.max()) + zone, n_cols)
+        hmask = lab_h[r0:r1, c0:c1] == k
+        smask = np.zeros_like(hmask)
+        cc = np.arange(c0, c1)[None, :]
+        smask[rows - r0] = (cc >= far[:, None]) & (cc < far[:, None] + zone)
+        smask &= ~hmask
+        rr, cc2 = np.nonzero(hmask)
+        far_col = min(int(far.max()), n_cols - 1)
+        alt = float(np.median(altitude_m[r0:r1]))
+        lmax = float(max_shadow_length_m(ground_range_m[far_col], alt, lim.max_height_m))
+        sizes = {
+            "highlight_along_m": along,
+            "highlight_across_m": across,
+            "shadow_along_m": along,
+            "shadow_length_m": zone * pixel_across_m,
+            "highlight_area_m2": area,
+            "shadow_area_m2": float(smask.sum()) * px_area,
+            "max_shadow_length_m": lmax + lim.shadow_margin_m,
+            "weak_shadow_ratio": float(r),
+            "highlight_ratio": hl_ratio,
+        }
+        out.append(
+            Candidate(
+                side=side,
+                bbox=(r0, r1, c0, c1),
+                highlight_mask=hmask,
+                shadow_mask=smask,
+                centroid_rc=(float(rr.mean()) + r0, float(cc2.mean()) + c0),
+                sizes=sizes,
+                flag=None,
+            )
+        )
     return out
 
 

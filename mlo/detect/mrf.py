@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 from scipy.special import gammaln
+from scipy.stats import gamma as gamma_law
 
 __all__ = [
     "BACKGROUND",
@@ -46,6 +47,7 @@ __all__ = [
     "SegmentResult",
     "segment",
     "segment_full",
+    "speckle_thresholds",
 ]
 
 SHADOW: int = 0
@@ -124,6 +126,40 @@ def background_level(
     cc = (np.arange(n_cols) + 0.5) / block - 0.5
     coords = np.meshgrid(rr, cc, indexing="ij")
     return ndimage.map_coordinates(med, coords, order=1, mode="nearest").astype(np.float32)
+
+
+def speckle_thresholds(
+    box_means: np.ndarray,
+    *,
+    p: float,
+    shadow: float,
+    highlight: float,
+    shadow_floor: float = 0.3,
+    highlight_cap: float = 3.5,
+) -> tuple[float, float]:
+    """Dark and bright thresholds for box means of plain seabed (median-normalised).
+
+    The box means of plain speckle follow roughly a Gamma law of mean 1 and shape
+    ``n_eff`` (pixels per box times looks, less for correlated speckle), estimated from
+    their interquartile range: ``n_eff = 1 / var``. The thresholds are its ``p`` and
+    ``1 - p`` quantiles, so plain seabed crosses them with probability ``p`` per box,
+    whatever the speckle (single-look intensity, amplitude, multi-look). They are then
+    held between fixed bounds: the dark one at most ``shadow`` (a shadow must be that
+    dark) and at least ``shadow_floor`` (on strongly textured seabed the quantile would
+    run to zero), the bright one at least ``highlight`` and at most ``highlight_cap``.
+
+    Returns
+    -------
+    (dark, bright) : tuple of float
+    """
+    q25, q75 = np.percentile(box_means, [25.0, 75.0])
+    var = ((q75 - q25) / 1.349) ** 2
+    if not var > 0:
+        return shadow, highlight
+    n_eff = 1.0 / var
+    lo = float(gamma_law.ppf(p, n_eff, scale=1.0 / n_eff))
+    hi = float(gamma_law.isf(p, n_eff, scale=1.0 / n_eff))
+    return min(shadow, max(lo, shadow_floor)), max(highlight, min(hi, highlight_cap))
 
 
 def _fit_law(x: np.ndarray, mask: np.ndarray) -> tuple[float, float, int]:
@@ -242,9 +278,10 @@ def segment_full(
     beta: float = 1.5,
     class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
     init_window: int = 5,
-    init_shadow: float = 0.35,
-    init_highlight: float = 2.5,
-    shadow_max_ratio: float = 0.5,
+    init_p: float = 1e-4,
+    init_shadow: float = 0.6,
+    init_highlight: float = 2.0,
+    shadow_max_ratio: float = 0.7,
     highlight_min_ratio: float = 2.5,
     gamma_shadow: float = 2.0,
     gamma_highlight: float = 2.0,
@@ -272,11 +309,13 @@ def segment_full(
         Potts weight per agreeing 4-neighbour. Default 1.5.
     class_prior : tuple of 3 floats
         Prior probabilities of (shadow, background, highlight). Default (0.05, 0.9, 0.05).
-    init_window, init_shadow, init_highlight : int, float, float
-        Initial labels: box mean over ``init_window`` pixels below ``init_shadow`` or above
-        ``init_highlight`` times the median. Defaults 5, 0.35, 2.5.
+    init_window, init_p, init_shadow, init_highlight : int, float, float, float
+        Initial labels: box means over ``init_window`` pixels (relative to their median)
+        beyond the :func:`speckle_thresholds` of probability ``init_p``, the dark one at
+        most ``init_shadow``, the bright one at least ``init_highlight``. Defaults 5, 1e-4,
+        0.6, 2.0.
     shadow_max_ratio : float
-        The shadow mean is held at most this fraction of the background mean. Default 0.5.
+        The shadow mean is held at most this fraction of the background mean. Default 0.7.
     highlight_min_ratio : float
         The highlight mean is held at least this multiple of the background mean. Default 2.5.
         Its shape parameter is also held at least the background's: a broader highlight
@@ -346,9 +385,15 @@ def segment_full(
         return SegmentResult(labels, default, scale, {"degenerate": "constant image"})
     logx = np.log(x)
     validf = valid.astype(np.float32)
-    smooth = _box_sum(x * validf, init_window) / np.maximum(_box_sum(validf, init_window), 1.0)
-    labels[valid & (smooth < init_shadow)] = SHADOW
-    labels[valid & (smooth > init_highlight)] = HIGHLIGHT
+    count = _box_sum(validf, init_window)
+    smooth = _box_sum(x * validf, init_window) / np.maximum(count, 1.0)
+    full = valid & (count > 0.5 * init_window * init_window)
+    level = float(np.median(smooth[full])) if full.any() else 1.0
+    dark, bright = speckle_thresholds(
+        smooth[full] / level, p=init_p, shadow=init_shadow, highlight=init_highlight
+    )
+    labels[valid & (smooth < dark * level)] = SHADOW
+    labels[valid & (smooth > bright * level)] = HIGHLIGHT
     labels[~valid] = _NODATA
     laws = default
     changed = 0

@@ -27,7 +27,7 @@ import xarray as xr
 from scipy import ndimage
 
 from mlo.detect.candidates import Candidate, SizeLimits, find_pairs
-from mlo.detect.mrf import BACKGROUND, segment
+from mlo.detect.mrf import BACKGROUND, segment, speckle_thresholds
 from mlo.errors import SonarDataError
 from mlo.leg import SIDES
 
@@ -62,10 +62,16 @@ def prescreen(
     tile: np.ndarray,
     *,
     window: int = 5,
-    shadow: float = 0.2,
-    highlight: float = 3.0,
+    p: float = 1e-8,
+    shadow: float = 0.6,
+    highlight: float = 2.0,
+    min_boxes: int = 3,
 ) -> bool:
     """Whether a tile may hold an object (True) or nothing but seabed (False).
+
+    The tile's box means (``window`` x ``window`` pixels, relative to their median) are
+    compared with :func:`mlo.detect.mrf.speckle_thresholds` of probability ``p``: a
+    tile with fewer than ``min_boxes`` box means beyond them holds only seabed.
 
     Parameters
     ----------
@@ -73,10 +79,14 @@ def prescreen(
         Intensity, NaN = no data.
     window : int
         Side (pixels) of the box mean. Default 5.
+    p : float
+        Per-box probability that plain seabed crosses a threshold. Default 1e-8 (a
+        512 x 512 tile of plain seabed is kept with probability ~ 0.3 %).
     shadow, highlight : float
-        Thresholds on the box mean, relative to the median box mean. Defaults 0.2 and 3.0
-        (over a 512 x 512 tile of fully developed, exponential speckle the 5 x 5 box means
-        span about 0.26 to 2.5, so plain seabed passes neither).
+        The dark threshold is at most ``shadow`` and the bright one at least
+        ``highlight`` times the median. Defaults 0.6 and 2.0.
+    min_boxes : int
+        Box means beyond the thresholds needed to keep the tile. Default 3.
 
     Returns
     -------
@@ -91,15 +101,18 @@ def prescreen(
         np.where(valid, x, 0.0).astype(np.float32), window, mode="constant"
     )
     den = ndimage.uniform_filter(vf, window, mode="constant")
-    full = den > 0.5
+    full = den > 0.99
+    if not full.any():
+        return False
     mean = num[full] / den[full]
-    # The median of the box means is a robust estimate of the seabed mean (for
+    # The median of the box means is a robust estimate of the seabed level (for
     # speckle the pixel median is not: it is 0.69 of the mean for exponential speckle).
     level = float(np.median(mean))
     if not level > 0:
-        return bool(np.any(mean > 0))
+        return bool(np.count_nonzero(mean > 0) >= min_boxes)
     mean /= level
-    return bool(np.any(mean < shadow) or np.any(mean > highlight))
+    dark, bright = speckle_thresholds(mean, p=p, shadow=shadow, highlight=highlight)
+    return bool(np.count_nonzero((mean < dark) | (mean > bright)) >= min_boxes)
 
 
 def _segment_block(
@@ -133,6 +146,8 @@ def detect(
     limits: SizeLimits | None = None,
     background_m: float = 8.0,
     lookahead_m: float = 1.5,
+    weak_shadow_ratio: float = 0.85,
+    strong_highlight_ratio: float = 3.0,
 ) -> Detections:
     """MRF labels and highlight-shadow candidates for both sides of a ground-range leg.
 
@@ -160,6 +175,13 @@ def detect(
         Range (metres) behind a highlight pixel in which the MRF's sidescan prior looks
         for shadow (``lookahead_px``); the highlight-to-shadow window ``shadow_gap_px`` is
         ``limits.gap_m``. Default 1.5.
+    weak_shadow_ratio : float
+        A mine-sized highlight without an MRF shadow is kept when the metre of seabed
+        behind it is darker than this ratio of the seabed around (see
+        :func:`mlo.detect.find_pairs`). Default 0.85.
+    strong_highlight_ratio : float
+        ... or when its mean is this many times the seabed's (and the seabed behind it
+        is not brighter). Default 3.0.
 
     Returns
     -------
@@ -201,7 +223,7 @@ def detect(
     seg.setdefault("lookahead_px", max(1, round(lookahead_m / pix_ac)))
     seg.setdefault("shadow_gap_px", max(1, round(lim.gap_m / pix_ac)))
     start = time.perf_counter()
-    label_arrays, flag_arrays, valid_arrays = [], [], []
+    label_arrays, flag_arrays, valid_arrays = [], [], []  # valid: the images
     for side in SIDES:
         arr = gr_leg["intensity"].sel(side=side).data
         if not isinstance(arr, da.Array):
@@ -233,12 +255,12 @@ def detect(
         )
         label_arrays.append(labs)
         flag_arrays.append(flags)
-        valid_arrays.append(da.isfinite(arr))
+        valid_arrays.append(arr)
     computed = dask.compute(*label_arrays, *flag_arrays, *valid_arrays)
     n = len(SIDES)
     labels_np = np.stack(computed[:n])
     flags_np = computed[n : 2 * n]
-    valid_np = computed[2 * n :]
+    images_np = computed[2 * n :]
     seconds = time.perf_counter() - start
     candidates: list[Candidate] = []
     stats: dict[str, Any] = {"per_side": {}}
@@ -250,8 +272,11 @@ def detect(
             pixel_across_m=pix_ac,
             ground_range_m=gr,
             altitude_m=alt,
-            valid=valid_np[k],
+            valid=np.isfinite(images_np[k]),
             limits=lim,
+            image=images_np[k],
+            weak_shadow_ratio=weak_shadow_ratio,
+            strong_highlight_ratio=strong_highlight_ratio,
         )
         candidates.extend(cands)
         stats["per_side"][side] = {
@@ -288,6 +313,10 @@ def detect(
         "tile_cols": tile_cols,
         "halo_px": halo_px,
         "use_prescreen": use_prescreen,
+        "background_m": background_m,
+        "lookahead_m": lookahead_m,
+        "weak_shadow_ratio": weak_shadow_ratio,
+        "strong_highlight_ratio": strong_highlight_ratio,
         "prescreen_params": pre,
         "segment_params": seg,
         "limits": lim.__dict__,

@@ -55,7 +55,9 @@ class SnakeParams(dict):
     max_iter : int
         Most descent steps (default 300).
     max_shadow_ratio : float
-        Largest shadow/background mean ratio of a real shadow (default 0.6).
+        Largest shadow/background mean ratio of a real shadow (default 1.0: at long
+        range beam spreading and noise can fill a mine's shadow in entirely, so only a
+        "shadow" brighter than the seabed is rejected).
     min_highlight_ratio : float
         Least highlight/background mean ratio of a real highlight (default 1.5).
     """
@@ -63,7 +65,7 @@ class SnakeParams(dict):
     DEFAULTS: Mapping[str, Any] = {
         "smooth": 0.5,
         "max_iter": 300,
-        "max_shadow_ratio": 0.6,
+        "max_shadow_ratio": 1.0,
         "min_highlight_ratio": 1.5,
     }
 
@@ -441,7 +443,9 @@ def extract_view(
         pixel_across_m=geometry.pixel_across_m,
         ground_range_m=geometry.ground_range(img.shape[1]),
         altitude_m=np.full(img.shape[0], geometry.altitude_m),
+        valid=np.isfinite(img),
         limits=lim,
+        image=img,
     )
     seed = ((img.shape[0] - 1) / 2.0, (img.shape[1] - 1) / 2.0) if seed_rc is None else seed_rc
     hm0 = np.zeros(img.shape, dtype=bool)

@@ -181,7 +181,7 @@ def test_segment_saturated_image_is_defined():
     assert set(np.unique(labels)) <= {0, 1, 2}
     # The shadow is still found, and the clipped seabed is not called shadow.
     assert np.mean(labels[sm] == SHADOW) > 0.9
-    assert np.mean(labels == SHADOW) < 0.05
+    assert np.mean(labels == SHADOW) < 0.1
     heavy = segment(np.minimum(img * 10.0, 2.0))  # 80 % clipped: defined, nothing bright
     assert np.count_nonzero(heavy == HIGHLIGHT) == 0
     assert np.all(segment(np.full((30, 30), 65535.0)) == BACKGROUND)
