@@ -113,9 +113,9 @@ MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
 #: falling otherwise), constant outside. A floor > 0 keeps a class possible whatever
 #: the highlight says (an end-on cylinder's highlight is short).
 ELONGATION: dict[str, tuple[float, float, float]] = {
-    "cylinder": (1.5, 4.0, 0.2),
-    "sphere": (5.0, 2.5, 0.0),
-    "cone": (5.0, 2.5, 0.0),
+    "cylinder": (1.5, 4.0, 0.4),
+    "sphere": (8.0, 4.0, 0.0),
+    "cone": (8.0, 4.0, 0.0),
 }
 
 #: Cone models: the paper's one-parameter cone (top = 0.5 x base, height = 0.8 x base)
@@ -148,7 +148,7 @@ def omega_haus(
     hausdorff_m: float | np.ndarray,
     *,
     best_m: float | None = None,
-    expected_m: float = 0.2,
+    expected_m: float = 0.1,
     sigma_m: float = 0.4,
     relative_sigma_m: float = 0.2,
 ) -> np.ndarray:
@@ -173,8 +173,8 @@ def omega_haus(
     best_m : float, optional
         Best distance over the classes of the contact still possible after the cheap
         factors; default ``hausdorff_m`` itself (no relative term).
-    expected_m : float, default 0.2
-        Modelling error expected of every view (2 pixels of 0.1 m), metres.
+    expected_m : float, default 0.1
+        Modelling error expected of every view (one pixel of 0.1 m), metres.
     sigma_m : float, default 0.4
         Absolute fall-off of the best fit beyond ``expected_m``.
     relative_sigma_m : float, default 0.2
@@ -790,6 +790,8 @@ def fit_class(
     if search.best_p is None:
         return {}, float("inf"), info
     dr, dc = (int(v) for v in search.best_shift)
+    best_mask, _ = problem.shadows(cls, search.best_p[None])
+    info["mean_distance_m"] = problem.matcher.mean_distance(best_mask[0])
     info["shift_rc"] = [dr, dc]
     info["center_rc"] = [
         problem.center_rc[0] + dr - problem.pad + problem.r0,
@@ -872,7 +874,7 @@ def classify_contact(
     contact: Contact,
     *,
     clutter_threshold: float = 0.18,
-    haus_expected_m: float = 0.2,
+    haus_expected_m: float = 0.1,
     haus_sigma_m: float = 0.4,
     haus_relative_sigma_m: float = 0.2,
     skip_cheap_zero: bool = True,
@@ -894,7 +896,7 @@ def classify_contact(
         Needs ``shadow_mask``, ``highlight_mask`` and ``geometry``.
     clutter_threshold : float, default 0.18
         Passed to :func:`mlo.evidence.mass_from_memberships` (the paper's threshold).
-    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, default 0.2, 0.4, 0.2
+    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, default 0.1, 0.4, 0.2
         :func:`omega_haus` parameters (``expected_m``, ``sigma_m``, ``relative_sigma_m``).
     skip_cheap_zero : bool, default True
         Do not search a class whose ``omega_high`` or best possible ``omega_par`` on
@@ -954,7 +956,13 @@ def classify_contact(
     _check_contact(contact)
     t0 = time.perf_counter()
     fits: dict[str, ClassFit] = {}
-    record: dict[str, Any] = {"skipped": [], "n_evaluated": {}, "n_abandoned": {}, "center_rc": {}}
+    record: dict[str, Any] = {
+        "skipped": [],
+        "n_evaluated": {},
+        "n_abandoned": {},
+        "center_rc": {},
+        "mean_distance_m": {},
+    }
     if not np.asarray(contact.shadow_mask).any():
         for cls in CLASSES:
             fits[cls] = ClassFit(np.inf, {}, 0.0, 0.0, 0.0, 0.0, 0, "empty shadow")
@@ -1029,6 +1037,7 @@ def classify_contact(
             record["n_abandoned"][cls] = info["n_abandoned"]
             if "center_rc" in info:
                 record["center_rc"][cls] = info["center_rc"]
+                record["mean_distance_m"][cls] = info["mean_distance_m"]
         fits = {cls: fits[cls] for cls in CLASSES}
     record["n_skipped"] = len(record["skipped"])
     record["time_s"] = time.perf_counter() - t0

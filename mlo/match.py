@@ -223,6 +223,22 @@ class ShadowMatcher:
             self.match(np.asarray(synthetic_mask)[None], early_abandon=False).distance_m[0]
         )
 
+    def mean_distance(self, synthetic_mask: np.ndarray) -> float:
+        """Modified Hausdorff distance (Dubuisson and Jain, 1994), metres.
+
+        ``max(mean_v d(v, Y), mean_y d(y, V))``: the mean instead of the maximum of
+        the nearest-neighbour distances, so one stray pixel does not dominate it. Not
+        the search criterion (that is eq. 1, :meth:`match`); used to compare the
+        classes' best fits. inf if either perimeter is empty.
+        """
+        per = perimeter(np.asarray(synthetic_mask, dtype=bool))
+        if self.empty or not per.any():
+            return float("inf")
+        synth_pts = np.argwhere(per) * np.asarray(self.sampling)
+        d_vy = float(self.distance_map_m[per].mean())
+        d_yv = float(cKDTree(synth_pts).query(self.points_m)[0].mean())
+        return max(d_vy, d_yv)
+
     def match(
         self,
         synthetic_masks: np.ndarray,
