@@ -107,9 +107,10 @@ def survey_spec(
 def place_objects(spec: SurveySpec, rng: np.random.Generator) -> list[dict[str, Any]]:
     """Draw the survey's objects and their positions.
 
-    The first nine are one of each class and clutter kind; the rest are mines
-    and clutter half and half. Positions are uniform in ``spec.object_area_m``
-    with at least ``min_separation_m`` plus both objects' sizes between centres.
+    The first nine are one of each class and clutter kind; the rest are two
+    mines (classes in turn) for each clutter object (kinds in turn). Positions are
+    uniform in ``spec.object_area_m`` with at least ``min_separation_m`` plus both
+    objects' sizes between centres.
 
     Returns
     -------
@@ -117,11 +118,15 @@ def place_objects(spec: SurveySpec, rng: np.random.Generator) -> list[dict[str, 
         Truth dicts with ``id``, ``class``, ``subtype``, ``x``, ``y`` and ``params``.
     """
     kinds = list(_EVERY_KIND[: spec.n_objects])
+    n_mine = n_clutter = 0
     while len(kinds) < spec.n_objects:
-        if rng.uniform() < 0.5:
-            kinds.append((_MINES[int(rng.integers(3))], "mine"))
+        # two mines for each clutter object, classes and kinds in turn
+        if (len(kinds) - len(_EVERY_KIND)) % 3 < 2:
+            kinds.append((_MINES[n_mine % 3], "mine"))
+            n_mine += 1
         else:
-            kinds.append(("clutter", CLUTTER_SUBTYPES[int(rng.integers(len(CLUTTER_SUBTYPES)))]))
+            kinds.append(("clutter", CLUTTER_SUBTYPES[n_clutter % len(CLUTTER_SUBTYPES)]))
+            n_clutter += 1
     order = rng.permutation(len(kinds))
     objects: list[dict[str, Any]] = []
     placed: list[tuple[float, float, float]] = []

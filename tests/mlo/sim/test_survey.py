@@ -37,6 +37,7 @@ def small_spec(seed: int):
         object_area_m=(12.0, 12.0),
         min_separation_m=3.0,
         seabed=seabed,
+        sonar=replace(base.sonar, slant_range_max_m=35.0, n_samples=700),
     )
 
 
@@ -118,8 +119,9 @@ def test_nav_error_in_files_not_in_truth(written):
 
 
 def test_deterministic():
-    a = simulate_survey(replace(small_spec(3), n_lines=1, n_cross_lines=0), None, write=False)
-    b = simulate_survey(replace(small_spec(3), n_lines=1, n_cross_lines=0), None, write=False)
+    spec = replace(small_spec(3), n_lines=1, n_cross_lines=0, line_length_m=12.0)
+    a = simulate_survey(spec, None, write=False)
+    b = simulate_survey(spec, None, write=False)
     np.testing.assert_array_equal(a.legs[0].intensity.values, b.legs[0].intensity.values)
     assert a.truth == b.truth
 
