@@ -5,7 +5,12 @@ Geometry (flat seabed, beams perpendicular to the vehicle's axis):
 - the towfish is ``layback_m`` behind the GPS antenna along ``-heading``;
 - a pixel at ground range ``r`` lies at ``r`` from the towfish along heading + 90 deg
   (starboard) or heading - 90 deg (port); heading in degrees true, clockwise
-  from north, easting = x, northing = y;
+  from north, easting = x, northing = y. Headings are true bearings: they are
+  turned into grid bearings of the projected CRS with the meridian convergence
+  at each ping (up to ~2 deg at the edge of a UTM zone);
+- the heading is the recorded one (plus an optional offset, e.g. the magnetic
+  declination for a compass that records magnetic heading), or the course over
+  ground of the smoothed track (``heading_source="course"``);
 - at a fractional ping the towfish position (projected) and the heading
   (unwrapped) are linearly interpolated between the two neighbouring pings.
 
@@ -23,14 +28,37 @@ import pyproj
 import xarray as xr
 from pyproj.aoi import AreaOfInterest
 from pyproj.database import query_utm_crs_info
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from mlo.errors import NavigationError
 from mlo.leg import SIDES
 
-__all__ = ["Georeferencer", "survey_crs"]
+__all__ = ["HEADING_SOURCES", "Georeferencer", "survey_crs"]
 
-_SIDE_SIGN: dict[str, float] = {"port": -1.0, "starboard": 1.0}
+#: Valid values of ``Georeferencer(heading_source=...)``.
+HEADING_SOURCES: tuple[str, ...] = ("recorded", "course")
+
+
+def _course(x: np.ndarray, y: np.ndarray, *, window_m: float) -> np.ndarray:
+    """Grid course over ground (degrees) of a track, smoothed over ``window_m`` of it."""
+    n = x.size
+    if n < 2:
+        return np.zeros(n)
+    per_ping = float(np.hypot(np.diff(x), np.diff(y)).sum()) / (n - 1)
+    size = 1 if per_ping <= 0 else 2 * max(1, round(0.5 * window_m / per_ping)) + 1
+    xs = ndimage.uniform_filter1d(x, size=min(size, 2 * (n // 2) + 1), mode="nearest")
+    ys = ndimage.uniform_filter1d(y, size=min(size, 2 * (n // 2) + 1), mode="nearest")
+    dx = np.gradient(xs)
+    dy = np.gradient(ys)
+    still = (dx == 0) & (dy == 0)
+    if still.any():
+        msg = (
+            f"the course over ground is undefined at {int(still.sum())} pings (track not "
+            "moving over the smoothing window); use heading_source='recorded'"
+        )
+        raise NavigationError(msg)
+    return np.rad2deg(np.arctan2(dx, dy))
 
 
 def survey_crs(lon: Any, lat: Any) -> pyproj.CRS:
@@ -98,6 +126,18 @@ class Georeferencer:
         Half-width (pings) of the window around the nearest track point searched
         by :meth:`lonlat_to_pixel`; default enough pings to travel 2 x the largest
         ground range of the leg (at least 50).
+    heading_source : {"recorded", "course"}, default "recorded"
+        The direction the beams are perpendicular to: the leg's ``heading``
+        (the vehicle's axis), or the course over ground of the antenna track
+        smoothed over ``course_window_m`` (for a towfish that trails its tow
+        point, or a compass of doubtful calibration).
+    heading_offset_deg : float, default 0.0
+        Added to the recorded heading (e.g. the magnetic declination, east
+        positive, when the heading is magnetic). Not used with "course".
+    course_window_m : float, default 5.0
+        Along-track length of the running mean of the positions before the
+        course is differentiated (positions repeated over several pings, as
+        many files record them, would make per-ping courses meaningless).
 
     Attributes
     ----------
@@ -108,7 +148,9 @@ class Georeferencer:
     x, y : ndarray, shape (n_pings,)
         Towfish easting and northing (m) at each ping.
     heading : ndarray, shape (n_pings,)
-        Unwrapped heading (degrees) at each ping.
+        Unwrapped beam heading (degrees true) at each ping.
+    grid_heading : ndarray, shape (n_pings,)
+        The same as a grid bearing in :attr:`crs` (degrees from grid north).
     """
 
     def __init__(
@@ -118,7 +160,16 @@ class Georeferencer:
         crs: pyproj.CRS | None = None,
         layback_m: float = 0.0,
         search_pings: int | None = None,
+        heading_source: str = "recorded",
+        heading_offset_deg: float = 0.0,
+        course_window_m: float = 5.0,
     ) -> None:
+        if heading_source not in HEADING_SOURCES:
+            msg = f"heading_source must be one of {HEADING_SOURCES}, got {heading_source!r}"
+            raise ValueError(msg)
+        if not (np.isfinite(heading_offset_deg) and np.isfinite(course_window_m)):
+            msg = "heading_offset_deg and course_window_m must be finite"
+            raise ValueError(msg)
         source = leg.attrs.get("source") if isinstance(leg.attrs.get("source"), str) else None
         for name in ("lat", "lon", "heading"):
             if name not in leg.coords:
@@ -143,11 +194,23 @@ class Georeferencer:
             raise ValueError(msg)
         self.transformer = pyproj.Transformer.from_crs("EPSG:4326", self.crs, always_xy=True)
         self.layback_m = float(layback_m)
-        self.heading = np.unwrap(heading, period=360.0)
-        h = np.deg2rad(self.heading)
+        self.heading_source = heading_source
         ax, ay = self.transformer.transform(lon, lat)
-        self.x = np.asarray(ax, dtype=np.float64) - self.layback_m * np.sin(h)
-        self.y = np.asarray(ay, dtype=np.float64) - self.layback_m * np.cos(h)
+        ax = np.asarray(ax, dtype=np.float64)
+        ay = np.asarray(ay, dtype=np.float64)
+        # Grid bearing of true north at each ping (meridian convergence), from the
+        # same transformer: a point 1e-5 deg further north.
+        nx, ny = self.transformer.transform(lon, np.minimum(lat + 1e-5, 90.0))
+        north = np.rad2deg(np.arctan2(np.asarray(nx) - ax, np.asarray(ny) - ay))
+        if heading_source == "course":
+            grid = _course(ax, ay, window_m=float(course_window_m))
+            self.heading = np.unwrap(grid - north, period=360.0)
+        else:
+            self.heading = np.unwrap(heading + float(heading_offset_deg), period=360.0)
+        self.grid_heading = self.heading + north
+        h = np.deg2rad(self.grid_heading)
+        self.x = ax - self.layback_m * np.sin(h)
+        self.y = ay - self.layback_m * np.cos(h)
         self.n_pings = lon.size
         self._tree = cKDTree(np.column_stack([self.x, self.y]))
         if search_pings is None:
@@ -197,7 +260,7 @@ class Georeferencer:
         index = np.arange(self.n_pings, dtype=np.float64)
         x = np.interp(ping, index, self.x)
         y = np.interp(ping, index, self.y)
-        h = np.deg2rad(np.interp(ping, index, self.heading))
+        h = np.deg2rad(np.interp(ping, index, self.grid_heading))
         return x, y, h
 
     def pixel_to_xy(
@@ -306,7 +369,7 @@ class Georeferencer:
         _, nearest = self._tree.query(np.column_stack([qx, qy]))
         nearest = np.asarray(nearest, dtype=np.intp)
         # Side at the nearest track point, the fallback for points never abeam.
-        h0 = np.deg2rad(self.heading[nearest])
+        h0 = np.deg2rad(self.grid_heading[nearest])
         cross0 = (qx - self.x[nearest]) * np.cos(h0) - (qy - self.y[nearest]) * np.sin(h0)
         side = np.where(cross0 >= 0, "starboard", "port").astype("<U9")
         ping = np.full(px.size, np.nan)
@@ -317,7 +380,7 @@ class Georeferencer:
         lo = np.clip(nearest - w, 0, n - 1 - 2 * w if n - 1 >= 2 * w else 0)
         offsets = np.arange(min(2 * w + 1, n))
         window = lo[:, None] + offsets[None, :]  # (points, window) ping indices
-        h = np.deg2rad(self.heading[window])
+        h = np.deg2rad(self.grid_heading[window])
         g = (qx[:, None] - self.x[window]) * np.sin(h) + (qy[:, None] - self.y[window]) * np.cos(h)
         ga, gb = g[:, :-1], g[:, 1:]
         crossing = ((ga >= 0) & (gb <= 0)) | ((ga <= 0) & (gb >= 0))

@@ -56,8 +56,47 @@ def test_pixel_direction_and_distance_against_geodesics(heading):
         az, _, dist = GEOD.inv(leg["lon"].values[20], leg["lat"].values[20], lon, lat)
         # UTM scale error near the central meridian is < 0.1 %: < 3 cm at 25 m.
         assert dist == pytest.approx(25.0, abs=0.03)
-        # Grid convergence of UTM at <= 3 deg from the central meridian: < 2.5 deg.
-        assert ((az - (heading + offset) + 180.0) % 360.0 - 180.0) == pytest.approx(0.0, abs=2.5)
+        # The meridian convergence (0.8 deg here, 1 deg from the central meridian) is
+        # taken into account: the true azimuth is heading +- 90 deg.
+        assert ((az - (heading + offset) + 180.0) % 360.0 - 180.0) == pytest.approx(0.0, abs=0.01)
+
+
+@pytest.mark.parametrize("lon0", [-5.9, -3.0, -0.1])  # zone 30: west edge, centre, east edge
+def test_meridian_convergence_across_a_zone(lon0):
+    leg = track_leg(0, n=10, heading=np.full(10, 0.0))
+    leg = leg.assign_coords(
+        lon=("ping", leg["lon"].values - leg["lon"].values[0] + lon0),
+        heading=("ping", np.zeros(10)),
+    )
+    geo = Georeferencer(leg, crs=pyproj.CRS.from_epsg(32630))
+    lon, lat = geo.pixel_to_lonlat("starboard", 5.0, 30.0)
+    az, _, dist = GEOD.inv(leg["lon"].values[5], leg["lat"].values[5], lon, lat)
+    assert az == pytest.approx(90.0, abs=0.01)
+    assert dist == pytest.approx(30.0, rel=1.5e-3)  # UTM scale 0.9996-1.0010 in the zone
+
+
+def test_heading_offset_and_course_over_ground():
+    # The vehicle moves due north while its compass reads 20 deg (crab, or a
+    # magnetic heading 20 deg east of true).
+    n = 200
+    leg = track_leg(0, n=n, heading=np.zeros(n))
+    leg = leg.assign_coords(heading=("ping", np.full(n, 20.0)))
+    recorded = Georeferencer(leg)
+    corrected = Georeferencer(leg, heading_offset_deg=-20.0)
+    course = Georeferencer(leg, heading_source="course")
+    np.testing.assert_allclose(corrected.heading % 360.0, 0.0, atol=1e-9)
+    np.testing.assert_allclose(((course.heading + 180.0) % 360.0) - 180.0, 0.0, atol=0.05)
+    for geo, expected in ((recorded, 110.0), (corrected, 90.0), (course, 90.0)):
+        lon, lat = geo.pixel_to_lonlat("starboard", 100.0, 20.0)
+        az = GEOD.inv(leg["lon"].values[100], leg["lat"].values[100], lon, lat)[0] % 360.0
+        assert az == pytest.approx(expected, abs=0.1)
+    towed = Georeferencer(leg, heading_source="course", layback_m=10.0, crs=course.crs)
+    assert towed.y[50] == pytest.approx(course.y[50] - 10.0, abs=0.01)
+    with pytest.raises(ValueError, match="heading_source must be one of"):
+        Georeferencer(leg, heading_source="gyro")
+    still = leg.assign_coords(lon=("ping", np.full(n, -4.0)), lat=("ping", np.full(n, 50.0)))
+    with pytest.raises(NavigationError, match="course over ground is undefined"):
+        Georeferencer(still, heading_source="course")
 
 
 def test_layback_puts_the_towfish_behind_the_antenna():
@@ -68,7 +107,15 @@ def test_layback_puts_the_towfish_behind_the_antenna():
     dx = towed.x - plain.x
     dy = towed.y - plain.y
     np.testing.assert_allclose(np.hypot(dx, dy), 12.0, atol=1e-6)
-    np.testing.assert_allclose(np.rad2deg(np.arctan2(dx, dy)) % 360.0, 225.0, atol=1e-9)
+    # Behind along -heading: 225 deg true, i.e. 225 deg + the meridian convergence on the grid.
+    np.testing.assert_allclose(towed.heading % 360.0, 45.0, atol=1e-9)
+    np.testing.assert_allclose(
+        np.rad2deg(np.arctan2(dx, dy)) % 360.0, (towed.grid_heading + 180.0) % 360.0, atol=1e-9
+    )
+    lon_f, lat_f = towed.transformer.transform(towed.x, towed.y, direction="INVERSE")
+    az, _, dist = GEOD.inv(leg["lon"].values, leg["lat"].values, lon_f, lat_f)
+    np.testing.assert_allclose(az % 360.0, 225.0, atol=0.01)
+    np.testing.assert_allclose(dist, 12.0, rtol=1e-3)  # UTM scale near the meridian
     x0, y0 = plain.pixel_to_xy("starboard", 10.0, 0.0)
     x1, y1 = towed.pixel_to_xy("starboard", 10.0, 0.0)
     assert np.hypot(x1 - x0, y1 - y0) == pytest.approx(12.0)
@@ -180,6 +227,12 @@ def test_opensidescan_pick_lies_on_the_caris_wreck(scotsman_xtf, shared_data):
     print(f"pick -> nearest CARIS point {nearest:.1f} m, CARIS centroid {centroid:.1f} m")
     assert nearest < 30.0
     assert centroid < 30.0
+    # The recorded heading is 14-24 deg right of the course over ground (crab, or a
+    # magnetic heading); with the course the pick barely moves (it is 1.5 m abeam).
+    course = Georeferencer(leg, heading_source="course", crs=geo.crs)
+    xc, yc = course.pixel_to_xy(side, ping, ground)
+    assert np.hypot(xc - x, yc - y) < 1.0
+    assert np.min(np.hypot(cx - xc, cy - yc)) < 30.0
     lon, lat = geo.pixel_to_lonlat(side, ping, ground)
     side2, ping2, ground2 = geo.lonlat_to_pixel(lon, lat)
     lon2, lat2 = geo.pixel_to_lonlat(side2, ping2, ground2)
