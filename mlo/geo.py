@@ -40,7 +40,7 @@ __all__ = ["HEADING_SOURCES", "Georeferencer", "survey_crs"]
 HEADING_SOURCES: tuple[str, ...] = ("recorded", "course")
 
 
-def _course(x: np.ndarray, y: np.ndarray, *, window_m: float) -> np.ndarray:
+def _course(x: np.ndarray, y: np.ndarray, *, window_m: float, source: str | None) -> np.ndarray:
     """Grid course over ground (degrees) of a track, smoothed over ``window_m`` of it."""
     n = x.size
     if n < 2:
@@ -57,7 +57,7 @@ def _course(x: np.ndarray, y: np.ndarray, *, window_m: float) -> np.ndarray:
             f"the course over ground is undefined at {int(still.sum())} pings (track not "
             "moving over the smoothing window); use heading_source='recorded'"
         )
-        raise NavigationError(msg)
+        raise NavigationError(msg, path=source)
     return np.rad2deg(np.arctan2(dx, dy))
 
 
@@ -203,7 +203,7 @@ class Georeferencer:
         nx, ny = self.transformer.transform(lon, np.minimum(lat + 1e-5, 90.0))
         north = np.rad2deg(np.arctan2(np.asarray(nx) - ax, np.asarray(ny) - ay))
         if heading_source == "course":
-            grid = _course(ax, ay, window_m=float(course_window_m))
+            grid = _course(ax, ay, window_m=float(course_window_m), source=source)
             self.heading = np.unwrap(grid - north, period=360.0)
         else:
             self.heading = np.unwrap(heading + float(heading_offset_deg), period=360.0)
