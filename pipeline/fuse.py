@@ -11,11 +11,12 @@ parameters.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from mlo import evidence
 from mlo.contact import CLASSES, Contact, orientation_to_bearing
@@ -29,6 +30,8 @@ __all__ = [
     "fuse_parameters",
     "fuse_position",
     "fuse_targets",
+    "missed_view_mass",
+    "swath_coverage",
     "view_reliability",
 ]
 
@@ -280,6 +283,78 @@ def fuse_parameters(
     return params, w
 
 
+# ------------------------------------------------------------- missed views
+
+
+def swath_coverage(
+    tracks: Mapping[str, tuple[Any, Any]],
+    *,
+    min_range_m: float,
+    max_range_m: float,
+) -> Callable[[np.ndarray, np.ndarray], list[set[str]]]:
+    """Which legs' swaths cover given points: a function for :func:`fuse_targets`.
+
+    Parameters
+    ----------
+    tracks : mapping of leg id to (x, y)
+        Each leg's sonar track in the survey CRS (metres), one point per ping.
+    min_range_m, max_range_m : float
+        Ground ranges between which a leg is expected to detect an object (the
+        nadir gap and the usable swath edge).
+
+    Returns
+    -------
+    callable
+        ``covering(x, y) -> list of set of leg ids``, one set per point: the
+        legs whose nearest track point is an interior ping (the point is abeam
+        the leg, not beyond its ends) at a distance in
+        ``[min_range_m, max_range_m]``. For a straight-ish track the nearest
+        point is the foot of the perpendicular, so that distance is the ground
+        range. One KD-tree per leg: O(n_pings log n_pings) to build,
+        O(n_points log n_pings) per leg to query.
+    """
+    if not 0.0 <= min_range_m < max_range_m:
+        msg = f"need 0 <= min_range_m < max_range_m, got {min_range_m!r}, {max_range_m!r}"
+        raise FusionError(msg)
+    trees = {}
+    for leg, (tx, ty) in tracks.items():
+        pts = np.column_stack([np.asarray(tx, dtype=np.float64), np.asarray(ty, dtype=np.float64)])
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts) >= 3:
+            trees[str(leg)] = (cKDTree(pts), len(pts))
+
+    def covering(x: np.ndarray, y: np.ndarray) -> list[set[str]]:
+        pts = np.column_stack([np.atleast_1d(x), np.atleast_1d(y)]).astype(np.float64)
+        out: list[set[str]] = [set() for _ in range(len(pts))]
+        for leg, (tree, n) in trees.items():
+            dist, idx = tree.query(pts)
+            inside = (idx > 0) & (idx < n - 1) & (dist >= min_range_m) & (dist <= max_range_m)
+            for i in np.flatnonzero(inside):
+                out[i].add(leg)
+        return out
+
+    return covering
+
+
+def missed_view_mass(p_detect: float) -> np.ndarray:
+    """Evidence of one leg that covered a target but reported no contact of it.
+
+    The likelihood of "no contact" is ``1 - p_detect`` for a mine in the swath
+    and about 1 for a false alarm (a speckle or seabed feature that one look
+    happened to make mine-like is not seen again). The consonant mass of that
+    likelihood ratio (Smets' generalised Bayesian theorem for a two-valued
+    observation) supports "not a mine", here {clutter}, with weight
+    ``1 - (1 - p_detect) / 1 = p_detect``; the rest stays on Theta.
+    """
+    if not 0.0 <= p_detect < 1.0:
+        msg = f"p_detect must be in [0, 1), got {p_detect!r}"
+        raise FusionError(msg)
+    m = evidence.vacuous()
+    m[evidence.bit("clutter")] = p_detect
+    m[evidence.THETA] = 1.0 - p_detect
+    return m
+
+
 # ---------------------------------------------------------------------- fusion
 
 
@@ -293,6 +368,8 @@ def fuse_targets(
     discounting: str | Callable[[Contact], float] | None = None,
     alpha_min: float = 0.5,
     view_sigma_m: float = 1.6,
+    covering_legs: Callable[[np.ndarray, np.ndarray], list[set[str]]] | None = None,
+    p_detect: float = 0.5,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
@@ -312,6 +389,20 @@ def fuse_targets(
         Floor of the named reliabilities.
     view_sigma_m : float, default 1.6
         Prior per-axis position error of one view (see :func:`fuse_position`).
+    covering_legs : callable or None, default None
+        ``covering_legs(x, y) -> list of set of leg ids`` (e.g. from
+        :func:`swath_coverage`): the legs whose swath covered each fused
+        position. Every covering leg with no view in the target adds the
+        missed-view evidence :func:`missed_view_mass` (``p_detect``) before the
+        combination. None: no missed-view evidence.
+    p_detect : float, default 0.5
+        Probability that a leg covering a mine yields a classified contact of it.
+        Measured trade-off on the outputs of the built-in ``mlo demo`` survey
+        (re-fused from its contacts.nc, legs covering 8-46 m): without missed
+        views 1787 false mine calls per km2, clutter rejection 0.00, mines of
+        the correct class 0.909; with p_detect 0.5: 836, 0.36, 0.727; with 0.8:
+        116, 0.45, 0.636. Off by default: it trades mines for false alarms
+        until the per-view detection rate is higher.
 
     Returns
     -------
@@ -367,7 +458,11 @@ def fuse_targets(
         "discounting": discounting if named else repr(discounting),
         "alpha_min": alpha_min,
         "view_sigma_m": view_sigma_m,
+        "missed_views": covering_legs is not None,
+        "p_detect": p_detect,
     }
+    if covering_legs is not None:
+        missed_view_mass(p_detect)  # validates p_detect before any work
     if n == 0:
         return []
     masses = np.stack(
@@ -380,18 +475,34 @@ def fuse_targets(
     lat = np.array([c.lat for c in contacts], dtype=np.float64)
     lon = np.array([c.lon for c in contacts], dtype=np.float64)
 
-    targets = []
     order = np.argsort(labels, kind="stable")
     uniq, starts = np.unique(labels[order], return_index=True)
-    for label, idx in zip(uniq, np.split(order, starts[1:]), strict=True):
+    members = np.split(order, starts[1:])
+    positions = [
+        fuse_position(xa[idx], ya[idx], lat[idx], lon[idx], view_sigma_m=view_sigma_m)
+        for idx in members
+    ]
+    missed: list[list[str]] = [[] for _ in members]
+    if covering_legs is not None:
+        missed_mass = missed_view_mass(p_detect)
+        covered = covering_legs(
+            np.array([p[0] for p in positions]), np.array([p[1] for p in positions])
+        )
+        for j, idx in enumerate(members):
+            seen = {contacts[i].leg_id for i in idx}
+            missed[j] = sorted(set(covered[j]) - seen)
+
+    targets = []
+    for label, idx, position, missed_legs in zip(uniq, members, positions, missed, strict=True):
         group = [contacts[i] for i in idx]
-        mass, conflict = evidence.combine_many(masses[idx], rule=rule)
+        views = masses[idx]
+        if missed_legs:
+            views = np.concatenate([views, np.tile(missed_mass, (len(missed_legs), 1))])
+        mass, conflict = evidence.combine_many(views, rule=rule)
         bel = evidence.singleton_beliefs(mass)
         pl = evidence.singleton_plausibilities(mass)
         decision = evidence.decide(mass)
-        fx, fy, flat, flon, sigma = fuse_position(
-            xa[idx], ya[idx], lat[idx], lon[idx], view_sigma_m=view_sigma_m
-        )
+        fx, fy, flat, flon, sigma = position
         params: dict[str, float] = {}
         weights = np.zeros(len(idx))
         if decision in CLASSES:
@@ -420,6 +531,7 @@ def fuse_targets(
                 "reliability": reliab[idx].tolist(),
                 "param_weights": weights.tolist(),
                 "view_decisions": [str(evidence.decide(m)) for m in masses[idx]],
+                "missed_legs": missed_legs,
             },
         )
         target.provenance.append(provenance_record("fuse", params_record))

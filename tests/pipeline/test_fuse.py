@@ -7,7 +7,14 @@ import pytest
 
 from mlo import evidence as ev
 from mlo.contact import ClassFit, Contact, ContactGeometry
-from pipeline.fuse import FusionError, fuse_position, fuse_targets, view_reliability
+from pipeline.fuse import (
+    FusionError,
+    fuse_position,
+    fuse_targets,
+    missed_view_mass,
+    swath_coverage,
+    view_reliability,
+)
 
 
 def make_contact(
@@ -210,3 +217,40 @@ def test_bad_input():
     with pytest.raises(FusionError, match="georeferenced"):
         fuse_targets([d], [0], [0.0], [0.0])
     assert fuse_targets([], [], [], []) == []
+
+
+def test_swath_coverage():
+    # A leg running north along x = 0 from y = 0 to 100 m.
+    track_y = np.linspace(0.0, 100.0, 201)
+    cover = swath_coverage(
+        {"a": (np.zeros_like(track_y), track_y)}, min_range_m=5.0, max_range_m=40.0
+    )
+    got = cover(np.array([20.0, -30.0, 2.0, 45.0, 20.0]), np.array([50.0, 10.0, 50.0, 50.0, 120.0]))
+    # abeam at 20 m, abeam at 30 m port, nadir gap, beyond range, beyond the leg's end
+    assert got == [{"a"}, {"a"}, set(), set(), set()]
+    with pytest.raises(FusionError, match="min_range_m"):
+        swath_coverage({}, min_range_m=10.0, max_range_m=5.0)
+
+
+def test_missed_views_add_clutter_evidence():
+    c = make_contact("a-1", "a", (0.0, 0.0, 0.8))
+
+    def covering(x, y):
+        return [{"a", "b", "c"} for _ in np.atleast_1d(x)]
+
+    (plain,) = fuse_targets([c], [0], [0.0], [0.0])
+    (t,) = fuse_targets([c], [0], [0.0], [0.0], covering_legs=covering, p_detect=0.7)
+    assert plain.decision == "cone"
+    assert t.info["missed_legs"] == ["b", "c"]
+    expected, _ = ev.combine_many([c.mass, missed_view_mass(0.7), missed_view_mass(0.7)])
+    np.testing.assert_allclose(t.mass, expected, atol=1e-12)
+    assert t.decision == "clutter"
+    # Seen by every covering leg: nothing added.
+    d = make_contact("b-1", "b", (0.0, 0.0, 0.8))
+    e = make_contact("c-1", "c", (0.0, 0.0, 0.8))
+    (t,) = fuse_targets([c, d, e], [0, 0, 0], [0.0] * 3, [0.0] * 3, covering_legs=covering)
+    assert t.info["missed_legs"] == []
+    assert t.decision == "cone"
+    np.testing.assert_allclose(missed_view_mass(0.7)[[8, 15]], [0.7, 0.3])
+    with pytest.raises(FusionError, match="p_detect"):
+        fuse_targets([c], [0], [0.0], [0.0], covering_legs=covering, p_detect=1.0)
