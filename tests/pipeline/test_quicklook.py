@@ -55,3 +55,14 @@ def test_quicklook_of_the_real_leg(scotsman_xtf, tmp_path):
         assert _run([scotsman_xtf, "--out", out, "--dpi", 40]) == 0
     assert out.read_bytes()[:8] == PNG_MAGIC
     assert imread(out).shape == (320, 520, 4)
+
+
+def test_cli_quicklook_reports_a_file_that_is_not_xtf(tmp_path, capsys):
+    from pipeline.cli import main
+
+    bogus = tmp_path / "notes.xtf"
+    bogus.write_text("not a sonar file")
+    assert main(["quicklook", str(bogus), "--out", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "mlo quicklook: error:" in err and str(bogus) in err
+    assert not (tmp_path / "x.png").exists()
