@@ -6,6 +6,7 @@ from matplotlib.image import imread
 
 from mlo.io import NavigationRepairWarning, write_xtf
 from mlo.preprocess import to_ground_range
+from pipeline.cli import main
 from pipeline.commands import quicklook
 from tests.mlo.test_preprocess import synthetic_leg
 
@@ -58,8 +59,6 @@ def test_quicklook_of_the_real_leg(scotsman_xtf, tmp_path):
 
 
 def test_cli_quicklook_reports_a_file_that_is_not_xtf(tmp_path, capsys):
-    from pipeline.cli import main
-
     bogus = tmp_path / "notes.xtf"
     bogus.write_text("not a sonar file")
     assert main(["quicklook", str(bogus), "--out", str(tmp_path / "x.png")]) == 2
