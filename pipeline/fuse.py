@@ -27,6 +27,7 @@ __all__ = [
     "DISCOUNTING",
     "FusionError",
     "Target",
+    "false_alarm_view_mass",
     "fuse_parameters",
     "fuse_position",
     "fuse_targets",
@@ -128,9 +129,10 @@ def _by_grazing(contact: Contact, alpha_min: float) -> float:
 def _by_fit(contact: Contact, alpha_min: float) -> float:
     # The Hausdorff membership of the best-matching class: a view whose shadow no
     # model reproduces well is an unreliable witness of its class.
-    if not contact.fits:
+    fits = [float(f.omega_haus) for f in contact.fits.values() if np.isfinite(f.omega_haus)]
+    if not fits:
         return alpha_min
-    best = max(float(f.omega_haus) for f in contact.fits.values() if np.isfinite(f.omega_haus))
+    best = max(fits)
     return alpha_min + (1 - alpha_min) * float(np.clip(best, 0.0, 1.0))
 
 
@@ -336,6 +338,23 @@ def swath_coverage(
     return covering
 
 
+def false_alarm_view_mass(weight: float) -> np.ndarray:
+    """Evidence of a view that extraction rejected (its shadow grew past mine size).
+
+    A simple support function on {clutter} with ``weight`` in [0, 1), the rest
+    on Theta: the rejection is strong but fallible evidence that the object is
+    not mine-like (a mine beside a seabed feature can be rejected too), so it
+    must not veto the other views.
+    """
+    if not 0.0 <= weight < 1.0:
+        msg = f"false_alarm_weight must be in [0, 1), got {weight!r}"
+        raise FusionError(msg)
+    m = evidence.vacuous()
+    m[evidence.bit("clutter")] = weight
+    m[evidence.THETA] = 1.0 - weight
+    return m
+
+
 def missed_view_mass(p_detect: float) -> np.ndarray:
     """Evidence of one leg that covered a target but reported no contact of it.
 
@@ -370,13 +389,15 @@ def fuse_targets(
     view_sigma_m: float = 1.6,
     covering_legs: Callable[[np.ndarray, np.ndarray], list[set[str]]] | None = None,
     p_detect: float = 0.5,
+    false_alarm_weight: float = 0.7,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
     Parameters
     ----------
     contacts : sequence of Contact, length n
-        Classified, georeferenced views (``mass`` set, ``lat``/``lon`` finite).
+        Georeferenced views (``lat``/``lon`` finite), classified (``mass`` set)
+        or flagged as false alarms by extraction (see ``false_alarm_weight``).
     labels : array_like of int, shape (n,)
         Target label of each view (from :func:`pipeline.associate.associate`).
     x, y : array_like, shape (n,)
@@ -403,6 +424,16 @@ def fuse_targets(
         the correct class 0.909; with p_detect 0.5: 836, 0.36, 0.727; with 0.8:
         116, 0.45, 0.636. Off by default: it trades mines for false alarms
         until the per-view detection rate is higher.
+
+    false_alarm_weight : float, default 0.7
+        Views that extraction flagged as false alarms and that were not
+        classified (``false_alarm`` set, ``mass`` None) count as the evidence
+        :func:`false_alarm_view_mass` with this weight on {clutter}. Measured on
+        the outputs of the built-in ``mlo demo`` survey (re-associated and
+        re-fused from its contacts.nc): fusing the 81 flagged views with weight
+        0.5-0.7 raises the fused clutter rejection from 0.00 to 0.385 and
+        mine/not-mine from 0.50 to 0.67, mines of the correct class unchanged
+        at 0.909 (0.9 costs one mine: 0.818).
 
     Returns
     -------
@@ -443,8 +474,11 @@ def fuse_targets(
         msg = "labels must be non-negative integers"
         raise FusionError(msg)
     for c in contacts:
-        if c.mass is None:
-            msg = f"contact {c.contact_id} has no mass function (classify it first)"
+        if c.mass is None and c.false_alarm is None:
+            msg = (
+                f"contact {c.contact_id} has no mass function and is no false alarm "
+                "(classify it first)"
+            )
             raise FusionError(msg)
         if not (np.isfinite(c.lat) and np.isfinite(c.lon)):
             msg = f"contact {c.contact_id} is not georeferenced (lat/lon NaN)"
@@ -460,13 +494,20 @@ def fuse_targets(
         "view_sigma_m": view_sigma_m,
         "missed_views": covering_legs is not None,
         "p_detect": p_detect,
+        "false_alarm_weight": false_alarm_weight,
     }
     if covering_legs is not None:
         missed_view_mass(p_detect)  # validates p_detect before any work
     if n == 0:
         return []
+    fa_mass = false_alarm_view_mass(false_alarm_weight)
     masses = np.stack(
-        [evidence.validate_mass(c.mass, name=f"mass of {c.contact_id}") for c in contacts]
+        [
+            fa_mass
+            if c.mass is None
+            else evidence.validate_mass(c.mass, name=f"mass of {c.contact_id}")
+            for c in contacts
+        ]
     )
     reliab = np.array([view_reliability(c, discounting, alpha_min=alpha_min) for c in contacts])
     masses = evidence.discount(masses, reliab)

@@ -9,6 +9,7 @@ from mlo import evidence as ev
 from mlo.contact import ClassFit, Contact, ContactGeometry
 from pipeline.fuse import (
     FusionError,
+    false_alarm_view_mass,
     fuse_position,
     fuse_targets,
     missed_view_mass,
@@ -254,3 +255,24 @@ def test_missed_views_add_clutter_evidence():
     np.testing.assert_allclose(missed_view_mass(0.7)[[8, 15]], [0.7, 0.3])
     with pytest.raises(FusionError, match="p_detect"):
         fuse_targets([c], [0], [0.0], [0.0], covering_legs=covering, p_detect=1.0)
+
+
+def test_false_alarm_views_are_clutter_evidence():
+    mine_like = make_contact("a-1", "a", (0.0, 0.0, 0.6))
+    rejected = make_contact("b-1", "b", mass=None)
+    rejected.mass = None
+    rejected.false_alarm = "shadow larger than a mine"
+    rejected.fits = {}
+    (t,) = fuse_targets([mine_like, rejected], [0, 0], [0.0, 0.5], [0.0, 0.0])
+    expected, _ = ev.combine(mine_like.mass, false_alarm_view_mass(0.7))
+    np.testing.assert_allclose(t.mass, expected, atol=1e-12)
+    assert t.decision == "clutter"
+    assert t.info["view_decisions"] == ["cone", "clutter"]
+    (t,) = fuse_targets(
+        [mine_like, rejected], [0, 0], [0.0, 0.5], [0.0, 0.0], false_alarm_weight=0.2
+    )
+    assert t.decision == "cone"
+    assert t.params["radius_m"] == 0.5  # parameters from the classified view only
+    assert view_reliability(rejected, "fit") == 0.5
+    with pytest.raises(FusionError, match="false_alarm_weight"):
+        fuse_targets([rejected], [0], [0.0], [0.0], false_alarm_weight=1.0)
