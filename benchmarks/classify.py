@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.distance import directed_hausdorff
+from scipy.spatial.distance import cdist, directed_hausdorff
 from skimage.segmentation import find_boundaries
 
 from mlo import classify as mc
@@ -229,6 +229,13 @@ class _ReferenceMatcher:
     def __init__(self, real: np.ndarray, pa: float, pc: float):
         self.scale = np.array([pa, pc])
         self.real_pts = np.argwhere(find_boundaries(real, mode="inner")) * self.scale
+
+    def mean_distance(self, mask: np.ndarray) -> float:
+        pts = np.argwhere(find_boundaries(mask, mode="inner")) * self.scale
+        if not (len(pts) and len(self.real_pts)):
+            return float("inf")
+        d = cdist(pts, self.real_pts)
+        return float(max(d.min(axis=1).mean(), d.min(axis=0).mean()))
 
     def match(self, masks: np.ndarray, *, best_m: float = np.inf, early_abandon: bool = False):
         dist = np.full(len(masks), np.inf)

@@ -16,24 +16,30 @@ range ``r`` seen from altitude ``H`` gives the object's visible height
 ``h = L H / (r + L)`` (similar triangles, ``L = h r / (H - h)``); the burial is
 then the class's full height at the initial radius minus ``h``.
 
-The *parameter space* is discretised with steps no finer than the larger pixel
-size (``max_steps`` caps the count per axis by coarsening the step), over wide
-margins around the initial values (``radius_margin``, ``length_margin``: factors
-below and above), burial from 0 to the full height, and every axis orientation
-in [0, 180). Sphere and cone (radius x burial) are searched exhaustively; the
+The *parameter space* is discretised over wide margins around the initial
+values (``radius_margin``, ``length_margin``: factors below and above, capped at
+1.25 x the largest plausible mine size), burial from 0 to the full height, and
+every axis orientation in [0, 180). A coarse grid (steps no finer than the larger
+pixel size, at most ``max_steps`` values per size axis) is searched first, then a
+pixel-step grid within half a coarse step of the coarse best (``refine``).
+Sphere and cone (radius x burial) are searched exhaustively on both grids; the
 4-D cylinder by coordinate descent, a greedy maximum-likelihood-style search
 (the Hausdorff distance as negative log-likelihood): every value of one axis is
-evaluated with the others fixed, the best is taken, axes in turn until a full
-sweep improves nothing, from the moment-based start and from a restart with the
-axis turned by 90 degrees (a highlight is ambiguous between the length and the
-diameter of a cylinder seen end-on).
+evaluated with the others fixed (one vectorised batch), the best is taken, axes
+in turn until a full sweep improves nothing, from the moment-based start and from
+a restart with the axis turned by 90 degrees (a highlight is ambiguous between the
+length and the diameter of a cylinder seen end-on), then on the pixel-step grid.
 
 *Position* is not a search parameter: every synthetic shadow is registered to the
 real one by an integer-pixel translation (rows: the centre of the shadow's row
 extent; columns: the median over ping lines of the shadow's near edge), after
-simulating the object at a nominal centre on a grid padded by ``pad_px``. The
-simulation and the match work on the bounding box of the contact's highlight
+simulating the object at a nominal centre on a grid padded by ``pad_px``; a
+candidate that needs a shift of more than 2 columns (a cylinder pointing at the
+sonar casts its shadow from its far end) is simulated again at the shifted range.
+The simulation and the match work on the bounding box of the contact's highlight
 and shadow plus ``crop_margin_m``: cells further away cannot improve a match.
+The modified (mean) Hausdorff distance of each class's best fit is recorded in
+``contact.info["classify"]["mean_distance_m"]`` for review; it is not used.
 
 *Ties* (equal best distance, within 1e-9 m) go to the most mine-like dimensions:
 the largest ``omega_par``, then the nearest to the middle of the plausible ranges.
