@@ -3,7 +3,8 @@
 Per leg (one chain of :func:`dask.delayed` tasks each)::
 
     open (mlo.io.open_xtf, lazy) ─► preprocess (mlo.preprocess.preprocess, lazy)
-      ─► find contacts (mlo.detect.detect + mlo.extract.extract: the leg is read here)
+      ─► find contacts (the ground-range leg is computed: read and preprocessed, once;
+         then mlo.detect.detect + mlo.extract.extract)
       ─► classify, in ``classify.batches_per_leg`` parallel batches (mlo.classify.classify_contacts)
       ─► merge ─► georeference (mlo.geo.Georeferencer)
 
@@ -26,8 +27,13 @@ re-classified, and so on. Which stages were reused is reported per leg.
 Schedulers: the graph runs unchanged on dask's local threaded, process or
 synchronous scheduler, on a :class:`distributed.LocalCluster` (``workers=N``) or
 on an existing scheduler (``scheduler="tcp://host:port"``). Inside a task, a
-stage's own dask arrays (the lazily read leg) are computed by whatever scheduler
-runs the task (on a cluster: the cluster itself).
+stage's own dask arrays (the lazily read leg, detection tiles) are computed by
+the worker's default scheduler: the LocalCluster made here sets it to
+``"synchronous"`` (parallelism comes from running legs and classification
+batches side by side; shipping one leg's blocks round the cluster costs more
+than it gains). Workers of an existing cluster should be started with
+``DASK_SCHEDULER=synchronous`` for the same behaviour; without it they hand
+those computations back to the cluster, which works but is slower.
 
 Stage table: :data:`STAGES` maps every stage to the function that does it
 (:func:`stage_functions` builds a table with some entries replaced, e.g. by tests);
@@ -312,11 +318,17 @@ def _task_find_contacts(
     if not state.ok:
         return state
 
+    # The leg is read and preprocessed here, once: detection and extraction both
+    # use the image, and a lazy one would be recomputed by each.
+    gr_leg, state = _timed(state, "read and preprocess", state.gr_leg.compute)
+    if not state.ok:
+        return state
+
     def work() -> tuple[list[Contact], dict[str, int], Track]:
         contacts, skipped = stages["find_contacts"](
-            state.gr_leg, detect=config.detect.kwargs(), extract=config.extract.kwargs()
+            gr_leg, detect=config.detect.kwargs(), extract=config.extract.kwargs()
         )
-        return list(contacts), dict(skipped), _track(state.gr_leg)
+        return list(contacts), dict(skipped), _track(gr_leg)
 
     value, state = _timed(state, "find_contacts", work)
     if not state.ok:
@@ -719,6 +731,9 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
                 processes=True,
                 dashboard_address=":0",  # any free port: never clashes with another cluster
                 silence_logs=40,
+                # a leg's own dask arrays are computed inside its task, in the worker:
+                # shipping its blocks round the cluster costs more than it gains
+                config={"scheduler": "synchronous"},
             ) as cluster,
             Client(cluster) as client,
         ):
