@@ -38,6 +38,9 @@ Mines are truth objects of class cylinder, sphere or cone; the rest is clutter.
 ``confusion``
     Counts per true class (rows, ``clutter`` included) and decision (columns, plus
     ``missed``).
+``by_subtype``
+    Per ``class/subtype`` (e.g. ``clutter/tyre``) of matched objects: ``n`` and
+    ``correct`` (true class for a mine, ``clutter`` for clutter).
 """
 
 from __future__ import annotations
@@ -265,6 +268,23 @@ def _metrics(
     }
 
 
+def _by_subtype(
+    objects: list[dict[str, Any]], matched_truth: np.ndarray, matched_decision: np.ndarray
+) -> dict[str, dict[str, int]]:
+    """Per ``class/subtype`` of matched objects: count and correct decisions.
+
+    Correct is the true class for a mine, ``clutter`` for clutter.
+    """
+    out: dict[str, dict[str, int]] = {}
+    for i, decision in zip(matched_truth, matched_decision, strict=True):
+        obj = objects[int(i)]
+        key = f"{obj['class']}/{obj.get('subtype', '')}"
+        entry = out.setdefault(key, {"n": 0, "correct": 0})
+        entry["n"] += 1
+        entry["correct"] += int(decision == obj["class"])
+    return dict(sorted(out.items()))
+
+
 def _project(transformer: pyproj.Transformer, lon: Any, lat: Any) -> np.ndarray:
     x, y = transformer.transform(np.asarray(lon, dtype=float), np.asarray(lat, dtype=float))
     return np.column_stack([np.atleast_1d(x), np.atleast_1d(y)]).astype(np.float64)
@@ -343,6 +363,7 @@ def score_run(
         truth_cls, ti, decisions[fi], d, len(targets), decisions[unmatched], area,
         int(is_mine.sum()), est, truth_params,
     )  # fmt: skip
+    fused["by_subtype"] = _by_subtype(objects, ti, decisions[fi])
     missed = np.setdiff1d(np.arange(len(objects)), ti)
     for cls in FRAME:
         fused["confusion"][cls]["missed"] = int(np.sum(truth_cls[missed] == cls))
@@ -430,6 +451,7 @@ def _score_views(
             1 for i, leg in in_swath if truth_cls[i] == cls and (i, leg) not in seen
         )
     metrics["n_mine_views_in_swath"] = n_mine_views
+    metrics["by_subtype"] = _by_subtype(objects, ti, decisions[ci])
     return metrics
 
 
@@ -500,4 +522,12 @@ def format_score(score: Mapping[str, Any]) -> str:
         row = fused["confusion"][cls]
         cells = "".join(f"{_fmt('{:d}', row.get(c)):>10s}" for c in (*FRAME, "missed"))
         lines.append(f"{cls:10s}{cells}")
+    lines.append("correct decisions by subtype (fused | single view):")
+    keys = sorted(set(fused["by_subtype"]) | set(single["by_subtype"]))
+    for key in keys:
+        f_sub = fused["by_subtype"].get(key, {"n": 0, "correct": 0})
+        s_sub = single["by_subtype"].get(key, {"n": 0, "correct": 0})
+        fused_cell = f"{f_sub['correct']:3d}/{f_sub['n']:<3d}"
+        single_cell = f"{s_sub['correct']:3d}/{s_sub['n']:<3d}"
+        lines.append(f"  {key:24s} {fused_cell} | {single_cell}")
     return "\n".join(lines)

@@ -182,6 +182,8 @@ def test_wrong_decisions(tmp_path):
     assert fused["confusion"]["cylinder"]["sphere"] == 1
     # Parameter errors only over mines with the correct class (O002, O005).
     assert fused["param_errors"]["radius_m"]["n"] == 2
+    assert fused["by_subtype"]["cylinder/mine"] == {"n": 2, "correct": 1}
+    assert fused["by_subtype"]["clutter/rock"] == {"n": 2, "correct": 1}
 
 
 def test_single_view_scores_leg_by_leg(tmp_path):
