@@ -208,6 +208,7 @@ def cooperating_snakes(
     max_iter: int = 300,
     max_rows: int | None = None,
     max_shadow_px: int | None = None,
+    grow_shift: int = 2,
 ) -> tuple[SnakeState, dict]:
     """Move the two contours jointly to a local minimum of the three-region energy.
 
@@ -228,6 +229,9 @@ def cooperating_snakes(
         then already decided; default: the snippet height).
     max_shadow_px : int, optional
         Likewise, stop the shadow growing in range past this many columns.
+    grow_shift : int
+        A row added to the extent copies its neighbour's intervals shifted by up to this
+        many columns (the best shift is kept). Default 2.
 
     Returns
     -------
@@ -314,19 +318,40 @@ def cooperating_snakes(
                 e_now = e_t
                 moved = True
         # Row-extent moves, each scored exactly.
+        # Growth of the shared row extent: 1, 3 or 5 new rows at once (a single speckled
+        # row can stop a greedy one-row growth), their intervals extrapolated from the
+        # boundary slope of the last rows and shifted by up to grow_shift columns, so
+        # that the contours can follow an oblique structure (a ripple) as a real
+        # object's shadow never would.
         trials = []
-        if st.r0 > 0 and st.r1 - st.r0 < cap_rows:
-            t = st.copy()
-            t.r0 -= 1
-            for a in (t.h0, t.h1, t.s0, t.s1):
-                a[t.r0] = a[t.r0 + 1]
-            trials.append(t)
-        if st.r1 < n_rows and st.r1 - st.r0 < cap_rows:
-            t = st.copy()
-            t.r1 += 1
-            for a in (t.h0, t.h1, t.s0, t.s1):
-                a[t.r1 - 1] = a[t.r1 - 2]
-            trials.append(t)
+        n_act = st.r1 - st.r0
+        for k in (1, 3, 5):
+            if n_act + k > cap_rows:
+                break
+            for end in ("top", "bottom"):
+                if end == "top" and st.r0 - k < 0:
+                    continue
+                if end == "bottom" and st.r1 + k > n_rows:
+                    continue
+                ref = st.r0 if end == "top" else st.r1 - 1
+                step = -1 if end == "top" else 1
+                span = min(4, n_act - 1)
+                inner = ref - step * span
+                slope = (st.h1[ref] - st.h1[inner]) / span if span > 0 else 0.0
+                for shift in range(-grow_shift, grow_shift + 1):
+                    t = st.copy()
+                    rows_new = ref + step * np.arange(1, k + 1)
+                    offs = np.rint(slope * np.arange(1, k + 1)).astype(np.int64) + shift
+                    for a in (t.h0, t.h1, t.s0, t.s1):
+                        a[rows_new] = a[ref] + offs
+                    if end == "top":
+                        t.r0 -= k
+                    else:
+                        t.r1 += k
+                    trials.append(t)
+        trials = [
+            t for t in trials if t.h0[t.r0 : t.r1].min() >= 0 and t.s1[t.r0 : t.r1].max() <= n_cols
+        ]
         if st.r1 - st.r0 > 1:
             t = st.copy()
             t.r0 += 1

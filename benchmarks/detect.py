@@ -1,0 +1,328 @@
+"""Detection and extraction: accuracy on simulated surveys and views, speed, real data.
+
+``python -m benchmarks detect [--quick]`` prints:
+
+1. Simulated legs (:func:`mlo.sim.simulate_survey`, one leg per survey, the default
+   survey's objects on a flat, a rippled and a rocky seabed, several seeds), processed
+   as the pipeline does (:func:`mlo.preprocess.preprocess`, :func:`mlo.extract.find_contacts`):
+   mine detection probability inside the swath (truth views with ``in_swath``, which
+   excludes the nadir gap and beyond maximum range), before and after the snakes'
+   false-alarm removal, and false alarms per km2 before and after (a false alarm is a
+   contact more than ``FA_GATE_M`` from every object, mine or clutter; contacts on
+   clutter objects are counted apart). "Before" = the MRF's mine-sized candidates,
+   "after" = contacts the snakes did not flag.
+2. Single views (:func:`mlo.sim.simulate_view`, the rich renderer's own occlusion as
+   truth): median shadow-mask IoU of :func:`mlo.extract.extract_view` for mines (no
+   seed given: the extractor picks the pair nearest the snippet centre).
+3. Speed on a 3000-ping leg of 2 x 2000 ground-range bins (simulated mines pasted into
+   speckle): MRF throughput in megapixels per second with and without the prescreen,
+   and detect + extract time against the time the leg took to record (ping interval
+   1.1 x the two-way travel time to the last bin), measured side by side.
+4. Real data when ``../shared/data`` is present: the Scotsman leg (wreck flagged, port
+   contacts) and the SDVD tiles' median highlight IoU against the hand-drawn masks.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from mlo.detect import detect
+from mlo.extract import extract, extract_view, find_contacts
+from mlo.leg import PING_COORDS
+
+MATCH_GATE_M = 2.0
+FA_GATE_M = 3.0
+SEABEDS = ("flat", "ripples", "rocky")
+MINES = ("cylinder", "sphere", "cone")
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def _survey_leg(seed: int, seabed: str, line_length_m: float):
+    from mlo.preprocess import preprocess
+    from mlo.sim.scene import seabed_preset
+    from mlo.sim.simulate import simulate_survey, survey_spec
+
+    spec = survey_spec(seed=seed, legs=1)
+    spec = replace(
+        spec,
+        seabed=seabed_preset(seabed, spec.seabed.extent_m),
+        line_length_m=line_length_m,
+        object_area_m=(45.0, line_length_m / 2 - 8.0),
+        n_objects=min(spec.n_objects, int(line_length_m / 5)),
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        res = simulate_survey(spec, tmp, write=False)
+    gr = preprocess(res.legs[0]).load()
+    return gr, res.truth
+
+
+def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
+    leg_id = gr.attrs["leg_id"]
+    pa = float(gr.attrs["pixel_along_m"])
+    views = [(o, v) for o in truth["objects"] for v in o["views"] if v["leg_id"] == leg_id]
+
+    def dist(c, v):
+        if c.side != v["side"]:
+            return np.inf
+        return float(np.hypot((c.ping - v["ping"]) * pa, c.ground_range_m - v["ground_range_m"]))
+
+    before = [c for c in contacts if c.info["detect"]["flag"] is None]
+    after = [c for c in before if c.false_alarm is None]
+    out = {"mines": 0, "found_before": 0, "found_after": 0}
+    for o, v in views:
+        if o["class"] in MINES and v["in_swath"]:
+            out["mines"] += 1
+            out["found_before"] += any(dist(c, v) <= MATCH_GATE_M for c in before)
+            out["found_after"] += any(dist(c, v) <= MATCH_GATE_M for c in after)
+    for name, group in (("before", before), ("after", after)):
+        near = [min((dist(c, v) for _, v in views), default=np.inf) for c in group]
+        out[f"fa_{name}"] = sum(d > FA_GATE_M for d in near)
+        out[f"clutter_{name}"] = sum(
+            min((dist(c, v) for o, v in views if o["class"] == "clutter"), default=np.inf)
+            <= MATCH_GATE_M
+            for c in group
+        )
+    valid = np.isfinite(gr["intensity"].values).sum()
+    out["area_km2"] = float(valid) * pa * float(gr.attrs["pixel_across_m"]) / 1e6
+    return out
+
+
+def _surveys(seeds: list[int], seabeds: tuple[str, ...], line_length_m: float) -> None:
+    print(
+        f"\n1. simulated legs: seeds {seeds}, seabeds {list(seabeds)}, "
+        f"{line_length_m:.0f} m lines, match gate {MATCH_GATE_M} m, FA gate {FA_GATE_M} m"
+    )
+    print(
+        f"{'seabed':8s} {'seed':>4s} {'mines':>5s} {'Pd pre':>6s} {'Pd post':>7s} "
+        f"{'FA pre':>6s} {'FA post':>7s} {'clutter':>7s} {'km2':>7s} {'sim s':>6s} {'det s':>6s}"
+    )
+    totals: dict[str, dict[str, float]] = {}
+    for seabed in seabeds:
+        tot = totals.setdefault(seabed, {})
+        for seed in seeds:
+            t0 = time.perf_counter()
+            gr, truth = _survey_leg(seed, seabed, line_length_m)
+            t1 = time.perf_counter()
+            contacts = find_contacts(gr)
+            t2 = time.perf_counter()
+            s = _score_leg(gr, contacts, truth)
+            for k, v in s.items():
+                tot[k] = tot.get(k, 0) + v
+            print(
+                f"{seabed:8s} {seed:4d} {s['mines']:5d} {s['found_before']:6d} "
+                f"{s['found_after']:7d} {s['fa_before']:6d} {s['fa_after']:7d} "
+                f"{s['clutter_after']:7d} {s['area_km2']:7.4f} {t1 - t0:6.1f} {t2 - t1:6.1f}",
+                flush=True,
+            )
+    print("totals:")
+    grand: dict[str, float] = {}
+    for seabed, tot in totals.items():
+        for k, v in tot.items():
+            grand[k] = grand.get(k, 0) + v
+        _print_totals(seabed, tot)
+    _print_totals("all", grand)
+
+
+def _print_totals(name: str, t: dict[str, float]) -> None:
+    pd_pre = t["found_before"] / max(t["mines"], 1)
+    pd_post = t["found_after"] / max(t["mines"], 1)
+    lost = (t["found_before"] - t["found_after"]) / max(t["found_before"], 1)
+    cut = 1.0 - t["fa_after"] / max(t["fa_before"], 1)
+    print(
+        f"  {name:8s}: mines in swath {int(t['mines'])}, Pd {pd_pre:.3f} before / {pd_post:.3f} "
+        f"after FA removal (mines lost {100 * lost:.1f} %); false alarms per km2 "
+        f"{t['fa_before'] / t['area_km2']:.0f} before / {t['fa_after'] / t['area_km2']:.0f} "
+        f"after (cut {100 * cut:.0f} %); contacts on clutter objects "
+        f"{int(t['clutter_before'])} / {int(t['clutter_after'])}"
+    )
+
+
+def _views(seeds: list[int], per_combo: int) -> None:
+    from mlo.sim import simulate_view
+    from mlo.sim.scene import random_object
+
+    print(f"\n2. single views: seeds {seeds}, {per_combo} view(s) per seabed x mine class")
+    rows = []
+    for seed in seeds:
+        rng = np.random.default_rng(1000 + seed)
+        for seabed in SEABEDS:
+            for cls in MINES:
+                for _ in range(per_combo):
+                    obj = random_object(cls, "mine", rng)
+                    view = simulate_view(
+                        obj,
+                        altitude_m=float(rng.uniform(6.0, 12.0)),
+                        ground_range_m=float(rng.uniform(10.0, 45.0)),
+                        aspect_deg=float(rng.uniform(0.0, 180.0)),
+                        seabed=seabed,
+                        pixel_m=0.1,
+                        rng=rng,
+                    )
+                    c = extract_view(view.snippet, view.geometry)
+                    t = view.true_shadow_mask
+                    iou = float((c.shadow_mask & t).sum() / max((c.shadow_mask | t).sum(), 1))
+                    rows.append((seabed, cls, iou, c.false_alarm is None, c.shadow_mask.any()))
+    arr = np.array([r[2] for r in rows])
+    found = np.array([r[4] for r in rows])
+    print(
+        f"  shadow IoU vs true shadow, mines: median {np.median(arr):.3f} over all {arr.size} "
+        f"views (a view with no pair counts 0); median {np.median(arr[found]):.3f} over the "
+        f"{int(found.sum())} with a shadow extracted"
+    )
+    for seabed in SEABEDS:
+        sel = np.array([r[0] == seabed for r in rows])
+        print(f"    {seabed:8s}: median {np.median(arr[sel]):.3f} ({int(sel.sum())} views)")
+
+
+def _gr_leg(intensity: np.ndarray, pixel_m: float, altitude_m: float) -> xr.Dataset:
+    n_ping, n_gr = intensity.shape[1:]
+    nav = {
+        "time": np.datetime64("2026-01-01T00:00:00", "ns")
+        + (np.arange(n_ping) * 100_000_000).astype("timedelta64[ns]"),
+        "lat": np.full(n_ping, 48.45),
+        "lon": np.full(n_ping, -68.5),
+        "heading": np.zeros(n_ping),
+        "altitude": np.full(n_ping, altitude_m),
+        "depth": np.full(n_ping, 10.0),
+        "speed": np.full(n_ping, 1.5),
+        "pitch": np.zeros(n_ping),
+        "roll": np.zeros(n_ping),
+    }
+    coords = {
+        "side": ["port", "starboard"],
+        "ground_range": ("ground_range", pixel_m / 2 + pixel_m * np.arange(n_gr)),
+    }
+    coords.update({k: ("ping", nav[k]) for k in PING_COORDS})
+    return xr.Dataset(
+        {"intensity": (("side", "ping", "ground_range"), intensity.astype(np.float32))},
+        coords=coords,
+        attrs={"pixel_along_m": pixel_m, "pixel_across_m": pixel_m, "leg_id": "speed"},
+    )
+
+
+def _speed(n_ping: int, n_gr: int, n_objects: int) -> None:
+    from mlo.sim import simulate_view
+    from mlo.sim.scene import random_object
+
+    pixel, alt = 0.1, 15.0
+    rng = np.random.default_rng(7)
+    # Seabed speckle matched to the simulator's (gamma amplitude, variance ~0.09).
+    img = rng.gamma(11.0, 1.0 / 11.0, size=(2, n_ping, n_gr)).astype(np.float32)
+    for _ in range(n_objects):
+        side = int(rng.integers(2))
+        gr = float(rng.uniform(10.0, n_gr * pixel - 15.0))
+        view = simulate_view(
+            random_object(MINES[int(rng.integers(3))], "mine", rng),
+            altitude_m=alt,
+            ground_range_m=gr,
+            aspect_deg=float(rng.uniform(0, 180)),
+            seabed="sand",
+            pixel_m=pixel,
+            rng=rng,
+        )
+        h, w = view.snippet.shape
+        r0 = int(rng.integers(0, n_ping - h))
+        c0 = round(view.geometry.range0_m / pixel)
+        w = min(w, n_gr - c0)
+        img[side, r0 : r0 + h, c0 : c0 + w] = view.snippet[:, :w]
+    leg = _gr_leg(img, pixel, alt)
+    mpx = img.size / 1e6
+    print(f"\n3. speed: {n_ping} pings x 2 x {n_gr} bins ({mpx:.1f} Mpx), {n_objects} mines pasted")
+    det_on = detect(leg)
+    det_off = detect(leg, use_prescreen=False)
+    t0 = time.perf_counter()
+    contacts = extract(leg, det_on)
+    t_extract = time.perf_counter() - t0
+    s_on, s_off = det_on.stats, det_off.stats
+    r_max = float(np.hypot(n_gr * pixel, alt))
+    record_s = n_ping * 1.1 * 2.0 * r_max / 1500.0
+    total = s_on["seconds"] + t_extract
+    print(
+        f"  MRF with prescreen: {s_on['megapixels_per_s']:.2f} Mpx/s "
+        f"({s_on['tiles_skipped']} of {s_on['tiles']} tiles skipped, {s_on['seconds']:.1f} s)"
+    )
+    print(
+        f"  MRF without prescreen: {s_off['megapixels_per_s']:.2f} Mpx/s ({s_off['seconds']:.1f} s)"
+    )
+    print(
+        f"  detect + extract: {total:.1f} s ({len(contacts)} contacts, "
+        f"{sum(c.false_alarm is None for c in contacts)} unflagged); the leg took {record_s:.0f} s "
+        f"to record -> ratio {total / record_s:.3f}"
+    )
+
+
+def _real() -> None:
+    print("\n4. real data")
+    scotsman = DATA / "scotsman" / "scotsman-iver2.xtf"
+    if scotsman.exists():
+        import warnings
+
+        from mlo.io import open_xtf
+        from mlo.preprocess import preprocess
+
+        with warnings.catch_warnings():
+            # ping 0 of this file has no navigation; the reader says so and drops it
+            warnings.simplefilter("ignore")
+            gr = preprocess(open_xtf(scotsman)).load()
+        contacts = find_contacts(gr)
+        wreck = [
+            c
+            for c in contacts
+            if c.side == "starboard"
+            and c.false_alarm
+            and c.false_alarm.startswith("too large")
+            and abs(c.ping - 280) < 60
+        ]
+        port = [c for c in contacts if c.side == "port" and c.false_alarm is None]
+        print(
+            f"  Scotsman: {len(contacts)} contacts; wreck found and flagged too large: "
+            f"{bool(wreck)} ({len(wreck)} pieces); port contacts: {len(port)} at "
+            + ", ".join(f"ping {c.ping:.0f} / {c.ground_range_m:.1f} m" for c in port)
+        )
+    else:
+        print(f"  Scotsman: {scotsman} absent, skipped")
+    sdvd = DATA / "sdvd"
+    if sdvd.exists():
+        from scipy import ndimage
+        from skimage import io
+
+        from mlo.detect import segment
+
+        all_iou, at_target = [], []
+        for path in sorted((sdvd / "images").glob("*.png")):
+            img = io.imread(path).astype(np.float32)
+            img = img[..., 0] if img.ndim == 3 else img
+            mask = io.imread(sdvd / "masks" / path.name)
+            mask = (mask[..., 0] if mask.ndim == 3 else mask) > 127
+            hl = segment(img + 1.0, background_block=64) == 2
+            comps, _ = ndimage.label(hl, structure=np.ones((3, 3)))
+            near = np.isin(comps, np.unique(comps[mask & (comps > 0)])) & (comps > 0)
+            all_iou.append((hl & mask).sum() / max((hl | mask).sum(), 1))
+            at_target.append((near & mask).sum() / max((near | mask).sum(), 1))
+        print(
+            f"  SDVD ({len(all_iou)} tiles): median highlight IoU against the hand-drawn masks "
+            f"{np.median(at_target):.3f} for the MRF highlight components at the target, "
+            f"{np.median(all_iou):.3f} for every highlight pixel of the tile (logs and debris "
+            f"count against it)"
+        )
+    else:
+        print(f"  SDVD: {sdvd} absent, skipped")
+
+
+def main(quick: bool = False) -> None:
+    """Print the detection and extraction figures (``quick``: small sizes, < 60 s)."""
+    if quick:
+        _surveys([0], ("ripples",), 50.0)
+        _views([0], 1)
+        _speed(600, 800, 4)
+    else:
+        _surveys([0, 1, 2, 3, 4], SEABEDS, 120.0)
+        _views([0, 1, 2, 3, 4], 3)
+        _speed(3000, 2000, 40)
+    _real()
