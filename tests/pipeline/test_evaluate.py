@@ -290,3 +290,16 @@ def test_bad_inputs(tmp_path):
         score_run(tmp_path / "absent.json", run)
     with pytest.raises(ScoreError, match="gate_m"):
         score_run(make_truth(), run, gate_m=-1.0)
+
+
+def test_empty_run_scores_zero_detection(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "targets.csv").write_text("target_id,lat,lon,decision,n_views\n")
+    (run / "contacts.csv").write_text("contact_id,target_id,leg,lat,lon,decision\n")
+    score = score_run(make_truth(), run)
+    for part in ("fused", "single_view"):
+        assert score[part]["mine_detection_rate"] == 0.0
+        assert score[part]["n_false"] == 0
+        assert np.isnan(score[part]["mine_not_mine_accuracy"])
+    assert "mine detection rate" in format_score(score)
