@@ -146,14 +146,22 @@ def stress() -> None:
     acc = views[0]
     for m in views[1:]:
         acc = naive_dempster(acc, m)
+    # The same without renormalising each step: one normalisation at the end.
+    inter = np.bitwise_and.outer(np.arange(16), np.arange(16)).ravel()
+    raw = views[0]
+    for m in views[1:]:
+        raw = np.bincount(inter, np.outer(raw, m).ravel(), 16)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        one_shot = raw[1:] / raw[1:].sum()
     ours, _ = ev.combine_many(views)
     rng = np.random.default_rng(1)
     shuffled = [ev.combine_many(views[rng.permutation(1000)])[0] for _ in range(3)]
     spread = max(np.max(np.abs(s - ours)) for s in shuffled)
     print(
-        f"1000 views, normaliser 1e-523: naive sequential finite={np.all(np.isfinite(acc))!s}, "
-        f"ours cyl/sph = {ours[1]:.3f}/{ours[2]:.3f} (exact 0.5/0.5), "
-        f"random orders differ by {spread:.1e}"
+        f"1000 views, normaliser 1e-523: naive renormalised per step finite="
+        f"{np.all(np.isfinite(acc))!s} (cyl {acc[1]:.3f}), naive normalised once finite="
+        f"{np.all(np.isfinite(one_shot))!s}; ours cyl/sph = {ours[1]:.3f}/{ours[2]:.3f} "
+        f"(exact 0.5/0.5), random orders differ by {spread:.1e}"
     )
 
 
