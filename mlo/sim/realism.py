@@ -12,7 +12,9 @@ boxes in it, so the same code measures a real XTF leg and a simulated one:
 - :func:`correlation_length`: lags at which the speckle autocorrelation falls
   to 1/e along samples and along pings;
 - :func:`region_ratio`: mean of a box (shadow, or the brightest pixels of a
-  highlight box) over the mean of the seabed beside it, along track.
+  highlight box) over the mean of the seabed beside it, along track;
+- :func:`plain_seabed_mask`, :func:`find_box`: where a simulated leg sees plain
+  base sediment (no ripples, patches or objects), to pick its flat-seabed box.
 """
 
 from __future__ import annotations
@@ -22,11 +24,16 @@ from typing import Any
 import numpy as np
 from scipy import ndimage, stats
 
+from mlo.sim.scene import Scene
+from mlo.sim.survey import Track
+
 __all__ = [
     "correlation_length",
+    "find_box",
     "fit_families",
     "k_shape_moments",
     "local_normalise",
+    "plain_seabed_mask",
     "region_ratio",
 ]
 
@@ -196,3 +203,65 @@ def region_ratio(
         msg = "no background rows beside the box"
         raise ValueError(msg)
     return float(region.mean() / bg.mean())
+
+
+def plain_seabed_mask(
+    scene: Scene,
+    track: Track,
+    slant_range: np.ndarray,
+    side: str,
+    *,
+    object_margin_m: float = 6.0,
+    min_ground_range_m: float = 5.0,
+) -> np.ndarray:
+    """Where a simulated leg sees plain base sediment: no ripples, patches or objects.
+
+    Parameters
+    ----------
+    scene : Scene
+    track : Track
+        True track of the leg.
+    slant_range : ndarray, shape (n_samples,)
+    side : {"port", "starboard"}
+    object_margin_m : float
+        Distance kept from every object centre (beyond its bounding radius).
+    min_ground_range_m : float
+        Near-nadir samples are excluded.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_pings, n_samples)
+    """
+    if side not in ("port", "starboard"):
+        msg = f"side must be 'port' or 'starboard', got {side!r}"
+        raise ValueError(msg)
+    sgn = 1.0 if side == "starboard" else -1.0
+    alt = track.altitude_m[:, None]
+    gr = np.sqrt(np.clip(np.asarray(slant_range)[None, :] ** 2 - alt**2, 0.0, None))
+    hd = np.deg2rad(track.heading_deg)[:, None]
+    x = track.xy[:, 0, None] + sgn * gr * np.cos(hd)
+    y = track.xy[:, 1, None] - sgn * gr * np.sin(hd)
+    spec = scene.seabed.spec
+    mask = gr >= min_ground_range_m
+    for rf in spec.ripples:
+        mask &= np.hypot(x - rf.center_m[0], y - rf.center_m[1]) > rf.radius_m
+    for patch in spec.patches:
+        mask &= np.hypot(x - patch.center_m[0], y - patch.center_m[1]) > patch.radius_m
+    for solid in scene.solids:
+        c = solid.center
+        mask &= np.hypot(x - c[0], y - c[1]) > solid.bound_radius + object_margin_m
+    return mask
+
+
+def find_box(mask: np.ndarray, shape: tuple[int, int]) -> Box | None:
+    """The first (row-major) box of ``shape`` lying wholly inside ``mask``, or None."""
+    rows, cols = shape
+    if mask.shape[0] < rows or mask.shape[1] < cols:
+        return None
+    inside = ndimage.minimum_filter(mask.astype(np.uint8), size=shape, mode="constant", cval=0)
+    centres = np.argwhere(inside > 0)
+    if centres.size == 0:
+        return None
+    r, c = centres[0]
+    r0, c0 = r - rows // 2, c - cols // 2
+    return slice(int(r0), int(r0 + rows)), slice(int(c0), int(c0 + cols))

@@ -173,7 +173,7 @@ SEABED_PRESETS: dict[str, dict[str, Any]] = {
     "mud": {"base": "mud", "roughness_rms_m": 0.01},
     "ripples": {
         "roughness_rms_m": 0.015,
-        "ripples": (RippleField(wavelength_m=0.9, amplitude_m=0.05, crest_bearing_deg=20.0),),
+        "ripples": (RippleField(wavelength_m=0.9, amplitude_m=0.025, crest_bearing_deg=20.0),),
     },
     "rocky": {
         "base": "gravel",

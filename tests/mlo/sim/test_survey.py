@@ -161,3 +161,20 @@ def test_cli(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "truth.json").exists() and (tmp_path / "leg_01.xtf").exists()
     assert "simulated 2 legs" in capsys.readouterr().out
     assert cmd.run(parser.parse_args(["--out", str(tmp_path), "--legs", "0"])) == 2
+
+
+def test_view_aspect_consistent_with_true_bearing(written):
+    """aspect_deg of a view converts back to the object's true axis bearing."""
+    from mlo.contact import orientation_to_bearing
+
+    result, _ = written
+    n = 0
+    for o in result.truth["objects"]:
+        if "orientation_deg" not in o["params"] or o["class"] == "sphere":
+            continue
+        for v in o["views"]:
+            bearing = orientation_to_bearing(v["aspect_deg"], v["heading_deg"], v["side"])
+            diff = (bearing - o["params"]["orientation_deg"] + 90.0) % 180.0 - 90.0
+            assert abs(diff) < 0.5
+            n += 1
+    assert n > 0

@@ -165,3 +165,30 @@ def test_sphere_shadow_ends_at_tangent_ray(r):
     far, _ = _far_shadow_edge(v)
     depression = np.arctan2(H - a, r) - np.arcsin(a / np.hypot(r, H - a))
     assert abs(far - H / np.tan(depression)) <= 2 * px
+
+
+@pytest.mark.parametrize("side", ["port", "starboard"])
+def test_view_aspect_turns_the_highlight(side):
+    """A long cylinder along track (aspect 0) lies along rows, at aspect 90 along columns."""
+    pipe = {
+        "class": "clutter",
+        "subtype": "pipe",
+        "params": {"radius_m": 0.2, "length_m": 4.0, "burial_m": 0.0, "material": "metal"},
+    }
+    spans = {}
+    for aspect in (0.0, 90.0):
+        v = simulate_view(
+            pipe,
+            altitude_m=8.0,
+            ground_range_m=20.0,
+            aspect_deg=aspect,
+            seabed="flat",
+            pixel_m=0.1,
+            rng=np.random.default_rng(0),
+            side=side,
+        )
+        rows, cols = np.nonzero(v.true_shadow_mask | v.true_highlight_mask)
+        spans[aspect] = (np.ptp(rows), np.ptp(cols))
+    assert spans[0.0][0] > 30 > spans[90.0][0]
+    # across track the 4 m pipe and its shadow are longer than the along-track case
+    assert spans[90.0][1] > spans[0.0][1]
