@@ -158,8 +158,9 @@ def stress() -> None:
     shuffled = [ev.combine_many(views[rng.permutation(1000)])[0] for _ in range(3)]
     spread = max(np.max(np.abs(s - ours)) for s in shuffled)
     print(
-        f"1000 views, normaliser 1e-523: naive renormalised per step finite="
-        f"{np.all(np.isfinite(acc))!s} (cyl {acc[1]:.3f}), naive normalised once finite="
+        f"1000 views, normaliser 1e-523: naive renormalised per step ends with sum "
+        f"{acc.sum():.3g}, min {acc.min():.3g} (dividing by 1 - K amplifies the rounding "
+        f"of the sum about 11x per step); naive normalised once finite="
         f"{np.all(np.isfinite(one_shot))!s}; ours cyl/sph = {ours[1]:.3f}/{ours[2]:.3f} "
         f"(exact 0.5/0.5), random orders differ by {spread:.1e}"
     )
