@@ -360,18 +360,29 @@ def score_run(
     unmatched = np.setdiff1d(np.arange(len(targets)), fi)
     est = {k: _column(targets, k)[fi] for k in PARAMS}
     fused = _metrics(
-        truth_cls, ti, decisions[fi], d, len(targets), decisions[unmatched], area,
-        int(is_mine.sum()), est, truth_params,
-    )  # fmt: skip
+        truth_cls,
+        ti,
+        decisions[fi],
+        d,
+        len(targets),
+        decisions[unmatched],
+        area,
+        int(is_mine.sum()),
+        est,
+        truth_params,
+    )
     fused["by_subtype"] = _by_subtype(objects, ti, decisions[fi])
     missed = np.setdiff1d(np.arange(len(objects)), ti)
     for cls in FRAME:
         fused["confusion"][cls]["missed"] = int(np.sum(truth_cls[missed] == cls))
     fused["matches"] = [
-        {"object": objects[a].get("id", str(a)), "target": str(targets["target_id"].iloc[b]),
-         "distance_m": float(dd)}
+        {
+            "object": objects[a].get("id", str(a)),
+            "target": str(targets["target_id"].iloc[b]),
+            "distance_m": float(dd),
+        }
         for a, b, dd in zip(ti, fi, d, strict=True)
-    ]  # fmt: skip
+    ]
 
     # Single views, leg by leg.
     single = _score_views(
@@ -442,9 +453,17 @@ def _score_views(
     n_mine_views = sum(1 for i, _ in in_swath if is_mine[i])
     unmatched = np.setdiff1d(np.arange(len(contacts)), ci)
     metrics = _metrics(
-        truth_cls, ti, decisions[ci], d, len(contacts), decisions[unmatched], area,
-        n_mine_views, est, truth_params,
-    )  # fmt: skip
+        truth_cls,
+        ti,
+        decisions[ci],
+        d,
+        len(contacts),
+        decisions[unmatched],
+        area,
+        n_mine_views,
+        est,
+        truth_params,
+    )
     seen = {(int(i), str(legs[c])) for i, c in zip(ti, ci, strict=True)}
     for cls in FRAME:
         metrics["confusion"][cls]["missed"] = sum(
@@ -475,8 +494,13 @@ def score_table(score: Mapping[str, Any]) -> pd.DataFrame:
     """The headline metrics, fused against single view, as a DataFrame."""
     rows = []
     for key, label, _ in _ROWS:
-        rows.append({"metric": label, "fused": score["fused"][key],
-                     "single_view": score["single_view"][key]})  # fmt: skip
+        rows.append(
+            {
+                "metric": label,
+                "fused": score["fused"][key],
+                "single_view": score["single_view"][key],
+            }
+        )
     for key in PARAMS:
         label = f"{key} median abs error"
         rows.append(

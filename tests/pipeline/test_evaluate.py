@@ -51,12 +51,17 @@ def make_truth() -> dict:
                 "northing": N0 + dn,
                 "params": params,
                 "views": [
-                    {"leg_id": leg["leg_id"], "in_swath": True, "side": "port", "ping": 0.0,
-                     "ground_range_m": 20.0}
+                    {
+                        "leg_id": leg["leg_id"],
+                        "in_swath": True,
+                        "side": "port",
+                        "ping": 0.0,
+                        "ground_range_m": 20.0,
+                    }
                     for leg in LEGS
                 ],
             }
-        )  # fmt: skip
+        )
     return {"seed": 1, "crs": CRS, "area_km2": 0.5, "legs": LEGS, "objects": objects}
 
 
@@ -66,15 +71,21 @@ def target_rows(shift=(0.0, 0.0), decisions=None, params=None, drop=(), extra=()
         if oid in drop:
             continue
         lon, lat = lonlat(de + shift[0], dn + shift[1])
-        row = {"target_id": f"T{k + 1:04d}", "lat": lat, "lon": lon,
-               "decision": (decisions or {}).get(oid, cls), "n_views": 2}  # fmt: skip
+        row = {
+            "target_id": f"T{k + 1:04d}",
+            "lat": lat,
+            "lon": lon,
+            "decision": (decisions or {}).get(oid, cls),
+            "n_views": 2,
+        }
         for key in ("radius_m", "length_m", "orientation_deg", "burial_m"):
             row[key] = (params or {}).get(oid, p).get(key, np.nan)
         rows.append(row)
     for j, (de, dn, decision) in enumerate(extra):
         lon, lat = lonlat(de, dn)
-        rows.append({"target_id": f"X{j:03d}", "lat": lat, "lon": lon, "decision": decision,
-                     "n_views": 1})  # fmt: skip
+        rows.append(
+            {"target_id": f"X{j:03d}", "lat": lat, "lon": lon, "decision": decision, "n_views": 1}
+        )
     return pd.DataFrame(rows)
 
 
@@ -88,8 +99,15 @@ def contact_rows(decisions=None, drop=()):
                 continue
             lon, lat = lonlat(de + 0.5, dn)
             decision = (decisions or {}).get((oid, leg), cls)
-            row = {"contact_id": f"{leg}-{oid}", "target_id": "", "leg": leg, "lat": lat,
-                   "lon": lon, "decision": decision, "side": side}  # fmt: skip
+            row = {
+                "contact_id": f"{leg}-{oid}",
+                "target_id": "",
+                "leg": leg,
+                "lat": lat,
+                "lon": lon,
+                "decision": decision,
+                "side": side,
+            }
             if cls != "clutter":
                 for key, value in p.items():
                     if key == "orientation_deg" and side == "port":
@@ -126,15 +144,22 @@ def test_perfect_run_scores_one(tmp_path):
     assert score["fused"]["localisation_median_m"] == pytest.approx(0.0, abs=1e-6)
     assert score["single_view"]["localisation_median_m"] == pytest.approx(0.5, abs=1e-6)
     errors = score["fused"]["param_errors"]
-    assert errors["radius_m"] == {"n": 4, "median_abs_error": pytest.approx(0, abs=1e-12),
-                                  "bias": pytest.approx(0, abs=1e-12)}  # fmt: skip
+    assert errors["radius_m"] == {
+        "n": 4,
+        "median_abs_error": pytest.approx(0, abs=1e-12),
+        "bias": pytest.approx(0, abs=1e-12),
+    }
     assert errors["orientation_deg"]["n"] == 2
     # Single-view orientations pass through orientation_to_bearing with the leg heading.
     assert score["single_view"]["param_errors"]["orientation_deg"]["n"] == 4
     assert score["single_view"]["param_errors"]["orientation_deg"]["median_abs_error"] < 1e-9
     assert score["fused"]["confusion"]["cone"] == {
-        "cylinder": 0, "sphere": 0, "cone": 1, "clutter": 0, "missed": 0,
-    }  # fmt: skip
+        "cylinder": 0,
+        "sphere": 0,
+        "cone": 1,
+        "clutter": 0,
+        "missed": 0,
+    }
     assert score["crs"].endswith("32630")
 
 
