@@ -955,9 +955,9 @@ def classify_contact(
         if not params[name] > 1:
             msg = f"{name} must be > 1, got {params[name]}"
             raise ConfigError(msg)
-    for name in ("max_steps", "max_sweeps", "pad_px"):
-        if int(params[name]) != params[name] or params[name] < 1:
-            msg = f"{name} must be an integer >= 1, got {params[name]}"
+    for name, least in (("max_steps", 1), ("max_sweeps", 1), ("pad_px", 0)):
+        if int(params[name]) != params[name] or params[name] < least:
+            msg = f"{name} must be an integer >= {least}, got {params[name]}"
             raise ConfigError(msg)
     _check_contact(contact)
     t0 = time.perf_counter()
