@@ -336,7 +336,11 @@ def score_run(
     truth_lon = np.array([o["lon"] for o in objects], dtype=np.float64)
     truth_lat = np.array([o["lat"] for o in objects], dtype=np.float64)
     if truth.get("crs"):
-        crs = pyproj.CRS.from_user_input(truth["crs"])
+        try:
+            crs = pyproj.CRS.from_user_input(truth["crs"])
+        except pyproj.exceptions.CRSError as exc:
+            msg = f"truth 'crs' {truth['crs']!r} is not a CRS pyproj knows: {exc}"
+            raise ScoreError(msg) from exc
     elif objects:
         from mlo.geo import survey_crs
 

@@ -313,6 +313,10 @@ def test_bad_inputs(tmp_path):
         score_run(make_truth(), write_run(tmp_path, target_rows().drop(columns=["decision"])))
     with pytest.raises(ScoreError, match="cannot read truth"):
         score_run(tmp_path / "absent.json", run)
+    truth = make_truth()
+    truth["crs"] = "EPSG:not-a-code"
+    with pytest.raises(ScoreError, match="crs"):
+        score_run(truth, run)
     with pytest.raises(ScoreError, match="gate_m"):
         score_run(make_truth(), run, gate_m=-1.0)
 
