@@ -316,7 +316,7 @@ def test_bad_inputs(tmp_path):
     truth = make_truth()
     truth["crs"] = "EPSG:not-a-code"
     with pytest.raises(ScoreError, match="crs"):
-        score_run(truth, run)
+        score_run(truth, write_run(tmp_path, target_rows()))
     with pytest.raises(ScoreError, match="gate_m"):
         score_run(make_truth(), run, gate_m=-1.0)
 
