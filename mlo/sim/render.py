@@ -84,6 +84,9 @@ class SonarSpec:
     looks : int
         Independent speckle looks averaged into each recorded sample (a recorder
         that averages its oversampled envelope; 1 = single-look Rayleigh).
+    speckle_overlap : float
+        Weight, in each recorded sample's speckle average, of the raw bins it shares
+        with its neighbours (sets the speckle correlation along range).
     counts_gain : float
         Amplitude gain to counts (recorded values are uint16 counts).
     """
@@ -105,6 +108,7 @@ class SonarSpec:
     noise_power: float = 5e-15
     pulse_bins: float = 3.0
     looks: int = 1
+    speckle_overlap: float = 0.4
     counts_gain: float = 3.0e7
 
     def __post_init__(self) -> None:
@@ -282,12 +286,13 @@ def render_pings(
     power = power_raw.reshape(2, n_pings, spec.n_samples, spec.oversample).sum(axis=-1)
     # speckle: the recorded envelope is the root of the expected power times the mean of
     # `looks` independent Rayleigh looks (unit mean square) per raw bin, averaged over a
-    # window one raw bin wider than a sample (so neighbouring samples share a little
-    # speckle, as the pulse makes them do); with the seabed's gamma texture in the power
+    # window one raw bin wider than a sample whose end bins, shared with the neighbours,
+    # weigh `speckle_overlap` (so neighbouring samples share a little speckle, as the
+    # pulse makes them do); with the seabed's gamma texture in the power
     # the returns are K-distributed
     raw = rng.rayleigh(scale=np.sqrt(0.5), size=(spec.looks, 2, n_pings, n_raw)).mean(axis=0)
     window = np.ones(spec.oversample + 1)
-    window[[0, -1]] = 0.5
+    window[[0, -1]] = spec.speckle_overlap
     window /= window.sum()
     raw = ndimage.convolve1d(raw, window, axis=-1, mode="nearest")
     start = spec.oversample // 2
