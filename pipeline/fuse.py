@@ -300,6 +300,8 @@ def swath_coverage(
     ----------
     tracks : mapping of leg id to (x, y)
         Each leg's sonar track in the survey CRS (metres), one point per ping.
+        Pings without a finite position cover nothing; a leg with fewer than 3
+        positioned pings covers nothing.
     min_range_m, max_range_m : float
         Ground ranges between which a leg is expected to detect an object (the
         nadir gap and the usable swath edge).
