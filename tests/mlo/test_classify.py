@@ -243,3 +243,33 @@ def test_cli_classify_missing_files(tmp_path, capsys):
     assert main(["classify", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "contacts.csv" in err and "not the output folder of 'mlo detect'" in err
+
+
+def _degenerate(kind):
+    shadow = np.zeros((40, 60), bool)
+    highlight = np.zeros((40, 60), bool)
+    range0 = 15.0
+    if kind == "one pixel":
+        shadow[20, 30] = True
+    elif kind == "whole snippet":
+        shadow[:] = True
+    elif kind == "at the border":
+        shadow[:, 50:] = True
+        highlight[10:30, 45:48] = True
+    elif kind == "at nadir":
+        range0 = 0.0
+        shadow[15:25, 5:20] = True
+        highlight[15:25, 2:5] = True
+    geom = ContactGeometry(8.0, range0, 0.1, 0.1, 0.0, "port")
+    return Contact(
+        "d", "L", "port", 20.0, range0 + 1.0, geom, np.ones((40, 60), np.float32), highlight, shadow
+    )
+
+
+@pytest.mark.parametrize("kind", ["one pixel", "whole snippet", "at the border", "at nadir"])
+def test_degenerate_contacts_give_valid_masses(kind):
+    out = classify_contact(_degenerate(kind))
+    assert np.all(np.isfinite(out.mass)) and out.mass.min() >= 0
+    assert out.mass.sum() == pytest.approx(1.0, abs=1e-12)
+    for fit in out.fits.values():
+        assert 0.0 <= fit.omega_final <= 1.0
