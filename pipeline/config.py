@@ -210,11 +210,15 @@ class PreprocessConfig(Section):
         Ground-range pixel size, metres; None uses the leg's own across-track resolution.
     max_ground_range_m : float or None, default None
         Cut the ground-range image at this range, metres; None keeps the whole swath.
+    altitude : {"recorded", "bottom_track"}, default "recorded"
+        The altitude that masks the water column and maps slant to ground range:
+        the leg's recorded one, or one tracked from the first seabed return.
     """
 
     name: ClassVar[str] = "preprocess"
     pixel_size_m: float | None = _kw(None, gt=0.0)
     max_ground_range_m: float | None = _kw(None, gt=0.0)
+    altitude: Literal["recorded", "bottom_track"] = _kw("recorded")
 
 
 @dataclass(frozen=True)
@@ -234,6 +238,15 @@ class DetectConfig(Section):
     limits : table, optional
         Fields of :class:`mlo.detect.SizeLimits` (mine-like sizes, metres), also used
         by extraction.
+    background_m : float, default 8.0
+        Block size of the MRF's local normalisation, metres.
+    lookahead_m : float, default 1.5
+        Range behind a highlight in which the MRF prior looks for shadow, metres.
+    weak_shadow_ratio : float, default 0.85
+        A mine-sized highlight without an MRF shadow is kept when the seabed behind
+        it is darker than this ratio of the seabed around.
+    strong_highlight_ratio : float, default 3.0
+        See :func:`mlo.detect.detect`.
     """
 
     name: ClassVar[str] = "detect"
@@ -244,6 +257,10 @@ class DetectConfig(Section):
     prescreen_params: dict[str, Any] | None = field(default=None)
     segment_params: dict[str, Any] | None = field(default=None)
     limits: dict[str, Any] | None = field(default=None)
+    background_m: float = _kw(8.0, gt=0.0)
+    lookahead_m: float = _kw(1.5, ge=0.0)
+    weak_shadow_ratio: float = _kw(0.85, gt=0.0)
+    strong_highlight_ratio: float = _kw(3.0, gt=0.0)
 
 
 @dataclass(frozen=True)
@@ -281,7 +298,7 @@ class ClassifyConfig(Section):
     classify_false_alarms : bool, default False
         Also classify contacts that extraction flagged as false alarms (pipeline
         only). They are never associated or fused either way.
-    haus_expected_m, haus_sigma_m : float, default 0.3 and 0.25
+    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, default 0.1, 0.4 and 0.2
         Hausdorff membership (:func:`mlo.classify.omega_haus`), metres.
     skip_cheap_zero : bool, default True
         Skip a class whose cheap membership factors are already zero (lossless).
@@ -289,7 +306,7 @@ class ClassifyConfig(Section):
         Early abandonment in the Hausdorff matcher (lossless).
     radius_margin, length_margin : float, default 2.5 and 2.0
         Search-range factors around the initial estimates.
-    max_steps, max_sweeps : int, default 14 and 4
+    max_steps, max_sweeps : int, default 10 and 4
         Grid steps per parameter and coordinate-descent sweeps (cylinder).
     crop_margin_m : float, default 1.0
         Margin around the shadow kept for matching, metres.
@@ -297,6 +314,8 @@ class ClassifyConfig(Section):
         Padding of the synthetic height map, pixels.
     cone_model : str, default "paper"
         Cone parameterisation (see :func:`mlo.classify.classify_contact`).
+    refine : bool, default True
+        Refine the coarse best fit on a pixel-step grid.
 
     The clutter threshold is ``[evidence] clutter_threshold``.
     """
@@ -304,17 +323,19 @@ class ClassifyConfig(Section):
     name: ClassVar[str] = "classify"
     batches_per_leg: int = _pipeline(4, hashed=False, ge=1)
     classify_false_alarms: bool = _pipeline(False)
-    haus_expected_m: float = _kw(0.3, gt=0.0)
-    haus_sigma_m: float = _kw(0.25, gt=0.0)
+    haus_expected_m: float = _kw(0.1, gt=0.0)
+    haus_sigma_m: float = _kw(0.4, gt=0.0)
+    haus_relative_sigma_m: float = _kw(0.2, gt=0.0)
     skip_cheap_zero: bool = _kw(True)
     early_abandon: bool = _kw(True)
     radius_margin: float = _kw(2.5, gt=1.0)
     length_margin: float = _kw(2.0, gt=1.0)
-    max_steps: int = _kw(14, ge=1)
+    max_steps: int = _kw(10, ge=1)
     max_sweeps: int = _kw(4, ge=1)
     crop_margin_m: float = _kw(1.0, gt=0.0)
     pad_px: int = _kw(8, ge=0)
     cone_model: str = _kw("paper")
+    refine: bool = _kw(True)
 
 
 @dataclass(frozen=True)
@@ -388,6 +409,26 @@ class FuseConfig(Section):
         Floor of the per-view reliabilities when discounting.
     view_sigma_m : float, default 1.6
         Prior per-axis position error of one view, metres (fused position).
+    false_alarms : {"evidence", "drop"}, default "evidence"
+        What becomes of contacts that extraction flagged as false alarms (pipeline
+        only). ``"evidence"``: they are associated and fused like any view, with
+        the extractor's verdict as their evidence (``false_alarm_weight`` on
+        clutter, :func:`pipeline.fuse.false_alarm_view_mass`), so an object seen
+        only as false alarms (a wreck, a rock outcrop) is reported as a clutter
+        target. ``"drop"``: they are removed before association, as in the paper
+        (they stay in contacts.csv, in no target).
+    false_alarm_weight : float, default 0.7
+        Mass on clutter of a flagged, unclassified view, in [0, 1).
+    missed_views : bool, default False
+        Count every leg whose swath covered a target but which has no view of it
+        as missed-view evidence (pipeline only; :func:`pipeline.fuse.missed_view_mass`).
+    p_detect : float, default 0.5
+        Probability that a covering leg yields a classified contact of a mine
+        (used with ``missed_views``).
+    coverage_min_range_m : float, default 8.0
+        Nearest ground range at which a leg counts as covering a point (the nadir gap).
+    coverage_max_range_m : float or None, default None
+        Farthest such range; None: the narrowest swath of the survey's legs.
     """
 
     name: ClassVar[str] = "fuse"
@@ -395,6 +436,12 @@ class FuseConfig(Section):
     discounting: Literal["range", "grazing", "fit"] | None = _kw(None)
     alpha_min: float = _kw(0.5, ge=0.0, le=1.0)
     view_sigma_m: float = _kw(1.6, gt=0.0)
+    false_alarms: Literal["evidence", "drop"] = _pipeline("evidence")
+    false_alarm_weight: float = _kw(0.7, ge=0.0, le=0.999999)
+    missed_views: bool = _pipeline(False)
+    p_detect: float = _kw(0.5, ge=0.0, le=0.999999)
+    coverage_min_range_m: float = _pipeline(8.0, ge=0.0)
+    coverage_max_range_m: float | None = _pipeline(None, gt=0.0)
 
 
 @dataclass(frozen=True)

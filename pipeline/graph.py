@@ -496,11 +496,38 @@ class SurveyOutcome:
     seconds: dict[str, float]
 
 
+def _coverage(states: list[LegState], transformer: Any, config: PipelineConfig) -> Any:
+    """``covering_legs(x, y)`` from the legs' tracks (:func:`pipeline.fuse.swath_coverage`)."""
+    from pipeline.fuse import swath_coverage
+
+    tracks = {}
+    swaths = []
+    for s in states:
+        if s.ok and s.track is not None and s.track.lon.size:
+            tracks[s.leg_id] = transformer.transform(s.track.lon, s.track.lat)
+            swaths.append(s.track.swath_m)
+    max_range = config.fuse.coverage_max_range_m
+    if max_range is None:
+        max_range = min(swaths) if swaths else 0.0
+    return swath_coverage(
+        tracks, min_range_m=config.fuse.coverage_min_range_m, max_range_m=max_range
+    )
+
+
 def _task_survey(
     states: list[LegState], config: PipelineConfig, stages: Mapping[str, Any]
 ) -> SurveyOutcome:
     contacts = [c for s in states if s.ok for c in (s.contacts or [])]
-    fusable = [c for c in contacts if c.false_alarm is None and c.mass is not None]
+    # Classified views, and (with false_alarms="evidence") unclassified flagged
+    # ones, which fuse_targets counts as clutter evidence; a contact the
+    # classifier refused is in neither.
+    keep_flagged = config.fuse.false_alarms == "evidence"
+    fusable = [
+        c
+        for c in contacts
+        if (c.false_alarm is None and c.mass is not None)
+        or (c.false_alarm is not None and keep_flagged)
+    ]
     seconds: dict[str, float] = {}
     lon = np.array([c.lon for c in fusable], dtype=np.float64)
     lat = np.array([c.lat for c in fusable], dtype=np.float64)
@@ -524,7 +551,10 @@ def _task_survey(
     )
     seconds["associate"] = time.perf_counter() - start
     start = time.perf_counter()
-    targets = list(stages["fuse"](fusable, labels, x, y, **config.fuse.kwargs()))
+    fuse_kw = config.fuse.kwargs()
+    if config.fuse.missed_views:
+        fuse_kw["covering_legs"] = _coverage(states, transformer, config)
+    targets = list(stages["fuse"](fusable, labels, x, y, **fuse_kw))
     seconds["fuse"] = time.perf_counter() - start
     crs_name = pyproj.CRS(crs).to_string()
     return SurveyOutcome(states, contacts, targets, crs_name, seconds)

@@ -108,7 +108,7 @@ def test_a_disabled_cache_stores_nothing(tmp_path):
 
 def _run(paths, out, config=None, **kw):
     fk.CALLS.clear()
-    summary = run_survey(paths, out, config, stages=fk.FAKE_STAGES, **kw)
+    summary = run_survey(paths, out, config, stages=fk.FAKE_LEG_STAGES, **kw)
     return summary, dict(fk.CALLS)
 
 
@@ -135,7 +135,7 @@ def test_the_same_run_again_reuses_everything(first_run):
     assert summary.skipped["leg stages reused from cache (classify)"] == 3
     assert "reused from cache: leg_00 (classify, georef)" in summary.format()
     pd.testing.assert_frame_equal(pd.read_csv(out / "contacts.csv"), before)
-    assert summary.n_targets == 3
+    assert summary.n_targets == 4
 
 
 def test_a_classification_change_reuses_the_detections(first_run):

@@ -55,7 +55,7 @@ def test_int_is_accepted_where_a_float_is_expected(tmp_path):
     ("text", "expected"),
     [
         ("[detector]\nx = 1\n", "valid sections: ['io', 'preprocess'"),
-        ("[fuse]\nrul = 'x'\n", "valid keys: ['rule', 'discounting', 'alpha_min', 'view_sigma_m']"),
+        ("[fuse]\nrul = 'x'\n", "valid keys: ['rule', 'discounting', 'alpha_min'"),
         ("[fuse]\ndiscounting = 'weight'\n", "must be one of ['range', 'grazing', 'fit']"),
         ("[fuse]\nrule = 'average'\n", "must be one of ['dempster', 'yager', 'dubois_prade']"),
         ("[io]\nblock_pings = 1.5\n", "must be an integer"),
@@ -148,3 +148,48 @@ def test_unknown_stage_and_section_names():
 def test_sections_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         PipelineConfig().fuse.rule = "yager"  # type: ignore[misc]
+
+
+def _stage_functions():
+    from mlo.classify import classify_contact
+    from mlo.detect import detect
+    from mlo.extract import extract
+    from mlo.geo import Georeferencer
+    from mlo.io import open_xtf
+    from mlo.preprocess import preprocess
+    from pipeline.associate import association_gate
+    from pipeline.fuse import fuse_targets
+
+    return {
+        "io": [open_xtf],
+        "preprocess": [preprocess],
+        "detect": [detect],
+        "extract": [extract],
+        "classify": [classify_contact],
+        "evidence": [classify_contact],
+        "geo": [Georeferencer.__init__],
+        "associate": [association_gate],
+        "fuse": [fuse_targets],
+    }
+
+
+#: Config keys that are not a keyword of the stage function but of the pipeline's
+#: own call of it (converted or combined there).
+_PIPELINE_KEYS = {("associate", "gate_m")}
+
+
+def test_section_defaults_are_the_stage_functions_own():
+    """Every stage keyword in the config exists in its function, with the same default."""
+    import inspect
+
+    config = PipelineConfig()
+    for name, functions in _stage_functions().items():
+        params = {}
+        for fn in functions:
+            params.update(inspect.signature(fn).parameters)
+        for key, value in getattr(config, name).kwargs().items():
+            if (name, key) in _PIPELINE_KEYS:
+                continue
+            assert key in params, f"[{name}] {key} is not a keyword of {functions}"
+            assert params[key].kind is inspect.Parameter.KEYWORD_ONLY, f"[{name}] {key}"
+            assert params[key].default == value, f"[{name}] {key}: {value} != {params[key].default}"

@@ -13,6 +13,7 @@ import threading
 import time
 
 import dask
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -32,9 +33,10 @@ def _no_cache():
 def _check_three_objects(summary, out, n_legs=3, n_failed=0):
     assert summary.n_failed == n_failed
     assert summary.n_contacts == 4 * n_legs
-    assert summary.n_targets == 3
+    # three objects and one seen only as false alarms, which is a clutter target
+    assert summary.n_targets == 4
     t = pd.read_csv(out / "targets.csv")
-    assert sorted(t["decision"]) == ["clutter", "cylinder", "sphere"]
+    assert sorted(t["decision"]) == ["clutter", "clutter", "cylinder", "sphere"]
     assert (t["n_views"] == n_legs).all()
     for legs in t["legs"]:
         assert sorted(legs.split(";")) == [f"leg_{i:02d}" for i in range(n_legs)]
@@ -43,18 +45,18 @@ def _check_three_objects(summary, out, n_legs=3, n_failed=0):
 def test_the_graph_is_lazy_and_computes_once(tmp_path):
     paths = fk.survey(tmp_path)
     fk.CALLS.clear()
-    graph = build_graph(paths, _no_cache(), stages=fk.FAKE_STAGES)
+    graph = build_graph(paths, _no_cache(), stages=fk.FAKE_LEG_STAGES)
     assert sum(fk.CALLS.values()) == 0  # building runs nothing
     outcome = dask.compute(graph, scheduler="synchronous")[0]
     assert fk.CALLS["open"] == 3 and fk.CALLS["find_contacts"] == 3
     assert fk.CALLS["classify"] == 9  # false alarms are not classified
-    assert len(outcome.targets) == 3
+    assert len(outcome.targets) == 4
     assert outcome.crs == "EPSG:32630"
 
 
 def test_run_survey_threads(tmp_path):
     paths = fk.survey(tmp_path)
-    summary = run_survey(paths, tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey(paths, tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
     _check_three_objects(summary, tmp_path / "out")
     assert summary.skipped["false alarms not classified"] == 3
     assert summary.skipped["empty tiles (prescreen)"] == 9
@@ -66,13 +68,33 @@ def test_run_survey_threads(tmp_path):
     assert summary.provenance["config"]["fuse"]["rule"] == "dempster"
 
 
+def test_false_alarms_as_evidence_or_dropped(tmp_path):
+    paths = fk.survey(tmp_path)
+    config = _no_cache().replace(fuse={"false_alarm_weight": 0.5})
+    run_survey(paths, tmp_path / "a", config, stages=fk.FAKE_LEG_STAGES)
+    t = pd.read_csv(tmp_path / "a" / "targets.csv")
+    flagged = t[t["contact_ids"].str.contains("s0003")].iloc[0]
+    assert flagged["decision"] == "clutter" and flagged["n_views"] == 3
+    assert flagged["bel_clutter"] == pytest.approx(1 - 0.5**3)  # three simple supports
+    c = pd.read_csv(tmp_path / "a" / "contacts.csv")
+    fa = c[c["false_alarm"].notna()]
+    assert fa["bel_clutter"].isna().all()  # no mass of their own: evidence only in fusion
+    assert fa["target_id"].notna().all()
+    dropped = _no_cache().replace(fuse={"false_alarms": "drop"})
+    summary = run_survey(paths, tmp_path / "b", dropped, stages=fk.FAKE_LEG_STAGES)
+    assert summary.n_targets == 3
+    c = pd.read_csv(tmp_path / "b" / "contacts.csv")
+    assert c[c["false_alarm"].notna()]["bel_clutter"].isna().all()
+    assert c[c["false_alarm"].notna()]["target_id"].isna().all()
+
+
 def test_classification_batches_do_not_change_the_result(tmp_path):
     paths = fk.survey(tmp_path)
     outs = []
     for n in (1, 3, 7):
         config = _no_cache().replace(classify={"batches_per_leg": n})
         out = tmp_path / f"out{n}"
-        run_survey(paths, out, config, stages=fk.FAKE_STAGES)
+        run_survey(paths, out, config, stages=fk.FAKE_LEG_STAGES)
         outs.append(pd.read_csv(out / "contacts.csv"))
     pd.testing.assert_frame_equal(outs[0], outs[1])
     pd.testing.assert_frame_equal(outs[0], outs[2])
@@ -81,7 +103,9 @@ def test_classification_batches_do_not_change_the_result(tmp_path):
 def test_stage_parameters_reach_the_stage(tmp_path):
     paths = fk.survey(tmp_path, n_legs=1)
     config = _no_cache().replace(evidence={"clutter_threshold": 0.3}, classify={"max_steps": 5})
-    outcome = dask.compute(build_graph(paths, config, stages=fk.FAKE_STAGES), scheduler="sync")[0]
+    outcome = dask.compute(build_graph(paths, config, stages=fk.FAKE_LEG_STAGES), scheduler="sync")[
+        0
+    ]
     kw = outcome.contacts[0].info["kw"]
     assert kw["clutter_threshold"] == 0.3 and kw["max_steps"] == 5
     assert "batches_per_leg" not in kw  # pipeline-only fields stay out
@@ -98,7 +122,7 @@ def test_stage_parameters_reach_the_stage(tmp_path):
 def test_a_failing_leg_is_reported_and_the_others_complete(tmp_path, fail, stage, kind):
     paths = fk.survey(tmp_path)
     bad = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[0, 0, "cylinder"]], fail=fail)
-    summary = run_survey([*paths, bad], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey([*paths, bad], tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
     _check_three_objects(summary, tmp_path / "out", n_failed=1)
     assert summary.n_legs == 4
     (failure,) = summary.failures
@@ -115,7 +139,7 @@ def test_a_failing_leg_is_reported_and_the_others_complete(tmp_path, fail, stage
 def test_a_contact_the_classifier_refuses_costs_only_that_contact(tmp_path):
     paths = fk.survey(tmp_path)
     odd = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[0, 0, "cylinder"], [5, 5, "raise"]])
-    summary = run_survey([*paths, odd], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey([*paths, odd], tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
     assert summary.n_failed == 0
     assert summary.skipped["contacts not classified (classifier error)"] == 1
     t = pd.read_csv(tmp_path / "out" / "targets.csv")
@@ -130,7 +154,7 @@ def test_a_contact_the_classifier_refuses_costs_only_that_contact(tmp_path):
 def test_bad_classifier_parameters_fail_the_leg(tmp_path):
     paths = fk.survey(tmp_path)
     bad = fk.write_leg(tmp_path / "legs" / "leg_zz.xtf", [[5, 5, "bad_config"]])
-    summary = run_survey([*paths, bad], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey([*paths, bad], tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
     _check_three_objects(summary, tmp_path / "out", n_failed=1)
     (failure,) = summary.failures
     assert failure["stage"] == "classify" and failure["type"] == "ConfigError"
@@ -140,7 +164,9 @@ def test_a_corrupt_file_among_good_ones(tmp_path):
     paths = fk.survey(tmp_path)
     corrupt = tmp_path / "legs" / "corrupt.xtf"
     corrupt.write_bytes(os.urandom(4096))
-    summary = run_survey([tmp_path / "legs"], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey(
+        [tmp_path / "legs"], tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES
+    )
     assert len(paths) == 3 and summary.n_legs == 4
     _check_three_objects(summary, tmp_path / "out", n_failed=1)
     (failure,) = summary.failures
@@ -149,7 +175,7 @@ def test_a_corrupt_file_among_good_ones(tmp_path):
 
 def test_every_leg_failing_still_writes_outputs(tmp_path):
     legs = [fk.write_leg(tmp_path / f"l{i}.xtf", [], fail="open") for i in range(2)]
-    summary = run_survey(legs, tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey(legs, tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
     assert summary.n_failed == 2 and summary.n_targets == 0
     assert (tmp_path / "out" / "summary.json").exists()
 
@@ -157,7 +183,7 @@ def test_every_leg_failing_still_writes_outputs(tmp_path):
 def test_legs_with_no_contacts_are_counted(tmp_path):
     paths = fk.survey(tmp_path, n_legs=2)
     empty = fk.write_leg(tmp_path / "legs" / "empty.xtf", [])
-    summary = run_survey([*paths, empty], tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey([*paths, empty], tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
     assert summary.n_failed == 0
     assert summary.skipped["legs with no contacts"] == 1
 
@@ -183,7 +209,7 @@ def test_same_stem_in_two_folders_gives_two_legs(tmp_path):
     (tmp_path / "b").mkdir()
     objects = [[0.0, 0.0, "sphere"]]
     legs = [fk.write_leg(tmp_path / d / "leg.xtf", objects) for d in ("a", "b")]
-    summary = run_survey(legs, tmp_path / "out", _no_cache(), stages=fk.FAKE_STAGES)
+    summary = run_survey(legs, tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
     assert [leg["leg_id"] for leg in summary.legs] == ["leg", "leg-2"]
     assert summary.n_targets == 1
     assert pd.read_csv(tmp_path / "out" / "targets.csv")["n_views"].tolist() == [2]
@@ -194,7 +220,7 @@ def test_bad_scheduler_arguments(tmp_path):
     with pytest.raises(ValueError, match="not both"):
         run_survey(paths, tmp_path / "o", workers=2, scheduler="threads")
     with pytest.raises(ValueError, match="scheduler must be one of"):
-        run_survey(paths, tmp_path / "o", scheduler="gpu", stages=fk.FAKE_STAGES)
+        run_survey(paths, tmp_path / "o", scheduler="gpu", stages=fk.FAKE_LEG_STAGES)
     with pytest.raises(ValueError, match="valid stages"):
         stage_functions({"detect": print})
     assert stage_functions()["open"] is STAGES["open"]
@@ -204,7 +230,7 @@ def test_bad_scheduler_arguments(tmp_path):
 def test_local_schedulers_agree(tmp_path, scheduler):
     paths = fk.survey(tmp_path)
     out = tmp_path / scheduler
-    summary = run_survey(paths, out, _no_cache(), scheduler=scheduler, stages=fk.FAKE_STAGES)
+    summary = run_survey(paths, out, _no_cache(), scheduler=scheduler, stages=fk.FAKE_LEG_STAGES)
     _check_three_objects(summary, out)
     assert summary.provenance["scheduler"] == f"local {scheduler}"
 
@@ -234,12 +260,12 @@ def test_distributed_client_and_address_agree(tmp_path, cluster):
     local_cluster, client = cluster
     paths = fk.survey(tmp_path)
     summary = run_survey(
-        paths, tmp_path / "a", _no_cache(), scheduler=client, stages=fk.FAKE_STAGES
+        paths, tmp_path / "a", _no_cache(), scheduler=client, stages=fk.FAKE_LEG_STAGES
     )
     _check_three_objects(summary, tmp_path / "a")
     address = local_cluster.scheduler_address
     summary = run_survey(
-        paths, tmp_path / "b", _no_cache(), scheduler=address, stages=fk.FAKE_STAGES
+        paths, tmp_path / "b", _no_cache(), scheduler=address, stages=fk.FAKE_LEG_STAGES
     )
     _check_three_objects(summary, tmp_path / "b")
     assert summary.provenance["scheduler"] == f"distributed {address}"
@@ -277,7 +303,7 @@ def test_a_worker_killed_mid_run_does_not_stop_the_run(tmp_path, cluster):
     killer = threading.Thread(target=kill_a_busy_worker)
     killer.start()
     summary = run_survey(
-        paths, tmp_path / "out", _no_cache(), scheduler=client, stages=fk.FAKE_STAGES
+        paths, tmp_path / "out", _no_cache(), scheduler=client, stages=fk.FAKE_LEG_STAGES
     )
     killer.join()
     assert not errors, errors
@@ -289,3 +315,27 @@ def test_a_worker_killed_mid_run_does_not_stop_the_run(tmp_path, cluster):
     assert len(calls) == 3
     assert killed[0] in {int(pid) for _, _, pid in calls}
     client.wait_for_workers(2, timeout=30)  # the nanny restarted the killed worker
+
+
+def test_missed_view_evidence_gets_the_swath_coverage(tmp_path):
+    """With fuse.missed_views the fuser gets covering_legs built from the legs' tracks."""
+    from pipeline.fuse import fuse_targets
+
+    seen = {}
+
+    def spy_fuse(contacts, labels, x, y, **kw):
+        seen.update(kw)
+        return fuse_targets(contacts, labels, x, y, **kw)
+
+    paths = fk.survey(tmp_path, n_legs=2)
+    config = _no_cache().replace(fuse={"missed_views": True, "coverage_min_range_m": 1.0})
+    run_survey(paths, tmp_path / "out", config, stages={**fk.FAKE_LEG_STAGES, "fuse": spy_fuse})
+    covering = seen["covering_legs"]
+    # the fake tracks run north from (48.0, -4.5); a point 10 m east of their middle is abeam
+    import pyproj
+
+    crs = pyproj.CRS.from_epsg(32630)
+    to_xy = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    x, y = to_xy.transform(-4.5 + 10 / (111_320 * 0.669), 48.0 + 9.5e-5)
+    assert covering(np.array([x]), np.array([y])) == [{"leg_00", "leg_01"}]
+    assert seen["p_detect"] == 0.5
