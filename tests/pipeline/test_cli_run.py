@@ -200,3 +200,38 @@ def test_demo_simulates_runs_and_scores(tmp_path, capsys):
     assert code == 0
     assert "reusing the simulated survey" in printed
     assert "reused from cache: leg_00 (classify, georef)" in printed
+
+
+@pytest.mark.realdata
+# ping 0 of the real file has all-zero navigation: the reader drops it and says so
+@pytest.mark.filterwarnings("default::mlo.io.NavigationRepairWarning")
+def test_run_on_the_real_scotsman_leg_reports_the_wreck_as_not_a_mine(
+    scotsman_xtf, shared_data, tmp_path
+):
+    """The starboard wreck: a non-mine target within 30 m of the CARIS reference points."""
+    import numpy as np
+
+    out = tmp_path / "out"
+    code = main(["run", str(scotsman_xtf), "--out", str(out), "--scheduler", "threads"])
+    assert code == 0
+    assert _summary(out)["n_failed"] == 0
+    ref = pd.read_csv(shared_data / "scotsman" / "wreck_reference_points_caris.csv")
+    ref.columns = [c.strip() for c in ref.columns]
+    targets = pd.read_csv(out / "targets.csv")
+    contacts = pd.read_csv(out / "contacts.csv").set_index("contact_id")
+    lat0 = float(ref["latitude"].mean())
+    m_lon = 111_320.0 * np.cos(np.radians(lat0))
+    best = None
+    for _, t in targets.iterrows():
+        sides = {contacts.loc[cid, "side"] for cid in t["contact_ids"].split(";")}
+        if "starboard" not in sides:  # the wreck is on the starboard channel
+            continue
+        d = np.hypot(
+            (ref["latitude"] - t["lat"]) * 111_320.0, (ref["longitude"] - t["lon"]) * m_lon
+        ).min()
+        if best is None or d < best[0]:
+            best = (d, t)
+    assert best is not None, "no starboard target at all"
+    distance, wreck = best
+    assert distance <= 30.0
+    assert wreck["decision"] == "clutter"
