@@ -1,8 +1,8 @@
 """Benchmark: ``mlo simulate`` of the default survey (wall time, peak memory).
 
-The command runs in a child process (``pipeline.commands.simulate``, the module
-behind ``mlo simulate``) so that its peak resident memory is measured alone.
-Quick mode simulates 2 of the 6 legs.
+The command runs in a child process (``python -m pipeline.cli simulate``, i.e. the
+``mlo simulate`` console command) so that its peak resident memory is measured
+alone. Quick mode simulates 2 of the 6 legs.
 """
 
 from __future__ import annotations
@@ -15,14 +15,6 @@ import tempfile
 import time
 from pathlib import Path
 
-_CHILD = """
-import argparse, sys
-from pipeline.commands import simulate
-p = argparse.ArgumentParser()
-simulate.add_arguments(p)
-sys.exit(simulate.run(p.parse_args(sys.argv[1:])))
-"""
-
 
 def main(quick: bool = False) -> None:
     """Time the default survey's simulation and print wall time, memory and sizes."""
@@ -31,7 +23,10 @@ def main(quick: bool = False) -> None:
         args = ["--out", str(out)] + (["--legs", "2"] if quick else [])
         start = time.perf_counter()
         proc = subprocess.run(
-            [sys.executable, "-c", _CHILD, *args], capture_output=True, text=True, check=False
+            [sys.executable, "-m", "pipeline.cli", "simulate", *args],
+            capture_output=True,
+            text=True,
+            check=False,
         )
         wall = time.perf_counter() - start
         if proc.returncode != 0:

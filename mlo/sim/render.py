@@ -104,7 +104,7 @@ class SonarSpec:
     absorption_db_m: float = 0.15
     tvg_log_factor: float = 27.0
     tvg_absorption_db_m: float = 0.10
-    volume_scatter: float = 3e-9
+    volume_scatter: float = 8e-10
     noise_power: float = 5e-15
     pulse_bins: float = 3.0
     looks: int = 1

@@ -385,7 +385,8 @@ def make_solid(obj: Mapping[str, Any], seabed: Seabed | None = None) -> Solid:
         (``x``/``y`` default 0). ``params`` as in truth.json; rocks and boulders
         also carry ``parts`` (rows of dx, dy, dz, a, b, c, bearing, tilt) and every
         object a ``material`` (key of :data:`MATERIALS`). ``orientation_deg`` is
-        the bearing of the object's long axis in the scene frame.
+        the bearing of the object's long axis in the scene frame. A cone given only
+        ``radius_m`` gets the paper's top radius 0.5 r and height 0.8 r.
     seabed : Seabed, optional
         The object rests on ``seabed.height`` at its centre (0 when None).
 
@@ -423,8 +424,9 @@ def make_solid(obj: Mapping[str, Any], seabed: Seabed | None = None) -> Solid:
         )
     if cls == "cone" or subtype == "tyre":
         r0 = float(p["radius_m"])
-        h = float(p["height_m"])
-        r1 = float(p.get("top_radius_m", r0))
+        # a cone without its other dimensions has the paper's: top 0.5 r, height 0.8 r
+        h = float(p.get("height_m", 0.8 * r0)) if cls == "cone" else float(p["height_m"])
+        r1 = float(p.get("top_radius_m", 0.5 * r0 if cls == "cone" else r0))
         base = np.array([x0, y0, z0 - burial])
         return VerticalFrustum(
             center=base + np.array([0.0, 0.0, h / 2]),
