@@ -29,7 +29,7 @@ def object_views(
     slant_range_max_m: float,
     n_samples: int,
     heading_true_offset_deg: np.ndarray,
-    min_ground_range_m: float = 1.0,
+    min_ground_range_m: float = 3.0,
 ) -> list[dict[str, Any]]:
     """One view dict per object for one leg.
 
@@ -52,7 +52,9 @@ def object_views(
     heading_true_offset_deg : ndarray, shape (n_pings,)
         True bearing of grid north at each ping (grid -> true heading).
     min_ground_range_m : float
-        Objects nearer than this to nadir are not in the swath.
+        Objects nearer than this to nadir are not in the swath (default 3 m: under
+        the vehicle the first bottom return and near-vertical incidence leave no
+        usable shadow).
 
     Returns
     -------
