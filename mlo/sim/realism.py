@@ -13,6 +13,7 @@ boxes in it, so the same code measures a real XTF leg and a simulated one:
   to 1/e along samples and along pings;
 - :func:`region_ratio`: mean of a box (shadow, or the brightest pixels of a
   highlight box) over the mean of the seabed beside it, along track;
+- :func:`seabed_statistics`: all of the above for one flat-seabed box;
 - :func:`plain_seabed_mask`, :func:`find_box`: where a simulated leg sees plain
   base sediment (no ripples, patches or objects), to pick its flat-seabed box.
 """
@@ -35,6 +36,7 @@ __all__ = [
     "local_normalise",
     "plain_seabed_mask",
     "region_ratio",
+    "seabed_statistics",
 ]
 
 Box = tuple[slice, slice]
@@ -265,3 +267,44 @@ def find_box(mask: np.ndarray, shape: tuple[int, int]) -> Box | None:
     r, c = centres[0]
     r0, c0 = r - rows // 2, c - cols // 2
     return slice(int(r0), int(r0 + rows)), slice(int(c0), int(c0 + cols))
+
+
+def seabed_statistics(
+    image: np.ndarray, box: Box, *, d_sample_m: float, d_ping_m: float
+) -> dict[str, float]:
+    """Every flat-seabed statistic of one box, as one flat dict (a table row).
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_pings, n_samples)
+        Intensity (locally normalised here, over the whole image).
+    box : (slice, slice)
+        Flat-seabed rows and columns.
+    d_sample_m, d_ping_m : float
+        Sample spacing along range and ping spacing along track, metres
+        (turn correlation lengths into metres).
+
+    Returns
+    -------
+    dict
+        Weibull shape and KS distance, Gamma shape and KS distance, Rayleigh KS
+        distance, coefficient of variation, K shape by moments, lag-1
+        autocorrelation along range and along track, and the 1/e correlation
+        lengths in metres.
+    """
+    n = local_normalise(image)[box]
+    fits = fit_families(n)
+    corr = correlation_length(n)
+    return {
+        "weibull k": fits["weibull"]["shape"],
+        "weibull KS": fits["weibull"]["ks"],
+        "gamma shape": fits["gamma"]["shape"],
+        "gamma KS": fits["gamma"]["ks"],
+        "rayleigh KS": fits["rayleigh"]["ks"],
+        "cv": fits["moments"]["cv"],
+        "K nu (moments)": k_shape_moments(n),
+        "acf range lag1": corr["acf_range"][1],
+        "acf along lag1": corr["acf_along"][1],
+        "corr len range (m)": corr["len_range"] * d_sample_m,
+        "corr len along (m)": corr["len_along"] * d_ping_m,
+    }
