@@ -220,8 +220,13 @@ def find_pairs(
             )
         )
     if image is not None:
+        # Highlights already in a candidate are done; one linked only to a speck of
+        # MRF shadow too small for a pair may still have a faint shadow behind it.
         linked = np.zeros(n_h + 1, dtype=bool)
-        linked[lh] = True
+        for cand in out:
+            r0, _, c0, _ = cand.bbox
+            rr, cc = np.nonzero(cand.highlight_mask)
+            linked[np.unique(lab_h[rr + r0, cc + c0])] = True
         out.extend(
             _weak(
                 labels,

@@ -13,8 +13,9 @@ MRF masks, and builds a :class:`mlo.contact.Contact`. A contact is flagged, not 
   ``SizeLimits.max_height_m`` can cast from that altitude and range, or it runs into the
   snippet's edge (uncontrolled growth);
 - detection already found it too large for a mine (``Candidate.flag``);
-- the snakes' regions have no contrast: shadow mean over ``max_shadow_ratio`` of the
-  background mean, or highlight mean under ``min_highlight_ratio`` of it.
+- the snakes' regions lack a mine's contrast: highlight mean under
+  ``min_highlight_ratio`` of the background mean, or shadow mean over
+  ``max_shadow_ratio`` of it with a highlight under ``strong_highlight_ratio``.
 
 Snippet rows and columns follow mlo/contact.py: rows pings, columns ground range away
 from the sonar; pixels outside the leg are NaN.
@@ -55,18 +56,25 @@ class SnakeParams(dict):
     max_iter : int
         Most descent steps (default 300).
     max_shadow_ratio : float
-        Largest shadow/background mean ratio of a real shadow (default 1.0: at long
-        range beam spreading and noise can fill a mine's shadow in entirely, so only a
-        "shadow" brighter than the seabed is rejected).
+        Largest shadow/background mean ratio of a real shadow, unless the highlight is
+        strong (default 0.5).
+    strong_highlight_ratio : float
+        A contact whose shadow is fainter than ``max_shadow_ratio`` is kept if its
+        highlight mean is at least this many times the background's (default 4.0: at
+        long range beam spreading and noise can fill a mine's shadow in entirely, while
+        its highlight stays). A "shadow" brighter than the seabed is always rejected.
     min_highlight_ratio : float
-        Least highlight/background mean ratio of a real highlight (default 1.5).
+        Least highlight/background mean ratio of a real highlight (default 2.2; rock
+        and gravel texture makes highlight-shadow pairs of mine size whose highlight
+        is about twice the seabed's; the simulated mines' are 2.3 to 12 times).
     """
 
     DEFAULTS: Mapping[str, Any] = {
         "smooth": 0.5,
         "max_iter": 300,
-        "max_shadow_ratio": 1.0,
-        "min_highlight_ratio": 1.5,
+        "max_shadow_ratio": 0.5,
+        "strong_highlight_ratio": 4.0,
+        "min_highlight_ratio": 2.2,
     }
 
     def __init__(self, **kw: Any) -> None:
@@ -119,6 +127,7 @@ def judge(
     limits: SizeLimits,
     max_shadow_ratio: float,
     min_highlight_ratio: float,
+    strong_highlight_ratio: float = 4.0,
 ) -> tuple[str | None, dict[str, float]]:
     """False-alarm reason (or None) and the measured sizes of a snake result."""
     hm, sm = state_masks(state, shape)
@@ -158,8 +167,13 @@ def judge(
         ratio_h = info["mean_highlight"] / mb
         sizes["shadow_ratio"] = float(ratio_s)
         sizes["highlight_ratio"] = float(ratio_h)
-        if not ratio_s <= max_shadow_ratio:
-            reasons.append(f"shadow not dark: mean {ratio_s:.2f} x background")
+        if not ratio_s <= 1.0:
+            reasons.append(f"shadow brighter than the seabed: mean {ratio_s:.2f} x background")
+        elif ratio_s > max_shadow_ratio and not ratio_h >= strong_highlight_ratio:
+            reasons.append(
+                f"shadow faint (mean {ratio_s:.2f} x background) and highlight not strong "
+                f"({ratio_h:.2f} x)"
+            )
         if not ratio_h >= min_highlight_ratio:
             reasons.append(f"highlight not bright: mean {ratio_h:.2f} x background")
     return ("; ".join(reasons) or None), sizes
@@ -210,6 +224,7 @@ def _snake_contact(
             limits=limits,
             max_shadow_ratio=params["max_shadow_ratio"],
             min_highlight_ratio=params["min_highlight_ratio"],
+            strong_highlight_ratio=params["strong_highlight_ratio"],
         )
         reason = "; ".join(r for r in (prior_reason, fa) if r) or None
     if hm.any():
