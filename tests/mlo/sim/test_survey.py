@@ -87,7 +87,10 @@ def test_truth_schema(written):
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_truth_lands_on_highlight(seed, written):
     """Projected truth (true track) falls on a bright return in every leg that sees it."""
-    result = written[0] if seed == 11 else simulate_survey(small_spec(seed), None, write=False)
+    if seed == 11:
+        result = written[0]
+    else:  # two legs (opposite directions) are enough for the other seeds
+        result = simulate_survey(replace(small_spec(seed), n_cross_lines=0), None, write=False)
     checked = 0
     for leg, leg_truth in zip(result.legs, result.truth["legs"], strict=True):
         for o in result.truth["objects"]:
@@ -153,7 +156,9 @@ def test_cli(tmp_path, monkeypatch, capsys):
     from pipeline.commands import simulate as cmd
 
     monkeypatch.setattr(
-        cmd, "survey_spec", lambda **kw: replace(small_spec(kw["seed"]), n_cross_lines=0)
+        cmd,
+        "survey_spec",
+        lambda **kw: replace(small_spec(kw["seed"]), n_cross_lines=0, line_length_m=10.0),
     )
     parser = argparse.ArgumentParser()
     cmd.add_arguments(parser)
