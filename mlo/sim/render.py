@@ -3,7 +3,9 @@
 Per ping and side, the horizontal beam is split into a few sub-beams (azimuth
 offsets weighted by the two-way horizontal beam pattern). Each sub-beam is a
 fan of rays in its vertical plane, one ray per seabed sample along ground
-range (jittered, finer than a range bin). For each ray:
+range (one per recorded-sample spacing, randomly jittered, staggered between
+sub-beams so that together they sample the seabed finer than a range bin).
+For each ray:
 
 - the seabed sample is visible when no nearer seabed sample of the same fan
   rises above the ray (running minimum of the depression angle: seabed
@@ -20,12 +22,13 @@ local normal (rough, rippled seabed), the vertical beam pattern tilted by roll,
 two-way spreading and absorption. Hit energies are summed into raw
 slant-range bins with volume reverberation in the water column and electronic
 noise, spread over the pulse envelope and summed to the recorded samples. Each
-recorded envelope is the root of that power times fully developed speckle (the
-mean of a few independent Rayleigh looks, as a recorder averaging its
-oversampled envelope); with the seabed's gamma texture in the power the
-returns are K-distributed. A time-varied gain that does not match the true
-losses (an imperfect TVG, as in real systems) is applied. Output is envelope
-amplitude in counts.
+recorded envelope is the root of that power times fully developed speckle
+(independent Rayleigh looks per raw bin, averaged over a window slightly wider
+than a recorded sample, as a recorder averaging its oversampled envelope;
+matched to the real Scotsman leg's flat-seabed statistics); with the seabed's
+gamma texture in the power the returns are K-distributed. A time-varied gain
+that does not match the true losses (an imperfect TVG, as in real systems) is
+applied. Output is envelope amplitude in counts.
 
 Everything is vectorised over pings, sides, sub-beams and samples (blocks of
 pings bound the memory); the only Python loops are over ping blocks and objects.
