@@ -337,16 +337,19 @@ def _render_block(
     n_p = pos.shape[0]
     n_k = offsets.size
     shape = (n_p, 2, n_k, n_g)
+    # the per-ray arrays are float32 (metres to ~1e-5 over the scene, energies far
+    # from float32 limits): half the memory traffic of float64
+    f32 = np.float32
     hd = np.deg2rad(heading)[:, None, None]
     bearing = hd + side_sign[None, :, None] * np.pi / 2 + offsets[None, None, :]  # (P, 2, K)
-    ux, uy = np.sin(bearing), np.cos(bearing)
-    ax, ay = np.sin(hd), np.cos(hd)
-    shift = (altitude * np.tan(np.deg2rad(pitch)))[:, None, None]  # along-track footprint shift
+    ux, uy = np.sin(bearing).astype(f32), np.cos(bearing).astype(f32)
+    ax, ay = np.sin(hd).astype(f32), np.cos(hd).astype(f32)
+    shift = (altitude * np.tan(np.deg2rad(pitch)))[:, None, None].astype(f32)  # footprint shift
     stagger = (np.arange(n_k) / n_k)[None, None, :, None]
-    g = g_lo + dg * (np.arange(n_g) + stagger + rng.uniform(0.0, 1.0 / n_k, shape))
-    sx = pos[:, 0, None, None, None]
-    sy = pos[:, 1, None, None, None]
-    sz = pos[:, 2, None, None, None]
+    g = (g_lo + dg * (np.arange(n_g) + stagger + rng.uniform(0.0, 1.0 / n_k, shape))).astype(f32)
+    sx = pos[:, 0, None, None, None].astype(f32)
+    sy = pos[:, 1, None, None, None].astype(f32)
+    sz = pos[:, 2, None, None, None].astype(f32)
     px = sx + g * ux[..., None] + (shift * ax)[..., None]
     py = sy + g * uy[..., None] + (shift * ay)[..., None]
     h, hx, hy, lam, tex = scene.seabed.sample(px, py)
@@ -368,12 +371,12 @@ def _render_block(
         np.deg2rad(spec.depression_deg)
         + side_sign[None, :, None, None] * np.deg2rad(roll)[:, None, None, None]
     )
-    beam2 = _vertical_pattern(alpha, axis, spec) ** 2
+    beam2 = (_vertical_pattern(alpha, axis, spec) ** 2).astype(f32)
     w = weights[None, None, :, None]
-    loss = rng_sb**-4 * 10 ** (-2 * spec.absorption_db_m * rng_sb / 10)
-    area = g * dphi * dg / nz
+    loss = rng_sb ** f32(-4) * f32(10) ** (f32(-0.2 * spec.absorption_db_m) * rng_sb)
+    area = g * f32(dphi * dg) / nz
     e_sb = sigma * area * beam2 * w * loss
-    e_sb = np.where(visible & (cos_i > 0), e_sb, 0.0)
+    e_sb = np.where(visible & (cos_i > 0), e_sb, f32(0.0))
     e_sb[:, ~active] = 0.0
 
     # objects: analytic intersection of the rays of the fans that pass near each one

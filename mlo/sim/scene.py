@@ -282,23 +282,27 @@ class Seabed:
             Height (m), dh/dx, dh/dy, Lambert coefficient (linear), K texture (mean 1).
         """
         shape = np.shape(x)
-        x = np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel()
-        y = np.atleast_1d(np.asarray(y, dtype=np.float64)).ravel()
+        # float32 coordinates stay float32 (the renderer's rays); anything else is float64
+        dtype = np.float32 if np.asarray(x).dtype == np.float32 else np.float64
+        x = np.atleast_1d(np.asarray(x, dtype=dtype)).ravel()
+        y = np.atleast_1d(np.asarray(y, dtype=dtype)).ravel()
         fine, dhx, dhy = self._bilinear(x, y, self.fine, self.spec.grid_m, True)
         coarse, _, _ = self._bilinear(x, y, self.coarse, self.coarse_m, False)
-        h = fine[0] + (self.spec.slope[0] * x + self.spec.slope[1] * y)
-        hx = dhx + self.spec.slope[0]
-        hy = dhy + self.spec.slope[1]
+        sx, sy = dtype(self.spec.slope[0]), dtype(self.spec.slope[1])
+        h = (fine[0] + (sx * x + sy * y)).astype(dtype)
+        hx = (dhx + sx).astype(dtype)
+        hy = (dhy + sy).astype(dtype)
         for i, rf in enumerate(self.spec.ripples):
             # evaluated only where the field's window is non-zero
             where = np.nonzero(coarse[2 + i] > 0)[0]
             if where.size == 0:
                 continue
-            amp = rf.amplitude_m * coarse[2 + i][where]
+            amp = dtype(rf.amplitude_m) * coarse[2 + i][where]
             bearing = np.deg2rad(rf.crest_bearing_deg + 90.0)
-            kx = 2 * np.pi / rf.wavelength_m * np.sin(bearing)
-            ky = 2 * np.pi / rf.wavelength_m * np.cos(bearing)
-            phase = kx * x[where] + ky * y[where] + 2 * np.pi * rf.sinuosity * coarse[1][where]
+            kx = dtype(2 * np.pi / rf.wavelength_m * np.sin(bearing))
+            ky = dtype(2 * np.pi / rf.wavelength_m * np.cos(bearing))
+            wander = dtype(2 * np.pi * rf.sinuosity) * coarse[1][where]
+            phase = kx * x[where] + ky * y[where] + wander
             sin_p, cos_p = np.sin(phase), np.cos(phase)
             # sin 2p = 2 sin p cos p, cos 2p = 1 - 2 sin^2 p: two transcendentals, not four
             h[where] += amp * (sin_p + rf.asymmetry * sin_p * cos_p)
