@@ -1,0 +1,236 @@
+"""The whole pipeline: accuracy of ``mlo demo`` over seeds, and scaling with legs and workers.
+
+Accuracy
+    The built-in survey (:func:`mlo.sim.simulate.default_survey`, 6 legs, 24 objects)
+    simulated with several seeds, run through :func:`pipeline.graph.run_survey` on the
+    XTF files exactly as ``mlo demo`` does (2 workers), and scored with
+    :func:`pipeline.evaluate.score_run`: fused targets against single views, mean,
+    standard deviation, min and max over the seeds.
+Scaling
+    Wall time of :func:`run_survey` (cache off) on 1, 2, 4 and 8 legs of one survey,
+    with 1 and 2 single-threaded workers of a :class:`distributed.LocalCluster`,
+    measured side by side in this run (the cluster's start-up and the workers' first
+    imports are not counted); the time per leg, a linear fit, the speed-up of 2
+    workers over 1, and the largest resident memory of any worker during the run,
+    which should stay that of one leg whatever the number of legs.
+
+``python -m benchmarks pipeline [--quick]``; quick mode: one seed of a 2-leg survey
+with short lines, scaling on its 2 legs with 1 and 2 workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import importlib
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+METRICS = (
+    ("mine_detection_rate", "mine detection rate"),
+    ("mine_correct_class_rate_all", "mines of the correct class"),
+    ("mine_not_mine_accuracy", "mine / not-mine accuracy"),
+    ("clutter_rejection", "clutter rejection"),
+    ("false_mine_targets_per_km2", "false mine calls per km2"),
+    ("localisation_median_m", "localisation median (m)"),
+)
+
+_STAGE_MODULES = (
+    "mlo.io",
+    "mlo.preprocess",
+    "mlo.detect",
+    "mlo.extract",
+    "mlo.classify",
+    "mlo.geo",
+    "mlo.evidence",
+    "pipeline.associate",
+    "pipeline.fuse",
+)
+
+
+class _PeakMemory:
+    """Largest resident memory of some processes, sampled every 50 ms in a thread.
+
+    (A worker's own ``ru_maxrss`` would not do: a forked worker starts with its
+    parent's.)
+    """
+
+    def __init__(self, pids):
+        import psutil
+
+        self._procs = [psutil.Process(pid) for pid in pids]
+        self.peak_mib = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        import psutil
+
+        while not self._stop.is_set():
+            for proc in self._procs:
+                with contextlib.suppress(psutil.Error):  # a worker that has just exited
+                    self.peak_mib = max(self.peak_mib, proc.memory_info().rss / 2**20)
+            self._stop.wait(0.05)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+
+def _warm_up() -> None:
+    """Import every stage's modules (a fresh worker's first task would pay for it)."""
+    for name in _STAGE_MODULES:
+        importlib.import_module(name)
+
+
+def _cluster(workers: int):
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        silence_logs=40,
+        config={"scheduler": "synchronous"},  # as run_survey's own LocalCluster
+    )
+    client = Client(cluster)
+    client.run(_warm_up)
+    return cluster, client
+
+
+def _quick_spec(seed: int, legs: int):
+    from mlo.sim.simulate import survey_spec
+
+    return dataclasses.replace(
+        survey_spec(seed=seed, legs=legs, objects=6),
+        line_length_m=40.0,
+        line_spacing_m=20.0,
+        object_area_m=(12.0, 12.0),
+        min_separation_m=6.0,
+    )
+
+
+def _simulate(spec, folder: Path):
+    from mlo.sim.simulate import simulate_survey
+
+    start = time.perf_counter()
+    result = simulate_survey(spec, folder)
+    return result, time.perf_counter() - start
+
+
+def accuracy(surveys, work: Path) -> None:
+    """Score each (seed, simulated survey) on a 2-worker cluster; print the spread."""
+    from pipeline.config import PipelineConfig
+    from pipeline.evaluate import score_run
+    from pipeline.graph import run_survey
+
+    config = PipelineConfig().replace(cache={"enabled": False})
+    rows = []
+    print(f"accuracy over {len(surveys)} seed(s), 2 workers")
+    cluster, client = _cluster(2)
+    try:
+        for seed, result, sim_s in surveys:
+            out = work / f"seed{seed}"
+            start = time.perf_counter()
+            summary = run_survey(result.paths, out, config, scheduler=client)
+            run_s = time.perf_counter() - start
+            score = score_run(result.truth, out)
+            rows.append(score)
+            f, s = score["fused"], score["single_view"]
+            print(
+                f"  seed {seed}: {len(result.paths)} legs, {len(result.truth['objects'])} objects, "
+                f"{summary.n_contacts} contacts, {summary.n_targets} targets; simulate "
+                f"{sim_s:.1f} s, run {run_s:.1f} s; mines of the correct class fused "
+                f"{f['mine_correct_class_rate_all']:.3f} / single "
+                f"{s['mine_correct_class_rate_all']:.3f}",
+                flush=True,
+            )
+    finally:
+        client.close()
+        cluster.close()
+    head = f"{'fused: mean +- sd [min, max]':>34s}   {'single view: mean +- sd':>24s}"
+    print(f"\n  {'metric':28s} {head}")
+    for key, label in METRICS:
+        fused = np.array([r["fused"][key] for r in rows], dtype=float)
+        single = np.array([r["single_view"][key] for r in rows], dtype=float)
+        print(
+            f"  {label:28s} {np.nanmean(fused):9.3f} +- {np.nanstd(fused):6.3f} "
+            f"[{np.nanmin(fused):.3f}, {np.nanmax(fused):.3f}]   "
+            f"{np.nanmean(single):10.3f} +- {np.nanstd(single):6.3f}"
+        )
+
+
+def scaling(result, leg_counts, runs, work: Path) -> None:
+    """Wall time and worker peak memory for each (workers, legs) in ``runs``."""
+    from pipeline.config import PipelineConfig
+    from pipeline.graph import run_survey
+
+    pings = [leg["n_pings"] for leg in result.truth["legs"]]
+    print(
+        f"\nscaling: legs of {int(np.mean(pings))} pings x {result.legs[0].sizes['sample']} "
+        "samples x 2 sides; cache off; seconds of run_survey only"
+    )
+    config = PipelineConfig().replace(cache={"enabled": False})
+    times: dict[tuple[int, int], float] = {}
+    print(f"  {'workers':>7s} {'legs':>5s} {'wall s':>8s} {'s / leg':>8s} {'peak worker MiB':>16s}")
+    for workers, k in runs:
+        cluster, client = _cluster(workers)
+        try:
+            pids = list(client.run(os.getpid).values())
+            with _PeakMemory(pids) as memory:
+                start = time.perf_counter()
+                summary = run_survey(
+                    result.paths[:k], work / f"scale-w{workers}-l{k}", config, scheduler=client
+                )
+                wall = time.perf_counter() - start
+        finally:
+            client.close()
+            cluster.close()
+        if summary.n_failed:
+            print(f"  failures: {summary.failures}")
+        times[(workers, k)] = wall
+        print(
+            f"  {workers:7d} {k:5d} {wall:8.1f} {wall / k:8.2f} {memory.peak_mib:16.0f}", flush=True
+        )
+    for k in leg_counts:
+        if (1, k) in times and (2, k) in times:
+            ratio = times[(1, k)] / times[(2, k)]
+            print(f"  speed-up of 2 workers over 1 on {k} legs: {ratio:.2f}x")
+    one = [k for k in leg_counts if (1, k) in times]
+    if len(one) >= 2:
+        slope, intercept = np.polyfit(np.array(one, float), [times[(1, k)] for k in one], 1)
+        print(f"  1 worker: wall ~ {intercept:.1f} s + {slope:.2f} s per leg (linear fit)")
+
+
+def main(quick: bool = False) -> None:
+    from mlo.sim.simulate import survey_spec
+
+    with tempfile.TemporaryDirectory(prefix="mlo-bench-pipeline-") as tmp:
+        work = Path(tmp)
+        if quick:
+            result, sim_s = _simulate(_quick_spec(1, 2), work / "quick" / "legs")
+            accuracy([(1, result, sim_s)], work)
+            scaling(result, [2], [(1, 2), (2, 2)], work)
+            return
+        surveys = []
+        for seed in (20260614, 1, 2, 3, 4):
+            result, sim_s = _simulate(survey_spec(seed=seed), work / f"sim{seed}")
+            surveys.append((seed, result, sim_s))
+        accuracy(surveys, work)
+        eight, _ = _simulate(survey_spec(legs=8), work / "sim8")
+        legs = [1, 2, 4, 8]
+        scaling(eight, legs, [(w, k) for w in (1, 2) for k in legs], work)
+
+
+if __name__ == "__main__":
+    main()
