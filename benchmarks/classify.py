@@ -25,8 +25,8 @@
    no skipping (and the largest difference of the two best distances);
 5. what skipping and early abandonment do to time and to error.
 
-The membership defaults of :mod:`mlo.classify` were calibrated on scene seeds 1
-and 2 of the generator below; this benchmark evaluates seeds 10 and up.
+The membership defaults of :mod:`mlo.classify` were calibrated on scene seeds 1-5
+of the generator below (420 views); this benchmark evaluates seeds 10-13 (quick: 10).
 """
 
 from __future__ import annotations

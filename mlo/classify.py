@@ -119,9 +119,9 @@ MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
 #: falling otherwise), constant outside. A floor > 0 keeps a class possible whatever
 #: the highlight says (an end-on cylinder's highlight is short).
 ELONGATION: dict[str, tuple[float, float, float]] = {
-    "cylinder": (1.5, 4.0, 0.4),
-    "sphere": (8.0, 4.0, 0.0),
-    "cone": (8.0, 4.0, 0.0),
+    "cylinder": (1.5, 4.0, 0.6),
+    "sphere": (10.0, 5.0, 0.0),
+    "cone": (10.0, 5.0, 0.0),
 }
 
 #: Cone models: the paper's one-parameter cone (top = 0.5 x base, height = 0.8 x base)
@@ -155,7 +155,7 @@ def omega_haus(
     *,
     best_m: float | None = None,
     expected_m: float = 0.1,
-    sigma_m: float = 0.4,
+    sigma_m: float = 0.6,
     relative_sigma_m: float = 0.2,
 ) -> np.ndarray:
     """Membership of a best Hausdorff distance (paper section 3.5, relaxed).
@@ -181,7 +181,7 @@ def omega_haus(
         factors; default ``hausdorff_m`` itself (no relative term).
     expected_m : float, default 0.1
         Modelling error expected of every view (one pixel of 0.1 m), metres.
-    sigma_m : float, default 0.4
+    sigma_m : float, default 0.6
         Absolute fall-off of the best fit beyond ``expected_m``.
     relative_sigma_m : float, default 0.2
         Fall-off of this class's distance beyond the contact's expected distance.
@@ -193,9 +193,10 @@ def omega_haus(
 
     Notes
     -----
-    Defaults were calibrated on simulated single views of seeds 1 and 2 of the
-    benchmark's scene generator (rich simulator, true masks); the benchmark reports
-    accuracy on other seeds.
+    The defaults here and in :data:`ELONGATION` were chosen by a grid search on 420
+    simulated single views (seeds 1-5 of ``benchmarks/classify.py``'s scene
+    generator: rich simulator, true masks); the benchmark reports accuracy on
+    seeds 10-13, which the calibration did not see.
     """
     raw = np.asarray(hausdorff_m, dtype=np.float64)
     finite = np.isfinite(raw)
@@ -881,7 +882,7 @@ def classify_contact(
     *,
     clutter_threshold: float = 0.18,
     haus_expected_m: float = 0.1,
-    haus_sigma_m: float = 0.4,
+    haus_sigma_m: float = 0.6,
     haus_relative_sigma_m: float = 0.2,
     skip_cheap_zero: bool = True,
     early_abandon: bool = True,
@@ -902,7 +903,7 @@ def classify_contact(
         Needs ``shadow_mask``, ``highlight_mask`` and ``geometry``.
     clutter_threshold : float, default 0.18
         Passed to :func:`mlo.evidence.mass_from_memberships` (the paper's threshold).
-    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, default 0.1, 0.4, 0.2
+    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, default 0.1, 0.6, 0.2
         :func:`omega_haus` parameters (``expected_m``, ``sigma_m``, ``relative_sigma_m``).
     skip_cheap_zero : bool, default True
         Do not search a class whose ``omega_high`` or best possible ``omega_par`` on

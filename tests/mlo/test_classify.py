@@ -98,7 +98,7 @@ def test_skip_is_recorded():
     )
     out = classify_contact(pipe)
     rec = out.info["classify"]
-    assert rec["initial"]["elongation"] > 8.0
+    assert rec["initial"]["elongation"] > 10.0
     for cls in ("sphere", "cone"):
         assert out.fits[cls].skipped.startswith("cheap factors zero")
         assert out.fits[cls].n_evaluated == 0 and out.fits[cls].omega_final == 0.0
@@ -165,12 +165,12 @@ def test_memberships():
     assert omega_par("cylinder", {"radius_m": 0.15, "length_m": 2.0}) == pytest.approx(0.5)
     assert omega_par("cylinder", {"radius_m": 0.4, "length_m": 5.0}) == 0.0
     assert omega_par("sphere", {"radius_m": 1.075}) == pytest.approx(0.5)
-    assert omega_high("cylinder", 1.0) == pytest.approx(0.4) and omega_high("cylinder", 6.0) == 1.0
+    assert omega_high("cylinder", 1.0) == pytest.approx(0.6) and omega_high("cylinder", 6.0) == 1.0
     # Relative term: 0.2 m worse than the contact's best fit costs exp(-1/2).
-    assert omega_haus(0.5, best_m=0.3) == pytest.approx(np.exp(-0.5 * (0.2 / 0.4) ** 2 - 0.5))
+    assert omega_haus(0.5, best_m=0.3) == pytest.approx(np.exp(-0.5 * (0.2 / 0.6) ** 2 - 0.5))
     assert omega_haus(0.3, best_m=0.3) == omega_haus(0.3)
-    assert omega_high("sphere", 1.0) == 1.0 and omega_high("sphere", 8.0) == 0.0
-    assert omega_high("sphere", 6.0) == pytest.approx(0.5)
+    assert omega_high("sphere", 1.0) == 1.0 and omega_high("sphere", 10.0) == 0.0
+    assert omega_high("sphere", 7.5) == pytest.approx(0.5)
     assert omega_high("cone", float("nan")) == 1.0
     with pytest.raises(ConfigError, match="valid classes"):
         omega_high("torus", 1.0)
