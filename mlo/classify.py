@@ -104,10 +104,10 @@ __all__ = [
 
 #: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres.
 #: ``omega_par`` is 1 on [low, high] and falls linearly to 0 at ``low - ramp`` and
-#: ``high + ramp``. Chosen for general ground mines: cylinders (e.g. MK-36/Manta-like
-#: ground mines, Rockan excluded) of radius 0.2-0.6 m and length 1-3.5 m; spherical
-#: moored/ground mines of radius 0.3-1.0 m; truncated cones (Manta, Sigeel-like) of base
-#: radius 0.4-1.2 m.
+#: ``high + ramp``. The paper's "general mine-like dimensions", chosen (not fitted):
+#: cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m, spherical mines of
+#: radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass another table to
+#: :func:`omega_par` for a mission-specific classifier. Burial is not constrained.
 MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
     "cylinder": {"radius_m": (0.2, 0.6, 0.1), "length_m": (1.0, 3.5, 0.5)},
     "sphere": {"radius_m": (0.3, 1.0, 0.15)},
