@@ -462,13 +462,13 @@ def _accumulate(
 ) -> None:
     """Sum ray energies (shape (P, 2, K, G)) into raw slant-range bins (2, P, n_raw)."""
     n_p = ranges.shape[0]
-    b = np.floor(ranges / d_raw).astype(np.intp)
-    keep = (energy > 0) & (b >= 0) & (b < n_raw)
-    p_idx = np.broadcast_to(np.arange(n_p)[:, None, None, None], ranges.shape)[keep]
-    s_idx = np.broadcast_to(np.arange(2)[None, :, None, None], ranges.shape)[keep]
-    flat = (s_idx * n_p + p_idx) * n_raw + b[keep]
-    binned = np.bincount(flat, weights=energy[keep], minlength=2 * n_p * n_raw)
-    binned = binned.reshape(2, n_p, n_raw)
+    # every ray is binned (no boolean compaction): rays beyond the last bin go to one
+    # spare bin per (side, ping) that is dropped, and rays without a return carry 0
+    b = np.minimum((ranges * (1.0 / d_raw)).astype(np.int32), n_raw)
+    row = (np.arange(2)[None, :] * n_p + np.arange(n_p)[:, None]).astype(np.int32) * (n_raw + 1)
+    flat = (b + row[:, :, None, None]).ravel()
+    binned = np.bincount(flat, weights=energy.ravel(), minlength=2 * n_p * (n_raw + 1))
+    binned = binned.reshape(2, n_p, n_raw + 1)[..., :n_raw]
     if comp_out is not None:
         comp_out[name] += binned
     if power_out is not None:
