@@ -564,7 +564,15 @@ def _params_dict(cls: str, p: np.ndarray, cone_model: str) -> dict[str, float]:
 class _Search:
     """Evaluates candidates of one class, keeps the best with the mine-like tie-break."""
 
-    def __init__(self, problem: _Problem, cls: str, *, cone_model: str, early_abandon: bool):
+    def __init__(
+        self,
+        problem: _Problem,
+        cls: str,
+        *,
+        cone_model: str,
+        early_abandon: bool,
+        dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
+    ):
         self.problem, self.cls = problem, cls
         self.cone_model = cone_model
         self.early_abandon = early_abandon
@@ -574,14 +582,15 @@ class _Search:
         self.best_p: np.ndarray | None = None
         self.best_key = (-np.inf, -np.inf)
         self.best_shift = np.zeros(2)
-        mid = {k: 0.5 * (lo + hi) for k, (lo, hi, _) in MINE_DIMENSIONS[cls].items()}
-        span = {k: hi - lo for k, (lo, hi, _) in MINE_DIMENSIONS[cls].items()}
+        self.dimensions = dimensions
+        mid = {k: 0.5 * (lo + hi) for k, (lo, hi, _) in dimensions[cls].items()}
+        span = {k: max(hi - lo, 1e-9) for k, (lo, hi, _) in dimensions[cls].items()}
         self._mid, self._span = mid, span
 
     def _tie_key(self, p: np.ndarray) -> tuple[float, float]:
         d = _params_dict(self.cls, p, self.cone_model)
         typical = -sum(abs(d[k] - self._mid[k]) / self._span[k] for k in self._mid)
-        return (float(omega_par(self.cls, d)), typical)
+        return (float(omega_par(self.cls, d, dimensions=self.dimensions)), typical)
 
     def evaluate(self, p: np.ndarray, best_m: float) -> tuple[np.ndarray, float]:
         """Distances of candidates ``p`` (n, k); returns (distances, best after them)."""
@@ -616,17 +625,24 @@ class _Search:
                 self.best_shift = shift
 
 
-def _size_cap(cls: str, name: str) -> float:
+def _size_cap(
+    cls: str, name: str, dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]]
+) -> float:
     """Largest size searched, metres: 1.25 x the outer edge of the plausible range.
 
     An object clearly too big for a mine can still win the match (and get
     ``omega_par = 0``) while the grid stays bounded.
     """
-    _lo, hi, ramp = MINE_DIMENSIONS[cls][name]
+    _lo, hi, ramp = dimensions[cls][name]
     return 1.25 * (hi + ramp)
 
 
-def _start(cls: str, est: InitialEstimates, step: float) -> dict[str, float]:
+def _start(
+    cls: str,
+    est: InitialEstimates,
+    step: float,
+    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
+) -> dict[str, float]:
     """Moment- and shadow-based initial parameters of a class."""
     size = est.major_m if np.isfinite(est.major_m) else est.shadow_width_m
     if cls == "cylinder":
@@ -634,13 +650,13 @@ def _start(cls: str, est: InitialEstimates, step: float) -> dict[str, float]:
         radius = max(0.5 * max(est.height_m, minor), step)
         theta = est.orientation_deg if np.isfinite(est.orientation_deg) else 0.0
         return {
-            "radius_m": min(radius, _size_cap(cls, "radius_m")),
-            "length_m": min(max(size, 2 * step), _size_cap(cls, "length_m")),
+            "radius_m": min(radius, _size_cap(cls, "radius_m", dimensions)),
+            "length_m": min(max(size, 2 * step), _size_cap(cls, "length_m", dimensions)),
             "orientation_deg": theta,
             "burial_m": max(2 * radius - est.height_m, 0.0),
         }
     radius = max(0.5 * max(size, est.shadow_width_m), step)
-    radius = min(radius, _size_cap(cls, "radius_m"))
+    radius = min(radius, _size_cap(cls, "radius_m", dimensions))
     full = CONE_HEIGHT_RATIO * radius if cls == "cone" else 2 * radius
     return {"radius_m": radius, "burial_m": float(np.clip(full - est.height_m, 0.0, full - step))}
 
@@ -654,15 +670,16 @@ def _grids(
     length_margin: float,
     max_steps: int,
     cone_model: str,
+    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
 ) -> dict[str, np.ndarray]:
     """The coarse search axes of a class: wide margins around the initial values."""
-    start = _start(cls, est, step)
+    start = _start(cls, est, step, dimensions)
     r0 = start["radius_m"]
-    r_hi = min(r0 * radius_margin, _size_cap(cls, "radius_m"))
+    r_hi = min(r0 * radius_margin, _size_cap(cls, "radius_m", dimensions))
     radius = _axis(max(step, r0 / radius_margin), max(r_hi, step), step, max_steps)
     if cls == "cylinder":
         l0 = start["length_m"]
-        l_hi = min(l0 * length_margin, _size_cap(cls, "length_m"))
+        l_hi = min(l0 * length_margin, _size_cap(cls, "length_m", dimensions))
         length = _axis(max(2 * step, l0 / length_margin), max(l_hi, 2 * step), step, max_steps)
         orientation = np.arange(0.0, 180.0 - 1e-9, 180.0 / np.ceil(180.0 / _dtheta(step, l0)))
         burial = _axis(0.0, max(2 * radius[-1] - 2 * step, 0.0), step, max_steps)
@@ -706,6 +723,7 @@ def fit_class(
     cone_model: str = "paper",
     early_abandon: bool = True,
     refine: bool = True,
+    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
     _problem: _Problem | None = None,
 ) -> tuple[dict[str, float], float, dict[str, Any]]:
     """Best-matching parameters of one class for a contact's shadow.
@@ -734,6 +752,8 @@ def fit_class(
         Stop candidates that can no longer beat the best (exact: same result).
     refine : bool, default True
         Pixel-step refinement around the coarse best.
+    dimensions : mapping, default :data:`MINE_DIMENSIONS`
+        Plausible mine dimensions: they cap the search sizes and break ties.
 
     Returns
     -------
@@ -759,10 +779,13 @@ def fit_class(
         length_margin=length_margin,
         max_steps=max_steps,
         cone_model=cone_model,
+        dimensions=dimensions,
     )
-    search = _Search(problem, cls, cone_model=cone_model, early_abandon=early_abandon)
+    search = _Search(
+        problem, cls, cone_model=cone_model, early_abandon=early_abandon, dimensions=dimensions
+    )
     if cls == "cylinder":
-        start = _start(cls, est, step)
+        start = _start(cls, est, step, dimensions)
         names = ("radius_m", "length_m", "orientation_deg", "burial_m")
         axes = [grids[n] for n in names]
         for turn in (0.0, 90.0):
@@ -857,6 +880,35 @@ def _check_choice(name: str, value: str, valid: Iterable[str]) -> None:
         raise ConfigError(msg)
 
 
+def _check_tables(
+    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
+    elongation_table: Mapping[str, tuple[float, float, float]],
+) -> None:
+    """Both membership tables cover every class with usable entries."""
+    needed = {"cylinder": ("radius_m", "length_m"), "sphere": ("radius_m",), "cone": ("radius_m",)}
+    problems = []
+    for cls, names in needed.items():
+        entry = dimensions.get(cls, {})
+        for name in names:
+            if name not in entry:
+                problems.append(f"dimensions[{cls!r}] needs {name!r}")
+        for name, value in entry.items():
+            if len(value) != 3 or not (0 <= value[0] <= value[1] and value[2] > 0):
+                problems.append(
+                    f"dimensions[{cls!r}][{name!r}] must be (low, high, ramp) "
+                    f"with 0 <= low <= high and ramp > 0, got {value!r}"
+                )
+        el = elongation_table.get(cls)
+        if el is None or len(el) != 3 or el[0] == el[1] or not 0 <= el[2] <= 1:
+            problems.append(
+                f"elongation_table[{cls!r}] must be (alpha_at_0, alpha_at_1, floor) "
+                f"with distinct alphas and floor in [0, 1], got {el!r}"
+            )
+    if problems:
+        msg = "; ".join(problems)
+        raise ConfigError(msg)
+
+
 def _check_contact(contact: Contact) -> None:
     g = contact.geometry
     problems = []
@@ -894,6 +946,8 @@ def classify_contact(
     pad_px: int = 8,
     cone_model: str = "paper",
     refine: bool = True,
+    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
+    elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
 ) -> Contact:
     """Classify one contact: per-class shadow fits, memberships and a mass function.
 
@@ -912,6 +966,11 @@ def classify_contact(
         Early abandonment in the Hausdorff matcher (lossless).
     radius_margin, length_margin, max_steps, max_sweeps, crop_margin_m, pad_px, cone_model, refine
         Search settings, see :func:`fit_class`.
+    dimensions : mapping, default :data:`MINE_DIMENSIONS`
+        Plausible mine dimensions (``omega_par``, search caps, ties): e.g. a
+        mission-specific table of the mines expected.
+    elongation_table : mapping, default :data:`ELONGATION`
+        ``omega_high`` per class.
 
     Returns
     -------
@@ -943,6 +1002,8 @@ def classify_contact(
         "pad_px": pad_px,
         "cone_model": cone_model,
         "refine": refine,
+        "dimensions": dimensions,
+        "elongation_table": elongation_table,
     }
     _check_choice("cone_model", cone_model, CONE_MODELS)
     if not 0.0 <= clutter_threshold <= 1.0:
@@ -960,6 +1021,7 @@ def classify_contact(
         if int(params[name]) != params[name] or params[name] < least:
             msg = f"{name} must be an integer >= {least}, got {params[name]}"
             raise ConfigError(msg)
+    _check_tables(dimensions, elongation_table)
     _check_contact(contact)
     t0 = time.perf_counter()
     fits: dict[str, ClassFit] = {}
@@ -983,7 +1045,7 @@ def classify_contact(
         searched: dict[str, tuple[dict[str, float], float, dict[str, Any]]] = {}
         cheap: dict[str, tuple[float, float]] = {}
         for cls in CLASSES:
-            w_high = omega_high(cls, est.elongation)
+            w_high = omega_high(cls, est.elongation, elongation_table=elongation_table)
             grids = _grids(
                 cls,
                 est,
@@ -992,9 +1054,10 @@ def classify_contact(
                 length_margin=length_margin,
                 max_steps=max_steps,
                 cone_model=cone_model,
+                dimensions=dimensions,
             )
             best_par = 1.0
-            for name, (lo, hi, ramp) in MINE_DIMENSIONS[cls].items():
+            for name, (lo, hi, ramp) in dimensions[cls].items():
                 tr = np.minimum(
                     _ramp(grids[name], lo - ramp, lo), _ramp(grids[name], hi + ramp, hi)
                 )
@@ -1018,6 +1081,7 @@ def classify_contact(
                 cone_model=cone_model,
                 early_abandon=early_abandon,
                 refine=refine,
+                dimensions=dimensions,
                 _problem=problem,
             )
         # The reference fit: the best distance among the classes the cheap factors
@@ -1036,7 +1100,7 @@ def classify_contact(
                     relative_sigma_m=haus_relative_sigma_m,
                 )
             )
-            w_par = float(omega_par(cls, fitted)) if fitted else 0.0
+            w_par = float(omega_par(cls, fitted, dimensions=dimensions)) if fitted else 0.0
             fits[cls] = ClassFit(
                 h, fitted, w_haus, w_par, w_high, w_haus * w_par * w_high, info["n_evaluated"]
             )

@@ -14,6 +14,7 @@ import pytest
 
 from mlo import shapes
 from mlo.classify import (
+    MINE_DIMENSIONS,
     ClassificationError,
     _Problem,
     _Search,
@@ -147,7 +148,9 @@ def test_initial_height_from_shadow_length():
 def test_ties_go_to_the_most_mine_like(cylinder_contact):
     est = initial_estimates(cylinder_contact)
     problem = _Problem(cylinder_contact, est, crop_margin_m=1.0, pad_px=8)
-    search = _Search(problem, "sphere", cone_model="paper", early_abandon=True)
+    search = _Search(
+        problem, "sphere", cone_model="paper", early_abandon=True, dimensions=MINE_DIMENSIONS
+    )
     search._offer(0.2, np.array([1.6, 0.0]), np.zeros(2))  # implausibly big sphere
     search._offer(0.2, np.array([0.6, 0.1]), np.zeros(2))  # same distance, mine-like
     search._offer(0.2, np.array([0.9, 0.1]), np.zeros(2))  # plausible but less typical
@@ -273,3 +276,19 @@ def test_degenerate_contacts_give_valid_masses(kind):
     assert out.mass.sum() == pytest.approx(1.0, abs=1e-12)
     for fit in out.fits.values():
         assert 0.0 <= fit.omega_final <= 1.0
+
+
+def test_mission_specific_dimension_table():
+    sph = _own_model_contact("sphere", {"radius_m": 0.5, "burial_m": 0.1})
+    small = {**MINE_DIMENSIONS, "sphere": {"radius_m": (0.2, 0.3, 0.05)}}
+    general = classify_contact(sph)
+    mission = classify_contact(sph, dimensions=small)
+    assert general.fits["sphere"].omega_par == 1.0
+    assert mission.fits["sphere"].omega_par == 0.0  # a 0.5 m sphere is not the expected mine
+    assert mission.provenance[-1]["params"]["dimensions"]["sphere"]["radius_m"] == [0.2, 0.3, 0.05]
+    with pytest.raises(ConfigError, match="needs 'length_m'"):
+        classify_contact(
+            sph, dimensions={**MINE_DIMENSIONS, "cylinder": {"radius_m": (0.2, 0.6, 0.1)}}
+        )
+    with pytest.raises(ConfigError, match="elongation_table"):
+        classify_contact(sph, elongation_table={"cylinder": (1.0, 1.0, 0.0)})
