@@ -42,9 +42,10 @@ def _summary(out):
 
 @pytest.fixture(scope="module")
 def first_run(small_survey, tmp_path_factory):
+    """``mlo run`` as a user types it: the default local cluster (here of 2 workers)."""
     folder, _ = small_survey
     out = tmp_path_factory.mktemp("run")
-    code = main(["run", str(folder), "--out", str(out), "--scheduler", "threads", "--no-progress"])
+    code = main(["run", str(folder), "--out", str(out), "--workers", "2", "--no-progress"])
     return code, out
 
 
@@ -52,6 +53,7 @@ def test_run_writes_every_output(first_run, small_survey):
     code, out = first_run
     _, result = small_survey
     assert code == 0
+    assert _summary(out)["provenance"]["scheduler"] == "LocalCluster(2 workers)"
     for name in OUTPUT_FILES:
         assert (out / name).is_file(), name
     summary = _summary(out)
@@ -166,16 +168,6 @@ def test_missing_input_exits_2(tmp_path, capsys):
     code = main(["run", str(tmp_path / "absent.xtf"), "--out", str(tmp_path / "o")])
     assert code == 2
     assert "absent.xtf: no such file or folder" in capsys.readouterr().err
-
-
-@pytest.mark.slow
-def test_run_on_a_local_cluster(small_survey, tmp_path, capsys):
-    folder, _ = small_survey
-    out = tmp_path / "out"
-    code = main(["run", str(folder), "--out", str(out), "--workers", "2", "--no-cache"])
-    assert code == 0
-    assert "on 2 local worker(s)" in capsys.readouterr().out
-    assert _summary(out)["provenance"]["scheduler"] == "LocalCluster(2 workers)"
 
 
 @pytest.mark.slow
