@@ -651,6 +651,8 @@ def build_graph(
     for plan in _plans(paths, config, cache):
         name = f"{plan.leg_id}-{token}"
         state = LegState(plan.leg_id, str(plan.path))
+        # a leg whose file could not be hashed (cache off, unreadable) is not cached
+        leg_cache = cache if plan.file_hash is not None else StageCache(os.devnull, enabled=False)
         keys = {
             stage: (
                 cache.key(plan.leg_id, plan.file_hash, config.stage_hash(stage))
@@ -662,12 +664,12 @@ def build_graph(
         opened = None
         if plan.reuse == "classify":
             classified = delayed(_task_load, pure=False)(
-                state, cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
+                state, leg_cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
             )
         else:
             if plan.reuse == "contacts":
                 found = delayed(_task_load, pure=False)(
-                    state, cache, "contacts", keys["contacts"], dask_key_name=f"load-{name}"
+                    state, leg_cache, "contacts", keys["contacts"], dask_key_name=f"load-{name}"
                 )
             else:
                 opened = delayed(_task_open, pure=False)(
@@ -677,7 +679,7 @@ def build_graph(
                     opened, config, table, dask_key_name=f"preprocess-{name}"
                 )
                 found = delayed(_task_find_contacts, pure=False)(
-                    gr, config, table, cache, keys["contacts"], dask_key_name=f"contacts-{name}"
+                    gr, config, table, leg_cache, keys["contacts"], dask_key_name=f"contacts-{name}"
                 )
             n = config.classify.batches_per_leg
             batches = [
@@ -687,9 +689,9 @@ def build_graph(
                 for i in range(n)
             ]
             classified = delayed(_task_merge_classified, pure=False)(
-                found, batches, config, cache, keys["classify"], dask_key_name=f"merge-{name}"
+                found, batches, config, leg_cache, keys["classify"], dask_key_name=f"merge-{name}"
             )
-        if opened is None and not cache.has("georef", keys["georef"]):
+        if opened is None and not leg_cache.has("georef", keys["georef"]):
             opened = delayed(_task_open, pure=False)(
                 state, config, table, dask_key_name=f"open-{name}"
             )
@@ -699,7 +701,7 @@ def build_graph(
                 opened,
                 config,
                 table,
-                cache,
+                leg_cache,
                 keys["georef"],
                 dask_key_name=f"georef-{name}",
             )
