@@ -15,7 +15,7 @@ import numpy as np
 import xarray as xr
 
 from mlo.leg import make_leg, validate_leg
-from mlo.provenance import stamp
+from mlo.provenance import provenance_record, stamp
 from mlo.sim.io import write_leg, write_truth
 from mlo.sim.render import quantise, render_pings
 from mlo.sim.scene import (
@@ -312,6 +312,7 @@ def simulate_survey(
             "northing": float(grid.n0),
         },
         "sonar": dataclasses.asdict(sonar),
+        "provenance": [provenance_record("mlo.sim.simulate_survey", params)],
         "legs": leg_entries,
         "objects": [
             _truth_object(o, grid, float(z), float(top), v)

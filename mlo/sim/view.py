@@ -13,6 +13,7 @@ renderer's own occlusion and object returns (not from the classifier's model).
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -21,6 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from mlo.contact import ContactGeometry, orientation_to_bearing
+from mlo.provenance import provenance_record
 from mlo.sim.render import SonarSpec, render_pings, tvg_amplitude
 from mlo.sim.scene import (
     SEABED_PRESETS,
@@ -316,8 +318,22 @@ def simulate_view(
         "altitude_m": float(altitude_m),
         "thin_beam_shadow_length_m": float(h_top * ground_range_m / (altitude_m - h_top)),
         "seabed": seabed_name,
-        "sonar": {k2: v for k2, v in view_sonar.__dict__.items()},
+        "sonar": dataclasses.asdict(view_sonar),
     }
+    info["provenance"] = provenance_record(
+        "mlo.sim.simulate_view",
+        {
+            "object": dict(obj),
+            "altitude_m": altitude_m,
+            "ground_range_m": ground_range_m,
+            "aspect_deg": aspect_deg,
+            "pixel_m": pixel_m,
+            "side": side,
+            "heading_deg": heading_deg,
+            "seabed": seabed_name if isinstance(seabed, str) else dataclasses.asdict(seabed),
+            "sonar": info["sonar"],
+        },
+    )
     return SimView(
         snippet=snippet.astype(np.float32),
         geometry=geometry,

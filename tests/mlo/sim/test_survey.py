@@ -126,7 +126,11 @@ def test_deterministic():
     a = simulate_survey(spec, None, write=False)
     b = simulate_survey(spec, None, write=False)
     np.testing.assert_array_equal(a.legs[0].intensity.values, b.legs[0].intensity.values)
-    assert a.truth == b.truth
+    # identical apart from the provenance record's time stamp
+    assert {k: v for k, v in a.truth.items() if k != "provenance"} == {
+        k: v for k, v in b.truth.items() if k != "provenance"
+    }
+    assert a.truth["provenance"][0]["params"] == b.truth["provenance"][0]["params"]
 
 
 def test_default_survey_has_every_kind():
