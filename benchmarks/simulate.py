@@ -31,7 +31,9 @@ def main(quick: bool = False) -> None:
         wall = time.perf_counter() - start
         if proc.returncode != 0:
             raise RuntimeError(f"mlo simulate failed:\n{proc.stdout}\n{proc.stderr}")
-        peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        peak_mb = usage.ru_maxrss / 1024
+        cpu = usage.ru_utime + usage.ru_stime
         truth = json.loads((out / "truth.json").read_text())
         files = sorted(out.glob("leg_*.xtf"))
         n_pings = sum(leg["n_pings"] for leg in truth["legs"])
@@ -43,5 +45,6 @@ def main(quick: bool = False) -> None:
         print(f"pings x samples      {n_pings} x {sonar['n_samples']} x 2 sides")
         print(f"XTF written          {size_mb:.1f} MB")
         print(f"wall time            {wall:.1f} s (incl. interpreter start)")
-        print(f"per ping (2 sides)   {1e3 * wall / n_pings:.1f} ms")
+        print(f"CPU time             {cpu:.1f} s (less sensitive to a shared machine's load)")
+        print(f"per ping (2 sides)   {1e3 * wall / n_pings:.1f} ms wall")
         print(f"peak memory (RSS)    {peak_mb:.0f} MB")
