@@ -514,18 +514,30 @@ def _swath_polygon(track: Track) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([slon, plon[::-1]]), np.concatenate([slat, plat[::-1]])
 
 
+def _figure_size(polygons: list, targets: pd.DataFrame) -> tuple[float, float]:
+    """8 inches wide, as tall as the survey's shape asks (4 to 11 inches)."""
+    lon = np.concatenate([p[1] for p in polygons] + [targets["lon"].to_numpy(dtype=float)])
+    lat = np.concatenate([p[2] for p in polygons] + [targets["lat"].to_numpy(dtype=float)])
+    good = np.isfinite(lon) & np.isfinite(lat)
+    if good.sum() < 2:
+        return (8.0, 8.0)
+    lon, lat = lon[good], lat[good]
+    width = np.ptp(lon) * math.cos(math.radians(float(np.mean(lat))))
+    height = np.ptp(lat)
+    ratio = height / width if width > 0 else 1.0
+    return (8.0, float(np.clip(7.0 * ratio + 1.2, 4.0, 11.0)))
+
+
 def _write_png(run: _Run, path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(8, 8), layout="constrained")
+    polygons = [(t, *_swath_polygon(t)) for t in run.summary.tracks if t.lon.size]
+    fig = Figure(figsize=_figure_size(polygons, run.targets_df), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     lats: list[np.ndarray] = []
-    for i, track in enumerate(run.summary.tracks):
-        if track.lon.size == 0:
-            continue
-        xs, ys = _swath_polygon(track)
+    for i, (track, xs, ys) in enumerate(polygons):
         ax.fill(xs, ys, color="#1f77b4", alpha=0.12, linewidth=0, label="swath" if i == 0 else None)
         ax.plot(track.lon, track.lat, color="#1f77b4", lw=1.0, label="track" if i == 0 else None)
         ax.annotate(track.leg_id, (track.lon[0], track.lat[0]), fontsize=7, color="#1f77b4")
