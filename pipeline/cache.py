@@ -5,7 +5,8 @@ A cached result is keyed by
 - the leg file's content (:func:`file_key`), and
 - the hash of every configuration section the stage depends on
   (:meth:`pipeline.config.PipelineConfig.stage_hash`, :data:`pipeline.config.STAGE_DEPENDS`),
-  which includes the software version.
+  which includes the software version (a new release invalidates every entry;
+  someone changing the package's own code between runs passes ``--no-cache``).
 
 - the leg id (results carry it),
 
