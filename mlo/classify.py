@@ -106,8 +106,9 @@ __all__ = [
 #: ``omega_par`` is 1 on [low, high] and falls linearly to 0 at ``low - ramp`` and
 #: ``high + ramp``. The paper's "general mine-like dimensions", chosen (not fitted):
 #: cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m, spherical mines of
-#: radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass another table to
-#: :func:`omega_par` for a mission-specific classifier. Burial is not constrained.
+#: radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass another table as
+#: ``dimensions`` to :func:`classify_contact` for a mission-specific classifier. Burial is
+#: not constrained.
 MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
     "cylinder": {"radius_m": (0.2, 0.6, 0.1), "length_m": (1.0, 3.5, 0.5)},
     "sphere": {"radius_m": (0.3, 1.0, 0.15)},
@@ -117,7 +118,9 @@ MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
 #: ``omega_high`` per class as (alpha_at_0, alpha_at_1, floor): linear between the
 #: elongations where it is ``floor`` and 1 (rising when ``alpha_at_1 > alpha_at_0``,
 #: falling otherwise), constant outside. A floor > 0 keeps a class possible whatever
-#: the highlight says (an end-on cylinder's highlight is short).
+#: the highlight says: an end-on cylinder's highlight is short (elongation 1.3-2.2 in
+#: the simulator), a sphere's crescent is elongated (1.7-3.3), so elongation is weak
+#: evidence; calibrated together with :func:`omega_haus` (see there).
 ELONGATION: dict[str, tuple[float, float, float]] = {
     "cylinder": (1.5, 4.0, 0.6),
     "sphere": (10.0, 5.0, 0.0),
