@@ -5,15 +5,18 @@
 1. Simulated legs (:func:`mlo.sim.simulate_survey`, one leg per survey, the default
    survey's objects on a flat, a rippled and a rocky seabed, several seeds), processed
    as the pipeline does (:func:`mlo.preprocess.preprocess`, :func:`mlo.extract.find_contacts`):
-   mine detection probability inside the swath (truth views with ``in_swath``, which
-   excludes the nadir gap and beyond maximum range), before and after the snakes'
-   false-alarm removal, and false alarms per km2 before and after (a false alarm is a
-   contact more than ``FA_GATE_M`` from every object, mine or clutter; contacts on
-   clutter objects are counted apart). "Before" = the MRF's mine-sized candidates,
+   mine detection probability inside the swath (truth views with ``in_swath``, i.e.
+   within maximum range, and outside the nadir gap, taken as ground range under
+   ``NEAR_NADIR`` x altitude, where a mine casts almost no shadow; those views are
+   reported apart), before and after the snakes' false-alarm removal, and false
+   alarms per km2 before and after (a false alarm is a contact more than
+   ``FA_GATE_M`` from every object, mine or clutter; contacts on clutter objects are
+   counted apart). "Before" = the MRF's mine-sized candidates,
    "after" = contacts the snakes did not flag.
 2. Single views (:func:`mlo.sim.simulate_view`, the rich renderer's own occlusion as
-   truth): median shadow-mask IoU of :func:`mlo.extract.extract_view` for mines (no
-   seed given: the extractor picks the pair nearest the snippet centre).
+   truth): median shadow-mask IoU of :func:`mlo.extract.extract_view` for mines, seeded
+   at the object's position (as a detection in a leg seeds it; detection itself is
+   measured in 1.): the MRF pair nearest the seed starts the snakes.
 3. Speed on a 3000-ping leg of 2 x 2000 ground-range bins (simulated mines pasted into
    speckle): MRF throughput in megapixels per second with and without the prescreen,
    and detect + extract time against the time the leg took to record (ping interval
@@ -37,6 +40,8 @@ from mlo.extract import extract, extract_view, find_contacts
 from mlo.leg import PING_COORDS
 
 MATCH_GATE_M = 2.0
+#: Mine views nearer nadir than this times the altitude are counted apart ("nadir gap").
+NEAR_NADIR = 0.5
 FA_GATE_M = 3.0
 SEABEDS = ("flat", "ripples", "rocky")
 MINES = ("cylinder", "sphere", "cone")
@@ -74,12 +79,18 @@ def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
 
     before = [c for c in contacts if c.info["detect"]["flag"] is None]
     after = [c for c in before if c.false_alarm is None]
-    out = {"mines": 0, "found_before": 0, "found_after": 0}
+    out = {"mines": 0, "found_before": 0, "found_after": 0, "near_nadir": 0, "near_found": 0}
     for o, v in views:
         if o["class"] in MINES and v["in_swath"]:
+            hit_after = any(dist(c, v) <= MATCH_GATE_M for c in after)
+            if v["ground_range_m"] < NEAR_NADIR * v["altitude_m"]:
+                # steeper than ~63 deg grazing: a mine casts (almost) no shadow here
+                out["near_nadir"] += 1
+                out["near_found"] += hit_after
+                continue
             out["mines"] += 1
             out["found_before"] += any(dist(c, v) <= MATCH_GATE_M for c in before)
-            out["found_after"] += any(dist(c, v) <= MATCH_GATE_M for c in after)
+            out["found_after"] += hit_after
     for name, group in (("before", before), ("after", after)):
         near = [min((dist(c, v) for _, v in views), default=np.inf) for c in group]
         out[f"fa_{name}"] = sum(d > FA_GATE_M for d in near)
@@ -139,7 +150,9 @@ def _print_totals(name: str, t: dict[str, float]) -> None:
         f"after FA removal (mines lost {100 * lost:.1f} %); false alarms per km2 "
         f"{t['fa_before'] / t['area_km2']:.0f} before / {t['fa_after'] / t['area_km2']:.0f} "
         f"after (cut {100 * cut:.0f} %); contacts on clutter objects "
-        f"{int(t['clutter_before'])} / {int(t['clutter_after'])}"
+        f"{int(t['clutter_before'])} / {int(t['clutter_after'])}; near-nadir mine views "
+        f"(ground range < {NEAR_NADIR} x altitude, not counted above) found "
+        f"{int(t['near_found'])} of {int(t['near_nadir'])}"
     )
 
 
@@ -147,7 +160,10 @@ def _views(seeds: list[int], per_combo: int) -> None:
     from mlo.sim import simulate_view
     from mlo.sim.scene import random_object
 
-    print(f"\n2. single views: seeds {seeds}, {per_combo} view(s) per seabed x mine class")
+    print(
+        f"\n2. single views: seeds {seeds}, {per_combo} view(s) per seabed x mine class, "
+        "altitude 6-12 m, ground range 10-45 m, random aspect, 0.1 m pixels"
+    )
     rows = []
     for seed in seeds:
         rng = np.random.default_rng(1000 + seed)
@@ -164,7 +180,9 @@ def _views(seeds: list[int], per_combo: int) -> None:
                         pixel_m=0.1,
                         rng=rng,
                     )
-                    c = extract_view(view.snippet, view.geometry)
+                    c = extract_view(
+                        view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"])
+                    )
                     t = view.true_shadow_mask
                     iou = float((c.shadow_mask & t).sum() / max((c.shadow_mask | t).sum(), 1))
                     rows.append((seabed, cls, iou, c.false_alarm is None, c.shadow_mask.any()))

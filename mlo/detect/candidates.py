@@ -289,19 +289,15 @@ def _linked(
     slices = ndimage.find_objects(glab)
     px_area = pixel_along_m * pixel_across_m
     out: list[Candidate] = []
-    for g, sl in enumerate(slices, start=1):
-        if sl is None:
-            continue
-        inside = glab[sl] == g
-        hm = inside & (labels[sl] == HIGHLIGHT)
-        sm = inside & (labels[sl] == SHADOW)
+
+    def make(hm: np.ndarray, sm: np.ndarray, sl: tuple[slice, slice]) -> Candidate | None:
         if not hm.any() or not sm.any():
-            continue
+            return None
         h0, h1 = _row_span(hm)
         s0, s1 = _row_span(sm)
         overlap = min(h1, s1) - max(h0, s0)
         if overlap < lim.min_overlap * min(h1 - h0, s1 - s0):
-            continue
+            return None
         row_len_s = sm.sum(axis=1)
         hcols = np.flatnonzero(hm.any(axis=0))
         sizes = {
@@ -317,7 +313,7 @@ def _linked(
             or sizes["shadow_length_m"] < lim.min_shadow_length_m
             or sizes["highlight_area_m2"] < lim.min_highlight_area_m2
         ):
-            continue
+            return None
         touches = _touches_no_data(sm, sl, valid, labels.shape)
         rr, cc = np.nonzero(hm)
         cen = (float(rr.mean()) + sl[0].start, float(cc.mean()) + sl[1].start)
@@ -325,17 +321,52 @@ def _linked(
         alt = float(np.median(altitude_m[sl[0]]))
         lmax = float(max_shadow_length_m(ground_range_m[far_col], alt, lim.max_height_m))
         sizes["max_shadow_length_m"] = lmax + lim.shadow_margin_m
-        out.append(
-            Candidate(
-                side=side,
-                bbox=(sl[0].start, sl[0].stop, sl[1].start, sl[1].stop),
-                highlight_mask=hm,
-                shadow_mask=sm,
-                centroid_rc=cen,
-                sizes=sizes,
-                flag=_flag(sizes, lim, touches),
-            )
+        return Candidate(
+            side=side,
+            bbox=(sl[0].start, sl[0].stop, sl[1].start, sl[1].stop),
+            highlight_mask=hm,
+            shadow_mask=sm,
+            centroid_rc=cen,
+            sizes=sizes,
+            flag=_flag(sizes, lim, touches),
         )
+
+    margin = max(1, round(0.3 / pixel_along_m))
+    for g, sl in enumerate(slices, start=1):
+        if sl is None:
+            continue
+        inside = glab[sl] == g
+        hm = inside & (labels[sl] == HIGHLIGHT)
+        sm = inside & (labels[sl] == SHADOW)
+        cand = make(hm, sm, sl)
+        if cand is None:
+            continue
+        comps = np.unique(lab_h[sl][hm])
+        if not (cand.flag and cand.flag.startswith("too large") and comps.size > 1):
+            out.append(cand)
+            continue
+        # A group too large only because its shadows chain several mine-sized
+        # highlights together (rock and gravel fields) is split: each highlight with the
+        # group's shadow on its own rows, behind it. A group with one highlight too
+        # large on its own (a wreck) stays whole.
+        pieces = []
+        rows = np.arange(hm.shape[0])[:, None]
+        cols = np.arange(hm.shape[1])[None, :]
+        for k in comps:
+            hk = lab_h[sl] == k
+            r_a, r_b = _row_span(hk)
+            kc = np.flatnonzero(hk.any(axis=0))
+            if (r_b - r_a) * pixel_along_m > lim.max_along_m or (
+                kc[-1] - kc[0] + 1
+            ) * pixel_across_m > lim.max_highlight_across_m:
+                pieces = []
+                break
+            sk = sm & (rows >= r_a - margin) & (rows < r_b + margin) & (cols > kc[0])
+            piece = make(hk, sk, sl)
+            if piece is not None:
+                piece.sizes["split_from_group"] = 1.0
+                pieces.append(piece)
+        out.extend(pieces if pieces else [cand])
     return out
 
 
@@ -447,7 +478,11 @@ def _flag_parts(cands: list[Candidate]) -> None:
     A pair inside a wreck's outline is a piece of the wreck (debris, structure), not a
     separate object. Cost O(n_candidates x n_large).
     """
-    large = [c for c in cands if c.flag and c.flag.startswith("too large")]
+    large = [
+        c
+        for c in cands
+        if c.flag and c.flag.startswith("too large") and "split_from_group" not in c.sizes
+    ]
     for c in cands:
         if c.flag:
             continue

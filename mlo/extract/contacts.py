@@ -55,6 +55,8 @@ class SnakeParams(dict):
         Boundary smoothness weight (default 0.5).
     max_iter : int
         Most descent steps (default 300).
+    shadow_pressure : float
+        Balloon force on the shadow snake (see :func:`mlo.extract.cooperating_snakes`).
     max_shadow_ratio : float
         Largest shadow/background mean ratio of a real shadow, unless the highlight is
         strong (default 0.5).
@@ -72,6 +74,7 @@ class SnakeParams(dict):
     DEFAULTS: Mapping[str, Any] = {
         "smooth": 0.5,
         "max_iter": 300,
+        "shadow_pressure": 0.0,
         "max_shadow_ratio": 0.5,
         "strong_highlight_ratio": 4.0,
         "min_highlight_ratio": 2.2,
@@ -213,6 +216,7 @@ def _snake_contact(
             gap_px=gap_px,
             smooth=params["smooth"],
             max_iter=params["max_iter"],
+            shadow_pressure=params["shadow_pressure"],
             max_rows=None if prior_reason else max_rows,
         )
         hm, sm = state_masks(state, shape)

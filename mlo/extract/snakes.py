@@ -37,6 +37,7 @@ combined moves do not lower the exact J is replaced by its single best move.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,19 +127,22 @@ def init_from_masks(highlight: np.ndarray, shadow: np.ndarray, *, gap_px: int) -
     return SnakeState(r0, r1, h0, h1, s0, s1)
 
 
-def _xlogm(n: np.ndarray, s: np.ndarray) -> np.ndarray:
+def _xlogm(n, s):
     """N log(mean) with 0 for empty regions (and means floored at 1e-12)."""
+    if np.ndim(n) == 0 and np.ndim(s) == 0:
+        # Scalar fast path (the row-extent trials): math.log, no array round trip.
+        n = float(n)
+        return n * math.log(max(float(s) / n, 1e-12)) if n > 0 else 0.0
     n = np.asarray(n, dtype=np.float64)
     s = np.asarray(s, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(n > 0, n * np.log(np.maximum(s / np.maximum(n, 1), 1e-12)), 0.0)
-    return out
+    mean = np.maximum(s / np.maximum(n, 1.0), 1e-12)
+    return np.where(n > 0, n * np.log(mean), 0.0)
 
 
 class _Energy:
     """Region sums from per-row cumulative sums of the snippet (NaN excluded)."""
 
-    def __init__(self, image: np.ndarray, smooth: float) -> None:
+    def __init__(self, image: np.ndarray, smooth: float, pressure: float = 0.0) -> None:
         valid = np.isfinite(image)
         x = np.where(valid, image, 0.0).astype(np.float64)
         n_rows, n_cols = x.shape
@@ -149,14 +153,15 @@ class _Energy:
         self.total_s = float(self.P[:, -1].sum())
         self.total_n = float(self.Q[:, -1].sum())
         self.smooth = smooth
+        self.pressure = pressure
         self.rows = np.arange(n_rows)
 
     def row_sums(self, r, a, b):
         # Moves are scored before their validity mask is applied: clip so that an
         # out-of-range candidate reads a harmless (and then discarded) value.
         n = self.P.shape[1] - 1
-        a = np.clip(a, 0, n)
-        b = np.clip(b, 0, n)
+        a = np.minimum(np.maximum(a, 0), n)
+        b = np.minimum(np.maximum(b, 0), n)
         return self.P[r, b] - self.P[r, a], self.Q[r, b] - self.Q[r, a]
 
     def totals(self, st: SnakeState) -> tuple[float, float, float, float]:
@@ -168,7 +173,7 @@ class _Energy:
     def j_of(self, sh, nh, ss, ns):
         sb = self.total_s - sh - ss
         nb = self.total_n - nh - ns
-        return _xlogm(nh, sh) + _xlogm(ns, ss) + _xlogm(nb, sb)
+        return _xlogm(nh, sh) + _xlogm(ns, ss) + _xlogm(nb, sb) - self.pressure * ns
 
     def smooth_of(self, st: SnakeState) -> float:
         if st.r1 - st.r0 < 2:
@@ -186,19 +191,6 @@ class _Energy:
 _MOVES = [((k,), d) for k in range(4) for d in (-2, -1, 1, 2)] + [((1, 2), d) for d in (-1, 1)]
 
 
-def _row_smooth(arrs, r, r0, r1, smooth):
-    """Smoothness contribution of rows r (vector) with their active neighbours."""
-    out = np.zeros(r.shape, dtype=np.float64)
-    for a in arrs:
-        up = r - 1
-        dn = r + 1
-        m_up = up >= r0
-        m_dn = dn < r1
-        out += np.where(m_up, np.abs(a[r] - a[np.maximum(up, 0)]), 0)
-        out += np.where(m_dn, np.abs(a[r] - a[np.minimum(dn, len(a) - 1)]), 0)
-    return smooth * out
-
-
 def cooperating_snakes(
     image: np.ndarray,
     state: SnakeState,
@@ -209,6 +201,7 @@ def cooperating_snakes(
     max_rows: int | None = None,
     max_shadow_px: int | None = None,
     grow_shift: int = 2,
+    shadow_pressure: float = 0.0,
 ) -> tuple[SnakeState, dict]:
     """Move the two contours jointly to a local minimum of the three-region energy.
 
@@ -232,6 +225,11 @@ def cooperating_snakes(
     grow_shift : int
         A row added to the extent copies its neighbour's intervals shifted by up to this
         many columns (the best shift is kept). Default 2.
+    shadow_pressure : float
+        A balloon force: ``- shadow_pressure * N_s`` is added to J, favouring a larger
+        shadow (units of J per pixel). The criterion alone puts the shadow's edge where
+        inside and outside laws are equally likely, inside the soft edge of a real
+        shadow (penumbra, partly filled far end). Default 0 (the pure criterion).
 
     Returns
     -------
@@ -242,7 +240,7 @@ def cooperating_snakes(
     """
     img = np.asarray(image, dtype=np.float64)
     n_rows, n_cols = img.shape
-    en = _Energy(img, smooth)
+    en = _Energy(img, smooth, shadow_pressure)
     st = state.copy()
     e_start = en.energy(st)
     cap_rows = n_rows if max_rows is None else max_rows
@@ -258,13 +256,22 @@ def cooperating_snakes(
         arrs = [st.h0, st.h1, st.s0, st.s1]
         cur_h = en.row_sums(r, st.h0[r], st.h1[r])
         cur_s = en.row_sums(r, st.s0[r], st.s1[r])
-        base_smooth = _row_smooth(arrs, r, st.r0, st.r1, smooth)
+        # Neighbour values of each boundary on the active rows (NaN-free: a missing
+        # neighbour is flagged), for the smoothness change of a move on one row.
+        has_up = r - 1 >= st.r0
+        has_dn = r + 1 < st.r1
+        up_idx = np.maximum(r - 1, 0)
+        dn_idx = np.minimum(r + 1, n_rows - 1)
+        cur = [a[r] for a in arrs]
+        nb_up = [a[up_idx] for a in arrs]
+        nb_dn = [a[dn_idx] for a in arrs]
+
         best_d = np.zeros(r.size)
         best_m = np.full(r.size, -1)
         for m, (keys, d) in enumerate(_MOVES):
-            new = [a[r].copy() for a in arrs]
+            new = list(cur)
             for k in keys:
-                new[k] = new[k] + d
+                new[k] = cur[k] + d
             h0, h1, s0, s1 = new
             ok = (
                 (h0 >= 0)
@@ -275,18 +282,27 @@ def cooperating_snakes(
                 & (s1 <= n_cols)
                 & (s1 - s0 <= cap_sh)
             )
-            nh_s, nh_n = en.row_sums(r, h0, h1)
-            ns_s, ns_n = en.row_sums(r, s0, s1)
+            if 0 in keys or 1 in keys:
+                nh_s, nh_n = en.row_sums(r, h0, h1)
+            else:
+                nh_s, nh_n = cur_h
+            if 2 in keys or 3 in keys:
+                ns_s, ns_n = en.row_sums(r, s0, s1)
+            else:
+                ns_s, ns_n = cur_s
             j_new = en.j_of(
                 sh - cur_h[0] + nh_s,
                 nh - cur_h[1] + nh_n,
                 ss - cur_s[0] + ns_s,
                 ns - cur_s[1] + ns_n,
             )
-            tmp = [a.copy() for a in arrs]
+            dsm = 0.0
             for k in keys:
-                tmp[k][r] = new[k]
-            dsm = _row_smooth(tmp, r, st.r0, st.r1, smooth) - base_smooth
+                v, w = cur[k], cur[k] + d
+                dsm = dsm + smooth * (
+                    np.where(has_up, np.abs(w - nb_up[k]) - np.abs(v - nb_up[k]), 0)
+                    + np.where(has_dn, np.abs(w - nb_dn[k]) - np.abs(v - nb_dn[k]), 0)
+                )
             delta = np.where(ok, j_new - j0 + dsm, np.inf)
             better = delta < best_d - 1e-9
             best_d = np.where(better, delta, best_d)
@@ -323,49 +339,72 @@ def cooperating_snakes(
         # boundary slope of the last rows and shifted by up to grow_shift columns, so
         # that the contours can follow an oblique structure (a ripple) as a real
         # object's shadow never would.
-        trials = []
+        # Each trial is scored from the row sums of the rows it adds or removes (no
+        # state copy); only the best one is applied.
+        sh, nh, ss, ns = en.totals(st)
+        j_now = float(en.j_of(sh, nh, ss, ns))
+        best_trial: tuple[float, str, int, np.ndarray | None] | None = None
         n_act = st.r1 - st.r0
         for k in (1, 3, 5):
             if n_act + k > cap_rows:
                 break
             for end in ("top", "bottom"):
-                if end == "top" and st.r0 - k < 0:
-                    continue
-                if end == "bottom" and st.r1 + k > n_rows:
+                if (end == "top" and st.r0 - k < 0) or (end == "bottom" and st.r1 + k > n_rows):
                     continue
                 ref = st.r0 if end == "top" else st.r1 - 1
                 step = -1 if end == "top" else 1
                 span = min(4, n_act - 1)
                 inner = ref - step * span
                 slope = (st.h1[ref] - st.h1[inner]) / span if span > 0 else 0.0
+                rows_new = ref + step * np.arange(1, k + 1)
+                base = np.rint(slope * np.arange(1, k + 1)).astype(np.int64)
                 for shift in range(-grow_shift, grow_shift + 1):
-                    t = st.copy()
-                    rows_new = ref + step * np.arange(1, k + 1)
-                    offs = np.rint(slope * np.arange(1, k + 1)).astype(np.int64) + shift
-                    for a in (t.h0, t.h1, t.s0, t.s1):
-                        a[rows_new] = a[ref] + offs
-                    if end == "top":
-                        t.r0 -= k
-                    else:
-                        t.r1 += k
-                    trials.append(t)
-        trials = [
-            t for t in trials if t.h0[t.r0 : t.r1].min() >= 0 and t.s1[t.r0 : t.r1].max() <= n_cols
-        ]
-        if st.r1 - st.r0 > 1:
-            t = st.copy()
-            t.r0 += 1
-            trials.append(t)
-            t = st.copy()
-            t.r1 -= 1
-            trials.append(t)
-        if trials:
-            energies = [en.energy(t) for t in trials]
-            k = int(np.argmin(energies))
-            if energies[k] < e_now - 1e-9:
-                st = trials[k]
-                e_now = energies[k]
-                moved = True
+                    offs = base + shift
+                    h0n, h1n = st.h0[ref] + offs, st.h1[ref] + offs
+                    s0n, s1n = st.s0[ref] + offs, st.s1[ref] + offs
+                    if h0n.min() < 0 or s1n.max() > n_cols:
+                        continue
+                    ah, an = en.row_sums(rows_new, h0n, h1n)
+                    bs, bn = en.row_sums(rows_new, s0n, s1n)
+                    j_t = float(en.j_of(sh + ah.sum(), nh + an.sum(), ss + bs.sum(), ns + bn.sum()))
+                    # Each of the 4 boundaries steps by the offset differences.
+                    d_smooth = smooth * 4.0 * float(np.abs(np.diff(offs, prepend=0)).sum())
+                    e_t = e_now + (j_t - j_now) + d_smooth
+                    if best_trial is None or e_t < best_trial[0]:
+                        best_trial = (e_t, end, k, offs)
+        if n_act > 1:
+            for end in ("top", "bottom"):
+                r_out = st.r0 if end == "top" else st.r1 - 1
+                r_in = r_out + (1 if end == "top" else -1)
+                ah, an = en.row_sums(np.array([r_out]), st.h0[[r_out]], st.h1[[r_out]])
+                bs, bn = en.row_sums(np.array([r_out]), st.s0[[r_out]], st.s1[[r_out]])
+                j_t = float(en.j_of(sh - ah.sum(), nh - an.sum(), ss - bs.sum(), ns - bn.sum()))
+                d_smooth = -smooth * float(
+                    sum(abs(a[r_out] - a[r_in]) for a in (st.h0, st.h1, st.s0, st.s1))
+                )
+                e_t = e_now + (j_t - j_now) + d_smooth
+                if best_trial is None or e_t < best_trial[0]:
+                    best_trial = (e_t, end, -1, None)
+        if best_trial is not None and best_trial[0] < e_now - 1e-9:
+            _, end, k, offs = best_trial
+            st = st.copy()
+            if k < 0:
+                if end == "top":
+                    st.r0 += 1
+                else:
+                    st.r1 -= 1
+            else:
+                ref = st.r0 if end == "top" else st.r1 - 1
+                step = -1 if end == "top" else 1
+                rows_new = ref + step * np.arange(1, k + 1)
+                for arr in (st.h0, st.h1, st.s0, st.s1):
+                    arr[rows_new] = arr[ref] + offs
+                if end == "top":
+                    st.r0 -= k
+                else:
+                    st.r1 += k
+            e_now = en.energy(st)
+            moved = True
         if not moved:
             converged = True
             break
