@@ -71,6 +71,7 @@ __all__ = [
     "LegState",
     "SurveyOutcome",
     "build_graph",
+    "check_scheduler",
     "expand_inputs",
     "run_survey",
     "stage_functions",
@@ -731,6 +732,31 @@ def _plans(paths: Sequence[Path], config: PipelineConfig, cache: StageCache) -> 
 # ----------------------------------------------------------------------------- running
 
 
+def check_scheduler(workers: int | None, scheduler: Any) -> None:
+    """Refuse bad ``workers`` / ``scheduler`` values before any work (ValueError)."""
+    if workers is not None and scheduler is not None:
+        msg = "give workers (a new LocalCluster) or scheduler (an existing one), not both"
+        raise ValueError(msg)
+    if workers is not None and workers < 1:
+        msg = f"workers must be >= 1, got {workers}"
+        raise ValueError(msg)
+    if scheduler is None or (isinstance(scheduler, str) and "://" in scheduler):
+        return
+    if isinstance(scheduler, str):
+        if scheduler not in LOCAL_SCHEDULERS:
+            msg = (
+                f"scheduler must be one of {list(LOCAL_SCHEDULERS)}, a scheduler address "
+                f"'tcp://HOST:PORT' or a distributed.Client, got {scheduler!r}"
+            )
+            raise ValueError(msg)
+        return
+    from distributed import Client
+
+    if not isinstance(scheduler, Client):
+        msg = f"scheduler must be a name, an address or a distributed.Client, got {scheduler!r}"
+        raise ValueError(msg)
+
+
 def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool) -> tuple[Any, str]:
     """Compute the graph on the chosen scheduler; return (result, scheduler description)."""
     if scheduler is not None and not isinstance(scheduler, str):
@@ -744,16 +770,8 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
 
         with Client(scheduler) as client:
             return _compute_distributed(client, graph, progress), f"distributed {scheduler}"
-    if scheduler is not None and scheduler not in LOCAL_SCHEDULERS:
-        msg = (
-            f"scheduler must be one of {list(LOCAL_SCHEDULERS)}, a scheduler address "
-            f"'tcp://HOST:PORT' or a distributed.Client, got {scheduler!r}"
-        )
-        raise ValueError(msg)
+    check_scheduler(workers, scheduler)
     if scheduler is None and workers is not None:
-        if workers < 1:
-            msg = f"workers must be >= 1, got {workers}"
-            raise ValueError(msg)
         from distributed import Client, LocalCluster
 
         with (
@@ -887,9 +905,7 @@ def run_survey(
     ValueError
         On both ``workers`` and ``scheduler`` given, or an unknown scheduler.
     """
-    if workers is not None and scheduler is not None:
-        msg = "give workers (a new LocalCluster) or scheduler (an existing one), not both"
-        raise ValueError(msg)
+    check_scheduler(workers, scheduler)
     config = PipelineConfig() if config is None else config
     out_dir = Path(out_dir)
     legs = expand_inputs(paths)

@@ -76,30 +76,31 @@ def config_from_args(args: argparse.Namespace):
 
 def execute(args: argparse.Namespace, paths: list[Path], out: Path):
     """Run the survey as the options say; print and return the RunSummary."""
-    from pipeline.graph import expand_inputs, run_survey
+    from pipeline.graph import check_scheduler, expand_inputs, run_survey
 
     config = config_from_args(args)
-    legs = expand_inputs(paths)
     workers, scheduler = args.workers, args.scheduler
     if workers is not None and workers < 1:
         msg = f"--workers must be >= 1, got {workers}"
         raise ConfigError(msg)
+    try:
+        check_scheduler(workers, scheduler)
+    except ValueError as exc:  # an unknown scheduler name
+        raise ConfigError(str(exc)) from None
+    legs = expand_inputs(paths)
     if workers is None and scheduler is None:
         workers = max(1, min(os.cpu_count() or 1, len(legs)))
     how = f"{workers} local worker(s)" if scheduler is None else f"scheduler {scheduler}"
     print(f"mlo: {len(legs)} leg(s) -> {out} on {how}", flush=True)
-    try:
-        summary = run_survey(
-            legs,
-            out,
-            config,
-            workers=workers,
-            scheduler=scheduler,
-            cache_dir=args.cache_dir,
-            progress=not args.no_progress,
-        )
-    except ValueError as exc:  # an unknown scheduler name
-        raise ConfigError(str(exc)) from None
+    summary = run_survey(
+        legs,
+        out,
+        config,
+        workers=workers,
+        scheduler=scheduler,
+        cache_dir=args.cache_dir,
+        progress=not args.no_progress,
+    )
     print(summary.format())
     print(f"outputs in {out}: " + ", ".join(sorted(summary.outputs)) + ", summary.json")
     return summary
