@@ -56,7 +56,10 @@ class SnakeParams(dict):
     max_iter : int
         Most descent steps (default 300).
     shadow_pressure : float
-        Balloon force on the shadow snake (see :func:`mlo.extract.cooperating_snakes`).
+        Balloon force on the shadow snake (see :func:`mlo.extract.cooperating_snakes`;
+        default 0.1, chosen on simulated views of seeds 5000-5002, which the benchmark
+        does not use: 0, 0.1, 0.15, 0.2 and 0.4 gave median shadow IoU 0.72, 0.74, 0.72,
+        0.73 and 0.68; larger values leak into dark rock).
     max_shadow_ratio : float
         Largest shadow/background mean ratio of a real shadow, unless the highlight is
         strong (default 0.5).
@@ -74,7 +77,7 @@ class SnakeParams(dict):
     DEFAULTS: Mapping[str, Any] = {
         "smooth": 0.5,
         "max_iter": 300,
-        "shadow_pressure": 0.0,
+        "shadow_pressure": 0.1,
         "max_shadow_ratio": 0.5,
         "strong_highlight_ratio": 4.0,
         "min_highlight_ratio": 2.2,
