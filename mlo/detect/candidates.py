@@ -4,7 +4,14 @@ A candidate is a group of highlight components and shadow components linked by t
 sidescan layout: on the same ping line (row) a shadow pixel lies at most ``gap_m``
 further in range (larger column) than a highlight pixel. Linked components are grouped
 (connected components of the bipartite highlight-shadow graph), so a highlight or a
-shadow broken into pieces by speckle gives one candidate.
+shadow broken into pieces by speckle gives one candidate. A group that is too large only
+because shadows chain several mine-sized highlights together (a rock field) is split
+into one candidate per highlight, with the group's shadow on that highlight's rows.
+
+Given the intensity image, a mine-sized highlight without an MRF shadow is also a
+candidate when the seabed just behind it is darker than around it (a faint shadow), or
+when it is very bright (far out a mine's shadow can vanish in noise): see
+:func:`find_pairs`.
 
 Sizes are judged in metres from the pixel sizes:
 

@@ -223,7 +223,7 @@ def detect(
     seg.setdefault("lookahead_px", max(1, round(lookahead_m / pix_ac)))
     seg.setdefault("shadow_gap_px", max(1, round(lim.gap_m / pix_ac)))
     start = time.perf_counter()
-    label_arrays, flag_arrays, valid_arrays = [], [], []  # valid: the images
+    label_arrays, flag_arrays, image_arrays = [], [], []
     for side in SIDES:
         arr = gr_leg["intensity"].sel(side=side).data
         if not isinstance(arr, da.Array):
@@ -255,8 +255,8 @@ def detect(
         )
         label_arrays.append(labs)
         flag_arrays.append(flags)
-        valid_arrays.append(arr)
-    computed = dask.compute(*label_arrays, *flag_arrays, *valid_arrays)
+        image_arrays.append(arr)
+    computed = dask.compute(*label_arrays, *flag_arrays, *image_arrays)
     n = len(SIDES)
     labels_np = np.stack(computed[:n])
     flags_np = computed[n : 2 * n]

@@ -320,7 +320,6 @@ def extract(
         if not cands:
             continue
         image = np.asarray(gr_leg["intensity"].sel(side=side).values, dtype=np.float32)
-        labels = detections.labels.sel(side=side).values
         for k, cand in enumerate(cands):
             win = _window(
                 cand.centroid_rc,
@@ -337,8 +336,6 @@ def extract(
             hm0 = np.zeros(snippet.shape, dtype=bool)
             sm0 = np.zeros(snippet.shape, dtype=bool)
             b = cand.bbox
-            lab_win = _cut(labels.astype(np.float32), win)
-            inside = np.zeros(snippet.shape, dtype=bool)
             rs = slice(max(b[0] - win[0], 0), min(b[1] - win[0], snippet.shape[0]))
             cs = slice(max(b[2] - win[2], 0), min(b[3] - win[2], snippet.shape[1]))
             hsub = cand.highlight_mask[
@@ -351,7 +348,6 @@ def extract(
             ]
             hm0[rs, cs] = hsub
             sm0[rs, cs] = ssub
-            inside[rs, cs] = True
             ping_c = int(np.clip(round(cand.centroid_rc[0]), 0, alt.size - 1))
             geometry = ContactGeometry(
                 altitude_m=float(alt[ping_c]),
@@ -379,7 +375,6 @@ def extract(
                         "bbox": list(cand.bbox),
                         "sizes": cand.sizes,
                         "flag": cand.flag,
-                        "mrf_labels_in_snippet": int(np.isfinite(lab_win).sum()),
                     }
                 },
             )
