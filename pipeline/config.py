@@ -74,6 +74,11 @@ def _kw(default: Any, **bounds: float) -> Any:
     return field(default=default, metadata=dict(bounds))
 
 
+def _override(**bounds: float) -> Any:
+    """A stage-function keyword passed only when set: None keeps the function's own default."""
+    return field(default=None, metadata={"omit_none": True, **bounds})
+
+
 class Section:
     """Mixin of every configuration section: validation, kwargs, dict and hash."""
 
@@ -106,6 +111,7 @@ class Section:
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)  # type: ignore[arg-type]
             if not f.metadata.get("pipeline", False)
+            and not (f.metadata.get("omit_none", False) and getattr(self, f.name) is None)
         }
 
     def content_hash(self) -> str:
@@ -287,7 +293,12 @@ class ExtractConfig(Section):
 
 @dataclass(frozen=True)
 class ClassifyConfig(Section):
-    """Shadow-matching classification (:func:`mlo.classify.classify_contacts`).
+    """Shadow-matching classification (:func:`mlo.classify.classify_contact`).
+
+    The search and membership settings are overrides: a key left out (None)
+    keeps :func:`mlo.classify.classify_contact`'s own documented default, so the
+    classifier's tuning lives in one place. ``mlo run --print-config`` lists only
+    the keys that are set.
 
     Attributes
     ----------
@@ -296,26 +307,30 @@ class ClassifyConfig(Section):
         round-robin into this many batches, which run in parallel. Not part of
         the cache key (it changes how the work is spread, not its results).
     classify_false_alarms : bool, default False
-        Also classify contacts that extraction flagged as false alarms (pipeline
-        only). They are never associated or fused either way.
-    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, default 0.1, 0.4 and 0.2
+        Also classify contacts that extraction flagged as false alarms (pipeline only).
+    haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, optional
         Hausdorff membership (:func:`mlo.classify.omega_haus`), metres.
-    skip_cheap_zero : bool, default True
+    skip_cheap_zero : bool, optional
         Skip a class whose cheap membership factors are already zero (lossless).
-    early_abandon : bool, default True
+    early_abandon : bool, optional
         Early abandonment in the Hausdorff matcher (lossless).
-    radius_margin, length_margin : float, default 2.5 and 2.0
+    radius_margin, length_margin : float, optional
         Search-range factors around the initial estimates.
-    max_steps, max_sweeps : int, default 10 and 4
+    max_steps, max_sweeps : int, optional
         Grid steps per parameter and coordinate-descent sweeps (cylinder).
-    crop_margin_m : float, default 1.0
+    crop_margin_m : float, optional
         Margin around the shadow kept for matching, metres.
-    pad_px : int, default 8
+    pad_px : int, optional
         Padding of the synthetic height map, pixels.
-    cone_model : str, default "paper"
-        Cone parameterisation (see :func:`mlo.classify.classify_contact`).
-    refine : bool, default True
+    cone_model : str, optional
+        Cone parameterisation.
+    refine : bool, optional
         Refine the coarse best fit on a pixel-step grid.
+    dimensions : table, optional
+        Plausible mine dimensions per class, ``{class: {param: [low, high, ramp]}}``
+        (metres): a mission-specific classifier.
+    elongation_table : table, optional
+        Highlight-elongation membership per class, ``{class: [low, high, floor]}``.
 
     The clutter threshold is ``[evidence] clutter_threshold``.
     """
@@ -323,19 +338,21 @@ class ClassifyConfig(Section):
     name: ClassVar[str] = "classify"
     batches_per_leg: int = _pipeline(4, hashed=False, ge=1)
     classify_false_alarms: bool = _pipeline(False)
-    haus_expected_m: float = _kw(0.1, gt=0.0)
-    haus_sigma_m: float = _kw(0.4, gt=0.0)
-    haus_relative_sigma_m: float = _kw(0.2, gt=0.0)
-    skip_cheap_zero: bool = _kw(True)
-    early_abandon: bool = _kw(True)
-    radius_margin: float = _kw(2.5, gt=1.0)
-    length_margin: float = _kw(2.0, gt=1.0)
-    max_steps: int = _kw(10, ge=1)
-    max_sweeps: int = _kw(4, ge=1)
-    crop_margin_m: float = _kw(1.0, gt=0.0)
-    pad_px: int = _kw(8, ge=0)
-    cone_model: str = _kw("paper")
-    refine: bool = _kw(True)
+    haus_expected_m: float | None = _override(gt=0.0)
+    haus_sigma_m: float | None = _override(gt=0.0)
+    haus_relative_sigma_m: float | None = _override(gt=0.0)
+    skip_cheap_zero: bool | None = _override()
+    early_abandon: bool | None = _override()
+    radius_margin: float | None = _override(gt=1.0)
+    length_margin: float | None = _override(gt=1.0)
+    max_steps: int | None = _override(ge=1)
+    max_sweeps: int | None = _override(ge=1)
+    crop_margin_m: float | None = _override(gt=0.0)
+    pad_px: int | None = _override(ge=0)
+    cone_model: str | None = _override()
+    refine: bool | None = _override()
+    dimensions: dict[str, Any] | None = field(default=None, metadata={"omit_none": True})
+    elongation_table: dict[str, Any] | None = field(default=None, metadata={"omit_none": True})
 
 
 @dataclass(frozen=True)

@@ -187,9 +187,23 @@ def test_section_defaults_are_the_stage_functions_own():
         params = {}
         for fn in functions:
             params.update(inspect.signature(fn).parameters)
-        for key, value in getattr(config, name).kwargs().items():
-            if (name, key) in _PIPELINE_KEYS:
+        section = getattr(config, name)
+        passed = section.kwargs()
+        for f in dataclasses.fields(section):
+            key = f.name
+            if f.metadata.get("pipeline", False) or (name, key) in _PIPELINE_KEYS:
                 continue
             assert key in params, f"[{name}] {key} is not a keyword of {functions}"
             assert params[key].kind is inspect.Parameter.KEYWORD_ONLY, f"[{name}] {key}"
-            assert params[key].default == value, f"[{name}] {key}: {value} != {params[key].default}"
+            if f.metadata.get("omit_none", False):
+                assert key not in passed  # unset: the function's own default applies
+            else:
+                value = passed[key]
+                assert params[key].default == value, f"[{name}] {key}: {value} != default"
+
+
+def test_overrides_are_passed_only_when_set():
+    config = PipelineConfig().replace(classify={"max_steps": 6, "dimensions": {"sphere": {}}})
+    assert config.classify.kwargs() == {"max_steps": 6, "dimensions": {"sphere": {}}}
+    assert "haus_sigma_m" not in config.classify.kwargs()
+    assert "haus_sigma_m" not in tomllib.loads(PipelineConfig().to_toml())["classify"]
