@@ -377,10 +377,20 @@ class GeoConfig(Section):
     ----------
     layback_m : float, default 0.0
         Distance of the sonar behind the navigation reference point, metres.
+    heading_source : {"recorded", "course"}, optional
+        The direction the beams are perpendicular to: the recorded heading, or the
+        smoothed course over ground (unset: the Georeferencer's default).
+    heading_offset_deg : float, optional
+        Added to the recorded heading (e.g. magnetic declination), degrees.
+    course_window_m : float, optional
+        Smoothing length of the course over ground, metres.
     """
 
     name: ClassVar[str] = "geo"
     layback_m: float = _kw(0.0)
+    heading_source: Literal["recorded", "course"] | None = _override()
+    heading_offset_deg: float | None = _override()
+    course_window_m: float | None = _override(gt=0.0)
 
 
 @dataclass(frozen=True)
