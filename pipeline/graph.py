@@ -63,7 +63,7 @@ from mlo.contact import Contact
 from mlo.errors import MLOError
 from pipeline.cache import StageCache, file_key
 from pipeline.config import PipelineConfig
-from pipeline.report import RunSummary, Track, write_outputs
+from pipeline.report import RunSummary, Track, check_output_backends, write_outputs
 
 __all__ = [
     "LOCAL_SCHEDULERS",
@@ -906,6 +906,7 @@ def run_survey(
         On both ``workers`` and ``scheduler`` given, or an unknown scheduler.
     """
     check_scheduler(workers, scheduler)
+    check_output_backends()
     config = PipelineConfig() if config is None else config
     out_dir = Path(out_dir)
     legs = expand_inputs(paths)

@@ -57,6 +57,7 @@ import pandas as pd
 import xarray as xr
 
 from mlo.contact import CLASSES, Contact
+from mlo.errors import MLOError
 
 __all__ = [
     "DECISION_COLOURS",
@@ -65,6 +66,7 @@ __all__ = [
     "WRITERS",
     "RunSummary",
     "Track",
+    "check_output_backends",
     "contacts_table",
     "targets_table",
     "write_outputs",
@@ -615,6 +617,26 @@ def _remove_stale_temporaries(out_dir: Path) -> None:
         pid_text = tmp.name[len(_TMP_PREFIX) :].split("-", 1)[0]
         if not pid_text.isdigit() or not _pid_alive(int(pid_text)) or int(pid_text) == os.getpid():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def check_output_backends() -> None:
+    """Fail before a run, not after it, when an output cannot be written.
+
+    Raises
+    ------
+    MLOError
+        When the NetCDF4 writer of ``contacts.nc`` (h5netcdf, which writes through
+        h5py) is not installed.
+    """
+    import importlib.util
+
+    missing = [m for m in ("h5netcdf", "h5py") if importlib.util.find_spec(m) is None]
+    if missing:
+        msg = (
+            f"contacts.nc is written with h5netcdf through h5py; not installed: {missing} "
+            f"(pip install {' '.join(missing)})"
+        )
+        raise MLOError(msg)
 
 
 def write_outputs(
