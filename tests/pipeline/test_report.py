@@ -310,3 +310,16 @@ def test_run_summary_format_mentions_reuse_skips_and_failures():
     assert "empty tiles (prescreen): 4" in text
     assert "FAILED b at open: XTFFormatError: bad" in text
     assert "classify 1.25" in text
+
+
+def test_a_missing_netcdf_backend_is_reported_before_any_work(monkeypatch):
+    import importlib.util
+
+    from mlo.errors import MLOError
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "h5py" else real(name, *a)
+    )
+    with pytest.raises(MLOError, match=r"not installed: \['h5py'\]"):
+        report.check_output_backends()
