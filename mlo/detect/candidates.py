@@ -175,8 +175,9 @@ def find_pairs(
         long range, where beam spreading and noise fill it in; the snakes then outline
         it by region statistics). Its ``sizes["weak_shadow_ratio"]`` holds the ratio.
         So is a mine-sized highlight whose mean is at least ``strong_highlight_ratio``
-        times that seabed's, if the zone behind it is no brighter than the seabed: far
-        out, the shadow of a mine can vanish in the noise while its highlight stays.
+        times that seabed's, if the zone behind it is not clearly brighter than the
+        seabed (ratio under 1.5): far out, the shadow of a mine can vanish in the noise
+        while its highlight stays.
     weak_shadow_ratio, weak_zone_m, strong_highlight_ratio : float
         Defaults 0.85, 1.0 m and 3.0.
 
@@ -441,7 +442,10 @@ def _weak(
         ref = (rs1 + rs2) / (rn1 + rn2)
         r = (zs / zn) / ref
         hl_ratio = float(image[sl][hm].mean()) / ref if ref > 0 else 0.0
-        if not (r < ratio or (hl_ratio >= strong and r < 1.0)):
+        # A strong highlight needs only that the seabed behind it be not clearly
+        # brighter than around (the MRF's highlight is conservative: the object's bright
+        # tail can lie in the zone).
+        if not (r < ratio or (hl_ratio >= strong and r < 1.5)):
             continue
         r0, r1 = int(rows[0]), int(rows[-1]) + 1
         c0, c1 = sl[1].start, min(int(far.max()) + zone, n_cols)
