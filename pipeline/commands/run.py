@@ -10,8 +10,13 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mlo.errors import ConfigError
+
+if TYPE_CHECKING:  # imported lazily at run time, so that 'mlo --help' stays fast
+    from pipeline.config import PipelineConfig
+    from pipeline.report import RunSummary
 
 __all__ = ["add_arguments", "add_execution_arguments", "config_from_args", "execute", "run"]
 
@@ -64,7 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_execution_arguments(parser)
 
 
-def config_from_args(args: argparse.Namespace):
+def config_from_args(args: argparse.Namespace) -> PipelineConfig:
     """The PipelineConfig from ``--config`` and ``--no-cache``."""
     from pipeline.config import PipelineConfig
 
@@ -74,7 +79,7 @@ def config_from_args(args: argparse.Namespace):
     return config
 
 
-def execute(args: argparse.Namespace, paths: list[Path], out: Path):
+def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummary:
     """Run the survey as the options say; print and return the RunSummary."""
     from pipeline.graph import check_scheduler, expand_inputs, run_survey
 
