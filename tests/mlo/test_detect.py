@@ -453,3 +453,66 @@ def test_detect_limits_are_metres_not_pixels():
     assert all(c.flag is None for c in out.candidates)
     tight = detect(leg, limits=SizeLimits(max_along_m=1.0))
     assert all(c.flag and "too large" in c.flag for c in tight.candidates)
+
+
+# ---------------------------------------------------------------- faint shadows, rock fields
+
+
+def _pairs(labels, image=None, **kw):
+    n_rows, n_cols = labels.shape
+    return find_pairs(
+        labels,
+        side="starboard",
+        pixel_along_m=PIX,
+        pixel_across_m=PIX,
+        ground_range_m=PIX / 2 + PIX * np.arange(n_cols),
+        altitude_m=np.full(n_rows, 10.0),
+        image=image,
+        **kw,
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_faint_shadow_and_strong_highlight_candidates(seed):
+    rng = np.random.default_rng(30 + seed)
+    labels = np.full((200, 300), BACKGROUND, dtype=np.uint8)
+    labels[50:65, 100:106] = HIGHLIGHT  # no MRF shadow behind either highlight
+    labels[130:145, 100:106] = HIGHLIGHT
+    mean = np.ones((200, 300))
+    mean[50:65, 100:106] = 2.5
+    mean[50:65, 106:120] = 0.7  # a faint shadow (the MRF missed it)
+    mean[130:145, 100:106] = 6.0  # a strong highlight whose shadow vanished
+    image = rng.gamma(10.0, mean / 10.0)
+    assert _pairs(labels) == []  # labels alone: no pair
+    cands = _pairs(labels, image)
+    assert sorted(round(c.centroid_rc[0]) for c in cands) == [57, 137]
+    faint = next(c for c in cands if c.centroid_rc[0] < 100)
+    assert faint.sizes["weak_shadow_ratio"] == pytest.approx(0.7, abs=0.08)
+    strong = next(c for c in cands if c.centroid_rc[0] > 100)
+    assert strong.sizes["highlight_ratio"] == pytest.approx(6.0, rel=0.15)
+    assert all(c.flag is None for c in cands)
+    # Plain seabed behind a faint highlight: not a candidate.
+    mean[50:65, 106:120] = 1.0
+    image = rng.gamma(10.0, mean / 10.0)
+    assert [round(c.centroid_rc[0]) for c in _pairs(labels, image)] == [137]
+
+
+def test_shadow_chained_mines_are_split_but_a_wreck_stays_whole():
+    labels = np.full((300, 300), BACKGROUND, dtype=np.uint8)
+    # Two mine-sized highlights 1.5 m apart along track whose shadows run together
+    # (a dark rock field behind them): one group 4.5 m along track.
+    labels[20:35, 100:106] = HIGHLIGHT
+    labels[50:65, 100:106] = HIGHLIGHT
+    labels[20:65, 106:130] = SHADOW
+    # A wreck: one highlight 10 m along track.
+    labels[150:250, 100:110] = HIGHLIGHT
+    labels[150:250, 110:200] = SHADOW
+    labels[190:200, 160:166] = HIGHLIGHT  # debris on it
+    cands = _pairs(labels)
+    small = sorted((c for c in cands if c.flag is None), key=lambda c: c.centroid_rc)
+    assert [round(c.centroid_rc[0]) for c in small] == [27, 57]
+    for c in small:
+        assert c.sizes["shadow_along_m"] <= 2.2  # the shadow on its own rows (+- 0.3 m)
+    flagged = [c for c in cands if c.flag]
+    assert any(c.flag.startswith("too large for a mine") for c in flagged)
+    assert all(c.centroid_rc[0] > 140 for c in flagged)

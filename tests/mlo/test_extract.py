@@ -359,3 +359,20 @@ def test_detect_command_on_scotsman(scotsman_xtf, tmp_path):
     assert summary["stats"]["tiles"] >= 2
     assert summary["software"].startswith("mlo ")
     assert (out / "contacts.png").stat().st_size > 10_000
+
+
+def test_shadow_pressure_grows_the_shadow_into_its_soft_edge():
+    rng = np.random.default_rng(40)
+    mean = np.ones((81, 121))
+    mean[33:48, 30:36] = 6.0
+    mean[33:48, 36:60] = 0.15
+    mean[33:48, 60:70] = 0.55  # penumbra: a partly filled far end
+    img = rng.gamma(4.0, mean / 4.0)
+    labels = segment(img)
+    init = init_from_masks(labels == 2, labels == 0, gap_px=5)
+    plain, _ = cooperating_snakes(img, init, gap_px=5)
+    pushed, _ = cooperating_snakes(img, init, gap_px=5, shadow_pressure=0.3)
+    n_plain = state_masks(plain, img.shape)[1].sum()
+    n_pushed = state_masks(pushed, img.shape)[1].sum()
+    assert n_pushed > n_plain
+    assert n_pushed <= 15 * 40  # it does not leak past the penumbra into the seabed
