@@ -172,6 +172,8 @@ def accuracy(surveys, work: Path) -> None:
 
 def scaling(result, leg_counts, runs, work: Path) -> None:
     """Wall time and worker peak memory for each (workers, legs) in ``runs``."""
+    from distributed import get_task_stream
+
     from pipeline.config import PipelineConfig
     from pipeline.graph import run_survey
 
@@ -182,12 +184,19 @@ def scaling(result, leg_counts, runs, work: Path) -> None:
     )
     config = PipelineConfig().replace(cache={"enabled": False})
     times: dict[tuple[int, int], float] = {}
-    print(f"  {'workers':>7s} {'legs':>5s} {'wall s':>8s} {'s / leg':>8s} {'peak worker MiB':>16s}")
+    print(
+        "  (task s: time spent in tasks summed over workers; when it grows with the number\n"
+        "  of workers, the tasks are competing for the CPU, e.g. with other programs)"
+    )
+    print(
+        f"  {'workers':>7s} {'legs':>5s} {'wall s':>8s} {'s / leg':>8s} {'task s':>8s} "
+        f"{'peak worker MiB':>16s} {'load avg':>9s}"
+    )
     for workers, k in runs:
         cluster, client = _cluster(workers)
         try:
             pids = list(client.run(os.getpid).values())
-            with _PeakMemory(pids) as memory:
+            with _PeakMemory(pids) as memory, get_task_stream(client) as stream:
                 start = time.perf_counter()
                 summary = run_survey(
                     result.paths[:k], work / f"scale-w{workers}-l{k}", config, scheduler=client
@@ -198,9 +207,17 @@ def scaling(result, leg_counts, runs, work: Path) -> None:
             cluster.close()
         if summary.n_failed:
             print(f"  failures: {summary.failures}")
+        busy = sum(
+            ss["stop"] - ss["start"]
+            for task in stream.data
+            for ss in task["startstops"]
+            if ss["action"] == "compute"
+        )
         times[(workers, k)] = wall
         print(
-            f"  {workers:7d} {k:5d} {wall:8.1f} {wall / k:8.2f} {memory.peak_mib:16.0f}", flush=True
+            f"  {workers:7d} {k:5d} {wall:8.1f} {wall / k:8.2f} {busy:8.1f} "
+            f"{memory.peak_mib:16.0f} {os.getloadavg()[0]:9.2f}",
+            flush=True,
         )
     for k in leg_counts:
         if (1, k) in times and (2, k) in times:
