@@ -67,7 +67,8 @@ class SnakeParams(dict):
         A contact whose shadow is fainter than ``max_shadow_ratio`` is kept if its
         highlight mean is at least this many times the background's (default 4.0: at
         long range beam spreading and noise can fill a mine's shadow in entirely, while
-        its highlight stays). A "shadow" brighter than the seabed is always rejected.
+        its highlight stays, and the zone behind its highlight can even hold the
+        object's bright tail).
     min_highlight_ratio : float
         Least highlight/background mean ratio of a real highlight (default 2.2; rock
         and gravel texture makes highlight-shadow pairs of mine size whose highlight
@@ -173,9 +174,11 @@ def judge(
         ratio_h = info["mean_highlight"] / mb
         sizes["shadow_ratio"] = float(ratio_s)
         sizes["highlight_ratio"] = float(ratio_h)
-        if not ratio_s <= 1.0:
+        if ratio_h >= strong_highlight_ratio:
+            pass  # a strong highlight stands without a visible shadow (see the doc)
+        elif not ratio_s <= 1.0:
             reasons.append(f"shadow brighter than the seabed: mean {ratio_s:.2f} x background")
-        elif ratio_s > max_shadow_ratio and not ratio_h >= strong_highlight_ratio:
+        elif ratio_s > max_shadow_ratio:
             reasons.append(
                 f"shadow faint (mean {ratio_s:.2f} x background) and highlight not strong "
                 f"({ratio_h:.2f} x)"

@@ -173,7 +173,16 @@ class _Energy:
     def j_of(self, sh, nh, ss, ns):
         sb = self.total_s - sh - ss
         nb = self.total_n - nh - ns
-        return _xlogm(nh, sh) + _xlogm(ns, ss) + _xlogm(nb, sb) - self.pressure * ns
+        j = _xlogm(nh, sh) + _xlogm(ns, ss) + _xlogm(nb, sb)
+        if not self.pressure:
+            return j
+        # The balloon pushes only a dark shadow (full at a shadow/background mean ratio
+        # of 0.2, none from 0.7): a faint "shadow" must not be inflated along the seabed.
+        ratio = (np.asarray(ss) / np.maximum(ns, 1.0)) / np.maximum(
+            np.asarray(sb) / np.maximum(nb, 1.0), 1e-12
+        )
+        weight = np.clip((0.7 - ratio) / 0.5, 0.0, 1.0)
+        return j - self.pressure * weight * ns
 
     def smooth_of(self, st: SnakeState) -> float:
         if st.r1 - st.r0 < 2:
@@ -226,10 +235,12 @@ def cooperating_snakes(
         A row added to the extent copies its neighbour's intervals shifted by up to this
         many columns (the best shift is kept). Default 2.
     shadow_pressure : float
-        A balloon force: ``- shadow_pressure * N_s`` is added to J, favouring a larger
-        shadow (units of J per pixel). The criterion alone puts the shadow's edge where
-        inside and outside laws are equally likely, inside the soft edge of a real
-        shadow (penumbra, partly filled far end). Default 0 (the pure criterion).
+        A balloon force: ``- shadow_pressure * w * N_s`` is added to J, favouring a larger
+        shadow (units of J per pixel), with ``w`` from 1 for a dark shadow (mean 0.2 of
+        the background's or less) to 0 for a faint one (0.7 or more). The criterion
+        alone puts the shadow's edge where inside and outside laws are equally likely,
+        inside the soft edge of a real shadow (penumbra, partly filled far end).
+        Default 0 (the pure criterion).
 
     Returns
     -------
