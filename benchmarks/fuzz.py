@@ -243,6 +243,43 @@ def fuzz_files(
     return out
 
 
+def short_legs(data: bytes, folder: Path, name: str, cuts: tuple[int, ...]) -> list[str]:
+    """Files cut exactly at packet boundaries (valid, short XTF) through open, preprocess, detect.
+
+    Returns one line per cut: the number of packets kept, the pings opened and the
+    outcome of :func:`mlo.extract.find_contacts` (contacts, an MLOError, or any other
+    exception, which the run summary then reports with a traceback).
+    """
+    import warnings
+
+    from mlo.errors import MLOError
+    from mlo.extract import find_contacts
+    from mlo.io import open_xtf
+    from mlo.preprocess import preprocess
+
+    offsets = packet_offsets(data)
+    lines = []
+    for k in cuts:
+        if k >= offsets.size:
+            continue
+        path = folder / f"{name}_cut{k}.xtf"
+        path.write_bytes(data[: offsets[k]])
+        n_pings, outcome = 0, ""
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                leg = open_xtf(path)
+                n_pings = leg.sizes["ping"]
+                contacts = find_contacts(preprocess(leg).load())
+            outcome = f"ok, {len(contacts)} contacts"
+        except MLOError as exc:
+            outcome = f"clear error {type(exc).__name__}: {str(exc)[:90]}"
+        except Exception as exc:  # the gap this section measures
+            outcome = f"NOT AN MLOError: {type(exc).__name__}: {str(exc)[:90]}"
+        lines.append(f"    {name:10s} {k:4d} packets  {n_pings:4d} pings  {outcome}")
+    return lines
+
+
 def main(quick: bool = False) -> None:
     """Fuzz open_xtf and print the counts (``quick``: 24 files, else 1000)."""
     n = 24 if quick else 1000
@@ -260,6 +297,8 @@ def main(quick: bool = False) -> None:
         sim_dir.mkdir()
         sources["simulated"] = simulated_leg_bytes(sim_dir).read_bytes()
         files = fuzz_files(sources, n, folder, rng)
+        cuts = (2, 12, 40) if quick else (1, 2, 5, 12, 31, 33, 40, 80)
+        short = [line for k, v in sources.items() for line in short_legs(v, folder, k, cuts)]
         runner = Runner(timeout_s=timeout)
         counts: Counter[str] = Counter()
         kinds: Counter[str] = Counter()
@@ -298,5 +337,11 @@ def main(quick: bool = False) -> None:
     print("  errors by kind (exception: first words of the problem):")
     for k, v in kinds.most_common():
         print(f"    {v:4d}  {k}")
+    print(
+        "  files cut exactly at a packet boundary (valid short XTF): open, preprocess, "
+        "find_contacts"
+    )
+    for line in short:
+        print(line)
     for name, status, kind, message in crashes:
         print(f"  {status.upper()} {name}: {kind}: {message[:300]}")

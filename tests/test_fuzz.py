@@ -149,3 +149,27 @@ def test_mlo_run_with_fuzzed_files_among_good_legs(good_legs, scotsman_xtf, tmp_
     targets = pd.read_csv(out / "targets.csv")
     assert summary["n_targets"] > 0 and len(targets) == summary["n_targets"]
     assert good_ids <= set(contacts["leg"].astype(str))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="gap in mlo.detect.detect: a leg shorter than halo_px (32) pings, e.g. an XTF file "
+    "cut at a packet boundary, fails at find_contacts with dask's ValueError 'The overlapping "
+    "depth 32 is larger than your array N.' instead of an MLOError naming the file",
+)
+def test_a_file_cut_at_a_packet_boundary_fails_clearly_or_runs(good_legs, tmp_path):
+    folder, _ = good_legs
+    data = (folder / "leg_00.xtf").read_bytes()
+    offsets = packet_offsets(data)
+    legs = tmp_path / "legs"
+    legs.mkdir()
+    shutil.copy(folder / "leg_01.xtf", legs / "leg_01.xtf")
+    (legs / "short.xtf").write_bytes(data[: offsets[12]])  # a valid XTF file of 12 pings
+    assert open_and_read(str(legs / "short.xtf"))[0] == "ok"
+    out = tmp_path / "out"
+    main(["run", str(legs), "--out", str(out), "--scheduler", "threads", "--no-progress"])
+    summary = json.loads((out / "summary.json").read_text())
+    status = {leg["leg_id"]: leg["status"] for leg in summary["legs"]}
+    assert status["leg_01"] == "ok"
+    for failure in summary["failures"]:
+        assert "short.xtf" in failure["message"] and "traceback" not in failure
