@@ -1,0 +1,525 @@
+"""Run time against error: the knobs that trade one for the other, and what each skip costs.
+
+``python -m benchmarks pareto [--quick]`` sweeps, over fixed simulated data the
+methods did not produce (the rich renderer of :mod:`mlo.sim`, several seeds and seabed
+types), one knob at a time away from the defaults, and prints per configuration the
+CPU time (one process; ratios are side by side in one run) against the error:
+
+A. **classification, per contact** (:func:`mlo.classify.classify_contact` on the true
+   masks of :func:`benchmarks.classify.make_views` views: mines of every class and hard
+   clutter on sand, mud, ripples and rocky seabeds): coarse grid size ``max_steps``,
+   pixel-step ``refine``, search margins, coordinate-descent sweeps ``max_sweeps``
+   (the cylinder's search), crop margin, the three-parameter cone, cheap-factor
+   skipping and early abandonment. Error = share of views whose decision is not the
+   true class (cylinder, sphere, cone or clutter); also mine/not-mine error and the
+   median radius error of correctly classified mines.
+B. **extraction, per contact** (:func:`mlo.extract.extract_view` seeded at the object on
+   the same generator's mine views): snake iterations ``max_iter`` and MRF iterations
+   ``n_iter``. Error = 1 - median shadow IoU against the renderer's own occlusion mask.
+C. **detection, per leg** (:func:`benchmarks.detect._survey_leg` legs on flat,
+   rippled and rocky seabeds, scored by :func:`benchmarks.detect._score_leg`): MRF
+   iterations, the prescreen on/off and its threshold ``p``, snake iterations. Error =
+   1 - F1 of mine detection (found mines in the swath outside the nadir gap against
+   unflagged contacts more than 3 m from every object).
+
+For each table the Pareto front (no other configuration is both faster and more
+accurate) is marked and the default is checked: *on the front*, or *within 5 %* of it
+(no configuration is faster than 95 % of the default's time while also below 95 % of
+its error), or neither. The picture (time against error, one panel per table, front
+as a step line, default as a star) goes to ``$MLO_BENCH_OUT/pareto.png`` (default
+``./bench-output``).
+
+D. **skips**: the lossless skips (cheap-factor class skipping, early abandonment) are
+   compared contact by contact with the unskipped run (largest mass difference); the
+   prescreen's skipped tiles by the contacts found with and without it; the pipeline's
+   cached legs and unclassified false alarms by :func:`pipeline.graph.run_survey` on a
+   small survey scored by :func:`pipeline.evaluate.score_run`, next to the counts in
+   the run summary's ``skipped``. The hand-written parts (the front, a knob table)
+   are plain loops over a dozen configurations: not a hot path.
+
+Knobs not exposed by the stages and therefore not swept: a Hausdorff variant (the
+classifier always uses the symmetric Hausdorff distance; the modified one is only
+recorded) and a cylinder search strategy (always coordinate descent from two starts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.classify import make_views, true_mask_contact
+from benchmarks.detect import _score_leg, _survey_leg
+from mlo.contact import CLASSES
+
+#: The within-the-front tolerance: both time and error scaled by 0.95.
+TOLERANCE = 0.05
+
+# name -> keyword overrides of mlo.classify.classify_contact
+CLASSIFY_KNOBS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "max_steps=4": {"max_steps": 4},
+    "max_steps=6": {"max_steps": 6},
+    "max_steps=16": {"max_steps": 16},
+    "refine off": {"refine": False},
+    "max_steps=6, refine off": {"max_steps": 6, "refine": False},
+    "margins 1.5/1.5": {"radius_margin": 1.5, "length_margin": 1.5},
+    "margins 4/3": {"radius_margin": 4.0, "length_margin": 3.0},
+    "max_sweeps=1": {"max_sweeps": 1},
+    "max_sweeps=2": {"max_sweeps": 2},
+    "crop_margin 0.5 m": {"crop_margin_m": 0.5},
+    "cone three_parameter": {"cone_model": "three_parameter"},
+    "skipping off": {"skip_cheap_zero": False},
+    "early abandon off": {"early_abandon": False},
+    "skip + abandon off": {"skip_cheap_zero": False, "early_abandon": False},
+}
+QUICK_CLASSIFY = (
+    "default",
+    "max_steps=4",
+    "refine off",
+    "max_sweeps=1",
+    "cone three_parameter",
+    "skipping off",
+    "early abandon off",
+)
+
+# name -> (segment_params, snake_params) of mlo.extract.extract_view
+EXTRACT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "default": ({}, {}),
+    "snake max_iter=25": ({}, {"max_iter": 25}),
+    "snake max_iter=75": ({}, {"max_iter": 75}),
+    "snake max_iter=150": ({}, {"max_iter": 150}),
+    "snake max_iter=600": ({}, {"max_iter": 600}),
+    "MRF n_iter=1": ({"n_iter": 1}, {}),
+    "MRF n_iter=6": ({"n_iter": 6}, {}),
+}
+QUICK_EXTRACT = ("default", "snake max_iter=25", "MRF n_iter=1")
+
+# name -> (detect_params, snake_params) of mlo.extract.find_contacts
+DETECT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "default": ({}, {}),
+    "prescreen off": ({"use_prescreen": False}, {}),
+    "prescreen p=1e-5": ({"prescreen_params": {"p": 1e-5}}, {}),
+    "prescreen p=1e-12": ({"prescreen_params": {"p": 1e-12}}, {}),
+    "MRF n_iter=1": ({"segment_params": {"n_iter": 1}}, {}),
+    "MRF n_iter=6": ({"segment_params": {"n_iter": 6}}, {}),
+    "snake max_iter=75": ({}, {"max_iter": 75}),
+    "snake max_iter=600": ({}, {"max_iter": 600}),
+}
+QUICK_DETECT = ("default", "prescreen off", "MRF n_iter=1", "snake max_iter=75")
+
+
+# ---------------------------------------------------------------------------
+# Pareto front
+
+
+def pareto_front(times: Sequence[float], errors: Sequence[float]) -> np.ndarray:
+    """Indices of the non-dominated points, by increasing time.
+
+    A point is dominated when another is no slower and no less accurate, and better in
+    one of the two.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    e = np.asarray(errors, dtype=np.float64)
+    keep = []
+    for i in range(t.size):  # a dozen configurations: a plain loop is clearest
+        dominated = np.any((t <= t[i]) & (e <= e[i]) & ((t < t[i]) | (e < e[i])))
+        if not dominated:
+            keep.append(i)
+    return np.array(sorted(keep, key=lambda i: (t[i], e[i])), dtype=int)
+
+
+def front_status(times: Sequence[float], errors: Sequence[float], index: int) -> str:
+    """``"on the front"``, ``"within 5 % of the front"`` or ``"off the front by ..."``."""
+    t = np.asarray(times, dtype=np.float64)
+    e = np.asarray(errors, dtype=np.float64)
+    if index in pareto_front(t, e):
+        return "on the front"
+    s = 1.0 - TOLERANCE
+    better = (t <= s * t[index]) & (e <= s * e[index]) & ((t < s * t[index]) | (e < s * e[index]))
+    if not better.any():
+        return f"within {100 * TOLERANCE:.0f} % of the front"
+    j = int(np.flatnonzero(better)[np.argmin(t[better])])
+    return (
+        f"OFF the front: config {j} is {100 * (1 - t[j] / t[index]):.0f} % faster with "
+        f"error {e[j]:.3f} against {e[index]:.3f}"
+    )
+
+
+# ---------------------------------------------------------------------------
+# A. classification
+
+
+def _classify_scores(items: list[dict[str, Any]], done: list[Any]) -> dict[str, float]:
+    from mlo.evidence import decide
+
+    truth = np.array([it["cls"] for it in items])
+    dec = np.array([decide(c.mass) for c in done])
+    mine = truth != "clutter"
+    radius = [
+        abs(c.fits[t].params["radius_m"] - it["view"].object["params"]["radius_m"])
+        for it, c, t, d in zip(items, done, truth, dec, strict=True)
+        if t != "clutter" and d == t
+    ]
+    return {
+        "class_error": float(np.mean(dec != truth)),
+        "mine_error": float(np.mean((dec != "clutter") != mine)),
+        "radius_err_m": float(np.median(radius)) if radius else float("nan"),
+    }
+
+
+def _round_robin(
+    fns: Sequence[Callable[[Any], Any]], inputs: Sequence[Any]
+) -> tuple[list[list[Any]], list[float]]:
+    """Outputs and mean CPU seconds per input of each function, interleaved input by input.
+
+    Every configuration runs on input 1, then every one on input 2, ...: slow drifts of
+    a shared machine fall on all of them alike. The first input is run once untimed
+    first (imports, caches).
+    """
+    for fn in fns:
+        fn(inputs[0])
+    outs: list[list[Any]] = [[] for _ in fns]
+    seconds = np.zeros(len(fns))
+    for x in inputs:
+        for k, fn in enumerate(fns):
+            t0 = time.process_time()
+            outs[k].append(fn(x))
+            seconds[k] += time.process_time() - t0
+    return outs, (seconds / max(len(inputs), 1)).tolist()
+
+
+def sweep_classify(items: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, Any]]:
+    from mlo.classify import classify_contact
+
+    contacts = [true_mask_contact(it["view"], f"v{i}") for i, it in enumerate(items)]
+    fns = [lambda c, kw=CLASSIFY_KNOBS[n]: classify_contact(c, **kw) for n in names]
+    outs, seconds = _round_robin(fns, contacts)
+    rows = []
+    for name, done, per in zip(names, outs, seconds, strict=True):
+        evals = sum(sum(c.info["classify"]["n_evaluated"].values()) for c in done) / len(done)
+        rows.append(
+            {
+                "name": name,
+                "time_s": per,
+                "evaluations": evals,
+                **_classify_scores(items, done),
+                "_done": done,
+            }
+        )
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# B. extraction
+
+
+def sweep_extract(items: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, Any]]:
+    from mlo.extract import extract_view
+
+    views = [it["view"] for it in items if it["cls"] != "clutter"]
+
+    def run(v, seg, snake):
+        return extract_view(
+            v.snippet,
+            v.geometry,
+            seed_rc=tuple(v.object["center_rc"]),
+            segment_params=seg or None,
+            snake_params=snake or None,
+        )
+
+    fns = [lambda v, k=EXTRACT_KNOBS[n]: run(v, *k) for n in names]
+    outs, seconds = _round_robin(fns, views)
+    rows = []
+    for name, done, per in zip(names, outs, seconds, strict=True):
+        iou = []
+        for v, c in zip(views, done, strict=True):
+            t = v.true_shadow_mask
+            iou.append(float((c.shadow_mask & t).sum() / max((c.shadow_mask | t).sum(), 1)))
+        rows.append(
+            {
+                "name": name,
+                "time_s": per,
+                "shadow_error": 1.0 - float(np.median(iou)),
+                "mean_iou": float(np.mean(iou)),
+                "found": float(np.mean([c.shadow_mask.any() for c in done])),
+            }
+        )
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# C. detection
+
+
+def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dict[str, Any]]:
+    from mlo.extract import find_contacts
+
+    fns = [
+        lambda gr, k=DETECT_KNOBS[n]: find_contacts(
+            gr[0], detect_params=k[0], snake_params=k[1] or None
+        )
+        for n in names
+    ]
+    all_outs, seconds = _round_robin(fns, legs)
+    rows = []
+    for name, outs, per in zip(names, all_outs, seconds, strict=True):
+        tot = {"mines": 0, "found": 0, "after": 0, "fa": 0}
+        for (gr, truth), contacts in zip(legs, outs, strict=True):
+            s = _score_leg(gr, contacts, truth)
+            after = [
+                c for c in contacts if c.info["detect"]["flag"] is None and c.false_alarm is None
+            ]
+            tot["mines"] += s["mines"]
+            tot["found"] += s["found_after"]
+            tot["after"] += len(after)
+            tot["fa"] += s["fa_after"]
+        recall = tot["found"] / max(tot["mines"], 1)
+        precision = 1.0 - tot["fa"] / max(tot["after"], 1)
+        f1 = 2 * recall * precision / max(recall + precision, 1e-12)
+        rows.append(
+            {
+                "name": name,
+                "time_s": per,
+                "detect_error": 1.0 - f1,
+                "pd": recall,
+                "fa": tot["fa"],
+                "contacts": sum(len(o) for o in outs),
+                "_outs": outs,
+            }
+        )
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# D. skips
+
+
+def _mass_diff(a: list[Any], b: list[Any]) -> float:
+    return max(float(np.abs(x.mass - y.mass).max()) for x, y in zip(a, b, strict=True))
+
+
+def _contact_key(c: Any) -> tuple:
+    return (c.side, round(float(c.ping), 3), round(float(c.ground_range_m), 3), c.false_alarm)
+
+
+def skips_pipeline(quick: bool) -> list[str]:
+    """Cached legs and unclassified false alarms: run_survey on a small survey, scored."""
+    from mlo.sim.simulate import simulate_survey, survey_spec
+    from pipeline.config import CacheConfig, ClassifyConfig, PipelineConfig
+    from pipeline.evaluate import score_run
+    from pipeline.graph import run_survey
+
+    lines = []
+    spec = dataclasses.replace(
+        survey_spec(seed=8, legs=2, objects=4 if quick else 6),
+        line_length_m=40.0 if quick else 60.0,
+        line_spacing_m=20.0,
+        object_area_m=(12.0, 12.0 if quick else 20.0),
+        min_separation_m=6.0,
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_p = Path(tmp)
+        res = simulate_survey(spec, tmp_p / "legs")
+        paths = [str(p) for p in res.paths]
+        runs = {}
+        for name, cfg, cache in (
+            ("no cache", PipelineConfig(cache=CacheConfig(enabled=False)), None),
+            ("cache, first run", PipelineConfig(), tmp_p / "cache"),
+            ("cache, second run", PipelineConfig(), tmp_p / "cache"),
+            (
+                "false alarms classified",
+                PipelineConfig(
+                    cache=CacheConfig(enabled=False),
+                    classify=ClassifyConfig(classify_false_alarms=True),
+                ),
+                None,
+            ),
+        ):
+            out = tmp_p / name.replace(" ", "_").replace(",", "")
+            t0 = time.perf_counter()
+            summary = run_survey(paths, out, cfg, scheduler="synchronous", cache_dir=cache)
+            wall = time.perf_counter() - t0
+            score = score_run(res.truth, out)["fused"]
+            runs[name] = (summary, score, wall)
+        base = runs["no cache"][1]
+        keys = ("mine_detection_rate", "mine_correct_class_rate", "clutter_rejection", "n_false")
+        lines.append(
+            f"  {'run':24s} {'wall s':>7s} "
+            + " ".join(f"{k:>24s}" for k in keys)
+            + "  change vs no cache / skipped counted in summary.json"
+        )
+        for name, (summary, score, wall) in runs.items():
+            change = max(
+                abs(float(score[k]) - float(base[k]))
+                for k in keys
+                if np.isfinite(float(score[k])) and np.isfinite(float(base[k]))
+            )
+            counted = {k: v for k, v in summary.skipped.items() if v}
+            lines.append(
+                f"  {name:24s} {wall:7.1f} "
+                + " ".join(f"{float(score[k]):24.3f}" for k in keys)
+                + f"  {change:.3g} / {counted}"
+            )
+    return lines
+
+
+def skips_contacts(classify_rows: list[dict], detect_rows: list[dict]) -> list[str]:
+    by = {r["name"]: r for r in classify_rows}
+    lines = []
+    ref = by["default"]
+    for name, what in (
+        ("skipping off", "class searches skipped by cheap factors"),
+        ("early abandon off", "early abandonment"),
+        ("skip + abandon off", "both"),
+    ):
+        if name not in by:
+            continue
+        r = by[name]
+        n_skip = sum(c.info["classify"]["n_skipped"] for c in ref["_done"])
+        n_abandon = sum(sum(c.info["classify"]["n_abandoned"].values()) for c in ref["_done"])
+        lines.append(
+            f"  {what:40s}: default {1e3 * ref['time_s']:.1f} ms vs off {1e3 * r['time_s']:.1f} ms "
+            f"per contact; class error {ref['class_error']:.4f} vs {r['class_error']:.4f}; "
+            f"largest mass difference {_mass_diff(ref['_done'], r['_done']):.1e} "
+            f"(default run: {n_skip} class searches skipped, {n_abandon} candidates abandoned)"
+        )
+    dby = {r["name"]: r for r in detect_rows}
+    if "prescreen off" in dby:
+        on, off = dby["default"], dby["prescreen off"]
+        same = all(
+            sorted(map(_contact_key, a)) == sorted(map(_contact_key, b))
+            for a, b in zip(on["_outs"], off["_outs"], strict=True)
+        )
+        lines.append(
+            f"  {'empty tiles (prescreen)':40s}: default {on['time_s']:.2f} s vs off "
+            f"{off['time_s']:.2f} s per leg; detection error {on['detect_error']:.4f} vs "
+            f"{off['detect_error']:.4f}; same contacts on every leg: {same}"
+        )
+    return lines
+
+
+# ---------------------------------------------------------------------------
+# printing and the picture
+
+
+def _print_table(title: str, rows: list[dict], err_key: str, cols: Mapping[str, str]) -> str:
+    t = [r["time_s"] for r in rows]
+    e = [r[err_key] for r in rows]
+    front = set(pareto_front(t, e).tolist())
+    print(f"\n{title}")
+    head = f"  {'#':>2s} {'configuration':26s} {'ms':>9s} {err_key:>13s}"
+    head += "".join(f" {label:>13s}" for label in cols.values()) + "  front"
+    print(head)
+    for i, r in enumerate(rows):
+        line = f"  {i:2d} {r['name']:26s} {1e3 * r['time_s']:9.1f} {r[err_key]:13.4f}"
+        line += "".join(f" {float(r[k]):13.4g}" for k in cols)
+        print(line + ("  *" if i in front else ""))
+    idx = [r["name"] for r in rows].index("default")
+    status = front_status(t, e, idx)
+    print(f"  default: {status}")
+    return status
+
+
+def _plot(panels: list[tuple[str, list[dict], str, str]]) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    out = Path(os.environ.get("MLO_BENCH_OUT", "bench-output"))
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "pareto.png"
+    fig = Figure(figsize=(5.0 * len(panels), 4.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    for k, (title, rows, err_key, unit) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1)
+        t = np.array([r["time_s"] for r in rows]) * (1e3 if unit == "ms" else 1.0)
+        e = np.array([r[err_key] for r in rows])
+        front = pareto_front(t, e)
+        ax.scatter(t, e, s=22, color="tab:blue", zorder=3, label="configuration")
+        for i in range(len(rows)):
+            ax.annotate(str(i), (t[i], e[i]), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.step(t[front], e[front], where="post", color="tab:orange", lw=1.2, label="Pareto front")
+        ax.scatter(t[front], e[front], s=60, facecolors="none", edgecolors="tab:orange", zorder=4)
+        d = [r["name"] for r in rows].index("default")
+        ax.scatter([t[d]], [e[d]], marker="*", s=220, color="tab:red", zorder=5, label="default")
+        ax.set_xscale("log")
+        ax.set_xlabel(f"CPU time per {'contact' if unit == 'ms' else 'leg'} ({unit})")
+        ax.set_ylabel(err_key.replace("_", " "))
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, lw=0.3, which="both")
+        ax.legend(fontsize=7, loc="best")
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def main(quick: bool = False) -> None:
+    """Sweep the time-accuracy knobs and print the tables (``quick``: small, < 60 s)."""
+    seeds = [20] if quick else [20, 21, 22]
+    n_per = 2 if quick else 6
+    t0 = time.perf_counter()
+    items = [it for s in seeds for it in make_views(s, n_per)]
+    n_mines = sum(it["cls"] != "clutter" for it in items)
+    print(
+        f"data: {len(items)} simulated views ({n_mines} mines of {list(CLASSES)}, "
+        f"{len(items) - n_mines} clutter; seeds {seeds}; sand, mud, ripples, rocky) "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
+    crows = sweep_classify(items, QUICK_CLASSIFY if quick else list(CLASSIFY_KNOBS))
+    c_status = _print_table(
+        f"A. classification per contact ({len(items)} views, true masks)",
+        crows,
+        "class_error",
+        {"mine_error": "mine err", "radius_err_m": "radius err m", "evaluations": "evals"},
+    )
+    erows = sweep_extract(items, QUICK_EXTRACT if quick else list(EXTRACT_KNOBS))
+    e_status = _print_table(
+        f"B. extraction per contact ({n_mines} mine views, seeded at the object)",
+        erows,
+        "shadow_error",
+        {"mean_iou": "mean IoU", "found": "pair found"},
+    )
+    leg_specs = (
+        [(0, "ripples")]
+        if quick
+        else [(s, b) for s in (30, 31) for b in ("flat", "ripples", "rocky")]
+    )
+    length = 40.0 if quick else 80.0
+    t0 = time.perf_counter()
+    legs = [_survey_leg(s, b, length) for s, b in leg_specs]
+    print(
+        f"\nlegs: {len(legs)} simulated legs of {length:.0f} m ({leg_specs}) in "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
+    drows = sweep_detect(legs, QUICK_DETECT if quick else list(DETECT_KNOBS))
+    d_status = _print_table(
+        f"C. detection per leg ({len(legs)} legs)",
+        drows,
+        "detect_error",
+        {"pd": "Pd", "fa": "false alarms", "contacts": "contacts"},
+    )
+    path = _plot(
+        [
+            ("A. classification (per contact)", crows, "class_error", "ms"),
+            ("B. extraction (per contact)", erows, "shadow_error", "ms"),
+            ("C. detection (per leg)", drows, "detect_error", "s"),
+        ]
+    )
+    print(f"\nplot: {path.resolve()}")
+    print(f"default configuration: A {c_status}; B {e_status}; C {d_status}")
+
+    print("\nD. skips: what each changes")
+    for line in skips_contacts(crows, drows):
+        print(line)
+    for line in skips_pipeline(quick):
+        print(line)
+    print(
+        "  early abandonment is not counted in summary.json's 'skipped' (pipeline/graph.py "
+        "counts class skips, prescreen tiles, false alarms, legs with no contacts, cache "
+        "reuse); each contact records it in info['classify']['n_abandoned']"
+    )
