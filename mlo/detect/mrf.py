@@ -151,7 +151,10 @@ def speckle_thresholds(
     Returns
     -------
     (dark, bright) : tuple of float
+        ``(shadow, highlight)`` when there are no box means (an image smaller than a box).
     """
+    if np.size(box_means) == 0:
+        return shadow, highlight
     q25, q75 = np.percentile(box_means, [25.0, 75.0])
     var = ((q75 - q25) / 1.349) ** 2
     if not var > 0:

@@ -230,7 +230,11 @@ def detect(
             arr = da.from_array(np.asarray(arr), chunks=(tile_pings, tile_cols))
         else:
             arr = arr.rechunk((tile_pings, tile_cols))
-        depth = (min(halo_px, tile_pings // 2), min(halo_px, tile_cols // 2))
+        # dask refuses a halo deeper than the array (a leg of a few pings).
+        depth = (
+            min(halo_px, tile_pings // 2, max(arr.shape[0] - 1, 0)),
+            min(halo_px, tile_cols // 2, max(arr.shape[1] - 1, 0)),
+        )
         labs = da.map_overlap(
             _segment_block,
             arr,

@@ -516,3 +516,18 @@ def test_shadow_chained_mines_are_split_but_a_wreck_stays_whole():
     flagged = [c for c in cands if c.flag]
     assert any(c.flag.startswith("too large for a mine") for c in flagged)
     assert all(c.centroid_rc[0] > 140 for c in flagged)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 60), (60, 1), (2, 60), (4, 4)])
+def test_segment_tiny_images_are_background(shape):
+    labels = segment(np.random.default_rng(50).gamma(1.0, 1.0, shape))
+    assert labels.shape == shape
+    assert np.all(labels == BACKGROUND)
+
+
+@pytest.mark.parametrize("n_pings", [1, 2, 12, 33])
+def test_detect_legs_shorter_than_the_halo(n_pings):
+    img, _, _ = make_scene(np.random.default_rng(51), shape=(n_pings, 300), objects=())
+    out = detect(make_gr_leg(np.stack([img, img])))
+    assert out.labels.shape == (2, n_pings, 300)
+    assert out.candidates == []
