@@ -20,7 +20,8 @@ C. **detection, per leg** (:func:`benchmarks.detect._survey_leg` legs on flat,
    rippled and rocky seabeds, scored by :func:`benchmarks.detect._score_leg`): MRF
    iterations, the prescreen on/off and its threshold ``p``, snake iterations. Error =
    1 - F1 of mine detection (found mines in the swath outside the nadir gap against
-   unflagged contacts more than 3 m from every object).
+   unflagged contacts more than 3 m from every object); also the median localisation
+   error of the found mines (contact highlight centroid to the object's true position).
 
 For each table the Pareto front (no other configuration is both faster and more
 accurate) is marked and the default is checked: *on the front*, or *within 5 %* of it
@@ -258,6 +259,32 @@ def sweep_extract(items: list[dict[str, Any]], names: Sequence[str]) -> list[dic
 # C. detection
 
 
+def _localisation(gr: Any, contacts: list[Any], truth: dict) -> list[float]:
+    """Distance (m) from each mine view in the swath to its nearest contact, if within the gate.
+
+    The same geometry as :func:`benchmarks.detect._score_leg` (its gate and nadir gap).
+    """
+    from benchmarks.detect import MATCH_GATE_M, MINES, NEAR_NADIR
+
+    leg_id = gr.attrs["leg_id"]
+    pa = float(gr.attrs["pixel_along_m"])
+    out = []
+    for o in truth["objects"]:
+        for v in o["views"]:
+            if v["leg_id"] != leg_id or o["class"] not in MINES or not v["in_swath"]:
+                continue
+            if v["ground_range_m"] < NEAR_NADIR * v["altitude_m"]:
+                continue
+            d = [
+                float(np.hypot((c.ping - v["ping"]) * pa, c.ground_range_m - v["ground_range_m"]))
+                for c in contacts
+                if c.side == v["side"]
+            ]
+            if d and min(d) <= MATCH_GATE_M:
+                out.append(min(d))
+    return out
+
+
 def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dict[str, Any]]:
     from mlo.extract import find_contacts
 
@@ -271,11 +298,13 @@ def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dic
     rows = []
     for name, outs, per in zip(names, all_outs, seconds, strict=True):
         tot = {"mines": 0, "found": 0, "after": 0, "fa": 0}
+        loc: list[float] = []
         for (gr, truth), contacts in zip(legs, outs, strict=True):
             s = _score_leg(gr, contacts, truth)
             after = [
                 c for c in contacts if c.info["detect"]["flag"] is None and c.false_alarm is None
             ]
+            loc.extend(_localisation(gr, after, truth))
             tot["mines"] += s["mines"]
             tot["found"] += s["found_after"]
             tot["after"] += len(after)
@@ -289,6 +318,7 @@ def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dic
                 "time_s": per,
                 "detect_error": 1.0 - f1,
                 "pd": recall,
+                "loc_m": float(np.median(loc)) if loc else float("nan"),
                 "fa": tot["fa"],
                 "contacts": sum(len(o) for o in outs),
                 "_outs": outs,
@@ -501,7 +531,7 @@ def main(quick: bool = False) -> None:
         f"C. detection per leg ({len(legs)} legs)",
         drows,
         "detect_error",
-        {"pd": "Pd", "fa": "false alarms", "contacts": "contacts"},
+        {"pd": "Pd", "loc_m": "loc. err m", "fa": "false alarms", "contacts": "contacts"},
     )
     path = _plot(
         [

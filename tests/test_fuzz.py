@@ -151,13 +151,12 @@ def test_mlo_run_with_fuzzed_files_among_good_legs(good_legs, scotsman_xtf, tmp_
     assert good_ids <= set(contacts["leg"].astype(str))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="gap in mlo.detect.detect: a leg shorter than halo_px (32) pings, e.g. an XTF file "
-    "cut at a packet boundary, fails at find_contacts with dask's ValueError 'The overlapping "
-    "depth 32 is larger than your array N.' instead of an MLOError naming the file",
-)
-def test_a_file_cut_at_a_packet_boundary_fails_clearly_or_runs(good_legs, tmp_path):
+def test_a_file_cut_at_a_packet_boundary_runs(good_legs, tmp_path):
+    """A valid XTF file of 12 pings (shorter than the detection halo) is processed.
+
+    Regression: ``detect`` used to hand dask a halo deeper than the leg and the run
+    reported dask's ValueError instead of the leg's result.
+    """
     folder, _ = good_legs
     data = (folder / "leg_00.xtf").read_bytes()
     offsets = packet_offsets(data)
@@ -170,6 +169,6 @@ def test_a_file_cut_at_a_packet_boundary_fails_clearly_or_runs(good_legs, tmp_pa
     main(["run", str(legs), "--out", str(out), "--scheduler", "threads", "--no-progress"])
     summary = json.loads((out / "summary.json").read_text())
     status = {leg["leg_id"]: leg["status"] for leg in summary["legs"]}
-    assert status["leg_01"] == "ok"
-    for failure in summary["failures"]:
-        assert "short.xtf" in failure["message"] and "traceback" not in failure
+    assert status == {"leg_01": "ok", "short": "ok"}, summary["failures"]
+    short = next(leg for leg in summary["legs"] if leg["leg_id"] == "short")
+    assert short["n_pings"] == 12

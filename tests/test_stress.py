@@ -237,23 +237,15 @@ def test_mrf_float32_and_float64_agree():
     assert np.mean(l32[sm] == 0) > 0.8
 
 
-_TINY_GAP = pytest.mark.xfail(
-    strict=True,
-    raises=IndexError,
-    reason="gap in mlo.detect.mrf.speckle_thresholds: an image with no complete init box "
-    "(fewer rows or columns than init_window) gives np.percentile of an empty array",
-)
-
-
 @pytest.mark.parametrize(
     "shape",
     [
         (1, 1),
         (3, 3),
         (5, 5),
-        pytest.param((1, 60), marks=_TINY_GAP),
-        pytest.param((60, 1), marks=_TINY_GAP),
-        pytest.param((2, 60), marks=_TINY_GAP),
+        (1, 60),  # fewer rows than one initialisation box
+        (60, 1),
+        (2, 60),
     ],
 )
 def test_mrf_tiny_images_are_background(shape):
