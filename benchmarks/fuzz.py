@@ -118,8 +118,13 @@ def simulated_leg_bytes(folder: Path) -> Path:
     return Path(result.paths[0])
 
 
-def open_and_read(path: str) -> tuple[str, str, str]:
+def open_and_read(path: str, *, downstream: bool = False) -> tuple[str, str, str]:
     """Open a file with :func:`mlo.io.open_xtf` and read all its intensity.
+
+    With ``downstream``, a file that opens is also preprocessed and searched for
+    contacts (:func:`mlo.preprocess.preprocess`, :func:`mlo.extract.find_contacts`),
+    as ``mlo run`` does next: a header value that the reader accepts must not make a
+    later stage fail with anything but an :class:`~mlo.errors.MLOError`.
 
     Returns
     -------
@@ -147,6 +152,14 @@ def open_and_read(path: str) -> tuple[str, str, str]:
             validate_leg(leg)
         except LegValidationError as exc:  # open_xtf must never return an invalid Leg
             return "crash", "InvalidLeg", str(exc)
+        if downstream:
+            from mlo.extract import find_contacts
+            from mlo.preprocess import preprocess
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                contacts = find_contacts(preprocess(leg).load())
+            return "ok", "", f"{len(contacts)} contacts"
         return "ok", "", ""
     except MLOError as exc:
         return "error", type(exc).__name__, str(exc)
@@ -157,10 +170,10 @@ def open_and_read(path: str) -> tuple[str, str, str]:
 
 def _worker(conn: Any) -> None:
     while True:
-        path = conn.recv()
-        if path is None:
+        job = conn.recv()
+        if job is None:
             return
-        conn.send(open_and_read(path))
+        conn.send(open_and_read(job[0], downstream=job[1]))
 
 
 class Runner:
@@ -190,18 +203,19 @@ class Runner:
             self._proc.join()
         self._proc = None
 
-    def run(self, path: Path) -> tuple[str, str, str, float]:
-        """(status, type, message, seconds); status adds "hang" and "died" (crash)."""
+    def run(self, path: Path, *, downstream: bool = False) -> tuple[str, str, str, float]:
+        """(status, type, message, seconds) of :func:`open_and_read`; adds "hang" and "crash"
+        for a worker that does not answer in time or dies."""
         if self._proc is None or not self._proc.is_alive():
             self._start()
             # the first call also imports the package: not counted against the file
-            self._conn.send(str(SCOTSMAN if SCOTSMAN.exists() else path))
+            self._conn.send((str(SCOTSMAN if SCOTSMAN.exists() else path), False))
             if not self._conn.poll(120.0):
                 self._stop()
                 return "hang", "Startup", "worker did not start", 120.0
             self._conn.recv()
         t0 = time.perf_counter()
-        self._conn.send(str(path))
+        self._conn.send((str(path), downstream))
         try:
             ready = self._conn.poll(self.timeout_s)
             if not ready:
@@ -304,6 +318,9 @@ def main(quick: bool = False) -> None:
         kinds: Counter[str] = Counter()
         by_mutation: Counter[tuple[str, str, str]] = Counter()
         crashes, slowest = [], 0.0
+        opened: list[tuple[str, Path]] = []
+        down: Counter[str] = Counter()
+        down_kinds: Counter[str] = Counter()
         t0 = time.perf_counter()
         try:
             for src, mutation, path in files:
@@ -315,9 +332,26 @@ def main(quick: bool = False) -> None:
                     kinds[error_kind(kind, message, path)] += 1
                 elif status in ("crash", "hang"):
                     crashes.append((path.name, status, kind, message))
+                else:
+                    opened.append((src, path))
+            total = time.perf_counter() - t0
+            # files the reader accepted, on through preprocessing and detection
+            limit = {"simulated": 2, "scotsman": 1} if quick else {"simulated": 60, "scotsman": 15}
+            chosen = [
+                p
+                for src in sorted(sources)
+                for p in [q for s_, q in opened if s_ == src][: limit[src]]
+            ]
+            runner.timeout_s = 2 * timeout
+            for path in chosen:
+                status, kind, message, sec = runner.run(path, downstream=True)
+                down[status] += 1
+                if status == "error":
+                    down_kinds[error_kind(kind, message, path)] += 1
+                elif status in ("crash", "hang"):
+                    crashes.append((path.name, f"downstream {status}", kind, message))
         finally:
             runner.close()
-        total = time.perf_counter() - t0
     print(
         f"fuzzed XTF files: {n} tried (made from: {', '.join(sorted(sources))}), "
         f"each opened and read in a worker process, time limit {timeout:.0f} s per file"
@@ -336,6 +370,13 @@ def main(quick: bool = False) -> None:
             print(f"    {src:10s} {m:9s} {cells}")
     print("  errors by kind (exception: first words of the problem):")
     for k, v in kinds.most_common():
+        print(f"    {v:4d}  {k}")
+    print(
+        f"  fuzzed files that opened, on through preprocess + find_contacts (time limit "
+        f"{2 * timeout:.0f} s): {sum(down.values())} tried, ok {down['ok']}, clear errors "
+        f"{down['error']}, crashes {down['crash']}, hangs {down['hang']}"
+    )
+    for k, v in down_kinds.most_common():
         print(f"    {v:4d}  {k}")
     print(
         "  files cut exactly at a packet boundary (valid short XTF): open, preprocess, "
