@@ -93,14 +93,16 @@ QUICK_CLASSIFY = (
 # name -> (segment_params, snake_params) of mlo.extract.extract_view
 EXTRACT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "default": ({}, {}),
-    "snake max_iter=25": ({}, {"max_iter": 25}),
-    "snake max_iter=75": ({}, {"max_iter": 75}),
-    "snake max_iter=150": ({}, {"max_iter": 150}),
+    # the snakes converge within ~5-10 descent steps on these views: only small caps bind
+    "snake max_iter=1": ({}, {"max_iter": 1}),
+    "snake max_iter=3": ({}, {"max_iter": 3}),
+    "snake max_iter=10": ({}, {"max_iter": 10}),
+    "snake max_iter=30": ({}, {"max_iter": 30}),
     "snake max_iter=600": ({}, {"max_iter": 600}),
     "MRF n_iter=1": ({"n_iter": 1}, {}),
     "MRF n_iter=6": ({"n_iter": 6}, {}),
 }
-QUICK_EXTRACT = ("default", "snake max_iter=25", "MRF n_iter=1")
+QUICK_EXTRACT = ("default", "snake max_iter=3", "MRF n_iter=1")
 
 # name -> (detect_params, snake_params) of mlo.extract.find_contacts
 DETECT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
@@ -110,10 +112,10 @@ DETECT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "prescreen p=1e-12": ({"prescreen_params": {"p": 1e-12}}, {}),
     "MRF n_iter=1": ({"segment_params": {"n_iter": 1}}, {}),
     "MRF n_iter=6": ({"segment_params": {"n_iter": 6}}, {}),
-    "snake max_iter=75": ({}, {"max_iter": 75}),
-    "snake max_iter=600": ({}, {"max_iter": 600}),
+    "snake max_iter=3": ({}, {"max_iter": 3}),
+    "snake max_iter=10": ({}, {"max_iter": 10}),
 }
-QUICK_DETECT = ("default", "prescreen off", "MRF n_iter=1", "snake max_iter=75")
+QUICK_DETECT = ("default", "prescreen off", "MRF n_iter=1", "snake max_iter=3")
 
 
 # ---------------------------------------------------------------------------
@@ -169,6 +171,7 @@ def _classify_scores(items: list[dict[str, Any]], done: list[Any]) -> dict[str, 
         if t != "clutter" and d == t
     ]
     return {
+        "_decisions": dec,
         "class_error": float(np.mean(dec != truth)),
         "mine_error": float(np.mean((dec != "clutter") != mine)),
         "radius_err_m": float(np.median(radius)) if radius else float("nan"),
@@ -214,6 +217,11 @@ def sweep_classify(items: list[dict[str, Any]], names: Sequence[str]) -> list[di
                 "_done": done,
             }
         )
+    # paired against the default: how many views change decision (the error differences
+    # between configurations are a few views; this says how many actually moved)
+    ref = rows[[r["name"] for r in rows].index("default")]["_decisions"]
+    for r in rows:
+        r["changed"] = int(np.sum(r["_decisions"] != ref))
     return rows
 
 
@@ -505,7 +513,17 @@ def main(quick: bool = False) -> None:
         f"A. classification per contact ({len(items)} views, true masks)",
         crows,
         "class_error",
-        {"mine_error": "mine err", "radius_err_m": "radius err m", "evaluations": "evals"},
+        {
+            "mine_error": "mine err",
+            "radius_err_m": "radius err m",
+            "evaluations": "evals",
+            "changed": "views changed",
+        },
+    )
+    e0 = crows[0]["class_error"]
+    print(
+        f"  one view = {1 / len(items):.4f} of class error; binomial standard error of the "
+        f"default's {e0:.3f}: +-{np.sqrt(e0 * (1 - e0) / len(items)):.3f}"
     )
     erows = sweep_extract(items, QUICK_EXTRACT if quick else list(EXTRACT_KNOBS))
     e_status = _print_table(
