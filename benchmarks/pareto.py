@@ -535,9 +535,9 @@ def main(quick: bool = False) -> None:
     leg_specs = (
         [(0, "ripples")]
         if quick
-        else [(s, b) for s in (30, 31) for b in ("flat", "ripples", "rocky")]
+        else [(30, "flat"), (30, "ripples"), (30, "rocky"), (31, "ripples")]
     )
-    length = 40.0 if quick else 80.0
+    length = 40.0 if quick else 60.0
     t0 = time.perf_counter()
     legs = [_survey_leg(s, b, length) for s, b in leg_specs]
     print(
