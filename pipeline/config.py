@@ -456,6 +456,13 @@ class FuseConfig(Section):
         Nearest ground range at which a leg counts as covering a point (the nadir gap).
     coverage_max_range_m : float or None, default None
         Farthest such range; None: the narrowest swath of the survey's legs.
+    min_height_m : float or None, default 0.3
+        Smallest visible height of a plausible mine, metres: lower targets get
+        clutter evidence (:func:`pipeline.fuse.low_height_mass`); None for none.
+    height_ramp_m : float, default 0.05
+        Ramp of that height plausibility, metres.
+    height_weight : float, default 0.999
+        Mass on clutter of a target far below ``min_height_m``, in [0, 1).
     """
 
     name: ClassVar[str] = "fuse"
@@ -469,6 +476,9 @@ class FuseConfig(Section):
     p_detect: float = _kw(0.5, ge=0.0, le=0.999999)
     coverage_min_range_m: float = _pipeline(8.0, ge=0.0)
     coverage_max_range_m: float | None = _pipeline(None, gt=0.0)
+    min_height_m: float | None = _kw(0.3, ge=0.0)
+    height_ramp_m: float = _kw(0.05, gt=0.0)
+    height_weight: float = _kw(0.999, ge=0.0, le=0.999999)
 
 
 @dataclass(frozen=True)

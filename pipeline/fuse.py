@@ -7,6 +7,12 @@ Dubois-Prade as conflict-robust options), optionally after discounting each view
 by a reliability, and reports the conflict, the beliefs and plausibilities, the
 maximum-belief decision, a fused position with its uncertainty and fused shape
 parameters.
+
+Deviation from the paper: besides the views, each target gets one more piece of
+evidence from a parameter that every leg measures of the same object, its
+visible height above the seabed (:func:`target_visible_height`, from the shadow
+lengths): a target lower than any plausible ground mine is clutter
+(:func:`low_height_mass`). The paper fuses the views only.
 """
 
 from __future__ import annotations
@@ -31,8 +37,10 @@ __all__ = [
     "fuse_parameters",
     "fuse_position",
     "fuse_targets",
+    "low_height_mass",
     "missed_view_mass",
     "swath_coverage",
+    "target_visible_height",
     "view_reliability",
 ]
 
@@ -376,6 +384,78 @@ def missed_view_mass(p_detect: float) -> np.ndarray:
     return m
 
 
+# ------------------------------------------------------------- visible height
+
+
+def target_visible_height(contacts: Sequence[Contact]) -> float:
+    """Visible height of one object above the seabed from its views' shadows, metres.
+
+    Each classified view estimates the height from its shadow length ``L`` behind
+    the object at ground range ``r`` seen from altitude ``H``:
+    ``h = L H / (r + L)`` (:func:`mlo.classify.initial_estimates`, recorded as
+    ``contact.info["classify"]["initial"]["height_m"]``). The height is the same
+    from every leg, but a view's estimate is mostly *too low* (an extracted shadow
+    is truncated by speckle and by the seabed brightening behind it, and a view at
+    steep grazing casts a shadow of a few pixels), rarely too high. So the target's
+    height is the second largest of its views' estimates (robust to one shadow
+    that merged with a dark seabed patch), the only one with a single view.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+        The target's views; views without a classification record (false alarms,
+        empty shadows) are ignored.
+
+    Returns
+    -------
+    float
+        Height in metres; NaN when no view has an estimate.
+    """
+    heights = []
+    for c in contacts:
+        initial = c.info.get("classify", {}).get("initial") if c.mass is not None else None
+        if initial and np.isfinite(initial.get("height_m", np.nan)):
+            heights.append(float(initial["height_m"]))
+    if not heights:
+        return float("nan")
+    heights.sort()
+    return heights[-2] if len(heights) > 1 else heights[-1]
+
+
+def low_height_mass(
+    height_m: float, *, min_height_m: float, ramp_m: float, weight: float
+) -> np.ndarray:
+    """Evidence of a target's visible height against the smallest plausible mine.
+
+    A trapezoid like :func:`mlo.classify.omega_par`: a height at or above
+    ``min_height_m`` is plausible for a mine (no evidence, all mass on Theta); the
+    plausibility falls linearly to 0 at ``min_height_m - ramp_m``, and the
+    implausible part ``1 - plausibility`` supports {clutter} with ``weight``
+    (the rest on Theta). NaN heights give no evidence.
+
+    The weight is near 1 because it has to hold against the fused views: Dempster's
+    rule treats the views as independent, so four views that each find a cone
+    leave almost no mass on Theta, and a moderate {clutter} support changes no
+    decision (measured: ``weight`` 0.9 changes none on the calibration surveys,
+    0.999 rejects the low ones). It is below 1 so that a target is never certain.
+    """
+    if not 0.0 <= weight < 1.0:
+        msg = f"height_weight must be in [0, 1), got {weight!r}"
+        raise FusionError(msg)
+    if not (min_height_m >= 0.0 and ramp_m > 0.0):
+        msg = f"need min_height_m >= 0 and height_ramp_m > 0, got {min_height_m!r}, {ramp_m!r}"
+        raise FusionError(msg)
+    m = evidence.vacuous()
+    if not np.isfinite(height_m):
+        m[evidence.THETA] = 1.0
+        return m
+    plausible = float(_ramp(np.float64(height_m), min_height_m - ramp_m, min_height_m))
+    support = weight * (1.0 - plausible)
+    m[evidence.bit("clutter")] = support
+    m[evidence.THETA] = 1.0 - support
+    return m
+
+
 # ---------------------------------------------------------------------- fusion
 
 
@@ -392,6 +472,9 @@ def fuse_targets(
     covering_legs: Callable[[np.ndarray, np.ndarray], list[set[str]]] | None = None,
     p_detect: float = 0.5,
     false_alarm_weight: float = 0.7,
+    min_height_m: float | None = 0.3,
+    height_ramp_m: float = 0.05,
+    height_weight: float = 0.999,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
@@ -497,7 +580,14 @@ def fuse_targets(
         "missed_views": covering_legs is not None,
         "p_detect": p_detect,
         "false_alarm_weight": false_alarm_weight,
+        "min_height_m": min_height_m,
+        "height_ramp_m": height_ramp_m,
+        "height_weight": height_weight,
     }
+    if min_height_m is not None:  # validates before any work
+        low_height_mass(
+            np.nan, min_height_m=min_height_m, ramp_m=height_ramp_m, weight=height_weight
+        )
     if covering_legs is not None:
         missed_view_mass(p_detect)  # validates p_detect before any work
     if n == 0:
@@ -541,6 +631,13 @@ def fuse_targets(
         views = masses[idx]
         if missed_legs:
             views = np.concatenate([views, np.tile(missed_mass, (len(missed_legs), 1))])
+        height = target_visible_height(group)
+        if min_height_m is not None:
+            height_mass = low_height_mass(
+                height, min_height_m=min_height_m, ramp_m=height_ramp_m, weight=height_weight
+            )
+            if height_mass[evidence.THETA] < 1.0:  # vacuous evidence would only add rounding
+                views = np.concatenate([views, height_mass[None]])
         mass, conflict = evidence.combine_many(views, rule=rule)
         bel = evidence.singleton_beliefs(mass)
         pl = evidence.singleton_plausibilities(mass)
@@ -575,6 +672,7 @@ def fuse_targets(
                 "param_weights": weights.tolist(),
                 "view_decisions": [str(evidence.decide(m)) for m in masses[idx]],
                 "missed_legs": missed_legs,
+                "visible_height_m": height,
             },
         )
         target.provenance.append(provenance_record("fuse", params_record))

@@ -12,8 +12,10 @@ from pipeline.fuse import (
     false_alarm_view_mass,
     fuse_position,
     fuse_targets,
+    low_height_mass,
     missed_view_mass,
     swath_coverage,
+    target_visible_height,
     view_reliability,
 )
 
@@ -276,3 +278,46 @@ def test_false_alarm_views_are_clutter_evidence():
     assert view_reliability(rejected, "fit") == 0.5
     with pytest.raises(FusionError, match="false_alarm_weight"):
         fuse_targets([rejected], [0], [0.0], [0.0], false_alarm_weight=1.0)
+
+
+def _with_height(c: Contact, height_m: float) -> Contact:
+    c.info = {"classify": {"initial": {"height_m": height_m}}}
+    return c
+
+
+def test_low_height_mass_trapezoid():
+    kw = {"min_height_m": 0.3, "ramp_m": 0.1, "weight": 0.9}
+    np.testing.assert_array_equal(low_height_mass(0.35, **kw), ev.vacuous())
+    np.testing.assert_array_equal(low_height_mass(np.nan, **kw), ev.vacuous())
+    m = low_height_mass(0.25, **kw)  # half-way down the ramp: half the weight
+    assert m[ev.bit("clutter")] == pytest.approx(0.45) and m[ev.THETA] == pytest.approx(0.55)
+    m = low_height_mass(0.1, **kw)
+    assert m[ev.bit("clutter")] == pytest.approx(0.9) and m.sum() == pytest.approx(1.0)
+    with pytest.raises(FusionError, match="height_weight"):
+        low_height_mass(0.1, min_height_m=0.3, ramp_m=0.1, weight=1.0)
+    with pytest.raises(FusionError, match="height_ramp_m"):
+        low_height_mass(0.1, min_height_m=0.3, ramp_m=0.0, weight=0.5)
+
+
+def test_target_visible_height_second_largest_of_classified_views():
+    views = [_with_height(make_contact(f"v{i}", f"l{i}"), h) for i, h in enumerate((0.2, 0.6, 0.5))]
+    assert target_visible_height(views) == 0.5  # one overlong shadow does not count
+    assert target_visible_height(views[:1]) == 0.2
+    flagged = _with_height(make_contact("f", "lf"), 2.0)
+    flagged.mass, flagged.false_alarm = None, "shadow too long"
+    assert target_visible_height([*views[:1], flagged]) == 0.2
+    assert np.isnan(target_visible_height([make_contact("x", "lx")]))
+
+
+def test_low_target_becomes_clutter_and_tall_one_keeps_its_class():
+    cone = (0.0, 0.9, 0.95)
+    low = [_with_height(make_contact(f"a{i}", f"l{i}", cone), 0.15) for i in range(3)]
+    tall = [_with_height(make_contact(f"b{i}", f"l{i}", cone), 0.6) for i in range(3)]
+    x = np.zeros(6)
+    t_low, t_tall = fuse_targets([*low, *tall], [0, 0, 0, 1, 1, 1], x, x)
+    assert t_low.decision == "clutter" and t_low.info["visible_height_m"] == 0.15
+    assert t_tall.decision == "cone"
+    (paper,) = fuse_targets(low, [0, 0, 0], x[:3], x[:3], min_height_m=None)
+    assert paper.decision == "cone"
+    with pytest.raises(FusionError, match="height_weight"):
+        fuse_targets(low, [0, 0, 0], x[:3], x[:3], height_weight=1.5)
