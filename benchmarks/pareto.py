@@ -25,8 +25,8 @@ C. **detection, per leg** (:func:`benchmarks.detect._survey_leg` legs on flat,
 
 For each table the Pareto front (no other configuration is both faster and more
 accurate) is marked and the default is checked: *on the front*, or *within 5 %* of it
-(no configuration is faster than 95 % of the default's time while also below 95 % of
-its error), or neither. The picture (time against error, one panel per table, front
+(no configuration takes <= 95 % of its time at no more error, none has <= 95 % of its
+error at no more time), or neither. The picture (time against error, one panel per table, front
 as a step line, default as a star) goes to ``$MLO_BENCH_OUT/pareto.png`` (default
 ``./bench-output``).
 
@@ -139,19 +139,25 @@ def pareto_front(times: Sequence[float], errors: Sequence[float]) -> np.ndarray:
 
 
 def front_status(times: Sequence[float], errors: Sequence[float], index: int) -> str:
-    """``"on the front"``, ``"within 5 % of the front"`` or ``"off the front by ..."``."""
+    """``"on the front"``, ``"within 5 % of the front"`` or ``"OFF the front: ..."``.
+
+    Within 5 %: no configuration is at least 5 % faster at no more error, and none has
+    at least 5 % less error at no more time.
+    """
     t = np.asarray(times, dtype=np.float64)
     e = np.asarray(errors, dtype=np.float64)
     if index in pareto_front(t, e):
         return "on the front"
     s = 1.0 - TOLERANCE
-    better = (t <= s * t[index]) & (e <= s * e[index]) & ((t < s * t[index]) | (e < s * e[index]))
-    if not better.any():
+    faster = (t <= s * t[index]) & (e <= e[index])
+    better = (t <= t[index]) & (e <= s * e[index])
+    if not (faster | better).any():
         return f"within {100 * TOLERANCE:.0f} % of the front"
-    j = int(np.flatnonzero(better)[np.argmin(t[better])])
+    cand = np.flatnonzero(faster | better)
+    j = int(cand[np.argmin(t[cand])])
     return (
-        f"OFF the front: config {j} is {100 * (1 - t[j] / t[index]):.0f} % faster with "
-        f"error {e[j]:.3f} against {e[index]:.3f}"
+        f"OFF the front: configuration {j} takes {100 * t[j] / t[index]:.0f} % of the "
+        f"default's time with error {e[j]:.4f} against {e[index]:.4f}"
     )
 
 
