@@ -37,12 +37,14 @@ import xarray as xr
 
 from mlo.detect import detect
 from mlo.extract import extract, extract_view, find_contacts
-from mlo.leg import PING_COORDS
+from mlo.leg import PING_COORDS, SIDES
 
 MATCH_GATE_M = 2.0
 #: Mine views nearer nadir than this times the altitude are counted apart ("nadir gap").
 NEAR_NADIR = 0.5
 FA_GATE_M = 3.0
+#: A pasted mine whose view's highlight is under this times its seabed is not visible.
+VISIBLE_CONTRAST = 1.5
 SEABEDS = ("flat", "ripples", "rocky")
 MINES = ("cylinder", "sphere", "cone")
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -232,6 +234,7 @@ def _speed(n_ping: int, n_gr: int, n_objects: int) -> None:
     rng = np.random.default_rng(7)
     # Seabed speckle matched to the simulator's (gamma amplitude, variance ~0.09).
     img = rng.gamma(11.0, 1.0 / 11.0, size=(2, n_ping, n_gr)).astype(np.float32)
+    pasted = []  # (side, row, ground range m, highlight contrast of the view)
     for _ in range(n_objects):
         side = int(rng.integers(2))
         gr = float(rng.uniform(10.0, n_gr * pixel - 15.0))
@@ -249,6 +252,11 @@ def _speed(n_ping: int, n_gr: int, n_objects: int) -> None:
         c0 = round(view.geometry.range0_m / pixel)
         w = min(w, n_gr - c0)
         img[side, r0 : r0 + h, c0 : c0 + w] = view.snippet[:, :w]
+        hl, sh = view.true_highlight_mask, view.true_shadow_mask
+        bg = float(np.nanmean(view.snippet[~hl & ~sh]))
+        contrast = float(np.nanmean(view.snippet[hl])) / bg if hl.any() else 0.0
+        cr, cc = view.object["center_rc"]
+        pasted.append((SIDES[side], r0 + cr, view.geometry.range0_m + cc * pixel, contrast))
     leg = _gr_leg(img, pixel, alt)
     mpx = img.size / 1e6
     print(f"\n3. speed: {n_ping} pings x 2 x {n_gr} bins ({mpx:.1f} Mpx), {n_objects} mines pasted")
@@ -267,6 +275,26 @@ def _speed(n_ping: int, n_gr: int, n_objects: int) -> None:
     )
     print(
         f"  MRF without prescreen: {s_off['megapixels_per_s']:.2f} Mpx/s ({s_off['seconds']:.1f} s)"
+    )
+    # Far out the renderer's noise floor swamps a mine (its highlight no brighter than
+    # the seabed): such pasted mines are counted apart, as no detector can see them.
+    visible = [p for p in pasted if p[3] >= VISIBLE_CONTRAST]
+    found = [
+        any(
+            c.side == p[0]
+            and np.hypot((c.ping - p[1]) * pixel, c.ground_range_m - p[2]) <= MATCH_GATE_M
+            and c.false_alarm is None
+            for c in contacts
+        )
+        for p in pasted
+    ]
+    n_vis_found = sum(f for f, p in zip(found, pasted, strict=True) if p[3] >= VISIBLE_CONTRAST)
+    print(
+        f"  pasted mines: {len(visible)} of {len(pasted)} with a highlight at least "
+        f"{VISIBLE_CONTRAST} x the seabed in their own view (farthest "
+        f"{max((p[2] for p in visible), default=0.0):.0f} m; beyond, the renderer's noise hides "
+        f"them); unflagged contacts on {n_vis_found} of those {len(visible)} and on "
+        f"{sum(found) - n_vis_found} of the rest"
     )
     print(
         f"  detect + extract: {total:.1f} s ({len(contacts)} contacts, "

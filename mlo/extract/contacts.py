@@ -57,9 +57,14 @@ class SnakeParams(dict):
         Most descent steps (default 300).
     shadow_pressure : float
         Balloon force on the shadow snake (see :func:`mlo.extract.cooperating_snakes`;
-        default 0.1, chosen on simulated views of seeds 5000-5002, which the benchmark
-        does not use: 0, 0.1, 0.15, 0.2 and 0.4 gave median shadow IoU 0.72, 0.74, 0.72,
-        0.73 and 0.68; larger values leak into dark rock).
+        default 0.3). Chosen on simulated views the benchmark does not use (rng seeds
+        1020-1024 and 6000-6002 in the benchmark's view recipe, 216 mine views): 0.1,
+        0.15, 0.2, 0.25, 0.3 and 0.35 gave median shadow IoU 0.734, 0.737, 0.746, 0.752,
+        0.761 and 0.766 (without pressure the criterion leaves the partly filled far end
+        of long, shallow-grazing shadows out); 0.3 rather than more because on simulated
+        legs (survey seeds 10-13, rocky) 0.3 against 0.1 kept 33 rather than 34 of 47
+        mines with 10 % fewer false alarms, and on flat and ripples (seeds 10-11) it
+        changed nothing. An earlier choice of 0.1 rested on 81 views of seeds 5000-5002.
     max_shadow_ratio : float
         Largest shadow/background mean ratio of a real shadow, unless the highlight is
         strong (default 0.5).
@@ -78,7 +83,7 @@ class SnakeParams(dict):
     DEFAULTS: Mapping[str, Any] = {
         "smooth": 0.5,
         "max_iter": 300,
-        "shadow_pressure": 0.1,
+        "shadow_pressure": 0.3,
         "max_shadow_ratio": 0.5,
         "strong_highlight_ratio": 4.0,
         "min_highlight_ratio": 2.2,

@@ -376,3 +376,30 @@ def test_shadow_pressure_grows_the_shadow_into_its_soft_edge():
     n_pushed = state_masks(pushed, img.shape)[1].sum()
     assert n_pushed > n_plain
     assert n_pushed <= 15 * 40  # it does not leak past the penumbra into the seabed
+
+
+def test_extract_view_shadow_iou_against_the_rich_renderer():
+    # Truth from the simulator's own occlusion (not the snakes' model); views of seeds
+    # 7000-7001, used neither to tune the snakes nor by the benchmark.
+    from mlo.sim import simulate_view
+    from mlo.sim.scene import random_object
+
+    scores = []
+    for seed in (7000, 7001):
+        rng = np.random.default_rng(seed)
+        for seabed in ("flat", "ripples", "rocky"):
+            for cls in ("cylinder", "sphere", "cone"):
+                view = simulate_view(
+                    random_object(cls, "mine", rng),
+                    altitude_m=float(rng.uniform(6.0, 12.0)),
+                    ground_range_m=float(rng.uniform(10.0, 45.0)),
+                    aspect_deg=float(rng.uniform(0.0, 180.0)),
+                    seabed=seabed,
+                    pixel_m=0.1,
+                    rng=rng,
+                )
+                c = extract_view(
+                    view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"])
+                )
+                scores.append(iou(c.shadow_mask, view.true_shadow_mask))
+    assert np.median(scores) > 0.7
