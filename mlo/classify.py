@@ -205,9 +205,12 @@ def omega_haus(
     finite = np.isfinite(raw)
     h = np.where(finite, raw, 0.0)  # inf -> membership 0 below, without inf - inf
     best = h if best_m is None or not np.isfinite(best_m) else np.minimum(np.float64(best_m), h)
-    absolute = np.exp(-0.5 * (np.maximum(best - expected_m, 0.0) / sigma_m) ** 2)
+    # z-scores are capped at 40 (exp(-800) is already 0 in float64) so that an
+    # astronomically large but finite distance gives 0, not an overflow warning.
+    z_abs = np.minimum(np.maximum(best - expected_m, 0.0) / sigma_m, 40.0)
+    absolute = np.exp(-0.5 * z_abs**2)
     excess = np.maximum(h - np.maximum(expected_m, best), 0.0)
-    relative = np.exp(-0.5 * (excess / relative_sigma_m) ** 2)
+    relative = np.exp(-0.5 * np.minimum(excess / relative_sigma_m, 40.0) ** 2)
     return np.where(finite, absolute * relative, 0.0)
 
 

@@ -412,6 +412,10 @@ def _task_classify_batch(
             if fit.skipped:
                 reason = f"class searches skipped ({fit.skipped.split(' (')[0]})"
                 skipped = _add(skipped, {reason: 1})
+        # A classifier that records no abandonment counts (a stand-in stage) abandons nothing.
+        n_abandoned = sum(result.info.get("classify", {}).get("n_abandoned", {}).values())
+        if n_abandoned:
+            skipped = _add(skipped, {"candidate shadows abandoned early": int(n_abandoned)})
         done.append(result)
     return done, skipped, time.perf_counter() - start, None
 

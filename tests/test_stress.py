@@ -99,12 +99,6 @@ def test_omega_haus_at_zero_expected_and_infinite_distance():
     assert np.all(np.diff(w) <= 0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RuntimeWarning,
-    reason="gap in mlo.classify.omega_haus: (h - expected)**2 overflows for h >= ~1e154 m "
-    "(RuntimeWarning, an error under filterwarnings=error); the membership should be 0",
-)
 def test_omega_haus_of_an_astronomic_finite_distance_is_zero():
     with warnings.catch_warnings():
         warnings.simplefilter("error")

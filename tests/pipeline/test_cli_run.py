@@ -68,6 +68,14 @@ def test_run_writes_every_output(first_run, small_survey):
     assert contacts["lat"].notna().all() and contacts["lon"].notna().all()
 
 
+def test_the_summary_counts_the_work_skipped(first_run):
+    _, out = first_run
+    skipped = _summary(out)["skipped"]
+    # Early abandonment always fires on a real search; each count says why.
+    assert skipped["candidate shadows abandoned early"] > 0
+    assert all(isinstance(n, int) and n > 0 for n in skipped.values())
+
+
 def test_the_run_scores_against_the_truth(first_run, small_survey):
     """Each true object that was found lies within a few metres of a fused target."""
     from pipeline.evaluate import score_run
