@@ -56,15 +56,21 @@ class SnakeParams(dict):
     max_iter : int
         Most descent steps (default 300).
     shadow_pressure : float
-        Balloon force on the shadow snake (see :func:`mlo.extract.cooperating_snakes`;
-        default 0.3). Chosen on simulated views the benchmark does not use (rng seeds
-        1020-1024 and 6000-6002 in the benchmark's view recipe, 216 mine views): 0.1,
-        0.15, 0.2, 0.25, 0.3 and 0.35 gave median shadow IoU 0.734, 0.737, 0.746, 0.752,
-        0.761 and 0.766 (without pressure the criterion leaves the partly filled far end
-        of long, shallow-grazing shadows out); 0.3 rather than more because on simulated
-        legs (survey seeds 10-13, rocky) 0.3 against 0.1 kept 33 rather than 34 of 47
-        mines with 10 % fewer false alarms, and on flat and ripples (seeds 10-11) it
-        changed nothing. An earlier choice of 0.1 rested on 81 views of seeds 5000-5002.
+        Balloon force on the shadow snake while it decides the contact (see
+        :func:`mlo.extract.cooperating_snakes`; default 0.1). The false-alarm tests
+        (size, contrast) judge this result. Chosen on simulated legs: with 0.3, held-out
+        rocky legs lost 6 more of 59 mines (shadows inflated into the rock's own
+        shadows past mine size).
+    shape_pressure : float
+        Balloon force of a second descent, from the same initial contours, for the
+        reported masks and contours, whose along-track length may not grow past the
+        decided one (default 0.3; equal to ``shadow_pressure``: no second descent).
+        Without it the criterion leaves the partly filled far end of long,
+        shallow-grazing shadows out. Chosen on simulated views the benchmark does not
+        use (rng seeds 1020-1024 and 6000-6002 in the benchmark's view recipe, 216 mine
+        views): as a single pressure 0.1, 0.15, 0.2, 0.25, 0.3 and 0.35 gave median
+        shadow IoU 0.734, 0.737, 0.746, 0.752, 0.761 and 0.766; as this second descent
+        (decision at 0.1) 0.3 gives 0.752.
     max_shadow_ratio : float
         Largest shadow/background mean ratio of a real shadow, unless the highlight is
         strong (default 0.5).
@@ -83,7 +89,8 @@ class SnakeParams(dict):
     DEFAULTS: Mapping[str, Any] = {
         "smooth": 0.5,
         "max_iter": 300,
-        "shadow_pressure": 0.3,
+        "shadow_pressure": 0.1,
+        "shape_pressure": 0.3,
         "max_shadow_ratio": 0.5,
         "strong_highlight_ratio": 4.0,
         "min_highlight_ratio": 2.2,
@@ -212,6 +219,7 @@ def _snake_contact(
     shape = snippet.shape
     gap_px = max(1, round(limits.gap_m / geometry.pixel_across_m))
     state = init_from_masks(hmask0, smask0, gap_px=gap_px)
+    initial = state
     reason = prior_reason
     if state is None:
         hm = np.zeros(shape, dtype=bool)
@@ -230,7 +238,7 @@ def _snake_contact(
             shadow_pressure=params["shadow_pressure"],
             max_rows=None if prior_reason else max_rows,
         )
-        hm, sm = state_masks(state, shape)
+        decided = state
         fa, sizes = judge(
             state,
             snake_info,
@@ -242,6 +250,20 @@ def _snake_contact(
             strong_highlight_ratio=params["strong_highlight_ratio"],
         )
         reason = "; ".join(r for r in (prior_reason, fa) if r) or None
+        if params["shape_pressure"] != params["shadow_pressure"]:
+            # The shape of the decided contact: boundaries pushed into the soft far end
+            # of the shadow; the along-track length decided may not grow.
+            state, shape_info = cooperating_snakes(
+                snippet,
+                initial,
+                gap_px=gap_px,
+                smooth=params["smooth"],
+                max_iter=params["max_iter"],
+                shadow_pressure=params["shape_pressure"],
+                max_rows=decided.r1 - decided.r0,
+            )
+            snake_info = {**snake_info, "shape_iterations": shape_info["iterations"]}
+        hm, sm = state_masks(state, shape)
     if hm.any():
         rr, cc = np.nonzero(hm)
         cen = (float(rr.mean()), float(cc.mean()))
