@@ -279,7 +279,7 @@ class ExtractConfig(Section):
         Snippet window, metres: along track (centred) and in range before / after
         the highlight centroid.
     snake_params : table, optional
-        Keys of :class:`mlo.extract.snakes.SnakeParams`.
+        Keys of :class:`mlo.extract.contacts.SnakeParams`.
 
     The mine-like size limits are those of ``[detect] limits``.
     """
