@@ -7,25 +7,36 @@ survives NetCDF round trips (attributes must be strings or numbers there).
 from __future__ import annotations
 
 import json
+import math
 from datetime import UTC, datetime
+from pathlib import PurePath
 from typing import Any
 
 import numpy as np
 
 from mlo import __version__
 
-__all__ = ["provenance_record", "read_provenance", "stamp"]
+__all__ = ["jsonable", "provenance_record", "read_provenance", "stamp"]
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
+    """``value`` as plain JSON types (strict JSON: NaN and inf become None).
+
+    Dicts, lists and tuples recurse; numpy arrays and scalars become lists and
+    Python numbers; paths become strings; anything else its ``repr``.
+    """
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, PurePath):
+        return str(value)
     if isinstance(value, (str, int, float, bool)) or value is None:
         return value
     return repr(value)
@@ -38,7 +49,7 @@ def provenance_record(stage: str, params: dict[str, Any]) -> dict[str, Any]:
         "software": "mlo",
         "version": __version__,
         "time": datetime.now(UTC).isoformat(timespec="seconds"),
-        "params": _jsonable(params),
+        "params": jsonable(params),
     }
 
 

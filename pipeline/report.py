@@ -58,6 +58,7 @@ import xarray as xr
 
 from mlo.contact import CLASSES, Contact
 from mlo.errors import MLOError
+from mlo.provenance import jsonable
 
 __all__ = [
     "DECISION_COLOURS",
@@ -181,7 +182,7 @@ class RunSummary:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-able summary (tracks left out)."""
-        return _jsonable(
+        return jsonable(
             {
                 "n_legs": self.n_legs,
                 "n_failed": self.n_failed,
@@ -224,25 +225,6 @@ class RunSummary:
                 + ", ".join(f"{k} {v:.2f}" for k, v in self.stage_seconds.items())
             )
         return "\n".join(lines)
-
-
-def _jsonable(value: Any) -> Any:
-    """Plain JSON types; NaN and inf become None (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, (str, int, float, bool)) or value is None:
-        return value
-    return repr(value)
 
 
 # ----------------------------------------------------------------------------- tables
@@ -398,7 +380,7 @@ def _write_contacts_csv(run: _Run, path: Path) -> None:
 def _write_geojson(run: _Run, path: Path) -> None:
     features = []
     for row in run.targets_df.to_dict(orient="records"):
-        props = _jsonable(row)
+        props = jsonable(row)
         lon, lat = row["lon"], row["lat"]
         geometry = (
             {"type": "Point", "coordinates": [round(float(lon), 8), round(float(lat), 8)]}

@@ -30,6 +30,7 @@ from typing import IO, Any
 import numpy as np
 
 from mlo.errors import MLOError
+from pipeline.commands.detect import CONTACT_COLUMNS
 
 __all__ = ["add_arguments", "classified_table", "read_detect_dir", "run"]
 
@@ -81,20 +82,7 @@ def read_detect_dir(folder: Path) -> list[Any]:
     except (ValueError, pd.errors.ParserError) as exc:
         msg = f"cannot read the contacts table: {exc}"
         raise MLOError(msg, path=table_path) from exc
-    needed = {
-        "contact_id",
-        "leg",
-        "side",
-        "ping",
-        "ground_range_m",
-        "row0",
-        "range0_m",
-        "altitude_m",
-        "heading_deg",
-        "pixel_along_m",
-        "pixel_across_m",
-        "false_alarm",
-    }
+    needed = set(CONTACT_COLUMNS)
     missing = sorted(needed - set(table.columns))
     if missing:
         msg = f"columns {missing} missing"

@@ -38,7 +38,39 @@ if TYPE_CHECKING:
 
     from mlo.contact import Contact
 
-__all__ = ["add_arguments", "contacts_figure", "contacts_table", "run"]
+__all__ = [
+    "CONTACT_COLUMNS",
+    "SIZE_COLUMNS",
+    "add_arguments",
+    "contacts_figure",
+    "contacts_table",
+    "run",
+]
+
+#: Columns of ``contacts.csv`` that rebuild a Contact (``mlo classify`` reads them).
+CONTACT_COLUMNS: tuple[str, ...] = (
+    "contact_id",
+    "leg",
+    "side",
+    "ping",
+    "ground_range_m",
+    "row0",
+    "range0_m",
+    "altitude_m",
+    "heading_deg",
+    "pixel_along_m",
+    "pixel_across_m",
+    "false_alarm",
+)
+#: Size measurements of each contact, for review.
+SIZE_COLUMNS: tuple[str, ...] = (
+    "along_m",
+    "shadow_length_m",
+    "highlight_area_m2",
+    "shadow_area_m2",
+    "shadow_ratio",
+    "highlight_ratio",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -99,40 +131,10 @@ def contacts_table(contacts: list[Contact]) -> Any:
                 "pixel_along_m": c.geometry.pixel_along_m,
                 "pixel_across_m": c.geometry.pixel_across_m,
                 "false_alarm": c.false_alarm or "",
-                **{
-                    k: sizes.get(k, np.nan)
-                    for k in (
-                        "along_m",
-                        "shadow_length_m",
-                        "highlight_area_m2",
-                        "shadow_area_m2",
-                        "shadow_ratio",
-                        "highlight_ratio",
-                    )
-                },
+                **{k: sizes.get(k, np.nan) for k in SIZE_COLUMNS},
             }
         )
-    columns = [
-        "contact_id",
-        "leg",
-        "side",
-        "ping",
-        "ground_range_m",
-        "row0",
-        "range0_m",
-        "altitude_m",
-        "heading_deg",
-        "pixel_along_m",
-        "pixel_across_m",
-        "false_alarm",
-        "along_m",
-        "shadow_length_m",
-        "highlight_area_m2",
-        "shadow_area_m2",
-        "shadow_ratio",
-        "highlight_ratio",
-    ]
-    return pd.DataFrame(rows, columns=columns)
+    return pd.DataFrame(rows, columns=[*CONTACT_COLUMNS, *SIZE_COLUMNS])
 
 
 def contacts_figure(gr_leg: xr.Dataset, contacts: list[Contact], *, title: str = "") -> Figure:

@@ -51,3 +51,12 @@ def test_stamp_records_stage_and_version():
     assert record["stage"] == "unit"
     assert record["params"] == {"a": 1.5}
     assert ds.attrs["software_version"].startswith("mlo ")
+
+
+def test_provenance_is_strict_json():
+    from pathlib import Path
+
+    ds = stamp(_leg(), "unit", {"nan": float("nan"), "path": Path("/x/y.xtf"), "a": np.arange(2)})
+    (record,) = read_provenance(ds.attrs)
+    assert record["params"] == {"nan": None, "path": "/x/y.xtf", "a": [0, 1]}
+    assert "NaN" not in ds.attrs["provenance"]

@@ -283,12 +283,8 @@ def test_score_command(tmp_path, capsys):
 
 
 def test_cli_score(tmp_path, capsys):
-    from pipeline.cli import build_parser, main
+    from pipeline.cli import main
 
-    try:
-        build_parser()
-    except ModuleNotFoundError as exc:  # another helper's subcommand is not in the tree yet
-        pytest.skip(f"mlo CLI incomplete: {exc}")
     truth_path = tmp_path / "truth.json"
     truth_path.write_text(json.dumps(make_truth()))
     run = write_run(tmp_path, target_rows())
