@@ -246,7 +246,8 @@ def main(quick: bool = False) -> None:
         accuracy(surveys, work)
         eight, _ = _simulate(survey_spec(legs=8), work / "sim8")
         legs = [1, 2, 4, 8]
-        scaling(eight, legs, [(w, k) for w in (1, 2) for k in legs], work)
+        # 1 and 2 workers interleaved, so that both see the same load on a shared machine
+        scaling(eight, legs, [(w, k) for k in legs for w in (1, 2)], work)
 
 
 if __name__ == "__main__":
