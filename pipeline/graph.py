@@ -218,6 +218,9 @@ class LegState:
         Stages whose result came from the cache.
     error : dict or None
         ``stage``, ``type``, ``message`` (and ``traceback`` for unexpected errors).
+    warnings : list of str
+        Warnings of the leg's stages (navigation repaired, samples masked, ...), kept
+        here because a warning issued in a worker never reaches the user.
     """
 
     leg_id: str
@@ -231,6 +234,7 @@ class LegState:
     skipped: dict[str, int] = field(default_factory=dict)
     reused: list[str] = field(default_factory=list)
     error: dict[str, str] | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -243,6 +247,7 @@ class LegState:
         new.seconds = {**self.seconds, **changes.get("seconds", {})}
         new.skipped = {**self.skipped, **changes.get("skipped", {})}
         new.reused = list(changes.get("reused", self.reused))
+        new.warnings = [*self.warnings, *changes.get("warnings", [])]
         return new
 
 
@@ -288,7 +293,9 @@ def _task_open(state: LegState, config: PipelineConfig, stages: Mapping[str, Any
     )
     if not state.ok:
         return state
-    return state.evolve(leg=leg, n_pings=int(leg.sizes["ping"]))
+    # a custom "open" stage need not record its warnings
+    notes = [w for w in str(leg.attrs.get("open_warnings", "")).split("\n") if w]
+    return state.evolve(leg=leg, n_pings=int(leg.sizes["ping"]), warnings=notes)
 
 
 def _task_preprocess(
@@ -353,6 +360,7 @@ def _cacheable(state: LegState) -> dict[str, Any]:
         "n_pings": state.n_pings,
         "skipped": state.skipped,
         "seconds": state.seconds,
+        "warnings": state.warnings,
     }
 
 
@@ -368,6 +376,7 @@ def _task_load(state: LegState, cache: StageCache, stage: str, key: str) -> LegS
         track=value["track"],
         n_pings=value["n_pings"],
         skipped=value["skipped"],
+        warnings=[w for w in value["warnings"] if w not in state.warnings],
         reused=[*state.reused, stage],
         seconds={f"load {stage}": time.perf_counter() - start},
     )
@@ -832,6 +841,7 @@ def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
                 "seconds": dict(s.seconds),
                 "skipped": dict(s.skipped),
                 "error": s.error,
+                "warnings": list(s.warnings),
             }
         )
         if not s.ok:

@@ -137,8 +137,9 @@ class RunSummary:
     legs : list of dict
         Per leg: ``leg_id``, ``path``, ``status`` (``"ok"`` or ``"failed"``),
         ``n_contacts``, ``n_false_alarms``, ``reused`` (cached stages), ``seconds``
-        (per stage), ``skipped`` (reason -> count) and ``error`` (None or a dict
-        with ``stage``, ``type``, ``message``).
+        (per stage), ``skipped`` (reason -> count), ``error`` (None or a dict
+        with ``stage``, ``type``, ``message``) and ``warnings`` (messages of the
+        warnings its stages issued, e.g. navigation repaired).
     n_contacts, n_targets : int
     stage_seconds : dict of str to float
         Seconds per stage, summed over legs for per-leg stages (so they can exceed
@@ -180,6 +181,15 @@ class RunSummary:
         """Number of legs that failed."""
         return len(self.failures)
 
+    @property
+    def warnings(self) -> list[dict[str, str]]:
+        """The legs' warnings, each as ``{"leg_id": ..., "message": ...}``."""
+        return [
+            {"leg_id": leg["leg_id"], "message": message}
+            for leg in self.legs
+            for message in leg.get("warnings", ())
+        ]
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON-able summary (tracks left out)."""
         return jsonable(
@@ -192,6 +202,7 @@ class RunSummary:
                 "stage_seconds": self.stage_seconds,
                 "skipped": self.skipped,
                 "failures": self.failures,
+                "warnings": self.warnings,
                 "legs": self.legs,
                 "crs": self.crs,
                 "provenance": self.provenance,
@@ -214,6 +225,7 @@ class RunSummary:
             lines.append(
                 "work skipped: " + ", ".join(f"{k}: {v}" for k, v in sorted(self.skipped.items()))
             )
+        lines.extend(f"warning {w['leg_id']}: {w['message']}" for w in self.warnings)
         for failure in self.failures:
             lines.append(
                 f"FAILED {failure['leg_id']} at {failure['stage']}: "

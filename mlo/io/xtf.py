@@ -34,6 +34,8 @@ Conventions applied (each recorded in the returned attrs):
   ``attrs["nav_pings_repaired"]`` and ``attrs["nav_pings_dropped"]`` and a
   :class:`NavigationRepairWarning` is issued. ``file_ping`` (coordinate) keeps each
   ping's index among the file's sonar pings, so every ping is accounted for.
+  The messages of the warnings issued while opening are also kept, one per line, in
+  ``attrs["open_warnings"]`` (empty when there were none).
 - ``attrs["layback_m"]`` is the median of the ping headers' ``Layback`` (0 when the
   file does not record one); positions are those in the file (sensor position when
   recorded, else ship position: ``attrs["nav_source"]``), with no layback applied.
@@ -1041,6 +1043,7 @@ def open_xtf(
     stamp(ds, "io.open_xtf", params)
     validate_leg(ds, path=str(path))
     repaired, dropped = nav_attrs["nav_pings_repaired"], nav_attrs["nav_pings_dropped"]
+    notes: list[str] = []
     if repaired or dropped:
         msg = (
             f"{path}: navigation missing (zero position, negative altitude or non-finite "
@@ -1050,8 +1053,13 @@ def open_xtf(
             f"({nav_attrs['nav_pings_dropped_start']} at the start, "
             f"{nav_attrs['nav_pings_dropped_end']} at the end)"
         )
+        notes.append(msg)
         warnings.warn(NavigationRepairWarning(msg), stacklevel=2)
     if n_bad:
         msg = f"{path}: {n_bad} non-finite samples kept as NaN (nonfinite='mask')"
+        notes.append(msg)
         warnings.warn(SonarDataWarning(msg), stacklevel=2)
+    # the warnings also travel with the leg: a warning raised in a worker process or
+    # thread never reaches the user, the leg's attrs reach the run summary
+    ds.attrs["open_warnings"] = "\n".join(notes)
     return ds

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -52,7 +53,12 @@ def add_execution_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-cache", action="store_true", help="recompute everything and cache nothing"
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (there is none anyway when the output is not a terminal: "
+        "a redrawn bar would flood a log file)",
+    )
     parser.add_argument(
         "--print-config",
         action="store_true",
@@ -104,7 +110,7 @@ def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummar
         workers=workers,
         scheduler=scheduler,
         cache_dir=args.cache_dir,
-        progress=not args.no_progress,
+        progress=not args.no_progress and sys.stdout.isatty(),
     )
     print(summary.format())
     print(f"outputs in {out}: " + ", ".join(sorted(summary.outputs)) + ", summary.json")

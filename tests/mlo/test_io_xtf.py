@@ -125,6 +125,9 @@ def test_real_leg_shape_and_ping_accounting(scotsman_leg, scotsman_xtf):
     assert leg.attrs["nav_pings_dropped"] == 1
     assert leg.attrs["nav_pings_dropped_start"] == 1
     assert leg.attrs["nav_pings_repaired"] == 0
+    # the warning's message travels with the leg (to the run summary of a worker's leg)
+    assert "1 of 461 pings: 0 interpolated" in leg.attrs["open_warnings"]
+    assert str(scotsman_xtf) in leg.attrs["open_warnings"]
     # every file ping is either in the leg or counted as dropped
     np.testing.assert_array_equal(leg["file_ping"].values, np.arange(1, 461))
     assert leg.sizes["ping"] + leg.attrs["nav_pings_dropped"] == leg.attrs["n_pings_file"]

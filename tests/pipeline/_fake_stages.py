@@ -2,11 +2,12 @@
 
 A fake leg file is JSON: ``{"lat0": ..., "lon0": ..., "objects": [[dnorth_m, deast_m,
 "class"], ...], "fail": null | "open" | "find_contacts" | "classify" | "crash",
-"sleep": seconds}``. Every object becomes one contact; the fake georeferencer puts it
-back at its true position, so contacts of one object on different legs coincide
-and association groups them. Stage calls are counted per process in ``CALLS``
-(threaded/synchronous scheduler); a leg whose spec has ``"log": path`` appends a
-line to that file whenever its detection starts (any scheduler, any process).
+"sleep": seconds, "warn": a warning of the open stage or ""}``. Every object becomes
+one contact; the fake georeferencer puts it back at its true position, so contacts of
+one object on different legs coincide and association groups them. Stage calls are
+counted per process in ``CALLS`` (threaded/synchronous scheduler); a leg whose spec
+has ``"log": path`` appends a line to that file whenever its detection starts (any
+scheduler, any process).
 """
 
 from __future__ import annotations
@@ -35,8 +36,11 @@ def _count(stage: str, leg_id: str) -> None:
     CALLS[stage] += 1
 
 
-def write_leg(path: Path, objects, *, lat0=48.0, lon0=-4.5, fail=None, sleep=0.0, log=None) -> Path:
+def write_leg(
+    path: Path, objects, *, lat0=48.0, lon0=-4.5, fail=None, sleep=0.0, log=None, warn=""
+) -> Path:
     spec = {"lat0": lat0, "lon0": lon0, "objects": objects, "fail": fail, "sleep": sleep}
+    spec["warn"] = warn
     spec["log"] = None if log is None else str(log)
     path.write_text(json.dumps(spec))
     return path
@@ -72,6 +76,7 @@ def fake_open(path: Path, *, leg_id: str, block_pings: int = 1000):
         "source": str(path),
         "leg_id": leg_id,
         "spec": json.dumps(spec),
+        "open_warnings": spec["warn"],  # as mlo.io.open_xtf records its warnings
     }
     return make_leg(
         np.ones((2, n, 8), dtype=np.float32),

@@ -212,9 +212,17 @@ def test_run_on_the_real_scotsman_leg_reports_the_wreck_as_not_a_mine(
     import numpy as np
 
     out = tmp_path / "out"
-    code = main(["run", str(scotsman_xtf), "--out", str(out), "--scheduler", "threads"])
+    from mlo.errors import NavigationRepairWarning
+
+    with pytest.warns(NavigationRepairWarning, match="1 dropped at the ends"):
+        code = main(["run", str(scotsman_xtf), "--out", str(out), "--scheduler", "synchronous"])
     assert code == 0
-    assert _summary(out)["n_failed"] == 0
+    summary = _summary(out)
+    assert summary["n_failed"] == 0
+    # the first ping has no navigation: said on the terminal and kept in the summary
+    (warning,) = summary["warnings"]
+    assert warning["leg_id"] == "scotsman-iver2"
+    assert "1 of 461 pings: 0 interpolated" in warning["message"]
     ref = pd.read_csv(shared_data / "scotsman" / "wreck_reference_points_caris.csv")
     ref.columns = [c.strip() for c in ref.columns]
     targets = pd.read_csv(out / "targets.csv")

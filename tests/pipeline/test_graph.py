@@ -7,6 +7,7 @@ tests/pipeline/test_cli_run.py.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import threading
@@ -339,3 +340,27 @@ def test_missed_view_evidence_gets_the_swath_coverage(tmp_path):
     x, y = to_xy.transform(-4.5 + 10 / (111_320 * 0.669), 48.0 + 9.5e-5)
     assert covering(np.array([x]), np.array([y])) == [{"leg_00", "leg_01"}]
     assert seen["p_detect"] == 0.5
+
+
+@pytest.mark.slow
+def test_warnings_of_a_leg_reach_the_summary_from_a_worker(tmp_path, cluster):
+    """A warning issued in a worker never reaches the user: the summary carries it."""
+    folder = tmp_path / "legs"
+    folder.mkdir()
+    objects = [[0.0, 0.0, "cylinder"]]
+    quiet = fk.write_leg(folder / "quiet.xtf", objects)
+    noisy = fk.write_leg(folder / "noisy.xtf", objects, warn="noisy.xtf: navigation repaired")
+    out = tmp_path / "out"
+    _, client = cluster
+    summary = run_survey([quiet, noisy], out, scheduler=client, stages=fk.FAKE_LEG_STAGES)
+    assert summary.warnings == [{"leg_id": "noisy", "message": "noisy.xtf: navigation repaired"}]
+    assert "warning noisy: noisy.xtf: navigation repaired" in summary.format()
+    written = json.loads((out / "summary.json").read_text())
+    assert written["warnings"] == summary.warnings
+    # a cached re-run has not opened the leg, and still reports its warning
+    again = run_survey([quiet, noisy], out, stages=fk.FAKE_LEG_STAGES)
+    assert {leg["leg_id"]: leg["reused"] != [] for leg in again.legs} == {
+        "quiet": True,
+        "noisy": True,
+    }
+    assert again.warnings == summary.warnings
