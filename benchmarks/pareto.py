@@ -504,8 +504,10 @@ def _plot(panels: list[tuple[str, list[dict], str, str]]) -> Path:
 
 def main(quick: bool = False) -> None:
     """Sweep the time-accuracy knobs and print the tables (``quick``: small, < 60 s)."""
-    seeds = [20] if quick else [20, 21, 22]
-    n_per = 2 if quick else 6
+    # 288 views: with 108 (3 seeds x 6) one view was ~1 % of class error, and
+    # configurations 1-2 views apart were called better or worse than the default
+    seeds = [20] if quick else [20, 21, 22, 23, 24, 25]
+    n_per = 2 if quick else 8
     t0 = time.perf_counter()
     items = [it for s in seeds for it in make_views(s, n_per)]
     n_mines = sum(it["cls"] != "clutter" for it in items)
