@@ -89,6 +89,7 @@ from mlo.shapes import (
 
 __all__ = [
     "CONE_MODELS",
+    "DERIVED_PARAMETERS",
     "ELONGATION",
     "MINE_DIMENSIONS",
     "ClassificationError",
@@ -102,18 +103,38 @@ __all__ = [
     "omega_par",
 ]
 
-#: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres.
-#: ``omega_par`` is 1 on [low, high] and falls linearly to 0 at ``low - ramp`` and
-#: ``high + ramp``. The paper's "general mine-like dimensions", chosen (not fitted):
-#: cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m, spherical mines of
-#: radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass another table as
-#: ``dimensions`` to :func:`classify_contact` for a mission-specific classifier. Burial is
-#: not constrained.
+#: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres
+#: (ratios: dimensionless). ``omega_par`` is 1 on [low, high] and falls linearly to 0 at
+#: ``low - ramp`` and ``high + ramp``. The paper's "general mine-like dimensions", chosen
+#: (not fitted): cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m,
+#: spherical mines of radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass
+#: another table as ``dimensions`` to :func:`classify_contact` for a mission-specific
+#: classifier.
+#:
+#: ``visible_height_ratio`` is derived from the fitted parameters (see
+#: :data:`DERIVED_PARAMETERS`): the height the object shows above the seabed over its
+#: (base) radius, ``(2 r - burial) / r`` for the cylinder and sphere and
+#: ``(height - burial) / r`` for the cone. Burial itself is not constrained, only how
+#: flat it leaves the visible part: a mine lying proud or sunk by up to 40 % of its
+#: diameter shows at least 1.2 radii (0 below 0.8 radii: flatter than any mine class
+#: seen whole); a truncated cone at least half its base radius (0 below 0.35). Low flat
+#: clutter (tyres, flat rocks) is matched by these classes only at burials that leave
+#: such flat caps, so the ratio is the shadow's height-to-width evidence seen through the
+#: fit. Chosen by a grid over the lower bound on views of scene seeds 1-5
+#: (``benchmarks/classify.py``), checked on seeds 30-34; see the benchmark's report.
 MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
-    "cylinder": {"radius_m": (0.2, 0.6, 0.1), "length_m": (1.0, 3.5, 0.5)},
-    "sphere": {"radius_m": (0.3, 1.0, 0.15)},
-    "cone": {"radius_m": (0.4, 1.2, 0.2)},
+    "cylinder": {
+        "radius_m": (0.2, 0.6, 0.1),
+        "length_m": (1.0, 3.5, 0.5),
+        "visible_height_ratio": (1.2, 2.0, 0.4),
+    },
+    "sphere": {"radius_m": (0.3, 1.0, 0.15), "visible_height_ratio": (1.2, 2.0, 0.4)},
+    "cone": {"radius_m": (0.4, 1.2, 0.2), "visible_height_ratio": (0.5, 1.5, 0.15)},
 }
+
+#: Quantities :func:`omega_par` derives from a class's fitted parameters when a
+#: dimension table names them (and the parameters do not hold them already).
+DERIVED_PARAMETERS: tuple[str, ...] = ("visible_height_ratio",)
 
 #: ``omega_high`` per class as (alpha_at_0, alpha_at_1, floor): linear between the
 #: elongations where it is ``floor`` and 1 (rising when ``alpha_at_1 > alpha_at_0``,
@@ -226,7 +247,11 @@ def omega_par(
     ----------
     cls : {"cylinder", "sphere", "cone"}
     params : mapping of str to float or ndarray
-        Fitted parameters (at least those in ``dimensions[cls]``), metres.
+        Fitted parameters, metres: at least those in ``dimensions[cls]``, except the
+        :data:`DERIVED_PARAMETERS`, which are computed from ``radius_m``, ``burial_m``
+        (and the cone's ``height_m``) when ``params`` does not hold them; as in
+        :mod:`mlo.shapes`, a missing ``burial_m`` is 0 (proud) and a missing cone
+        ``height_m`` the paper's ``CONE_HEIGHT_RATIO * radius_m``.
     dimensions : mapping, default :data:`MINE_DIMENSIONS`
         ``cls -> parameter -> (low, high, ramp)``.
 
@@ -238,9 +263,27 @@ def omega_par(
     _check_class(cls)
     out = np.float64(1.0)
     for name, (lo, hi, ramp) in dimensions[cls].items():
-        x = np.asarray(params[name], dtype=np.float64)
+        value = params[name] if name in params else _derived(cls, name, params)
+        x = np.asarray(value, dtype=np.float64)
         out = out * np.minimum(_ramp(x, lo - ramp, lo), _ramp(x, hi + ramp, hi))
     return np.asarray(out)
+
+
+def _derived(cls: str, name: str, params: Mapping[str, float | np.ndarray]) -> np.ndarray:
+    """A :data:`DERIVED_PARAMETERS` quantity from fitted parameters (see MINE_DIMENSIONS)."""
+    if name != "visible_height_ratio":
+        msg = (
+            f"omega_par: parameter {name!r} of class {cls!r} is neither given nor derivable; "
+            f"derivable: {list(DERIVED_PARAMETERS)}"
+        )
+        raise ConfigError(msg)
+    # Defaults as in mlo.shapes: proud (burial 0) and the paper's cone height.
+    r = np.asarray(params["radius_m"], dtype=np.float64)
+    if cls == "cone":
+        full = np.asarray(params.get("height_m", CONE_HEIGHT_RATIO * r), dtype=np.float64)
+    else:
+        full = 2.0 * r
+    return (full - np.asarray(params.get("burial_m", 0.0), dtype=np.float64)) / r
 
 
 def omega_high(
@@ -589,8 +632,9 @@ class _Search:
         self.best_key = (-np.inf, -np.inf)
         self.best_shift = np.zeros(2)
         self.dimensions = dimensions
-        mid = {k: 0.5 * (lo + hi) for k, (lo, hi, _) in dimensions[cls].items()}
-        span = {k: max(hi - lo, 1e-9) for k, (lo, hi, _) in dimensions[cls].items()}
+        sizes = {k: v for k, v in dimensions[cls].items() if k not in DERIVED_PARAMETERS}
+        mid = {k: 0.5 * (lo + hi) for k, (lo, hi, _) in sizes.items()}
+        span = {k: max(hi - lo, 1e-9) for k, (lo, hi, _) in sizes.items()}
         self._mid, self._span = mid, span
 
     def _tie_key(self, p: np.ndarray) -> tuple[float, float]:
@@ -1064,6 +1108,10 @@ def classify_contact(
             )
             best_par = 1.0
             for name, (lo, hi, ramp) in dimensions[cls].items():
+                if name not in grids:
+                    # A derived ratio (e.g. visible_height_ratio) has no grid axis of its
+                    # own; its factor is bounded by 1, which keeps the skip lossless.
+                    continue
                 tr = np.minimum(
                     _ramp(grids[name], lo - ramp, lo), _ramp(grids[name], hi + ramp, hi)
                 )
