@@ -13,6 +13,18 @@ evidence from a parameter that every leg measures of the same object, its
 visible height above the seabed (:func:`target_visible_height`, from the shadow
 lengths): a target lower than any plausible ground mine is clutter
 (:func:`low_height_mass`). The paper fuses the views only.
+
+Two more deviations, both measured on calibration surveys (seeds 101-108 of
+:func:`mlo.sim.simulate.survey_spec`, disjoint from the benchmark's):
+
+- every view is discounted by how often views seen at its grazing geometry get
+  the class of a mine right (:func:`geometry_reliability`,
+  :data:`VIEW_ACCURACY_BY_COT`): views near nadir and at far range are
+  unreliable witnesses;
+- a fitted parameter that every view measures of one object must agree across
+  the views if the object is of that class (:func:`consistency_mass`): one
+  sphere radius, one cylinder axis bearing. Disagreement beyond the per-view
+  error of that parameter lowers the plausibility of the class.
 """
 
 from __future__ import annotations
@@ -30,17 +42,22 @@ from mlo.errors import MLOError
 from mlo.provenance import provenance_record
 
 __all__ = [
+    "CONSISTENCY_SIGMA",
     "DISCOUNTING",
+    "VIEW_ACCURACY_BY_COT",
     "FusionError",
     "Target",
+    "consistency_mass",
     "false_alarm_view_mass",
     "fuse_parameters",
     "fuse_position",
     "fuse_targets",
+    "geometry_reliability",
     "low_height_mass",
     "missed_view_mass",
     "swath_coverage",
     "target_visible_height",
+    "truncation_reliability",
     "view_reliability",
 ]
 
@@ -182,6 +199,73 @@ def view_reliability(
         msg = f"reliability of contact {contact.contact_id} is {alpha!r}, not in [0, 1]"
         raise FusionError(msg)
     return alpha
+
+
+#: Fraction of mine views whose own decision is the mine's true class, by the
+#: cotangent of the grazing angle (ground range / altitude) at the view: knots
+#: (bin centres) and accuracies. Measured on the classified views of the mines of
+#: calibration surveys 101-108 (:func:`mlo.sim.simulate.survey_spec`, 388 views;
+#: bins 0-0.75, 0.75-1.5, 1.5-2.25, 2.25-3, 3-4, 4-5, 5-6, 6-10 with 15, 61, 72, 69,
+#: 60, 37, 45, 29 views; binomial s.e. 0.04-0.13). Steep views cast shadows of a
+#: few pixels, far ones are faint and coarsely sampled across their length.
+VIEW_ACCURACY_BY_COT: tuple[tuple[float, ...], tuple[float, ...]] = (
+    (0.5, 1.125, 1.875, 2.625, 3.5, 4.5, 5.5, 7.0),
+    (0.53, 0.75, 0.85, 0.90, 0.85, 0.70, 0.47, 0.45),
+)
+
+
+def geometry_reliability(
+    contact: Contact,
+    accuracy: tuple[Sequence[float], Sequence[float]] = VIEW_ACCURACY_BY_COT,
+    *,
+    n_classes: int = 3,
+) -> float:
+    """Reliability of one view from the measured accuracy of views at its geometry.
+
+    Model: a view is reliable with probability ``alpha`` (its mass is right) and
+    otherwise a guess among the ``n_classes`` mine classes, so its decision is
+    right with probability ``a = alpha + (1 - alpha) / n_classes``, i.e.
+    ``alpha = (n_classes a - 1) / (n_classes - 1)``. The returned reliability is
+    that ``alpha`` relative to the best geometry's (so views at the best grazing
+    angles keep the mass the classifier gave them, which already expresses its
+    own doubt), clipped to [0, 1].
+
+    Parameters
+    ----------
+    contact : Contact
+        A view; its grazing geometry is ``cot = ground_range_m / altitude_m``.
+    accuracy : (knots, accuracies), default :data:`VIEW_ACCURACY_BY_COT`
+        Accuracy of views against ``cot``, linearly interpolated (constant beyond
+        the end knots). Knots increasing; accuracies in (1 / n_classes, 1].
+    n_classes : int, default 3
+        Number of mine classes a failing view guesses among.
+
+    Returns
+    -------
+    float
+        Reliability in [0, 1].
+    """
+    knots = np.asarray(accuracy[0], dtype=np.float64)
+    acc = np.asarray(accuracy[1], dtype=np.float64)
+    if (
+        knots.ndim != 1
+        or knots.shape != acc.shape
+        or len(knots) < 1
+        or np.any(np.diff(knots) <= 0)
+        or not np.all(np.isfinite(acc))
+        or np.any(acc > 1.0)
+        or np.max(acc) <= 1.0 / n_classes
+    ):
+        msg = (
+            "accuracy must be (knots, accuracies) of equal length with increasing knots, "
+            f"accuracies <= 1 and some above 1 / n_classes; got {accuracy!r}"
+        )
+        raise FusionError(msg)
+    altitude = max(float(contact.geometry.altitude_m), 1e-6)
+    cot = float(contact.ground_range_m) / altitude
+    a = float(np.interp(cot, knots, acc))
+    alpha = (n_classes * a - 1.0) / (n_classes * float(np.max(acc)) - 1.0)
+    return float(np.clip(alpha, 0.0, 1.0))
 
 
 # ------------------------------------------------------------- position and parameters
@@ -411,15 +495,74 @@ def target_visible_height(contacts: Sequence[Contact]) -> float:
     float
         Height in metres; NaN when no view has an estimate.
     """
-    heights = []
-    for c in contacts:
-        initial = c.info.get("classify", {}).get("initial") if c.mass is not None else None
-        if initial and np.isfinite(initial.get("height_m", np.nan)):
-            heights.append(float(initial["height_m"]))
+    heights = [h for h in map(_view_height, contacts) if np.isfinite(h)]
     if not heights:
         return float("nan")
     heights.sort()
     return heights[-2] if len(heights) > 1 else heights[-1]
+
+
+def _view_height(contact: Contact) -> float:
+    initial = contact.info.get("classify", {}).get("initial") if contact.mass is not None else None
+    if initial:
+        return float(initial.get("height_m", np.nan))
+    return float("nan")
+
+
+def truncation_reliability(
+    contacts: Sequence[Contact],
+    *,
+    ramp: tuple[float, float] = (0.4, 0.7),
+    floor: float = 0.2,
+) -> np.ndarray:
+    """Reliability of each view of one object from how much of its shadow it saw.
+
+    Every view estimates the same visible height (:func:`target_visible_height`).
+    A view whose own estimate is well below the object's saw a truncated shadow
+    (far range, where the shadow is faint and coarsely sampled, or a shadow cut
+    by the seabed), and the shape that its classification fitted is then that of
+    part of the object. With ``ratio = view height / object height``, the
+    reliability is ``floor`` up to ``ramp[0]``, 1 from ``ramp[1]``, linear
+    between.
+
+    Measured on the classified views of the mines of calibration surveys 101-108
+    (388 views): the view's own decision is the mine's class for 43 % of the 69
+    views with ratio below 0.55 and for 80 % of the others; with a failing view
+    guessing among the 3 mine classes (see :func:`geometry_reliability`) that is
+    a relative reliability ``(3 * 0.43 - 1) / (3 * 0.80 - 1) = 0.21``, the
+    default floor. Those views are nearly all at far range (cot(grazing) > 5),
+    but of far views, the few that saw a full-height shadow were right as often
+    as near ones: the ratio says which far views to trust.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+        The views of one target.
+    ramp : (float, float), default (0.4, 0.7)
+        Height ratios at which the reliability starts rising and reaches 1;
+        0 <= ramp[0] < ramp[1].
+    floor : float, default 0.2
+        Reliability of a view at or below ``ramp[0]``, in [0, 1].
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        1 for views without a height estimate (unclassified ones) and for every
+        view when the object's height is unknown or not positive.
+    """
+    lo, hi = (float(v) for v in ramp)
+    if not (0.0 <= lo < hi and 0.0 <= floor <= 1.0):
+        msg = f"need 0 <= ramp[0] < ramp[1] and floor in [0, 1], got {ramp!r}, {floor!r}"
+        raise FusionError(msg)
+    heights = np.array([_view_height(c) for c in contacts], dtype=np.float64)
+    alpha = np.ones(len(contacts))
+    target = target_visible_height(contacts)
+    if not (np.isfinite(target) and target > 0):
+        return alpha
+    ok = np.isfinite(heights)
+    ratio = heights[ok] / target
+    alpha[ok] = floor + (1.0 - floor) * _ramp(ratio, lo, hi)
+    return alpha
 
 
 def low_height_mass(
@@ -456,6 +599,140 @@ def low_height_mass(
     return m
 
 
+# ------------------------------------------------------------- parameter consistency
+
+#: Spread of one object's per-view fits of a parameter, for :func:`consistency_mass`:
+#: ``(sigma_in, sigma_out)``, the per-axis standard deviation of a view's value
+#: about the mean of the object's views when the object is of the class
+#: (``sigma_in``) and when it is not (``sigma_out``). Pooled over the targets of
+#: calibration surveys 101-108 (root mean square deviation about each target's
+#: mean with n - 1 degrees of freedom per target):
+#:
+#: - ``"cylinder"``: fitted axis as a true bearing, degrees, views calling
+#:   cylinder: 11.8 over cylinder mines (75 dof); for other objects the axis of
+#:   a cylinder fit is arbitrary, uniform over 180 degrees, 180 / sqrt(12) = 52.0
+#:   (measured 37 over 12 dof);
+#: - ``"sphere"``: fitted sphere radius, metres, views calling sphere or cone
+#:   (round shadows): 0.224 over sphere mines (82 dof), 0.260 over other
+#:   objects (174 dof). The medians of the per-target spreads differ more (0.08
+#:   against 0.25 for cones) than these pooled values: a sphere's views agree
+#:   but for an occasional gross misfit, which the Gaussian model weighs fully.
+CONSISTENCY_SIGMA: dict[str, tuple[float, float]] = {
+    "cylinder": (11.8, 180.0 / np.sqrt(12.0)),
+    "sphere": (0.224, 0.260),
+}
+
+
+def _axial_deviation(bearings_deg: np.ndarray) -> np.ndarray:
+    """Deviations (degrees, in [-90, 90)) of axes from their circular mean axis."""
+    doubled = np.deg2rad(2.0 * bearings_deg)
+    mean = np.rad2deg(np.arctan2(np.mean(np.sin(doubled)), np.mean(np.cos(doubled)))) / 2.0
+    return (bearings_deg - mean + 90.0) % 180.0 - 90.0
+
+
+def _check_consistency_options(
+    checks: Sequence[str], sigma: Mapping[str, tuple[float, float]] | None
+) -> dict[str, tuple[float, float]]:
+    table = dict(CONSISTENCY_SIGMA if sigma is None else sigma)
+    for cls in checks:
+        if cls not in CONSISTENCY_SIGMA:
+            msg = f"unknown consistency check {cls!r}; valid: {sorted(CONSISTENCY_SIGMA)}"
+            raise FusionError(msg)
+        pair = table.get(cls)
+        ok = pair is not None and len(pair) == 2 and all(np.isfinite(v) and v > 0 for v in pair)
+        if not ok:
+            msg = f"consistency sigma of {cls!r} must be two positive numbers, got {pair!r}"
+            raise FusionError(msg)
+    return table
+
+
+def consistency_mass(
+    contacts: Sequence[Contact],
+    view_decisions: Sequence[str],
+    *,
+    checks: Sequence[str] = ("sphere",),
+    sigma: Mapping[str, tuple[float, float]] | None = None,
+) -> np.ndarray:
+    """Evidence from the agreement of one object's parameters across its views.
+
+    A real cylinder has one axis, a real sphere one radius: the views that fit
+    the class measure the same value within their per-view error. With
+    ``n >= 2`` such views, deviations ``d_i`` from their mean and
+    ``S = sum(d_i^2)``, the Gaussian likelihood of the spread (``n - 1`` degrees
+    of freedom) is ``L(s) ~ s^-(n-1) exp(-S / (2 s^2))`` with ``s = sigma_in``
+    for an object of the class and ``sigma_out`` for any other. The evidence is
+    the consonant mass of that likelihood ratio (Smets' generalised Bayesian
+    theorem, as for :func:`missed_view_mass`) on the side of "not the class":
+    when ``L_in < L_out`` the complement of the class gets ``1 - L_in / L_out``
+    and Theta the rest; an agreeing spread gives no evidence (it is what a
+    sphere's views do, but a cone's often do too).
+
+    Checks:
+
+    - ``"cylinder"``: the fitted axis as a true bearing
+      (:func:`mlo.contact.orientation_to_bearing`) of the views whose own
+      decision is cylinder (deviations from the circular mean axis);
+    - ``"sphere"``: the fitted sphere radius of the views whose own decision is
+      sphere or cone.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+        The target's views (unclassified ones are ignored).
+    view_decisions : sequence of str
+        Each view's own decision (:func:`mlo.evidence.decide` of its mass;
+        anything for an unclassified view).
+    checks : sequence of {"cylinder", "sphere"}, default ("sphere",)
+        Which checks to make. On the calibration surveys (with the default
+        truncation discount of :func:`fuse_targets`) the sphere check raised the
+        mines of the correct class from 0.808 to 0.817 (mean of 8 surveys) and
+        adding the cylinder check took it back to 0.808: it turns cylinder mines
+        with one stray axis into other classes about as often as it rejects a
+        box.
+    sigma : mapping of check to (sigma_in, sigma_out), optional
+        Default :data:`CONSISTENCY_SIGMA`.
+
+    Returns
+    -------
+    ndarray, shape (16,)
+        The combined evidence of the checks (vacuous when no check has two views).
+    """
+    table = _check_consistency_options(checks, sigma)
+    values: dict[str, list[float]] = {cls: [] for cls in checks}
+    for c, d in zip(contacts, view_decisions, strict=True):
+        if c.mass is None:
+            continue
+        cyl = c.fits.get("cylinder")
+        if "cylinder" in values and d == "cylinder" and cyl is not None:
+            orientation = cyl.params.get("orientation_deg", np.nan)
+            if np.isfinite(orientation):
+                values["cylinder"].append(
+                    orientation_to_bearing(orientation, c.geometry.heading_deg, c.side)
+                )
+        sph = c.fits.get("sphere")
+        if "sphere" in values and d in ("sphere", "cone") and sph is not None:
+            radius = sph.params.get("radius_m", np.nan)
+            if np.isfinite(radius):
+                values["sphere"].append(float(radius))
+    m = evidence.vacuous()
+    for cls, vals in values.items():
+        if len(vals) < 2:
+            continue
+        v = np.asarray(vals, dtype=np.float64)
+        dev = _axial_deviation(v) if cls == "cylinder" else v - v.mean()
+        s_in, s_out = table[cls]
+        dof = len(v) - 1
+        log_ratio = dof * np.log(s_out / s_in) - 0.5 * np.sum(dev**2) * (s_in**-2 - s_out**-2)
+        against = 1.0 - float(np.exp(min(log_ratio, 0.0)))
+        if against <= 0.0:
+            continue
+        piece = evidence.vacuous()
+        piece[evidence.THETA - evidence.bit(cls)] = against
+        piece[evidence.THETA] = 1.0 - against
+        m, _ = evidence.combine(m, piece)
+    return m
+
+
 # ---------------------------------------------------------------------- fusion
 
 
@@ -475,6 +752,11 @@ def fuse_targets(
     min_height_m: float | None = 0.3,
     height_ramp_m: float = 0.05,
     height_weight: float = 0.999,
+    view_accuracy: tuple[Sequence[float], Sequence[float]] | None = None,
+    truncation_ramp: tuple[float, float] | None = (0.4, 0.7),
+    truncation_floor: float = 0.2,
+    consistency: Sequence[str] = (),
+    consistency_sigma: Mapping[str, tuple[float, float]] | None = None,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
@@ -519,6 +801,33 @@ def fuse_targets(
         0.5-0.7 raises the fused clutter rejection from 0.00 to 0.385 and
         mine/not-mine from 0.50 to 0.67, mines of the correct class unchanged
         at 0.909 (0.9 costs one mine: 0.818).
+    min_height_m, height_ramp_m, height_weight
+        Visible-height evidence (:func:`low_height_mass`); ``min_height_m``
+        None for none.
+    view_accuracy : (knots, accuracies) or None, default None
+        Discount every classified view by :func:`geometry_reliability` of this
+        table (e.g. :data:`VIEW_ACCURACY_BY_COT`), on top of ``discounting``;
+        None for none.
+    truncation_ramp : (float, float) or None, default (0.4, 0.7)
+        Discount every classified view by :func:`truncation_reliability` (its
+        shadow height against its target's) with this ramp; None for none.
+    truncation_floor : float, default 0.2
+        Reliability of a view whose height ratio is at or below the ramp's start.
+    consistency : sequence of {"cylinder", "sphere"}, default ()
+        Cross-view parameter agreement checks (:func:`consistency_mass`) for
+        each target; empty for none.
+    consistency_sigma : mapping or None, default None
+        Their spreads (default :data:`CONSISTENCY_SIGMA`).
+
+        Measured on calibration surveys 101-108 (re-fused from their views;
+        mean over the 8 surveys of mines of the correct class / mine-not-mine /
+        clutter rejection): none of the three 0.788 / 0.781 / 0.591;
+        ``truncation_ramp`` 0.808 / 0.781 / 0.591 (the default);
+        ``view_accuracy=VIEW_ACCURACY_BY_COT`` 0.798 / 0.771 / 0.591;
+        ``consistency=("sphere",)`` with either discounting 0.817, mine-not-mine
+        unchanged by it; ``("sphere", "cylinder")`` with the truncation discount
+        0.808 / 0.781. Only the truncation discount is on by default: the other gains
+        are one target in 104 mines, below what these surveys can resolve.
 
     Returns
     -------
@@ -583,6 +892,16 @@ def fuse_targets(
         "min_height_m": min_height_m,
         "height_ramp_m": height_ramp_m,
         "height_weight": height_weight,
+        "view_accuracy": None if view_accuracy is None else [list(v) for v in view_accuracy],
+        "truncation_ramp": None if truncation_ramp is None else list(truncation_ramp),
+        "truncation_floor": truncation_floor,
+        "consistency": list(consistency),
+        "consistency_sigma": {
+            k: [float(v) for v in pair]
+            for k, pair in (
+                CONSISTENCY_SIGMA if consistency_sigma is None else consistency_sigma
+            ).items()
+        },
     }
     if min_height_m is not None:  # validates before any work
         low_height_mass(
@@ -590,6 +909,12 @@ def fuse_targets(
         )
     if covering_legs is not None:
         missed_view_mass(p_detect)  # validates p_detect before any work
+    consistency = tuple(consistency)
+    _check_consistency_options(consistency, consistency_sigma)
+    if truncation_ramp is not None:  # validates before any work
+        truncation_reliability([], ramp=truncation_ramp, floor=truncation_floor)
+    if view_accuracy is not None and n:
+        geometry_reliability(contacts[0], view_accuracy)  # validates the table before any work
     if n == 0:
         return []
     fa_mass = false_alarm_view_mass(false_alarm_weight)
@@ -602,15 +927,23 @@ def fuse_targets(
         ]
     )
     reliab = np.array([view_reliability(c, discounting, alpha_min=alpha_min) for c in contacts])
+    if view_accuracy is not None:
+        reliab = reliab * np.array(
+            [1.0 if c.mass is None else geometry_reliability(c, view_accuracy) for c in contacts]
+        )
+    order = np.argsort(labels, kind="stable")
+    uniq, starts = np.unique(labels[order], return_index=True)
+    members = np.split(order, starts[1:])
+    if truncation_ramp is not None:
+        for idx in members:
+            reliab[idx] *= truncation_reliability(
+                [contacts[i] for i in idx], ramp=truncation_ramp, floor=truncation_floor
+            )
     masses = evidence.discount(masses, reliab)
     view_bel = evidence.singleton_beliefs(masses)
     view_pl = evidence.singleton_plausibilities(masses)
     lat = np.array([c.lat for c in contacts], dtype=np.float64)
     lon = np.array([c.lon for c in contacts], dtype=np.float64)
-
-    order = np.argsort(labels, kind="stable")
-    uniq, starts = np.unique(labels[order], return_index=True)
-    members = np.split(order, starts[1:])
     positions = [
         fuse_position(xa[idx], ya[idx], lat[idx], lon[idx], view_sigma_m=view_sigma_m)
         for idx in members
@@ -638,6 +971,13 @@ def fuse_targets(
             )
             if height_mass[evidence.THETA] < 1.0:  # vacuous evidence would only add rounding
                 views = np.concatenate([views, height_mass[None]])
+        view_decisions = [str(evidence.decide(m)) for m in masses[idx]]
+        if consistency:
+            agreement = consistency_mass(
+                group, view_decisions, checks=consistency, sigma=consistency_sigma
+            )
+            if agreement[evidence.THETA] < 1.0:
+                views = np.concatenate([views, agreement[None]])
         mass, conflict = evidence.combine_many(views, rule=rule)
         bel = evidence.singleton_beliefs(mass)
         pl = evidence.singleton_plausibilities(mass)
@@ -670,7 +1010,7 @@ def fuse_targets(
             info={
                 "reliability": reliab[idx].tolist(),
                 "param_weights": weights.tolist(),
-                "view_decisions": [str(evidence.decide(m)) for m in masses[idx]],
+                "view_decisions": view_decisions,
                 "missed_legs": missed_legs,
                 "visible_height_m": height,
             },

@@ -8,14 +8,19 @@ import pytest
 from mlo import evidence as ev
 from mlo.contact import ClassFit, Contact, ContactGeometry
 from pipeline.fuse import (
+    CONSISTENCY_SIGMA,
+    VIEW_ACCURACY_BY_COT,
     FusionError,
+    consistency_mass,
     false_alarm_view_mass,
     fuse_position,
     fuse_targets,
+    geometry_reliability,
     low_height_mass,
     missed_view_mass,
     swath_coverage,
     target_visible_height,
+    truncation_reliability,
     view_reliability,
 )
 
@@ -30,7 +35,7 @@ def make_contact(
     lon=-3.0,
     side="starboard",
     heading=0.0,
-    ground_range=25.0,
+    ground_range=26.25,  # cot(grazing) 2.625: the best-measured geometry, reliability 1
     altitude=10.0,
     params=None,
 ) -> Contact:
@@ -173,7 +178,9 @@ def test_discounting_by_range():
     assert view_reliability(near, "range") == 1.0
     assert view_reliability(far, "range") == 0.5
     assert view_reliability(far, "range", alpha_min=0.2) == pytest.approx(0.2)
-    (t,) = fuse_targets([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting="range")
+    (t,) = fuse_targets(
+        [near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting="range", view_accuracy=None
+    )
     expected, k = ev.combine(near.mass, ev.discount(far.mass, 0.5))
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     assert t.conflict == pytest.approx(k)
@@ -187,7 +194,14 @@ def test_discounting_by_grazing_fit_and_callable():
     assert view_reliability(steep, "grazing") == pytest.approx(0.5)
     assert view_reliability(shallow, "grazing") == 1.0
     assert view_reliability(shallow, "fit") == pytest.approx(0.5 + 0.5 * 0.9)
-    (t,) = fuse_targets([steep, shallow], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting=lambda c: 0.3)
+    (t,) = fuse_targets(
+        [steep, shallow],
+        [0, 0],
+        [0.0, 0.5],
+        [0.0, 0.0],
+        discounting=lambda c: 0.3,
+        view_accuracy=None,
+    )
     expected, _ = ev.combine(ev.discount(steep.mass, 0.3), ev.discount(shallow.mass, 0.3))
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     with pytest.raises(FusionError, match="not in"):
@@ -321,3 +335,151 @@ def test_low_target_becomes_clutter_and_tall_one_keeps_its_class():
     assert paper.decision == "cone"
     with pytest.raises(FusionError, match="height_weight"):
         fuse_targets(low, [0, 0, 0], x[:3], x[:3], height_weight=1.5)
+
+
+# ------------------------------------------------ geometry reliability and consistency
+
+
+def test_geometry_reliability_from_measured_accuracy():
+    # alpha = (3 a - 1) / (3 a_best - 1) with a interpolated in cot = range / altitude
+    best = make_contact("a", "a", ground_range=26.25, altitude=10.0)
+    assert geometry_reliability(best) == pytest.approx(1.0)
+    far = make_contact("b", "b", ground_range=70.0, altitude=10.0)
+    assert geometry_reliability(far) == pytest.approx((3 * 0.45 - 1) / (3 * 0.9 - 1))
+    beyond = make_contact("c", "c", ground_range=95.0, altitude=10.0)
+    assert geometry_reliability(beyond) == geometry_reliability(far)  # constant past the end
+    mid = make_contact("d", "d", ground_range=8.125, altitude=10.0)  # cot halfway 0.5 .. 1.125
+    a = 0.5 * (0.53 + 0.75)
+    assert geometry_reliability(mid) == pytest.approx((3 * a - 1) / 1.7)
+    # two classes: a guess is right half the time
+    # two classes: a guess is right half the time, so a = 0.45 means no reliability
+    assert geometry_reliability(far, n_classes=2) == 0.0  # clipped, not negative
+    for bad in (((1.0, 0.5), (0.8, 0.9)), ((1.0, 2.0), (0.8, 1.2)), ((1.0,), (0.8, 0.9))):
+        with pytest.raises(FusionError, match="accuracy must be"):
+            geometry_reliability(best, bad)
+    assert VIEW_ACCURACY_BY_COT[1][3] == max(VIEW_ACCURACY_BY_COT[1])
+
+
+def test_views_are_discounted_by_their_geometry():
+    near = make_contact("a-1", "a", (0.9, 0, 0), ground_range=26.25)
+    far = make_contact("b-1", "b", (0, 0.9, 0), ground_range=70.0)
+    alpha = geometry_reliability(far)
+    table = VIEW_ACCURACY_BY_COT
+    (t,) = fuse_targets([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], view_accuracy=table)
+    expected, _ = ev.combine(near.mass, ev.discount(far.mass, alpha))
+    np.testing.assert_allclose(t.mass, expected, atol=1e-12)
+    assert t.info["reliability"] == pytest.approx([1.0, alpha])
+    # on top of a named discounting; a flagged view keeps its own evidence
+    flagged = make_contact("c-1", "c", ground_range=70.0)
+    flagged.mass, flagged.false_alarm = None, "shadow too long"
+    (t,) = fuse_targets(
+        [far, flagged], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting="range", view_accuracy=table
+    )
+    assert t.info["reliability"] == pytest.approx([0.5 * alpha, 0.5])
+    (t,) = fuse_targets([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0])  # off by default
+    np.testing.assert_allclose(t.mass, ev.combine(near.mass, far.mass)[0], atol=1e-12)
+    with pytest.raises(FusionError, match="accuracy must be"):
+        fuse_targets([near], [0], [0.0], [0.0], view_accuracy=((1.0, 0.0), (0.9, 0.9)))
+
+
+def _sphere_radius(contact, radius):
+    contact.fits["sphere"].params["radius_m"] = radius
+    return contact
+
+
+def test_sphere_radius_disagreement_is_evidence_against_sphere():
+    s_in, s_out = CONSISTENCY_SIGMA["sphere"]
+    views = [_sphere_radius(make_contact(f"v{i}", f"l{i}"), r) for i, r in enumerate((0.3, 1.0))]
+    m = consistency_mass(views, ["sphere", "cone"])
+    # deviations +-0.35 about the mean, one degree of freedom
+    log_ratio = np.log(s_out / s_in) - 0.5 * 2 * 0.35**2 * (s_in**-2 - s_out**-2)
+    against = 1 - np.exp(log_ratio)
+    assert against == pytest.approx(0.3814, abs=1e-4)
+    expected = ev.mass_from_dict({("cylinder", "cone", "clutter"): against, "Theta": 1 - against})
+    np.testing.assert_allclose(m, expected, atol=1e-12)
+    # agreeing radii, a single view, or views calling cylinder/clutter: no evidence
+    same = [_sphere_radius(make_contact(f"w{i}", f"l{i}"), r) for i, r in enumerate((0.5, 0.52))]
+    np.testing.assert_array_equal(consistency_mass(same, ["sphere", "sphere"]), ev.vacuous())
+    np.testing.assert_array_equal(consistency_mass(views[:1], ["sphere"]), ev.vacuous())
+    np.testing.assert_array_equal(consistency_mass(views, ["cylinder", "clutter"]), ev.vacuous())
+
+
+def test_cylinder_axis_check_uses_true_bearings():
+    # headings 0 and 90 deg, both starboard, same snippet orientation: axes 90 deg apart
+    a = make_contact("a-1", "a", heading=0.0, params={"cylinder": {"orientation_deg": 0.0}})
+    b = make_contact("b-1", "b", heading=90.0, params={"cylinder": {"orientation_deg": 0.0}})
+    m = consistency_mass([a, b], ["cylinder", "cylinder"], checks=("cylinder",))
+    assert m[ev.THETA - ev.bit("cylinder")] > 0.99
+    # axes 179 and 1 deg agree (axial wrap-around): no evidence
+    c = make_contact("c-1", "c", heading=0.0, params={"cylinder": {"orientation_deg": 0.0}})
+    d = make_contact("d-1", "d", heading=2.0, params={"cylinder": {"orientation_deg": 0.0}})
+    e = make_contact("e-1", "e", heading=358.0, params={"cylinder": {"orientation_deg": 0.0}})
+    m = consistency_mass([d, e, c], ["cylinder"] * 3, checks=("cylinder",))
+    np.testing.assert_array_equal(m, ev.vacuous())
+    # the default checks only the sphere radius
+    np.testing.assert_array_equal(consistency_mass([a, b], ["cylinder", "cylinder"]), ev.vacuous())
+    with pytest.raises(FusionError, match="unknown consistency check"):
+        consistency_mass([a, b], ["cylinder", "cylinder"], checks=("box",))
+    with pytest.raises(FusionError, match="two positive numbers"):
+        consistency_mass([a, b], ["cone", "cone"], sigma={"sphere": (0.2, -1.0)})
+
+
+def test_inconsistent_sphere_fits_make_a_round_target_a_cone():
+    omegas = (0.0, 0.9, 0.6)  # each view: sphere, with a fair cone fit
+    views = [
+        _sphere_radius(make_contact(f"v{i}", f"l{i}", omegas), r)
+        for i, r in enumerate((0.3, 1.2, 0.75))
+    ]
+    agreeing = [
+        _sphere_radius(make_contact(f"w{i}", f"l{i}", omegas), r)
+        for i, r in enumerate((0.5, 0.55, 0.52))
+    ]
+    x = np.zeros(3)
+    check = ("sphere",)
+    (sphere,) = fuse_targets(agreeing, [0, 0, 0], x, x, consistency=check)
+    assert sphere.decision == "sphere"
+    assert all(ev.decide(v.mass) == "sphere" for v in views)
+    (plain,) = fuse_targets(views, [0, 0, 0], x, x)  # off by default
+    (checked,) = fuse_targets(views, [0, 0, 0], x, x, consistency=check)
+    assert plain.decision == "sphere"
+    assert checked.decision == "cone"
+    agreement = consistency_mass(views, ["sphere"] * 3)
+    expected, _ = ev.combine_many([*(v.mass for v in views), agreement])
+    np.testing.assert_allclose(checked.mass, expected, atol=1e-12)
+    assert checked.provenance[0]["params"]["consistency"] == ["sphere"]
+
+
+def test_truncation_reliability_from_height_ratio():
+    # object height = second largest view height = 0.9 m
+    heights = (1.0, 0.9, 0.2, 0.495)
+    views = [_with_height(make_contact(f"v{i}", f"l{i}"), h) for i, h in enumerate(heights)]
+    alpha = truncation_reliability(views)
+    # ratios 1.11, 1, 0.22 (below the ramp), 0.55 (halfway up 0.4 .. 0.7)
+    np.testing.assert_allclose(alpha, [1.0, 1.0, 0.2, 0.2 + 0.8 * 0.5])
+    np.testing.assert_allclose(truncation_reliability(views, floor=0.0), [1, 1, 0, 0.5])
+    flagged = _with_height(make_contact("f", "lf"), 0.1)
+    flagged.mass, flagged.false_alarm = None, "shadow too long"
+    assert truncation_reliability([*views[:2], flagged])[2] == 1.0  # no estimate of its own
+    assert np.all(truncation_reliability([make_contact("x", "lx")]) == 1.0)
+    with pytest.raises(FusionError, match="ramp"):
+        truncation_reliability(views, ramp=(0.7, 0.4))
+    with pytest.raises(FusionError, match="floor"):
+        fuse_targets(views, [0] * 4, np.zeros(4), np.zeros(4), truncation_floor=1.5)
+
+
+def test_truncated_far_view_no_longer_outvotes_full_ones():
+    # two views of a sphere with full shadows, one far view with a truncated
+    # shadow that fits a cylinder strongly and rules the sphere out: their
+    # conflict leaves clutter on top unless the truncated view is discounted
+    full = [_with_height(make_contact(f"s{i}", f"l{i}", (0.0, 0.5, 0.0)), 0.8) for i in range(2)]
+    cut = _with_height(make_contact("c", "lc", (0.95, 0.0, 0.0), ground_range=45.0), 0.15)
+    views = [*full, cut]
+    x = np.zeros(3)
+    (plain,) = fuse_targets(views, [0, 0, 0], x, x, truncation_ramp=None)
+    (t,) = fuse_targets(views, [0, 0, 0], x, x)
+    assert plain.decision == "clutter"
+    assert t.decision == "sphere"
+    assert t.info["reliability"] == pytest.approx([1.0, 1.0, 0.2])
+    expected, _ = ev.combine_many([full[0].mass, full[1].mass, ev.discount(cut.mass, 0.2)])
+    np.testing.assert_allclose(t.mass, expected, atol=1e-12)
+    assert t.provenance[0]["params"]["truncation_ramp"] == [0.4, 0.7]
