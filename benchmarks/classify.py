@@ -23,15 +23,23 @@
    :func:`scipy.spatial.distance.directed_hausdorff` on
    :func:`skimage.segmentation.find_boundaries` perimeters, no early abandonment,
    no skipping (and the largest difference of the two best distances);
-5. what skipping and early abandonment do to time and to error.
+5. what skipping and early abandonment do to time and to error;
+6. the cylinder's coordinate-descent ``max_sweeps`` (1, 2, 4; timed interleaved per
+   contact): time against accuracy.
 
 The membership defaults of :mod:`mlo.classify` were calibrated on scene seeds 1-5
 of the generator below (420 views); this benchmark evaluates seeds 10-13 (quick: 10).
+The true- and extracted-mask figures are also printed for the optional
+:data:`mlo.classify.FLAT_CAP_DIMENSIONS` table. ``python -m benchmarks.classify
+[SEED ...]`` prints its calibration evidence instead (default seeds 1-5, never the
+benchmark's): per true kind, the distribution of each class fit's visible-height ratio
+and the confusion with the default and with the flat-cap table.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -133,6 +141,15 @@ def _confusion(truth: list[str], dec: list[str], title: str) -> None:
         f"mines called mine {100 * s['mines_called_mine']:.1f} % (target >= 95), "
         f"clutter rejected {100 * s['clutter_rejected']:.1f} %, "
         f"mine/not-mine over all views {100 * s['mine_not_mine_all']:.1f} %"
+    )
+
+
+def _print_scores(title: str, truth: list[str], dec: list[str]) -> None:
+    s = _scores(truth, dec)
+    print(
+        f"{title} correct class of mines {100 * s['correct_class_mines']:.1f} %, "
+        f"mines called mine {100 * s['mines_called_mine']:.1f} %, "
+        f"clutter rejected {100 * s['clutter_rejected']:.1f} %"
     )
 
 
@@ -307,6 +324,8 @@ def main(quick: bool = False) -> None:
         "  clutter rejected by kind: "
         + ", ".join(f"{k} {sum(v)}/{len(v)}" for k, v in by_sub.items())
     )
+    flat = [mc.classify_contact(c, dimensions=mc.FLAT_CAP_DIMENSIONS) for c in contacts]
+    _print_scores("  with FLAT_CAP_DIMENSIONS (option):", truth, _decisions(flat, 0.18))
     _parameter_errors(items, done, dec)
     rows = _sweep(truth, done)
     print(f"  plot: {_plot_sweep(rows)}")
@@ -314,7 +333,7 @@ def main(quick: bool = False) -> None:
     # Extracted masks (MRF + snakes on the simulated image), where a pair is found.
     from mlo.extract import extract_view
 
-    ext_truth, ext_done, n_fail = [], [], 0
+    ext_truth, ext_done, ext_contacts, n_fail = [], [], [], 0
     subset = items if not quick else items[::2]
     for i, it in enumerate(subset):
         v = it["view"]
@@ -325,6 +344,7 @@ def main(quick: bool = False) -> None:
             n_fail += 1
             continue
         ext_truth.append(it["cls"])
+        ext_contacts.append(c)
         ext_done.append(mc.classify_contact(c))
     print(
         f"\nExtracted masks: a highlight-shadow pair found in {len(ext_done)} of {len(subset)} "
@@ -332,6 +352,8 @@ def main(quick: bool = False) -> None:
     )
     if ext_done:
         _confusion(ext_truth, _decisions(ext_done, 0.18), "Confusion, extracted masks, 0.18")
+        ext_flat = [mc.classify_contact(c, dimensions=mc.FLAT_CAP_DIMENSIONS) for c in ext_contacts]
+        _print_scores("  with FLAT_CAP_DIMENSIONS (option):", ext_truth, _decisions(ext_flat, 0.18))
 
     # Speed: ours vs the naive reference over the same search, one core.
     n_ref = 1 if quick else 5
@@ -389,3 +411,73 @@ def main(quick: bool = False) -> None:
             f"  {skip!s:>5s} {abandon!s:>8s} {1e3 * np.median(ts):10.1f} {n_eval:12d} "
             f"{n_skip:8d} {100 * s['correct_class_mines']:16.1f} {d_h:11.2e}"
         )
+
+    # The cylinder's coordinate descent: sweeps per start, time against accuracy.
+    print("\nCylinder coordinate descent max_sweeps (same contacts, timed interleaved per contact)")
+    print(
+        f"  {'max_sweeps':>10s} {'median ms':>10s} {'p90 ms':>8s} {'correct class %':>16s} "
+        f"{'mines called mine %':>20s} {'clutter rejected %':>19s}"
+    )
+    settings = (1, 2, 4)
+    sweep_t: dict[int, list[float]] = {m: [] for m in settings}
+    sweep_out: dict[int, list[Contact]] = {m: [] for m in settings}
+    for c in sub:
+        for m in settings:
+            t = time.process_time()
+            sweep_out[m].append(mc.classify_contact(c, max_sweeps=m))
+            sweep_t[m].append(time.process_time() - t)
+    for m in settings:
+        s = _scores(sub_truth, _decisions(sweep_out[m], 0.18))
+        print(
+            f"  {m:10d} {1e3 * np.median(sweep_t[m]):10.1f} "
+            f"{1e3 * np.percentile(sweep_t[m], 90):8.1f} {100 * s['correct_class_mines']:16.1f} "
+            f"{100 * s['mines_called_mine']:20.1f} {100 * s['clutter_rejected']:19.1f}"
+        )
+
+
+# ---------------------------------------------------------------------------
+# Calibration evidence (seeds disjoint from the benchmark's)
+
+
+def _visible_ratio(contact: Contact, cls: str) -> float:
+    p = contact.fits[cls].params
+    if not p:
+        return float("nan")
+    return float(mc._derived(cls, "visible_height_ratio", p))
+
+
+def calibration(seeds: tuple[int, ...] = (1, 2, 3, 4, 5), n_per_mine_class: int = 14) -> None:
+    """Print the evidence behind :data:`mlo.classify.FLAT_CAP_DIMENSIONS`.
+
+    Per true kind (mine classes and clutter subtypes), the 10/25/50/75/90th
+    percentiles of the visible-height ratio of each class's best fit (true masks,
+    rich simulator, default table), then the confusion matrices with the default
+    table and with the flat-cap table (everything else equal).
+    """
+    items = [it for s in seeds for it in make_views(s, n_per_mine_class)]
+    contacts = [true_mask_contact(it["view"], f"v{i}") for i, it in enumerate(items)]
+    plain = [mc.classify_contact(c) for c in contacts]
+    flat = [mc.classify_contact(c, dimensions=mc.FLAT_CAP_DIMENSIONS) for c in contacts]
+    kinds = [it["cls"] if it["cls"] != "clutter" else it["sub"] for it in items]
+    print(f"{len(items)} views, seeds {list(seeds)}, true masks")
+    for cls in CLASSES:
+        lo, _hi, ramp = mc.FLAT_CAP_DIMENSIONS[cls]["visible_height_ratio"]
+        print(
+            f"\n{cls} fit: visible height / radius, percentiles 10 25 50 75 90 "
+            f"(flat-cap factor 1 from {lo}, 0 below {lo - ramp:.2f})"
+        )
+        for kind in dict.fromkeys(kinds):
+            v = np.array(
+                [_visible_ratio(c, cls) for c, k in zip(plain, kinds, strict=True) if k == kind]
+            )
+            v = v[np.isfinite(v)]
+            if v.size:
+                q = " ".join(f"{x:6.2f}" for x in np.percentile(v, [10, 25, 50, 75, 90]))
+                print(f"  {kind:9s} n={v.size:3d}  {q}")
+    truth = [it["cls"] for it in items]
+    _confusion(truth, _decisions(plain, 0.18), "Confusion, default MINE_DIMENSIONS")
+    _confusion(truth, _decisions(flat, 0.18), "Confusion, FLAT_CAP_DIMENSIONS")
+
+
+if __name__ == "__main__":
+    calibration(tuple(int(a) for a in sys.argv[1:]) or (1, 2, 3, 4, 5))

@@ -91,6 +91,7 @@ __all__ = [
     "CONE_MODELS",
     "DERIVED_PARAMETERS",
     "ELONGATION",
+    "FLAT_CAP_DIMENSIONS",
     "MINE_DIMENSIONS",
     "ClassificationError",
     "InitialEstimates",
@@ -103,33 +104,37 @@ __all__ = [
     "omega_par",
 ]
 
-#: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres
-#: (ratios: dimensionless). ``omega_par`` is 1 on [low, high] and falls linearly to 0 at
-#: ``low - ramp`` and ``high + ramp``. The paper's "general mine-like dimensions", chosen
-#: (not fitted): cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m,
-#: spherical mines of radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass
-#: another table as ``dimensions`` to :func:`classify_contact` for a mission-specific
-#: classifier.
-#:
-#: ``visible_height_ratio`` is derived from the fitted parameters (see
-#: :data:`DERIVED_PARAMETERS`): the height the object shows above the seabed over its
-#: (base) radius, ``(2 r - burial) / r`` for the cylinder and sphere and
-#: ``(height - burial) / r`` for the cone. Burial itself is not constrained, only how
-#: flat it leaves the visible part: a mine lying proud or sunk by up to 40 % of its
-#: diameter shows at least 1.2 radii (0 below 0.8 radii: flatter than any mine class
-#: seen whole); a truncated cone at least half its base radius (0 below 0.35). Low flat
-#: clutter (tyres, flat rocks) is matched by these classes only at burials that leave
-#: such flat caps, so the ratio is the shadow's height-to-width evidence seen through the
-#: fit. Chosen by a grid over the lower bound on views of scene seeds 1-5
-#: (``benchmarks/classify.py``), checked on seeds 30-34; see the benchmark's report.
+#: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres.
+#: ``omega_par`` is 1 on [low, high] and falls linearly to 0 at ``low - ramp`` and
+#: ``high + ramp``. The paper's "general mine-like dimensions", chosen (not fitted):
+#: cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m, spherical mines of
+#: radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass another table as
+#: ``dimensions`` to :func:`classify_contact` for a mission-specific classifier (e.g.
+#: :data:`FLAT_CAP_DIMENSIONS`). Burial is not constrained.
 MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
-    "cylinder": {
-        "radius_m": (0.2, 0.6, 0.1),
-        "length_m": (1.0, 3.5, 0.5),
-        "visible_height_ratio": (1.2, 2.0, 0.4),
-    },
-    "sphere": {"radius_m": (0.3, 1.0, 0.15), "visible_height_ratio": (1.2, 2.0, 0.4)},
-    "cone": {"radius_m": (0.4, 1.2, 0.2), "visible_height_ratio": (0.5, 1.5, 0.15)},
+    "cylinder": {"radius_m": (0.2, 0.6, 0.1), "length_m": (1.0, 3.5, 0.5)},
+    "sphere": {"radius_m": (0.3, 1.0, 0.15)},
+    "cone": {"radius_m": (0.4, 1.2, 0.2)},
+}
+
+#: :data:`MINE_DIMENSIONS` plus a ``visible_height_ratio`` row per class: the height
+#: the fitted object shows above the seabed over its (base) radius, ``(2 r - burial) / r``
+#: for the cylinder and sphere, ``(height - burial) / r`` for the cone (derived, see
+#: :data:`DERIVED_PARAMETERS`). A mine proud or sunk by up to 40 % of its diameter shows
+#: at least 1.2 radii (factor 0 below 0.8), a truncated cone at least half its base
+#: radius (0 below 0.35): low flat clutter (tyres, flat rocks) is matched only at
+#: burials that leave flatter caps. Lower bounds chosen by a grid on views of scene
+#: seeds 1-5 (``python -m benchmarks.classify``), checked on seeds 30-34. Not the
+#: default: on the rich simulator's *true* masks it raises clutter rejection (seeds
+#: 10-13: 44 -> 52 %, mines called mine 98.8 -> 98.2 %), but on shadows extracted by
+#: :mod:`mlo.extract` a quarter of the spheres' shadows come out at under 40 % of their
+#: true length, those fits need flat caps, and mines called mine fall (seeds 1-3:
+#: 92.7 -> 77.2 %). Use it where the shadows' length is trusted (e.g. hand-checked
+#: contacts, or an extraction that keeps full shadow lengths).
+FLAT_CAP_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
+    "cylinder": {**MINE_DIMENSIONS["cylinder"], "visible_height_ratio": (1.2, 2.0, 0.4)},
+    "sphere": {**MINE_DIMENSIONS["sphere"], "visible_height_ratio": (1.2, 2.0, 0.4)},
+    "cone": {**MINE_DIMENSIONS["cone"], "visible_height_ratio": (0.5, 1.5, 0.15)},
 }
 
 #: Quantities :func:`omega_par` derives from a class's fitted parameters when a
