@@ -168,6 +168,29 @@ def accuracy(surveys, work: Path) -> None:
             f"[{np.nanmin(fused):.3f}, {np.nanmax(fused):.3f}]   "
             f"{np.nanmean(single):10.3f} +- {np.nanstd(single):6.3f}"
         )
+    _print_errors(rows)
+
+
+def _print_errors(rows) -> None:
+    """Fused confusion and per-subtype success summed over the seeds (where the errors are)."""
+    from mlo.evidence import FRAME
+
+    columns = (*FRAME, "missed")
+    print("\n  fused confusion over all seeds (rows: truth, columns: decision)")
+    print("  " + " " * 9 + "".join(f"{c:>9s}" for c in columns))
+    for cls in FRAME:
+        counts = [sum(r["fused"]["confusion"][cls].get(c, 0) for r in rows) for c in columns]
+        print(f"  {cls:9s}" + "".join(f"{n:9d}" for n in counts))
+    totals: dict[str, list[int]] = {}
+    for r in rows:
+        for key, entry in r["fused"]["by_subtype"].items():
+            pair = totals.setdefault(key, [0, 0])
+            pair[0] += entry["correct"]
+            pair[1] += entry["n"]
+    print(
+        "  correct per class/subtype: "
+        + ", ".join(f"{k} {c}/{n}" for k, (c, n) in sorted(totals.items()))
+    )
 
 
 def scaling(result, leg_counts, runs, work: Path) -> None:
