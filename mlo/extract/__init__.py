@@ -6,7 +6,17 @@
   :func:`find_contacts` (detect + extract), :func:`extract_view` (one snippet).
 """
 
-from mlo.extract.contacts import SnakeParams, extract, extract_view, find_contacts, judge
+from mlo.extract.contacts import (
+    EVIDENCE_FEATURES,
+    SnakeParams,
+    extract,
+    extract_view,
+    find_contacts,
+    judge,
+    local_statistics,
+    mine_log_lr,
+    shadow_height,
+)
 from mlo.extract.snakes import (
     SnakeState,
     cooperating_snakes,
@@ -16,6 +26,7 @@ from mlo.extract.snakes import (
 )
 
 __all__ = [
+    "EVIDENCE_FEATURES",
     "SnakeParams",
     "SnakeState",
     "cooperating_snakes",
@@ -24,6 +35,9 @@ __all__ = [
     "find_contacts",
     "init_from_masks",
     "judge",
+    "local_statistics",
     "mask_contour",
+    "mine_log_lr",
+    "shadow_height",
     "state_masks",
 ]

@@ -3,19 +3,23 @@
 :func:`extract` cuts a fixed-size snippet around each candidate of
 :func:`mlo.detect.detect` (``snippet_along_m`` along track centred on the highlight,
 ``snippet_before_m`` in range before the highlight centroid and ``snippet_after_m``
-behind it, on the shadow side; a candidate too large for a mine gets a window that
-holds all of it), runs the cooperating snakes (:mod:`mlo.extract.snakes`) from the
-MRF masks, and builds a :class:`mlo.contact.Contact`. A contact is flagged, not dropped
-(``Contact.false_alarm`` = the reason) when
+behind it, on the shadow side, but never past nadir: ``geometry.range0_m >= 0``; a
+candidate too large for a mine gets a window that holds all of it), runs the
+cooperating snakes (:mod:`mlo.extract.snakes`) from the MRF masks, and builds a
+:class:`mlo.contact.Contact`. A contact is flagged, not dropped (``Contact.false_alarm``
+= the reason) when
 
-- its shadow snake grows past mine-like size: along-track extent over
-  ``SizeLimits.max_along_m``, or a shadow longer than an object of
-  ``SizeLimits.max_height_m`` can cast from that altitude and range, or it runs into the
-  snippet's edge (uncontrolled growth);
+- its shadow snake grows past mine-like size: the along-track extent of the rows on
+  which the snake holds a highlight over ``SizeLimits.max_along_m`` (an object's shadow
+  spans its highlight's rows; a shadow snake that runs on along a rock's shadow past a
+  mine-sized highlight is not judged by that run), or a shadow longer than an object of
+  ``SizeLimits.max_height_m`` can cast from that altitude and range, or it runs into
+  the snippet's edge (uncontrolled growth);
 - detection already found it too large for a mine (``Candidate.flag``);
-- the snakes' regions lack a mine's contrast: highlight mean under
-  ``min_highlight_ratio`` of the background mean, or shadow mean over
-  ``max_shadow_ratio`` of it with a highlight under ``strong_highlight_ratio``.
+- the evidence that it is a mine and not seabed texture is too weak: one likelihood-
+  ratio test (:func:`mine_log_lr`) over its contrast against the seabed in a ring
+  around it (so rock texture is the reference) and its sizes, replacing separate
+  highlight and shadow contrast thresholds.
 
 Snippet rows and columns follow mlo/contact.py: rows pings, columns ground range away
 from the sonar; pixels outside the leg are NaN.
@@ -28,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
+from scipy import ndimage
 
 from mlo.contact import Contact, ContactGeometry
 from mlo.detect.candidates import Candidate, SizeLimits, find_pairs, max_shadow_length_m
@@ -43,7 +48,17 @@ from mlo.extract.snakes import (
 from mlo.leg import SIDES
 from mlo.provenance import provenance_record
 
-__all__ = ["SnakeParams", "extract", "extract_view", "find_contacts", "judge"]
+__all__ = [
+    "EVIDENCE_FEATURES",
+    "SnakeParams",
+    "extract",
+    "extract_view",
+    "find_contacts",
+    "judge",
+    "local_statistics",
+    "mine_log_lr",
+    "shadow_height",
+]
 
 
 class SnakeParams(dict):
@@ -71,19 +86,21 @@ class SnakeParams(dict):
         views): as a single pressure 0.1, 0.15, 0.2, 0.25, 0.3 and 0.35 gave median
         shadow IoU 0.734, 0.737, 0.746, 0.752, 0.761 and 0.766; as this second descent
         (decision at 0.1) 0.3 gives 0.752.
-    max_shadow_ratio : float
-        Largest shadow/background mean ratio of a real shadow, unless the highlight is
-        strong (default 0.5).
-    strong_highlight_ratio : float
-        A contact whose shadow is fainter than ``max_shadow_ratio`` is kept if its
-        highlight mean is at least this many times the background's (default 4.0: at
-        long range beam spreading and noise can fill a mine's shadow in entirely, while
-        its highlight stays, and the zone behind its highlight can even hold the
-        object's bright tail).
-    min_highlight_ratio : float
-        Least highlight/background mean ratio of a real highlight (default 2.2; rock
-        and gravel texture makes highlight-shadow pairs of mine size whose highlight
-        is about twice the seabed's; the simulated mines' are 2.3 to 12 times).
+    evidence_weights : mapping of str to float
+        Weights of the log features in :func:`mine_log_lr` (keys: ``EVIDENCE_FEATURES``).
+    evidence_offset : float
+        Its constant term.
+    min_log_lr : float
+        A contact whose mine log-likelihood ratio is under this is flagged (default
+        -3.0). Weights, offset and threshold were fitted on simulated legs the benchmark
+        does not use (``benchmarks.detect`` recipe, survey seeds 10-15, flat, rippled
+        and rocky seabeds: 216 mine views, about 4,700 false-alarm candidates): Fisher's
+        linear discriminant of the log features (Gaussian class laws with a shared
+        covariance, whose log-likelihood ratio is linear). Leave-one-seed-out on those
+        legs, -3.0 cut the rocky false alarms by a factor 8.1 while losing 10.6 % of
+        rocky mines (3.9 % of all), where the former separate rules (highlight under
+        2.2 x, shadow over 0.5 x the snippet's seabed unless the highlight is 4 x)
+        cut them by 7.7 and lost 22.7 % (7.3 %); -3.5 cut 5.9 x for 9.1 % (3.4 %).
     """
 
     DEFAULTS: Mapping[str, Any] = {
@@ -91,9 +108,16 @@ class SnakeParams(dict):
         "max_iter": 300,
         "shadow_pressure": 0.1,
         "shape_pressure": 0.3,
-        "max_shadow_ratio": 0.5,
-        "strong_highlight_ratio": 4.0,
-        "min_highlight_ratio": 2.2,
+        "evidence_weights": {
+            "highlight_ratio_ring": 7.86,
+            "shadow_ratio_ring": -2.097,
+            "ring_shape": 2.411,
+            "shadow_length_m": 2.752,
+            "highlight_area_m2": -0.135,
+            "along_m": -1.473,
+        },
+        "evidence_offset": -14.173,
+        "min_log_lr": -3.0,
     }
 
     def __init__(self, **kw: Any) -> None:
@@ -101,7 +125,47 @@ class SnakeParams(dict):
         if unknown:
             msg = f"unknown snake parameter(s) {unknown}; valid: {sorted(self.DEFAULTS)}"
             raise ValueError(msg)
-        super().__init__({**self.DEFAULTS, **kw})
+        weights = dict(kw.get("evidence_weights", self.DEFAULTS["evidence_weights"]))
+        bad = sorted(set(weights) - set(EVIDENCE_FEATURES))
+        if bad:
+            msg = f"unknown evidence feature(s) {bad}; valid: {list(EVIDENCE_FEATURES)}"
+            raise ValueError(msg)
+        super().__init__({**self.DEFAULTS, **kw, "evidence_weights": weights})
+
+
+#: Features of :func:`mine_log_lr` (keys of the sizes :func:`judge` returns).
+EVIDENCE_FEATURES = (
+    "highlight_ratio_ring",
+    "shadow_ratio_ring",
+    "ring_shape",
+    "shadow_length_m",
+    "highlight_area_m2",
+    "along_m",
+)
+#: Floor of the features before their log (an all-zero shadow has ratio 0).
+_FEATURE_FLOOR = 1e-3
+
+
+def mine_log_lr(
+    sizes: Mapping[str, float], *, weights: Mapping[str, float], offset: float
+) -> float:
+    """Log-likelihood ratio "mine" against "seabed texture" of a contact's measurements.
+
+    ``offset + sum_k weights[k] * log(max(sizes[k], 1e-3))``: Fisher's linear
+    discriminant, the log-likelihood ratio of two Gaussian laws with a shared covariance
+    for the log features. The features (keys of :func:`judge`'s sizes): the highlight's
+    and the shadow's mean over the seabed ring's (:func:`local_statistics`), the ring's
+    Gamma shape (smooth seabed: a contrast means more), the shadow's longest row (m),
+    the highlight area (m2) and the along-track extent (m). NaN if a weighted feature is
+    NaN (no ring: the contrast is undefined).
+    """
+    total = float(offset)
+    for key, w in weights.items():
+        v = float(sizes.get(key, np.nan))
+        if not np.isfinite(v):
+            return float("nan")
+        total += float(w) * float(np.log(max(v, _FEATURE_FLOOR)))
+    return total
 
 
 def _window(
@@ -140,15 +204,42 @@ def _cut(image: np.ndarray, win: tuple[int, int, int, int]) -> np.ndarray:
 def judge(
     state: SnakeState,
     info: Mapping[str, Any],
-    shape: tuple[int, int],
+    image: np.ndarray,
     geometry: ContactGeometry,
     *,
     limits: SizeLimits,
-    max_shadow_ratio: float,
-    min_highlight_ratio: float,
-    strong_highlight_ratio: float = 4.0,
+    evidence_weights: Mapping[str, float] | None = None,
+    evidence_offset: float | None = None,
+    min_log_lr: float | None = None,
 ) -> tuple[str | None, dict[str, float]]:
-    """False-alarm reason (or None) and the measured sizes of a snake result."""
+    """False-alarm reason (or None) and the measurements of a snake result.
+
+    Parameters
+    ----------
+    state : SnakeState
+        The decided contours.
+    info : mapping
+        From :func:`mlo.extract.cooperating_snakes` (region means).
+    image : ndarray, shape (n_rows, n_cols)
+        The snippet the snakes ran on.
+    geometry : ContactGeometry
+    limits : SizeLimits
+    evidence_weights, evidence_offset, min_log_lr
+        Of :func:`mine_log_lr`; defaults those of :class:`SnakeParams`.
+
+    Returns
+    -------
+    reason : str or None
+        The fired rules' messages, ``"; "``-joined.
+    sizes : dict
+        Sizes (m, m2), contrasts, ``log_lr`` and ``reasons`` (list of the rules that
+        fired: ``"along"``, ``"range"``, ``"edge"``, ``"evidence"``).
+    """
+    d = SnakeParams.DEFAULTS
+    weights = d["evidence_weights"] if evidence_weights is None else evidence_weights
+    offset = d["evidence_offset"] if evidence_offset is None else evidence_offset
+    thr = d["min_log_lr"] if min_log_lr is None else min_log_lr
+    shape = image.shape
     hm, sm = state_masks(state, shape)
     rows = state.r1 - state.r0
     r = np.arange(state.r0, state.r1)
@@ -157,8 +248,12 @@ def judge(
     rng = geometry.range0_m + far * geometry.pixel_across_m
     lmax = float(max_shadow_length_m(rng, geometry.altitude_m, limits.max_height_m))
     hcols = np.flatnonzero(hm.any(axis=0))
-    sizes = {
+    hrows = r[state.h1[r] > state.h0[r]] if rows else r
+    sizes: dict[str, Any] = {
         "along_m": rows * geometry.pixel_along_m,
+        "highlight_along_m": float(hrows[-1] - hrows[0] + 1) * geometry.pixel_along_m
+        if hrows.size
+        else 0.0,
         "shadow_length_m": float(sh_len) * geometry.pixel_across_m,
         "highlight_across_m": float(hcols[-1] - hcols[0] + 1) * geometry.pixel_across_m
         if hcols.size
@@ -167,37 +262,124 @@ def judge(
         "highlight_area_m2": float(hm.sum()) * geometry.pixel_along_m * geometry.pixel_across_m,
         "shadow_area_m2": float(sm.sum()) * geometry.pixel_along_m * geometry.pixel_across_m,
     }
-    reasons = []
-    if sizes["along_m"] > limits.max_along_m:
+    sizes.update(local_statistics(image, hm, sm, geometry))
+    sizes.update(shadow_height(state, geometry))
+    mb = info["mean_background"]
+    if np.isfinite(mb) and mb > 0:
+        sizes["shadow_ratio"] = float(info["mean_shadow"] / mb)
+        sizes["highlight_ratio"] = float(info["mean_highlight"] / mb)
+    reasons: list[str] = []
+    kinds: list[str] = []
+    if sizes["highlight_along_m"] > limits.max_along_m:
+        kinds.append("along")
         reasons.append(
-            f"shadow snake grew to {sizes['along_m']:.1f} m along track "
-            f"(> {limits.max_along_m:.1f} m)"
+            f"shadow snake grew to {sizes['along_m']:.1f} m along track, its highlight to "
+            f"{sizes['highlight_along_m']:.1f} m (> {limits.max_along_m:.1f} m)"
         )
     if sizes["shadow_length_m"] > sizes["max_shadow_length_m"]:
+        kinds.append("range")
         reasons.append(
             f"shadow snake grew to {sizes['shadow_length_m']:.1f} m in range "
             f"(> {sizes['max_shadow_length_m']:.1f} m for a {limits.max_height_m:.1f} m object)"
         )
     if rows and (state.r0 == 0 or state.r1 == shape[0] or state.s1[r].max() >= shape[1]):
+        kinds.append("edge")
         reasons.append("shadow snake ran into the snippet edge")
-    mb = info["mean_background"]
-    if np.isfinite(mb) and mb > 0:
-        ratio_s = info["mean_shadow"] / mb
-        ratio_h = info["mean_highlight"] / mb
-        sizes["shadow_ratio"] = float(ratio_s)
-        sizes["highlight_ratio"] = float(ratio_h)
-        if ratio_h >= strong_highlight_ratio:
-            pass  # a strong highlight stands without a visible shadow (see the doc)
-        elif not ratio_s <= 1.0:
-            reasons.append(f"shadow brighter than the seabed: mean {ratio_s:.2f} x background")
-        elif ratio_s > max_shadow_ratio:
-            reasons.append(
-                f"shadow faint (mean {ratio_s:.2f} x background) and highlight not strong "
-                f"({ratio_h:.2f} x)"
-            )
-        if not ratio_h >= min_highlight_ratio:
-            reasons.append(f"highlight not bright: mean {ratio_h:.2f} x background")
+    llr = mine_log_lr(sizes, weights=weights, offset=offset)
+    sizes["log_lr"] = llr
+    if not llr >= thr:
+        kinds.append("evidence")
+        reasons.append(
+            f"mine evidence too weak: log likelihood ratio {llr:.2f} < {thr:.2f} (highlight "
+            f"{sizes['highlight_ratio_ring']:.2f} x, shadow {sizes['shadow_ratio_ring']:.2f} x "
+            "the seabed ring)"
+        )
+    sizes["reasons"] = kinds
     return ("; ".join(reasons) or None), sizes
+
+
+def local_statistics(
+    snippet: np.ndarray,
+    highlight: np.ndarray,
+    shadow: np.ndarray,
+    geometry: ContactGeometry,
+    *,
+    ring_m: float = 1.5,
+) -> dict[str, float]:
+    """Contrast of a contact against the seabed in a ring around it.
+
+    The ring is every valid pixel within ``ring_m`` metres of the highlight or shadow
+    (distance in metres, along and across pixel sizes), outside both: the seabed the
+    contact lies on, rock texture included, rather than the whole snippet.
+
+    Parameters
+    ----------
+    snippet : ndarray, shape (n_rows, n_cols)
+        Intensity (background mean ~1), NaN = no data.
+    highlight, shadow : ndarray of bool, shape (n_rows, n_cols)
+    geometry : ContactGeometry
+        For the pixel sizes.
+    ring_m : float
+        Ring width, metres. Default 1.5.
+
+    Returns
+    -------
+    dict
+        ``ring_mean``; ``ring_shape`` (method-of-moments Gamma shape ``mean^2 / var``
+        of the ring: large for smooth sand, small for rock texture); ``ring_px``;
+        ``highlight_ratio_ring`` and ``shadow_ratio_ring`` (region means over the ring
+        mean). NaN where undefined (an empty region, fewer than 10 ring pixels).
+    """
+    valid = np.isfinite(snippet)
+    obj = highlight | shadow
+    nan = float("nan")
+    out = {
+        "ring_mean": nan,
+        "ring_shape": nan,
+        "ring_px": 0.0,
+        "highlight_ratio_ring": nan,
+        "shadow_ratio_ring": nan,
+    }
+    if not obj.any():
+        return out
+    dist = ndimage.distance_transform_edt(
+        ~obj, sampling=(geometry.pixel_along_m, geometry.pixel_across_m)
+    )
+    ring = (dist <= ring_m) & ~obj & valid
+    out["ring_px"] = float(ring.sum())
+    if ring.sum() < 10:
+        return out
+    x = snippet[ring].astype(np.float64)
+    mr = float(x.mean())
+    var = float(x.var())
+    out["ring_mean"] = mr
+    out["ring_shape"] = mr * mr / var if var > 0 else nan
+    if not mr > 0:
+        return out
+    hv = snippet[highlight & valid].astype(np.float64)
+    sv = snippet[shadow & valid].astype(np.float64)
+    mh = float(hv.mean()) if hv.size else nan
+    ms = float(sv.mean()) if sv.size else nan
+    out["highlight_ratio_ring"] = mh / mr
+    out["shadow_ratio_ring"] = ms / mr
+    return out
+
+
+def shadow_height(state: SnakeState, geometry: ContactGeometry) -> dict[str, float]:
+    """Height (m) of the object whose line-of-sight shadow the snake outlines.
+
+    On each row, a shadow of ground length ``L`` starting at ground range ``R`` from a
+    sonar at altitude ``A`` is cast by an object of height ``h = A L / (R + L)`` (flat
+    seabed). Returns the median and the largest over the contact's rows
+    (``shadow_height_m``, ``shadow_height_max_m``); 0 for an empty state.
+    """
+    r = np.arange(state.r0, state.r1)
+    if r.size == 0:
+        return {"shadow_height_m": 0.0, "shadow_height_max_m": 0.0}
+    length = (state.s1[r] - state.s0[r]) * geometry.pixel_across_m
+    start = geometry.range0_m + state.s0[r] * geometry.pixel_across_m
+    h = geometry.altitude_m * length / np.maximum(start + length, 1e-6)
+    return {"shadow_height_m": float(np.median(h)), "shadow_height_max_m": float(h.max())}
 
 
 def _snake_contact(
@@ -242,12 +424,12 @@ def _snake_contact(
         fa, sizes = judge(
             state,
             snake_info,
-            shape,
+            snippet,
             geometry,
             limits=limits,
-            max_shadow_ratio=params["max_shadow_ratio"],
-            min_highlight_ratio=params["min_highlight_ratio"],
-            strong_highlight_ratio=params["strong_highlight_ratio"],
+            evidence_weights=params["evidence_weights"],
+            evidence_offset=params["evidence_offset"],
+            min_log_lr=params["min_log_lr"],
         )
         reason = "; ".join(r for r in (prior_reason, fa) if r) or None
         if params["shape_pressure"] != params["shadow_pressure"]:
@@ -264,6 +446,11 @@ def _snake_contact(
             )
             snake_info = {**snake_info, "shape_iterations": shape_info["iterations"]}
         hm, sm = state_masks(state, shape)
+        h0rows = np.flatnonzero(hmask0.any(axis=1))
+        sizes["mrf_highlight_along_m"] = (
+            float(h0rows[-1] - h0rows[0] + 1) * geometry.pixel_along_m if h0rows.size else 0.0
+        )
+        sizes["iterations"] = float(snake_info["iterations"])
     if hm.any():
         rr, cc = np.nonzero(hm)
         cen = (float(rr.mean()), float(cc.mean()))
@@ -361,6 +548,9 @@ def extract(
                 after_m=snippet_after_m,
                 margin_px=10,
             )
+            # Column 0 of the side image is nadir: a window reaching past it would hold
+            # the other side's geometry (and a negative range0_m); it stops at nadir.
+            win = (win[0], win[1], max(win[2], 0), max(win[3], 1))
             snippet = _cut(image, win)
             # The candidate's own masks, placed in the snippet frame.
             hm0 = np.zeros(snippet.shape, dtype=bool)

@@ -75,18 +75,12 @@ def test_snake_grows_without_control_on_a_long_trough_and_is_flagged():
     init = init_from_masks(hm, sm, gap_px=5)
     state, info = cooperating_snakes(img, init, gap_px=5)
     assert state.r1 - state.r0 > 60
-    reason, sizes = judge(
-        state,
-        info,
-        img.shape,
-        GEOM,
-        limits=SizeLimits(),
-        max_shadow_ratio=0.6,
-        min_highlight_ratio=1.5,
-    )
+    reason, sizes = judge(state, info, img, GEOM, limits=SizeLimits())
     assert reason is not None
     assert "shadow snake grew to" in reason
+    assert "along" in sizes["reasons"]
     assert sizes["along_m"] > 6.0
+    assert sizes["highlight_along_m"] > 6.0
 
 
 def test_mask_contour_is_closed_and_on_the_boundary():
@@ -233,14 +227,18 @@ def test_extract_pads_snippets_at_the_leg_edge():
     contacts = find_contacts(leg)
     assert len(contacts) == 2
     c = contacts[0]
-    assert c.snippet.shape == (81, 121)
+    # Along track the window runs past the leg's first ping (NaN rows); in range it
+    # stops at nadir (column 0 of the side image), so range0_m is that column's.
     assert c.row0 < 0
-    assert c.geometry.range0_m < 0
+    assert c.geometry.range0_m == pytest.approx(PIX / 2)
     n_rows_out = -c.row0
-    n_cols_out = round(-(c.geometry.range0_m - PIX / 2) / PIX)
+    assert c.snippet.shape[0] == 81
+    assert c.snippet.shape[1] < 121
     assert np.all(np.isnan(c.snippet[:n_rows_out]))
-    assert np.all(np.isnan(c.snippet[:, :n_cols_out]))
-    assert np.all(np.isfinite(c.snippet[n_rows_out:, n_cols_out:]))
+    assert np.all(np.isfinite(c.snippet[n_rows_out:]))
+    np.testing.assert_array_equal(
+        c.snippet[n_rows_out:], port[: 81 - n_rows_out, : c.snippet.shape[1]]
+    )
     # 1.3 m from nadir, a 1.5 m object casts no 3 m shadow from 10 m up: flagged.
     assert "in range" in c.false_alarm
 
