@@ -1,8 +1,10 @@
-"""The classifier's search and memberships on analytic cases.
+"""The classifier's search and memberships on analytic cases and on rich-renderer views.
 
-These tests check that the search recovers what its own forward model produced
-(an identifiability check of the search, not an accuracy measure: accuracy is
-measured in benchmarks/classify.py on the independent rich simulator).
+The analytic tests check that the search recovers what its own forward model produced
+(an identifiability check of the search, not an accuracy measure). The tests at the
+end classify views of :func:`mlo.sim.simulate_view` (ray-cast solids, speckle, rough
+seabeds: not the classifier's line-of-sight model) with their true masks, on several
+seeds; accuracy over many views is measured in benchmarks/classify.py.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import pytest
 
 from mlo import shapes
 from mlo.classify import (
+    FLAT_CAP_DIMENSIONS,
     MINE_DIMENSIONS,
     ClassificationError,
     _Problem,
@@ -27,7 +30,7 @@ from mlo.classify import (
 )
 from mlo.contact import CLASSES, Contact, ContactGeometry
 from mlo.errors import ConfigError
-from mlo.evidence import FRAME
+from mlo.evidence import FRAME, decide
 from mlo.shadow import line_of_sight_shadow
 
 PA, PC = 0.08, 0.05
@@ -292,3 +295,108 @@ def test_mission_specific_dimension_table():
         )
     with pytest.raises(ConfigError, match="elongation_table"):
         classify_contact(sph, elongation_table={"cylinder": (1.0, 1.0, 0.0)})
+
+
+def test_visible_height_ratio_is_derived_from_the_fit():
+    # Sphere r = 0.5 sunk 0.65 m shows 0.35 m = 0.7 radii: below the flat-cap ramp.
+    flat = {"radius_m": 0.5, "burial_m": 0.65}
+    assert omega_par("sphere", flat) == 1.0  # the default table does not constrain burial
+    assert omega_par("sphere", flat, dimensions=FLAT_CAP_DIMENSIONS) == 0.0
+    half = {"radius_m": 0.5, "burial_m": 0.5}  # 1.0 radii: half-way up the ramp
+    assert omega_par("sphere", half, dimensions=FLAT_CAP_DIMENSIONS) == pytest.approx(0.5)
+    assert omega_par("sphere", {"radius_m": 0.5}, dimensions=FLAT_CAP_DIMENSIONS) == 1.0
+    # Cone: (height - burial) / radius; the paper's height 0.8 r when not given.
+    cone = {"radius_m": 0.8, "burial_m": 0.0, "height_m": 0.24}  # 0.3 radii
+    assert omega_par("cone", cone, dimensions=FLAT_CAP_DIMENSIONS) == 0.0
+    assert omega_par("cone", {"radius_m": 0.8}, dimensions=FLAT_CAP_DIMENSIONS) == 1.0
+    # A given ratio is used as is.
+    given = {"radius_m": 0.5, "visible_height_ratio": 2.0, "burial_m": 0.9}
+    assert omega_par("sphere", given, dimensions=FLAT_CAP_DIMENSIONS) == 1.0
+    odd = {**MINE_DIMENSIONS, "sphere": {"radius_m": (0.3, 1.0, 0.15), "mass_kg": (1, 2, 1)}}
+    with pytest.raises(ConfigError, match="neither given nor derivable"):
+        omega_par("sphere", {"radius_m": 0.5}, dimensions=odd)
+
+
+# ---------------------------------------------------------------- rich renderer views
+
+
+def _rich_contacts(cls, subtype, seeds, n, *, ground_range_m=(12.0, 28.0)):
+    """True-mask contacts of rich-renderer views (n per seed)."""
+    from mlo.sim import simulate_view
+    from mlo.sim.scene import random_object
+
+    out = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        for i in range(n):
+            obj = random_object(cls, subtype, rng)
+            view = simulate_view(
+                obj,
+                altitude_m=float(rng.uniform(7.0, 11.0)),
+                ground_range_m=float(rng.uniform(*ground_range_m)),
+                aspect_deg=float(rng.uniform(0.0, 180.0)),
+                seabed=("sand", "mud", "ripples")[i % 3],
+                pixel_m=0.1,
+                rng=rng,
+            )
+            g = view.geometry
+            out.append(
+                Contact(
+                    f"{subtype}{seed}-{i}",
+                    "sim",
+                    g.side,
+                    0.0,
+                    float(view.object["ground_range_m"]),
+                    g,
+                    view.snippet,
+                    view.true_highlight_mask,
+                    view.true_shadow_mask,
+                )
+            )
+    return out
+
+
+@pytest.fixture(scope="module")
+def rich_spheres():
+    return _rich_contacts("sphere", "mine", (101, 102, 103), 4)
+
+
+@pytest.fixture(scope="module")
+def rich_tyres():
+    return _rich_contacts("clutter", "tyre", (201, 202, 203), 4)
+
+
+def _decisions(contacts, **kw):
+    return [decide(classify_contact(c, **kw).mass) for c in contacts]
+
+
+def test_rich_spheres_at_short_and_mid_range_are_spheres_not_cones(rich_spheres):
+    # At 12-28 m the shadow of a sphere is well resolved: its sphere fit wins; the
+    # sphere/cone confusion of single views is a long-range (> 30 m) effect.
+    dec = _decisions(rich_spheres)
+    assert dec.count("sphere") >= 9, dec
+    assert dec.count("cone") <= 1, dec
+    assert dec.count("clutter") == 0, dec
+
+
+def test_flat_cap_table_lowers_tyres_not_spheres(rich_tyres, rich_spheres):
+    # A tyre (0.15-0.35 m high) is matched by the mine classes only as a deeply sunk
+    # sphere, cylinder or cone: the flat-cap table lowers its best membership, while a
+    # sphere's own fit (proud or sunk by at most 40 % of its diameter) keeps its own.
+    def best(contacts, **kw):
+        outs = [classify_contact(c, **kw) for c in contacts]
+        return np.array([max(o.fits[k].omega_final for k in CLASSES) for o in outs]), outs
+
+    tyre_default, _ = best(rich_tyres)
+    tyre_flat, flat_outs = best(rich_tyres, dimensions=FLAT_CAP_DIMENSIONS)
+    # An extra factor <= 1, and the tie-break maximises omega_par first: never higher.
+    assert np.all(tyre_flat <= tyre_default + 1e-12), (tyre_default, tyre_flat)
+    assert tyre_flat.mean() <= tyre_default.mean() - 0.03, (tyre_default, tyre_flat)
+    recorded = flat_outs[0].provenance[-1]["params"]["dimensions"]
+    assert recorded["sphere"]["visible_height_ratio"] == [1.2, 2.0, 0.4]
+    sphere_default = [classify_contact(c).fits["sphere"].omega_final for c in rich_spheres]
+    sphere_flat = [
+        classify_contact(c, dimensions=FLAT_CAP_DIMENSIONS).fits["sphere"].omega_final
+        for c in rich_spheres
+    ]
+    assert np.mean(sphere_flat) >= np.mean(sphere_default) - 0.05
