@@ -69,6 +69,16 @@ def _survey_leg(seed: int, seabed: str, line_length_m: float):
     return gr, res.truth
 
 
+#: False-alarm rules of :func:`mlo.extract.judge` (``sizes["reasons"]``) and "pair" for a
+#: candidate on which the snakes found no highlight-shadow pair.
+REASONS = ("along", "range", "edge", "evidence", "pair")
+
+
+def _reasons(c) -> list[str]:
+    sizes = c.info["extract"]["sizes"]
+    return list(sizes["reasons"]) if sizes else ["pair"]
+
+
 def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
     leg_id = gr.attrs["leg_id"]
     pa = float(gr.attrs["pixel_along_m"])
@@ -82,6 +92,8 @@ def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
     before = [c for c in contacts if c.info["detect"]["flag"] is None]
     after = [c for c in before if c.false_alarm is None]
     out = {"mines": 0, "found_before": 0, "found_after": 0, "near_nadir": 0, "near_found": 0}
+    for k in REASONS:
+        out.update({f"fa_any_{k}": 0, f"fa_only_{k}": 0, f"lost_any_{k}": 0, f"lost_only_{k}": 0})
     for o, v in views:
         if o["class"] in MINES and v["in_swath"]:
             hit_after = any(dist(c, v) <= MATCH_GATE_M for c in after)
@@ -91,11 +103,26 @@ def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
                 out["near_found"] += hit_after
                 continue
             out["mines"] += 1
-            out["found_before"] += any(dist(c, v) <= MATCH_GATE_M for c in before)
+            mine_cs = [c for c in before if dist(c, v) <= MATCH_GATE_M]
+            out["found_before"] += bool(mine_cs)
             out["found_after"] += hit_after
+            if mine_cs and not hit_after:
+                # A lost mine: which rules flagged all its contacts ("any"), and which
+                # alone flagged one of them (dropping that rule would have kept it).
+                kinds = [_reasons(c) for c in mine_cs]
+                for k in REASONS:
+                    out[f"lost_any_{k}"] += all(k in r for r in kinds)
+                    out[f"lost_only_{k}"] += any(r == [k] for r in kinds)
     for name, group in (("before", before), ("after", after)):
         near = [min((dist(c, v) for _, v in views), default=np.inf) for c in group]
         out[f"fa_{name}"] = sum(d > FA_GATE_M for d in near)
+        if name == "before":
+            for c, d in zip(group, near, strict=True):
+                if d > FA_GATE_M and c.false_alarm is not None:
+                    r = _reasons(c)
+                    for k in REASONS:
+                        out[f"fa_any_{k}"] += k in r
+                        out[f"fa_only_{k}"] += r == [k]
         out[f"clutter_{name}"] = sum(
             min((dist(c, v) for o, v in views if o["class"] == "clutter"), default=np.inf)
             <= MATCH_GATE_M
@@ -140,6 +167,20 @@ def _surveys(seeds: list[int], seabeds: tuple[str, ...], line_length_m: float) -
             grand[k] = grand.get(k, 0) + v
         _print_totals(seabed, tot)
     _print_totals("all", grand)
+    print(
+        "  per false-alarm rule (any = the rule fired, only = it alone fired; a lost mine "
+        "counts under 'only' if one of its contacts was flagged by that rule alone):"
+    )
+    print(
+        f"  {'seabed':8s} {'rule':9s} {'FA any':>7s} {'FA only':>7s} {'lost any':>8s} "
+        f"{'lost only':>9s}"
+    )
+    for name, t in (*totals.items(), ("all", grand)):
+        for k in REASONS:
+            print(
+                f"  {name:8s} {k:9s} {int(t[f'fa_any_{k}']):7d} {int(t[f'fa_only_{k}']):7d} "
+                f"{int(t[f'lost_any_{k}']):8d} {int(t[f'lost_only_{k}']):9d}"
+            )
 
 
 def _print_totals(name: str, t: dict[str, float]) -> None:

@@ -59,7 +59,10 @@ class SizeLimits:
         Largest along-track extent of a mine's highlight or shadow (default 4.0: a
         3 m cylinder seen broadside, plus speckle).
     max_highlight_across_m : float
-        Largest highlight extent in range (default 3.0).
+        Largest highlight extent in range (default 4.0: like ``max_along_m``, a 3 m
+        cylinder, now pointing in range, plus speckle; at 3.0, 2 of 216 mine views of
+        survey seeds 10-15 were flagged too large, 3.1 m, and 4 non-mine candidates in
+        18 legs pass at 4.0).
     max_height_m : float
         Tallest mine considered, for the shadow-length limit (default 1.5).
     shadow_margin_m : float
@@ -75,7 +78,7 @@ class SizeLimits:
     min_shadow_length_m: float = 0.2
     min_highlight_area_m2: float = 0.04
     max_along_m: float = 4.0
-    max_highlight_across_m: float = 3.0
+    max_highlight_across_m: float = 4.0
     max_height_m: float = 1.5
     shadow_margin_m: float = 1.0
     gap_m: float = 1.0

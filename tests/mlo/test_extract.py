@@ -8,13 +8,18 @@ import pytest
 from mlo.contact import Contact, ContactGeometry
 from mlo.detect import SizeLimits, detect, segment
 from mlo.extract import (
+    SnakeParams,
+    SnakeState,
     cooperating_snakes,
     extract,
     extract_view,
     find_contacts,
     init_from_masks,
     judge,
+    local_statistics,
     mask_contour,
+    mine_log_lr,
+    shadow_height,
     state_masks,
 )
 from tests.mlo.test_detect import PIX, iou, make_gr_leg, make_scene
@@ -401,3 +406,81 @@ def test_extract_view_shadow_iou_against_the_rich_renderer():
                 )
                 scores.append(iou(c.shadow_mask, view.true_shadow_mask))
     assert np.median(scores) > 0.7
+
+
+# ---------------------------------------------------------------- nadir, evidence test
+
+
+@pytest.mark.parametrize("seed", [30, 31, 32])
+def test_snippets_never_cross_nadir(seed):
+    # Objects 0.3-2 m from nadir: the 3 m window before the highlight would reach past
+    # column 0; it stops there, so range0_m is never negative and column 0 is nadir's.
+    rng = np.random.default_rng(seed)
+    cols = tuple(int(c) for c in rng.integers(3, 20, size=3))
+    port, _, _ = make_scene(
+        rng, shape=(400, 300), objects=tuple(zip((50, 180, 310), cols, strict=True))
+    )
+    leg = make_gr_leg(np.stack([port, port[::-1]]))
+    contacts = find_contacts(leg)
+    assert len(contacts) >= 4
+    for c in contacts:
+        assert c.geometry.range0_m >= 0.0
+        c0 = round((c.geometry.range0_m - PIX / 2) / PIX)
+        img = leg["intensity"].sel(side=c.side).values
+        rows = slice(max(c.row0, 0), c.row0 + c.snippet.shape[0])
+        np.testing.assert_array_equal(
+            c.snippet[rows.start - c.row0 :], img[rows, c0 : c0 + c.snippet.shape[1]]
+        )
+
+
+def test_mine_log_lr_known_answers():
+    sizes = {"a": np.e, "b": 0.0, "c": float("nan")}
+    assert mine_log_lr(sizes, weights={"a": 2.0}, offset=1.0) == pytest.approx(3.0)
+    # A zero feature (an all-zero shadow) is floored at 1e-3 before its log.
+    assert mine_log_lr(sizes, weights={"b": -1.0}, offset=0.0) == pytest.approx(np.log(1e3))
+    assert np.isnan(mine_log_lr(sizes, weights={"a": 1.0, "c": 1.0}, offset=0.0))
+    with pytest.raises(ValueError, match="unknown evidence feature"):
+        SnakeParams(evidence_weights={"colour": 1.0})
+    with pytest.raises(ValueError, match="unknown snake parameter"):
+        SnakeParams(max_shadow_ratio=0.5)
+
+
+def test_local_statistics_use_the_ring_not_the_snippet():
+    # A contact on a dark patch next to a bright one: against the ring (the dark patch
+    # it lies on) its highlight is 4 x; the snippet's mean would say ~2 x.
+    rng = np.random.default_rng(33)
+    mean = np.ones((81, 121))
+    mean[:, 60:] = 3.0
+    mean[35:45, 20:24] = 4.0
+    mean[35:45, 24:34] = 0.1
+    img = rng.gamma(16.0, mean / 16.0)
+    hm = np.zeros(img.shape, dtype=bool)
+    sm = np.zeros(img.shape, dtype=bool)
+    hm[35:45, 20:24] = True
+    sm[35:45, 24:34] = True
+    st = local_statistics(img, hm, sm, GEOM, ring_m=1.0)
+    assert st["ring_mean"] == pytest.approx(1.0, rel=0.05)
+    assert st["highlight_ratio_ring"] == pytest.approx(4.0, rel=0.1)
+    assert st["shadow_ratio_ring"] == pytest.approx(0.1, rel=0.2)
+    assert st["ring_shape"] == pytest.approx(16.0, rel=0.25)
+    empty = local_statistics(img, np.zeros_like(hm), np.zeros_like(sm), GEOM)
+    assert np.isnan(empty["ring_mean"]) and empty["ring_px"] == 0.0
+
+
+def test_shadow_height_inverts_the_line_of_sight():
+    # A shadow of L = h R / (A - h) behind an object of height h at range R (flat seabed).
+    a, h, r_near = 10.0, 0.8, 20.0
+    length = h * r_near / (a - h)
+    geom = ContactGeometry(
+        altitude_m=a,
+        range0_m=r_near,
+        pixel_along_m=PIX,
+        pixel_across_m=PIX,
+        heading_deg=0.0,
+        side="port",
+    )
+    n = round(length / PIX)
+    z = np.zeros(50, dtype=np.int64)
+    state = SnakeState(10, 20, z, z, z.copy(), z + n)
+    out = shadow_height(state, geom)
+    assert out["shadow_height_m"] == pytest.approx(h, rel=0.05)
