@@ -14,17 +14,18 @@ visible height above the seabed (:func:`target_visible_height`, from the shadow
 lengths): a target lower than any plausible ground mine is clutter
 (:func:`low_height_mass`). The paper fuses the views only.
 
-Two more deviations, both measured on calibration surveys (seeds 101-108 of
-:func:`mlo.sim.simulate.survey_spec`, disjoint from the benchmark's):
+The same height also tells which views saw all of the object's shadow: a view
+whose own height estimate is well below the target's saw a truncated shadow and
+is discounted (:func:`truncation_reliability`, on by default). Measured on
+calibration surveys (seeds 101-108 of :func:`mlo.sim.simulate.survey_spec`,
+disjoint from the benchmark's), with two options that are off by default
+because their gains there were below what those surveys resolve:
 
-- every view is discounted by how often views seen at its grazing geometry get
-  the class of a mine right (:func:`geometry_reliability`,
-  :data:`VIEW_ACCURACY_BY_COT`): views near nadir and at far range are
-  unreliable witnesses;
-- a fitted parameter that every view measures of one object must agree across
-  the views if the object is of that class (:func:`consistency_mass`): one
-  sphere radius, one cylinder axis bearing. Disagreement beyond the per-view
-  error of that parameter lowers the plausibility of the class.
+- discounting every view by the measured accuracy of views at its grazing
+  geometry (:func:`geometry_reliability`, :data:`VIEW_ACCURACY_BY_COT`);
+- the agreement across views of a parameter that a real object of a class has
+  once (:func:`consistency_mass`: one sphere radius, one cylinder axis), as a
+  likelihood ratio of the views' spread against the per-view error.
 """
 
 from __future__ import annotations
