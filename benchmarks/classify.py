@@ -30,10 +30,11 @@
 The membership defaults of :mod:`mlo.classify` were calibrated on scene seeds 1-5
 of the generator below (420 views); this benchmark evaluates seeds 10-13 (quick: 10).
 The true- and extracted-mask figures are also printed for the optional
-:data:`mlo.classify.FLAT_CAP_DIMENSIONS` table. ``python -m benchmarks.classify
-[SEED ...]`` prints its calibration evidence instead (default seeds 1-5, never the
-benchmark's): per true kind, the distribution of each class fit's visible-height ratio
-and the confusion with the default and with the flat-cap table.
+:data:`mlo.classify.FLAT_CAP_DIMENSIONS` table and the three-parameter cone.
+``python -m benchmarks.classify [SEED ...]`` prints the flat-cap table's calibration
+evidence instead (default seeds 1-5, never the benchmark's): per true kind, the
+distribution of each class fit's visible-height ratio and the confusion with the
+default and with the flat-cap table.
 """
 
 from __future__ import annotations
@@ -326,6 +327,8 @@ def main(quick: bool = False) -> None:
     )
     flat = [mc.classify_contact(c, dimensions=mc.FLAT_CAP_DIMENSIONS) for c in contacts]
     _print_scores("  with FLAT_CAP_DIMENSIONS (option):", truth, _decisions(flat, 0.18))
+    three = [mc.classify_contact(c, cone_model="three_parameter") for c in contacts]
+    _print_scores("  with cone_model='three_parameter' (option):", truth, _decisions(three, 0.18))
     _parameter_errors(items, done, dec)
     rows = _sweep(truth, done)
     print(f"  plot: {_plot_sweep(rows)}")
@@ -354,6 +357,10 @@ def main(quick: bool = False) -> None:
         _confusion(ext_truth, _decisions(ext_done, 0.18), "Confusion, extracted masks, 0.18")
         ext_flat = [mc.classify_contact(c, dimensions=mc.FLAT_CAP_DIMENSIONS) for c in ext_contacts]
         _print_scores("  with FLAT_CAP_DIMENSIONS (option):", ext_truth, _decisions(ext_flat, 0.18))
+        ext_three = [mc.classify_contact(c, cone_model="three_parameter") for c in ext_contacts]
+        _print_scores(
+            "  with cone_model='three_parameter' (option):", ext_truth, _decisions(ext_three, 0.18)
+        )
 
     # Speed: ours vs the naive reference over the same search, one core.
     n_ref = 1 if quick else 5
