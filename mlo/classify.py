@@ -161,6 +161,13 @@ CONE_MODELS: tuple[str, str] = ("paper", "three_parameter")
 _CONE_TOP_RATIOS = (0.3, 0.5, 0.7)
 _CONE_HEIGHT_RATIOS = (0.5, 0.8, 1.1)
 
+#: Parameters each class's fit reports (ClassFit.params), for validating tables.
+_FITTED: dict[str, tuple[str, ...]] = {
+    "cylinder": ("radius_m", "length_m", "orientation_deg", "burial_m"),
+    "sphere": ("radius_m", "burial_m"),
+    "cone": ("radius_m", "burial_m", "top_radius_m", "height_m"),
+}
+
 _TIE_M = 1e-9
 _MOVE_PX = 2  # column shifts above this re-simulate the object at the shifted range
 _BATCH = 64  # candidates simulated per vectorised call (memory ~ 64 x crop cells)
@@ -947,7 +954,12 @@ def _check_tables(
         for name in names:
             if name not in entry:
                 problems.append(f"dimensions[{cls!r}] needs {name!r}")
+        known = (*_FITTED[cls], *DERIVED_PARAMETERS)
         for name, value in entry.items():
+            if name not in known:
+                problems.append(
+                    f"dimensions[{cls!r}] has unknown parameter {name!r}; valid: {list(known)}"
+                )
             if len(value) != 3 or not (0 <= value[0] <= value[1] and value[2] > 0):
                 problems.append(
                     f"dimensions[{cls!r}][{name!r}] must be (low, high, ramp) "

@@ -295,6 +295,11 @@ def test_mission_specific_dimension_table():
         )
     with pytest.raises(ConfigError, match="elongation_table"):
         classify_contact(sph, elongation_table={"cylinder": (1.0, 1.0, 0.0)})
+    with pytest.raises(ConfigError, match="unknown parameter 'mass_kg'"):
+        odd = {**MINE_DIMENSIONS, "sphere": {"radius_m": (0.3, 1.0, 0.15), "mass_kg": (1, 2, 1)}}
+        classify_contact(sph, dimensions=odd)
+    flat = classify_contact(sph, dimensions=FLAT_CAP_DIMENSIONS)  # derived rows are valid
+    assert flat.fits["sphere"].omega_par == general.fits["sphere"].omega_par == 1.0
 
 
 def test_visible_height_ratio_is_derived_from_the_fit():
