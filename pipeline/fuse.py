@@ -49,6 +49,7 @@ __all__ = [
     "FusionError",
     "Target",
     "consistency_mass",
+    "discount_mine_class",
     "false_alarm_view_mass",
     "fuse_parameters",
     "fuse_position",
@@ -566,6 +567,50 @@ def truncation_reliability(
     return alpha
 
 
+#: Bitmasks of the non-empty subsets of the mine classes {cylinder, sphere, cone}.
+_MINE_SUBSETS = np.array(
+    [i for i in range(1, evidence.THETA + 1) if not i & evidence.bit("clutter")]
+)
+_MINES = evidence.THETA - evidence.bit("clutter")
+
+
+def discount_mine_class(m: Any, reliability: Any) -> np.ndarray:
+    """Discount what views say about *which* mine class, not whether it is a mine.
+
+    Contextual discounting (Mercier, Quost and Denoeux, 2008) on the coarsening
+    {mine, clutter}: with reliability ``alpha`` the mass of every subset of the
+    mine classes keeps a share ``alpha`` and moves the rest to
+    {cylinder, sphere, cone}; mass on sets containing clutter is unchanged. It
+    fits views that are as reliable as any about mine against not-mine but not
+    about the shape: of the classified views of calibration surveys 101-108 whose
+    shadow was truncated (:func:`truncation_reliability` ratio below 0.55), 97 %
+    of the mines' were called a mine class (99 % of the others) and 11 % of the
+    clutter objects' were called clutter (11 % of the others), while the right
+    mine class fell from 80 % to 43 %.
+
+    Parameters
+    ----------
+    m : array_like, shape (..., 16)
+    reliability : float or array_like broadcastable to ``m.shape[:-1]``
+        alpha in [0, 1]; 1 keeps ``m``.
+
+    Returns
+    -------
+    ndarray, shape (..., 16)
+    """
+    arr = evidence.validate_mass(m)
+    alpha = np.asarray(reliability, dtype=np.float64)
+    if not np.all(np.isfinite(alpha)) or np.any((alpha < 0) | (alpha > 1)):
+        msg = f"reliability must be in [0, 1], got {reliability!r}"
+        raise FusionError(msg)
+    alpha = np.broadcast_to(alpha, arr.shape[:-1])[..., None]
+    out = arr.copy()
+    moved = np.sum(arr[..., _MINE_SUBSETS] * (1.0 - alpha), axis=-1)
+    out[..., _MINE_SUBSETS] *= alpha
+    out[..., _MINES] += moved
+    return out
+
+
 def low_height_mass(
     height_m: float, *, min_height_m: float, ramp_m: float, weight: float
 ) -> np.ndarray:
@@ -810,7 +855,8 @@ def fuse_targets(
         table (e.g. :data:`VIEW_ACCURACY_BY_COT`), on top of ``discounting``;
         None for none.
     truncation_ramp : (float, float) or None, default (0.4, 0.7)
-        Discount every classified view by :func:`truncation_reliability` (its
+        Discount what every classified view says about the mine class
+        (:func:`discount_mine_class`) by :func:`truncation_reliability` (its
         shadow height against its target's) with this ramp; None for none.
     truncation_floor : float, default 0.2
         Reliability of a view whose height ratio is at or below the ramp's start.
@@ -935,12 +981,14 @@ def fuse_targets(
     order = np.argsort(labels, kind="stable")
     uniq, starts = np.unique(labels[order], return_index=True)
     members = np.split(order, starts[1:])
+    masses = evidence.discount(masses, reliab)
+    class_reliab = np.ones(n)
     if truncation_ramp is not None:
         for idx in members:
-            reliab[idx] *= truncation_reliability(
+            class_reliab[idx] = truncation_reliability(
                 [contacts[i] for i in idx], ramp=truncation_ramp, floor=truncation_floor
             )
-    masses = evidence.discount(masses, reliab)
+        masses = discount_mine_class(masses, class_reliab)
     view_bel = evidence.singleton_beliefs(masses)
     view_pl = evidence.singleton_plausibilities(masses)
     lat = np.array([c.lat for c in contacts], dtype=np.float64)
@@ -1010,6 +1058,7 @@ def fuse_targets(
             rule=rule,
             info={
                 "reliability": reliab[idx].tolist(),
+                "class_reliability": class_reliab[idx].tolist(),
                 "param_weights": weights.tolist(),
                 "view_decisions": view_decisions,
                 "missed_legs": missed_legs,

@@ -12,6 +12,7 @@ from pipeline.fuse import (
     VIEW_ACCURACY_BY_COT,
     FusionError,
     consistency_mass,
+    discount_mine_class,
     false_alarm_view_mass,
     fuse_position,
     fuse_targets,
@@ -479,7 +480,42 @@ def test_truncated_far_view_no_longer_outvotes_full_ones():
     (t,) = fuse_targets(views, [0, 0, 0], x, x)
     assert plain.decision == "clutter"
     assert t.decision == "sphere"
-    assert t.info["reliability"] == pytest.approx([1.0, 1.0, 0.2])
-    expected, _ = ev.combine_many([full[0].mass, full[1].mass, ev.discount(cut.mass, 0.2)])
+    assert t.info["class_reliability"] == pytest.approx([1.0, 1.0, 0.2])
+    assert t.info["reliability"] == [1.0, 1.0, 1.0]
+    expected, _ = ev.combine_many([full[0].mass, full[1].mass, discount_mine_class(cut.mass, 0.2)])
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     assert t.provenance[0]["params"]["truncation_ramp"] == [0.4, 0.7]
+
+
+def test_mine_class_discounting_keeps_mine_against_clutter():
+    m = ev.mass_from_dict(
+        {
+            "cylinder": 0.4,
+            ("sphere", "cone"): 0.2,
+            "clutter": 0.3,
+            ("cone", "clutter"): 0.05,
+            "Theta": 0.05,
+        }
+    )
+    out = discount_mine_class(m, 0.25)
+    mines = ("cylinder", "sphere", "cone")
+    expected = ev.mass_from_dict(
+        {
+            "cylinder": 0.1,
+            ("sphere", "cone"): 0.05,
+            mines: 0.75 * 0.6,
+            "clutter": 0.3,
+            ("cone", "clutter"): 0.05,
+            "Theta": 0.05,
+        }
+    )
+    np.testing.assert_allclose(out, expected, atol=1e-12)
+    # belief in "a mine" and in clutter unchanged, only the class is blurred
+    mine_set = ev.THETA - ev.bit("clutter")
+    assert ev.belief(out)[mine_set] == pytest.approx(ev.belief(m)[mine_set])
+    assert ev.belief(out)[ev.bit("clutter")] == pytest.approx(0.3)
+    np.testing.assert_array_equal(discount_mine_class(m, 1.0), m)
+    batch = discount_mine_class(np.stack([m, m]), [1.0, 0.25])
+    np.testing.assert_allclose(batch, np.stack([m, out]), atol=1e-12)
+    with pytest.raises(FusionError, match="reliability"):
+        discount_mine_class(m, 1.5)
