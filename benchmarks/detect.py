@@ -12,7 +12,11 @@
    alarms per km2 before and after (a false alarm is a contact more than
    ``FA_GATE_M`` from every object, mine or clutter; contacts on clutter objects are
    counted apart). "Before" = the MRF's mine-sized candidates,
-   "after" = contacts the snakes did not flag.
+   "after" = contacts the snakes did not flag. Then, per seabed and per false-alarm
+   rule of :func:`mlo.extract.judge` (along-track growth, shadow too long in range,
+   snippet edge, the mine-evidence likelihood-ratio test, no pair), the false alarms it
+   removed and the mines it lost, each counted where the rule fired and where it alone
+   fired (what dropping the rule would give back).
 2. Single views (:func:`mlo.sim.simulate_view`, the rich renderer's own occlusion as
    truth): median shadow-mask IoU of :func:`mlo.extract.extract_view` for mines, seeded
    at the object's position (as a detection in a leg seeds it; detection itself is

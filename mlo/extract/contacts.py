@@ -86,21 +86,28 @@ class SnakeParams(dict):
         views): as a single pressure 0.1, 0.15, 0.2, 0.25, 0.3 and 0.35 gave median
         shadow IoU 0.734, 0.737, 0.746, 0.752, 0.761 and 0.766; as this second descent
         (decision at 0.1) 0.3 gives 0.752.
+    highlight_support : bool
+        The snakes' shared row extent grows only by rows whose highlight is likelier
+        under the highlight's law than the seabed's (``highlight_support`` of
+        :func:`mlo.extract.cooperating_snakes`; default True: the shadow's along-track
+        extent is the highlight's, not that of a rock's shadow it runs into).
     evidence_weights : mapping of str to float
         Weights of the log features in :func:`mine_log_lr` (keys: ``EVIDENCE_FEATURES``).
     evidence_offset : float
         Its constant term.
     min_log_lr : float
         A contact whose mine log-likelihood ratio is under this is flagged (default
-        -3.0). Weights, offset and threshold were fitted on simulated legs the benchmark
+        -4.5). Weights, offset and threshold were fitted on simulated legs the benchmark
         does not use (``benchmarks.detect`` recipe, survey seeds 10-15, flat, rippled
-        and rocky seabeds: 216 mine views, about 4,700 false-alarm candidates): Fisher's
-        linear discriminant of the log features (Gaussian class laws with a shared
-        covariance, whose log-likelihood ratio is linear). Leave-one-seed-out on those
-        legs, -3.0 cut the rocky false alarms by a factor 8.1 while losing 10.6 % of
-        rocky mines (3.9 % of all), where the former separate rules (highlight under
-        2.2 x, shadow over 0.5 x the snippet's seabed unless the highlight is 4 x)
-        cut them by 7.7 and lost 22.7 % (7.3 %); -3.5 cut 5.9 x for 9.1 % (3.4 %).
+        and rocky seabeds: 216 mine views, about 4,700 false-alarm candidates), with the
+        snakes as they are here (highlight support on): Fisher's linear discriminant of
+        the log features (Gaussian class laws with a shared covariance, whose
+        log-likelihood ratio is linear). Leave-one-seed-out on those legs, -4.5 cut the
+        rocky false alarms by a factor 7.4 while losing 7.7 % of the rocky mines found
+        before removal (2.5 % of all); -4.0 cut 9.9 x for 10.8 %, -6.0 3.4 x for 6.2 %.
+        The former separate rules (highlight under 2.2 x, shadow over 0.5 x the
+        snippet's seabed unless the highlight is 4 x), without highlight support, cut
+        them by 7.7 x and lost 22.7 % (7.3 % of all).
     """
 
     DEFAULTS: Mapping[str, Any] = {
@@ -108,16 +115,17 @@ class SnakeParams(dict):
         "max_iter": 300,
         "shadow_pressure": 0.1,
         "shape_pressure": 0.3,
+        "highlight_support": True,
         "evidence_weights": {
-            "highlight_ratio_ring": 7.86,
-            "shadow_ratio_ring": -2.097,
-            "ring_shape": 2.411,
-            "shadow_length_m": 2.752,
-            "highlight_area_m2": -0.135,
-            "along_m": -1.473,
+            "highlight_ratio_ring": 13.295,
+            "shadow_ratio_ring": -2.448,
+            "ring_shape": 2.552,
+            "shadow_length_m": 2.266,
+            "highlight_area_m2": -0.112,
+            "along_m": -0.996,
         },
-        "evidence_offset": -14.173,
-        "min_log_lr": -3.0,
+        "evidence_offset": -21.994,
+        "min_log_lr": -4.5,
     }
 
     def __init__(self, **kw: Any) -> None:
@@ -418,6 +426,7 @@ def _snake_contact(
             smooth=params["smooth"],
             max_iter=params["max_iter"],
             shadow_pressure=params["shadow_pressure"],
+            highlight_support=params["highlight_support"],
             max_rows=None if prior_reason else max_rows,
         )
         decided = state
@@ -442,6 +451,7 @@ def _snake_contact(
                 smooth=params["smooth"],
                 max_iter=params["max_iter"],
                 shadow_pressure=params["shape_pressure"],
+                highlight_support=params["highlight_support"],
                 max_rows=decided.r1 - decided.r0,
             )
             snake_info = {**snake_info, "shape_iterations": shape_info["iterations"]}

@@ -211,6 +211,7 @@ def cooperating_snakes(
     max_shadow_px: int | None = None,
     grow_shift: int = 2,
     shadow_pressure: float = 0.0,
+    highlight_support: bool = False,
 ) -> tuple[SnakeState, dict]:
     """Move the two contours jointly to a local minimum of the three-region energy.
 
@@ -241,6 +242,12 @@ def cooperating_snakes(
         alone puts the shadow's edge where inside and outside laws are equally likely,
         inside the soft edge of a real shadow (penumbra, partly filled far end).
         Default 0 (the pure criterion).
+    highlight_support : bool
+        The shared row extent grows only by rows whose highlight pixels are likelier
+        under the highlight's Gamma law than under the background's (their mean above
+        ``log(m_h / m_b) / (1 / m_b - 1 / m_h)``, for the current region means): an
+        object's shadow spans its highlight's rows, so the shadow snake may not run on
+        along track past the highlight (following a rock's shadow). Default False.
 
     Returns
     -------
@@ -356,6 +363,16 @@ def cooperating_snakes(
         j_now = float(en.j_of(sh, nh, ss, ns))
         best_trial: tuple[float, str, int, np.ndarray | None] | None = None
         n_act = st.r1 - st.r0
+        n_back = en.total_n - nh - ns
+        m_back = (en.total_s - sh - ss) / n_back if n_back > 0 else 0.0
+        m_high = sh / nh if nh > 0 else 0.0
+        # Mean above which pixels are likelier under the highlight's Gamma law than
+        # under the seabed's (same shape): log(m_h / m_b) / (1 / m_b - 1 / m_h).
+        support_level = (
+            math.log(m_high / m_back) / (1.0 / m_back - 1.0 / m_high)
+            if m_high > m_back > 0
+            else math.inf
+        )
         for k in (1, 3, 5):
             if n_act + k > cap_rows:
                 break
@@ -376,6 +393,12 @@ def cooperating_snakes(
                     if h0n.min() < 0 or s1n.max() > n_cols:
                         continue
                     ah, an = en.row_sums(rows_new, h0n, h1n)
+                    if highlight_support and not (
+                        an.sum() > 0 and ah.sum() > support_level * an.sum()
+                    ):
+                        # The new rows' highlight is better explained by the seabed:
+                        # a shadow with nothing to cast it (a rock's shadow running on).
+                        continue
                     bs, bn = en.row_sums(rows_new, s0n, s1n)
                     j_t = float(en.j_of(sh + ah.sum(), nh + an.sum(), ss + bs.sum(), ns + bn.sum()))
                     # Each of the 4 boundaries steps by the offset differences.

@@ -484,3 +484,55 @@ def test_shadow_height_inverts_the_line_of_sight():
     state = SnakeState(10, 20, z, z, z.copy(), z + n)
     out = shadow_height(state, geom)
     assert out["shadow_height_m"] == pytest.approx(h, rel=0.05)
+
+
+def test_mines_on_a_rocky_seabed_are_kept():
+    # Mine views on the rock-textured seabed of the rich renderer (rng seeds 7100-7105,
+    # used neither in the calibration nor by the benchmark). The evidence test against
+    # the seabed ring keeps 15 of these 18 (the former separate contrast rules, 13);
+    # the three lost run into their snippet's edge.
+    from mlo.sim import simulate_view
+    from mlo.sim.scene import random_object
+
+    kept = []
+    for seed in range(7100, 7106):
+        rng = np.random.default_rng(seed)
+        for cls in ("cylinder", "sphere", "cone"):
+            view = simulate_view(
+                random_object(cls, "mine", rng),
+                altitude_m=float(rng.uniform(6.0, 12.0)),
+                ground_range_m=float(rng.uniform(10.0, 40.0)),
+                aspect_deg=float(rng.uniform(0.0, 180.0)),
+                seabed="rocky",
+                pixel_m=0.1,
+                rng=rng,
+            )
+            c = extract_view(view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"]))
+            kept.append(c.false_alarm is None)
+            if c.false_alarm is None:
+                assert c.info["extract"]["sizes"]["log_lr"] >= -4.5
+    assert sum(kept) >= 14
+
+
+def test_highlight_support_stops_the_shadow_running_on_along_track():
+    # A 1.5 m mine (highlight + shadow) whose shadow joins a dark trough 6 m along
+    # track with no highlight in front of it (a rock's shadow): with highlight support
+    # the shared rows stay those of the highlight; without, they run on along the trough.
+    rng = np.random.default_rng(41)
+    mean = np.ones((121, 121))
+    mean[53:68, 30:36] = 6.0
+    mean[53:68, 36:60] = 0.1
+    mean[30:91, 38:60] = 0.1
+    img = rng.gamma(4.0, mean / 4.0)
+    hm = np.zeros(img.shape, dtype=bool)
+    sm = np.zeros(img.shape, dtype=bool)
+    hm[55:66, 30:36] = True
+    sm[55:66, 36:60] = True
+    init = init_from_masks(hm, sm, gap_px=5)
+    free, _ = cooperating_snakes(img, init, gap_px=5, shadow_pressure=0.1)
+    held, _ = cooperating_snakes(img, init, gap_px=5, shadow_pressure=0.1, highlight_support=True)
+    assert free.r1 - free.r0 > 50
+    # 15 highlight rows; a growth step of up to 5 rows is judged as a whole, so up to 3
+    # rows past each end of the highlight can join with 2 that hold it.
+    assert 15 <= held.r1 - held.r0 <= 21
+    assert held.r0 >= 50 and held.r1 <= 71
