@@ -463,6 +463,10 @@ class FuseConfig(Section):
         Ramp of that height plausibility, metres.
     height_weight : float, default 0.999
         Mass on clutter of a target far below ``min_height_m``, in [0, 1).
+    truncation_floor : float, default 0.2
+        Mine-class reliability of a view whose shadow height is at most 0.4 x its
+        target's (:func:`pipeline.fuse.truncation_reliability`): such a view still
+        tells mine from clutter but not which mine; 1 turns the discount off.
     """
 
     name: ClassVar[str] = "fuse"
@@ -479,6 +483,7 @@ class FuseConfig(Section):
     min_height_m: float | None = _kw(0.3, ge=0.0)
     height_ramp_m: float = _kw(0.05, gt=0.0)
     height_weight: float = _kw(0.999, ge=0.0, le=0.999999)
+    truncation_floor: float = _kw(0.2, ge=0.0, le=1.0)
 
 
 @dataclass(frozen=True)
