@@ -489,8 +489,8 @@ def test_shadow_height_inverts_the_line_of_sight():
 def test_mines_on_a_rocky_seabed_are_kept():
     # Mine views on the rock-textured seabed of the rich renderer (rng seeds 7100-7105,
     # used neither in the calibration nor by the benchmark). The evidence test against
-    # the seabed ring keeps 15 of these 18 (the former separate contrast rules, 13);
-    # the three lost run into their snippet's edge.
+    # the seabed ring, with highlight-supported snakes, keeps 16 of these 18 (the former
+    # separate contrast rules on the snippet's seabed, 13).
     from mlo.sim import simulate_view
     from mlo.sim.scene import random_object
 
@@ -511,7 +511,7 @@ def test_mines_on_a_rocky_seabed_are_kept():
             kept.append(c.false_alarm is None)
             if c.false_alarm is None:
                 assert c.info["extract"]["sizes"]["log_lr"] >= -4.5
-    assert sum(kept) >= 14
+    assert sum(kept) >= 15
 
 
 def test_highlight_support_stops_the_shadow_running_on_along_track():
