@@ -69,7 +69,13 @@ class SnakeParams(dict):
     smooth : float
         Boundary smoothness weight (default 0.5).
     max_iter : int
-        Most descent steps (default 300).
+        Most descent steps of each of the two descents (default 10). On the full
+        ``python -m benchmarks detect`` run, 10 and 300 gave the same Pd before and after
+        removal (0.960 / 0.932), false alarms after removal 1,896 and 1,902 per km2 and
+        median mine shadow IoU 0.759 both, and 10 took 0.86 x the extraction CPU time of
+        300 side by side (a rocky leg's 126 candidates); 3 took 0.38 x but kept 5 % more
+        false alarms (2,005 per km2; IoU 0.763). Descents on the calibration legs stop
+        (converge) after 9 steps at the median, 29 at the 99th percentile.
     shadow_pressure : float
         Balloon force on the shadow snake while it decides the contact (see
         :func:`mlo.extract.cooperating_snakes`; default 0.1). The false-alarm tests
@@ -112,7 +118,7 @@ class SnakeParams(dict):
 
     DEFAULTS: Mapping[str, Any] = {
         "smooth": 0.5,
-        "max_iter": 300,
+        "max_iter": 10,
         "shadow_pressure": 0.1,
         "shape_pressure": 0.3,
         "highlight_support": True,
