@@ -102,7 +102,7 @@ EXTRACT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "MRF n_iter=1": ({"n_iter": 1}, {}),
     "MRF n_iter=6": ({"n_iter": 6}, {}),
 }
-QUICK_EXTRACT = ("default", "snake max_iter=3", "MRF n_iter=1")
+QUICK_EXTRACT = ("default", "snake max_iter=10", "MRF n_iter=1")
 
 # name -> (detect_params, snake_params) of mlo.extract.find_contacts
 DETECT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
@@ -115,7 +115,7 @@ DETECT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "snake max_iter=3": ({}, {"max_iter": 3}),
     "snake max_iter=10": ({}, {"max_iter": 10}),
 }
-QUICK_DETECT = ("default", "prescreen off", "MRF n_iter=1", "snake max_iter=3")
+QUICK_DETECT = ("default", "prescreen off", "MRF n_iter=1", "snake max_iter=10")
 
 
 # ---------------------------------------------------------------------------
