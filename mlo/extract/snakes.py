@@ -43,12 +43,23 @@ from dataclasses import dataclass
 import numpy as np
 from skimage import measure
 
-__all__ = ["SnakeState", "cooperating_snakes", "init_from_masks", "mask_contour", "state_masks"]
+__all__ = [
+    "SnakeState",
+    "cooperating_snakes",
+    "init_from_masks",
+    "mask_contour",
+    "shadow_rows",
+    "state_masks",
+]
 
 
 @dataclass
 class SnakeState:
-    """Row intervals of the two contours (columns half-open), rows ``r0 <= r < r1`` active."""
+    """Row intervals of the two contours (columns half-open), rows ``r0 <= r < r1`` active.
+
+    ``sr0``, ``sr1``: the shadow's own rows ``sr0 <= r < sr1`` when it has its own
+    along-track extent (:func:`shadow_rows`); None = the shared extent.
+    """
 
     r0: int
     r1: int
@@ -56,11 +67,26 @@ class SnakeState:
     h1: np.ndarray
     s0: np.ndarray
     s1: np.ndarray
+    sr0: int | None = None
+    sr1: int | None = None
 
     def copy(self) -> SnakeState:
         return SnakeState(
-            self.r0, self.r1, self.h0.copy(), self.h1.copy(), self.s0.copy(), self.s1.copy()
+            self.r0,
+            self.r1,
+            self.h0.copy(),
+            self.h1.copy(),
+            self.s0.copy(),
+            self.s1.copy(),
+            self.sr0,
+            self.sr1,
         )
+
+    def shadow_extent(self) -> tuple[int, int]:
+        """Rows ``(first, last + 1)`` of the shadow."""
+        if self.sr0 is None or self.sr1 is None:
+            return self.r0, self.r1
+        return self.sr0, self.sr1
 
 
 def state_masks(state: SnakeState, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -68,8 +94,11 @@ def state_masks(state: SnakeState, shape: tuple[int, int]) -> tuple[np.ndarray, 
     cols = np.arange(shape[1])[None, :]
     active = np.zeros(shape[0], dtype=bool)
     active[state.r0 : state.r1] = True
+    s_active = np.zeros(shape[0], dtype=bool)
+    a, b = state.shadow_extent()
+    s_active[a:b] = True
     hm = (cols >= state.h0[:, None]) & (cols < state.h1[:, None]) & active[:, None]
-    sm = (cols >= state.s0[:, None]) & (cols < state.s1[:, None]) & active[:, None]
+    sm = (cols >= state.s0[:, None]) & (cols < state.s1[:, None]) & s_active[:, None]
     return hm, sm
 
 
@@ -454,3 +483,186 @@ def cooperating_snakes(
         "mean_background": (en.total_s - sh - ss) / nb if nb else float("nan"),
     }
     return st, info
+
+
+def shadow_rows(
+    image: np.ndarray,
+    state: SnakeState,
+    *,
+    max_rows: int,
+    smooth: float = 0.5,
+    shadow_pressure: float = 0.0,
+    grow_shift: int = 0,
+    taper: int = 0,
+    shrink: bool = True,
+    max_iter: int | None = None,
+) -> tuple[SnakeState, dict]:
+    """Give the shadow its own along-track extent, decided by its own statistics.
+
+    Starting from ``state`` (the highlight held fixed), the shadow's first and last rows
+    move by themselves: it grows by 1, 3 or 5 rows at either end (a new row copies its
+    neighbour's interval, shifted by up to ``grow_shift`` columns and shortened at its
+    far end by up to ``taper`` columns per row, as a rounded object's shadow tapers) or loses
+    its end row, and the intervals of the rows outside the highlight's extent move by
+    +-1 or +-2 columns; every move is scored exactly with the energy of
+    :func:`cooperating_snakes` (three Gamma regions, smoothness over each contour's own
+    rows, the balloon ``shadow_pressure``) and the best improving one is applied, until
+    none improves. The shadow keeps at least one row shared with the highlight.
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_rows, n_cols)
+        Snippet intensity, NaN = no data.
+    state : SnakeState
+        Contours from :func:`cooperating_snakes`.
+    max_rows : int
+        Most rows of the shadow.
+    smooth, shadow_pressure : float
+        As in :func:`cooperating_snakes` (defaults 0.5 and 0).
+    grow_shift : int
+        Column shift range of a grown row (default 0).
+    taper : int
+        Largest shortening per row of a grown row's far end (columns, default 0).
+    shrink : bool
+        Whether the shadow may also lose end rows (default True).
+    max_iter : int, optional
+        Most steps (default: ``4 * n_rows``, never reached in practice: each step lowers
+        the energy).
+
+    Returns
+    -------
+    state : SnakeState
+        With ``sr0``, ``sr1`` set.
+    info : dict
+        ``iterations`` and ``rows_moved`` (shadow rows gained, negative if lost).
+    """
+    img = np.asarray(image, dtype=np.float64)
+    n_rows, n_cols = img.shape
+    en = _Energy(img, smooth, shadow_pressure)
+    st = state.copy()
+    a0, b0 = st.shadow_extent()
+    st.sr0, st.sr1 = a0, b0
+    sh, nh, _, _ = en.totals(state)
+    steps = 4 * n_rows if max_iter is None else max_iter
+
+    def shadow_sums(s: SnakeState) -> tuple[float, float]:
+        rr = en.rows[s.sr0 : s.sr1]
+        a, b = en.row_sums(rr, s.s0[rr], s.s1[rr])
+        return float(a.sum()), float(b.sum())
+
+    iterations = 0
+    for _ in range(steps):
+        iterations += 1
+        ss, ns = shadow_sums(st)
+        j_now = float(en.j_of(sh, nh, ss, ns))
+        n_act = st.sr1 - st.sr0
+        best: tuple[float, str, int, np.ndarray | None, np.ndarray | None] | None = None
+        for k in (1, 3, 5):
+            if n_act + k > max_rows:
+                break
+            for end in ("top", "bottom"):
+                if (end == "top" and st.sr0 - k < 0) or (end == "bottom" and st.sr1 + k > n_rows):
+                    continue
+                ref = st.sr0 if end == "top" else st.sr1 - 1
+                step = -1 if end == "top" else 1
+                rows_new = ref + step * np.arange(1, k + 1)
+                j_idx = np.arange(1, k + 1)
+                for shift in range(-grow_shift, grow_shift + 1):
+                    for t in range(taper + 1):
+                        s0n = np.full(k, st.s0[ref] + shift)
+                        s1n = st.s1[ref] + shift - t * j_idx
+                        if s0n.min() < 0 or s1n.max() > n_cols or (s1n <= s0n).any():
+                            continue
+                        inside = (rows_new >= st.r0) & (rows_new < st.r1)
+                        if (s0n[inside] < st.h1[rows_new[inside]]).any():
+                            # Back into the highlight's rows: behind the highlight only.
+                            continue
+                        bs, bn = en.row_sums(rows_new, s0n, s1n)
+                        j_t = float(en.j_of(sh, nh, ss + bs.sum(), ns + bn.sum()))
+                        d_sm = smooth * float(
+                            np.abs(np.diff(s0n, prepend=st.s0[ref])).sum()
+                            + np.abs(np.diff(s1n, prepend=st.s1[ref])).sum()
+                        )
+                        e_t = j_t - j_now + d_sm
+                        if best is None or e_t < best[0]:
+                            best = (e_t, end, k, s0n, s1n)
+        if shrink and n_act > 1:
+            for end in ("top", "bottom"):
+                r_out = st.sr0 if end == "top" else st.sr1 - 1
+                # The shadow keeps a row shared with the highlight.
+                rest = (st.sr0 + 1, st.sr1) if end == "top" else (st.sr0, st.sr1 - 1)
+                if rest[0] >= st.r1 or rest[1] <= st.r0:
+                    continue
+                r_in = r_out + (1 if end == "top" else -1)
+                bs, bn = en.row_sums(np.array([r_out]), st.s0[[r_out]], st.s1[[r_out]])
+                j_t = float(en.j_of(sh, nh, ss - bs.sum(), ns - bn.sum()))
+                d_sm = -smooth * float(
+                    abs(st.s0[r_out] - st.s0[r_in]) + abs(st.s1[r_out] - st.s1[r_in])
+                )
+                e_t = j_t - j_now + d_sm
+                if best is None or e_t < best[0]:
+                    best = (e_t, end, -1, None, None)
+        moved = False
+        if best is not None and best[0] < -1e-9:
+            _, end, k, s0n, s1n = best
+            if k < 0:
+                if end == "top":
+                    st.sr0 += 1
+                else:
+                    st.sr1 -= 1
+            else:
+                ref = st.sr0 if end == "top" else st.sr1 - 1
+                step = -1 if end == "top" else 1
+                rows_new = ref + step * np.arange(1, k + 1)
+                st.s0[rows_new] = s0n
+                st.s1[rows_new] = s1n
+                if end == "top":
+                    st.sr0 -= k
+                else:
+                    st.sr1 += k
+            moved = True
+        # Interval moves on the shadow's rows outside the highlight's extent (inside
+        # it, the cooperating descent placed them), each row's best improving one,
+        # applied together when they lower the exact energy.
+        own = en.rows[st.sr0 : st.sr1]
+        own = own[(own < st.r0) | (own >= st.r1)]
+        if own.size:
+            ss, ns = shadow_sums(st)
+            e_now = float(en.j_of(sh, nh, ss, ns)) + _shadow_smooth(st, smooth)
+            cur_s, cur_n = en.row_sums(own, st.s0[own], st.s1[own])
+            best_d = np.zeros(own.size)
+            best_m = np.full(own.size, -1)
+            moves = [(k, d) for k in (0, 1) for d in (-2, -1, 1, 2)]
+            for m, (k, d) in enumerate(moves):
+                s0n = st.s0[own] + (d if k == 0 else 0)
+                s1n = st.s1[own] + (d if k == 1 else 0)
+                ok = (s0n >= 0) & (s0n < s1n) & (s1n <= n_cols)
+                ns_s, ns_n = en.row_sums(own, s0n, s1n)
+                j_new = en.j_of(sh, nh, ss - cur_s + ns_s, ns - cur_n + ns_n)
+                delta = np.where(ok, j_new - (e_now - _shadow_smooth(st, smooth)), np.inf)
+                better = delta < best_d - 1e-9
+                best_d = np.where(better, delta, best_d)
+                best_m = np.where(better, m, best_m)
+            if (best_m >= 0).any():
+                trial = st.copy()
+                for m in np.unique(best_m[best_m >= 0]):
+                    k, d = moves[m]
+                    rows_m = own[best_m == m]
+                    (trial.s0 if k == 0 else trial.s1)[rows_m] += d
+                ts, tn = shadow_sums(trial)
+                e_t = float(en.j_of(sh, nh, ts, tn)) + _shadow_smooth(trial, smooth)
+                if e_t < e_now - 1e-9:
+                    st = trial
+                    moved = True
+        if not moved:
+            break
+    info = {"iterations": iterations, "rows_moved": (st.sr1 - st.sr0) - (b0 - a0)}
+    return st, info
+
+
+def _shadow_smooth(st: SnakeState, smooth: float) -> float:
+    """Smoothness term of the shadow's two boundaries over its own rows."""
+    a, b = st.shadow_extent()
+    if b - a < 2:
+        return 0.0
+    return smooth * float(np.abs(np.diff(st.s0[a:b])).sum() + np.abs(np.diff(st.s1[a:b])).sum())

@@ -536,3 +536,47 @@ def test_highlight_support_stops_the_shadow_running_on_along_track():
     # rows past each end of the highlight can join with 2 that hold it.
     assert 15 <= held.r1 - held.r0 <= 21
     assert held.r0 >= 50 and held.r1 <= 71
+
+
+def _offset_shadow_snippet(seed: int, shadow_rows: tuple[int, int]) -> np.ndarray:
+    # A 15-row highlight (rows 33-47) with a shadow behind it on its own rows.
+    rng = np.random.default_rng(seed)
+    mean = np.ones((81, 121))
+    mean[33:48, 30:36] = 6.0
+    mean[shadow_rows[0] : shadow_rows[1], 36:60] = 0.1
+    return rng.gamma(4.0, mean / 4.0).astype(np.float32)
+
+
+def _rows(mask: np.ndarray) -> tuple[int, int]:
+    r = np.flatnonzero(mask.any(axis=1))
+    return int(r[0]), int(r[-1]) + 1
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_shape_shadow_rows_follow_a_shadow_shorter_than_its_highlight(seed):
+    # The shadow (rows 36-44) is shorter along track than the highlight (33-47): the
+    # reported shadow's rows are its own, the decision is that of shared rows.
+    img = _offset_shadow_snippet(seed, (36, 45))
+    own = extract_view(img, GEOM, seed_rc=(40, 33))
+    shared = extract_view(img, GEOM, seed_rc=(40, 33), snake_params={"shadow_own_rows": False})
+    r0, r1 = _rows(own.shadow_mask)
+    assert abs(r0 - 36) <= 1 and abs(r1 - 45) <= 1
+    assert own.false_alarm is None and shared.false_alarm is None
+    assert own.info["extract"]["sizes"] == shared.info["extract"]["sizes"]
+    assert np.array_equal(own.highlight_mask, shared.highlight_mask)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_shape_shadow_rows_follow_a_longer_shadow_within_the_cap(seed):
+    # The shadow (rows 30-50) runs 3 rows past each end of the highlight (33-47). With a
+    # wide beam (10 degrees: 0.4 m of smearing over the 2.4 m from the highlight's near
+    # edge to the shadow's far end) the cap lets the shadow's rows follow it; with the
+    # default 0.8 degrees they stay within the decided (highlight's) extent.
+    img = _offset_shadow_snippet(seed, (30, 51))
+    wide = extract_view(img, GEOM, seed_rc=(40, 33), snake_params={"beamwidth_deg": 10.0})
+    r0, r1 = _rows(wide.shadow_mask)
+    assert abs(r0 - 30) <= 1 and abs(r1 - 51) <= 1
+    narrow = extract_view(img, GEOM, seed_rc=(40, 33))
+    h0, h1 = _rows(narrow.highlight_mask)
+    r0, r1 = _rows(narrow.shadow_mask)
+    assert r1 - r0 <= max(h1 - h0, 17) + 1
