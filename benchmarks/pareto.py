@@ -543,7 +543,9 @@ def main(quick: bool = False) -> None:
     leg_specs = (
         [(0, "ripples")]
         if quick
-        else [(30, "flat"), (30, "ripples"), (30, "rocky"), (31, "ripples")]
+        # 9 legs: on 4 (45-56 false alarms in all) MRF n_iter=1 looked better than 3,
+        # while benchmarks.detect's 15 legs found it worse on Pd and false alarms
+        else [(s, b) for s in (30, 31, 32) for b in ("flat", "ripples", "rocky")]
     )
     length = 40.0 if quick else 60.0
     t0 = time.perf_counter()

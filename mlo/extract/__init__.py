@@ -22,6 +22,7 @@ from mlo.extract.snakes import (
     cooperating_snakes,
     init_from_masks,
     mask_contour,
+    shadow_rows,
     state_masks,
 )
 
@@ -39,5 +40,6 @@ __all__ = [
     "mask_contour",
     "mine_log_lr",
     "shadow_height",
+    "shadow_rows",
     "state_masks",
 ]
