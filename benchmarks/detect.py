@@ -54,6 +54,11 @@ MINES = ("cylinder", "sphere", "cone")
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two boolean masks (0 when both are empty)."""
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
 def _survey_leg(seed: int, seabed: str, line_length_m: float):
     from mlo.preprocess import preprocess
     from mlo.sim.scene import seabed_preset
@@ -230,8 +235,7 @@ def _views(seeds: list[int], per_combo: int) -> None:
                     c = extract_view(
                         view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"])
                     )
-                    t = view.true_shadow_mask
-                    iou = float((c.shadow_mask & t).sum() / max((c.shadow_mask | t).sum(), 1))
+                    iou = mask_iou(c.shadow_mask, view.true_shadow_mask)
                     rows.append((seabed, cls, iou, c.false_alarm is None, c.shadow_mask.any()))
     arr = np.array([r[2] for r in rows])
     found = np.array([r[4] for r in rows])
@@ -394,8 +398,8 @@ def _real() -> None:
             hl = segment(img + 1.0, background_block=64) == 2
             comps, _ = ndimage.label(hl, structure=np.ones((3, 3)))
             near = np.isin(comps, np.unique(comps[mask & (comps > 0)])) & (comps > 0)
-            all_iou.append((hl & mask).sum() / max((hl | mask).sum(), 1))
-            at_target.append((near & mask).sum() / max((near | mask).sum(), 1))
+            all_iou.append(mask_iou(hl, mask))
+            at_target.append(mask_iou(near, mask))
         print(
             f"  SDVD ({len(all_iou)} tiles): median highlight IoU against the hand-drawn masks "
             f"{np.median(at_target):.3f} for the MRF highlight components at the target, "

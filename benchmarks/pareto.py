@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.classify import make_views, true_mask_contact
-from benchmarks.detect import _score_leg, _survey_leg
+from benchmarks.detect import _score_leg, _survey_leg, mask_iou
 from mlo.contact import CLASSES
 
 #: The within-the-front tolerance: both time and error scaled by 0.95.
@@ -253,10 +253,9 @@ def sweep_extract(items: list[dict[str, Any]], names: Sequence[str]) -> list[dic
     outs, seconds = _round_robin(fns, views)
     rows = []
     for name, done, per in zip(names, outs, seconds, strict=True):
-        iou = []
-        for v, c in zip(views, done, strict=True):
-            t = v.true_shadow_mask
-            iou.append(float((c.shadow_mask & t).sum() / max((c.shadow_mask | t).sum(), 1)))
+        iou = [
+            mask_iou(c.shadow_mask, v.true_shadow_mask) for v, c in zip(views, done, strict=True)
+        ]
         rows.append(
             {
                 "name": name,

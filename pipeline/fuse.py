@@ -445,10 +445,7 @@ def false_alarm_view_mass(weight: float) -> np.ndarray:
     if not 0.0 <= weight < 1.0:
         msg = f"false_alarm_weight must be in [0, 1), got {weight!r}"
         raise FusionError(msg)
-    m = evidence.vacuous()
-    m[evidence.bit("clutter")] = weight
-    m[evidence.THETA] = 1.0 - weight
-    return m
+    return evidence.mass_from_dict({"clutter": weight, "Theta": 1.0 - weight})
 
 
 def missed_view_mass(p_detect: float) -> np.ndarray:
@@ -464,10 +461,7 @@ def missed_view_mass(p_detect: float) -> np.ndarray:
     if not 0.0 <= p_detect < 1.0:
         msg = f"p_detect must be in [0, 1), got {p_detect!r}"
         raise FusionError(msg)
-    m = evidence.vacuous()
-    m[evidence.bit("clutter")] = p_detect
-    m[evidence.THETA] = 1.0 - p_detect
-    return m
+    return evidence.mass_from_dict({"clutter": p_detect, "Theta": 1.0 - p_detect})
 
 
 # ------------------------------------------------------------- visible height
@@ -634,15 +628,11 @@ def low_height_mass(
     if not (min_height_m >= 0.0 and ramp_m > 0.0):
         msg = f"need min_height_m >= 0 and height_ramp_m > 0, got {min_height_m!r}, {ramp_m!r}"
         raise FusionError(msg)
-    m = evidence.vacuous()
     if not np.isfinite(height_m):
-        m[evidence.THETA] = 1.0
-        return m
+        return evidence.vacuous()
     plausible = float(_ramp(np.float64(height_m), min_height_m - ramp_m, min_height_m))
     support = weight * (1.0 - plausible)
-    m[evidence.bit("clutter")] = support
-    m[evidence.THETA] = 1.0 - support
-    return m
+    return evidence.mass_from_dict({"clutter": support, "Theta": 1.0 - support})
 
 
 # ------------------------------------------------------------- parameter consistency
@@ -772,10 +762,8 @@ def consistency_mass(
         against = 1.0 - float(np.exp(min(log_ratio, 0.0)))
         if against <= 0.0:
             continue
-        piece = evidence.vacuous()
-        piece[evidence.THETA - evidence.bit(cls)] = against
-        piece[evidence.THETA] = 1.0 - against
-        m, _ = evidence.combine(m, piece)
+        piece = {evidence.THETA - evidence.bit(cls): against, "Theta": 1.0 - against}
+        m, _ = evidence.combine(m, evidence.mass_from_dict(piece))
     return m
 
 

@@ -465,16 +465,22 @@ def _snake_contact(
         snake_info: dict[str, Any] = {}
         sizes: dict[str, float] = {}
     else:
+
+        def descend(start: SnakeState, pressure: float, rows: int | None):
+            return cooperating_snakes(
+                snippet,
+                start,
+                gap_px=gap_px,
+                smooth=params["smooth"],
+                max_iter=params["max_iter"],
+                shadow_pressure=pressure,
+                highlight_support=params["highlight_support"],
+                max_rows=rows,
+            )
+
         max_rows = round(limits.max_along_m / geometry.pixel_along_m) + 2
-        state, snake_info = cooperating_snakes(
-            snippet,
-            state,
-            gap_px=gap_px,
-            smooth=params["smooth"],
-            max_iter=params["max_iter"],
-            shadow_pressure=params["shadow_pressure"],
-            highlight_support=params["highlight_support"],
-            max_rows=None if prior_reason else max_rows,
+        state, snake_info = descend(
+            state, params["shadow_pressure"], None if prior_reason else max_rows
         )
         decided = state
         fa, sizes = judge(
@@ -491,16 +497,7 @@ def _snake_contact(
         if params["shape_pressure"] != params["shadow_pressure"]:
             # The shape of the decided contact: boundaries pushed into the soft far end
             # of the shadow; the along-track length decided may not grow.
-            state, shape_info = cooperating_snakes(
-                snippet,
-                initial,
-                gap_px=gap_px,
-                smooth=params["smooth"],
-                max_iter=params["max_iter"],
-                shadow_pressure=params["shape_pressure"],
-                highlight_support=params["highlight_support"],
-                max_rows=decided.r1 - decided.r0,
-            )
+            state, shape_info = descend(initial, params["shape_pressure"], decided.r1 - decided.r0)
             snake_info = {**snake_info, "shape_iterations": shape_info["iterations"]}
             if params["shadow_own_rows"]:
                 # A shadow is at most as long along track as its object plus the
