@@ -96,7 +96,9 @@ def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
     def dist(c, v):
         if c.side != v["side"]:
             return np.inf
-        return float(np.hypot((c.ping - v["ping"]) * pa, c.ground_range_m - v["ground_range_m"]))
+        return float(
+            np.hypot((c.ping - v["ping"]) * pa, c.position_ground_range_m - v["ground_range_m"])
+        )
 
     before = [c for c in contacts if c.info["detect"]["flag"] is None]
     after = [c for c in before if c.false_alarm is None]
@@ -331,7 +333,7 @@ def _speed(n_ping: int, n_gr: int, n_objects: int) -> None:
     found = [
         any(
             c.side == p[0]
-            and np.hypot((c.ping - p[1]) * pixel, c.ground_range_m - p[2]) <= MATCH_GATE_M
+            and np.hypot((c.ping - p[1]) * pixel, c.position_ground_range_m - p[2]) <= MATCH_GATE_M
             and c.false_alarm is None
             for c in contacts
         )

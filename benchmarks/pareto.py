@@ -21,7 +21,8 @@ C. **detection, per leg** (:func:`benchmarks.detect._survey_leg` legs on flat,
    iterations, the prescreen on/off and its threshold ``p``, snake iterations. Error =
    1 - F1 of mine detection (found mines in the swath outside the nadir gap against
    unflagged contacts more than 3 m from every object); also the median localisation
-   error of the found mines (contact highlight centroid to the object's true position).
+   error of the found mines (the contact's position, ``Contact.position_ground_range_m``
+   at its ping, to the object's true position).
 
 For each table the Pareto front (no other configuration is both faster and more
 accurate) is marked and the default is checked: *on the front*, or *within 5 %* of it
@@ -161,6 +162,58 @@ def front_status(times: Sequence[float], errors: Sequence[float], index: int) ->
     )
 
 
+def front_report(rows: list[dict[str, Any]], err_key: str) -> str:
+    """:func:`front_status` of the default, with the paired test of what beats it.
+
+    A configuration that beats the default on the point estimates by fewer items than
+    chance gives (sign test p >= 0.05) is named with its paired counts, so a reader
+    can tell "off the front" from "off the front by noise".
+    """
+    t = [r["time_s"] for r in rows]
+    e = [r[err_key] for r in rows]
+    idx = [r["name"] for r in rows].index("default")
+    status = front_status(t, e, idx)
+    if status.startswith("OFF"):
+        j = int(status.split("configuration ")[1].split()[0])
+        r = rows[j]
+        if "p" in r:
+            verdict = "a real difference" if r["p"] < 0.05 else "within the data's noise"
+            status += (
+                f" ({r['name']}: {r['better']} items better, {r['worse']} worse than the "
+                f"default, sign test p = {r['p']:.2f}: {verdict})"
+            )
+    return status
+
+
+def paired(right: np.ndarray, ref: np.ndarray) -> dict[str, float]:
+    """A paired comparison with the default: items better, worse, and the sign test's p.
+
+    ``right`` and ``ref`` are per-item scores of one configuration and of the default
+    (booleans: correct decision, mine found; or floats: IoU), on the same items. An item
+    is better when its score is higher (by more than 0.02 for floats: a pixel's worth of
+    IoU), worse when lower; the two-sided exact sign test (McNemar's for booleans) on
+    those items says whether the difference could be chance. The errors of two
+    configurations often differ by a few items out of hundreds: this tells a real
+    difference from the data's noise.
+    """
+    from scipy.stats import binomtest
+
+    a = np.asarray(right, dtype=np.float64)
+    b = np.asarray(ref, dtype=np.float64)
+    tol = 0.0 if np.asarray(right).dtype == bool else 0.02
+    better = int(np.sum(a > b + tol))
+    worse = int(np.sum(a < b - tol))
+    n = better + worse
+    p = binomtest(min(better, worse), n, 0.5).pvalue if n else 1.0
+    return {"better": better, "worse": worse, "p": float(p)}
+
+
+def _add_paired(rows: list[dict[str, Any]], key: str) -> None:
+    ref = rows[[r["name"] for r in rows].index("default")][key]
+    for r in rows:
+        r.update(paired(r[key], ref))
+
+
 # ---------------------------------------------------------------------------
 # A. classification
 
@@ -178,6 +231,7 @@ def _classify_scores(items: list[dict[str, Any]], done: list[Any]) -> dict[str, 
     ]
     return {
         "_decisions": dec,
+        "_right": dec == truth,
         "class_error": float(np.mean(dec != truth)),
         "mine_error": float(np.mean((dec != "clutter") != mine)),
         "radius_err_m": float(np.median(radius)) if radius else float("nan"),
@@ -228,6 +282,7 @@ def sweep_classify(items: list[dict[str, Any]], names: Sequence[str]) -> list[di
     ref = rows[[r["name"] for r in rows].index("default")]["_decisions"]
     for r in rows:
         r["changed"] = int(np.sum(r["_decisions"] != ref))
+    _add_paired(rows, "_right")
     return rows
 
 
@@ -263,8 +318,10 @@ def sweep_extract(items: list[dict[str, Any]], names: Sequence[str]) -> list[dic
                 "shadow_error": 1.0 - float(np.median(iou)),
                 "mean_iou": float(np.mean(iou)),
                 "found": float(np.mean([c.shadow_mask.any() for c in done])),
+                "_iou": np.asarray(iou),
             }
         )
+    _add_paired(rows, "_iou")
     return rows
 
 
@@ -272,12 +329,13 @@ def sweep_extract(items: list[dict[str, Any]], names: Sequence[str]) -> list[dic
 # C. detection
 
 
-def _localisation(gr: Any, contacts: list[Any], truth: dict) -> list[float]:
-    """Distance (m) from each mine view in the swath to its nearest contact, if within the gate.
+def _mine_distances(gr: Any, contacts: list[Any], truth: dict) -> list[float]:
+    """Distance (m) from each mine view in the swath to its nearest contact (inf if none).
 
-    The same geometry as :func:`benchmarks.detect._score_leg` (its gate and nadir gap).
+    The views and geometry of :func:`benchmarks.detect._score_leg` (its nadir gap), in
+    the order of the truth's objects: the same list for every configuration.
     """
-    from benchmarks.detect import MATCH_GATE_M, MINES, NEAR_NADIR
+    from benchmarks.detect import MINES, NEAR_NADIR
 
     leg_id = gr.attrs["leg_id"]
     pa = float(gr.attrs["pixel_along_m"])
@@ -289,16 +347,21 @@ def _localisation(gr: Any, contacts: list[Any], truth: dict) -> list[float]:
             if v["ground_range_m"] < NEAR_NADIR * v["altitude_m"]:
                 continue
             d = [
-                float(np.hypot((c.ping - v["ping"]) * pa, c.ground_range_m - v["ground_range_m"]))
+                float(
+                    np.hypot(
+                        (c.ping - v["ping"]) * pa,
+                        c.position_ground_range_m - v["ground_range_m"],
+                    )
+                )
                 for c in contacts
                 if c.side == v["side"]
             ]
-            if d and min(d) <= MATCH_GATE_M:
-                out.append(min(d))
+            out.append(min(d, default=np.inf))
     return out
 
 
 def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dict[str, Any]]:
+    from benchmarks.detect import MATCH_GATE_M
     from mlo.extract import find_contacts
 
     fns = [
@@ -311,13 +374,13 @@ def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dic
     rows = []
     for name, outs, per in zip(names, all_outs, seconds, strict=True):
         tot = {"mines": 0, "found": 0, "after": 0, "fa": 0}
-        loc: list[float] = []
+        dist: list[float] = []
         for (gr, truth), contacts in zip(legs, outs, strict=True):
             s = _score_leg(gr, contacts, truth)
             after = [
                 c for c in contacts if c.info["detect"]["flag"] is None and c.false_alarm is None
             ]
-            loc.extend(_localisation(gr, after, truth))
+            dist.extend(_mine_distances(gr, after, truth))
             tot["mines"] += s["mines"]
             tot["found"] += s["found_after"]
             tot["after"] += len(after)
@@ -325,18 +388,23 @@ def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dic
         recall = tot["found"] / max(tot["mines"], 1)
         precision = 1.0 - tot["fa"] / max(tot["after"], 1)
         f1 = 2 * recall * precision / max(recall + precision, 1e-12)
+        d = np.asarray(dist)
+        hit = d <= MATCH_GATE_M
         rows.append(
             {
                 "name": name,
                 "time_s": per,
                 "detect_error": 1.0 - f1,
                 "pd": recall,
-                "loc_m": float(np.median(loc)) if loc else float("nan"),
+                "loc_m": float(np.median(d[hit])) if hit.any() else float("nan"),
                 "fa": tot["fa"],
                 "contacts": sum(len(o) for o in outs),
                 "_outs": outs,
+                "_hit": hit,
             }
         )
+    # paired on the mines only: false alarms are counts, printed beside
+    _add_paired(rows, "_hit")
     return rows
 
 
@@ -458,15 +526,20 @@ def _print_table(title: str, rows: list[dict], err_key: str, cols: Mapping[str, 
     front = set(pareto_front(t, e).tolist())
     print(f"\n{title}")
     head = f"  {'#':>2s} {'configuration':26s} {'ms':>9s} {err_key:>13s}"
-    head += "".join(f" {label:>13s}" for label in cols.values()) + "  front"
+    head += "".join(f" {label:>13s}" for label in cols.values())
+    head += "  better  worse   p(sign)  front"
     print(head)
     for i, r in enumerate(rows):
         line = f"  {i:2d} {r['name']:26s} {1e3 * r['time_s']:9.1f} {r[err_key]:13.4f}"
         line += "".join(f" {float(r[k]):13.4g}" for k in cols)
+        line += f"  {r.get('better', 0):6d} {r.get('worse', 0):6d} {r.get('p', 1.0):9.3f}"
         print(line + ("  *" if i in front else ""))
-    idx = [r["name"] for r in rows].index("default")
-    status = front_status(t, e, idx)
+    status = front_report(rows, err_key)
     print(f"  default: {status}")
+    print(
+        "  better / worse: items (views; mines for detection) on which the configuration "
+        "beats / trails the default; p: two-sided exact sign test"
+    )
     return status
 
 
@@ -524,7 +597,7 @@ def main(quick: bool = False) -> None:
             "mine_error": "mine err",
             "radius_err_m": "radius err m",
             "evaluations": "evals",
-            "changed": "views changed",
+            "changed": "changed",
         },
     )
     e0 = crows[0]["class_error"]
@@ -575,8 +648,3 @@ def main(quick: bool = False) -> None:
         print(line)
     for line in skips_pipeline(quick):
         print(line)
-    print(
-        "  early abandonment is not counted in summary.json's 'skipped' (pipeline/graph.py "
-        "counts class skips, prescreen tiles, false alarms, legs with no contacts, cache "
-        "reuse); each contact records it in info['classify']['n_abandoned']"
-    )

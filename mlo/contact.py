@@ -117,8 +117,16 @@ class Contact:
         Closed perimeters in (row, col) pixels.
     row0 : int
         Ping index of snippet row 0 in the leg.
+    object_ground_range_m : float
+        Ground range of the object's estimated centre: the boundary between the
+        highlight and the shadow behind it (an object on the seabed hides the ground
+        just behind its centre, so its shadow starts there, while its highlight, the
+        near face shifted nearer still by layover, lies a few tenths of a metre
+        closer to the sonar). NaN when the contact has no such boundary; see
+        :attr:`position_ground_range_m`.
     lat, lon : float
-        WGS84 position of the highlight centroid (NaN until georeferenced).
+        WGS84 position of the object: ping ``ping``, ground range
+        :attr:`position_ground_range_m` (NaN until georeferenced).
     false_alarm : str or None
         Why extraction flagged it as a false alarm (kept for review), or None.
     fits : dict of str to ClassFit
@@ -143,6 +151,7 @@ class Contact:
     highlight_contour: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
     shadow_contour: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
     row0: int = 0
+    object_ground_range_m: float = float("nan")
     lat: float = float("nan")
     lon: float = float("nan")
     false_alarm: str | None = None
@@ -150,6 +159,13 @@ class Contact:
     mass: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     provenance: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def position_ground_range_m(self) -> float:
+        """Ground range of the object: :attr:`object_ground_range_m`, else the highlight's."""
+        if np.isfinite(self.object_ground_range_m):
+            return float(self.object_ground_range_m)
+        return float(self.ground_range_m)
 
     def __post_init__(self) -> None:
         shape = np.shape(self.snippet)

@@ -66,7 +66,8 @@ def association_gate(
         sigma^2 = nav_sigma^2 + detection_sigma^2 + (max_range * heading_sigma)^2
 
     (navigation fix error of the leg; detection/extraction error of the
-    highlight centroid, about a pixel or two; the across-track lever arm of a
+    contact's position, the highlight-shadow boundary, a few tenths of a metre
+    (:func:`mlo.extract.object_column`); the across-track lever arm of a
     heading error at the farthest range, conservatively counted on both axes).
     The difference of two independent views is then isotropic Gaussian with
     per-axis ``sqrt(2) * sigma``, whose length is Rayleigh distributed; the gate

@@ -46,7 +46,7 @@ from typing import Any, Literal
 __all__ = ["CACHE_FORMAT", "SAMPLE_BYTES", "StageCache", "file_key"]
 
 #: Bumped whenever the layout of cached values changes.
-CACHE_FORMAT = 2  # 2: per-leg warnings in the cached state
+CACHE_FORMAT = 3  # 2: per-leg warnings in the cached state; 3: Contact.object_ground_range_m
 
 #: Bytes read at each sampled offset by ``file_key(..., mode="sampled")``.
 SAMPLE_BYTES = 1 << 20

@@ -127,7 +127,7 @@ def _georeference(
     geo = Georeferencer(leg, **kw)
     sides = np.array([c.side for c in contacts], dtype=object)
     pings = np.array([c.ping for c in contacts], dtype=np.float64)
-    ranges = np.array([c.ground_range_m for c in contacts], dtype=np.float64)
+    ranges = np.array([c.position_ground_range_m for c in contacts], dtype=np.float64)
     lon, lat = geo.pixel_to_lonlat(sides, pings, ranges)
     return np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)
 

@@ -346,6 +346,7 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
                 "side": c.side,
                 "ping": float(c.ping),
                 "ground_range_m": float(c.ground_range_m),
+                "object_ground_range_m": float(c.object_ground_range_m),
                 "false_alarm": c.false_alarm or "",
                 "error": _error_text(c.info.get("classify_error")),
             }
@@ -472,6 +473,16 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
             "lat": (("contact",), per_contact([c.lat for c in contacts], np.float64)),
             "lon": (("contact",), per_contact([c.lon for c in contacts], np.float64)),
             "ping": (("contact",), per_contact([c.ping for c in contacts], np.float64)),
+            "ground_range_m": (
+                ("contact",),
+                per_contact([c.ground_range_m for c in contacts], np.float64),
+                {"units": "m", "long_name": "ground range of the highlight centroid"},
+            ),
+            "object_ground_range_m": (
+                ("contact",),
+                per_contact([c.object_ground_range_m for c in contacts], np.float64),
+                {"units": "m", "long_name": "ground range of the highlight-shadow boundary"},
+            ),
             "subset": (("subset",), np.arange(16, dtype=np.int8)),
             "target": (
                 ("target",),

@@ -15,6 +15,7 @@ from mlo.extract.contacts import (
     judge,
     local_statistics,
     mine_log_lr,
+    object_column,
     shadow_height,
 )
 from mlo.extract.snakes import (
@@ -39,6 +40,7 @@ __all__ = [
     "local_statistics",
     "mask_contour",
     "mine_log_lr",
+    "object_column",
     "shadow_height",
     "shadow_rows",
     "state_masks",

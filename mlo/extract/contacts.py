@@ -59,6 +59,7 @@ __all__ = [
     "judge",
     "local_statistics",
     "mine_log_lr",
+    "object_column",
     "shadow_height",
 ]
 
@@ -430,6 +431,28 @@ def shadow_height(state: SnakeState, geometry: ContactGeometry) -> dict[str, flo
     return {"shadow_height_m": float(np.median(h)), "shadow_height_max_m": float(h.max())}
 
 
+def object_column(highlight: np.ndarray, shadow: np.ndarray) -> float:
+    """Column of an object's centre: the boundary between its highlight and its shadow.
+
+    An object on the seabed hides the ground just behind its centre (the top of a
+    sphere or a lying cylinder, the far base of a cone is seen last), so its shadow
+    starts there; its highlight is the near face, shifted nearer still by layover.
+    On each row holding both, the boundary is midway between the highlight's last
+    pixel and the first shadow pixel beyond it; the median over those rows is
+    returned (NaN when no row has both). On simulated legs (survey seeds 10-15, 216
+    mine views) the highlight centroid lies 0.39-0.52 m nearer the sonar than the
+    object's centre (median per seabed), this boundary 0.03-0.10 m.
+    """
+    cols = np.arange(highlight.shape[1])
+    far_h = np.where(highlight, cols, -1).max(axis=1)
+    behind = shadow & (cols[None, :] > far_h[:, None])
+    first_s = np.where(behind, cols, highlight.shape[1]).min(axis=1)
+    rows = (far_h >= 0) & (first_s < highlight.shape[1])
+    if not rows.any():
+        return float("nan")
+    return float(np.median((far_h[rows] + first_s[rows]) / 2.0))
+
+
 def _shadow_ranges(state: SnakeState, geometry: ContactGeometry) -> tuple[float, float]:
     """Ground ranges (m) of a state's highlight near edge and shadow far end."""
     a, b = state.shadow_extent()
@@ -530,12 +553,14 @@ def _snake_contact(
     else:
         cen = ((shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0)
     info = {**info, "extract": {"sizes": sizes, **snake_info}}
+    obj_col = object_column(hm, sm)
     return Contact(
         contact_id=contact_id,
         leg_id=leg_id,
         side=geometry.side,
         ping=ping_offset + cen[0],
         ground_range_m=gr_of_col0 + cen[1] * geometry.pixel_across_m,
+        object_ground_range_m=gr_of_col0 + obj_col * geometry.pixel_across_m,
         geometry=geometry,
         snippet=snippet.astype(np.float32),
         highlight_mask=hm,

@@ -112,6 +112,7 @@ def read_detect_dir(folder: Path) -> list[Any]:
                         side=str(row.side),
                         ping=float(row.ping),
                         ground_range_m=float(row.ground_range_m),
+                        object_ground_range_m=float(row.object_ground_range_m or "nan"),
                         geometry=geometry,
                         snippet=arrays[keys[0]],
                         highlight_mask=arrays[keys[1]].astype(bool),

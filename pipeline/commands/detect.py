@@ -5,8 +5,8 @@ Reads the XTF leg (:func:`mlo.io.open_xtf`), makes it a ground-range leg
 MRF detection, cooperating snakes, false-alarm flags) and writes into DIR:
 
 - ``contacts.csv``: one row per contact (flagged false alarms included, with the reason):
-  ``contact_id, leg, side, ping, ground_range_m, row0, range0_m, altitude_m, heading_deg,
-  pixel_along_m, pixel_across_m, false_alarm, along_m, shadow_length_m,
+  ``contact_id, leg, side, ping, ground_range_m, object_ground_range_m, row0, range0_m,
+  altitude_m, heading_deg, pixel_along_m, pixel_across_m, false_alarm, along_m, shadow_length_m,
   highlight_area_m2, shadow_area_m2, shadow_ratio, highlight_ratio``;
 - ``contacts.npz``: per contact ``<id>__snippet``, ``<id>__highlight_mask``,
   ``<id>__shadow_mask``, ``<id>__highlight_contour``, ``<id>__shadow_contour``
@@ -54,6 +54,7 @@ CONTACT_COLUMNS: tuple[str, ...] = (
     "side",
     "ping",
     "ground_range_m",
+    "object_ground_range_m",
     "row0",
     "range0_m",
     "altitude_m",
@@ -124,6 +125,7 @@ def contacts_table(contacts: list[Contact]) -> Any:
                 "side": c.side,
                 "ping": round(c.ping, 2),
                 "ground_range_m": round(c.ground_range_m, 3),
+                "object_ground_range_m": round(c.object_ground_range_m, 3),
                 "row0": c.row0,
                 "range0_m": round(c.geometry.range0_m, 3),
                 "altitude_m": round(c.geometry.altitude_m, 3),

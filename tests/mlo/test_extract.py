@@ -19,6 +19,7 @@ from mlo.extract import (
     local_statistics,
     mask_contour,
     mine_log_lr,
+    object_column,
     shadow_height,
     state_masks,
 )
@@ -406,6 +407,53 @@ def test_extract_view_shadow_iou_against_the_rich_renderer():
                 )
                 scores.append(iou(c.shadow_mask, view.true_shadow_mask))
     assert np.median(scores) > 0.7
+
+
+def test_object_column_is_the_highlight_shadow_boundary():
+    hm = np.zeros((8, 40), dtype=bool)
+    sm = np.zeros_like(hm)
+    hm[2:6, 10:15] = True  # last highlight column 14
+    sm[2:7, 16:31] = True  # first shadow column 16
+    assert object_column(hm, sm) == pytest.approx(15.0)
+    hm[5, 10:19] = True  # one row's highlight runs on: its boundary moves, not the median
+    assert object_column(hm, sm) == pytest.approx(15.0)
+    assert np.isnan(object_column(hm, np.zeros_like(sm)))
+    before = np.zeros_like(sm)
+    before[2:6, 0:8] = True  # dark pixels only nearer the sonar: no boundary
+    assert np.isnan(object_column(hm, before))
+
+
+def test_contact_position_is_nearer_the_object_than_the_highlight():
+    # Rich-renderer views (their occlusion and layover, not the classifier's model) of
+    # seeds 7100-7101: the highlight-shadow boundary is the object's range to a few
+    # tenths of a metre; the highlight centroid is biased towards the sonar.
+    from mlo.sim import simulate_view
+    from mlo.sim.scene import random_object
+
+    err_pos, err_cen = [], []
+    for seed in (7100, 7101):
+        rng = np.random.default_rng(seed)
+        for seabed in ("flat", "ripples", "rocky"):
+            for cls in ("cylinder", "sphere", "cone"):
+                view = simulate_view(
+                    random_object(cls, "mine", rng),
+                    altitude_m=float(rng.uniform(6.0, 12.0)),
+                    ground_range_m=float(rng.uniform(10.0, 45.0)),
+                    aspect_deg=float(rng.uniform(0.0, 180.0)),
+                    seabed=seabed,
+                    pixel_m=0.1,
+                    rng=rng,
+                )
+                c = extract_view(
+                    view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"])
+                )
+                truth = float(view.object["ground_range_m"])
+                err_pos.append(c.position_ground_range_m - truth)
+                err_cen.append(c.ground_range_m - truth)
+    assert np.isfinite(err_pos).all()
+    assert np.median(np.abs(err_pos)) < 0.25
+    assert np.median(np.abs(err_pos)) < np.median(np.abs(err_cen))
+    assert abs(np.median(err_pos)) < abs(np.median(err_cen))
 
 
 # ---------------------------------------------------------------- nadir, evidence test
