@@ -6,7 +6,10 @@ further in range (larger column) than a highlight pixel. Linked components are g
 (connected components of the bipartite highlight-shadow graph), so a highlight or a
 shadow broken into pieces by speckle gives one candidate. A group that is too large only
 because shadows chain several mine-sized highlights together (a rock field) is split
-into one candidate per highlight, with the group's shadow on that highlight's rows.
+into one candidate per highlight, with the group's shadow on that highlight's rows; so is
+a highlight too large only because a mine touches a rock or two, when it falls into two
+or three mine-sized pieces at necks a pixel or two wide (a wreck's highlight falls into
+many pieces or stays large, and stays whole).
 
 Given the intensity image, a mine-sized highlight without an MRF shadow is also a
 candidate when the seabed just behind it is darker than around it (a faint shadow), or
@@ -353,25 +356,36 @@ def _linked(
         if cand is None:
             continue
         comps = np.unique(lab_h[sl][hm])
-        if not (cand.flag and cand.flag.startswith("too large") and comps.size > 1):
+        if not (cand.flag and cand.flag.startswith("too large")):
             out.append(cand)
             continue
         # A group too large only because its shadows chain several mine-sized
         # highlights together (rock and gravel fields) is split: each highlight with the
-        # group's shadow on its own rows, behind it. A group with one highlight too
-        # large on its own (a wreck) stays whole.
+        # group's shadow on its own rows, behind it. A highlight too large on its own is
+        # cut at its necks when that gives two or three mine-sized pieces (a mine
+        # touching rocks: on rocky legs of survey seeds 10-15, 2 of 72 mine views were
+        # lost so, and are found with this); otherwise (a wreck) the group stays whole.
         pieces = []
         rows = np.arange(hm.shape[0])[:, None]
         cols = np.arange(hm.shape[1])[None, :]
+        parts = []
         for k in comps:
             hk = lab_h[sl] == k
+            split = [hk] if _mine_sized(hk, pixel_along_m, pixel_across_m, lim) else None
+            if split is None:
+                # A highlight too large on its own may be a mine touching a rock: cut
+                # at necks a pixel or two wide, if every piece is then mine-sized.
+                split = _split_at_necks(hk, pixel_along_m, pixel_across_m, lim)
+            if split is None:
+                parts = []
+                break
+            parts.extend(split)
+        if len(parts) < 2:
+            out.append(cand)
+            continue
+        for hk in parts:
             r_a, r_b = _row_span(hk)
             kc = np.flatnonzero(hk.any(axis=0))
-            if (r_b - r_a) * pixel_along_m > lim.max_along_m or (
-                kc[-1] - kc[0] + 1
-            ) * pixel_across_m > lim.max_highlight_across_m:
-                pieces = []
-                break
             sk = sm & (rows >= r_a - margin) & (rows < r_b + margin) & (cols > kc[0])
             piece = make(hk, sk, sl)
             if piece is not None:
@@ -379,6 +393,56 @@ def _linked(
                 pieces.append(piece)
         out.extend(pieces if pieces else [cand])
     return out
+
+
+def _mine_sized(hk: np.ndarray, pixel_along_m: float, pixel_across_m: float, lim) -> bool:
+    """Whether a highlight's along-track and range extents are within the mine limits."""
+    r_a, r_b = _row_span(hk)
+    kc = np.flatnonzero(hk.any(axis=0))
+    return (r_b - r_a) * pixel_along_m <= lim.max_along_m and (
+        kc[-1] - kc[0] + 1
+    ) * pixel_across_m <= lim.max_highlight_across_m
+
+
+def _split_at_necks(
+    hk: np.ndarray,
+    pixel_along_m: float,
+    pixel_across_m: float,
+    lim,
+    max_erosion: int = 2,
+    max_pieces: int = 3,
+) -> list[np.ndarray] | None:
+    """A highlight cut where it narrows to a neck, or None when that gives no mine pieces.
+
+    The highlight is eroded one pixel at a time (up to ``max_erosion``) until its core
+    falls apart; the cores grow back inside the highlight
+    (:func:`skimage.segmentation.expand_labels`: each pixel joins the nearest core).
+    Accepted only when there are two to ``max_pieces`` pieces and every one is
+    mine-sized: a mine touching a rock or two, not a wreck, whose highlight falls
+    into many pieces (the Scotsman wreck's 19 m highlight: 10) or stays large. Pieces
+    smaller than the minimum area are dropped with their neck.
+    """
+    from skimage.segmentation import expand_labels
+
+    core = hk
+    for n_eroded in range(1, max_erosion + 1):
+        core = ndimage.binary_erosion(core, structure=_EIGHT)
+        lab, n = ndimage.label(core, structure=_EIGHT)
+        if n >= 2:
+            grown = expand_labels(lab, distance=n_eroded + 1) * hk
+            area = pixel_along_m * pixel_across_m
+            pieces = [
+                grown == k
+                for k in range(1, n + 1)
+                if (grown == k).sum() * area >= lim.min_highlight_area_m2
+            ]
+            if not 2 <= len(pieces) <= max_pieces:
+                return None
+            if all(_mine_sized(p, pixel_along_m, pixel_across_m, lim) for p in pieces):
+                return pieces
+        if n == 0:
+            return None
+    return None
 
 
 def _weak(

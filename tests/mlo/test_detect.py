@@ -518,6 +518,29 @@ def test_shadow_chained_mines_are_split_but_a_wreck_stays_whole():
     assert all(c.centroid_rc[0] > 140 for c in flagged)
 
 
+def test_a_mine_touching_a_rock_is_cut_at_the_neck_but_a_wreck_is_not():
+    labels = np.full((400, 300), BACKGROUND, dtype=np.uint8)
+    # A mine's highlight (1.5 m along track) touching a rock's (3 m) through a neck one
+    # pixel wide: one highlight 4.6 m along track, too large, unless cut.
+    labels[20:35, 100:106] = HIGHLIGHT
+    labels[35, 102] = HIGHLIGHT
+    labels[36:66, 98:108] = HIGHLIGHT
+    labels[20:66, 108:130] = SHADOW
+    # A wreck: a 19 m highlight of ten 1.5 m pieces joined by necks (ribs, hull plates).
+    for k in range(10):
+        labels[150 + 19 * k : 165 + 19 * k, 100:108] = HIGHLIGHT
+        if k:
+            labels[146 + 19 * k : 150 + 19 * k, 103] = HIGHLIGHT
+    labels[150:355, 108:200] = SHADOW
+    cands = _pairs(labels)
+    small = sorted((c for c in cands if c.flag is None), key=lambda c: c.centroid_rc)
+    assert [c.centroid_rc[0] for c in small] == pytest.approx([27.0, 50.5], abs=0.6)
+    assert all(c.sizes["split_from_group"] == 1.0 for c in small)
+    assert small[0].sizes["highlight_along_m"] <= 1.6
+    wreck = [c for c in cands if c.centroid_rc[0] > 140]
+    assert len(wreck) == 1 and wreck[0].flag.startswith("too large for a mine")
+
+
 @pytest.mark.parametrize("shape", [(1, 1), (1, 60), (60, 1), (2, 60), (4, 4)])
 def test_segment_tiny_images_are_background(shape):
     labels = segment(np.random.default_rng(50).gamma(1.0, 1.0, shape))
