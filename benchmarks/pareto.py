@@ -27,7 +27,13 @@ C. **detection, per leg** (:func:`benchmarks.detect._survey_leg` legs on flat,
 For each table the Pareto front (no other configuration is both faster and more
 accurate) is marked and the default is checked: *on the front*, or *within 5 %* of it
 (no configuration takes <= 95 % of its time at no more error, none has <= 95 % of its
-error at no more time), or neither. The picture (time against error, one panel per table, front
+error at no more time), or neither; first against the table's main error (the ``*``
+column and the picture), then against all its error measures together (classification:
+class error, mine/not-mine error and radius error; detection: 1 - F1 and localisation),
+where a configuration dominates only if it is no worse on every one. Beside each
+configuration, the paired comparison with the default (items better / worse and the
+exact sign test's p) says whether a difference of a few items is more than noise.
+The picture (time against error, one panel per table, front
 as a step line, default as a star) goes to ``$MLO_BENCH_OUT/pareto.png`` (default
 ``./bench-output``).
 
@@ -74,7 +80,7 @@ CLASSIFY_KNOBS: dict[str, dict[str, Any]] = {
     "margins 1.5/1.5": {"radius_margin": 1.5, "length_margin": 1.5},
     "margins 4/3": {"radius_margin": 4.0, "length_margin": 3.0},
     "max_sweeps=1": {"max_sweeps": 1},
-    "max_sweeps=2": {"max_sweeps": 2},
+    "max_sweeps=4 (old default)": {"max_sweeps": 4},
     "crop_margin 0.5 m": {"crop_margin_m": 0.5},
     "cone three_parameter": {"cone_model": "three_parameter"},
     "skipping off": {"skip_cheap_zero": False},
@@ -123,54 +129,67 @@ QUICK_DETECT = ("default", "prescreen off", "MRF n_iter=1", "snake max_iter=10")
 # Pareto front
 
 
-def pareto_front(times: Sequence[float], errors: Sequence[float]) -> np.ndarray:
+def _errors_2d(errors: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
+    e = np.asarray(errors, dtype=np.float64)
+    return e.reshape(n, -1)
+
+
+def pareto_front(times: Sequence[float], errors: Sequence[float] | np.ndarray) -> np.ndarray:
     """Indices of the non-dominated points, by increasing time.
 
-    A point is dominated when another is no slower and no less accurate, and better in
-    one of the two.
+    ``errors`` is one error per configuration, or one row of several error measures
+    per configuration (all lower is better). A point is dominated when another is no
+    slower and no worse on every measure, and better on one of them.
     """
     t = np.asarray(times, dtype=np.float64)
-    e = np.asarray(errors, dtype=np.float64)
+    e = _errors_2d(errors, t.size)
     keep = []
     for i in range(t.size):  # a dozen configurations: a plain loop is clearest
-        dominated = np.any((t <= t[i]) & (e <= e[i]) & ((t < t[i]) | (e < e[i])))
-        if not dominated:
+        no_worse = (t <= t[i]) & np.all(e <= e[i], axis=1)
+        strictly = (t < t[i]) | np.any(e < e[i], axis=1)
+        if not np.any(no_worse & strictly):
             keep.append(i)
-    return np.array(sorted(keep, key=lambda i: (t[i], e[i])), dtype=int)
+    return np.array(sorted(keep, key=lambda i: (t[i], *e[i])), dtype=int)
 
 
-def front_status(times: Sequence[float], errors: Sequence[float], index: int) -> str:
+def front_status(times: Sequence[float], errors: Sequence[float] | np.ndarray, index: int) -> str:
     """``"on the front"``, ``"within 5 % of the front"`` or ``"OFF the front: ..."``.
 
-    Within 5 %: no configuration is at least 5 % faster at no more error, and none has
-    at least 5 % less error at no more time.
+    Within 5 %: no configuration is at least 5 % faster at no more error (on every
+    measure), and none has at least 5 % less error on some measure at no more time
+    and no more error on the others.
     """
     t = np.asarray(times, dtype=np.float64)
-    e = np.asarray(errors, dtype=np.float64)
+    e = _errors_2d(errors, t.size)
     if index in pareto_front(t, e):
         return "on the front"
     s = 1.0 - TOLERANCE
-    faster = (t <= s * t[index]) & (e <= e[index])
-    better = (t <= t[index]) & (e <= s * e[index])
+    no_worse = np.all(e <= e[index], axis=1)
+    faster = (t <= s * t[index]) & no_worse
+    better = (t <= t[index]) & no_worse & np.any(e <= s * e[index], axis=1)
     if not (faster | better).any():
         return f"within {100 * TOLERANCE:.0f} % of the front"
     cand = np.flatnonzero(faster | better)
     j = int(cand[np.argmin(t[cand])])
+    errs = ", ".join(f"{a:.4f} against {b:.4f}" for a, b in zip(e[j], e[index], strict=True))
     return (
         f"OFF the front: configuration {j} takes {100 * t[j] / t[index]:.0f} % of the "
-        f"default's time with error {e[j]:.4f} against {e[index]:.4f}"
+        f"default's time with error {errs}"
     )
 
 
-def front_report(rows: list[dict[str, Any]], err_key: str) -> str:
+def front_report(rows: list[dict[str, Any]], err_keys: Sequence[str]) -> str:
     """:func:`front_status` of the default, with the paired test of what beats it.
 
-    A configuration that beats the default on the point estimates by fewer items than
-    chance gives (sign test p >= 0.05) is named with its paired counts, so a reader
-    can tell "off the front" from "off the front by noise".
+    The front is over time and every error measure in ``err_keys`` (the issue's
+    errors: a configuration that makes fewer class errors but larger parameter errors
+    does not dominate the default). A configuration that beats the default on the
+    point estimates by fewer items than chance gives (sign test p >= 0.05) is named
+    with its paired counts, so a reader can tell "off the front" from "off the front
+    by noise".
     """
     t = [r["time_s"] for r in rows]
-    e = [r[err_key] for r in rows]
+    e = np.array([[r[k] for k in err_keys] for r in rows], dtype=np.float64)
     idx = [r["name"] for r in rows].index("default")
     status = front_status(t, e, idx)
     if status.startswith("OFF"):
@@ -520,7 +539,13 @@ def skips_contacts(classify_rows: list[dict], detect_rows: list[dict]) -> list[s
 # printing and the picture
 
 
-def _print_table(title: str, rows: list[dict], err_key: str, cols: Mapping[str, str]) -> str:
+def _print_table(
+    title: str,
+    rows: list[dict],
+    err_key: str,
+    cols: Mapping[str, str],
+    also: Sequence[str] = (),
+) -> str:
     t = [r["time_s"] for r in rows]
     e = [r[err_key] for r in rows]
     front = set(pareto_front(t, e).tolist())
@@ -534,8 +559,13 @@ def _print_table(title: str, rows: list[dict], err_key: str, cols: Mapping[str, 
         line += "".join(f" {float(r[k]):13.4g}" for k in cols)
         line += f"  {r.get('better', 0):6d} {r.get('worse', 0):6d} {r.get('p', 1.0):9.3f}"
         print(line + ("  *" if i in front else ""))
-    status = front_report(rows, err_key)
-    print(f"  default: {status}")
+    two_d = front_report(rows, [err_key])
+    print(f"  default, time x {err_key} (the '*' column, the picture): {two_d}")
+    status = two_d
+    if also:
+        keys = [err_key, *also]
+        status = front_report(rows, keys)
+        print(f"  default, time x ({', '.join(keys)}): {status}")
     print(
         "  better / worse: items (views; mines for detection) on which the configuration "
         "beats / trails the default; p: two-sided exact sign test"
@@ -599,6 +629,7 @@ def main(quick: bool = False) -> None:
             "evaluations": "evals",
             "changed": "changed",
         },
+        also=("mine_error", "radius_err_m"),
     )
     e0 = crows[0]["class_error"]
     print(
@@ -632,6 +663,7 @@ def main(quick: bool = False) -> None:
         drows,
         "detect_error",
         {"pd": "Pd", "loc_m": "loc. err m", "fa": "false alarms", "contacts": "contacts"},
+        also=("loc_m",),
     )
     path = _plot(
         [

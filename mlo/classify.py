@@ -779,7 +779,7 @@ def fit_class(
     radius_margin: float = 2.5,
     length_margin: float = 2.0,
     max_steps: int = 10,
-    max_sweeps: int = 4,
+    max_sweeps: int = 2,
     crop_margin_m: float = 1.0,
     pad_px: int = 8,
     cone_model: str = "paper",
@@ -803,8 +803,12 @@ def fit_class(
         Most values per size axis of the coarse grid (its step is the pixel size or
         coarser); the refinement then searches pixel steps within half a coarse step
         of the coarse best.
-    max_sweeps : int, default 4
-        Coordinate-descent sweeps per start (cylinder).
+    max_sweeps : int, default 2
+        Coordinate-descent sweeps per start (cylinder). On the 864 true-mask views of
+        ``python -m benchmarks pareto`` 2 sweeps changed 8 decisions against 4 (5 better,
+        2 worse) at 0.94x the time, no worse in radius error; 1 sweep, 0.77x, left the
+        class error as it was but no longer recovers its own model in every case of
+        the tests (a 0.4 m cylinder at 135 degrees: Hausdorff 0.22 m).
     crop_margin_m : float, default 1.0
         Margin around the highlight and shadow's bounding box, metres.
     pad_px : int, default 8
@@ -1008,7 +1012,7 @@ def classify_contact(
     radius_margin: float = 2.5,
     length_margin: float = 2.0,
     max_steps: int = 10,
-    max_sweeps: int = 4,
+    max_sweeps: int = 2,
     crop_margin_m: float = 1.0,
     pad_px: int = 8,
     cone_model: str = "paper",
