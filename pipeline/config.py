@@ -253,6 +253,9 @@ class DetectConfig(Section):
         it is darker than this ratio of the seabed around.
     strong_highlight_ratio : float, default 3.0
         See :func:`mlo.detect.detect`.
+    split_necks : bool, default True
+        Cut a highlight too large only because a mine touches a rock at its necks
+        (:func:`mlo.detect.find_pairs`).
     """
 
     name: ClassVar[str] = "detect"
@@ -267,6 +270,7 @@ class DetectConfig(Section):
     lookahead_m: float = _kw(1.5, ge=0.0)
     weak_shadow_ratio: float = _kw(0.85, gt=0.0)
     strong_highlight_ratio: float = _kw(3.0, gt=0.0)
+    split_necks: bool = _kw(True)
 
 
 @dataclass(frozen=True)

@@ -154,6 +154,7 @@ def find_pairs(
     weak_shadow_ratio: float = 0.85,
     weak_zone_m: float = 1.0,
     strong_highlight_ratio: float = 3.0,
+    split_necks: bool = True,
 ) -> list[Candidate]:
     """Highlight-shadow pairs in one side's labels.
 
@@ -186,6 +187,14 @@ def find_pairs(
         while its highlight stays.
     weak_shadow_ratio, weak_zone_m, strong_highlight_ratio : float
         Defaults 0.85, 1.0 m and 3.0.
+    split_necks : bool
+        Cut a highlight too large only because a mine touches a rock or two at its
+        necks, when that gives two or three mine-sized pieces (default True). On the
+        simulated legs of ``python -m benchmarks detect`` (seeds 0-4) this finds one
+        more rocky mine after false-alarm removal of 59 (0.831 -> 0.847) for 3.6 % more
+        false alarms; on 5 simulated surveys (``benchmarks.pipeline``) it finds no
+        more mine targets (all were found) and makes 3 more false mine targets in all
+        (pieces of rocks and pipes next to rocks called cylinders).
 
     Returns
     -------
@@ -231,6 +240,7 @@ def find_pairs(
                 altitude_m=altitude_m,
                 valid=valid,
                 lim=lim,
+                split_necks=split_necks,
             )
         )
     if image is not None:
@@ -279,6 +289,7 @@ def _linked(
     altitude_m,
     valid,
     lim,
+    split_necks=True,
 ) -> list[Candidate]:
     """Candidates from MRF highlight and shadow components linked along range."""
     n_cols = labels.shape[1]
@@ -372,7 +383,7 @@ def _linked(
         for k in comps:
             hk = lab_h[sl] == k
             split = [hk] if _mine_sized(hk, pixel_along_m, pixel_across_m, lim) else None
-            if split is None:
+            if split is None and split_necks:
                 # A highlight too large on its own may be a mine touching a rock: cut
                 # at necks a pixel or two wide, if every piece is then mine-sized.
                 split = _split_at_necks(hk, pixel_along_m, pixel_across_m, lim)

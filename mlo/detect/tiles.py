@@ -148,6 +148,7 @@ def detect(
     lookahead_m: float = 1.5,
     weak_shadow_ratio: float = 0.85,
     strong_highlight_ratio: float = 3.0,
+    split_necks: bool = True,
 ) -> Detections:
     """MRF labels and highlight-shadow candidates for both sides of a ground-range leg.
 
@@ -182,6 +183,9 @@ def detect(
     strong_highlight_ratio : float
         ... or when its mean is this many times the seabed's (and the seabed behind it
         is not brighter). Default 3.0.
+    split_necks : bool
+        Cut a highlight too large only because a mine touches a rock at its necks
+        (see :func:`mlo.detect.find_pairs`). Default True.
 
     Returns
     -------
@@ -281,6 +285,7 @@ def detect(
             image=images_np[k],
             weak_shadow_ratio=weak_shadow_ratio,
             strong_highlight_ratio=strong_highlight_ratio,
+            split_necks=split_necks,
         )
         candidates.extend(cands)
         stats["per_side"][side] = {

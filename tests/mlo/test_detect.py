@@ -539,6 +539,9 @@ def test_a_mine_touching_a_rock_is_cut_at_the_neck_but_a_wreck_is_not():
     assert small[0].sizes["highlight_along_m"] <= 1.6
     wreck = [c for c in cands if c.centroid_rc[0] > 140]
     assert len(wreck) == 1 and wreck[0].flag.startswith("too large for a mine")
+    # Turned off, the mine and the rock stay one candidate, too large.
+    whole = [c for c in _pairs(labels, split_necks=False) if c.centroid_rc[0] < 140]
+    assert len(whole) == 1 and whole[0].flag.startswith("too large for a mine")
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (1, 60), (60, 1), (2, 60), (4, 4)])
