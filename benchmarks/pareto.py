@@ -606,9 +606,11 @@ def _plot(panels: list[tuple[str, list[dict], str, str]]) -> Path:
 
 def main(quick: bool = False) -> None:
     """Sweep the time-accuracy knobs and print the tables (``quick``: small, < 60 s)."""
-    # 288 views: with 108 (3 seeds x 6) one view was ~1 % of class error, and
-    # configurations 1-2 views apart were called better or worse than the default
-    seeds = [20] if quick else [20, 21, 22, 23, 24, 25]
+    # 864 views: with 108 (3 seeds x 6) one view was ~1 % of class error, and with
+    # 288 configurations a few views apart were called better or worse than the
+    # default on one set and the other way round on another; seeds 30-34 calibrated
+    # the classifier, so they are left out
+    seeds = [20] if quick else [*range(20, 26), *range(40, 52)]
     n_per = 2 if quick else 8
     t0 = time.perf_counter()
     items = [it for s in seeds for it in make_views(s, n_per)]
@@ -646,9 +648,9 @@ def main(quick: bool = False) -> None:
     leg_specs = (
         [(0, "ripples")]
         if quick
-        # 9 legs: on 4 (45-56 false alarms in all) MRF n_iter=1 looked better than 3,
-        # while benchmarks.detect's 15 legs found it worse on Pd and false alarms
-        else [(s, b) for s in (30, 31, 32) for b in ("flat", "ripples", "rocky")]
+        # 15 legs: on 4 (45-56 false alarms in all) and on 9, MRF n_iter=1 looked
+        # better than 3, while benchmarks.detect's 15 legs found it worse
+        else [(s, b) for s in (30, 31, 32, 33, 34) for b in ("flat", "ripples", "rocky")]
     )
     length = 40.0 if quick else 60.0
     t0 = time.perf_counter()
