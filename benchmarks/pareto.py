@@ -29,7 +29,9 @@ accurate) is marked and the default is checked: *on the front*, or *within 5 %* 
 (no configuration takes <= 95 % of its time at no more error, none has <= 95 % of its
 error at no more time), or neither; first against the table's main error (the ``*``
 column and the picture), then against all its error measures together (classification:
-class error, mine/not-mine error and radius error; detection: 1 - F1 and localisation),
+class error, mine/not-mine error and radius error; detection: missed mines, false alarms
+and localisation, the terms of detection's acceptance, rather than F1, which trades a
+missed mine for a false alarm one to one),
 where a configuration dominates only if it is no worse on every one. Beside each
 configuration, the paired comparison with the default (items better / worse and the
 exact sign test's p) says whether a difference of a few items is more than noise.
@@ -415,6 +417,7 @@ def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dic
                 "time_s": per,
                 "detect_error": 1.0 - f1,
                 "pd": recall,
+                "miss_rate": 1.0 - recall,
                 "loc_m": float(np.median(d[hit])) if hit.any() else float("nan"),
                 "fa": tot["fa"],
                 "contacts": sum(len(o) for o in outs),
@@ -545,6 +548,7 @@ def _print_table(
     err_key: str,
     cols: Mapping[str, str],
     also: Sequence[str] = (),
+    with_main: bool = True,
 ) -> str:
     t = [r["time_s"] for r in rows]
     e = [r[err_key] for r in rows]
@@ -563,7 +567,7 @@ def _print_table(
     print(f"  default, time x {err_key} (the '*' column, the picture): {two_d}")
     status = two_d
     if also:
-        keys = [err_key, *also]
+        keys = [err_key, *also] if with_main else list(also)
         status = front_report(rows, keys)
         print(f"  default, time x ({', '.join(keys)}): {status}")
     print(
@@ -665,7 +669,10 @@ def main(quick: bool = False) -> None:
         drows,
         "detect_error",
         {"pd": "Pd", "loc_m": "loc. err m", "fa": "false alarms", "contacts": "contacts"},
-        also=("loc_m",),
+        # the acceptance of detection is in missed mines and false alarms, not in F1
+        # (which trades one for the other one to one): those two and localisation
+        also=("miss_rate", "fa", "loc_m"),
+        with_main=False,
     )
     path = _plot(
         [
