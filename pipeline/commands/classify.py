@@ -82,7 +82,9 @@ def read_detect_dir(folder: Path) -> list[Any]:
     except (ValueError, pd.errors.ParserError) as exc:
         msg = f"cannot read the contacts table: {exc}"
         raise MLOError(msg, path=table_path) from exc
-    needed = set(CONTACT_COLUMNS)
+    # object_ground_range_m came later: a table of an earlier `mlo detect` has none (the
+    # contact's position then falls back to the highlight centroid)
+    needed = set(CONTACT_COLUMNS) - {"object_ground_range_m"}
     missing = sorted(needed - set(table.columns))
     if missing:
         msg = f"columns {missing} missing"
@@ -112,7 +114,9 @@ def read_detect_dir(folder: Path) -> list[Any]:
                         side=str(row.side),
                         ping=float(row.ping),
                         ground_range_m=float(row.ground_range_m),
-                        object_ground_range_m=float(row.object_ground_range_m or "nan"),
+                        object_ground_range_m=float(
+                            getattr(row, "object_ground_range_m", "") or "nan"
+                        ),
                         geometry=geometry,
                         snippet=arrays[keys[0]],
                         highlight_mask=arrays[keys[1]].astype(bool),

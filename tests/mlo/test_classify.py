@@ -222,6 +222,20 @@ def _write_detect_dir(folder, contacts):
     np.savez_compressed(folder / "contacts.npz", **arrays)
 
 
+def test_cli_classify_reads_an_earlier_detect_table(tmp_path, cylinder_contact):
+    # A contacts.csv of an earlier `mlo detect`, without object_ground_range_m.
+    import pandas as pd
+
+    from pipeline.commands.classify import read_detect_dir
+
+    _write_detect_dir(tmp_path, [cylinder_contact])
+    table = pd.read_csv(tmp_path / "contacts.csv").drop(columns="object_ground_range_m")
+    table.to_csv(tmp_path / "contacts.csv", index=False)
+    (c,) = read_detect_dir(tmp_path)
+    assert np.isnan(c.object_ground_range_m)
+    assert c.position_ground_range_m == pytest.approx(cylinder_contact.ground_range_m, abs=1e-3)
+
+
 def test_cli_classify_reads_detect_output(tmp_path, cylinder_contact, capsys):
     import json
 

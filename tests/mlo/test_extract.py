@@ -382,14 +382,12 @@ def test_shadow_pressure_grows_the_shadow_into_its_soft_edge():
     assert n_pushed <= 15 * 40  # it does not leak past the penumbra into the seabed
 
 
-def test_extract_view_shadow_iou_against_the_rich_renderer():
-    # Truth from the simulator's own occlusion (not the snakes' model); views of seeds
-    # 7000-7001, used neither to tune the snakes nor by the benchmark.
+def _rich_mine_views(seeds):
+    """Extracted rich-renderer mine views: (view, contact) per seed, seabed and class."""
     from mlo.sim import simulate_view
     from mlo.sim.scene import random_object
 
-    scores = []
-    for seed in (7000, 7001):
+    for seed in seeds:
         rng = np.random.default_rng(seed)
         for seabed in ("flat", "ripples", "rocky"):
             for cls in ("cylinder", "sphere", "cone"):
@@ -402,10 +400,20 @@ def test_extract_view_shadow_iou_against_the_rich_renderer():
                     pixel_m=0.1,
                     rng=rng,
                 )
-                c = extract_view(
-                    view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"])
+                yield (
+                    view,
+                    extract_view(
+                        view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"])
+                    ),
                 )
-                scores.append(iou(c.shadow_mask, view.true_shadow_mask))
+
+
+def test_extract_view_shadow_iou_against_the_rich_renderer():
+    # Truth from the simulator's own occlusion (not the snakes' model); views of seeds
+    # 7000-7001, used neither to tune the snakes nor by the benchmark.
+    scores = [
+        iou(c.shadow_mask, view.true_shadow_mask) for view, c in _rich_mine_views((7000, 7001))
+    ]
     assert np.median(scores) > 0.7
 
 
@@ -427,29 +435,11 @@ def test_contact_position_is_nearer_the_object_than_the_highlight():
     # Rich-renderer views (their occlusion and layover, not the classifier's model) of
     # seeds 7100-7101: the highlight-shadow boundary is the object's range to a few
     # tenths of a metre; the highlight centroid is biased towards the sonar.
-    from mlo.sim import simulate_view
-    from mlo.sim.scene import random_object
-
     err_pos, err_cen = [], []
-    for seed in (7100, 7101):
-        rng = np.random.default_rng(seed)
-        for seabed in ("flat", "ripples", "rocky"):
-            for cls in ("cylinder", "sphere", "cone"):
-                view = simulate_view(
-                    random_object(cls, "mine", rng),
-                    altitude_m=float(rng.uniform(6.0, 12.0)),
-                    ground_range_m=float(rng.uniform(10.0, 45.0)),
-                    aspect_deg=float(rng.uniform(0.0, 180.0)),
-                    seabed=seabed,
-                    pixel_m=0.1,
-                    rng=rng,
-                )
-                c = extract_view(
-                    view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"])
-                )
-                truth = float(view.object["ground_range_m"])
-                err_pos.append(c.position_ground_range_m - truth)
-                err_cen.append(c.ground_range_m - truth)
+    for view, c in _rich_mine_views((7100, 7101)):
+        truth = float(view.object["ground_range_m"])
+        err_pos.append(c.position_ground_range_m - truth)
+        err_cen.append(c.ground_range_m - truth)
     assert np.isfinite(err_pos).all()
     assert np.median(np.abs(err_pos)) < 0.25
     assert np.median(np.abs(err_pos)) < np.median(np.abs(err_cen))
