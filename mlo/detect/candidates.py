@@ -430,7 +430,7 @@ def _split_at_necks(
     (:func:`skimage.segmentation.expand_labels`: each pixel joins the nearest core).
     Accepted only when there are two to ``max_pieces`` pieces and every one is
     mine-sized: a mine touching a rock or two, not a wreck, whose highlight falls
-    into many pieces (the Scotsman wreck's 19 m highlight: 10) or stays large. Pieces
+    into many pieces (each of the Scotsman wreck's two 15 m highlights: 4) or stays large. Pieces
     smaller than the minimum area are dropped with their neck.
     """
     from skimage.segmentation import expand_labels
