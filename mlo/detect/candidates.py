@@ -191,10 +191,10 @@ def find_pairs(
         Cut a highlight too large only because a mine touches a rock or two at its
         necks, when that gives two or three mine-sized pieces (default True). On the
         simulated legs of ``python -m benchmarks detect`` (seeds 0-4) this finds one
-        more rocky mine after false-alarm removal of 59 (0.831 -> 0.847) for 3.6 % more
+        more rocky mine after false-alarm removal of 59 (0.831 -> 0.847) for 3 % more
         false alarms; on 5 simulated surveys (``benchmarks.pipeline``) it finds no
-        more mine targets (all were found) and makes 3 more false mine targets in all
-        (pieces of rocks and pipes next to rocks called cylinders).
+        more mine targets (all were found) and makes 2 more false mine targets in all
+        (single-view cylinder calls on pieces of rocks).
 
     Returns
     -------
@@ -428,13 +428,20 @@ def _split_at_necks(
     The highlight is eroded one pixel at a time (up to ``max_erosion``) until its core
     falls apart; the cores grow back inside the highlight
     (:func:`skimage.segmentation.expand_labels`: each pixel joins the nearest core).
-    Accepted only when there are two to ``max_pieces`` pieces and every one is
-    mine-sized: a mine touching a rock or two, not a wreck, whose highlight falls
-    into many pieces (each of the Scotsman wreck's two 15 m highlights: 4) or stays large. Pieces
-    smaller than the minimum area are dropped with their neck.
+    Accepted only for a highlight at most twice the mine limits in extent, with two to
+    ``max_pieces`` pieces, every one mine-sized: a mine touching a rock or two, not a
+    wreck, whose highlight is longer, falls into many pieces (each of the Scotsman
+    wreck's two 15 m highlights: 4) or stays large. Pieces smaller than the minimum
+    area are dropped with their neck.
     """
     from skimage.segmentation import expand_labels
 
+    r_a, r_b = _row_span(hk)
+    kc = np.flatnonzero(hk.any(axis=0))
+    if (r_b - r_a) * pixel_along_m > 2 * lim.max_along_m or (
+        kc[-1] - kc[0] + 1
+    ) * pixel_across_m > 2 * lim.max_highlight_across_m:
+        return None  # more than two mines' length: a wreck or an outcrop, not a mine by a rock
     core = hk
     for n_eroded in range(1, max_erosion + 1):
         core = ndimage.binary_erosion(core, structure=_EIGHT)
