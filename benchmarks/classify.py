@@ -145,6 +145,16 @@ def _confusion(truth: list[str], dec: list[str], title: str) -> None:
     )
 
 
+def _print_options(contacts: list[Contact], truth: list[str]) -> None:
+    """The scores of the classifier's two measured options on the same contacts."""
+    for title, kw in (
+        ("  with FLAT_CAP_DIMENSIONS (option):", {"dimensions": mc.FLAT_CAP_DIMENSIONS}),
+        ("  with cone_model='three_parameter' (option):", {"cone_model": "three_parameter"}),
+    ):
+        done = [mc.classify_contact(c, **kw) for c in contacts]
+        _print_scores(title, truth, _decisions(done, 0.18))
+
+
 def _print_scores(title: str, truth: list[str], dec: list[str]) -> None:
     s = _scores(truth, dec)
     print(
@@ -325,10 +335,7 @@ def main(quick: bool = False) -> None:
         "  clutter rejected by kind: "
         + ", ".join(f"{k} {sum(v)}/{len(v)}" for k, v in by_sub.items())
     )
-    flat = [mc.classify_contact(c, dimensions=mc.FLAT_CAP_DIMENSIONS) for c in contacts]
-    _print_scores("  with FLAT_CAP_DIMENSIONS (option):", truth, _decisions(flat, 0.18))
-    three = [mc.classify_contact(c, cone_model="three_parameter") for c in contacts]
-    _print_scores("  with cone_model='three_parameter' (option):", truth, _decisions(three, 0.18))
+    _print_options(contacts, truth)
     _parameter_errors(items, done, dec)
     rows = _sweep(truth, done)
     print(f"  plot: {_plot_sweep(rows)}")
@@ -355,12 +362,7 @@ def main(quick: bool = False) -> None:
     )
     if ext_done:
         _confusion(ext_truth, _decisions(ext_done, 0.18), "Confusion, extracted masks, 0.18")
-        ext_flat = [mc.classify_contact(c, dimensions=mc.FLAT_CAP_DIMENSIONS) for c in ext_contacts]
-        _print_scores("  with FLAT_CAP_DIMENSIONS (option):", ext_truth, _decisions(ext_flat, 0.18))
-        ext_three = [mc.classify_contact(c, cone_model="three_parameter") for c in ext_contacts]
-        _print_scores(
-            "  with cone_model='three_parameter' (option):", ext_truth, _decisions(ext_three, 0.18)
-        )
+        _print_options(ext_contacts, ext_truth)
 
     # Speed: ours vs the naive reference over the same search, one core.
     n_ref = 1 if quick else 5

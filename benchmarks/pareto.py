@@ -154,6 +154,27 @@ def pareto_front(times: Sequence[float], errors: Sequence[float] | np.ndarray) -
     return np.array(sorted(keep, key=lambda i: (t[i], *e[i])), dtype=int)
 
 
+def _beaten_by(times: Sequence[float], errors: Sequence[float] | np.ndarray, index: int):
+    """``(status, j)``: the default's status word and the configuration that beats it.
+
+    ``status`` is ``"front"``, ``"within"`` or ``"off"``; ``j`` the fastest
+    configuration at least 5 % faster at no more error, or with at least 5 % less error
+    on some measure at no more time and no more error on the others (None unless off).
+    """
+    t = np.asarray(times, dtype=np.float64)
+    e = _errors_2d(errors, t.size)
+    if index in pareto_front(t, e):
+        return "front", None
+    s = 1.0 - TOLERANCE
+    no_worse = np.all(e <= e[index], axis=1)
+    faster = (t <= s * t[index]) & no_worse
+    better = (t <= t[index]) & no_worse & np.any(e <= s * e[index], axis=1)
+    if not (faster | better).any():
+        return "within", None
+    cand = np.flatnonzero(faster | better)
+    return "off", int(cand[np.argmin(t[cand])])
+
+
 def front_status(times: Sequence[float], errors: Sequence[float] | np.ndarray, index: int) -> str:
     """``"on the front"``, ``"within 5 % of the front"`` or ``"OFF the front: ..."``.
 
@@ -161,18 +182,16 @@ def front_status(times: Sequence[float], errors: Sequence[float] | np.ndarray, i
     measure), and none has at least 5 % less error on some measure at no more time
     and no more error on the others.
     """
+    return _message(times, errors, index, *_beaten_by(times, errors, index))
+
+
+def _message(times, errors, index: int, status: str, j: int | None) -> str:
+    if status == "front":
+        return "on the front"
+    if status == "within":
+        return f"within {100 * TOLERANCE:.0f} % of the front"
     t = np.asarray(times, dtype=np.float64)
     e = _errors_2d(errors, t.size)
-    if index in pareto_front(t, e):
-        return "on the front"
-    s = 1.0 - TOLERANCE
-    no_worse = np.all(e <= e[index], axis=1)
-    faster = (t <= s * t[index]) & no_worse
-    better = (t <= t[index]) & no_worse & np.any(e <= s * e[index], axis=1)
-    if not (faster | better).any():
-        return f"within {100 * TOLERANCE:.0f} % of the front"
-    cand = np.flatnonzero(faster | better)
-    j = int(cand[np.argmin(t[cand])])
     errs = ", ".join(f"{a:.4f} against {b:.4f}" for a, b in zip(e[j], e[index], strict=True))
     return (
         f"OFF the front: configuration {j} takes {100 * t[j] / t[index]:.0f} % of the "
@@ -193,17 +212,16 @@ def front_report(rows: list[dict[str, Any]], err_keys: Sequence[str]) -> str:
     t = [r["time_s"] for r in rows]
     e = np.array([[r[k] for k in err_keys] for r in rows], dtype=np.float64)
     idx = [r["name"] for r in rows].index("default")
-    status = front_status(t, e, idx)
-    if status.startswith("OFF"):
-        j = int(status.split("configuration ")[1].split()[0])
+    status, j = _beaten_by(t, e, idx)
+    message = _message(t, e, idx, status, j)
+    if j is not None and "p" in rows[j]:
         r = rows[j]
-        if "p" in r:
-            verdict = "a real difference" if r["p"] < 0.05 else "within the data's noise"
-            status += (
-                f" ({r['name']}: {r['better']} items better, {r['worse']} worse than the "
-                f"default, sign test p = {r['p']:.2f}: {verdict})"
-            )
-    return status
+        verdict = "a real difference" if r["p"] < 0.05 else "within the data's noise"
+        message += (
+            f" ({r['name']}: {r['better']} items better, {r['worse']} worse than the "
+            f"default, sign test p = {r['p']:.2f}: {verdict})"
+        )
+    return message
 
 
 def paired(right: np.ndarray, ref: np.ndarray) -> dict[str, float]:

@@ -81,8 +81,8 @@ class SnakeParams(dict):
         (the 5 survey seeds of ``python -m benchmarks pipeline``) 3 against 10 gave fused
         mines of the correct class 0.769 and 0.769, mine / not-mine 0.742 and 0.758,
         clutter rejection 0.491 and 0.509 (one object of 55 apart) in 0.55 x the run
-        time, and ``python -m benchmarks pareto`` puts 3 on the time-error front of both
-        the extraction and the detection table, 10 on neither. Descents on the
+        time, and ``python -m benchmarks pareto`` puts 3 on the time-error front (or within
+        5 % of it) of both the extraction and the detection table, 10 on neither. Descents on the
         calibration legs stop (converge) after 9 steps at the median, 29 at the 99th
         percentile: 3 stops most of them early, at no measured cost.
     shadow_pressure : float

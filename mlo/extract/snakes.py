@@ -628,7 +628,8 @@ def shadow_rows(
         own = own[(own < st.r0) | (own >= st.r1)]
         if own.size:
             ss, ns = shadow_sums(st)
-            e_now = float(en.j_of(sh, nh, ss, ns)) + _shadow_smooth(st, smooth)
+            j_cur = float(en.j_of(sh, nh, ss, ns))
+            e_now = j_cur + _shadow_smooth(st, smooth)
             cur_s, cur_n = en.row_sums(own, st.s0[own], st.s1[own])
             best_d = np.zeros(own.size)
             best_m = np.full(own.size, -1)
@@ -639,7 +640,7 @@ def shadow_rows(
                 ok = (s0n >= 0) & (s0n < s1n) & (s1n <= n_cols)
                 ns_s, ns_n = en.row_sums(own, s0n, s1n)
                 j_new = en.j_of(sh, nh, ss - cur_s + ns_s, ns - cur_n + ns_n)
-                delta = np.where(ok, j_new - (e_now - _shadow_smooth(st, smooth)), np.inf)
+                delta = np.where(ok, j_new - j_cur, np.inf)
                 better = delta < best_d - 1e-9
                 best_d = np.where(better, delta, best_d)
                 best_m = np.where(better, m, best_m)

@@ -341,6 +341,7 @@ def test_visible_height_ratio_is_derived_from_the_fit():
 
 def _rich_contacts(cls, subtype, seeds, n, *, ground_range_m=(12.0, 28.0)):
     """True-mask contacts of rich-renderer views (n per seed)."""
+    from benchmarks.classify import true_mask_contact
     from mlo.sim import simulate_view
     from mlo.sim.scene import random_object
 
@@ -358,20 +359,7 @@ def _rich_contacts(cls, subtype, seeds, n, *, ground_range_m=(12.0, 28.0)):
                 pixel_m=0.1,
                 rng=rng,
             )
-            g = view.geometry
-            out.append(
-                Contact(
-                    f"{subtype}{seed}-{i}",
-                    "sim",
-                    g.side,
-                    0.0,
-                    float(view.object["ground_range_m"]),
-                    g,
-                    view.snippet,
-                    view.true_highlight_mask,
-                    view.true_shadow_mask,
-                )
-            )
+            out.append(true_mask_contact(view, f"{subtype}{seed}-{i}"))
     return out
 
 

@@ -382,19 +382,19 @@ def test_shadow_pressure_grows_the_shadow_into_its_soft_edge():
     assert n_pushed <= 15 * 40  # it does not leak past the penumbra into the seabed
 
 
-def _rich_mine_views(seeds):
+def _rich_mine_views(seeds, seabeds=("flat", "ripples", "rocky"), max_range_m=45.0):
     """Extracted rich-renderer mine views: (view, contact) per seed, seabed and class."""
     from mlo.sim import simulate_view
     from mlo.sim.scene import random_object
 
     for seed in seeds:
         rng = np.random.default_rng(seed)
-        for seabed in ("flat", "ripples", "rocky"):
+        for seabed in seabeds:
             for cls in ("cylinder", "sphere", "cone"):
                 view = simulate_view(
                     random_object(cls, "mine", rng),
                     altitude_m=float(rng.uniform(6.0, 12.0)),
-                    ground_range_m=float(rng.uniform(10.0, 45.0)),
+                    ground_range_m=float(rng.uniform(10.0, max_range_m)),
                     aspect_deg=float(rng.uniform(0.0, 180.0)),
                     seabed=seabed,
                     pixel_m=0.1,
@@ -529,26 +529,11 @@ def test_mines_on_a_rocky_seabed_are_kept():
     # used neither in the calibration nor by the benchmark). The evidence test against
     # the seabed ring, with highlight-supported snakes, keeps 16 of these 18 (the former
     # separate contrast rules on the snippet's seabed, 13).
-    from mlo.sim import simulate_view
-    from mlo.sim.scene import random_object
-
     kept = []
-    for seed in range(7100, 7106):
-        rng = np.random.default_rng(seed)
-        for cls in ("cylinder", "sphere", "cone"):
-            view = simulate_view(
-                random_object(cls, "mine", rng),
-                altitude_m=float(rng.uniform(6.0, 12.0)),
-                ground_range_m=float(rng.uniform(10.0, 40.0)),
-                aspect_deg=float(rng.uniform(0.0, 180.0)),
-                seabed="rocky",
-                pixel_m=0.1,
-                rng=rng,
-            )
-            c = extract_view(view.snippet, view.geometry, seed_rc=tuple(view.object["center_rc"]))
-            kept.append(c.false_alarm is None)
-            if c.false_alarm is None:
-                assert c.info["extract"]["sizes"]["log_lr"] >= -4.5
+    for _, c in _rich_mine_views(range(7100, 7106), seabeds=("rocky",), max_range_m=40.0):
+        kept.append(c.false_alarm is None)
+        if c.false_alarm is None:
+            assert c.info["extract"]["sizes"]["log_lr"] >= -4.5
     assert sum(kept) >= 15
 
 
