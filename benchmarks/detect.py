@@ -208,6 +208,15 @@ def _print_totals(name: str, t: dict[str, float]) -> None:
         f"(ground range < {NEAR_NADIR} x altitude, not counted above) found "
         f"{int(t['near_found'])} of {int(t['near_nadir'])}"
     )
+    # A mine counts as found when a contact lies within the gate: where false alarms are
+    # dense (rocky seabed before removal) one of them is often there by chance, and its
+    # removal then counts as a mine lost.
+    disc_km2 = np.pi * MATCH_GATE_M**2 / 1e6
+    print(
+        f"  {'':8s}  false alarms within {MATCH_GATE_M:.0f} m of a point by chance (density x "
+        f"gate area): {t['fa_before'] / t['area_km2'] * disc_km2:.2f} before / "
+        f"{t['fa_after'] / t['area_km2'] * disc_km2:.3f} after"
+    )
 
 
 def _views(seeds: list[int], per_combo: int) -> None:

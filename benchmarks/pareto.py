@@ -18,7 +18,8 @@ B. **extraction, per contact** (:func:`mlo.extract.extract_view` seeded at the o
    ``n_iter``. Error = 1 - median shadow IoU against the renderer's own occlusion mask.
 C. **detection, per leg** (:func:`benchmarks.detect._survey_leg` legs on flat,
    rippled and rocky seabeds, scored by :func:`benchmarks.detect._score_leg`): MRF
-   iterations, the prescreen on/off and its threshold ``p``, snake iterations. Error =
+   iterations, the prescreen on/off and its threshold ``p``, the MRF's second (thin)
+   pass on/off, snake iterations. Error =
    1 - F1 of mine detection (found mines in the swath outside the nadir gap against
    unflagged contacts more than 3 m from every object); also the median localisation
    error of the found mines (the contact's position, ``Contact.position_ground_range_m``
@@ -117,6 +118,7 @@ QUICK_EXTRACT = ("default", "snake max_iter=10", "MRF n_iter=1")
 DETECT_KNOBS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "default": ({}, {}),
     "prescreen off": ({"use_prescreen": False}, {}),
+    "thin pass off": ({"thin_pass": False}, {}),
     "prescreen p=1e-5": ({"prescreen_params": {"p": 1e-5}}, {}),
     "prescreen p=1e-12": ({"prescreen_params": {"p": 1e-12}}, {}),
     "MRF n_iter=1": ({"segment_params": {"n_iter": 1}}, {}),

@@ -256,6 +256,9 @@ class DetectConfig(Section):
     split_necks : bool, default True
         Cut a highlight too large only because a mine touches a rock at its necks
         (:func:`mlo.detect.find_pairs`).
+    thin_pass : bool, default True
+        Segment a second time with a data window one pixel deep in range, for
+        highlights and shadows too thin for the first pass (:func:`mlo.detect.detect`).
     """
 
     name: ClassVar[str] = "detect"
@@ -271,6 +274,7 @@ class DetectConfig(Section):
     weak_shadow_ratio: float = _kw(0.85, gt=0.0)
     strong_highlight_ratio: float = _kw(3.0, gt=0.0)
     split_necks: bool = _kw(True)
+    thin_pass: bool = _kw(True)
 
 
 @dataclass(frozen=True)

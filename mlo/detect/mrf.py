@@ -96,10 +96,20 @@ class SegmentResult:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _box_sum(a: np.ndarray, size: int) -> np.ndarray:
-    if size <= 1:
+def _window(size: int | tuple[int, int]) -> tuple[int, int]:
+    """(rows, cols) of a window given as one side or as a pair."""
+    if np.ndim(size) == 0:
+        return int(size), int(size)
+    rows, cols = size
+    return int(rows), int(cols)
+
+
+def _box_sum(a: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:
+    rows, cols = _window(size)
+    if rows * cols <= 1:
         return a
-    return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * float(size * size)
+    box = ndimage.uniform_filter(a, size=(rows, cols), mode="constant", cval=0.0)
+    return box * float(rows * cols)
 
 
 def background_level(
@@ -277,7 +287,7 @@ def segment_full(
     *,
     n_iter: int = 3,
     n_sweeps: int = 4,
-    data_window: int = 3,
+    data_window: int | tuple[int, int] = 3,
     beta: float = 1.5,
     class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
     init_window: int = 5,
@@ -305,9 +315,12 @@ def segment_full(
         Rounds of (fit the class laws, run ICM). Default 3.
     n_sweeps : int
         Full ICM sweeps (both checkerboard colours) per round. Default 4.
-    data_window : int
-        Side (pixels, odd) of the window whose log-likelihoods are summed for the data
-        term (a multi-look data term; 1 = single pixel). Default 3.
+    data_window : int or (int, int)
+        Side (pixels, odd), or (rows, columns) of the window whose log-likelihoods are
+        summed for the data term (a multi-look data term; 1 = single pixel). Default 3.
+        A window one column wide, ``(3, 1)``, averages along track only: it keeps a
+        highlight one pixel deep in range, or a shadow three pings wide, that a square
+        window averages into the seabed (see ``thin_pass`` of :func:`mlo.detect.detect`).
     beta : float
         Potts weight per agreeing 4-neighbour. Default 1.5.
     class_prior : tuple of 3 floats
@@ -350,8 +363,17 @@ def segment_full(
     if img.ndim != 2:
         msg = f"segment: image must be 2-D (pings, ground range), got shape {img.shape}"
         raise ValueError(msg)
-    if data_window < 1 or data_window % 2 == 0:
-        msg = f"segment: data_window must be a positive odd integer, got {data_window}"
+    win = np.asarray(data_window)
+    if (
+        win.shape not in ((), (2,))
+        or not np.issubdtype(win.dtype, np.integer)
+        or np.any(win < 1)
+        or np.any(win % 2 == 0)
+    ):
+        msg = (
+            "segment: data_window must be a positive odd integer or a pair of them, "
+            f"got {data_window!r}"
+        )
         raise ValueError(msg)
     prior = np.asarray(class_prior, dtype=np.float64)
     if prior.shape != (3,) or np.any(prior <= 0):

@@ -121,10 +121,16 @@ def _segment_block(
     use_prescreen: bool,
     prescreen_params: Mapping[str, Any],
     segment_params: Mapping[str, Any],
+    thin_params: Mapping[str, Any] | None,
 ) -> np.ndarray:
+    """MRF labels of a tile; with ``thin_params``, both passes as ``labels + 3 * thin``."""
     if use_prescreen and not prescreen(block, **prescreen_params):
-        return np.full(block.shape, BACKGROUND, dtype=np.uint8)
-    return segment(block, **segment_params)
+        code = BACKGROUND if thin_params is None else BACKGROUND + 3 * BACKGROUND
+        return np.full(block.shape, code, dtype=np.uint8)
+    labels = segment(block, **segment_params)
+    if thin_params is None:
+        return labels
+    return labels + np.uint8(3) * segment(block, **thin_params)
 
 
 def _flag_block(
@@ -132,6 +138,45 @@ def _flag_block(
 ) -> np.ndarray:
     ok = prescreen(block, **prescreen_params) if use_prescreen else True
     return np.array([[ok]], dtype=bool)
+
+
+def _merge_passes(
+    primary: list[Candidate], thin: list[Candidate], shape: tuple[int, int]
+) -> tuple[list[Candidate], int]:
+    """The primary candidates and the thin pass's that are not the same echo again.
+
+    A thin-pass candidate whose highlight shares a pixel with the highlight of an
+    unflagged primary candidate is that candidate again, and is dropped. One that shares
+    a pixel with a flagged (too large) primary candidate is kept only if the thin pass
+    finds it mine-sized and unflagged, and made of whole highlight components: its
+    narrower highlight has come apart from the rock it touched. Flagged in the thin pass
+    too, it is the same large object again; cut out of a group of highlights that
+    share a shadow (``sizes["split_from_group"]``), it is a fragment of one echo that
+    the narrower window broke up.
+    The thin pass's own candidates inside a too-large one of its own were already
+    flagged as its parts by :func:`find_pairs`. The kept ones carry
+    ``sizes["thin_pass"] = 1``. Returns the merged list (sorted like
+    :func:`find_pairs`) and the number kept.
+    """
+    ok = np.zeros(shape, dtype=bool)
+    large = np.zeros(shape, dtype=bool)
+    for c in primary:
+        r0, r1, c0, c1 = c.bbox
+        (large if c.flag else ok)[r0:r1, c0:c1] |= c.highlight_mask
+    kept = []
+    for c in thin:
+        r0, r1, c0, c1 = c.bbox
+        if np.any(ok[r0:r1, c0:c1] & c.highlight_mask):
+            continue
+        if np.any(large[r0:r1, c0:c1] & c.highlight_mask) and (
+            c.flag or "split_from_group" in c.sizes
+        ):
+            continue
+        c.sizes["thin_pass"] = 1.0
+        kept.append(c)
+    merged = primary + kept
+    merged.sort(key=lambda c: c.centroid_rc)
+    return merged, len(kept)
 
 
 def detect(
@@ -149,6 +194,8 @@ def detect(
     weak_shadow_ratio: float = 0.85,
     strong_highlight_ratio: float = 3.0,
     split_necks: bool = True,
+    thin_pass: bool = True,
+    thin_window: tuple[int, int] = (3, 1),
 ) -> Detections:
     """MRF labels and highlight-shadow candidates for both sides of a ground-range leg.
 
@@ -186,6 +233,21 @@ def detect(
     split_necks : bool
         Cut a highlight too large only because a mine touches a rock at its necks
         (see :func:`mlo.detect.find_pairs`). Default True.
+    thin_pass : bool
+        Segment every tile a second time with the data window ``thin_window`` and add
+        the pairs found there that share no pixel with a first-pass pair
+        (:func:`_merge_passes`). The square window of the first pass averages a
+        highlight one pixel deep in range, or the shadow of a cylinder pointing at the
+        sonar (three or four pings wide), into the seabed when the seabed law is broad
+        (rock), and its smoothing bridges a mine's highlight to a stone's beside it; a
+        window one column wide keeps them apart. Default True: on simulated rocky legs
+        that :mod:`benchmarks.detect` does not use (survey seeds 10-15, 72 mines) it
+        found 3 more mines after false-alarm removal (63 -> 66, Pd 0.875 -> 0.917) for
+        4 % more false alarms (7,648 -> 7,978 per km2); on the flat and rippled legs of
+        those seeds (144 mines, all found either way) it changed no figure. It runs the
+        MRF twice.
+    thin_window : (int, int)
+        The second pass's ``data_window`` (rows, columns). Default (3, 1).
 
     Returns
     -------
@@ -218,6 +280,7 @@ def detect(
         raise ValueError(msg)
     pre = dict(prescreen_params or {})
     seg = dict(segment_params or {})
+    thin_window = (int(thin_window[0]), int(thin_window[1]))
     lim = SizeLimits() if limits is None else limits
     pix_al = float(gr_leg.attrs["pixel_along_m"])
     pix_ac = float(gr_leg.attrs["pixel_across_m"])
@@ -226,6 +289,7 @@ def detect(
     seg.setdefault("background_block", max(0, round(background_m / pix_ac)))
     seg.setdefault("lookahead_px", max(1, round(lookahead_m / pix_ac)))
     seg.setdefault("shadow_gap_px", max(1, round(lim.gap_m / pix_ac)))
+    thin = {**seg, "data_window": thin_window} if thin_pass else None
     start = time.perf_counter()
     label_arrays, flag_arrays, image_arrays = [], [], []
     for side in SIDES:
@@ -249,6 +313,7 @@ def detect(
             use_prescreen=use_prescreen,
             prescreen_params=pre,
             segment_params=seg,
+            thin_params=thin,
         )
         flags = da.map_overlap(
             _flag_block,
@@ -266,32 +331,40 @@ def detect(
         image_arrays.append(arr)
     computed = dask.compute(*label_arrays, *flag_arrays, *image_arrays)
     n = len(SIDES)
-    labels_np = np.stack(computed[:n])
+    codes = np.stack(computed[:n])
+    labels_np = codes % 3 if thin_pass else codes
+    thin_np = codes // 3 if thin_pass else None
     flags_np = computed[n : 2 * n]
     images_np = computed[2 * n :]
     seconds = time.perf_counter() - start
     candidates: list[Candidate] = []
     stats: dict[str, Any] = {"per_side": {}}
     for k, side in enumerate(SIDES):
-        cands = find_pairs(
-            labels_np[k],
-            side=side,
-            pixel_along_m=pix_al,
-            pixel_across_m=pix_ac,
-            ground_range_m=gr,
-            altitude_m=alt,
-            valid=np.isfinite(images_np[k]),
-            limits=lim,
-            image=images_np[k],
-            weak_shadow_ratio=weak_shadow_ratio,
-            strong_highlight_ratio=strong_highlight_ratio,
-            split_necks=split_necks,
-        )
+        pair_kw = {
+            "side": side,
+            "pixel_along_m": pix_al,
+            "pixel_across_m": pix_ac,
+            "ground_range_m": gr,
+            "altitude_m": alt,
+            "valid": np.isfinite(images_np[k]),
+            "limits": lim,
+            "image": images_np[k],
+            "weak_shadow_ratio": weak_shadow_ratio,
+            "strong_highlight_ratio": strong_highlight_ratio,
+            "split_necks": split_necks,
+        }
+        cands = find_pairs(labels_np[k], **pair_kw)
+        n_thin = 0
+        if thin_np is not None:
+            cands, n_thin = _merge_passes(
+                cands, find_pairs(thin_np[k], **pair_kw), labels_np[k].shape
+            )
         candidates.extend(cands)
         stats["per_side"][side] = {
             "tiles": int(flags_np[k].size),
             "tiles_skipped": int(np.count_nonzero(~flags_np[k])),
             "candidates": len(cands),
+            "thin_pass_candidates": n_thin,
             "flagged": sum(c.flag is not None for c in cands),
         }
     n_pix = int(labels_np.size)
@@ -304,6 +377,7 @@ def detect(
         seconds=seconds,
         megapixels_per_s=n_pix / 1e6 / seconds if seconds > 0 else float("inf"),
         candidates=len(candidates),
+        thin_pass_candidates=sum(s["thin_pass_candidates"] for s in stats["per_side"].values()),
         flagged=sum(c.flag is not None for c in candidates),
     )
     labels = xr.DataArray(
@@ -326,6 +400,9 @@ def detect(
         "lookahead_m": lookahead_m,
         "weak_shadow_ratio": weak_shadow_ratio,
         "strong_highlight_ratio": strong_highlight_ratio,
+        "split_necks": split_necks,
+        "thin_pass": thin_pass,
+        "thin_window": list(thin_window),
         "prescreen_params": pre,
         "segment_params": seg,
         "limits": lim.__dict__,

@@ -202,6 +202,9 @@ def test_segment_nan_pixels_are_excluded():
     ("kw", "match"),
     [
         ({"data_window": 2}, "data_window"),
+        ({"data_window": (3, 2)}, "data_window"),
+        ({"data_window": (3,)}, "data_window"),
+        ({"data_window": 1.5}, "data_window"),
         ({"class_prior": (0.5, 0.5)}, "class_prior"),
         ({"n_iter": 0}, "n_iter"),
         ({"shadow_max_ratio": 1.5}, "shadow_max_ratio"),
@@ -210,6 +213,18 @@ def test_segment_nan_pixels_are_excluded():
 def test_segment_rejects_bad_parameters(kw, match):
     with pytest.raises(ValueError, match=match):
         segment(np.ones((10, 10)), **kw)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_segment_window_one_column_wide_keeps_a_one_pixel_highlight(seed):
+    # A highlight one pixel deep in range (a facet, a thin echo): the square window
+    # smears it over three columns, a window one column wide keeps its width.
+    img, hm, sm = make_scene(np.random.default_rng(seed), looks=3.0, size_px=(15, 1, 30))
+    square = segment(img) == HIGHLIGHT
+    thin = segment(img, data_window=[3, 1]) == HIGHLIGHT
+    assert iou(thin, hm) > 0.6
+    assert iou(square, hm) < 0.5
+    assert iou(segment(img, data_window=(3, 1)) == SHADOW, sm) > 0.75
 
 
 def test_segment_rejects_non_2d():
@@ -378,6 +393,56 @@ def test_detect_stats_count_skipped_tiles(detections, leg_and_truth):
     assert sorted(c.centroid_rc for c in off.candidates) == sorted(
         c.centroid_rc for c in detections.candidates
     )
+
+
+def test_detect_thin_pass_adds_no_second_candidate_for_an_object(detections, leg_and_truth):
+    # Both passes see the three objects; the second pass's pairs share their highlight
+    # pixels with the first pass's and are dropped.
+    assert detections.params["thin_pass"] is True
+    assert detections.stats["thin_pass_candidates"] == 0
+    assert all("thin_pass" not in c.sizes for c in detections.candidates)
+    off = detect(leg_and_truth[0], thin_pass=False)
+    assert off.params["thin_pass"] is False
+    np.testing.assert_array_equal(off.labels.values, detections.labels.values)
+    assert [c.centroid_rc for c in off.candidates] == [c.centroid_rc for c in detections.candidates]
+
+
+def _cand(rows, cols, flag=None):
+    from mlo.detect import Candidate
+
+    hm = np.zeros((20, 30), dtype=bool)
+    hm[rows, cols] = True
+    sm = np.zeros_like(hm)
+    sm[rows, cols.stop : cols.stop + 5] = True
+    return Candidate(
+        side="port",
+        bbox=(0, 20, 0, 30),
+        highlight_mask=hm,
+        shadow_mask=sm,
+        centroid_rc=(float(np.mean(np.nonzero(hm)[0])), float(np.mean(np.nonzero(hm)[1]))),
+        sizes={},
+        flag=flag,
+    )
+
+
+def test_merge_passes_keeps_only_new_echoes():
+    from mlo.detect.tiles import _merge_passes
+
+    mine = _cand(slice(2, 6), slice(2, 4))
+    wreck = _cand(slice(8, 20), slice(2, 12), flag="too large for a mine: ...")
+    again = _cand(slice(3, 5), slice(3, 4))  # inside the first pass's mine
+    apart = _cand(slice(10, 13), slice(20, 21))  # a new echo
+    freed = _cand(slice(9, 11), slice(2, 3))  # mine-sized, came apart from the wreck
+    large_again = _cand(slice(8, 19), slice(3, 9), flag="too large for a mine: ...")
+    fragment = _cand(slice(12, 14), slice(4, 5))  # cut out of a group on the wreck
+    fragment.sizes["split_from_group"] = 1.0
+    thin = [again, apart, freed, large_again, fragment]
+    merged, n_kept = _merge_passes([mine, wreck], thin, (20, 30))
+    assert n_kept == 2
+    assert {id(c) for c in merged} == {id(mine), id(wreck), id(apart), id(freed)}
+    assert apart.sizes["thin_pass"] == 1.0 and freed.sizes["thin_pass"] == 1.0
+    assert "thin_pass" not in mine.sizes
+    assert [c.centroid_rc for c in merged] == sorted(c.centroid_rc for c in merged)
 
 
 def test_detect_dask_backed_leg_gives_same_result(leg_and_truth, detections):
