@@ -475,6 +475,9 @@ class FuseConfig(Section):
         Mine-class reliability of a view whose shadow height is at most 0.4 x its
         target's (:func:`pipeline.fuse.truncation_reliability`): such a view still
         tells mine from clutter but not which mine; 1 turns the discount off.
+    nadir_cot : float or None, default 0.5
+        Views nearer nadir than this ground range / altitude tell mine from clutter
+        but not which mine (:func:`pipeline.fuse.fuse_targets`); None for none.
     """
 
     name: ClassVar[str] = "fuse"
@@ -492,6 +495,7 @@ class FuseConfig(Section):
     height_ramp_m: float = _kw(0.05, gt=0.0)
     height_weight: float = _kw(0.999, ge=0.0, le=0.999999)
     truncation_floor: float = _kw(0.2, ge=0.0, le=1.0)
+    nadir_cot: float | None = _kw(0.5, gt=0.0)
 
 
 @dataclass(frozen=True)

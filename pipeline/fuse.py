@@ -791,6 +791,7 @@ def fuse_targets(
     truncation_floor: float = 0.2,
     consistency: Sequence[str] = (),
     consistency_sigma: Mapping[str, tuple[float, float]] | None = None,
+    nadir_cot: float | None = 0.5,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
@@ -853,6 +854,17 @@ def fuse_targets(
         each target; empty for none.
     consistency_sigma : mapping or None, default None
         Their spreads (default :data:`CONSISTENCY_SIGMA`).
+    nadir_cot : float or None, default 0.5
+        A classified view nearer nadir than this, ``ground_range / altitude <
+        nadir_cot`` (grazing steeper than 63 degrees at 0.5), says nothing about which
+        mine it saw (:func:`discount_mine_class` with reliability 0), only mine or
+        clutter: there a 0.5 m object's shadow is under a quarter of a metre, a few
+        pixels that every shape fits, and the classifier's call comes from the cheap
+        factors alone. 0.5 is the nadir gap of ``benchmarks.detect``, not fitted.
+        On calibration surveys 101-106 (with the detector's thin pass): mines of the
+        correct class 0.769 -> 0.795 (cones 14 -> 17 of 24, spheres 23 -> 22),
+        mine-not-mine and clutter rejection unchanged, false mine calls 34.6 -> 27.0
+        per km2. None for no such discount.
 
         Measured on calibration surveys 101-108 (re-fused from their views;
         mean over the 8 surveys of mines of the correct class / mine-not-mine /
@@ -929,6 +941,7 @@ def fuse_targets(
         "height_weight": height_weight,
         "view_accuracy": None if view_accuracy is None else [list(v) for v in view_accuracy],
         "truncation_ramp": None if truncation_ramp is None else list(truncation_ramp),
+        "nadir_cot": nadir_cot,
         "truncation_floor": truncation_floor,
         "consistency": list(consistency),
         "consistency_sigma": {
@@ -976,6 +989,17 @@ def fuse_targets(
             class_reliab[idx] = truncation_reliability(
                 [contacts[i] for i in idx], ramp=truncation_ramp, floor=truncation_floor
             )
+    if nadir_cot is not None:
+        cot = np.array(
+            [
+                float(c.ground_range_m) / max(float(c.geometry.altitude_m), 1e-6)
+                if c.mass is not None
+                else np.inf
+                for c in contacts
+            ]
+        )
+        class_reliab = np.where(cot < nadir_cot, 0.0, class_reliab)
+    if truncation_ramp is not None or nadir_cot is not None:
         masses = discount_mine_class(masses, class_reliab)
     view_bel = evidence.singleton_beliefs(masses)
     view_pl = evidence.singleton_plausibilities(masses)

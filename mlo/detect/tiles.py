@@ -140,6 +140,11 @@ def _flag_block(
     return np.array([[ok]], dtype=bool)
 
 
+#: Share of a flagged first-pass highlight that mine-sized thin-pass echoes must cover
+#: for them to replace it (:func:`_merge_passes`).
+SUPERSEDE_FRACTION = 0.5
+
+
 def _merge_passes(
     primary: list[Candidate], thin: list[Candidate], shape: tuple[int, int]
 ) -> tuple[list[Candidate], int]:
@@ -153,7 +158,9 @@ def _merge_passes(
     too, it is the same large object again; cut out of a group of highlights that
     share a shadow (``sizes["split_from_group"]``), it is a fragment of one echo that
     the narrower window broke up.
-    The thin pass's own candidates inside a too-large one of its own were already
+    When such freed echoes cover at least ``SUPERSEDE_FRACTION`` of a flagged primary
+    candidate's highlight, they replace it (one object, one contact per pass). The
+    thin pass's own candidates inside a too-large one of its own were already
     flagged as its parts by :func:`find_pairs`. The kept ones carry
     ``sizes["thin_pass"] = 1``. Returns the merged list (sorted like
     :func:`find_pairs`) and the number kept.
@@ -164,17 +171,28 @@ def _merge_passes(
         r0, r1, c0, c1 = c.bbox
         (large if c.flag else ok)[r0:r1, c0:c1] |= c.highlight_mask
     kept = []
+    freed = np.zeros(shape, dtype=bool)
     for c in thin:
         r0, r1, c0, c1 = c.bbox
         if np.any(ok[r0:r1, c0:c1] & c.highlight_mask):
             continue
-        if np.any(large[r0:r1, c0:c1] & c.highlight_mask) and (
-            c.flag or "split_from_group" in c.sizes
-        ):
-            continue
+        if np.any(large[r0:r1, c0:c1] & c.highlight_mask):
+            if c.flag or "split_from_group" in c.sizes:
+                continue
+            freed[r0:r1, c0:c1] |= c.highlight_mask
         c.sizes["thin_pass"] = 1.0
         kept.append(c)
-    merged = primary + kept
+    # A flagged primary candidate that the thin pass's freed echoes cover for the most
+    # part was mine-sized echoes bridged by the square window: kept beside them, it
+    # would be a second contact on the same object in this leg.
+    superseded = set()
+    for k, c in enumerate(primary):
+        r0, r1, c0, c1 = c.bbox
+        if c.flag and np.count_nonzero(freed[r0:r1, c0:c1] & c.highlight_mask) >= (
+            SUPERSEDE_FRACTION * np.count_nonzero(c.highlight_mask)
+        ):
+            superseded.add(k)
+    merged = [c for k, c in enumerate(primary) if k not in superseded] + kept
     merged.sort(key=lambda c: c.centroid_rc)
     return merged, len(kept)
 

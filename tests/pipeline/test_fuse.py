@@ -519,3 +519,25 @@ def test_mine_class_discounting_keeps_mine_against_clutter():
     np.testing.assert_allclose(batch, np.stack([m, out]), atol=1e-12)
     with pytest.raises(FusionError, match="reliability"):
         discount_mine_class(m, 1.5)
+
+
+def test_view_near_nadir_tells_mine_from_clutter_not_which_mine():
+    # A cone seen well by one leg and, steeply (ground range 0.3 x altitude), by another
+    # whose few-pixel shadow fitted a sphere and ruled the cone out.
+    far = make_contact("f", "lf", (0.0, 0.0, 0.6))
+    steep = make_contact("n", "ln", (0.0, 0.95, 0.0), ground_range=3.0)
+    x = np.zeros(2)
+    (plain,) = fuse_targets([far, steep], [0, 0], x, x, nadir_cot=None)
+    (t,) = fuse_targets([far, steep], [0, 0], x, x)
+    assert plain.decision != "cone"
+    assert t.decision == "cone"
+    assert t.info["class_reliability"] == pytest.approx([1.0, 0.0])
+    expected, _ = ev.combine_many([far.mass, discount_mine_class(steep.mass, 0.0)])
+    np.testing.assert_allclose(t.mass, expected, atol=1e-12)
+    assert t.provenance[0]["params"]["nadir_cot"] == 0.5
+    # what the steep view says against clutter is kept
+    clutter = ev.mass_from_dict({"clutter": 0.8, "Theta": 0.2})
+    steep_clutter = make_contact("n2", "ln", mass=clutter, ground_range=3.0)
+    (c,) = fuse_targets([steep_clutter], [0], x[:1], x[:1])
+    assert c.decision == "clutter"
+    np.testing.assert_allclose(c.mass, clutter, atol=1e-12)
