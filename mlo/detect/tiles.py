@@ -253,7 +253,7 @@ def detect(
         (see :func:`mlo.detect.find_pairs`). Default True.
     thin_pass : bool
         Segment every tile a second time with the data window ``thin_window`` and add
-        the pairs found there that share no pixel with a first-pass pair
+        the pairs found there that are new echoes, not first-pass pairs seen again
         (:func:`_merge_passes`). The square window of the first pass averages a
         highlight one pixel deep in range, or the shadow of a cylinder pointing at the
         sonar (three or four pings wide), into the seabed when the seabed law is broad
