@@ -16,7 +16,11 @@
    rule of :func:`mlo.extract.judge` (along-track growth, shadow too long in range,
    snippet edge, the mine-evidence likelihood-ratio test, no pair), the false alarms it
    removed and the mines it lost, each counted where the rule fired and where it alone
-   fired (what dropping the rule would give back).
+   fired (what dropping the rule would give back). Under each seabed, the number of
+   false alarms that lie within ``MATCH_GATE_M`` of a point by chance (their density
+   times the gate's area): where it is large (rocky seabed before removal, ~0.7), a
+   mine with no contact of its own often counts as found before removal through a
+   stone's contact beside it, and as lost when the false-alarm test removes that.
 2. Single views (:func:`mlo.sim.simulate_view`, the rich renderer's own occlusion as
    truth): median shadow-mask IoU of :func:`mlo.extract.extract_view` for mines, seeded
    at the object's position (as a detection in a leg seeds it; detection itself is
