@@ -298,7 +298,12 @@ def detect(
         raise ValueError(msg)
     pre = dict(prescreen_params or {})
     seg = dict(segment_params or {})
-    thin_window = (int(thin_window[0]), int(thin_window[1]))
+    win = np.asarray(thin_window)
+    bad = win.shape != (2,) or not np.issubdtype(win.dtype, np.integer)
+    if bad or np.any(win < 1) or np.any(win % 2 == 0):
+        msg = f"detect: thin_window must be two positive odd integers, got {thin_window!r}"
+        raise ValueError(msg)
+    thin_window = (int(win[0]), int(win[1]))
     lim = SizeLimits() if limits is None else limits
     pix_al = float(gr_leg.attrs["pixel_along_m"])
     pix_ac = float(gr_leg.attrs["pixel_across_m"])

@@ -425,6 +425,13 @@ def _cand(rows, cols, flag=None):
     )
 
 
+@pytest.mark.parametrize("window", [(3,), (2, 1), (3, 1.5), (3, -1), 3])
+def test_detect_rejects_bad_thin_window(window):
+    leg = make_gr_leg(np.ones((2, 40, 40), dtype=np.float32))
+    with pytest.raises(ValueError, match="thin_window"):
+        detect(leg, thin_window=window)
+
+
 def test_merge_passes_keeps_only_new_echoes():
     from mlo.detect.tiles import _merge_passes
 
