@@ -854,6 +854,16 @@ def fuse_targets(
         each target; empty for none.
     consistency_sigma : mapping or None, default None
         Their spreads (default :data:`CONSISTENCY_SIGMA`).
+
+        Measured on calibration surveys 101-108 (re-fused from their views;
+        mean over the 8 surveys of mines of the correct class / mine-not-mine /
+        clutter rejection): none of the three 0.788 / 0.781 / 0.591;
+        ``truncation_ramp`` 0.808 / 0.781 / 0.591 (the default);
+        ``view_accuracy=VIEW_ACCURACY_BY_COT`` 0.798 / 0.771 / 0.591;
+        ``consistency=("sphere",)`` with either discounting 0.817, mine-not-mine
+        unchanged by it; ``("sphere", "cylinder")`` with the truncation discount
+        0.808 / 0.781. Only the truncation discount is on by default: the other gains
+        are one target in 104 mines, below what these surveys can resolve.
     nadir_cot : float or None, default 0.5
         A classified view nearer nadir than this, ``ground_range / altitude <
         nadir_cot`` (grazing steeper than 63 degrees at 0.5), says nothing about which
@@ -865,16 +875,6 @@ def fuse_targets(
         correct class 0.769 -> 0.795 (cones 14 -> 17 of 24, spheres 23 -> 22),
         mine-not-mine and clutter rejection unchanged, false mine calls 34.6 -> 27.0
         per km2. None for no such discount.
-
-        Measured on calibration surveys 101-108 (re-fused from their views;
-        mean over the 8 surveys of mines of the correct class / mine-not-mine /
-        clutter rejection): none of the three 0.788 / 0.781 / 0.591;
-        ``truncation_ramp`` 0.808 / 0.781 / 0.591 (the default);
-        ``view_accuracy=VIEW_ACCURACY_BY_COT`` 0.798 / 0.771 / 0.591;
-        ``consistency=("sphere",)`` with either discounting 0.817, mine-not-mine
-        unchanged by it; ``("sphere", "cylinder")`` with the truncation discount
-        0.808 / 0.781. Only the truncation discount is on by default: the other gains
-        are one target in 104 mines, below what these surveys can resolve.
 
     Returns
     -------
@@ -961,6 +961,9 @@ def fuse_targets(
     _check_consistency_options(consistency, consistency_sigma)
     if truncation_ramp is not None:  # validates before any work
         truncation_reliability([], ramp=truncation_ramp, floor=truncation_floor)
+    if nadir_cot is not None and not nadir_cot > 0:
+        msg = f"nadir_cot must be positive or None, got {nadir_cot!r}"
+        raise FusionError(msg)
     if view_accuracy is not None and n:
         geometry_reliability(contacts[0], view_accuracy)  # validates the table before any work
     if n == 0:

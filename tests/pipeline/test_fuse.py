@@ -535,6 +535,8 @@ def test_view_near_nadir_tells_mine_from_clutter_not_which_mine():
     expected, _ = ev.combine_many([far.mass, discount_mine_class(steep.mass, 0.0)])
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     assert t.provenance[0]["params"]["nadir_cot"] == 0.5
+    with pytest.raises(FusionError, match="nadir_cot"):
+        fuse_targets([far], [0], x[:1], x[:1], nadir_cot=0.0)
     # what the steep view says against clutter is kept
     clutter = ev.mass_from_dict({"clutter": 0.8, "Theta": 0.2})
     steep_clutter = make_contact("n2", "ln", mass=clutter, ground_range=3.0)
