@@ -92,17 +92,24 @@ def _reasons(c) -> list[str]:
     return list(sizes["reasons"]) if sizes else ["pair"]
 
 
+def contact_distance(c, v: dict, pixel_along_m: float) -> float:
+    """Distance (m) from a contact's position to a truth view's object (inf on the other side)."""
+    if c.side != v["side"]:
+        return np.inf
+    return float(
+        np.hypot(
+            (c.ping - v["ping"]) * pixel_along_m, c.position_ground_range_m - v["ground_range_m"]
+        )
+    )
+
+
 def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
     leg_id = gr.attrs["leg_id"]
     pa = float(gr.attrs["pixel_along_m"])
     views = [(o, v) for o in truth["objects"] for v in o["views"] if v["leg_id"] == leg_id]
 
     def dist(c, v):
-        if c.side != v["side"]:
-            return np.inf
-        return float(
-            np.hypot((c.ping - v["ping"]) * pa, c.position_ground_range_m - v["ground_range_m"])
-        )
+        return contact_distance(c, v, pa)
 
     before = [c for c in contacts if c.info["detect"]["flag"] is None]
     after = [c for c in before if c.false_alarm is None]

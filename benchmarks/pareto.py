@@ -66,7 +66,15 @@ from typing import Any
 import numpy as np
 
 from benchmarks.classify import make_views, true_mask_contact
-from benchmarks.detect import _score_leg, _survey_leg, mask_iou
+from benchmarks.detect import (
+    MATCH_GATE_M,
+    MINES,
+    NEAR_NADIR,
+    _score_leg,
+    _survey_leg,
+    contact_distance,
+    mask_iou,
+)
 from mlo.contact import CLASSES
 
 #: The within-the-front tolerance: both time and error scaled by 0.95.
@@ -376,8 +384,6 @@ def _mine_distances(gr: Any, contacts: list[Any], truth: dict) -> list[float]:
     The views and geometry of :func:`benchmarks.detect._score_leg` (its nadir gap), in
     the order of the truth's objects: the same list for every configuration.
     """
-    from benchmarks.detect import MINES, NEAR_NADIR
-
     leg_id = gr.attrs["leg_id"]
     pa = float(gr.attrs["pixel_along_m"])
     out = []
@@ -387,22 +393,11 @@ def _mine_distances(gr: Any, contacts: list[Any], truth: dict) -> list[float]:
                 continue
             if v["ground_range_m"] < NEAR_NADIR * v["altitude_m"]:
                 continue
-            d = [
-                float(
-                    np.hypot(
-                        (c.ping - v["ping"]) * pa,
-                        c.position_ground_range_m - v["ground_range_m"],
-                    )
-                )
-                for c in contacts
-                if c.side == v["side"]
-            ]
-            out.append(min(d, default=np.inf))
+            out.append(min((contact_distance(c, v, pa) for c in contacts), default=np.inf))
     return out
 
 
 def sweep_detect(legs: list[tuple[Any, dict]], names: Sequence[str]) -> list[dict[str, Any]]:
-    from benchmarks.detect import MATCH_GATE_M
     from mlo.extract import find_contacts
 
     fns = [

@@ -143,14 +143,17 @@ def _by_range(contact: Contact, alpha_min: float) -> float:
     return alpha_min + (1 - alpha_min) * float(_ramp(np.float64(contact.ground_range_m), 60, 30))
 
 
+def _cot_grazing(contact: Contact) -> float:
+    """Cotangent of a view's grazing angle: its ground range over the sonar's altitude."""
+    return float(contact.ground_range_m) / max(float(contact.geometry.altitude_m), 1e-6)
+
+
 def _by_grazing(contact: Contact, alpha_min: float) -> float:
     # Shadow length is h * r / (H - h), i.e. roughly h / tan(grazing): at steep
     # grazing (near nadir) the shadow is a few pixels and says little about the
     # shape. Full trust once cot(grazing) >= 3 (grazing <= 18.4 deg), alpha_min
     # at cot(grazing) <= 0.5 (grazing >= 63 deg).
-    altitude = max(float(contact.geometry.altitude_m), 1e-6)
-    cot = float(contact.ground_range_m) / altitude
-    return alpha_min + (1 - alpha_min) * float(_ramp(np.float64(cot), 0.5, 3.0))
+    return alpha_min + (1 - alpha_min) * float(_ramp(np.float64(_cot_grazing(contact)), 0.5, 3.0))
 
 
 def _by_fit(contact: Contact, alpha_min: float) -> float:
@@ -263,9 +266,7 @@ def geometry_reliability(
             f"accuracies <= 1 and some above 1 / n_classes; got {accuracy!r}"
         )
         raise FusionError(msg)
-    altitude = max(float(contact.geometry.altitude_m), 1e-6)
-    cot = float(contact.ground_range_m) / altitude
-    a = float(np.interp(cot, knots, acc))
+    a = float(np.interp(_cot_grazing(contact), knots, acc))
     alpha = (n_classes * a - 1.0) / (n_classes * float(np.max(acc)) - 1.0)
     return float(np.clip(alpha, 0.0, 1.0))
 
@@ -993,17 +994,9 @@ def fuse_targets(
                 [contacts[i] for i in idx], ramp=truncation_ramp, floor=truncation_floor
             )
     if nadir_cot is not None:
-        cot = np.array(
-            [
-                float(c.ground_range_m) / max(float(c.geometry.altitude_m), 1e-6)
-                if c.mass is not None
-                else np.inf
-                for c in contacts
-            ]
-        )
+        cot = np.array([np.inf if c.mass is None else _cot_grazing(c) for c in contacts])
         class_reliab = np.where(cot < nadir_cot, 0.0, class_reliab)
-    if truncation_ramp is not None or nadir_cot is not None:
-        masses = discount_mine_class(masses, class_reliab)
+    masses = discount_mine_class(masses, class_reliab)  # the identity where reliability is 1
     view_bel = evidence.singleton_beliefs(masses)
     view_pl = evidence.singleton_plausibilities(masses)
     lat = np.array([c.lat for c in contacts], dtype=np.float64)

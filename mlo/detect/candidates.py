@@ -406,13 +406,19 @@ def _linked(
     return out
 
 
-def _mine_sized(hk: np.ndarray, pixel_along_m: float, pixel_across_m: float, lim) -> bool:
-    """Whether a highlight's along-track and range extents are within the mine limits."""
+def _extent_m(hk: np.ndarray, pixel_along_m: float, pixel_across_m: float) -> tuple[float, float]:
+    """Along-track and range extents (m) of a highlight mask."""
     r_a, r_b = _row_span(hk)
     kc = np.flatnonzero(hk.any(axis=0))
-    return (r_b - r_a) * pixel_along_m <= lim.max_along_m and (
-        kc[-1] - kc[0] + 1
-    ) * pixel_across_m <= lim.max_highlight_across_m
+    return (r_b - r_a) * pixel_along_m, float(kc[-1] - kc[0] + 1) * pixel_across_m
+
+
+def _mine_sized(
+    hk: np.ndarray, pixel_along_m: float, pixel_across_m: float, lim, scale: float = 1.0
+) -> bool:
+    """Whether a highlight's extents are within ``scale`` times the mine limits."""
+    along, across = _extent_m(hk, pixel_along_m, pixel_across_m)
+    return along <= scale * lim.max_along_m and across <= scale * lim.max_highlight_across_m
 
 
 def _split_at_necks(
@@ -436,11 +442,7 @@ def _split_at_necks(
     """
     from skimage.segmentation import expand_labels
 
-    r_a, r_b = _row_span(hk)
-    kc = np.flatnonzero(hk.any(axis=0))
-    if (r_b - r_a) * pixel_along_m > 2 * lim.max_along_m or (
-        kc[-1] - kc[0] + 1
-    ) * pixel_across_m > 2 * lim.max_highlight_across_m:
+    if not _mine_sized(hk, pixel_along_m, pixel_across_m, lim, scale=2.0):
         return None  # more than two mines' length: a wreck or an outcrop, not a mine by a rock
     core = hk
     for n_eroded in range(1, max_erosion + 1):
@@ -449,10 +451,9 @@ def _split_at_necks(
         if n >= 2:
             grown = expand_labels(lab, distance=n_eroded + 1) * hk
             area = pixel_along_m * pixel_across_m
+            counts = np.bincount(grown.ravel(), minlength=n + 1)
             pieces = [
-                grown == k
-                for k in range(1, n + 1)
-                if (grown == k).sum() * area >= lim.min_highlight_area_m2
+                grown == k for k in range(1, n + 1) if counts[k] * area >= lim.min_highlight_area_m2
             ]
             if not 2 <= len(pieces) <= max_pieces:
                 return None

@@ -96,16 +96,31 @@ class SegmentResult:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _window(size: int | tuple[int, int]) -> tuple[int, int]:
-    """(rows, cols) of a window given as one side or as a pair."""
-    if np.ndim(size) == 0:
-        return int(size), int(size)
-    rows, cols = size
+def window_shape(
+    size: int | tuple[int, int], *, name: str = "data_window", pair_only: bool = False
+) -> tuple[int, int]:
+    """(rows, cols) of a window given as one odd side or as a pair of odd sides.
+
+    Raises ValueError naming ``name`` for anything else (a scalar too, with
+    ``pair_only``).
+    """
+    win = np.asarray(size)
+    shapes = ((2,),) if pair_only else ((), (2,))
+    if (
+        win.shape not in shapes
+        or not np.issubdtype(win.dtype, np.integer)
+        or np.any(win < 1)
+        or np.any(win % 2 == 0)
+    ):
+        what = "two positive odd integers" if pair_only else "an odd positive integer or two"
+        msg = f"{name} must be {what}, got {size!r}"
+        raise ValueError(msg)
+    rows, cols = (win, win) if win.shape == () else win
     return int(rows), int(cols)
 
 
 def _box_sum(a: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:
-    rows, cols = _window(size)
+    rows, cols = (size, size) if np.ndim(size) == 0 else size
     if rows * cols <= 1:
         return a
     box = ndimage.uniform_filter(a, size=(rows, cols), mode="constant", cval=0.0)
@@ -363,18 +378,7 @@ def segment_full(
     if img.ndim != 2:
         msg = f"segment: image must be 2-D (pings, ground range), got shape {img.shape}"
         raise ValueError(msg)
-    win = np.asarray(data_window)
-    if (
-        win.shape not in ((), (2,))
-        or not np.issubdtype(win.dtype, np.integer)
-        or np.any(win < 1)
-        or np.any(win % 2 == 0)
-    ):
-        msg = (
-            "segment: data_window must be a positive odd integer or a pair of them, "
-            f"got {data_window!r}"
-        )
-        raise ValueError(msg)
+    data_window = window_shape(data_window, name="segment: data_window")
     prior = np.asarray(class_prior, dtype=np.float64)
     if prior.shape != (3,) or np.any(prior <= 0):
         msg = f"segment: class_prior must be 3 positive numbers, got {class_prior}"

@@ -27,7 +27,7 @@ import xarray as xr
 from scipy import ndimage
 
 from mlo.detect.candidates import Candidate, SizeLimits, find_pairs
-from mlo.detect.mrf import BACKGROUND, segment, speckle_thresholds
+from mlo.detect.mrf import BACKGROUND, segment, speckle_thresholds, window_shape
 from mlo.errors import SonarDataError
 from mlo.leg import SIDES
 
@@ -298,12 +298,7 @@ def detect(
         raise ValueError(msg)
     pre = dict(prescreen_params or {})
     seg = dict(segment_params or {})
-    win = np.asarray(thin_window)
-    bad = win.shape != (2,) or not np.issubdtype(win.dtype, np.integer)
-    if bad or np.any(win < 1) or np.any(win % 2 == 0):
-        msg = f"detect: thin_window must be two positive odd integers, got {thin_window!r}"
-        raise ValueError(msg)
-    thin_window = (int(win[0]), int(win[1]))
+    thin_window = window_shape(thin_window, name="detect: thin_window", pair_only=True)
     lim = SizeLimits() if limits is None else limits
     pix_al = float(gr_leg.attrs["pixel_along_m"])
     pix_ac = float(gr_leg.attrs["pixel_across_m"])
