@@ -12,15 +12,19 @@
    alarms per km2 before and after (a false alarm is a contact more than
    ``FA_GATE_M`` from every object, mine or clutter; contacts on clutter objects are
    counted apart). "Before" = the MRF's mine-sized candidates,
-   "after" = contacts the snakes did not flag. Then, per seabed and per false-alarm
-   rule of :func:`mlo.extract.judge` (along-track growth, shadow too long in range,
-   snippet edge, the mine-evidence likelihood-ratio test, no pair), the false alarms it
-   removed and the mines it lost, each counted where the rule fired and where it alone
-   fired (what dropping the rule would give back). Under each seabed, the number of
-   false alarms that lie within ``MATCH_GATE_M`` of a point by chance (their density
-   times the gate's area): where it is large (rocky seabed before removal, ~0.7), a
-   mine with no contact of its own often counts as found before removal through a
-   stone's contact beside it, and as lost when the false-alarm test removes that.
+   "after" = contacts the snakes did not flag. A mine is found by a contact within
+   ``MATCH_GATE_M`` of it whose highlight or shadow touches the mine's own echo or
+   shadow (the simulator's true object masks of the leg, :class:`_Footprints`): on the
+   rocky seabed before removal a stone's contact lies within the gate of 0.7 points on
+   average, and with the gate alone a mine with no contact of its own would often count
+   as found before removal through the stone beside it, and as lost when the
+   false-alarm test removes that. The gate-alone figures are printed under each
+   seabed, with that chance figure (false-alarm density times the gate's area). Then,
+   per seabed and per false-alarm rule of :func:`mlo.extract.judge` (along-track
+   growth, shadow too long in range, snippet edge, the mine-evidence likelihood-ratio
+   test, no pair), the false alarms it removed and the mines it lost, each counted
+   where the rule fired and where it alone fired (what dropping the rule would give
+   back).
 2. Single views (:func:`mlo.sim.simulate_view`, the rich renderer's own occlusion as
    truth): median shadow-mask IoU of :func:`mlo.extract.extract_view` for mines, seeded
    at the object's position (as a detection in a leg seeds it; detection itself is
@@ -42,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from scipy import ndimage
 
 from mlo.detect import detect
 from mlo.extract import extract, extract_view, find_contacts
@@ -63,8 +68,14 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max((a | b).sum(), 1))
 
 
-def _survey_leg(seed: int, seabed: str, line_length_m: float):
-    from mlo.preprocess import preprocess
+def _survey_leg(seed: int, seabed: str, line_length_m: float, *, with_footprint: bool = False):
+    """One simulated leg, preprocessed: ``(gr, truth)``, or ``(gr, truth, footprint)``.
+
+    ``footprint`` (bool, the GR leg's (side, ping, ground_range)): pixels where an
+    object's echo or shadow is (:attr:`mlo.sim.SurveyResult.object_masks` resampled
+    to ground range like the intensity).
+    """
+    from mlo.preprocess import preprocess, to_ground_range
     from mlo.sim.scene import seabed_preset
     from mlo.sim.simulate import simulate_survey, survey_spec
 
@@ -77,9 +88,20 @@ def _survey_leg(seed: int, seabed: str, line_length_m: float):
         n_objects=min(spec.n_objects, int(line_length_m / 5)),
     )
     with tempfile.TemporaryDirectory() as tmp:
-        res = simulate_survey(spec, tmp, write=False)
-    gr = preprocess(res.legs[0]).load()
-    return gr, res.truth
+        res = simulate_survey(spec, tmp, write=False, object_masks=with_footprint)
+    leg = res.legs[0]
+    gr = preprocess(leg).load()
+    if not with_footprint:
+        return gr, res.truth
+    mask = leg.assign(
+        intensity=(("side", "ping", "sample"), (res.object_masks[0] > 0).astype(np.float32))
+    )
+    fp = to_ground_range(mask, pixel_size_m=float(gr.attrs["pixel_across_m"]))
+    fp = fp["intensity"].transpose(*gr["intensity"].dims).values
+    if fp.shape != gr["intensity"].shape:
+        msg = f"footprint grid {fp.shape} differs from the leg's {gr['intensity'].shape}"
+        raise RuntimeError(msg)
+    return gr, res.truth, np.nan_to_num(fp) >= 0.5
 
 
 #: False-alarm rules of :func:`mlo.extract.judge` (``sizes["reasons"]``) and "pair" for a
@@ -103,31 +125,104 @@ def contact_distance(c, v: dict, pixel_along_m: float) -> float:
     )
 
 
-def _score_leg(gr: xr.Dataset, contacts, truth: dict) -> dict:
+class _Footprints:
+    """Which pixels of a GR leg are each mine view's own echo or shadow.
+
+    The footprint's connected pieces (8-connected, per side) that reach within
+    ``MATCH_GATE_M`` of the object's plan position belong to that object's view (objects
+    are placed further apart than that); a contact is *on* the object when its highlight
+    or shadow mask (placed in the leg at its snippet's origin; the MRF pair's bounding
+    box when the snakes kept no mask) touches one of those pixels.
+    """
+
+    def __init__(self, gr: xr.Dataset, footprint: np.ndarray) -> None:
+        self.pa = float(gr.attrs["pixel_along_m"])
+        self.px = float(gr.attrs["pixel_across_m"])
+        self.gr0 = float(gr["ground_range"].values[0])
+        eight = np.ones((3, 3), dtype=bool)
+        self.labels = [ndimage.label(footprint[k], structure=eight)[0] for k in range(2)]
+
+    def view_labels(self, v: dict) -> tuple[int, np.ndarray]:
+        k = SIDES.index(v["side"])
+        lab = self.labels[k]
+        r = v["ping"]
+        c = (v["ground_range_m"] - self.gr0) / self.px
+        hr = int(np.ceil(MATCH_GATE_M / self.pa))
+        hc = int(np.ceil(MATCH_GATE_M / self.px))
+        r0, r1 = max(int(r) - hr, 0), min(int(r) + hr + 2, lab.shape[0])
+        c0, c1 = max(int(c) - hc, 0), min(int(c) + hc + 2, lab.shape[1])
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        disc = np.hypot((rr - r) * self.pa, (cc - c) * self.px) <= MATCH_GATE_M
+        found = np.unique(lab[r0:r1, c0:c1][disc])
+        return k, found[found > 0]
+
+    def touches(self, c, k: int, ids: np.ndarray) -> bool:
+        if ids.size == 0 or SIDES.index(c.side) != k:
+            return False
+        lab = self.labels[k]
+        mask = c.highlight_mask | c.shadow_mask
+        if mask.any():
+            r0 = int(c.row0)
+            c0 = round((c.geometry.range0_m - self.gr0) / self.px)
+            rr, cc = np.nonzero(mask)
+            rr, cc = rr + r0, cc + c0
+        else:
+            b0, b1, b2, b3 = c.info["detect"]["bbox"]
+            rr, cc = (a.ravel() for a in np.mgrid[b0:b1, b2:b3])
+        inside = (rr >= 0) & (rr < lab.shape[0]) & (cc >= 0) & (cc < lab.shape[1])
+        return bool(np.isin(lab[rr[inside], cc[inside]], ids).any())
+
+
+def _score_leg(gr: xr.Dataset, contacts, truth: dict, footprint: np.ndarray | None = None) -> dict:
+    """Counts of one leg (see the module docstring).
+
+    With ``footprint`` (:func:`_survey_leg`) a mine counts as found only through a
+    contact on its own echo or shadow (:class:`_Footprints`) within the gate
+    (``found_*``), and the gate alone gives ``gate_found_*``; without it, the gate
+    alone gives both.
+    """
     leg_id = gr.attrs["leg_id"]
     pa = float(gr.attrs["pixel_along_m"])
     views = [(o, v) for o in truth["objects"] for v in o["views"] if v["leg_id"] == leg_id]
+    fps = None if footprint is None else _Footprints(gr, footprint)
 
     def dist(c, v):
         return contact_distance(c, v, pa)
 
     before = [c for c in contacts if c.info["detect"]["flag"] is None]
     after = [c for c in before if c.false_alarm is None]
-    out = {"mines": 0, "found_before": 0, "found_after": 0, "near_nadir": 0, "near_found": 0}
+    out = {
+        "mines": 0,
+        "found_before": 0,
+        "found_after": 0,
+        "gate_found_before": 0,
+        "gate_found_after": 0,
+        "no_footprint": 0,
+        "near_nadir": 0,
+        "near_found": 0,
+    }
     for k in REASONS:
         out.update({f"fa_any_{k}": 0, f"fa_only_{k}": 0, f"lost_any_{k}": 0, f"lost_only_{k}": 0})
     for o, v in views:
         if o["class"] in MINES and v["in_swath"]:
-            hit_after = any(dist(c, v) <= MATCH_GATE_M for c in after)
+            gate_cs = [c for c in before if dist(c, v) <= MATCH_GATE_M]
+            if fps is None:
+                mine_cs = gate_cs
+            else:
+                side, ids = fps.view_labels(v)
+                out["no_footprint"] += ids.size == 0
+                mine_cs = [c for c in gate_cs if fps.touches(c, side, ids)]
+            hit_after = any(c.false_alarm is None for c in mine_cs)
             if v["ground_range_m"] < NEAR_NADIR * v["altitude_m"]:
                 # steeper than ~63 deg grazing: a mine casts (almost) no shadow here
                 out["near_nadir"] += 1
                 out["near_found"] += hit_after
                 continue
             out["mines"] += 1
-            mine_cs = [c for c in before if dist(c, v) <= MATCH_GATE_M]
             out["found_before"] += bool(mine_cs)
             out["found_after"] += hit_after
+            out["gate_found_before"] += bool(gate_cs)
+            out["gate_found_after"] += any(c.false_alarm is None for c in gate_cs)
             if mine_cs and not hit_after:
                 # A lost mine: which rules flagged all its contacts ("any"), and which
                 # alone flagged one of them (dropping that rule would have kept it).
@@ -169,11 +264,11 @@ def _surveys(seeds: list[int], seabeds: tuple[str, ...], line_length_m: float) -
         tot = totals.setdefault(seabed, {})
         for seed in seeds:
             t0 = time.perf_counter()
-            gr, truth = _survey_leg(seed, seabed, line_length_m)
+            gr, truth, footprint = _survey_leg(seed, seabed, line_length_m, with_footprint=True)
             t1 = time.perf_counter()
             contacts = find_contacts(gr)
             t2 = time.perf_counter()
-            s = _score_leg(gr, contacts, truth)
+            s = _score_leg(gr, contacts, truth, footprint)
             for k, v in s.items():
                 tot[k] = tot.get(k, 0) + v
             print(
@@ -206,27 +301,30 @@ def _surveys(seeds: list[int], seabeds: tuple[str, ...], line_length_m: float) -
 
 
 def _print_totals(name: str, t: dict[str, float]) -> None:
-    pd_pre = t["found_before"] / max(t["mines"], 1)
-    pd_post = t["found_after"] / max(t["mines"], 1)
+    n = max(t["mines"], 1)
     lost = (t["found_before"] - t["found_after"]) / max(t["found_before"], 1)
+    g_lost = (t["gate_found_before"] - t["gate_found_after"]) / max(t["gate_found_before"], 1)
     cut = 1.0 - t["fa_after"] / max(t["fa_before"], 1)
     print(
-        f"  {name:8s}: mines in swath {int(t['mines'])}, Pd {pd_pre:.3f} before / {pd_post:.3f} "
-        f"after FA removal (mines lost {100 * lost:.1f} %); false alarms per km2 "
-        f"{t['fa_before'] / t['area_km2']:.0f} before / {t['fa_after'] / t['area_km2']:.0f} "
-        f"after (cut {100 * cut:.0f} %); contacts on clutter objects "
-        f"{int(t['clutter_before'])} / {int(t['clutter_after'])}; near-nadir mine views "
-        f"(ground range < {NEAR_NADIR} x altitude, not counted above) found "
+        f"  {name:8s}: mines in swath {int(t['mines'])}, Pd {t['found_before'] / n:.3f} before / "
+        f"{t['found_after'] / n:.3f} after FA removal (mines lost {100 * lost:.1f} %); "
+        f"false alarms per km2 {t['fa_before'] / t['area_km2']:.0f} before / "
+        f"{t['fa_after'] / t['area_km2']:.0f} after (cut {100 * cut:.0f} %); contacts on "
+        f"clutter objects {int(t['clutter_before'])} / {int(t['clutter_after'])}; near-nadir "
+        f"mine views (ground range < {NEAR_NADIR} x altitude, not counted above) found "
         f"{int(t['near_found'])} of {int(t['near_nadir'])}"
     )
-    # A mine counts as found when a contact lies within the gate: where false alarms are
-    # dense (rocky seabed before removal) one of them is often there by chance, and its
-    # removal then counts as a mine lost.
+    # With the gate alone a mine counts as found when any contact lies near it: where
+    # false alarms are dense (rocky seabed before removal) a stone's often does, and
+    # removing that counts as a mine lost.
     disc_km2 = np.pi * MATCH_GATE_M**2 / 1e6
     print(
-        f"  {'':8s}  false alarms within {MATCH_GATE_M:.0f} m of a point by chance (density x "
-        f"gate area): {t['fa_before'] / t['area_km2'] * disc_km2:.2f} before / "
-        f"{t['fa_after'] / t['area_km2'] * disc_km2:.3f} after"
+        f"  {'':8s}  by the {MATCH_GATE_M:.0f} m gate alone (any contact near the mine): Pd "
+        f"{t['gate_found_before'] / n:.3f} / {t['gate_found_after'] / n:.3f} (lost "
+        f"{100 * g_lost:.1f} %); false alarms within the gate by chance (density x area): "
+        f"{t['fa_before'] / t['area_km2'] * disc_km2:.2f} before / "
+        f"{t['fa_after'] / t['area_km2'] * disc_km2:.3f} after; mine views without a "
+        f"footprint {int(t['no_footprint'])}"
     )
 
 

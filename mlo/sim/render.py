@@ -44,7 +44,15 @@ from scipy import ndimage
 
 from mlo.sim.scene import Scene
 
-__all__ = ["RenderResult", "SonarSpec", "quantise", "render_pings", "tvg_amplitude"]
+__all__ = [
+    "RenderResult",
+    "SonarSpec",
+    "mean_seabed_level",
+    "object_masks",
+    "quantise",
+    "render_pings",
+    "tvg_amplitude",
+]
 
 _LN2 = np.log(2.0)
 
@@ -152,6 +160,48 @@ class RenderResult:
     amplitude: np.ndarray
     slant_range: np.ndarray
     components: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def mean_seabed_level(seabed: np.ndarray, *, smooth_px: float) -> np.ndarray:
+    """Mean over the pings (axis -2) of a seabed power, Gaussian-smoothed along the columns.
+
+    Returns shape (..., 1, n_cols). ``smooth_px`` is the sigma in columns (at least 1).
+    """
+    mean = np.nanmean(seabed, axis=-2)
+    return ndimage.gaussian_filter1d(mean, max(float(smooth_px), 1.0), axis=-1, mode="nearest")[
+        ..., None, :
+    ]
+
+
+def object_masks(
+    components: dict[str, np.ndarray], *, smooth_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The objects' true highlight and shadow in rendered components.
+
+    Parameters
+    ----------
+    components : dict of str to ndarray, each shape (..., n_pings, n_cols)
+        :attr:`RenderResult.components` (slant range) or the same resampled to
+        ground range; the rule needs ``"seabed"``, ``"objects"`` and
+        ``"seabed_unoccluded"``.
+    smooth_px : float
+        Gaussian smoothing (sigma, columns) of the mean seabed level over the
+        pings, so that a heavy-tailed seabed texture does not make column stripes.
+
+    Returns
+    -------
+    highlight, shadow : ndarray of bool, shape of the components
+        Highlight: an object returns at least the mean seabed level of its column
+        (mean over the pings). Shadow: the visible seabed and objects together
+        return under half of what the seabed would without the objects. Columns
+        without seabed (the water column) hold neither.
+    """
+    e_all = components["seabed_unoccluded"]
+    objects = components["objects"]
+    e_mean = mean_seabed_level(e_all, smooth_px=smooth_px)
+    highlight = (objects >= e_mean) & (objects > 0)
+    shadow = ((components["seabed"] + objects) < 0.5 * e_all) & ~highlight
+    return highlight, shadow
 
 
 def quantise(amplitude: np.ndarray) -> np.ndarray:

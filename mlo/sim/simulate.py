@@ -17,6 +17,7 @@ import xarray as xr
 from mlo.leg import make_leg, validate_leg
 from mlo.provenance import provenance_record, stamp
 from mlo.sim.io import write_leg, write_truth
+from mlo.sim.render import object_masks as render_object_masks
 from mlo.sim.render import quantise, render_pings
 from mlo.sim.scene import (
     CLUTTER_SUBTYPES,
@@ -56,6 +57,10 @@ class SurveyResult:
     tracks : list of Track
         True and recorded motion of each leg.
     plans : list of LegPlan
+    object_masks : list of ndarray of int8, shape (2, n_pings, n_samples)
+        With ``object_masks=True``: per leg (sides in ``mlo.leg.SIDES`` order, slant
+        range) 1 where an object's echo makes a highlight, 2 where it casts a shadow,
+        0 elsewhere (:func:`mlo.sim.render.object_masks`); else empty.
     """
 
     legs: list[xr.Dataset]
@@ -65,6 +70,7 @@ class SurveyResult:
     scene: Scene | None = None
     tracks: list[Track] = field(default_factory=list)
     plans: list[LegPlan] = field(default_factory=list)
+    object_masks: list[np.ndarray] = field(default_factory=list)
 
 
 def default_survey() -> SurveySpec:
@@ -176,7 +182,11 @@ def _swath_area_km2(tracks: list[Track], g_max: float) -> float:
 
 
 def simulate_survey(
-    spec: SurveySpec, out_dir: str | Path | None, *, write: bool = True
+    spec: SurveySpec,
+    out_dir: str | Path | None,
+    *,
+    write: bool = True,
+    object_masks: bool = False,
 ) -> SurveyResult:
     """Simulate a survey: render every leg, write ``leg_XX.xtf`` and ``truth.json``.
 
@@ -188,6 +198,9 @@ def simulate_survey(
         Folder for the files (created if needed); may be None with ``write=False``.
     write : bool
         Write the files (default). With False the legs and truth are only returned.
+    object_masks : bool
+        Also return each leg's true object highlight and shadow
+        (:attr:`SurveyResult.object_masks`; the legs and truth are unchanged).
 
     Returns
     -------
@@ -211,7 +224,7 @@ def simulate_survey(
     ground_z = seabed.height(obj_xy[:, 0], obj_xy[:, 1]) if objects else np.zeros(0)
     tops = np.array([top_height(s, float(z)) for s, z in zip(scene.solids, ground_z, strict=True)])
     bearings = np.array([_axis_bearing(o) for o in objects])
-    legs, paths, tracks, leg_entries = [], [], [], []
+    legs, paths, tracks, leg_entries, masks = [], [], [], [], []
     views: list[list[dict[str, Any]]] = [[] for _ in objects]
     t0 = np.datetime64(spec.start_time, "ns")
     leg_seeds = s_legs.spawn(len(plans))
@@ -230,7 +243,12 @@ def simulate_survey(
             roll_deg=track.roll_deg,
             spec=sonar,
             rng=rng,
+            components=object_masks,
         )
+        if object_masks:
+            bin_m = sonar.slant_range_max_m / sonar.n_samples
+            hl, sh = render_object_masks(res.components, smooth_px=1.0 / bin_m)
+            masks.append(np.where(hl, 1, np.where(sh, 2, 0)).astype(np.int8))
         intensity = quantise(res.amplitude)
         lon, lat = grid.to_lonlat(track.nav_xy[:, 0], track.nav_xy[:, 1])
         north = grid.grid_north_bearing(track.nav_xy[:, 0], track.nav_xy[:, 1])
@@ -328,6 +346,7 @@ def simulate_survey(
         scene=scene,
         tracks=tracks,
         plans=plans,
+        object_masks=masks,
     )
 
 

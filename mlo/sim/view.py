@@ -19,11 +19,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from mlo.contact import ContactGeometry, orientation_to_bearing
 from mlo.provenance import provenance_record
-from mlo.sim.render import SonarSpec, render_pings, tvg_amplitude
+from mlo.sim.render import SonarSpec, mean_seabed_level, object_masks, render_pings, tvg_amplitude
 from mlo.sim.scene import (
     SEABED_PRESETS,
     Scene,
@@ -281,15 +280,9 @@ def simulate_view(
         name: slant_to_ground(v[k], res.slant_range, ground_range, alt)
         for name, v in res.components.items()
     }
-    e_all = comp["seabed_unoccluded"]
-    # mean seabed level per column, smoothed over ~1 m of range so that a heavy-tailed
-    # texture does not turn into column stripes when the snippet is normalised
-    e_mean = ndimage.gaussian_filter1d(
-        np.nanmean(e_all, axis=0), max(1.0 / pixel_m, 1.0), mode="nearest"
-    )[None, :]
-    highlight = comp["objects"] >= e_mean
-    shadow = (comp["seabed"] + comp["objects"]) < 0.5 * e_all
-    shadow &= ~highlight
+    # mean seabed level per column smoothed over ~1 m of range (see object_masks)
+    highlight, shadow = object_masks(comp, smooth_px=1.0 / pixel_m)
+    e_mean = mean_seabed_level(comp["seabed_unoccluded"], smooth_px=1.0 / pixel_m)
     # background mean 1: divide by the mean seabed level of each column (the range
     # trend of beam pattern and TVG), scaled on pixels that neither mask touches
     r_col = np.sqrt(ground_range**2 + altitude_m**2)

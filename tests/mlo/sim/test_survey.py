@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from mlo.io import open_xtf
 from mlo.leg import validate_leg
@@ -106,6 +107,36 @@ def test_truth_lands_on_highlight(seed, written):
             assert peak > 3.0 * background, (o["id"], o["subtype"], v)
             checked += 1
     assert checked >= 5
+
+
+def test_object_masks_on_the_objects():
+    """The true object masks: same legs, highlight and shadow at each view, nothing elsewhere."""
+    spec = replace(small_spec(12), n_cross_lines=0)
+    plain = simulate_survey(spec, None, write=False)
+    result = simulate_survey(spec, None, write=False, object_masks=True)
+    assert plain.object_masks == []
+    assert len(result.object_masks) == len(result.legs)
+    for leg, same, mask, leg_truth in zip(
+        result.legs, plain.legs, result.object_masks, result.truth["legs"], strict=True
+    ):
+        np.testing.assert_array_equal(leg.intensity.values, same.intensity.values)
+        assert mask.dtype == np.int8 and mask.shape == (2, leg.sizes["ping"], leg.sizes["sample"])
+        assert set(np.unique(mask)) <= {0, 1, 2}
+        near = np.zeros(mask.shape, dtype=bool)
+        for o in result.truth["objects"]:
+            (v,) = [v for v in o["views"] if v["leg_id"] == leg_truth["leg_id"]]
+            if not v["in_swath"] or v["ground_range_m"] < 4.0:
+                continue
+            k = ("port", "starboard").index(v["side"])
+            p, s = round(v["ping"]), round(v["sample"])
+            # highlight at or before the centre's slant range (layover), shadow behind it
+            win = (k, slice(max(p - 15, 0), p + 16), slice(max(s - 40, 0), s + 120))
+            assert (mask[win] == 1).any() and (mask[win] == 2).any(), (o["id"], v)
+            near[win] = True
+        # the masks are the objects', not the seabed's: every piece touches an object
+        pieces, n = ndimage.label(mask > 0, structure=np.ones((3, 3, 3), dtype=bool))
+        assert n > 0
+        assert set(np.unique(pieces[near])) >= set(range(1, n + 1))
 
 
 def test_nav_error_in_files_not_in_truth(written):
