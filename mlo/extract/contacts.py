@@ -132,17 +132,24 @@ class SnakeParams(dict):
         Its constant term.
     min_log_lr : float
         A contact whose mine log-likelihood ratio is under this is flagged (default
-        -4.5). Weights, offset and threshold were fitted on simulated legs the benchmark
-        does not use (``benchmarks.detect`` recipe, survey seeds 10-15, flat, rippled
-        and rocky seabeds: 216 mine views, about 4,700 false-alarm candidates), with the
-        snakes as they are here (highlight support on): Fisher's linear discriminant of
-        the log features (Gaussian class laws with a shared covariance, whose
-        log-likelihood ratio is linear). Leave-one-seed-out on those legs, -4.5 cut the
-        rocky false alarms by a factor 7.4 while losing 7.7 % of the rocky mines found
-        before removal (2.5 % of all); -4.0 cut 9.9 x for 10.8 %, -6.0 3.4 x for 6.2 %.
-        The former separate rules (highlight under 2.2 x, shadow over 0.5 x the
-        snippet's seabed unless the highlight is 4 x), without highlight support, cut
-        them by 7.7 x and lost 22.7 % (7.3 % of all).
+        -5.5). Weights and offset were fitted on simulated legs the benchmark does not
+        use (``benchmarks.detect`` recipe, survey seeds 10-15, flat, rippled and rocky
+        seabeds: 216 mine views, about 4,700 false-alarm candidates), with the snakes as
+        they are here (highlight support on): Fisher's linear discriminant of the log
+        features (Gaussian class laws with a shared covariance, whose log-likelihood
+        ratio is linear). The threshold, first -4.5 (leave-one-seed-out on those legs:
+        rocky false alarms cut 7.4 x), was chosen again with the MRF's thin pass and
+        the benchmark's match of a mine by a contact on its own echo or shadow, over
+        three seed sets of 15-18 legs (10-15, 0-4 and 40-44; mines lost to removal of
+        those found before / false alarms cut): -4.5 1.4 / 1.7 / 3.0 % and 87-90 %;
+        -5.0 0.9 / 1.7 / 2.4 %, 82-85 %; -5.5 0.5 / 1.7 / 1.8 %, 76-80 %; -6.0 0.5 /
+        1.7 / 1.2 %, 70-73 %. -5.5 is the highest with every set under 2 %. On seeds
+        50-54, which the choice did not see: lost 1.7 % at -4.5, 1.1 % at -5.5, false
+        alarms cut 86 % and 76 %. The lost mines are on rock, where the ring's texture
+        is as bright as a mine's echo. The former separate rules (highlight under
+        2.2 x, shadow over 0.5 x the snippet's seabed unless the highlight is 4 x),
+        without highlight support, cut the rocky false alarms by 7.7 x and lost 22.7 %
+        of the rocky mines (7.3 % of all).
     """
 
     DEFAULTS: Mapping[str, Any] = {
@@ -162,7 +169,7 @@ class SnakeParams(dict):
             "along_m": -0.996,
         },
         "evidence_offset": -21.994,
-        "min_log_lr": -4.5,
+        "min_log_lr": -5.5,
     }
 
     def __init__(self, **kw: Any) -> None:

@@ -535,7 +535,7 @@ def test_mines_on_a_rocky_seabed_are_kept():
     for _, c in _rich_mine_views(range(7100, 7106), seabeds=("rocky",), max_range_m=40.0):
         kept.append(c.false_alarm is None)
         if c.false_alarm is None:
-            assert c.info["extract"]["sizes"]["log_lr"] >= -4.5
+            assert c.info["extract"]["sizes"]["log_lr"] >= SnakeParams.DEFAULTS["min_log_lr"]
     assert sum(kept) >= 15
 
 
