@@ -94,13 +94,23 @@ class SnakeParams(dict):
     shape_pressure : float
         Balloon force of a second descent, from the same initial contours, for the
         reported masks and contours, whose along-track length may not grow past the
-        decided one (default 0.3; equal to ``shadow_pressure``: no second descent).
-        Without it the criterion leaves the partly filled far end of long,
-        shallow-grazing shadows out. Chosen on simulated views the benchmark does not
-        use (rng seeds 1020-1024 and 6000-6002 in the benchmark's view recipe, 216 mine
-        views): as a single pressure 0.1, 0.15, 0.2, 0.25, 0.3 and 0.35 gave median
-        shadow IoU 0.734, 0.737, 0.746, 0.752, 0.761 and 0.766; as this second descent
-        (decision at 0.1) 0.3 gives 0.752.
+        decided one (default 2.0; equal to ``shadow_pressure``: no second descent). The
+        false-alarm tests do not use it. The criterion alone puts a shadow's edge where
+        the inside and outside Gamma laws are equally likely: with a shadow mean ``m_s``
+        and a seabed mean ``m_b`` a pixel of intensity ``x`` joins the shadow when ``x <
+        (log(m_b / m_s) + p) / (1 / m_s - 1 / m_b)`` (``p`` the balloon), which for
+        ``m_s = 0.1 m_b`` and no balloon is 0.26 ``m_b``: inside the blurred edge (beam
+        spreading, penumbra, the partly filled far end) that the true shadow and the
+        classifier's line-of-sight model put at half the seabed level, where ``p = 2.65``
+        would move it. Chosen on simulated views the benchmark does not use (its view
+        recipe, rng seeds 1020-1024, 135 mine views): median shadow IoU 0.745, 0.756,
+        0.781, 0.795, 0.821, 0.833, 0.827 and 0.825 at 0.3 (the former default, from a
+        sweep that stopped at 0.35), 0.5, 0.8, 1.2, 2, 3, 4 and 6; at 2 against 0.3 the
+        share of the true shadow covered rises from 0.78 to 0.87 and the share of the
+        reported shadow inside the true one falls from 0.98 to 0.95. 2 is the largest
+        that leaves a hard-edged shadow in speckle where it is (the box shadows of
+        ``tests/mlo/test_extract.py``: same masks as at 0.3; at 2.5 and 3 the far end
+        and the first rows run a pixel or two into the seabed).
     highlight_support : bool
         The snakes' shared row extent grows only by rows whose highlight is likelier
         under the highlight's law than the seabed's (``highlight_support`` of
@@ -156,7 +166,7 @@ class SnakeParams(dict):
         "smooth": 0.5,
         "max_iter": 3,
         "shadow_pressure": 0.1,
-        "shape_pressure": 0.3,
+        "shape_pressure": 2.0,
         "highlight_support": True,
         "shadow_own_rows": True,
         "beamwidth_deg": 0.8,
