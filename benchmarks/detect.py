@@ -24,7 +24,9 @@
    growth, shadow too long in range, snippet edge, the mine-evidence likelihood-ratio
    test, no pair), the false alarms it removed and the mines it lost, each counted
    where the rule fired and where it alone fired (what dropping the rule would give
-   back).
+   back). And the shadow-mask IoU of the survey's own contacts against the mine's true
+   shadow (mines found after removal; the best of its contacts), end to end from
+   detection.
 2. Single views (:func:`mlo.sim.simulate_view`, the rich renderer's own occlusion as
    truth): median shadow-mask IoU of :func:`mlo.extract.extract_view` for mines, seeded
    at the object's position (as a detection in a leg seeds it; detection itself is
@@ -71,9 +73,10 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
 def _survey_leg(seed: int, seabed: str, line_length_m: float, *, with_footprint: bool = False):
     """One simulated leg, preprocessed: ``(gr, truth)``, or ``(gr, truth, footprint)``.
 
-    ``footprint`` (bool, the GR leg's (side, ping, ground_range)): pixels where an
-    object's echo or shadow is (:attr:`mlo.sim.SurveyResult.object_masks` resampled
-    to ground range like the intensity).
+    ``footprint`` (int8, the GR leg's (side, ping, ground_range)): 2 where an object's
+    shadow is, 1 where the rest of its echo or shadow is, 0 elsewhere
+    (:attr:`mlo.sim.SurveyResult.object_masks` resampled to ground range like the
+    intensity, each kind kept where it covers half a pixel).
     """
     from mlo.preprocess import preprocess, to_ground_range
     from mlo.sim.scene import seabed_preset
@@ -93,15 +96,20 @@ def _survey_leg(seed: int, seabed: str, line_length_m: float, *, with_footprint:
     gr = preprocess(leg).load()
     if not with_footprint:
         return gr, res.truth
-    mask = leg.assign(
-        intensity=(("side", "ping", "sample"), (res.object_masks[0] > 0).astype(np.float32))
-    )
-    fp = to_ground_range(mask, pixel_size_m=float(gr.attrs["pixel_across_m"]))
-    fp = fp["intensity"].transpose(*gr["intensity"].dims).values
-    if fp.shape != gr["intensity"].shape:
-        msg = f"footprint grid {fp.shape} differs from the leg's {gr['intensity'].shape}"
-        raise RuntimeError(msg)
-    return gr, res.truth, np.nan_to_num(fp) >= 0.5
+
+    def on_ground(inside: np.ndarray) -> np.ndarray:
+        mask = leg.assign(intensity=(("side", "ping", "sample"), inside.astype(np.float32)))
+        out = to_ground_range(mask, pixel_size_m=float(gr.attrs["pixel_across_m"]))
+        out = out["intensity"].transpose(*gr["intensity"].dims).values
+        if out.shape != gr["intensity"].shape:
+            msg = f"footprint grid {out.shape} differs from the leg's {gr['intensity'].shape}"
+            raise RuntimeError(msg)
+        return np.nan_to_num(out) >= 0.5
+
+    masks = res.object_masks[0]
+    anything, shadow = on_ground(masks > 0), on_ground(masks == 2)
+    footprint = np.where(anything, np.where(shadow, 2, 1), 0).astype(np.int8)
+    return gr, res.truth, footprint
 
 
 #: False-alarm rules of :func:`mlo.extract.judge` (``sizes["reasons"]``) and "pair" for a
@@ -140,7 +148,8 @@ class _Footprints:
         self.px = float(gr.attrs["pixel_across_m"])
         self.gr0 = float(gr["ground_range"].values[0])
         eight = np.ones((3, 3), dtype=bool)
-        self.labels = [ndimage.label(footprint[k], structure=eight)[0] for k in range(2)]
+        self.labels = [ndimage.label(footprint[k] > 0, structure=eight)[0] for k in range(2)]
+        self.shadow = footprint == 2
 
     def view_labels(self, v: dict) -> tuple[int, np.ndarray]:
         k = SIDES.index(v["side"])
@@ -156,21 +165,35 @@ class _Footprints:
         found = np.unique(lab[r0:r1, c0:c1][disc])
         return k, found[found > 0]
 
+    def _pixels(self, c, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A contact's snippet mask as (rows, cols) of the leg, inside the image."""
+        rr, cc = np.nonzero(mask)
+        rr = rr + int(c.row0)
+        cc = cc + round((c.geometry.range0_m - self.gr0) / self.px)
+        shape = self.labels[0].shape
+        inside = (rr >= 0) & (rr < shape[0]) & (cc >= 0) & (cc < shape[1])
+        return rr[inside], cc[inside]
+
     def touches(self, c, k: int, ids: np.ndarray) -> bool:
         if ids.size == 0 or SIDES.index(c.side) != k:
             return False
         lab = self.labels[k]
         mask = c.highlight_mask | c.shadow_mask
         if mask.any():
-            r0 = int(c.row0)
-            c0 = round((c.geometry.range0_m - self.gr0) / self.px)
-            rr, cc = np.nonzero(mask)
-            rr, cc = rr + r0, cc + c0
+            rr, cc = self._pixels(c, mask)
         else:
             b0, b1, b2, b3 = c.info["detect"]["bbox"]
             rr, cc = (a.ravel() for a in np.mgrid[b0:b1, b2:b3])
-        inside = (rr >= 0) & (rr < lab.shape[0]) & (cc >= 0) & (cc < lab.shape[1])
-        return bool(np.isin(lab[rr[inside], cc[inside]], ids).any())
+            inside = (rr >= 0) & (rr < lab.shape[0]) & (cc >= 0) & (cc < lab.shape[1])
+            rr, cc = rr[inside], cc[inside]
+        return bool(np.isin(lab[rr, cc], ids).any())
+
+    def shadow_iou(self, c, k: int, ids: np.ndarray) -> float:
+        """IoU of a contact's shadow with the true shadow of the object ``ids`` label."""
+        true = np.isin(self.labels[k], ids) & self.shadow[k]
+        rr, cc = self._pixels(c, c.shadow_mask)
+        inter = int(true[rr, cc].sum())
+        return inter / max(int(true.sum()) + rr.size - inter, 1)
 
 
 def _score_leg(gr: xr.Dataset, contacts, truth: dict, footprint: np.ndarray | None = None) -> dict:
@@ -200,6 +223,7 @@ def _score_leg(gr: xr.Dataset, contacts, truth: dict, footprint: np.ndarray | No
         "no_footprint": 0,
         "near_nadir": 0,
         "near_found": 0,
+        "shadow_iou": [],
     }
     for k in REASONS:
         out.update({f"fa_any_{k}": 0, f"fa_only_{k}": 0, f"lost_any_{k}": 0, f"lost_only_{k}": 0})
@@ -213,6 +237,11 @@ def _score_leg(gr: xr.Dataset, contacts, truth: dict, footprint: np.ndarray | No
                 out["no_footprint"] += ids.size == 0
                 mine_cs = [c for c in gate_cs if fps.touches(c, side, ids)]
             hit_after = any(c.false_alarm is None for c in mine_cs)
+            if fps is not None and hit_after:
+                # the shadow as the survey's contact has it (detection and snakes)
+                out["shadow_iou"].append(
+                    max(fps.shadow_iou(c, side, ids) for c in mine_cs if c.false_alarm is None)
+                )
             if v["ground_range_m"] < NEAR_NADIR * v["altitude_m"]:
                 # steeper than ~63 deg grazing: a mine casts (almost) no shadow here
                 out["near_nadir"] += 1
@@ -270,7 +299,7 @@ def _surveys(seeds: list[int], seabeds: tuple[str, ...], line_length_m: float) -
             t2 = time.perf_counter()
             s = _score_leg(gr, contacts, truth, footprint)
             for k, v in s.items():
-                tot[k] = tot.get(k, 0) + v
+                tot[k] = tot[k] + v if k in tot else v
             print(
                 f"{seabed:8s} {seed:4d} {s['mines']:5d} {s['found_before']:6d} "
                 f"{s['found_after']:7d} {s['fa_before']:6d} {s['fa_after']:7d} "
@@ -281,7 +310,7 @@ def _surveys(seeds: list[int], seabeds: tuple[str, ...], line_length_m: float) -
     grand: dict[str, float] = {}
     for seabed, tot in totals.items():
         for k, v in tot.items():
-            grand[k] = grand.get(k, 0) + v
+            grand[k] = grand[k] + v if k in grand else v
         _print_totals(seabed, tot)
     _print_totals("all", grand)
     print(
@@ -326,6 +355,12 @@ def _print_totals(name: str, t: dict[str, float]) -> None:
         f"{t['fa_after'] / t['area_km2'] * disc_km2:.3f} after; mine views without a "
         f"footprint {int(t['no_footprint'])}"
     )
+    ious = t.get("shadow_iou", [])
+    if ious:
+        print(
+            f"  {'':8s}  shadow IoU of the survey's contacts against the mine's true shadow "
+            f"(mines found after removal): median {np.median(ious):.3f} over {len(ious)}"
+        )
 
 
 def _views(seeds: list[int], per_combo: int) -> None:
