@@ -129,7 +129,10 @@ MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
 #: 10-13: 44 -> 52 %, mines called mine 98.8 -> 98.2 %), but on shadows extracted by
 #: :mod:`mlo.extract` a quarter of the spheres' shadows come out at under 40 % of their
 #: true length, those fits need flat caps, and mines called mine fall (seeds 1-3:
-#: 92.7 -> 77.2 %; seeds 10-13: 96.3 -> 79.9 %). Use it where the shadows' length is
+#: 92.7 -> 77.2 %; seeds 10-13: 96.3 -> 79.9 %). With the fuller extracted shadows of a
+#: shape balloon of 3 (``mlo.extract.SnakeParams``; the default is 2) it still costs mines
+#: through the pipeline (simulated calibration surveys 101-106: fused clutter rejection
+#: 0.500 -> 0.561, mines decided clutter 2 -> 9 of 78). Use it where the shadows' length is
 #: trusted (e.g. hand-checked contacts, or an extraction that keeps full shadow lengths).
 FLAT_CAP_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
     "cylinder": {**MINE_DIMENSIONS["cylinder"], "visible_height_ratio": (1.2, 2.0, 0.4)},
