@@ -165,32 +165,35 @@ class _Footprints:
         found = np.unique(lab[r0:r1, c0:c1][disc])
         return k, found[found > 0]
 
+    def _inside(self, rr: np.ndarray, cc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        shape = self.labels[0].shape
+        keep = (rr >= 0) & (rr < shape[0]) & (cc >= 0) & (cc < shape[1])
+        return rr[keep], cc[keep]
+
     def _pixels(self, c, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A contact's snippet mask as (rows, cols) of the leg, inside the image."""
         rr, cc = np.nonzero(mask)
-        rr = rr + int(c.row0)
-        cc = cc + round((c.geometry.range0_m - self.gr0) / self.px)
-        shape = self.labels[0].shape
-        inside = (rr >= 0) & (rr < shape[0]) & (cc >= 0) & (cc < shape[1])
-        return rr[inside], cc[inside]
+        return self._inside(
+            rr + int(c.row0), cc + round((c.geometry.range0_m - self.gr0) / self.px)
+        )
 
     def touches(self, c, k: int, ids: np.ndarray) -> bool:
         if ids.size == 0 or SIDES.index(c.side) != k:
             return False
-        lab = self.labels[k]
         mask = c.highlight_mask | c.shadow_mask
         if mask.any():
             rr, cc = self._pixels(c, mask)
         else:
             b0, b1, b2, b3 = c.info["detect"]["bbox"]
-            rr, cc = (a.ravel() for a in np.mgrid[b0:b1, b2:b3])
-            inside = (rr >= 0) & (rr < lab.shape[0]) & (cc >= 0) & (cc < lab.shape[1])
-            rr, cc = rr[inside], cc[inside]
-        return bool(np.isin(lab[rr, cc], ids).any())
+            rr, cc = self._inside(*(a.ravel() for a in np.mgrid[b0:b1, b2:b3]))
+        return bool(np.isin(self.labels[k][rr, cc], ids).any())
 
-    def shadow_iou(self, c, k: int, ids: np.ndarray) -> float:
-        """IoU of a contact's shadow with the true shadow of the object ``ids`` label."""
-        true = np.isin(self.labels[k], ids) & self.shadow[k]
+    def true_shadow(self, k: int, ids: np.ndarray) -> np.ndarray:
+        """The true shadow (side ``k``) of the object whose footprint labels are ``ids``."""
+        return np.isin(self.labels[k], ids) & self.shadow[k]
+
+    def shadow_iou(self, c, true: np.ndarray) -> float:
+        """IoU of a contact's shadow with an object's :meth:`true_shadow`."""
         rr, cc = self._pixels(c, c.shadow_mask)
         inter = int(true[rr, cc].sum())
         return inter / max(int(true.sum()) + rr.size - inter, 1)
@@ -237,16 +240,17 @@ def _score_leg(gr: xr.Dataset, contacts, truth: dict, footprint: np.ndarray | No
                 out["no_footprint"] += ids.size == 0
                 mine_cs = [c for c in gate_cs if fps.touches(c, side, ids)]
             hit_after = any(c.false_alarm is None for c in mine_cs)
-            if fps is not None and hit_after:
-                # the shadow as the survey's contact has it (detection and snakes)
-                out["shadow_iou"].append(
-                    max(fps.shadow_iou(c, side, ids) for c in mine_cs if c.false_alarm is None)
-                )
             if v["ground_range_m"] < NEAR_NADIR * v["altitude_m"]:
                 # steeper than ~63 deg grazing: a mine casts (almost) no shadow here
                 out["near_nadir"] += 1
                 out["near_found"] += hit_after
                 continue
+            if fps is not None and hit_after:
+                # the shadow as the survey's contact has it (detection and snakes)
+                true = fps.true_shadow(side, ids)
+                out["shadow_iou"].append(
+                    max(fps.shadow_iou(c, true) for c in mine_cs if c.false_alarm is None)
+                )
             out["mines"] += 1
             out["found_before"] += bool(mine_cs)
             out["found_after"] += hit_after

@@ -64,10 +64,11 @@ def test_footprints_tell_the_mine_from_a_contact_beside_it():
     assert not fps.touches(beside, side, ids)
     assert not fps.touches(other_side, side, ids)
     assert fps.touches(no_mask, side, ids)
-    assert fps.shadow_iou(on, side, ids) == pytest.approx(1.0)
+    true = fps.true_shadow(side, ids)
+    assert fps.shadow_iou(on, true) == pytest.approx(1.0)
     # half the true shadow's columns: IoU 0.5
-    assert fps.shadow_iou(_contact(((20, 30), (34, 39))), side, ids) == pytest.approx(0.5)
-    assert fps.shadow_iou(beside, side, ids) == 0.0
+    assert fps.shadow_iou(_contact(((20, 30), (34, 39))), true) == pytest.approx(0.5)
+    assert fps.shadow_iou(beside, true) == 0.0
 
 
 @pytest.mark.parametrize("flag_on", [False, True])

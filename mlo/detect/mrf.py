@@ -31,6 +31,7 @@ neighbourhood counts, and are returned with label 1 (background).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,18 +42,23 @@ from scipy.stats import gamma as gamma_law
 
 __all__ = [
     "BACKGROUND",
+    "DATA_WINDOW",
     "HIGHLIGHT",
     "SHADOW",
     "ClassLaw",
     "SegmentResult",
     "segment",
     "segment_full",
+    "segment_passes",
     "speckle_thresholds",
 ]
 
 SHADOW: int = 0
 BACKGROUND: int = 1
 HIGHLIGHT: int = 2
+
+#: Default side of the MRF's data window (:func:`segment_full`).
+DATA_WINDOW: int = 3
 
 #: Labels that mark a pixel excluded from everything (internal only).
 _NODATA = 255
@@ -72,6 +78,10 @@ class ClassLaw:
         big_l = self.shape
         const = big_l * np.log(big_l / self.mean) - gammaln(big_l)
         return (const + (big_l - 1.0) * logx - (big_l / self.mean) * x).astype(np.float32)
+
+
+#: Laws of (shadow, background, highlight) before any fit, and of a degenerate image.
+_DEFAULT_LAWS = (ClassLaw(0.15, 1.0), ClassLaw(1.0, 1.0), ClassLaw(5.0, 1.0))
 
 
 @dataclass
@@ -302,7 +312,7 @@ def segment_full(
     *,
     n_iter: int = 3,
     n_sweeps: int = 4,
-    data_window: int | tuple[int, int] = 3,
+    data_window: int | tuple[int, int] = DATA_WINDOW,
     beta: float = 1.5,
     class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
     init_window: int = 5,
@@ -374,11 +384,66 @@ def segment_full(
     -------
     SegmentResult
     """
+    return segment_passes(
+        image,
+        (data_window,),
+        n_iter=n_iter,
+        n_sweeps=n_sweeps,
+        beta=beta,
+        class_prior=class_prior,
+        init_window=init_window,
+        init_p=init_p,
+        init_shadow=init_shadow,
+        init_highlight=init_highlight,
+        shadow_max_ratio=shadow_max_ratio,
+        highlight_min_ratio=highlight_min_ratio,
+        gamma_shadow=gamma_shadow,
+        gamma_highlight=gamma_highlight,
+        shadow_gap_px=shadow_gap_px,
+        lookahead_px=lookahead_px,
+        min_class_px=min_class_px,
+        background_block=background_block,
+        background_clip=background_clip,
+    )[0]
+
+
+def segment_passes(
+    image: np.ndarray,
+    data_windows: Sequence[int | tuple[int, int]],
+    *,
+    n_iter: int = 3,
+    n_sweeps: int = 4,
+    beta: float = 1.5,
+    class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
+    init_window: int = 5,
+    init_p: float = 1e-4,
+    init_shadow: float = 0.6,
+    init_highlight: float = 2.0,
+    shadow_max_ratio: float = 0.7,
+    highlight_min_ratio: float = 2.5,
+    gamma_shadow: float = 2.0,
+    gamma_highlight: float = 2.0,
+    shadow_gap_px: int = 4,
+    lookahead_px: int = 15,
+    min_class_px: int = 20,
+    background_block: int = 0,
+    background_clip: tuple[float, float] = (0.5, 2.0),
+) -> list[SegmentResult]:
+    """:func:`segment_full` once per data window, sharing the rest of the work.
+
+    The normalisation, the initial labels and the checks are those of one call; each
+    window then fits the class laws and runs ICM from the same initial labels, so each
+    result is what :func:`segment_full` gives with that ``data_window`` (the other
+    parameters are its own). Returns one :class:`SegmentResult` per window.
+    """
     img = np.asarray(image)
     if img.ndim != 2:
         msg = f"segment: image must be 2-D (pings, ground range), got shape {img.shape}"
         raise ValueError(msg)
-    data_window = window_shape(data_window, name="segment: data_window")
+    windows = [window_shape(w, name="segment: data_window") for w in data_windows]
+    if not windows:
+        msg = "segment: at least one data window is needed"
+        raise ValueError(msg)
     prior = np.asarray(class_prior, dtype=np.float64)
     if prior.shape != (3,) or np.any(prior <= 0):
         msg = f"segment: class_prior must be 3 positive numbers, got {class_prior}"
@@ -397,11 +462,11 @@ def segment_full(
     x = img.astype(np.float32, copy=True)
     valid = np.isfinite(x)
     labels = np.full(x.shape, BACKGROUND, dtype=np.uint8)
-    default = (ClassLaw(0.15, 1.0), ClassLaw(1.0, 1.0), ClassLaw(5.0, 1.0))
     vals = x[valid]
     pos = vals[vals > 0]
     if pos.size < min_class_px:
-        return SegmentResult(labels, default, 1.0, {"degenerate": "too few positive pixels"})
+        info = {"degenerate": "too few positive pixels"}
+        return [SegmentResult(labels.copy(), _DEFAULT_LAWS, 1.0, dict(info)) for _ in windows]
     scale = float(np.median(pos)) if np.median(vals) > 0 else float(pos.mean())
     x /= scale
     if background_block > 0:
@@ -411,7 +476,8 @@ def segment_full(
     np.maximum(x, 1e-3, out=x, where=valid)
     x[~valid] = 1.0
     if float(np.ptp(x[valid])) == 0.0:
-        return SegmentResult(labels, default, scale, {"degenerate": "constant image"})
+        info = {"degenerate": "constant image"}
+        return [SegmentResult(labels.copy(), _DEFAULT_LAWS, scale, dict(info)) for _ in windows]
     logx = np.log(x)
     validf = valid.astype(np.float32)
     count = _box_sum(validf, init_window)
@@ -424,7 +490,54 @@ def segment_full(
     labels[valid & (smooth < dark * level)] = SHADOW
     labels[valid & (smooth > bright * level)] = HIGHLIGHT
     labels[~valid] = _NODATA
-    laws = default
+    return [
+        _optimise(
+            labels.copy(),
+            x,
+            logx,
+            valid,
+            validf,
+            scale,
+            window,
+            prior=prior,
+            n_iter=n_iter,
+            n_sweeps=n_sweeps,
+            beta=beta,
+            shadow_max_ratio=shadow_max_ratio,
+            highlight_min_ratio=highlight_min_ratio,
+            gamma_shadow=gamma_shadow,
+            gamma_highlight=gamma_highlight,
+            shadow_gap_px=shadow_gap_px,
+            lookahead_px=lookahead_px,
+            min_class_px=min_class_px,
+        )
+        for window in windows
+    ]
+
+
+def _optimise(
+    labels: np.ndarray,
+    x: np.ndarray,
+    logx: np.ndarray,
+    valid: np.ndarray,
+    validf: np.ndarray,
+    scale: float,
+    data_window: tuple[int, int],
+    *,
+    prior: np.ndarray,
+    n_iter: int,
+    n_sweeps: int,
+    beta: float,
+    shadow_max_ratio: float,
+    highlight_min_ratio: float,
+    gamma_shadow: float,
+    gamma_highlight: float,
+    shadow_gap_px: int,
+    lookahead_px: int,
+    min_class_px: int,
+) -> SegmentResult:
+    """Rounds of (fit the class laws, ICM) from initial ``labels`` (changed in place)."""
+    laws = _DEFAULT_LAWS
     changed = 0
     for _ in range(n_iter):
         mb, lb, nb = _fit_law(x, labels == BACKGROUND)

@@ -27,7 +27,14 @@ import xarray as xr
 from scipy import ndimage
 
 from mlo.detect.candidates import Candidate, SizeLimits, find_pairs
-from mlo.detect.mrf import BACKGROUND, segment, speckle_thresholds, window_shape
+from mlo.detect.mrf import (
+    BACKGROUND,
+    DATA_WINDOW,
+    segment,
+    segment_passes,
+    speckle_thresholds,
+    window_shape,
+)
 from mlo.errors import SonarDataError
 from mlo.leg import SIDES
 
@@ -121,16 +128,19 @@ def _segment_block(
     use_prescreen: bool,
     prescreen_params: Mapping[str, Any],
     segment_params: Mapping[str, Any],
-    thin_params: Mapping[str, Any] | None,
+    thin_window: tuple[int, int] | None,
 ) -> np.ndarray:
-    """MRF labels of a tile; with ``thin_params``, both passes as ``labels + 3 * thin``."""
+    """MRF labels of a tile; with ``thin_window``, both passes as ``labels + 3 * thin``."""
     if use_prescreen and not prescreen(block, **prescreen_params):
-        code = BACKGROUND if thin_params is None else BACKGROUND + 3 * BACKGROUND
+        code = BACKGROUND if thin_window is None else BACKGROUND + 3 * BACKGROUND
         return np.full(block.shape, code, dtype=np.uint8)
-    labels = segment(block, **segment_params)
-    if thin_params is None:
-        return labels
-    return labels + np.uint8(3) * segment(block, **thin_params)
+    if thin_window is None:
+        return segment(block, **segment_params)
+    # one normalisation and initialisation for both passes (segment_passes)
+    kw = dict(segment_params)
+    first = kw.pop("data_window", DATA_WINDOW)
+    labels, thin = (r.labels for r in segment_passes(block, (first, thin_window), **kw))
+    return labels + np.uint8(3) * thin
 
 
 def _flag_block(
@@ -307,7 +317,6 @@ def detect(
     seg.setdefault("background_block", max(0, round(background_m / pix_ac)))
     seg.setdefault("lookahead_px", max(1, round(lookahead_m / pix_ac)))
     seg.setdefault("shadow_gap_px", max(1, round(lim.gap_m / pix_ac)))
-    thin = {**seg, "data_window": thin_window} if thin_pass else None
     start = time.perf_counter()
     label_arrays, flag_arrays, image_arrays = [], [], []
     for side in SIDES:
@@ -331,7 +340,7 @@ def detect(
             use_prescreen=use_prescreen,
             prescreen_params=pre,
             segment_params=seg,
-            thin_params=thin,
+            thin_window=thin_window if thin_pass else None,
         )
         flags = da.map_overlap(
             _flag_block,

@@ -174,7 +174,7 @@ def mean_seabed_level(seabed: np.ndarray, *, smooth_px: float) -> np.ndarray:
 
 
 def object_masks(
-    components: dict[str, np.ndarray], *, smooth_px: float
+    components: dict[str, np.ndarray], *, seabed_mean: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The objects' true highlight and shadow in rendered components.
 
@@ -184,23 +184,22 @@ def object_masks(
         :attr:`RenderResult.components` (slant range) or the same resampled to
         ground range; the rule needs ``"seabed"``, ``"objects"`` and
         ``"seabed_unoccluded"``.
-    smooth_px : float
-        Gaussian smoothing (sigma, columns) of the mean seabed level over the
-        pings, so that a heavy-tailed seabed texture does not make column stripes.
+    seabed_mean : ndarray, shape (..., 1, n_cols)
+        The mean seabed level of each column, :func:`mean_seabed_level` of the
+        ``"seabed_unoccluded"`` component (smoothed so that a heavy-tailed seabed
+        texture does not make column stripes).
 
     Returns
     -------
     highlight, shadow : ndarray of bool, shape of the components
-        Highlight: an object returns at least the mean seabed level of its column
-        (mean over the pings). Shadow: the visible seabed and objects together
-        return under half of what the seabed would without the objects. Columns
-        without seabed (the water column) hold neither.
+        Highlight: an object returns at least the mean seabed level of its column.
+        Shadow: the visible seabed and objects together return under half of what
+        the seabed would without the objects. Columns without seabed (the water
+        column) hold neither.
     """
-    e_all = components["seabed_unoccluded"]
     objects = components["objects"]
-    e_mean = mean_seabed_level(e_all, smooth_px=smooth_px)
-    highlight = (objects >= e_mean) & (objects > 0)
-    shadow = ((components["seabed"] + objects) < 0.5 * e_all) & ~highlight
+    highlight = (objects >= seabed_mean) & (objects > 0)
+    shadow = ((components["seabed"] + objects) < 0.5 * components["seabed_unoccluded"]) & ~highlight
     return highlight, shadow
 
 

@@ -17,8 +17,8 @@ import xarray as xr
 from mlo.leg import make_leg, validate_leg
 from mlo.provenance import provenance_record, stamp
 from mlo.sim.io import write_leg, write_truth
+from mlo.sim.render import mean_seabed_level, quantise, render_pings
 from mlo.sim.render import object_masks as render_object_masks
-from mlo.sim.render import quantise, render_pings
 from mlo.sim.scene import (
     CLUTTER_SUBTYPES,
     Scene,
@@ -247,7 +247,8 @@ def simulate_survey(
         )
         if object_masks:
             bin_m = sonar.slant_range_max_m / sonar.n_samples
-            hl, sh = render_object_masks(res.components, smooth_px=1.0 / bin_m)
+            level = mean_seabed_level(res.components["seabed_unoccluded"], smooth_px=1.0 / bin_m)
+            hl, sh = render_object_masks(res.components, seabed_mean=level)
             masks.append(np.where(hl, 1, np.where(sh, 2, 0)).astype(np.int8))
         intensity = quantise(res.amplitude)
         lon, lat = grid.to_lonlat(track.nav_xy[:, 0], track.nav_xy[:, 1])

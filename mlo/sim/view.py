@@ -280,9 +280,9 @@ def simulate_view(
         name: slant_to_ground(v[k], res.slant_range, ground_range, alt)
         for name, v in res.components.items()
     }
-    # mean seabed level per column smoothed over ~1 m of range (see object_masks)
-    highlight, shadow = object_masks(comp, smooth_px=1.0 / pixel_m)
+    # mean seabed level per column, smoothed over ~1 m of range
     e_mean = mean_seabed_level(comp["seabed_unoccluded"], smooth_px=1.0 / pixel_m)
+    highlight, shadow = object_masks(comp, seabed_mean=e_mean)
     # background mean 1: divide by the mean seabed level of each column (the range
     # trend of beam pattern and TVG), scaled on pixels that neither mask touches
     r_col = np.sqrt(ground_range**2 + altitude_m**2)
