@@ -34,6 +34,7 @@ import numpy as np
 METRICS = (
     ("mine_detection_rate", "mine detection rate"),
     ("mine_correct_class_rate_all", "mines of the correct class"),
+    ("mine_call_rate", "mines called a mine"),
     ("mine_not_mine_accuracy", "mine / not-mine accuracy"),
     ("clutter_rejection", "clutter rejection"),
     ("false_mine_targets_per_km2", "false mine calls per km2"),

@@ -38,6 +38,11 @@ candidate that needs a shift of more than 2 columns (a cylinder pointing at the
 sonar casts its shadow from its far end) is simulated again at the shifted range.
 The simulation and the match work on the bounding box of the contact's highlight
 and shadow plus ``crop_margin_m``: cells further away cannot improve a match.
+The crop ends at the last recorded column of the snippet: a shadow that runs past
+the swath's far end is cut there in the image, and the synthetic shadows are cut
+at the same place (``contact.info["classify"]["shadow_censored"]`` records when
+the real shadow reaches it; its length is then a lower bound). On calibration
+surveys 101-112 this changed one far view's decision and no fused one.
 The modified (mean) Hausdorff distance of each class's best fit is recorded in
 ``contact.info["classify"]["mean_distance_m"]`` for review; it is not used.
 
@@ -445,6 +450,16 @@ class _Problem:
         n_rows, n_cols = shadow.shape
         self.r0, self.r1 = max(rr.min() - mr, 0), min(rr.max() + mr + 1, n_rows)
         self.c0, self.c1 = max(cc.min() - mc, 0), min(cc.max() + mc + 1, n_cols)
+        # Nothing was recorded beyond the swath's far end (NaN columns): a shadow
+        # running past it is cut there in the image, so the crop ends at the last
+        # recorded column and every synthetic shadow is cut at the same place (the
+        # crop's border counts as outside for both perimeters, see mlo.match).
+        recorded = np.flatnonzero(np.isfinite(np.asarray(contact.snippet)).any(axis=0))
+        if recorded.size and recorded[-1] + 1 > self.c0:
+            self.c1 = min(self.c1, int(recorded[-1]) + 1)
+        #: Whether the real shadow reaches the last recorded column (its length is
+        #: then a lower bound).
+        self.censored = bool(shadow[:, self.c1 - 1 :].any()) and self.c1 < n_cols
         real = shadow[self.r0 : self.r1, self.c0 : self.c1]
         self.real = real  # the real shadow on the crop
         self.matcher = ShadowMatcher(real, self.pa, self.pc)
@@ -1115,6 +1130,7 @@ def classify_contact(
         est = initial_estimates(contact)
         record["initial"] = dataclasses.asdict(est)
         problem = _Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
+        record["shadow_censored"] = problem.censored
         step = max(contact.geometry.pixel_along_m, contact.geometry.pixel_across_m)
         searched: dict[str, tuple[dict[str, float], float, dict[str, Any]]] = {}
         cheap: dict[str, tuple[float, float]] = {}

@@ -19,9 +19,15 @@ Mines are truth objects of class cylinder, sphere or cone; the rest is clutter.
 ``mine_correct_class_rate``
     Detected mines whose decision is their true class / detected mines.
     ``mine_correct_class_rate_all`` divides by all mines (a miss counts wrong).
+``mine_call_rate``
+    Mines decided as any mine class (right or wrong class) / mines (a miss
+    counts as not called): the paper's "mines correctly labelled as simply
+    mine" (its section 4: "around 95 %"), the mine side of mine / not-mine.
 ``mine_not_mine_accuracy``
     Matched objects (mines and clutter) whose decision is on the right side of
-    mine / not-mine (decision ``clutter`` = not mine) / matched objects.
+    mine / not-mine (decision ``clutter`` = not mine) / matched objects. Unlike
+    ``mine_call_rate`` it counts clutter too, so it moves with
+    ``clutter_rejection`` and the survey's share of clutter.
 ``clutter_rejection``
     Matched clutter objects decided ``clutter`` / matched clutter objects.
 ``false_targets_per_km2``
@@ -253,6 +259,7 @@ def _metrics(
         "mine_detection_rate": _ratio(n_mine_det, n_mine_opportunities),
         "mine_correct_class_rate": _ratio(correct.sum(), n_mine_det),
         "mine_correct_class_rate_all": _ratio(correct.sum(), n_mine_opportunities),
+        "mine_call_rate": _ratio(np.sum(m_mine & mine_call), n_mine_opportunities),
         "mine_not_mine_accuracy": _ratio(np.sum(mine_call == m_mine), len(matched_truth)),
         "clutter_rejection": _ratio(clutter_ok.sum(), np.sum(~m_mine)),
         "n_false": len(unmatched_decisions),
@@ -485,6 +492,7 @@ _ROWS: tuple[tuple[str, str, str], ...] = (
     ("mine_detection_rate", "mine detection rate", "{:.3f}"),
     ("mine_correct_class_rate", "mine correct class (of detected)", "{:.3f}"),
     ("mine_correct_class_rate_all", "mine correct class (of all)", "{:.3f}"),
+    ("mine_call_rate", "mines called a mine (of all)", "{:.3f}"),
     ("mine_not_mine_accuracy", "mine/not-mine accuracy", "{:.3f}"),
     ("clutter_rejection", "clutter rejection", "{:.3f}"),
     ("false_targets_per_km2", "false targets per km2", "{:.2f}"),

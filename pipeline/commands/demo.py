@@ -24,9 +24,16 @@ from pipeline.commands.run import add_execution_arguments, config_from_args, exe
 __all__ = ["QUALITY_BARS", "add_arguments", "quality_lines", "run", "simulated_survey"]
 
 #: (label, metric of the fused score, comparison, bar) printed after the score.
+#: The bars raise the paper's single-view figures (section 4: over 85 % of mines
+#: of the right class, around 95 % of mines "labelled as simply mine", over 50 %
+#: of clutter rejected), so the mine / not-mine bar is on the mines called a mine
+#: (``mine_call_rate``). The accuracy over mines and clutter together
+#: (``mine_not_mine_accuracy``) is printed beside it: it cannot exceed about
+#: 0.86 while clutter rejection is at its own bar of 0.70 (the demo survey is
+#: ~45 % clutter), so a 0.97 bar on it would make the clutter bar moot.
 QUALITY_BARS: tuple[tuple[str, str, str, float], ...] = (
     ("fused correct class of mines", "mine_correct_class_rate_all", ">=", 0.90),
-    ("fused mine / not-mine", "mine_not_mine_accuracy", ">=", 0.97),
+    ("fused mines called a mine", "mine_call_rate", ">=", 0.97),
     ("fused clutter rejection", "clutter_rejection", ">=", 0.70),
     ("fused localisation median (m)", "localisation_median_m", "<=", 1.5),
 )
@@ -94,9 +101,17 @@ def quality_lines(score: dict[str, Any]) -> list[str]:
         ok = value is not None and (value >= bar if op == ">=" else value <= bar)
         shown = "n/a" if value is None else f"{value:.3f}"
         lines.append(f"  {label:32s} {shown:>7s} (bar {op} {bar:g}) {'met' if ok else 'NOT met'}")
+    accuracy = fused.get("mine_not_mine_accuracy")
+    shown = "n/a" if accuracy is None else f"{accuracy:.3f}"
+    lines.append(f"  {'(mine / not-mine over all objects':32s} {shown:>7s})")
     better = [
         key
-        for key in ("mine_correct_class_rate_all", "mine_not_mine_accuracy", "clutter_rejection")
+        for key in (
+            "mine_correct_class_rate_all",
+            "mine_call_rate",
+            "mine_not_mine_accuracy",
+            "clutter_rejection",
+        )
         if fused.get(key) is not None and single.get(key) is not None and fused[key] > single[key]
     ]
     lines.append(f"  fused better than single view on: {', '.join(better) or 'none'}")

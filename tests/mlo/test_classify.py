@@ -148,6 +148,35 @@ def test_initial_height_from_shadow_length():
     assert est.major_m > est.minor_m and est.elongation > 1
 
 
+def test_shadow_cut_by_the_swath_end_is_matched_as_cut():
+    # A sphere whose shadow runs past the last recorded column (NaN beyond, the swath's
+    # far end): the synthetic shadows are cut at the same column, so the fit still finds
+    # the sphere. The same cut mask with the columns recorded (a shadow that really ends
+    # there) is a lower object.
+    params = {"radius_m": 0.5, "burial_m": 0.1}
+    full = _own_model_contact("sphere", params)
+    cols = np.flatnonzero(full.shadow_mask.any(axis=0))
+    cut = int(0.5 * (cols[0] + cols[-1]))
+    shadow = full.shadow_mask.copy()
+    shadow[:, cut:] = False
+    snippet = full.snippet.copy()
+    snippet[:, cut:] = np.nan
+    censored = classify_contact(dataclasses.replace(full, shadow_mask=shadow, snippet=snippet))
+    short = classify_contact(dataclasses.replace(full, shadow_mask=shadow))
+    assert censored.info["classify"]["shadow_censored"]
+    assert not short.info["classify"]["shadow_censored"]
+    assert not classify_contact(full).info["classify"]["shadow_censored"]
+    fit = censored.fits["sphere"]
+    assert fit.hausdorff_m <= 0.15
+    assert fit.params["radius_m"] == pytest.approx(0.5, abs=0.15)
+
+    def top(f):
+        return f.params["radius_m"] * 2 - f.params["burial_m"]
+
+    assert top(fit) == pytest.approx(0.9, abs=0.15)
+    assert top(short.fits["sphere"]) < top(fit) - 0.2
+
+
 def test_ties_go_to_the_most_mine_like(cylinder_contact):
     est = initial_estimates(cylinder_contact)
     problem = _Problem(cylinder_contact, est, crop_margin_m=1.0, pad_px=8)

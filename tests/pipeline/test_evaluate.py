@@ -129,6 +129,7 @@ HEADLINE = (
     "mine_detection_rate",
     "mine_correct_class_rate",
     "mine_correct_class_rate_all",
+    "mine_call_rate",
     "mine_not_mine_accuracy",
     "clutter_rejection",
 )
@@ -188,6 +189,7 @@ def test_missing_and_extra_targets(tmp_path):
     assert fused["mine_detection_rate"] == pytest.approx(3 / 4)
     assert fused["mine_correct_class_rate"] == 1.0
     assert fused["mine_correct_class_rate_all"] == pytest.approx(3 / 4)
+    assert fused["mine_call_rate"] == pytest.approx(3 / 4)  # a missed mine is not called
     assert fused["n_false"] == 2
     assert fused["false_targets_per_km2"] == pytest.approx(4.0)
     assert fused["false_mine_targets_per_km2"] == pytest.approx(2.0)
@@ -203,6 +205,8 @@ def test_wrong_decisions(tmp_path):
     assert fused["mine_correct_class_rate"] == pytest.approx(2 / 4)
     # O003 (mine called clutter) and O004 (clutter called mine) are wrong of 6.
     assert fused["mine_not_mine_accuracy"] == pytest.approx(4 / 6)
+    # O001 called sphere is still called a mine; O003 called clutter is not.
+    assert fused["mine_call_rate"] == pytest.approx(3 / 4)
     assert fused["clutter_rejection"] == pytest.approx(1 / 2)
     assert fused["confusion"]["cylinder"]["sphere"] == 1
     # Parameter errors only over mines with the correct class (O002, O005).
