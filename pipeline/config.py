@@ -12,6 +12,10 @@ A configuration file has one table per stage, each optional, each key optional
     [fuse]
     rule = "yager"
 
+TOML has no null: a key whose default is a value but that may be turned off
+(documented "None for none", e.g. ``[fuse] nadir_cot``) takes the string
+``"none"`` for None, and :meth:`PipelineConfig.to_toml` writes it so.
+
 Unknown sections, unknown keys and values of the wrong type are refused with a
 :class:`~mlo.errors.ConfigError` that names the file and lists the valid keys
 or values. Every section has a stable content hash (:meth:`PipelineConfig.section_hash`)
@@ -95,6 +99,14 @@ class Section:
             if problem is not None:
                 msg = f"[{self.name}] {f.name} = {value!r}: {problem}"
                 raise ConfigError(msg)
+
+    @classmethod
+    def nullable(cls, key: str) -> bool:
+        """Whether ``key`` may be None (its annotation admits None)."""
+        tp = typing.get_type_hints(cls)[key]
+        return typing.get_origin(tp) in (typing.Union, types.UnionType) and type(
+            None
+        ) in typing.get_args(tp)
 
     @classmethod
     def valid_keys(cls) -> list[str]:
@@ -437,9 +449,9 @@ class FuseConfig(Section):
     ----------
     rule : {"dempster", "yager", "dubois_prade"}, default "dempster"
         Combination rule.
-    discounting : {"range", "grazing", "fit"} or None, default None
+    discounting : {"range", "grazing", "fit"} or None, default "grazing"
         Per-view reliability discounting (:func:`pipeline.fuse.view_reliability`);
-        None (absent from the file) for none.
+        ``"none"`` in a file for none.
     alpha_min : float, default 0.5
         Floor of the per-view reliabilities when discounting.
     view_sigma_m : float, default 1.6
@@ -466,7 +478,7 @@ class FuseConfig(Section):
         Farthest such range; None: the narrowest swath of the survey's legs.
     min_height_m : float or None, default 0.3
         Smallest visible height of a plausible mine, metres: lower targets get
-        clutter evidence (:func:`pipeline.fuse.low_height_mass`); None for none.
+        clutter evidence (:func:`pipeline.fuse.low_height_mass`); ``"none"`` for none.
     height_ramp_m : float, default 0.05
         Ramp of that height plausibility, metres.
     height_weight : float, default 0.999
@@ -475,14 +487,14 @@ class FuseConfig(Section):
         Mine-class reliability of a view whose shadow height is at most 0.4 x its
         target's (:func:`pipeline.fuse.truncation_reliability`): such a view still
         tells mine from clutter but not which mine; 1 turns the discount off.
-    nadir_cot : float or None, default 0.5
+    nadir_cot : float or None, default 1.0
         Views nearer nadir than this ground range / altitude tell mine from clutter
-        but not which mine (:func:`pipeline.fuse.fuse_targets`); None for none.
+        but not which mine (:func:`pipeline.fuse.fuse_targets`); ``"none"`` for none.
     """
 
     name: ClassVar[str] = "fuse"
     rule: Literal["dempster", "yager", "dubois_prade"] = _kw("dempster")
-    discounting: Literal["range", "grazing", "fit"] | None = _kw(None)
+    discounting: Literal["range", "grazing", "fit"] | None = _kw("grazing")
     alpha_min: float = _kw(0.5, ge=0.0, le=1.0)
     view_sigma_m: float = _kw(1.6, gt=0.0)
     false_alarms: Literal["evidence", "drop"] = _pipeline("evidence")
@@ -495,7 +507,7 @@ class FuseConfig(Section):
     height_ramp_m: float = _kw(0.05, gt=0.0)
     height_weight: float = _kw(0.999, ge=0.0, le=0.999999)
     truncation_floor: float = _kw(0.2, ge=0.0, le=1.0)
-    nadir_cot: float | None = _kw(0.5, gt=0.0)
+    nadir_cot: float | None = _kw(1.0, gt=0.0)
 
 
 @dataclass(frozen=True)
@@ -609,6 +621,10 @@ class PipelineConfig:
                 valid = section_cls.valid_keys() or "none (the stage uses its module defaults)"
                 msg = f"[{name}] unknown key(s) {bad}; valid keys: {valid}"
                 raise ConfigError(msg, path=path)
+            values = {
+                k: None if v == "none" and section_cls.nullable(k) else v
+                for k, v in values.items()
+            }
             try:
                 sections[name] = section_cls(**values)
             except ConfigError as exc:
@@ -635,13 +651,20 @@ class PipelineConfig:
         return {name: getattr(self, name).to_dict() for name in SECTIONS}
 
     def to_toml(self) -> str:
-        """The configuration as TOML text (keys whose value is None are left out)."""
+        """The configuration as TOML text.
+
+        A key whose value is None is left out when None is its default, and written
+        as ``"none"`` when it is not (so that reading the text back gives None).
+        """
         lines: list[str] = []
         for name, values in self.to_dict().items():
             lines.append(f"[{name}]")
+            defaults = SECTIONS[name]().to_dict()
             for key, value in values.items():
                 if value is not None:
                     lines.append(f"{key} = {_toml_value(value)}")
+                elif defaults[key] is not None:
+                    lines.append(f'{key} = "none"')
             lines.append("")
         return "\n".join(lines)
 

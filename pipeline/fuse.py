@@ -16,7 +16,10 @@ lengths): a target lower than any plausible ground mine is clutter
 
 The same height also tells which views saw all of the object's shadow: a view
 whose own height estimate is well below the target's saw a truncated shadow and
-is discounted (:func:`truncation_reliability`, on by default). Measured on
+is discounted (:func:`truncation_reliability`, on by default). So is every view
+by its grazing geometry (``discounting="grazing"``, :func:`view_reliability`)
+and, for which mine it saw, every view nearer nadir than its altitude
+(``nadir_cot``); both on by default, see :func:`fuse_targets`. Measured on
 calibration surveys (seeds 101-108 of :func:`mlo.sim.simulate.survey_spec`,
 disjoint from the benchmark's), with two options that are off by default
 because their gains there were below what those surveys resolve:
@@ -778,7 +781,7 @@ def fuse_targets(
     y: Any,
     *,
     rule: str = "dempster",
-    discounting: str | Callable[[Contact], float] | None = None,
+    discounting: str | Callable[[Contact], float] | None = "grazing",
     alpha_min: float = 0.5,
     view_sigma_m: float = 1.6,
     covering_legs: Callable[[np.ndarray, np.ndarray], list[set[str]]] | None = None,
@@ -792,7 +795,7 @@ def fuse_targets(
     truncation_floor: float = 0.2,
     consistency: Sequence[str] = (),
     consistency_sigma: Mapping[str, tuple[float, float]] | None = None,
-    nadir_cot: float | None = 0.5,
+    nadir_cot: float | None = 1.0,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
@@ -807,8 +810,18 @@ def fuse_targets(
         Projected positions of the views, metres.
     rule : {"dempster", "yager", "dubois_prade"}, default "dempster"
         Combination rule (:func:`mlo.evidence.combine_many`).
-    discounting : {"range", "grazing", "fit"}, callable or None, default None
-        Per-view reliability discounting (see :func:`view_reliability`).
+    discounting : {"range", "grazing", "fit"}, callable or None, default "grazing"
+        Per-view reliability discounting (see :func:`view_reliability`). The
+        default, with ``nadir_cot`` 1.0, was measured against no discounting and
+        ``nadir_cot`` 0.5 (the former defaults) on simulated surveys, each object's
+        fused decision paired across the two: on calibration surveys 101-112 mines
+        of the correct class 130 -> 137 of 156 (7 right that were wrong, none
+        wrong that was right), clutter rejection 68 -> 68 of 132, false mine calls
+        36.7 -> 27.0 per km2; on the 5 surveys of ``python -m benchmarks pipeline``,
+        which the choice did not see, 52 -> 53 of 65 (2 right, 1 wrong), clutter
+        25 -> 24 of 55. Pooled: 9 against 1 (sign test p = 0.02). Each alone on
+        the calibration surveys: 5 against 1 (grazing), 3 against 0 (nadir_cot
+        1.0); ``nadir_cot`` 1.5 with grazing gave the same decisions as 1.0.
     alpha_min : float, default 0.5
         Floor of the named reliabilities.
     view_sigma_m : float, default 1.6
@@ -865,17 +878,19 @@ def fuse_targets(
         unchanged by it; ``("sphere", "cylinder")`` with the truncation discount
         0.808 / 0.781. Only the truncation discount is on by default: the other gains
         are one target in 104 mines, below what these surveys can resolve.
-    nadir_cot : float or None, default 0.5
+    nadir_cot : float or None, default 1.0
         A classified view nearer nadir than this, ``ground_range / altitude <
-        nadir_cot`` (grazing steeper than 63 degrees at 0.5), says nothing about which
+        nadir_cot`` (grazing steeper than 45 degrees at 1.0), says nothing about which
         mine it saw (:func:`discount_mine_class` with reliability 0), only mine or
-        clutter: there a 0.5 m object's shadow is under a quarter of a metre, a few
-        pixels that every shape fits, and the classifier's call comes from the cheap
-        factors alone. 0.5 is the nadir gap of ``benchmarks.detect``, not fitted.
-        On calibration surveys 101-106 (with the detector's thin pass): mines of the
-        correct class 0.769 -> 0.795 (cones 14 -> 17 of 24, spheres 23 -> 22),
-        mine-not-mine and clutter rejection unchanged, false mine calls 34.6 -> 27.0
-        per km2. None for no such discount.
+        clutter: there a 0.5 m object's shadow is under half a metre, a few pixels
+        that most shapes fit (views at ground ranges under 8 m, about the altitude,
+        chose the right class for 40 % of the mines of calibration surveys 101-112,
+        against 75 % at 8-15 m and 85 % at 15-35 m). The former default 0.5 was
+        the nadir gap of ``benchmarks.detect``; on calibration surveys 101-106 it
+        raised mines of the correct class from 0.769 to 0.795 over no such discount,
+        false mine calls 34.6 -> 27.0 per km2. 1.0 (ground range under the
+        altitude), with the grazing discount: see ``discounting``. None for no such
+        discount.
 
     Returns
     -------

@@ -9,7 +9,9 @@
     ``legs`` and ``contact_ids`` (``;``-separated).
 ``contacts.csv``
     One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
-    then ``pl_*``, ``side, ping, ground_range_m, false_alarm``, ``error`` (why the
+    then ``pl_*``, ``side, ping, ground_range_m, object_ground_range_m, false_alarm``,
+    ``mine_log_lr`` (extraction's mine-against-seabed evidence,
+    :func:`mlo.extract.contacts.mine_log_lr`; flagged below its threshold), ``error`` (why the
     classifier refused the contact, if it did: such a contact has no mass and no
     target), and per class
     ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``<class>_omega_par``,
@@ -348,6 +350,9 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
                 "ground_range_m": float(c.ground_range_m),
                 "object_ground_range_m": float(c.object_ground_range_m),
                 "false_alarm": c.false_alarm or "",
+                "mine_log_lr": float(
+                    c.info.get("extract", {}).get("sizes", {}).get("log_lr", np.nan)
+                ),
                 "error": _error_text(c.info.get("classify_error")),
             }
         )

@@ -99,6 +99,24 @@ def test_to_toml_round_trips():
     assert again == config
 
 
+
+def test_none_turns_off_a_key_with_a_default(tmp_path):
+    # TOML has no null: "none" is None for a key that admits None, and to_toml writes it.
+    path = tmp_path / "c.toml"
+    path.write_text('[fuse]\ndiscounting = "none"\nnadir_cot = "none"\nmin_height_m = "none"\n')
+    config = PipelineConfig.from_toml(path)
+    assert config.fuse.discounting is None and config.fuse.nadir_cot is None
+    assert config.fuse.min_height_m is None
+    assert PipelineConfig().fuse.discounting == "grazing"
+    text = config.to_toml()
+    assert 'discounting = "none"' in text and 'nadir_cot = "none"' in text
+    assert PipelineConfig.from_dict(tomllib.loads(text)) == config
+    # a key whose default is None stays out of the text; "none" is refused where None is not valid
+    assert "coverage_max_range_m" not in PipelineConfig().to_toml()
+    path.write_text('[fuse]\nrule = "none"\n')
+    with pytest.raises(ConfigError, match="must be one of"):
+        PipelineConfig.from_toml(path)
+
 def test_kwargs_leave_out_pipeline_only_fields():
     config = PipelineConfig()
     assert "batches_per_leg" not in config.classify.kwargs()

@@ -36,7 +36,7 @@ def make_contact(
     lon=-3.0,
     side="starboard",
     heading=0.0,
-    ground_range=26.25,  # cot(grazing) 2.625: the best-measured geometry, reliability 1
+    ground_range=30.0,  # cot(grazing) 3: grazing reliability 1 (the default discounting)
     altitude=10.0,
     params=None,
 ) -> Contact:
@@ -202,6 +202,7 @@ def test_discounting_by_grazing_fit_and_callable():
         [0.0, 0.0],
         discounting=lambda c: 0.3,
         view_accuracy=None,
+        nadir_cot=None,
     )
     expected, _ = ev.combine(ev.discount(steep.mass, 0.3), ev.discount(shallow.mass, 0.3))
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
@@ -366,7 +367,9 @@ def test_views_are_discounted_by_their_geometry():
     far = make_contact("b-1", "b", (0, 0.9, 0), ground_range=70.0)
     alpha = geometry_reliability(far)
     table = VIEW_ACCURACY_BY_COT
-    (t,) = fuse_targets([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], view_accuracy=table)
+    (t,) = fuse_targets(
+        [near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting=None, view_accuracy=table
+    )
     expected, _ = ev.combine(near.mass, ev.discount(far.mass, alpha))
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     assert t.info["reliability"] == pytest.approx([1.0, alpha])
@@ -377,7 +380,8 @@ def test_views_are_discounted_by_their_geometry():
         [far, flagged], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting="range", view_accuracy=table
     )
     assert t.info["reliability"] == pytest.approx([0.5 * alpha, 0.5])
-    (t,) = fuse_targets([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0])  # off by default
+    # off by default (the default grazing discount trusts both views fully)
+    (t,) = fuse_targets([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting=None)
     np.testing.assert_allclose(t.mass, ev.combine(near.mass, far.mass)[0], atol=1e-12)
     with pytest.raises(FusionError, match="accuracy must be"):
         fuse_targets([near], [0], [0.0], [0.0], view_accuracy=((1.0, 0.0), (0.9, 0.9)))
@@ -527,19 +531,25 @@ def test_view_near_nadir_tells_mine_from_clutter_not_which_mine():
     far = make_contact("f", "lf", (0.0, 0.0, 0.6))
     steep = make_contact("n", "ln", (0.0, 0.95, 0.0), ground_range=3.0)
     x = np.zeros(2)
-    (plain,) = fuse_targets([far, steep], [0, 0], x, x, nadir_cot=None)
-    (t,) = fuse_targets([far, steep], [0, 0], x, x)
+    (plain,) = fuse_targets([far, steep], [0, 0], x, x, discounting=None, nadir_cot=None)
+    (t,) = fuse_targets([far, steep], [0, 0], x, x, discounting=None)
     assert plain.decision != "cone"
     assert t.decision == "cone"
     assert t.info["class_reliability"] == pytest.approx([1.0, 0.0])
     expected, _ = ev.combine_many([far.mass, discount_mine_class(steep.mass, 0.0)])
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
-    assert t.provenance[0]["params"]["nadir_cot"] == 0.5
+    assert t.provenance[0]["params"]["nadir_cot"] == 1.0
     with pytest.raises(FusionError, match="nadir_cot"):
         fuse_targets([far], [0], x[:1], x[:1], nadir_cot=0.0)
     # what the steep view says against clutter is kept
     clutter = ev.mass_from_dict({"clutter": 0.8, "Theta": 0.2})
     steep_clutter = make_contact("n2", "ln", mass=clutter, ground_range=3.0)
-    (c,) = fuse_targets([steep_clutter], [0], x[:1], x[:1])
+    (c,) = fuse_targets([steep_clutter], [0], x[:1], x[:1], discounting=None)
     assert c.decision == "clutter"
     np.testing.assert_allclose(c.mass, clutter, atol=1e-12)
+    # with the default grazing discount too, the steep view is half trusted
+    (d,) = fuse_targets([steep_clutter], [0], x[:1], x[:1])
+    np.testing.assert_allclose(d.mass, ev.discount(clutter, 0.5), atol=1e-12)
+    # a view nearer nadir than its altitude but beyond 0.5 of it, by default
+    mid = make_contact("m", "lm", (0.0, 0.95, 0.0), ground_range=7.0)
+    assert fuse_targets([mid], [0], x[:1], x[:1])[0].info["class_reliability"] == [0.0]

@@ -71,7 +71,8 @@ def test_run_survey_threads(tmp_path):
 
 def test_false_alarms_as_evidence_or_dropped(tmp_path):
     paths = fk.survey(tmp_path)
-    config = _no_cache().replace(fuse={"false_alarm_weight": 0.5})
+    # "none": no per-view discounting, so the three supports combine as they are
+    config = _no_cache().replace(fuse={"false_alarm_weight": 0.5, "discounting": "none"})
     run_survey(paths, tmp_path / "a", config, stages=fk.FAKE_LEG_STAGES)
     t = pd.read_csv(tmp_path / "a" / "targets.csv")
     flagged = t[t["contact_ids"].str.contains("s0003")].iloc[0]
