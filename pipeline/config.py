@@ -622,8 +622,7 @@ class PipelineConfig:
                 msg = f"[{name}] unknown key(s) {bad}; valid keys: {valid}"
                 raise ConfigError(msg, path=path)
             values = {
-                k: None if v == "none" and section_cls.nullable(k) else v
-                for k, v in values.items()
+                k: None if v == "none" and section_cls.nullable(k) else v for k, v in values.items()
             }
             try:
                 sections[name] = section_cls(**values)

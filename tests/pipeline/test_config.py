@@ -99,7 +99,6 @@ def test_to_toml_round_trips():
     assert again == config
 
 
-
 def test_none_turns_off_a_key_with_a_default(tmp_path):
     # TOML has no null: "none" is None for a key that admits None, and to_toml writes it.
     path = tmp_path / "c.toml"
@@ -116,6 +115,7 @@ def test_none_turns_off_a_key_with_a_default(tmp_path):
     path.write_text('[fuse]\nrule = "none"\n')
     with pytest.raises(ConfigError, match="must be one of"):
         PipelineConfig.from_toml(path)
+
 
 def test_kwargs_leave_out_pipeline_only_fields():
     config = PipelineConfig()
