@@ -876,13 +876,14 @@ def fuse_targets(
         ``view_accuracy=VIEW_ACCURACY_BY_COT`` 0.798 / 0.771 / 0.591;
         ``consistency=("sphere",)`` with either discounting 0.817, mine-not-mine
         unchanged by it; ``("sphere", "cylinder")`` with the truncation discount
-        0.808 / 0.781. Only the truncation discount is on by default: the other gains
-        are one target in 104 mines, below what these surveys can resolve.
+        0.808 / 0.781. Of these only the truncation discount is on by default (the
+        grazing discount and ``nadir_cot`` 1.0, measured later, are too): the other
+        gains are one target in 104 mines, below what these surveys can resolve.
     nadir_cot : float or None, default 1.0
         A classified view nearer nadir than this, ``ground_range / altitude <
         nadir_cot`` (grazing steeper than 45 degrees at 1.0), says nothing about which
         mine it saw (:func:`discount_mine_class` with reliability 0), only mine or
-        clutter: there a 0.5 m object's shadow is under half a metre, a few pixels
+        clutter: there a 0.5 m object's shadow is at most about half a metre, a few pixels
         that most shapes fit (views at ground ranges under 8 m, about the altitude,
         chose the right class for 40 % of the mines of calibration surveys 101-112,
         against 75 % at 8-15 m and 85 % at 15-35 m). The former default 0.5 was
