@@ -308,11 +308,38 @@ def _icm(
 
 
 def segment_full(
+    image: np.ndarray, *, data_window: int | tuple[int, int] = DATA_WINDOW, **params: Any
+) -> SegmentResult:
+    """Segment one ground-range image into shadow, background and highlight.
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_rows, n_cols)
+        Rows are pings, columns ground range increasing away from the sonar.
+        Any positive intensity scale (it is divided by its median). NaN = no data.
+    data_window : int or (int, int)
+        Side (pixels, odd), or (rows, columns) of the window whose log-likelihoods are
+        summed for the data term (a multi-look data term; 1 = single pixel). Default 3.
+        A window one column wide, ``(3, 1)``, averages along track only: it keeps a
+        highlight one pixel deep in range, or a shadow three pings wide, that a square
+        window averages into the seabed (see ``thin_pass`` of :func:`mlo.detect.detect`).
+    **params
+        The other tuning parameters, keyword-only, with their defaults and meaning in
+        :func:`segment_passes` (``n_iter``, ``beta``, ``class_prior``, ...).
+
+    Returns
+    -------
+    SegmentResult
+    """
+    return segment_passes(image, (data_window,), **params)[0]
+
+
+def segment_passes(
     image: np.ndarray,
+    data_windows: Sequence[int | tuple[int, int]],
     *,
     n_iter: int = 3,
     n_sweeps: int = 4,
-    data_window: int | tuple[int, int] = DATA_WINDOW,
     beta: float = 1.5,
     class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
     init_window: int = 5,
@@ -328,24 +355,24 @@ def segment_full(
     min_class_px: int = 20,
     background_block: int = 0,
     background_clip: tuple[float, float] = (0.5, 2.0),
-) -> SegmentResult:
-    """Segment one ground-range image into shadow, background and highlight.
+) -> list[SegmentResult]:
+    """Segment one image once per data window, sharing the rest of the work.
+
+    The normalisation, the initial labels and the checks are done once; each window
+    then fits the class laws and runs ICM from the same initial labels, so each result
+    is what :func:`segment_full` gives with that ``data_window``.
 
     Parameters
     ----------
     image : ndarray, shape (n_rows, n_cols)
         Rows are pings, columns ground range increasing away from the sonar.
         Any positive intensity scale (it is divided by its median). NaN = no data.
+    data_windows : sequence of int or (int, int)
+        At least one ``data_window`` of :func:`segment_full`.
     n_iter : int
         Rounds of (fit the class laws, run ICM). Default 3.
     n_sweeps : int
         Full ICM sweeps (both checkerboard colours) per round. Default 4.
-    data_window : int or (int, int)
-        Side (pixels, odd), or (rows, columns) of the window whose log-likelihoods are
-        summed for the data term (a multi-look data term; 1 = single pixel). Default 3.
-        A window one column wide, ``(3, 1)``, averages along track only: it keeps a
-        highlight one pixel deep in range, or a shadow three pings wide, that a square
-        window averages into the seabed (see ``thin_pass`` of :func:`mlo.detect.detect`).
     beta : float
         Potts weight per agreeing 4-neighbour. Default 1.5.
     class_prior : tuple of 3 floats
@@ -382,59 +409,8 @@ def segment_full(
 
     Returns
     -------
-    SegmentResult
-    """
-    return segment_passes(
-        image,
-        (data_window,),
-        n_iter=n_iter,
-        n_sweeps=n_sweeps,
-        beta=beta,
-        class_prior=class_prior,
-        init_window=init_window,
-        init_p=init_p,
-        init_shadow=init_shadow,
-        init_highlight=init_highlight,
-        shadow_max_ratio=shadow_max_ratio,
-        highlight_min_ratio=highlight_min_ratio,
-        gamma_shadow=gamma_shadow,
-        gamma_highlight=gamma_highlight,
-        shadow_gap_px=shadow_gap_px,
-        lookahead_px=lookahead_px,
-        min_class_px=min_class_px,
-        background_block=background_block,
-        background_clip=background_clip,
-    )[0]
-
-
-def segment_passes(
-    image: np.ndarray,
-    data_windows: Sequence[int | tuple[int, int]],
-    *,
-    n_iter: int = 3,
-    n_sweeps: int = 4,
-    beta: float = 1.5,
-    class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
-    init_window: int = 5,
-    init_p: float = 1e-4,
-    init_shadow: float = 0.6,
-    init_highlight: float = 2.0,
-    shadow_max_ratio: float = 0.7,
-    highlight_min_ratio: float = 2.5,
-    gamma_shadow: float = 2.0,
-    gamma_highlight: float = 2.0,
-    shadow_gap_px: int = 4,
-    lookahead_px: int = 15,
-    min_class_px: int = 20,
-    background_block: int = 0,
-    background_clip: tuple[float, float] = (0.5, 2.0),
-) -> list[SegmentResult]:
-    """:func:`segment_full` once per data window, sharing the rest of the work.
-
-    The normalisation, the initial labels and the checks are those of one call; each
-    window then fits the class laws and runs ICM from the same initial labels, so each
-    result is what :func:`segment_full` gives with that ``data_window`` (the other
-    parameters are its own). Returns one :class:`SegmentResult` per window.
+    list of SegmentResult
+        One per data window, in order.
     """
     img = np.asarray(image)
     if img.ndim != 2:
@@ -464,9 +440,15 @@ def segment_passes(
     labels = np.full(x.shape, BACKGROUND, dtype=np.uint8)
     vals = x[valid]
     pos = vals[vals > 0]
+
+    def degenerate(why: str, scale: float) -> list[SegmentResult]:
+        # all background with the default laws, one result per window
+        return [
+            SegmentResult(labels.copy(), _DEFAULT_LAWS, scale, {"degenerate": why}) for _ in windows
+        ]
+
     if pos.size < min_class_px:
-        info = {"degenerate": "too few positive pixels"}
-        return [SegmentResult(labels.copy(), _DEFAULT_LAWS, 1.0, dict(info)) for _ in windows]
+        return degenerate("too few positive pixels", 1.0)
     scale = float(np.median(pos)) if np.median(vals) > 0 else float(pos.mean())
     x /= scale
     if background_block > 0:
@@ -476,8 +458,7 @@ def segment_passes(
     np.maximum(x, 1e-3, out=x, where=valid)
     x[~valid] = 1.0
     if float(np.ptp(x[valid])) == 0.0:
-        info = {"degenerate": "constant image"}
-        return [SegmentResult(labels.copy(), _DEFAULT_LAWS, scale, dict(info)) for _ in windows]
+        return degenerate("constant image", scale)
     logx = np.log(x)
     validf = valid.astype(np.float32)
     count = _box_sum(validf, init_window)
