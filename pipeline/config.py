@@ -490,6 +490,11 @@ class FuseConfig(Section):
     nadir_cot : float or None, default 1.0
         Views nearer nadir than this ground range / altitude tell mine from clutter
         but not which mine (:func:`pipeline.fuse.fuse_targets`); ``"none"`` for none.
+    joint_weight : float or None, default 0.9
+        Weight of the joint-fit evidence for a cylinder seen from several aspects
+        (:func:`pipeline.fuse.joint_cylinder_mass`); ``"none"`` for none.
+    joint_min_span_deg : float, default 30.0
+        Least spread of a target's view headings (as axes) for a joint fit.
     """
 
     name: ClassVar[str] = "fuse"
@@ -508,6 +513,8 @@ class FuseConfig(Section):
     height_weight: float = _kw(0.999, ge=0.0, le=0.999999)
     truncation_floor: float = _kw(0.2, ge=0.0, le=1.0)
     nadir_cot: float | None = _kw(1.0, gt=0.0)
+    joint_weight: float | None = _kw(0.9, ge=0.0, le=0.999999)
+    joint_min_span_deg: float = _kw(30.0, ge=0.0, le=90.0)
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ from mlo.provenance import provenance_record
 __all__ = [
     "CONSISTENCY_SIGMA",
     "DISCOUNTING",
+    "JOINT_RAMP_M",
     "VIEW_ACCURACY_BY_COT",
     "FusionError",
     "Target",
@@ -58,6 +59,7 @@ __all__ = [
     "fuse_position",
     "fuse_targets",
     "geometry_reliability",
+    "joint_cylinder_mass",
     "low_height_mass",
     "missed_view_mass",
     "swath_coverage",
@@ -771,6 +773,115 @@ def consistency_mass(
     return m
 
 
+#: Margin ramp of :func:`joint_cylinder_mass`: (no support, full support), metres.
+JOINT_RAMP_M: tuple[float, float] = (0.04, 0.10)
+
+
+def _aspect_span(contacts: Sequence[Contact]) -> float:
+    """Largest difference of the views' headings as axes (degrees, in [0, 90])."""
+    h = np.array([c.geometry.heading_deg for c in contacts], dtype=np.float64)
+    d = np.abs((h[:, None] - h[None, :] + 90.0) % 180.0 - 90.0)
+    return float(d.max()) if h.size else 0.0
+
+
+def _check_joint_options(weight: float, ramp_m: tuple[float, float], span: float = 0.0) -> None:
+    ok_ramp = len(ramp_m) == 2 and all(np.isfinite(v) for v in ramp_m) and ramp_m[1] > ramp_m[0]
+    if not (0.0 <= weight < 1.0 and ok_ramp and 0.0 <= span <= 90.0):
+        msg = (
+            "joint fit evidence needs 0 <= weight < 1, a margin ramp (lo, hi) with lo < hi "
+            f"and a heading span in [0, 90] degrees; got {weight!r}, {ramp_m!r}, {span!r}"
+        )
+        raise FusionError(msg)
+
+
+def joint_cylinder_mass(
+    fits: Mapping[str, Any],
+    *,
+    ramp_m: tuple[float, float] = JOINT_RAMP_M,
+    weight: float = 0.9,
+) -> tuple[np.ndarray, float]:
+    """Support for {cylinder} from joint fits (:func:`mlo.joint.joint_fits`) of a target.
+
+    The margin ``min(J_sphere, J_cone) - J_cylinder`` of the joint fits' mean
+    Hausdorff distances: how much better one elongated cylinder with one axis
+    explains all the views than one sphere or one cone. A simple support
+    function ``{cylinder: s, Theta: 1 - s}`` with ``s = weight x ramp(margin) x
+    omega_par`` of the joint cylinder's radius and length
+    (:func:`mlo.classify.omega_par`: a pipe or log fitted at its length gets none).
+
+    Measured on calibration surveys 101-112 (joint fits of every target with two
+    or more views at ground range >= altitude from headings >= 30 degrees apart,
+    as :func:`fuse_targets` makes them): margin above 0.04 m for 56 of 59 cylinder
+    mines (9 of the 10 whose views' fused decision was not cylinder) and 6 of 94
+    sphere and cone mines, above 0.06 m for 1 of 94; hence the ramp 0.04-0.10 m.
+
+    Returns
+    -------
+    mass : ndarray, shape (16,)
+    margin : float
+        The margin, metres (NaN when a fit found no shadow-casting candidate).
+    """
+    from mlo.classify import omega_par
+
+    _check_joint_options(weight, ramp_m)
+    lo, hi = ramp_m
+    others = min(fits["sphere"].distance_m, fits["cone"].distance_m)
+    own = fits["cylinder"].distance_m
+    margin = float(others - own) if np.isfinite(own) and np.isfinite(others) else float("nan")
+    if not np.isfinite(margin):
+        return evidence.vacuous(), margin
+    cyl = fits["cylinder"].params
+    plausible = float(omega_par("cylinder", {k: cyl[k] for k in ("radius_m", "length_m")}))
+    support = weight * float(_ramp(np.float64(margin), lo, hi)) * plausible
+    return evidence.mass_from_dict({"cylinder": support, "Theta": 1.0 - support}), margin
+
+
+def _joint_evidence(
+    group: Sequence[Contact],
+    decision: str,
+    *,
+    weight: float,
+    ramp_m: tuple[float, float],
+    min_cot: float | None,
+    min_span_deg: float,
+) -> tuple[dict[str, Any], np.ndarray | None, dict[str, float] | None]:
+    """Joint fits of one target and their evidence (see ``joint_weight`` of fuse_targets).
+
+    Returns the record for ``Target.info["joint_fit"]``, the mass (None when not
+    fitted or vacuous) and the joint cylinder's parameters as target parameters.
+    """
+    from mlo.joint import joint_fits, joint_views
+
+    if decision not in ("sphere", "cone"):
+        return {"skipped": f"decision {decision}: it only tells a cylinder from a sphere or cone"}, None, None
+    views = joint_views(group, min_cot=min_cot)
+    if len(views) < 2:
+        return {"skipped": f"{len(views)} view(s) to fit (two needed)"}, None, None
+    span = _aspect_span(views)
+    if span < min_span_deg:
+        return {"skipped": f"headings span {span:.0f} deg as axes (< {min_span_deg:g})"}, None, None
+    fits = joint_fits(views)
+    mass, margin = joint_cylinder_mass(fits, ramp_m=ramp_m, weight=weight)
+    cyl = fits["cylinder"].params
+    info = {
+        "views": list(fits["cylinder"].contact_ids),
+        "distance_m": {k: f.distance_m for k, f in fits.items()},
+        "margin_m": margin,
+        "support": float(mass[evidence.bit("cylinder")]),
+        "cylinder": dict(cyl),
+        "n_evaluated": int(sum(f.n_evaluated for f in fits.values())),
+    }
+    params = {
+        "radius_m": cyl["radius_m"],
+        "length_m": cyl["length_m"],
+        "orientation_deg": cyl["bearing_deg"],
+        "burial_m": cyl["burial_m"],
+    }
+    if mass[evidence.THETA] >= 1.0:
+        return info, None, params
+    return info, mass, params
+
+
 # ---------------------------------------------------------------------- fusion
 
 
@@ -796,6 +907,9 @@ def fuse_targets(
     consistency: Sequence[str] = (),
     consistency_sigma: Mapping[str, tuple[float, float]] | None = None,
     nadir_cot: float | None = 1.0,
+    joint_weight: float | None = 0.9,
+    joint_ramp_m: tuple[float, float] = JOINT_RAMP_M,
+    joint_min_span_deg: float = 30.0,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
@@ -892,6 +1006,16 @@ def fuse_targets(
         false mine calls 34.6 -> 27.0 per km2. 1.0 (ground range under the
         altitude), with the grazing discount: see ``discounting``. None for no such
         discount.
+    joint_weight : float or None, default 0.9
+        Joint-fit evidence (:func:`joint_cylinder_mass` with this weight and
+        ``joint_ramp_m``) for each target whose views' fused decision is sphere or
+        cone and that has two or more views fit to use (:func:`mlo.joint.joint_views`,
+        nearer nadir than ``nadir_cot`` excluded) from headings at least
+        ``joint_min_span_deg`` apart as axes (views from opposite headings see the
+        same aspect). It can only move such a target to cylinder; targets decided
+        cylinder or clutter are not fitted (recorded in ``info["joint_fit"]``).
+        When it decides cylinder, the target's parameters are the joint fit's.
+        None for none. See the module docstring for what it changed.
 
     Returns
     -------
@@ -960,6 +1084,9 @@ def fuse_targets(
         "truncation_ramp": None if truncation_ramp is None else list(truncation_ramp),
         "nadir_cot": nadir_cot,
         "truncation_floor": truncation_floor,
+        "joint_weight": joint_weight,
+        "joint_ramp_m": list(joint_ramp_m),
+        "joint_min_span_deg": joint_min_span_deg,
         "consistency": list(consistency),
         "consistency_sigma": {
             k: [float(v) for v in pair]
@@ -978,6 +1105,8 @@ def fuse_targets(
     _check_consistency_options(consistency, consistency_sigma)
     if truncation_ramp is not None:  # validates before any work
         truncation_reliability([], ramp=truncation_ramp, floor=truncation_floor)
+    if joint_weight is not None:  # validates before any work
+        _check_joint_options(joint_weight, joint_ramp_m, joint_min_span_deg)
     if nadir_cot is not None and not nadir_cot > 0:
         msg = f"nadir_cot must be positive or None, got {nadir_cot!r}"
         raise FusionError(msg)
@@ -1052,13 +1181,30 @@ def fuse_targets(
             if agreement[evidence.THETA] < 1.0:
                 views = np.concatenate([views, agreement[None]])
         mass, conflict = evidence.combine_many(views, rule=rule)
+        decision = evidence.decide(mass)
+        joint_info: dict[str, Any] = {"skipped": "off"}
+        joint_params: dict[str, float] | None = None
+        if joint_weight is not None:
+            joint_info, joint_mass, joint_params = _joint_evidence(
+                group,
+                str(decision),
+                weight=joint_weight,
+                ramp_m=joint_ramp_m,
+                min_cot=nadir_cot,
+                min_span_deg=joint_min_span_deg,
+            )
+            if joint_mass is not None:
+                views = np.concatenate([views, joint_mass[None]])
+                mass, conflict = evidence.combine_many(views, rule=rule)
+                decision = evidence.decide(mass)
         bel = evidence.singleton_beliefs(mass)
         pl = evidence.singleton_plausibilities(mass)
-        decision = evidence.decide(mass)
         fx, fy, flat, flon, sigma = position
         params: dict[str, float] = {}
         weights = np.zeros(len(idx))
-        if decision in CLASSES:
+        if decision == "cylinder" and joint_params is not None:
+            params = joint_params
+        elif decision in CLASSES:
             k = evidence.FRAME.index(decision)
             w = view_bel[idx, k]
             if not np.any(w > 0):
@@ -1087,6 +1233,7 @@ def fuse_targets(
                 "view_decisions": view_decisions,
                 "missed_legs": missed_legs,
                 "visible_height_m": height,
+                "joint_fit": joint_info,
             },
         )
         target.provenance.append(provenance_record("fuse", params_record))

@@ -1,0 +1,394 @@
+"""Joint fits: one shape with one set of dimensions for every view of an object.
+
+Each view's own fit (:mod:`mlo.classify`) chooses the dimensions, and the
+cylinder's axis, that best explain that view alone. A real object has one set of
+dimensions and one axis bearing. A *joint fit* searches parameters shared by all
+the views of a target, the cylinder's axis as a true bearing (turned into each
+view's snippet frame with its heading and side), and scores them by the mean over
+the views of each view's Hausdorff distance. Every view's synthetic shadows are
+simulated under that view's own geometry and registered to its own real shadow,
+as in the per-view search: the views' navigation errors differ.
+
+Why: a cylinder 1.2-1.6 m long and 0.6-1 m across casts, from one aspect, a
+shadow a sphere or cone fits about as well as a cylinder, and its highlight is
+hardly elongated; its views then vote sphere or cone. Seen from two or more
+aspects its shadows' along-track widths differ, which one sphere or cone cannot
+give: the joint sphere and cone fits are then much worse than the joint cylinder
+fit. A body of revolution fits all its views with one radius. See
+:func:`cylinder_margin_mass` for the evidence this gives and its measurement.
+
+Search
+------
+Shared parameters: cylinder ``(radius_m, length_m, bearing_deg, burial
+fraction)``, sphere and cone ``(radius_m, burial fraction)`` (the burial as a
+fraction of the full height, so every grid point is valid; the cone is the
+paper's, :data:`mlo.shapes.CONE_TOP_RATIO` and ``CONE_HEIGHT_RATIO``). A coarse
+grid over the plausible mine dimensions out to the per-view search's size caps
+(:func:`mlo.classify._size_cap`), plus each view's own fit of the class as a
+seed, then local grid refinements around the best point, the steps halved each
+time. Cost: about ``n_views x (n_grid + n_seeds + 81 x n_refine)``
+simulated shadows per class (about 1,000 per view for the cylinder, 150 for the
+sphere and cone with the defaults); on this machine about 0.1 ms per shadow.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from itertools import product
+from typing import Any
+
+import numpy as np
+
+from mlo import classify as _classify
+from mlo.contact import CLASSES, Contact, orientation_to_bearing
+from mlo.errors import MLOError
+from mlo.shapes import CONE_HEIGHT_RATIO, CONE_TOP_RATIO
+
+__all__ = [
+    "JointFit",
+    "JointFitError",
+    "bearing_to_orientation",
+    "joint_fit",
+    "joint_fits",
+    "joint_views",
+]
+
+#: Burial fractions (of the full height) of the coarse grid.
+_BURIAL_FRACTIONS = (0.0, 0.2, 0.4)
+#: Coarse grid steps: radius, length (m) and bearing (degrees).
+_STEP_RADIUS_M = 0.1
+_STEP_LENGTH_M = 0.4
+_STEP_BEARING_DEG = 20.0
+#: Largest burial fraction searched (the per-view search's burial axis ends below the top).
+_MAX_BURIAL_FRACTION = 0.6
+
+
+class JointFitError(MLOError, ValueError):
+    """The views cannot be fitted jointly (too few usable views, unknown class)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class JointFit:
+    """Best shared parameters of one class over the views of one object.
+
+    Attributes
+    ----------
+    cls : str
+        ``"cylinder"``, ``"sphere"`` or ``"cone"``.
+    params : dict of str to float
+        Shared parameters, metres: ``radius_m`` and ``burial_m``, the cylinder's
+        ``length_m`` and ``bearing_deg`` (axis, degrees true, modulo 180), the
+        cone's ``top_radius_m`` and ``height_m``.
+    distance_m : float
+        Mean over the views of the Hausdorff distance at ``params`` (inf when no
+        candidate casts a shadow in every view).
+    view_distances_m : tuple of float
+        Each view's distance at ``params``, in the order of the views.
+    own_distances_m : tuple of float
+        Each view's best distance over the whole search (its own best, on the
+        joint search's candidates): ``distance_m - mean(own)`` is what sharing the
+        parameters costs.
+    contact_ids : tuple of str
+    n_evaluated : int
+        Synthetic shadows simulated and matched.
+    """
+
+    cls: str
+    params: dict[str, float]
+    distance_m: float
+    view_distances_m: tuple[float, ...]
+    own_distances_m: tuple[float, ...]
+    contact_ids: tuple[str, ...]
+    n_evaluated: int
+
+
+def bearing_to_orientation(bearing_deg: Any, heading_deg: float, side: str) -> np.ndarray:
+    """Inverse of :func:`mlo.contact.orientation_to_bearing`: snippet-frame axis angles.
+
+    Parameters
+    ----------
+    bearing_deg : float or ndarray
+        Axis bearings, degrees true.
+    heading_deg : float
+        Vehicle heading, degrees true.
+    side : {"port", "starboard"}
+
+    Returns
+    -------
+    ndarray
+        Axis angles from along track towards away-from-sonar, in [0, 180).
+    """
+    b = np.asarray(bearing_deg, dtype=np.float64)
+    if side == "starboard":
+        return np.mod(b - heading_deg, 180.0)
+    if side == "port":
+        return np.mod(heading_deg - b, 180.0)
+    msg = f"side must be 'port' or 'starboard', got {side!r}"
+    raise ValueError(msg)
+
+
+def joint_views(contacts: Sequence[Contact], *, min_cot: float | None = 1.0) -> list[Contact]:
+    """The views of a target a joint fit can use.
+
+    Classified views (``mass`` set) with a non-empty shadow and highlight, and,
+    when ``min_cot`` is given, with ``ground_range / altitude >= min_cot``:
+    nearer nadir a mine's shadow is a few pixels that most shapes fit (the
+    fusion's ``nadir_cot``, :func:`pipeline.fuse.fuse_targets`).
+    """
+    out = []
+    for c in contacts:
+        if c.mass is None or c.shadow_mask is None or c.highlight_mask is None:
+            continue
+        if not (np.any(c.shadow_mask) and np.any(c.highlight_mask)):
+            continue
+        if min_cot is not None and c.ground_range_m / max(c.geometry.altitude_m, 1e-6) < min_cot:
+            continue
+        out.append(c)
+    return out
+
+
+class _View:
+    """One view's prepared shadow problem and a per-class search on it."""
+
+    def __init__(self, contact: Contact, *, crop_margin_m: float, pad_px: int):
+        est = _classify.initial_estimates(contact)
+        self.contact = contact
+        self.problem = _classify._Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
+
+    def distances(self, cls: str, shared: np.ndarray) -> np.ndarray:
+        """Hausdorff distances (m) of shared-parameter rows ``shared`` in this view."""
+        search = _classify._Search(
+            self.problem,
+            cls,
+            cone_model="paper",
+            early_abandon=False,
+            dimensions=_classify.MINE_DIMENSIONS,
+        )
+        dist, _ = search.evaluate(_view_params(cls, shared, self.contact), np.inf)
+        return dist
+
+
+def _view_params(cls: str, shared: np.ndarray, contact: Contact) -> np.ndarray:
+    """Per-view candidate rows (as :mod:`mlo.classify` searches them) of shared rows."""
+    r = shared[:, 0]
+    if cls == "cylinder":
+        theta = bearing_to_orientation(shared[:, 2], contact.geometry.heading_deg, contact.side)
+        return np.column_stack([r, shared[:, 1], theta, shared[:, 3] * 2.0 * r])
+    if cls == "sphere":
+        return np.column_stack([r, shared[:, 1] * 2.0 * r])
+    n = len(r)
+    return np.column_stack(
+        [r, shared[:, 1] * CONE_HEIGHT_RATIO * r, np.full(n, CONE_TOP_RATIO), np.full(n, CONE_HEIGHT_RATIO)]
+    )
+
+
+def _shared_params(cls: str, row: np.ndarray) -> dict[str, float]:
+    r = float(row[0])
+    if cls == "cylinder":
+        return {
+            "radius_m": r,
+            "length_m": float(row[1]),
+            "bearing_deg": float(row[2] % 180.0),
+            "burial_m": float(row[3] * 2.0 * r),
+        }
+    if cls == "sphere":
+        return {"radius_m": r, "burial_m": float(row[1] * 2.0 * r)}
+    return {
+        "radius_m": r,
+        "burial_m": float(row[1] * CONE_HEIGHT_RATIO * r),
+        "top_radius_m": CONE_TOP_RATIO * r,
+        "height_m": CONE_HEIGHT_RATIO * r,
+    }
+
+
+def _bounds(cls: str) -> list[tuple[float, float]]:
+    """(low, high) of each shared parameter.
+
+    Radius and length: the plausible mine dimensions (:data:`mlo.classify.MINE_DIMENSIONS`,
+    ramps included); the cylinder's length out to the per-view search's size cap,
+    so that a pipe or log is fitted at its length and its ``omega_par`` is 0.
+    """
+    dims = _classify.MINE_DIMENSIONS[cls]
+    lo, hi, ramp = dims["radius_m"]
+    out = [(max(lo - ramp, 0.1), hi + ramp)]
+    if cls == "cylinder":
+        l_lo, _, l_ramp = dims["length_m"]
+        out += [(l_lo - l_ramp, _classify._size_cap(cls, "length_m", _classify.MINE_DIMENSIONS))]
+        out += [(-np.inf, np.inf)]  # bearing: periodic
+    out += [(0.0, _MAX_BURIAL_FRACTION)]
+    return out
+
+
+def _coarse_grid(cls: str, bearings: np.ndarray) -> np.ndarray:
+    """Coarse grid; the cylinder's only at the given axis bearings."""
+    b = _bounds(cls)
+    if cls != "cylinder":
+        radius = np.arange(b[0][0], b[0][1] + 1e-9, 0.5 * _STEP_RADIUS_M)
+        mesh = np.meshgrid(radius, np.asarray(_BURIAL_FRACTIONS), indexing="ij")
+        return np.column_stack([m.ravel() for m in mesh])
+    radius = np.arange(b[0][0] + 0.5 * _STEP_RADIUS_M, b[0][1] + 1e-9, _STEP_RADIUS_M)
+    length = np.geomspace(b[1][0] + _STEP_LENGTH_M, b[1][1], 7)
+    mesh = np.meshgrid(radius, length, bearings, [0.15], indexing="ij")
+    rows = np.column_stack([m.ravel() for m in mesh])
+    return rows[rows[:, 1] >= 2.0 * rows[:, 0]]
+
+
+def _bearings(seeds: np.ndarray) -> np.ndarray:
+    """Axis bearings to search: the views' own fits' and every 60 degrees, deduplicated."""
+    cand = np.concatenate([seeds[:, 2] if len(seeds) else np.zeros(0), np.arange(0.0, 180.0, 60.0)])
+    out: list[float] = []
+    for b in np.mod(cand, 180.0):
+        if all(abs((b - o + 90.0) % 180.0 - 90.0) >= 0.5 * _STEP_BEARING_DEG for o in out):
+            out.append(float(b))
+    return np.asarray(out)
+
+
+def _seeds(cls: str, views: Sequence[Contact]) -> np.ndarray:
+    """Each view's own fit of the class, as shared-parameter rows."""
+    rows = []
+    for c in views:
+        fit = c.fits.get(cls) if c.fits else None
+        if fit is None or not fit.params or not np.isfinite(fit.hausdorff_m):
+            continue
+        p = fit.params
+        r = float(p.get("radius_m", np.nan))
+        if not (np.isfinite(r) and r > 0):
+            continue
+        if cls == "cylinder":
+            full = 2.0 * r
+            bearing = orientation_to_bearing(
+                float(p["orientation_deg"]), c.geometry.heading_deg, c.side
+            )
+            rows.append([r, float(p["length_m"]), bearing, float(p["burial_m"]) / full])
+        else:
+            full = 2.0 * r if cls == "sphere" else CONE_HEIGHT_RATIO * r
+            rows.append([r, float(p.get("burial_m", 0.0)) / full])
+    if not rows:
+        return np.zeros((0, 4 if cls == "cylinder" else 2))
+    return _clip(cls, np.asarray(rows, dtype=np.float64))
+
+
+def _clip(cls: str, rows: np.ndarray) -> np.ndarray:
+    for k, (lo, hi) in enumerate(_bounds(cls)):
+        if np.isfinite(lo):
+            rows[:, k] = np.clip(rows[:, k], lo, hi)
+    if cls == "cylinder":
+        rows[:, 1] = np.maximum(rows[:, 1], 2.0 * rows[:, 0])  # elongated: no discs
+        rows[:, 2] = np.mod(rows[:, 2], 180.0)
+    return rows
+
+
+def _neighbours(cls: str, centre: np.ndarray, scale: float) -> np.ndarray:
+    """The 3^k grid around ``centre`` with the coarse steps times ``scale``."""
+    steps = [0.5 * _STEP_RADIUS_M]
+    if cls == "cylinder":
+        steps += [0.5 * _STEP_LENGTH_M, 0.5 * _STEP_BEARING_DEG]
+    steps += [0.1]
+    offsets = np.array(list(product((-1.0, 0.0, 1.0), repeat=len(steps))))
+    return _clip(cls, centre[None, :] + offsets * (np.asarray(steps) * scale)[None, :])
+
+
+def joint_fit(
+    contacts: Sequence[Contact],
+    cls: str,
+    *,
+    n_refine: int = 2,
+    crop_margin_m: float = 1.0,
+    pad_px: int = 8,
+    _views: Sequence[_View] | None = None,
+) -> JointFit:
+    """Fit one object of class ``cls`` with parameters shared by ``contacts``.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+        Views of one object, each classified and with a shadow and a highlight
+        (see :func:`joint_views`); at least two.
+    cls : {"cylinder", "sphere", "cone"}
+    n_refine : int, default 2
+        Local refinements after the coarse grid and the seeds (steps halved each time).
+    crop_margin_m, pad_px
+        As in :func:`mlo.classify.classify_contact`.
+
+    Returns
+    -------
+    JointFit
+
+    Raises
+    ------
+    JointFitError
+        Fewer than two views, an unusable view, or an unknown class.
+    """
+    if cls not in CLASSES:
+        msg = f"unknown class {cls!r}; valid classes: {list(CLASSES)}"
+        raise JointFitError(msg)
+    if n_refine < 0:
+        msg = f"n_refine must be >= 0, got {n_refine!r}"
+        raise JointFitError(msg)
+    views = list(_views) if _views is not None else _prepare(contacts, crop_margin_m, pad_px)
+    seen: dict[tuple[float, ...], np.ndarray] = {}
+
+    def run(rows: np.ndarray) -> None:
+        rows = rows[[tuple(np.round(r, 6)) not in seen for r in rows]]
+        if not len(rows):
+            return
+        per_view = np.stack([v.distances(cls, rows) for v in views], axis=1)
+        for r, d in zip(rows, per_view, strict=True):
+            seen[tuple(np.round(r, 6))] = d
+
+    seeds = _seeds(cls, [v.contact for v in views])
+    run(_coarse_grid(cls, _bearings(seeds) if cls == "cylinder" else np.zeros(0)))
+    run(seeds)
+    best = _best(seen)
+    scale = 1.0
+    for _ in range(n_refine):
+        run(_neighbours(cls, np.asarray(best[0]), scale))
+        best = _best(seen)
+        scale *= 0.5
+    key, dist = best
+    table = np.stack(list(seen.values()))
+    own = np.min(table, axis=0)
+    return JointFit(
+        cls=cls,
+        params=_shared_params(cls, np.asarray(key)),
+        distance_m=float(np.mean(dist)),
+        view_distances_m=tuple(float(d) for d in dist),
+        own_distances_m=tuple(float(d) for d in own),
+        contact_ids=tuple(v.contact.contact_id for v in views),
+        n_evaluated=len(seen) * len(views),
+    )
+
+
+def _best(seen: Mapping[tuple[float, ...], np.ndarray]) -> tuple[tuple[float, ...], np.ndarray]:
+    keys = list(seen)
+    means = np.array([np.mean(seen[k]) for k in keys])  # inf in any view -> inf
+    k = int(np.argmin(means))
+    return keys[k], seen[keys[k]]
+
+
+def _prepare(contacts: Sequence[Contact], crop_margin_m: float, pad_px: int) -> list[_View]:
+    contacts = list(contacts)
+    if len(contacts) < 2:
+        msg = f"a joint fit needs at least two views, got {len(contacts)}"
+        raise JointFitError(msg)
+    for c in contacts:
+        if not (np.any(c.shadow_mask) and np.any(c.highlight_mask)):
+            msg = f"contact {c.contact_id} has no shadow or no highlight to fit"
+            raise JointFitError(msg)
+    return [_View(c, crop_margin_m=crop_margin_m, pad_px=pad_px) for c in contacts]
+
+
+def joint_fits(
+    contacts: Sequence[Contact],
+    classes: Sequence[str] = CLASSES,
+    *,
+    n_refine: int = 2,
+    crop_margin_m: float = 1.0,
+    pad_px: int = 8,
+) -> dict[str, JointFit]:
+    """:func:`joint_fit` of each class in ``classes`` over the same views (prepared once)."""
+    views = _prepare(contacts, crop_margin_m, pad_px)
+    return {
+        cls: joint_fit(contacts, cls, n_refine=n_refine, _views=views) for cls in classes
+    }
