@@ -179,7 +179,12 @@ def _view_params(cls: str, shared: np.ndarray, contact: Contact) -> np.ndarray:
         return np.column_stack([r, shared[:, 1] * 2.0 * r])
     n = len(r)
     return np.column_stack(
-        [r, shared[:, 1] * CONE_HEIGHT_RATIO * r, np.full(n, CONE_TOP_RATIO), np.full(n, CONE_HEIGHT_RATIO)]
+        [
+            r,
+            shared[:, 1] * CONE_HEIGHT_RATIO * r,
+            np.full(n, CONE_TOP_RATIO),
+            np.full(n, CONE_HEIGHT_RATIO),
+        ]
     )
 
 
@@ -389,6 +394,4 @@ def joint_fits(
 ) -> dict[str, JointFit]:
     """:func:`joint_fit` of each class in ``classes`` over the same views (prepared once)."""
     views = _prepare(contacts, crop_margin_m, pad_px)
-    return {
-        cls: joint_fit(contacts, cls, n_refine=n_refine, _views=views) for cls in classes
-    }
+    return {cls: joint_fit(contacts, cls, n_refine=n_refine, _views=views) for cls in classes}

@@ -29,6 +29,17 @@ because their gains there were below what those surveys resolve:
 - the agreement across views of a parameter that a real object of a class has
   once (:func:`consistency_mass`: one sphere radius, one cylinder axis), as a
   likelihood ratio of the views' spread against the per-view error.
+
+A second deviation: a target whose views' fused decision is sphere or cone and that was
+seen from two or more aspects is fitted once more, with one shape, one set of dimensions
+and one axis bearing for all its views (:mod:`mlo.joint`); when one cylinder explains
+the views clearly better than one sphere or one cone (a short cylinder, whose views
+alone look round), that is evidence for the cylinder (:func:`joint_cylinder_mass`,
+``joint_weight`` of :func:`fuse_targets`, on by default). Paired against the same runs
+without it: calibration surveys 101-112, 4 mines right that were wrong, 1 wrong that was
+right (mines of the correct class 0.878 -> 0.897), clutter decisions unchanged; the 5
+surveys of ``python -m benchmarks pipeline`` (which the ramp was not chosen on): 2
+right, none wrong (0.815 -> 0.846).
 """
 
 from __future__ import annotations
@@ -836,31 +847,27 @@ def joint_cylinder_mass(
     return evidence.mass_from_dict({"cylinder": support, "Theta": 1.0 - support}), margin
 
 
-def _joint_evidence(
-    group: Sequence[Contact],
-    decision: str,
-    *,
-    weight: float,
-    ramp_m: tuple[float, float],
-    min_cot: float | None,
-    min_span_deg: float,
-) -> tuple[dict[str, Any], np.ndarray | None, dict[str, float] | None]:
-    """Joint fits of one target and their evidence (see ``joint_weight`` of fuse_targets).
-
-    Returns the record for ``Target.info["joint_fit"]``, the mass (None when not
-    fitted or vacuous) and the joint cylinder's parameters as target parameters.
-    """
-    from mlo.joint import joint_fits, joint_views
+def _joint_request(
+    group: Sequence[Contact], decision: str, *, min_cot: float | None, min_span_deg: float
+) -> tuple[str | None, list[Contact]]:
+    """Whether a target gets a joint fit: (reason it does not, or None; the views to fit)."""
+    from mlo.joint import joint_views
 
     if decision not in ("sphere", "cone"):
-        return {"skipped": f"decision {decision}: it only tells a cylinder from a sphere or cone"}, None, None
+        return f"decision {decision}: it only tells a cylinder from a sphere or cone", []
     views = joint_views(group, min_cot=min_cot)
     if len(views) < 2:
-        return {"skipped": f"{len(views)} view(s) to fit (two needed)"}, None, None
+        return f"{len(views)} view(s) to fit (two needed)", []
     span = _aspect_span(views)
     if span < min_span_deg:
-        return {"skipped": f"headings span {span:.0f} deg as axes (< {min_span_deg:g})"}, None, None
-    fits = joint_fits(views)
+        return f"headings span {span:.0f} deg as axes (< {min_span_deg:g})", []
+    return None, views
+
+
+def _joint_result(
+    fits: Mapping[str, Any], *, weight: float, ramp_m: tuple[float, float]
+) -> tuple[dict[str, Any], np.ndarray | None, dict[str, float]]:
+    """Record, evidence (None if vacuous) and target parameters of a target's joint fits."""
     mass, margin = joint_cylinder_mass(fits, ramp_m=ramp_m, weight=weight)
     cyl = fits["cylinder"].params
     info = {
@@ -877,9 +884,11 @@ def _joint_evidence(
         "orientation_deg": cyl["bearing_deg"],
         "burial_m": cyl["burial_m"],
     }
-    if mass[evidence.THETA] >= 1.0:
-        return info, None, params
-    return info, mass, params
+    return info, (None if mass[evidence.THETA] >= 1.0 else mass), params
+
+
+def _serial_map(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
+    return [fn(x) for x in items]
 
 
 # ---------------------------------------------------------------------- fusion
@@ -910,6 +919,7 @@ def fuse_targets(
     joint_weight: float | None = 0.9,
     joint_ramp_m: tuple[float, float] = JOINT_RAMP_M,
     joint_min_span_deg: float = 30.0,
+    joint_map: Callable[[Callable[[Any], Any], list[Any]], list[Any]] | None = None,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
 
@@ -1016,6 +1026,10 @@ def fuse_targets(
         cylinder or clutter are not fitted (recorded in ``info["joint_fit"]``).
         When it decides cylinder, the target's parameters are the joint fit's.
         None for none. See the module docstring for what it changed.
+    joint_map : callable or None, default None
+        ``joint_map(fn, items) -> list``, how the joint fits of all targets are
+        computed (the pipeline passes one that runs them as tasks of its dask
+        cluster); None: one after the other.
 
     Returns
     -------
@@ -1160,8 +1174,9 @@ def fuse_targets(
             seen = {contacts[i].leg_id for i in idx}
             missed[j] = sorted(set(covered[j]) - seen)
 
-    targets = []
-    for label, idx, position, missed_legs in zip(uniq, members, positions, missed, strict=True):
+    # Pass 1: each target's views combined; which targets get a joint fit.
+    combined = []
+    for idx, missed_legs in zip(members, missed, strict=True):
         group = [contacts[i] for i in idx]
         views = masses[idx]
         if missed_legs:
@@ -1181,22 +1196,40 @@ def fuse_targets(
             if agreement[evidence.THETA] < 1.0:
                 views = np.concatenate([views, agreement[None]])
         mass, conflict = evidence.combine_many(views, rule=rule)
-        decision = evidence.decide(mass)
-        joint_info: dict[str, Any] = {"skipped": "off"}
-        joint_params: dict[str, float] | None = None
+        decision = str(evidence.decide(mass))
+        request: tuple[str | None, list[Contact]] = ("off", [])
         if joint_weight is not None:
-            joint_info, joint_mass, joint_params = _joint_evidence(
-                group,
-                str(decision),
-                weight=joint_weight,
-                ramp_m=joint_ramp_m,
-                min_cot=nadir_cot,
-                min_span_deg=joint_min_span_deg,
+            request = _joint_request(
+                group, decision, min_cot=nadir_cot, min_span_deg=joint_min_span_deg
+            )
+        combined.append((group, views, mass, conflict, decision, height, view_decisions, request))
+    # The joint fits, the costly part, all at once (``joint_map`` may run them in parallel).
+    from mlo.joint import joint_fits
+
+    todo = [k for k, item in enumerate(combined) if item[7][0] is None]
+    fitted = dict(
+        zip(
+            todo,
+            (joint_map or _serial_map)(joint_fits, [combined[k][7][1] for k in todo]),
+            strict=True,
+        )
+    )
+
+    # Pass 2: the targets.
+    targets = []
+    for k, (label, idx, position) in enumerate(zip(uniq, members, positions, strict=True)):
+        group, views, mass, conflict, decision, height, view_decisions, request = combined[k]
+        missed_legs = missed[k]
+        joint_info: dict[str, Any] = {"skipped": request[0]} if request[0] else {}
+        joint_params: dict[str, float] | None = None
+        if k in fitted:
+            joint_info, joint_mass, joint_params = _joint_result(
+                fitted[k], weight=float(joint_weight), ramp_m=joint_ramp_m
             )
             if joint_mass is not None:
                 views = np.concatenate([views, joint_mass[None]])
                 mass, conflict = evidence.combine_many(views, rule=rule)
-                decision = evidence.decide(mass)
+                decision = str(evidence.decide(mass))
         bel = evidence.singleton_beliefs(mass)
         pl = evidence.singleton_plausibilities(mass)
         fx, fy, flat, flon, sigma = position

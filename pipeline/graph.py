@@ -528,6 +528,26 @@ def _coverage(states: list[LegState], transformer: Any, config: PipelineConfig) 
     )
 
 
+def _cluster_map(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
+    """``[fn(x) for x in items]``, as tasks of the distributed cluster running this task.
+
+    The survey task's joint fits (:func:`pipeline.fuse.fuse_targets`) are the one
+    costly step after the legs are done; on a cluster they are spread over its
+    workers (the calling task leaves its worker's thread pool while it waits).
+    Elsewhere (threads, processes, synchronous) they run here, one after the other.
+    """
+    if len(items) < 2:
+        return [fn(x) for x in items]
+    try:
+        from distributed import get_worker, worker_client
+
+        get_worker()
+    except (ImportError, ValueError):
+        return [fn(x) for x in items]
+    with worker_client() as client:
+        return client.gather(client.map(fn, items, pure=False))
+
+
 def _task_survey(
     states: list[LegState], config: PipelineConfig, stages: Mapping[str, Any]
 ) -> SurveyOutcome:
@@ -566,6 +586,8 @@ def _task_survey(
     seconds["associate"] = time.perf_counter() - start
     start = time.perf_counter()
     fuse_kw = config.fuse.kwargs()
+    if config.fuse.joint_weight is not None:
+        fuse_kw["joint_map"] = _cluster_map
     if config.fuse.missed_views:
         fuse_kw["covering_legs"] = _coverage(states, transformer, config)
     targets = list(stages["fuse"](fusable, labels, x, y, **fuse_kw))
@@ -822,6 +844,15 @@ def _compute_distributed(client: Any, graph: Any, progress: bool) -> Any:
     return future.result()
 
 
+def _joint_reason(reason: str) -> str:
+    """Category of a ``Target.info["joint_fit"]["skipped"]`` reason, for the run summary."""
+    if reason.startswith("decision"):
+        return "decided cylinder or clutter"
+    if reason.startswith("headings"):
+        return "views from one aspect"
+    return "fewer than two views to fit"
+
+
 def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
     legs = []
     failures = []
@@ -852,6 +883,10 @@ def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
         if s.reused:
             skipped = _add(skipped, {f"leg stages reused from cache ({st})": 1 for st in s.reused})
     stage_seconds.update(outcome.seconds)
+    for t in outcome.targets:  # joint fits not made, by reason (pipeline.fuse.fuse_targets)
+        reason = (getattr(t, "info", None) or {}).get("joint_fit", {}).get("skipped")
+        if reason and reason != "off":
+            skipped = _add(skipped, {f"targets not jointly fitted ({_joint_reason(reason)})": 1})
     return RunSummary(
         legs=legs,
         n_contacts=len(outcome.contacts),

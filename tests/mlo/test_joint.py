@@ -26,7 +26,11 @@ HEADINGS = (0.0, 90.0, 180.0, 270.0)
 def _object(kind: str, rng: np.random.Generator) -> dict:
     if kind == "cylinder":  # the short cylinders the views alone call sphere or cone
         r = rng.uniform(0.3, 0.5)
-        params = {"radius_m": r, "length_m": rng.uniform(1.2, 1.6), "burial_m": r * rng.uniform(0, 0.3)}
+        params = {
+            "radius_m": r,
+            "length_m": rng.uniform(1.2, 1.6),
+            "burial_m": r * rng.uniform(0, 0.3),
+        }
     elif kind == "sphere":
         r = rng.uniform(0.35, 0.6)
         params = {"radius_m": r, "burial_m": r * rng.uniform(0, 0.3)}
@@ -54,7 +58,9 @@ def _views(kind: str, seed: int) -> tuple[list, float]:
             rng=rng,
         )
         geometry = dataclasses.replace(v.geometry, heading_deg=heading)
-        c = extract_view(v.snippet, geometry, seed_rc=tuple(v.object["center_rc"]), contact_id=f"v{k}")
+        c = extract_view(
+            v.snippet, geometry, seed_rc=tuple(v.object["center_rc"]), contact_id=f"v{k}"
+        )
         if c.shadow_mask.any() and c.highlight_mask.any():
             views.append(classify_contact(c))
     return views, bearing
@@ -85,7 +91,7 @@ def test_bearing_to_orientation_inverts_orientation_to_bearing(side):
 
 def test_joint_fit_prefers_one_cylinder_for_a_short_cylinder_seen_from_several_aspects(fitted):
     for seed in (0, 2):
-        fits, bearing, views = fitted["cylinder", seed]
+        fits, bearing, _ = fitted["cylinder", seed]
         assert len(fits["cylinder"].contact_ids) >= 3
         # The joint sphere and cone fits are worse by more than the evidence's ramp start.
         assert _margin(fits) > 0.04, seed
@@ -107,7 +113,7 @@ def test_joint_fit_of_a_body_of_revolution_gives_the_cylinder_no_margin(fitted):
 
 
 def test_joint_fit_records_what_it_did(fitted):
-    fits, _, views = fitted["sphere", 0]
+    fits, _, _ = fitted["sphere", 0]
     f = fits["sphere"]
     assert f.cls == "sphere" and set(f.params) == {"radius_m", "burial_m"}
     assert len(f.view_distances_m) == len(f.own_distances_m) == len(f.contact_ids)

@@ -553,3 +553,104 @@ def test_view_near_nadir_tells_mine_from_clutter_not_which_mine():
     # a view nearer nadir than its altitude but beyond 0.5 of it, by default
     mid = make_contact("m", "lm", (0.0, 0.95, 0.0), ground_range=7.0)
     assert fuse_targets([mid], [0], x[:1], x[:1])[0].info["class_reliability"] == [0.0]
+
+
+# ----------------------------------------------------------------- joint fits
+
+
+def _joint(cylinder_m, sphere_m, cone_m, *, radius=0.4, length=1.5, ids=("a-1", "b-1")):
+    from mlo.joint import JointFit
+
+    def fit(cls, d, params):
+        return JointFit(cls, params, d, (d,) * len(ids), (d,) * len(ids), tuple(ids), 10)
+
+    cyl = {"radius_m": radius, "length_m": length, "bearing_deg": 40.0, "burial_m": 0.05}
+    return {
+        "cylinder": fit("cylinder", cylinder_m, cyl),
+        "sphere": fit("sphere", sphere_m, {"radius_m": 0.5, "burial_m": 0.0}),
+        "cone": fit("cone", cone_m, {"radius_m": 0.6, "burial_m": 0.0}),
+    }
+
+
+def test_joint_cylinder_mass_known_answers():
+    from pipeline.fuse import JOINT_RAMP_M, joint_cylinder_mass
+
+    lo, hi = JOINT_RAMP_M
+    mid = 0.5 * (lo + hi)
+    m, margin = joint_cylinder_mass(_joint(0.3, 0.3 + mid, 0.5), weight=0.9)
+    assert margin == pytest.approx(mid)
+    assert m[ev.bit("cylinder")] == pytest.approx(0.45) and m[ev.THETA] == pytest.approx(0.55)
+    m, _ = joint_cylinder_mass(_joint(0.3, 0.6, 0.7), weight=0.9)  # beyond the ramp
+    assert m[ev.bit("cylinder")] == pytest.approx(0.9)
+    # A long pipe fits one cylinder far better, but no cylinder mine is 5 m long.
+    m, _ = joint_cylinder_mass(_joint(0.3, 0.9, 0.9, length=5.0), weight=0.9)
+    assert m[ev.THETA] == 1.0
+    # A body of revolution: the cylinder is no better, nothing is said.
+    m, margin = joint_cylinder_mass(_joint(0.35, 0.3, 0.4), weight=0.9)
+    assert margin == pytest.approx(-0.05) and m[ev.THETA] == 1.0
+    m, margin = joint_cylinder_mass(_joint(np.inf, 0.3, 0.4), weight=0.9)
+    assert np.isnan(margin) and m[ev.THETA] == 1.0
+    with pytest.raises(FusionError, match="weight"):
+        joint_cylinder_mass(_joint(0.3, 0.5, 0.5), weight=1.0)
+    with pytest.raises(FusionError, match="ramp"):
+        joint_cylinder_mass(_joint(0.3, 0.5, 0.5), ramp_m=(0.1, 0.05))
+
+
+def _shaped(c: Contact) -> Contact:
+    c.shadow_mask = np.zeros((8, 8), dtype=bool)
+    c.shadow_mask[3:5, 5:8] = True
+    c.highlight_mask = np.zeros((8, 8), dtype=bool)
+    c.highlight_mask[3:5, 3:5] = True
+    return c
+
+
+def test_joint_fit_turns_a_round_looking_target_into_a_cylinder(monkeypatch):
+    import mlo.joint
+
+    calls = []
+
+    def fake(views, *args, **kwargs):
+        calls.append([c.contact_id for c in views])
+        return _joint(0.25, 0.45, 0.5, ids=[c.contact_id for c in views])
+
+    monkeypatch.setattr(mlo.joint, "joint_fits", fake)
+    views = [
+        _shaped(make_contact("a-1", "a", (0.5, 0.8, 0.6), heading=0.0)),
+        _shaped(make_contact("b-1", "b", (0.5, 0.8, 0.6), heading=90.0)),
+    ]
+    (before,) = fuse_targets(views, [0, 0], [0.0, 0.0], [0.0, 0.0], joint_weight=None)
+    assert before.decision == "sphere" and before.info["joint_fit"] == {"skipped": "off"}
+    (t,) = fuse_targets(views, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    assert calls == [["a-1", "b-1"]]
+    assert t.decision == "cylinder"
+    info = t.info["joint_fit"]
+    assert info["margin_m"] == pytest.approx(0.2) and info["support"] == pytest.approx(0.9)
+    # The target's dimensions are the joint fit's, its axis a true bearing.
+    assert t.params == {"radius_m": 0.4, "length_m": 1.5, "orientation_deg": 40.0, "burial_m": 0.05}
+    assert t.provenance[-1]["params"]["joint_weight"] == 0.9
+
+
+def test_joint_fit_is_skipped_where_it_cannot_tell(monkeypatch):
+    import mlo.joint
+
+    monkeypatch.setattr(mlo.joint, "joint_fits", lambda *a, **k: pytest.fail("fitted"))
+    same_aspect = [
+        _shaped(make_contact("a-1", "a", (0.5, 0.8, 0.6), heading=0.0)),
+        _shaped(make_contact("b-1", "b", (0.5, 0.8, 0.6), heading=180.0)),
+    ]
+    (t,) = fuse_targets(same_aspect, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    assert t.decision == "sphere" and "headings span 0 deg" in t.info["joint_fit"]["skipped"]
+    cylinders = [
+        _shaped(make_contact("a-1", "a", (0.9, 0.3, 0.3), heading=0.0)),
+        _shaped(make_contact("b-1", "b", (0.9, 0.3, 0.3), heading=90.0)),
+    ]
+    (t,) = fuse_targets(cylinders, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    assert t.decision == "cylinder" and "decision cylinder" in t.info["joint_fit"]["skipped"]
+    near = [
+        _shaped(make_contact("a-1", "a", (0.5, 0.8, 0.6), heading=0.0, ground_range=5.0)),
+        _shaped(make_contact("b-1", "b", (0.5, 0.8, 0.6), heading=90.0)),
+    ]
+    (t,) = fuse_targets(near, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    assert "1 view(s) to fit" in t.info["joint_fit"]["skipped"]
+    with pytest.raises(FusionError, match="heading span"):
+        fuse_targets(near, [0, 0], [0.0, 0.0], [0.0, 0.0], joint_min_span_deg=120.0)
