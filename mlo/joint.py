@@ -14,28 +14,34 @@ shadow a sphere or cone fits about as well as a cylinder, and its highlight is
 hardly elongated; its views then vote sphere or cone. Seen from two or more
 aspects its shadows' along-track widths differ, which one sphere or cone cannot
 give: the joint sphere and cone fits are then much worse than the joint cylinder
-fit. A body of revolution fits all its views with one radius. See
-:func:`cylinder_margin_mass` for the evidence this gives and its measurement.
+fit. A body of revolution fits all its views with one radius. Likewise a
+truncated cone taller than the paper's one-parameter cone (0.8 x its base
+radius) is fitted best by a sphere in many single views; one cone of one height
+for all the views explains them better than one sphere. See
+:func:`pipeline.fuse.joint_cylinder_mass` and :func:`pipeline.fuse.joint_round_mass`
+for the evidence this gives and what it changed.
 
 Search
 ------
 Shared parameters: cylinder ``(radius_m, length_m, bearing_deg, burial
-fraction)``, sphere and cone ``(radius_m, burial fraction)`` (the burial as a
-fraction of the full height, so every grid point is valid; the cone is the
-paper's, :data:`mlo.shapes.CONE_TOP_RATIO` and ``CONE_HEIGHT_RATIO``). A coarse
+fraction)``, sphere ``(radius_m, burial fraction)``, cone ``(radius_m, burial
+fraction, top / base, height / base)`` (the burial as a fraction of the full
+height, so every grid point is valid; the cone's ratios are searched, unlike the
+per-view search's paper cone: with one height for all the views a tall cone is
+no longer free to mimic a sphere in each). A coarse
 grid over the plausible mine dimensions out to the per-view search's size caps
 (:func:`mlo.classify._size_cap`), plus each view's own fit of the class as a
-seed, then local grid refinements around the best point, the steps halved each
-time. Cost: about ``n_views x (n_grid + n_seeds + 81 x n_refine)``
-simulated shadows per class (about 1,000 per view for the cylinder, 150 for the
-sphere and cone with the defaults); on this machine about 0.1 ms per shadow.
+seed, then a compass search from the best point (one step up and down each parameter,
+the steps halved when no step improves). Cost: about ``n_views x (n_grid +
+n_seeds + 2 k n_rounds)`` simulated shadows per class of ``k`` shared parameters (about 130 per
+view for the cylinder, 50-60 for the sphere and the cone with the defaults); on
+this machine about 0.15 ms per shadow, the Hausdorff matching most of it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from itertools import product
 from typing import Any
 
 import numpy as np
@@ -62,6 +68,12 @@ _STEP_LENGTH_M = 0.4
 _STEP_BEARING_DEG = 20.0
 #: Largest burial fraction searched (the per-view search's burial axis ends below the top).
 _MAX_BURIAL_FRACTION = 0.6
+#: The joint cone's top / base and height / base ratios: searched (the per-view search
+#: keeps the paper's 0.5 and 0.8, its "one parameter when ideally three are required"),
+#: within these ranges; its coarse grid is at the paper's top ratio and these heights.
+_CONE_TOP_RANGE = (0.2, 0.8)
+_CONE_HEIGHT_RANGE = (0.4, 1.3)
+_CONE_HEIGHTS = (0.7, 1.1)
 
 
 class JointFitError(MLOError, ValueError):
@@ -177,15 +189,8 @@ def _view_params(cls: str, shared: np.ndarray, contact: Contact) -> np.ndarray:
         return np.column_stack([r, shared[:, 1], theta, shared[:, 3] * 2.0 * r])
     if cls == "sphere":
         return np.column_stack([r, shared[:, 1] * 2.0 * r])
-    n = len(r)
-    return np.column_stack(
-        [
-            r,
-            shared[:, 1] * CONE_HEIGHT_RATIO * r,
-            np.full(n, CONE_TOP_RATIO),
-            np.full(n, CONE_HEIGHT_RATIO),
-        ]
-    )
+    # cone: (radius, burial fraction, top / base, height / base)
+    return np.column_stack([r, shared[:, 1] * shared[:, 3] * r, shared[:, 2], shared[:, 3]])
 
 
 def _shared_params(cls: str, row: np.ndarray) -> dict[str, float]:
@@ -201,9 +206,9 @@ def _shared_params(cls: str, row: np.ndarray) -> dict[str, float]:
         return {"radius_m": r, "burial_m": float(row[1] * 2.0 * r)}
     return {
         "radius_m": r,
-        "burial_m": float(row[1] * CONE_HEIGHT_RATIO * r),
-        "top_radius_m": CONE_TOP_RATIO * r,
-        "height_m": CONE_HEIGHT_RATIO * r,
+        "burial_m": float(row[1] * row[3] * r),
+        "top_radius_m": float(row[2] * r),
+        "height_m": float(row[3] * r),
     }
 
 
@@ -222,6 +227,8 @@ def _bounds(cls: str) -> list[tuple[float, float]]:
         out += [(l_lo - l_ramp, _classify._size_cap(cls, "length_m", _classify.MINE_DIMENSIONS))]
         out += [(-np.inf, np.inf)]  # bearing: periodic
     out += [(0.0, _MAX_BURIAL_FRACTION)]
+    if cls == "cone":
+        out += [_CONE_TOP_RANGE, _CONE_HEIGHT_RANGE]
     return out
 
 
@@ -229,11 +236,14 @@ def _coarse_grid(cls: str, bearings: np.ndarray) -> np.ndarray:
     """Coarse grid; the cylinder's only at the given axis bearings."""
     b = _bounds(cls)
     if cls != "cylinder":
-        radius = np.arange(b[0][0], b[0][1] + 1e-9, 0.5 * _STEP_RADIUS_M)
-        mesh = np.meshgrid(radius, np.asarray(_BURIAL_FRACTIONS), indexing="ij")
+        radius = np.arange(b[0][0], b[0][1] + 1e-9, _STEP_RADIUS_M)
+        axes = [radius, np.asarray(_BURIAL_FRACTIONS)]
+        if cls == "cone":
+            axes += [[CONE_TOP_RATIO], list(_CONE_HEIGHTS)]
+        mesh = np.meshgrid(*axes, indexing="ij")
         return np.column_stack([m.ravel() for m in mesh])
-    radius = np.arange(b[0][0] + 0.5 * _STEP_RADIUS_M, b[0][1] + 1e-9, _STEP_RADIUS_M)
-    length = np.geomspace(b[1][0] + _STEP_LENGTH_M, b[1][1], 7)
+    radius = np.linspace(b[0][0] + 0.5 * _STEP_RADIUS_M, b[0][1] - 0.5 * _STEP_RADIUS_M, 4)
+    length = np.geomspace(b[1][0] + _STEP_LENGTH_M, b[1][1], 6)
     mesh = np.meshgrid(radius, length, bearings, [0.15], indexing="ij")
     rows = np.column_stack([m.ravel() for m in mesh])
     return rows[rows[:, 1] >= 2.0 * rows[:, 0]]
@@ -266,11 +276,14 @@ def _seeds(cls: str, views: Sequence[Contact]) -> np.ndarray:
                 float(p["orientation_deg"]), c.geometry.heading_deg, c.side
             )
             rows.append([r, float(p["length_m"]), bearing, float(p["burial_m"]) / full])
+        elif cls == "sphere":
+            rows.append([r, float(p.get("burial_m", 0.0)) / (2.0 * r)])
         else:
-            full = 2.0 * r if cls == "sphere" else CONE_HEIGHT_RATIO * r
-            rows.append([r, float(p.get("burial_m", 0.0)) / full])
+            height = float(p.get("height_m", CONE_HEIGHT_RATIO * r))
+            top = float(p.get("top_radius_m", CONE_TOP_RATIO * r))
+            rows.append([r, float(p.get("burial_m", 0.0)) / height, top / r, height / r])
     if not rows:
-        return np.zeros((0, 4 if cls == "cylinder" else 2))
+        return np.zeros((0, 2 if cls == "sphere" else 4))
     return _clip(cls, np.asarray(rows, dtype=np.float64))
 
 
@@ -285,20 +298,22 @@ def _clip(cls: str, rows: np.ndarray) -> np.ndarray:
 
 
 def _neighbours(cls: str, centre: np.ndarray, scale: float) -> np.ndarray:
-    """The 3^k grid around ``centre`` with the coarse steps times ``scale``."""
+    """``centre`` moved one step up and down each axis (the coarse steps times ``scale``)."""
     steps = [0.5 * _STEP_RADIUS_M]
     if cls == "cylinder":
         steps += [0.5 * _STEP_LENGTH_M, 0.5 * _STEP_BEARING_DEG]
     steps += [0.1]
-    offsets = np.array(list(product((-1.0, 0.0, 1.0), repeat=len(steps))))
-    return _clip(cls, centre[None, :] + offsets * (np.asarray(steps) * scale)[None, :])
+    if cls == "cone":
+        steps += [0.1, 0.1]  # top / base, height / base
+    moves = np.concatenate([np.diag(steps), -np.diag(steps)]) * scale
+    return _clip(cls, centre[None, :] + moves)
 
 
 def joint_fit(
     contacts: Sequence[Contact],
     cls: str,
     *,
-    n_refine: int = 2,
+    n_refine: int = 4,
     crop_margin_m: float = 1.0,
     pad_px: int = 8,
     _views: Sequence[_View] | None = None,
@@ -311,8 +326,10 @@ def joint_fit(
         Views of one object, each classified and with a shadow and a highlight
         (see :func:`joint_views`); at least two.
     cls : {"cylinder", "sphere", "cone"}
-    n_refine : int, default 2
-        Local refinements after the coarse grid and the seeds (steps halved each time).
+    n_refine : int, default 4
+        Step halvings of a compass search after the coarse grid and the seeds: the
+        best point moves one step up or down one parameter while that is better
+        (at most ``2 n_refine`` moves), else the steps are halved.
     crop_margin_m, pad_px
         As in :func:`mlo.classify.classify_contact`.
 
@@ -346,11 +363,16 @@ def joint_fit(
     run(_coarse_grid(cls, _bearings(seeds) if cls == "cylinder" else np.zeros(0)))
     run(seeds)
     best = _best(seen)
-    scale = 1.0
-    for _ in range(n_refine):
+    scale, halvings, moves = 1.0, 0, 0
+    # Compass search: move while a step improves (at most 2 n_refine moves), else halve.
+    while halvings < n_refine:
         run(_neighbours(cls, np.asarray(best[0]), scale))
-        best = _best(seen)
-        scale *= 0.5
+        moved = _best(seen)
+        if np.mean(moved[1]) < np.mean(best[1]) and moves < 2 * n_refine:
+            best, moves = moved, moves + 1
+        else:
+            best = moved
+            scale, halvings = 0.5 * scale, halvings + 1
     key, dist = best
     table = np.stack(list(seen.values()))
     own = np.min(table, axis=0)
@@ -388,7 +410,7 @@ def joint_fits(
     contacts: Sequence[Contact],
     classes: Sequence[str] = CLASSES,
     *,
-    n_refine: int = 2,
+    n_refine: int = 4,
     crop_margin_m: float = 1.0,
     pad_px: int = 8,
 ) -> dict[str, JointFit]:

@@ -495,6 +495,9 @@ class FuseConfig(Section):
         (:func:`pipeline.fuse.joint_cylinder_mass`); ``"none"`` for none.
     joint_min_span_deg : float, default 30.0
         Least spread of a target's view headings (as axes) for a joint fit.
+    joint_round_weight : float or None, default 0.9
+        Weight of the joint fit's sphere-against-cone evidence
+        (:func:`pipeline.fuse.joint_round_mass`); ``"none"`` for none.
     """
 
     name: ClassVar[str] = "fuse"
@@ -515,6 +518,7 @@ class FuseConfig(Section):
     nadir_cot: float | None = _kw(1.0, gt=0.0)
     joint_weight: float | None = _kw(0.9, ge=0.0, le=0.999999)
     joint_min_span_deg: float = _kw(30.0, ge=0.0, le=90.0)
+    joint_round_weight: float | None = _kw(0.9, ge=0.0, le=0.999999)
 
 
 @dataclass(frozen=True)

@@ -30,16 +30,24 @@ because their gains there were below what those surveys resolve:
   once (:func:`consistency_mass`: one sphere radius, one cylinder axis), as a
   likelihood ratio of the views' spread against the per-view error.
 
-A second deviation: a target whose views' fused decision is sphere or cone and that was
-seen from two or more aspects is fitted once more, with one shape, one set of dimensions
-and one axis bearing for all its views (:mod:`mlo.joint`); when one cylinder explains
-the views clearly better than one sphere or one cone (a short cylinder, whose views
-alone look round), that is evidence for the cylinder (:func:`joint_cylinder_mass`,
-``joint_weight`` of :func:`fuse_targets`, on by default). Paired against the same runs
-without it: calibration surveys 101-112, 4 mines right that were wrong, 1 wrong that was
-right (mines of the correct class 0.878 -> 0.897), clutter decisions unchanged; the 5
-surveys of ``python -m benchmarks pipeline`` (which the ramp was not chosen on): 2
-right, none wrong (0.815 -> 0.846).
+A second deviation: a target whose views' fused decision is sphere or cone and that
+was seen from two or more aspects is fitted once more, with one shape, one set of
+dimensions and one axis bearing for all its views (:mod:`mlo.joint`). When one
+cylinder explains the views clearly better than one sphere or one cone (a short
+cylinder, whose views alone look round), that is evidence for the cylinder
+(:func:`joint_cylinder_mass`); when one truncated cone of one height explains them
+better than one sphere (a cone taller than the paper's), evidence against the sphere,
+and the other way round (:func:`joint_round_mass`). Both on by default
+(``joint_weight``, ``joint_round_weight`` of :func:`fuse_targets`). Each object's fused
+decision paired against the same code without them: calibration surveys 101-112, 10
+mines right that were wrong, 4 wrong that were right (mines of the correct class 0.878
+-> 0.917), clutter 68 -> 69 of 132; the 5 surveys of ``python -m benchmarks pipeline``,
+which the ramps were not chosen on, 2 against 1 (0.815 -> 0.831). The cylinder evidence
+alone (an earlier version of the search): calibration 4 against 1, benchmark 2 against
+0. The sphere-against-cone evidence on top of the cylinder's: calibration 6 against 3
+(tall cones called cone, spheres no longer cone; two tall cones and a sphere lost),
+benchmark 1 against 1: kept for its physical case and the rich-renderer tests
+(``tests/mlo/test_joint.py``), but its gain is not yet significant.
 """
 
 from __future__ import annotations
@@ -60,6 +68,7 @@ __all__ = [
     "CONSISTENCY_SIGMA",
     "DISCOUNTING",
     "JOINT_RAMP_M",
+    "JOINT_ROUND_RAMP_M",
     "VIEW_ACCURACY_BY_COT",
     "FusionError",
     "Target",
@@ -71,6 +80,7 @@ __all__ = [
     "fuse_targets",
     "geometry_reliability",
     "joint_cylinder_mass",
+    "joint_round_mass",
     "low_height_mass",
     "missed_view_mass",
     "swath_coverage",
@@ -786,6 +796,8 @@ def consistency_mass(
 
 #: Margin ramp of :func:`joint_cylinder_mass`: (no support, full support), metres.
 JOINT_RAMP_M: tuple[float, float] = (0.04, 0.10)
+#: Margin ramp of :func:`joint_round_mass`, metres.
+JOINT_ROUND_RAMP_M: tuple[float, float] = (0.02, 0.06)
 
 
 def _aspect_span(contacts: Sequence[Contact]) -> float:
@@ -848,14 +860,25 @@ def joint_cylinder_mass(
 
 
 def _joint_request(
-    group: Sequence[Contact], decision: str, *, min_cot: float | None, min_span_deg: float
+    group: Sequence[Contact],
+    decision: str,
+    reliability: np.ndarray,
+    *,
+    min_cot: float | None,
+    min_span_deg: float,
 ) -> tuple[str | None, list[Contact]]:
-    """Whether a target gets a joint fit: (reason it does not, or None; the views to fit)."""
+    """Whether a target gets a joint fit: (reason it does not, or None; the views to fit).
+
+    Only views whose say on which mine fusion trusts fully (``reliability``, the
+    truncation and nadir discounts, 1) are fitted: a view that saw a cut shadow
+    would pull the shared parameters towards a smaller object in every class.
+    """
     from mlo.joint import joint_views
 
     if decision not in ("sphere", "cone"):
         return f"decision {decision}: it only tells a cylinder from a sphere or cone", []
-    views = joint_views(group, min_cot=min_cot)
+    trusted = [c for c, r in zip(group, reliability, strict=True) if r >= 1.0 - 1e-9]
+    views = joint_views(trusted, min_cot=min_cot)
     if len(views) < 2:
         return f"{len(views)} view(s) to fit (two needed)", []
     span = _aspect_span(views)
@@ -864,17 +887,70 @@ def _joint_request(
     return None, views
 
 
+def joint_round_mass(
+    fits: Mapping[str, Any],
+    *,
+    ramp_m: tuple[float, float] = JOINT_ROUND_RAMP_M,
+    weight: float = 0.9,
+) -> tuple[np.ndarray, float]:
+    """Evidence against {sphere} or against {cone} from joint fits of a target.
+
+    The margin ``J_sphere - J_cone`` of the joint fits' mean Hausdorff distances,
+    the joint cone with its top and height ratios searched (:mod:`mlo.joint`):
+    positive when one truncated cone, of one height for all the views, explains
+    them better than one sphere. A positive margin puts ``weight x ramp(margin)``
+    on "not a sphere" (Theta minus {sphere}), a negative one ``weight x
+    ramp(-margin)`` on "not a cone", the rest on Theta: it says nothing about
+    cylinder or clutter, so it never conflicts with :func:`joint_cylinder_mass`.
+    Per view, a cone taller than the paper's (0.8 x its base radius) is often
+    fitted best by a sphere; with one height for all the views it is not.
+
+    Measured on calibration surveys 101-112 (a brute-force joint grid over the
+    targets the views called sphere or cone): margin above 0.02 m for 39 of 48 cone
+    mines (8 of the 10 whose views called them sphere) and 5 of 46 spheres;
+    below -0.02 m for 30 of 46 spheres and 2 of 48 cones; hence the ramp.
+
+    Returns
+    -------
+    mass : ndarray, shape (16,)
+    margin : float
+        The margin, metres (NaN when a fit found no shadow-casting candidate).
+    """
+    _check_joint_options(weight, ramp_m)
+    sphere, cone = fits["sphere"].distance_m, fits["cone"].distance_m
+    margin = float(sphere - cone) if np.isfinite(sphere) and np.isfinite(cone) else float("nan")
+    if not np.isfinite(margin):
+        return evidence.vacuous(), margin
+    lo, hi = ramp_m
+    support = weight * float(_ramp(np.float64(abs(margin)), lo, hi))
+    against = "sphere" if margin > 0 else "cone"
+    piece = {evidence.THETA - evidence.bit(against): support, "Theta": 1.0 - support}
+    return evidence.mass_from_dict(piece), margin
+
+
 def _joint_result(
-    fits: Mapping[str, Any], *, weight: float, ramp_m: tuple[float, float]
+    fits: Mapping[str, Any],
+    *,
+    weight: float,
+    ramp_m: tuple[float, float],
+    round_weight: float | None,
 ) -> tuple[dict[str, Any], np.ndarray | None, dict[str, float]]:
     """Record, evidence (None if vacuous) and target parameters of a target's joint fits."""
     mass, margin = joint_cylinder_mass(fits, ramp_m=ramp_m, weight=weight)
+    round_margin = float("nan")
+    if round_weight is not None:
+        round_mass, round_margin = joint_round_mass(fits, weight=round_weight)
+        mass, _ = evidence.combine(mass, round_mass)  # no conflict: see joint_round_mass
     cyl = fits["cylinder"].params
     info = {
         "views": list(fits["cylinder"].contact_ids),
         "distance_m": {k: f.distance_m for k, f in fits.items()},
         "margin_m": margin,
+        "round_margin_m": round_margin,
         "support": float(mass[evidence.bit("cylinder")]),
+        "support_against": {
+            k: float(mass[evidence.THETA - evidence.bit(k)]) for k in ("sphere", "cone")
+        },
         "cylinder": dict(cyl),
         "n_evaluated": int(sum(f.n_evaluated for f in fits.values())),
     }
@@ -919,6 +995,7 @@ def fuse_targets(
     joint_weight: float | None = 0.9,
     joint_ramp_m: tuple[float, float] = JOINT_RAMP_M,
     joint_min_span_deg: float = 30.0,
+    joint_round_weight: float | None = 0.9,
     joint_map: Callable[[Callable[[Any], Any], list[Any]], list[Any]] | None = None,
 ) -> list[Target]:
     """Fuse each labelled group of views into a :class:`Target`.
@@ -1019,13 +1096,17 @@ def fuse_targets(
     joint_weight : float or None, default 0.9
         Joint-fit evidence (:func:`joint_cylinder_mass` with this weight and
         ``joint_ramp_m``) for each target whose views' fused decision is sphere or
-        cone and that has two or more views fit to use (:func:`mlo.joint.joint_views`,
-        nearer nadir than ``nadir_cot`` excluded) from headings at least
-        ``joint_min_span_deg`` apart as axes (views from opposite headings see the
-        same aspect). It can only move such a target to cylinder; targets decided
-        cylinder or clutter are not fitted (recorded in ``info["joint_fit"]``).
-        When it decides cylinder, the target's parameters are the joint fit's.
-        None for none. See the module docstring for what it changed.
+        cone and that has two or more views to fit (:func:`mlo.joint.joint_views`)
+        among those whose say on which mine is trusted fully (truncation and nadir
+        reliabilities 1) from headings at least ``joint_min_span_deg`` apart as
+        axes (views from opposite headings see the same aspect). Targets decided
+        cylinder or clutter are not fitted (``info["joint_fit"]`` says why, the run
+        summary counts them). When the decision is then cylinder, the target's
+        parameters are the joint fit's. None for no joint fits.
+    joint_round_weight : float or None, default 0.9
+        Weight of the same fits' sphere-against-cone evidence
+        (:func:`joint_round_mass`); None for none (the cylinder evidence alone).
+        See the module docstring for what each changed.
     joint_map : callable or None, default None
         ``joint_map(fn, items) -> list``, how the joint fits of all targets are
         computed (the pipeline passes one that runs them as tasks of its dask
@@ -1101,6 +1182,7 @@ def fuse_targets(
         "joint_weight": joint_weight,
         "joint_ramp_m": list(joint_ramp_m),
         "joint_min_span_deg": joint_min_span_deg,
+        "joint_round_weight": joint_round_weight,
         "consistency": list(consistency),
         "consistency_sigma": {
             k: [float(v) for v in pair]
@@ -1121,6 +1203,8 @@ def fuse_targets(
         truncation_reliability([], ramp=truncation_ramp, floor=truncation_floor)
     if joint_weight is not None:  # validates before any work
         _check_joint_options(joint_weight, joint_ramp_m, joint_min_span_deg)
+        if joint_round_weight is not None:
+            _check_joint_options(joint_round_weight, JOINT_ROUND_RAMP_M)
     if nadir_cot is not None and not nadir_cot > 0:
         msg = f"nadir_cot must be positive or None, got {nadir_cot!r}"
         raise FusionError(msg)
@@ -1200,7 +1284,11 @@ def fuse_targets(
         request: tuple[str | None, list[Contact]] = ("off", [])
         if joint_weight is not None:
             request = _joint_request(
-                group, decision, min_cot=nadir_cot, min_span_deg=joint_min_span_deg
+                group,
+                decision,
+                class_reliab[idx],
+                min_cot=nadir_cot,
+                min_span_deg=joint_min_span_deg,
             )
         combined.append((group, views, mass, conflict, decision, height, view_decisions, request))
     # The joint fits, the costly part, all at once (``joint_map`` may run them in parallel).
@@ -1224,7 +1312,10 @@ def fuse_targets(
         joint_params: dict[str, float] | None = None
         if k in fitted:
             joint_info, joint_mass, joint_params = _joint_result(
-                fitted[k], weight=float(joint_weight), ramp_m=joint_ramp_m
+                fitted[k],
+                weight=float(joint_weight),
+                ramp_m=joint_ramp_m,
+                round_weight=joint_round_weight,
             )
             if joint_mass is not None:
                 views = np.concatenate([views, joint_mass[None]])

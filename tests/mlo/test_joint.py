@@ -34,9 +34,11 @@ def _object(kind: str, rng: np.random.Generator) -> dict:
     elif kind == "sphere":
         r = rng.uniform(0.35, 0.6)
         params = {"radius_m": r, "burial_m": r * rng.uniform(0, 0.3)}
-    else:
+    else:  # "cone" the paper's, "tallcone" 1.0-1.2 x its base radius
         r = rng.uniform(0.5, 0.8)
-        params = {"radius_m": r, "top_radius_m": 0.5 * r, "height_m": 0.8 * r, "burial_m": 0.0}
+        h = 0.8 * r if kind == "cone" else rng.uniform(1.0, 1.2) * r
+        params = {"radius_m": r, "top_radius_m": 0.5 * r, "height_m": h, "burial_m": 0.0}
+        kind = "cone"
     return {"class": kind, "subtype": "mine", "params": params}
 
 
@@ -69,7 +71,12 @@ def _views(kind: str, seed: int) -> tuple[list, float]:
 @pytest.fixture(scope="module")
 def fitted():
     out = {}
-    for kind, seeds in (("cylinder", (0, 2)), ("sphere", (0, 1)), ("cone", (0,))):
+    for kind, seeds in (
+        ("cylinder", (0, 2)),
+        ("sphere", (0, 1)),
+        ("cone", (0,)),
+        ("tallcone", (0, 1)),
+    ):
         for seed in seeds:
             views, bearing = _views(kind, seed)
             out[kind, seed] = (joint_fits(joint_views(views)), bearing, views)
@@ -141,3 +148,14 @@ def test_joint_fit_rejects_bad_input(fitted):
     empty = dataclasses.replace(views[0], shadow_mask=np.zeros_like(views[0].shadow_mask))
     with pytest.raises(JointFitError, match="no shadow"):
         joint_fit([empty, views[1]], "sphere")
+
+
+def test_joint_cone_of_one_height_tells_a_tall_cone_from_a_sphere(fitted):
+    """Views call a cone taller than the paper's a sphere; one cone for all views fits better."""
+    for seed in (0, 1):
+        fits, _, _ = fitted["tallcone", seed]
+        assert fits["sphere"].distance_m - fits["cone"].distance_m > 0.02, seed
+        assert fits["cone"].params["height_m"] > 0.9 * fits["cone"].params["radius_m"]
+    for seed in (0, 1):
+        fits, _, _ = fitted["sphere", seed]
+        assert fits["cone"].distance_m - fits["sphere"].distance_m > 0.02, seed

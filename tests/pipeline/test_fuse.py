@@ -654,3 +654,28 @@ def test_joint_fit_is_skipped_where_it_cannot_tell(monkeypatch):
     assert "1 view(s) to fit" in t.info["joint_fit"]["skipped"]
     with pytest.raises(FusionError, match="heading span"):
         fuse_targets(near, [0, 0], [0.0, 0.0], [0.0, 0.0], joint_min_span_deg=120.0)
+
+
+def test_joint_round_mass_known_answers():
+    from pipeline.fuse import JOINT_ROUND_RAMP_M, joint_round_mass
+
+    lo, hi = JOINT_ROUND_RAMP_M
+    not_sphere = ev.THETA - ev.bit("sphere")
+    not_cone = ev.THETA - ev.bit("cone")
+    # One tall cone explains the views better than one sphere: evidence against sphere.
+    m, margin = joint_round_mass(_joint(0.5, 0.4 + hi, 0.4), weight=0.9)
+    assert margin == pytest.approx(hi)
+    assert m[not_sphere] == pytest.approx(0.9) and m[ev.THETA] == pytest.approx(0.1)
+    m, _ = joint_round_mass(_joint(0.5, 0.4, 0.4 + 0.5 * (lo + hi)), weight=0.9)
+    assert m[not_cone] == pytest.approx(0.45)
+    m, margin = joint_round_mass(_joint(0.5, 0.4, 0.4 + 0.5 * lo), weight=0.9)
+    assert m[ev.THETA] == 1.0  # inside the ramp's dead zone
+    m, margin = joint_round_mass(_joint(0.5, np.inf, 0.4), weight=0.9)
+    assert np.isnan(margin) and m[ev.THETA] == 1.0
+    # It never conflicts with the cylinder evidence: they answer different questions.
+    from pipeline.fuse import joint_cylinder_mass
+
+    cyl, _ = joint_cylinder_mass(_joint(0.3, 0.6, 0.4), weight=0.9)
+    rnd, _ = joint_round_mass(_joint(0.3, 0.6, 0.4), weight=0.9)
+    _, conflict = ev.combine(cyl, rnd)
+    assert conflict == 0.0
