@@ -817,6 +817,11 @@ def _check_joint_options(weight: float, ramp_m: tuple[float, float], span: float
         raise FusionError(msg)
 
 
+def _margin(worse: float, better: float) -> float:
+    """``worse - better`` of two joint-fit distances; NaN unless both are finite."""
+    return float(worse - better) if np.isfinite(worse) and np.isfinite(better) else float("nan")
+
+
 def joint_cylinder_mass(
     fits: Mapping[str, Any],
     *,
@@ -834,23 +839,24 @@ def joint_cylinder_mass(
 
     Measured on calibration surveys 101-112 (joint fits of every target with two
     or more views at ground range >= altitude from headings >= 30 degrees apart,
-    as :func:`fuse_targets` makes them): margin above 0.04 m for 56 of 59 cylinder
-    mines (9 of the 10 whose views' fused decision was not cylinder) and 6 of 94
-    sphere and cone mines, above 0.06 m for 1 of 94; hence the ramp 0.04-0.10 m.
+    with the first version of the search, the paper's cone): margin above 0.04 m
+    for 56 of 59 cylinder mines (9 of the 10 whose views' fused decision was not
+    cylinder) and 6 of 94 sphere and cone mines, above 0.06 m for 1 of 94; hence
+    the ramp 0.04-0.10 m.
 
     Returns
     -------
     mass : ndarray, shape (16,)
     margin : float
-        The margin, metres (NaN when a fit found no shadow-casting candidate).
+        The margin, metres (NaN when a fit found no shadow-casting candidate;
+        likewise for :func:`joint_round_mass`).
     """
     from mlo.classify import omega_par
 
     _check_joint_options(weight, ramp_m)
     lo, hi = ramp_m
     others = min(fits["sphere"].distance_m, fits["cone"].distance_m)
-    own = fits["cylinder"].distance_m
-    margin = float(others - own) if np.isfinite(own) and np.isfinite(others) else float("nan")
+    margin = _margin(others, fits["cylinder"].distance_m)
     if not np.isfinite(margin):
         return evidence.vacuous(), margin
     cyl = fits["cylinder"].params
@@ -910,15 +916,10 @@ def joint_round_mass(
     mines (8 of the 10 whose views called them sphere) and 5 of 46 spheres;
     below -0.02 m for 30 of 46 spheres and 2 of 48 cones; hence the ramp.
 
-    Returns
-    -------
-    mass : ndarray, shape (16,)
-    margin : float
-        The margin, metres (NaN when a fit found no shadow-casting candidate).
+    Returns the mass and the margin, as :func:`joint_cylinder_mass`.
     """
     _check_joint_options(weight, ramp_m)
-    sphere, cone = fits["sphere"].distance_m, fits["cone"].distance_m
-    margin = float(sphere - cone) if np.isfinite(sphere) and np.isfinite(cone) else float("nan")
+    margin = _margin(fits["sphere"].distance_m, fits["cone"].distance_m)
     if not np.isfinite(margin):
         return evidence.vacuous(), margin
     lo, hi = ramp_m
