@@ -964,6 +964,18 @@ def _joint_result(
     return info, (None if mass[evidence.THETA] >= 1.0 else mass), params
 
 
+def _guarded_joint_fits(views: list[Contact]) -> dict[str, Any] | str:
+    """:func:`mlo.joint.joint_fits`, or the error's text: one target's failed fit never
+    stops the fusion of the others (it is recorded in that target's info)."""
+    from mlo.joint import joint_fits
+
+    try:
+        return joint_fits(views)
+    except Exception as exc:  # any failure of one target's fit is reported, not raised
+        ids = ", ".join(c.contact_id for c in views)
+        return f"joint fit of views {ids} failed: {type(exc).__name__}: {exc}"
+
+
 def _serial_map(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
     return [fn(x) for x in items]
 
@@ -1293,13 +1305,11 @@ def fuse_targets(
             )
         combined.append((group, views, mass, conflict, decision, height, view_decisions, request))
     # The joint fits, the costly part, all at once (``joint_map`` may run them in parallel).
-    from mlo.joint import joint_fits
-
     todo = [k for k, item in enumerate(combined) if item[7][0] is None]
     fitted = dict(
         zip(
             todo,
-            (joint_map or _serial_map)(joint_fits, [combined[k][7][1] for k in todo]),
+            (joint_map or _serial_map)(_guarded_joint_fits, [combined[k][7][1] for k in todo]),
             strict=True,
         )
     )
@@ -1311,7 +1321,9 @@ def fuse_targets(
         missed_legs = missed[k]
         joint_info: dict[str, Any] = {"skipped": request[0]} if request[0] else {}
         joint_params: dict[str, float] | None = None
-        if k in fitted:
+        if k in fitted and isinstance(fitted[k], str):  # the fit failed: no evidence
+            joint_info = {"error": fitted[k]}
+        elif k in fitted:
             joint_info, joint_mass, joint_params = _joint_result(
                 fitted[k],
                 weight=float(joint_weight),

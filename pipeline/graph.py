@@ -850,6 +850,8 @@ def _joint_reason(reason: str) -> str:
         return "decided cylinder or clutter"
     if reason.startswith("headings"):
         return "views from one aspect"
+    if reason == "fit failed":
+        return "fit failed, see the target's info"
     return "fewer than two views to fit"
 
 
@@ -884,7 +886,8 @@ def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
             skipped = _add(skipped, {f"leg stages reused from cache ({st})": 1 for st in s.reused})
     stage_seconds.update(outcome.seconds)
     for t in outcome.targets:  # joint fits not made, by reason (pipeline.fuse.fuse_targets)
-        reason = (getattr(t, "info", None) or {}).get("joint_fit", {}).get("skipped")
+        joint = (getattr(t, "info", None) or {}).get("joint_fit", {})
+        reason = joint.get("skipped") or ("fit failed" if "error" in joint else None)
         if reason and reason != "off":
             skipped = _add(skipped, {f"targets not jointly fitted ({_joint_reason(reason)})": 1})
     return RunSummary(

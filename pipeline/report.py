@@ -6,7 +6,11 @@
     One row per fused target: ``target_id, lat, lon, decision, bel_cylinder,
     bel_sphere, bel_cone, bel_clutter, n_views``, then ``pl_*`` (plausibilities),
     ``conflict``, ``radius_m, length_m, orientation_deg, burial_m``, ``position_sigma_m``,
-    ``legs`` and ``contact_ids`` (``;``-separated).
+    ``joint_fit`` (``fitted``, ``skipped: <why>`` or ``error: <what>``, see
+    :func:`pipeline.fuse.fuse_targets`), ``joint_cylinder_margin_m`` and
+    ``joint_round_margin_m`` (the joint fits' margins, :func:`pipeline.fuse.joint_cylinder_mass`
+    and :func:`pipeline.fuse.joint_round_mass`; empty when not fitted), ``legs`` and
+    ``contact_ids`` (``;``-separated).
 ``contacts.csv``
     One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
     then ``pl_*``, ``side, ping, ground_range_m, object_ground_range_m, false_alarm``,
@@ -282,6 +286,10 @@ def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
         for key in ("radius_m", "length_m", "orientation_deg", "burial_m"):
             row[key] = float(params.get(key, np.nan))
         row["position_sigma_m"] = float(t.position_sigma_m)
+        joint = (getattr(t, "info", None) or {}).get("joint_fit", {})
+        row["joint_fit"] = _joint_status(joint)
+        row["joint_cylinder_margin_m"] = float(joint.get("margin_m", np.nan))
+        row["joint_round_margin_m"] = float(joint.get("round_margin_m", np.nan))
         row["legs"] = ";".join(t.legs)
         row["contact_ids"] = ";".join(t.contact_ids)
         rows.append(row)
@@ -299,10 +307,22 @@ def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
         "orientation_deg",
         "burial_m",
         "position_sigma_m",
+        "joint_fit",
+        "joint_cylinder_margin_m",
+        "joint_round_margin_m",
         "legs",
         "contact_ids",
     ]
     return pd.DataFrame(rows, columns=columns)
+
+
+def _joint_status(joint: dict[str, Any]) -> str:
+    """``fitted``, why a target was not jointly fitted, or its fit's error (see fuse_targets)."""
+    if "error" in joint:
+        return f"error: {joint['error']}"
+    if "skipped" in joint:
+        return f"skipped: {joint['skipped']}"
+    return "fitted" if "margin_m" in joint else ""
 
 
 def _error_text(record: dict[str, str] | None) -> str:

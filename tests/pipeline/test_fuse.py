@@ -679,3 +679,53 @@ def test_joint_round_mass_known_answers():
     rnd, _ = joint_round_mass(_joint(0.3, 0.6, 0.4), weight=0.9)
     _, conflict = ev.combine(cyl, rnd)
     assert conflict == 0.0
+
+
+def test_a_failed_joint_fit_is_recorded_and_the_others_are_fused(monkeypatch):
+    import mlo.joint
+
+    def flaky(views, *args, **kwargs):
+        if views[0].contact_id == "a-1":
+            raise ValueError("degenerate shadow")
+        return _joint(0.25, 0.45, 0.5, ids=[c.contact_id for c in views])
+
+    monkeypatch.setattr(mlo.joint, "joint_fits", flaky)
+    views = [
+        _shaped(make_contact(cid, leg, (0.5, 0.8, 0.6), heading=h, lat=lat))
+        for cid, leg, h, lat in (
+            ("a-1", "a", 0.0, 56.0),
+            ("b-1", "b", 90.0, 56.0),
+            ("a-2", "a", 0.0, 56.1),
+            ("b-2", "b", 90.0, 56.1),
+        )
+    ]
+    failed, fitted = fuse_targets(views, [0, 0, 1, 1], [0.0] * 4, [0.0] * 4)
+    assert failed.decision == "sphere"
+    assert "a-1, b-1" in failed.info["joint_fit"]["error"]
+    assert "degenerate shadow" in failed.info["joint_fit"]["error"]
+    assert fitted.decision == "cylinder" and fitted.info["joint_fit"]["support"] > 0
+
+
+def test_targets_csv_says_what_the_joint_fit_did(monkeypatch):
+    import mlo.joint
+    from pipeline.report import targets_table
+
+    def flaky(views, *args, **kwargs):
+        if views[0].contact_id == "a-1":
+            raise ValueError("degenerate shadow")
+        return _joint(0.25, 0.45, 0.5, ids=[c.contact_id for c in views])
+
+    monkeypatch.setattr(mlo.joint, "joint_fits", flaky)
+    spec = [("a-1", "a", 0.0, 56.0), ("b-1", "b", 90.0, 56.0)]
+    spec += [("a-2", "a", 0.0, 56.1), ("b-2", "b", 90.0, 56.1), ("a-3", "a", 0.0, 56.2)]
+    views = [
+        _shaped(make_contact(cid, leg, (0.5, 0.8, 0.6), heading=h, lat=lat))
+        for cid, leg, h, lat in spec
+    ]
+    table = targets_table(fuse_targets(views, [0, 0, 1, 1, 2], [0.0] * 5, [0.0] * 5))
+    assert table.joint_fit[0].startswith("error: joint fit of views a-1, b-1 failed")
+    assert table.joint_fit[1] == "fitted"
+    assert table.joint_cylinder_margin_m[1] == pytest.approx(0.2)
+    assert table.joint_round_margin_m[1] == pytest.approx(-0.05)
+    assert table.joint_fit[2] == "skipped: 1 view(s) to fit (two needed)"
+    assert np.isnan(table.joint_cylinder_margin_m[2])
