@@ -241,11 +241,15 @@ class Seabed:
         xmin, _, ymin, _ = self.spec.extent_m
         _, ny, nx = grid.shape
         fx = (x.ravel() - xmin) * (1.0 / spacing)
-        np.clip(fx, 0.0, nx - 1.000001, out=fx)
+        np.clip(fx, 0.0, nx - 1, out=fx)
         fy = (y.ravel() - ymin) * (1.0 / spacing)
-        np.clip(fy, 0.0, ny - 1.000001, out=fy)
-        ix = fx.astype(np.int32)
-        iy = fy.astype(np.int32)
+        np.clip(fy, 0.0, ny - 1, out=fy)
+        # The cell's lower corner is at most the last but one node (a point on the
+        # grid's far edge is the far corner of the last cell, weight 1); clipping the
+        # coordinate just below nx - 1 instead fails in float32, where nx - 1.000001
+        # rounds to nx - 1 on grids wider than a few hundred nodes.
+        ix = np.minimum(fx.astype(np.int32), np.int32(max(nx - 2, 0)))
+        iy = np.minimum(fy.astype(np.int32), np.int32(max(ny - 2, 0)))
         wx = (fx - ix).astype(np.float32)
         wy = (fy - iy).astype(np.float32)
         i00 = iy * np.int32(nx) + ix

@@ -192,3 +192,37 @@ def test_view_aspect_turns_the_highlight(side):
     assert spans[0.0][0] > 30 > spans[90.0][0]
     # across track the 4 m pipe and its shadow are longer than the along-track case
     assert spans[90.0][1] > spans[0.0][1]
+
+
+@pytest.mark.parametrize(
+    ("heading", "side"), [(90.0, "starboard"), (270.0, "port"), (33.0, "starboard")]
+)
+def test_view_at_any_heading_on_a_preset_seabed(heading, side):
+    """The snippet frame turns with the heading: same object, same aspect, same masks.
+
+    These headings used to fail: float32 ray coordinates on the seabed grid's far edge
+    were clipped to ``n - 1.000001``, which rounds to ``n - 1`` in float32.
+    """
+    kw = dict(altitude_m=8.0, ground_range_m=20.0, aspect_deg=30.0, seabed="sand", pixel_m=0.1)
+    ref = simulate_view(CYL, rng=np.random.default_rng(4), **kw)
+    v = simulate_view(CYL, rng=np.random.default_rng(4), heading_deg=heading, side=side, **kw)
+    assert v.geometry.heading_deg == heading and v.geometry.side == side
+    assert np.all(np.isfinite(v.snippet))
+    for mask in ("true_shadow_mask", "true_highlight_mask"):
+        a, b = getattr(ref, mask), getattr(v, mask)
+        assert a.shape == b.shape
+        iou = (a & b).sum() / (a | b).sum()
+        assert iou > 0.8, (mask, iou)
+
+
+def test_seabed_sampling_on_the_grid_edge_in_float32():
+    from mlo.sim.scene import build_seabed, seabed_preset
+
+    bed = build_seabed(seabed_preset("sand", (-10.0, 10.0, -30.0, 30.0)), np.random.default_rng(0))
+    xmin, xmax, ymin, ymax = bed.spec.extent_m
+    x = np.array([xmax, xmax + 5.0, xmin, 0.0])
+    y = np.array([ymax, 0.0, ymin - 5.0, ymax])
+    h64 = bed.height(x, y)
+    h32 = bed.height(x.astype(np.float32), y.astype(np.float32))
+    assert h32.dtype == np.float32 and np.all(np.isfinite(h32))
+    np.testing.assert_allclose(h32, h64, rtol=1e-4, atol=1e-4)
