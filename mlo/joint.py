@@ -24,18 +24,26 @@ for the evidence this gives and what it changed.
 Search
 ------
 Shared parameters: cylinder ``(radius_m, length_m, bearing_deg, burial
-fraction)``, sphere ``(radius_m, burial fraction)``, cone ``(radius_m, burial
-fraction, top / base, height / base)`` (the burial as a fraction of the full
-height, so every grid point is valid; the cone's ratios are searched, unlike the
-per-view search's paper cone: with one height for all the views a tall cone is
-no longer free to mimic a sphere in each). A coarse
-grid over the plausible mine dimensions out to the per-view search's size caps
-(:func:`mlo.classify._size_cap`), plus each view's own fit of the class as a
-seed, then a compass search from the best point (one step up and down each parameter,
-the steps halved when no step improves). Cost: about ``n_views x (n_grid +
-n_seeds + 2 k n_rounds)`` simulated shadows per class of ``k`` shared parameters (about 130 per
-view for the cylinder, 50-60 for the sphere and the cone with the defaults); on
-this machine about 0.15 ms per shadow, the Hausdorff matching most of it.
+fraction)`` with the length at least the diameter (an elongated body: a shorter
+"cylinder" is a disc that mimics a sphere), sphere ``(radius_m, burial
+fraction)``, cone ``(radius_m, burial fraction, top / base, height / base)``.
+The burial is a fraction of the full height, so every point is a valid object;
+the cone's ratios are searched, unlike the per-view search's paper cone: with one
+height for all the views a tall cone is no longer free to mimic a sphere in
+each. Radii span the plausible mine dimensions with their ramps
+(:data:`mlo.classify.MINE_DIMENSIONS`), the cylinder's length runs out to the
+per-view search's size cap (a pipe is fitted at its length, and the evidence
+then gives it nothing). A coarse grid (the cylinder's at the views' own fitted
+axis bearings and every 60 degrees), each view's own fit of the class as a seed,
+then a compass search from the best point (one step up and down each parameter;
+the steps halved when no step improves). Cost, per view of a target: about 140
+simulated shadows for the cylinder, 50 for the sphere, 120 for the cone; on this
+machine about 0.15 ms each, the Hausdorff matching most of it.
+
+The views' shadow problems, the simulation, registration and matching are the
+per-view classifier's own (``mlo.classify._Problem`` and ``_Search``): one
+implementation of the forward model, so joint and per-view distances are the
+same quantity.
 """
 
 from __future__ import annotations
