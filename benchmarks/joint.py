@@ -1,0 +1,140 @@
+"""The joint multi-view fits: what they change and what they cost, side by side.
+
+The built-in survey (:func:`mlo.sim.simulate.default_survey`) simulated with the
+pipeline benchmark's 5 seeds is run through :func:`pipeline.graph.run_survey` on one
+2-worker cluster with three fusion configurations, each survey's three runs one after
+the other (so that they see the same load):
+
+- ``views only``: no joint fits (``[fuse] joint_weight = "none"``);
+- ``cylinder``: the joint fits' cylinder evidence alone (``joint_round_weight = "none"``);
+- ``default``: both the cylinder and the sphere-against-cone evidence
+  (:func:`pipeline.fuse.joint_cylinder_mass`, :func:`pipeline.fuse.joint_round_mass`).
+
+Per configuration: the fused metrics (mean over the seeds), the targets fitted, the
+fuse stage's seconds (the joint fits are nearly all of it) and the whole run's. Against
+``views only``, object by object: mines whose fused class went wrong -> right and right
+-> wrong, clutter objects newly rejected and newly called mines, with the exact sign
+test's p. Nothing else differs between the runs (same legs, same detections).
+
+``python -m benchmarks joint [--quick]``; quick mode: one seed of a short 3-leg survey.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.pipeline import METRICS, _cluster, _quick_spec, _simulate
+
+CONFIGS = (
+    ("views only", {"joint_weight": None}),
+    ("cylinder", {"joint_round_weight": None}),
+    ("default", {}),
+)
+
+
+def _decisions(truth, out: Path, score) -> dict[str, tuple[str, str]]:
+    """Object id -> (true class, fused decision) of the objects matched to a target."""
+    import pandas as pd
+
+    targets = pd.read_csv(out / "targets.csv").set_index("target_id")
+    objects = {o["id"]: o for o in truth["objects"]}
+    return {
+        m["object"]: (objects[m["object"]]["class"], str(targets.loc[m["target"], "decision"]))
+        for m in score["fused"]["matches"]
+    }
+
+
+def _paired(base: dict, other: dict) -> dict[str, int]:
+    counts = {"mines wrong->right": 0, "mines right->wrong": 0}
+    counts.update({"clutter newly rejected": 0, "clutter newly a mine": 0})
+    for key in base.keys() & other.keys():
+        cls, a = base[key]
+        _, b = other[key]
+        if cls != "clutter":
+            counts["mines wrong->right"] += (a != cls) and (b == cls)
+            counts["mines right->wrong"] += (a == cls) and (b != cls)
+        else:
+            counts["clutter newly rejected"] += (a != "clutter") and (b == "clutter")
+            counts["clutter newly a mine"] += (a == "clutter") and (b != "clutter")
+    return counts
+
+
+def compare(surveys, work: Path) -> None:
+    """Run every survey with every configuration; print metrics, cost and paired changes."""
+    from scipy.stats import binomtest
+
+    from pipeline.config import PipelineConfig
+    from pipeline.evaluate import score_run
+    from pipeline.graph import run_survey
+
+    scores = {name: [] for name, _ in CONFIGS}
+    decisions = {name: {} for name, _ in CONFIGS}
+    seconds = {name: {"fuse": 0.0, "run": 0.0, "fitted": 0} for name, _ in CONFIGS}
+    cluster, client = _cluster(2)
+    try:
+        for seed, result, _ in surveys:
+            for name, fuse in CONFIGS:
+                config = PipelineConfig().replace(cache={"enabled": False}, fuse=fuse)
+                out = work / f"run-{seed}-{name.replace(' ', '_')}"
+                start = time.perf_counter()
+                summary = run_survey(result.paths, out, config, scheduler=client)
+                seconds[name]["run"] += time.perf_counter() - start
+                seconds[name]["fuse"] += summary.stage_seconds.get("fuse", 0.0)
+                score = score_run(result.truth, out)
+                scores[name].append(score)
+                for key, value in _decisions(result.truth, out, score).items():
+                    decisions[name][(seed, key)] = value
+                import pandas as pd
+
+                status = pd.read_csv(out / "targets.csv")["joint_fit"].fillna("")
+                seconds[name]["fitted"] += int((status == "fitted").sum())
+    finally:
+        client.close()
+        cluster.close()
+    print(f"\n{len(surveys)} survey(s), 2 workers; fused metrics, mean over the surveys")
+    header = f"  {'metric':32s}" + "".join(f"{name:>14s}" for name, _ in CONFIGS)
+    print(header)
+    for key, label in METRICS:
+        values = [np.nanmean([s["fused"][key] for s in scores[name]]) for name, _ in CONFIGS]
+        print(f"  {label:32s}" + "".join(f"{v:14.3f}" for v in values))
+    for what, fmt in (("fitted", "{:14d}"), ("fuse", "{:14.1f}"), ("run", "{:14.1f}")):
+        label = {
+            "fitted": "targets jointly fitted",
+            "fuse": "fuse stage s (all surveys)",
+            "run": "run s (all surveys)",
+        }[what]
+        print(f"  {label:32s}" + "".join(fmt.format(seconds[n][what]) for n, _ in CONFIGS))
+    base = decisions["views only"]
+    for name, _ in CONFIGS[1:]:
+        c = _paired(base, decisions[name])
+        gain, loss = c["mines wrong->right"], c["mines right->wrong"]
+        p = binomtest(gain, gain + loss).pvalue if gain + loss else 1.0
+        print(
+            f"  {name} against views only: mines {gain} wrong->right, {loss} right->wrong "
+            f"(sign test p = {p:.2f}); clutter {c['clutter newly rejected']} newly rejected, "
+            f"{c['clutter newly a mine']} newly called a mine"
+        )
+
+
+def main(quick: bool = False) -> None:
+    from mlo.sim.simulate import survey_spec
+
+    with tempfile.TemporaryDirectory(prefix="mlo-bench-joint-") as tmp:
+        work = Path(tmp)
+        if quick:
+            result, sim_s = _simulate(_quick_spec(1, 3), work / "quick")  # 2 lines, 1 cross
+            compare([(1, result, sim_s)], work)
+            return
+        surveys = []
+        for seed in (20260614, 1, 2, 3, 4):
+            result, sim_s = _simulate(survey_spec(seed=seed), work / f"sim{seed}")
+            surveys.append((seed, result, sim_s))
+        compare(surveys, work)
+
+
+if __name__ == "__main__":
+    main()
