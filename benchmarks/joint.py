@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.pipeline import METRICS, _cluster, _quick_spec, _simulate
+from benchmarks.pipeline import METRICS, _cluster, _quick_spec, _simulate, simulate_seeds
 
 CONFIGS = (
     ("views only", {"joint_weight": None}),
@@ -121,19 +121,13 @@ def compare(surveys, work: Path) -> None:
 
 
 def main(quick: bool = False) -> None:
-    from mlo.sim.simulate import survey_spec
-
     with tempfile.TemporaryDirectory(prefix="mlo-bench-joint-") as tmp:
         work = Path(tmp)
         if quick:
             result, sim_s = _simulate(_quick_spec(1, 3), work / "quick")  # 2 lines, 1 cross
             compare([(1, result, sim_s)], work)
             return
-        surveys = []
-        for seed in (20260614, 1, 2, 3, 4):
-            result, sim_s = _simulate(survey_spec(seed=seed), work / f"sim{seed}")
-            surveys.append((seed, result, sim_s))
-        compare(surveys, work)
+        compare(simulate_seeds(work), work)
 
 
 if __name__ == "__main__":

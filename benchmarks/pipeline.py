@@ -129,6 +129,21 @@ def _simulate(spec, folder: Path):
     return result, time.perf_counter() - start
 
 
+#: Seeds of the built-in survey that the accuracy benchmarks run (the first is the demo's).
+SEEDS = (20260614, 1, 2, 3, 4)
+
+
+def simulate_seeds(work: Path, seeds=SEEDS) -> list:
+    """``[(seed, simulated survey, seconds)]`` of the built-in survey for each seed."""
+    from mlo.sim.simulate import survey_spec
+
+    out = []
+    for seed in seeds:
+        result, sim_s = _simulate(survey_spec(seed=seed), work / f"sim{seed}")
+        out.append((seed, result, sim_s))
+    return out
+
+
 def accuracy(surveys, work: Path) -> None:
     """Score each (seed, simulated survey) on a 2-worker cluster; print the spread."""
     from pipeline.config import PipelineConfig
@@ -263,11 +278,7 @@ def main(quick: bool = False) -> None:
             accuracy([(1, result, sim_s)], work)
             scaling(result, [2], [(1, 2), (2, 2)], work)
             return
-        surveys = []
-        for seed in (20260614, 1, 2, 3, 4):
-            result, sim_s = _simulate(survey_spec(seed=seed), work / f"sim{seed}")
-            surveys.append((seed, result, sim_s))
-        accuracy(surveys, work)
+        accuracy(simulate_seeds(work), work)
         eight, _ = _simulate(survey_spec(legs=8), work / "sim8")
         legs = [1, 2, 4, 8]
         # 1 and 2 workers interleaved, so that both see the same load on a shared machine

@@ -681,7 +681,8 @@ def test_joint_round_mass_known_answers():
     assert conflict == 0.0
 
 
-def test_a_failed_joint_fit_is_recorded_and_the_others_are_fused(monkeypatch):
+def _flaky_joint_fits(monkeypatch, spec):
+    """Round-looking views of ``spec`` (id, leg, heading, lat); the "a-1" target's fit fails."""
     import mlo.joint
 
     def flaky(views, *args, **kwargs):
@@ -690,15 +691,16 @@ def test_a_failed_joint_fit_is_recorded_and_the_others_are_fused(monkeypatch):
         return _joint(0.25, 0.45, 0.5, ids=[c.contact_id for c in views])
 
     monkeypatch.setattr(mlo.joint, "joint_fits", flaky)
-    views = [
+    return [
         _shaped(make_contact(cid, leg, (0.5, 0.8, 0.6), heading=h, lat=lat))
-        for cid, leg, h, lat in (
-            ("a-1", "a", 0.0, 56.0),
-            ("b-1", "b", 90.0, 56.0),
-            ("a-2", "a", 0.0, 56.1),
-            ("b-2", "b", 90.0, 56.1),
-        )
+        for cid, leg, h, lat in spec
     ]
+
+
+def test_a_failed_joint_fit_is_recorded_and_the_others_are_fused(monkeypatch):
+    spec = [("a-1", "a", 0.0, 56.0), ("b-1", "b", 90.0, 56.0)]
+    spec += [("a-2", "a", 0.0, 56.1), ("b-2", "b", 90.0, 56.1)]
+    views = _flaky_joint_fits(monkeypatch, spec)
     failed, fitted = fuse_targets(views, [0, 0, 1, 1], [0.0] * 4, [0.0] * 4)
     assert failed.decision == "sphere"
     assert "a-1, b-1" in failed.info["joint_fit"]["error"]
@@ -707,21 +709,11 @@ def test_a_failed_joint_fit_is_recorded_and_the_others_are_fused(monkeypatch):
 
 
 def test_targets_csv_says_what_the_joint_fit_did(monkeypatch):
-    import mlo.joint
     from pipeline.report import targets_table
 
-    def flaky(views, *args, **kwargs):
-        if views[0].contact_id == "a-1":
-            raise ValueError("degenerate shadow")
-        return _joint(0.25, 0.45, 0.5, ids=[c.contact_id for c in views])
-
-    monkeypatch.setattr(mlo.joint, "joint_fits", flaky)
     spec = [("a-1", "a", 0.0, 56.0), ("b-1", "b", 90.0, 56.0)]
     spec += [("a-2", "a", 0.0, 56.1), ("b-2", "b", 90.0, 56.1), ("a-3", "a", 0.0, 56.2)]
-    views = [
-        _shaped(make_contact(cid, leg, (0.5, 0.8, 0.6), heading=h, lat=lat))
-        for cid, leg, h, lat in spec
-    ]
+    views = _flaky_joint_fits(monkeypatch, spec)
     table = targets_table(fuse_targets(views, [0, 0, 1, 1, 2], [0.0] * 5, [0.0] * 5))
     assert table.joint_fit[0].startswith("error: joint fit of views a-1, b-1 failed")
     assert table.joint_fit[1] == "fitted"
