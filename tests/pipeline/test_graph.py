@@ -365,3 +365,29 @@ def test_warnings_of_a_leg_reach_the_summary_from_a_worker(tmp_path, cluster):
         "noisy": True,
     }
     assert again.warnings == summary.warnings
+
+
+def square_on_a_worker(x):  # module level and without a leading "_": its task prefix
+    return x * x
+
+
+def test_cluster_map_runs_on_the_cluster_in_order_and_serially_elsewhere():
+    """The survey task's joint fits go to the cluster it runs on (pipeline.graph._cluster_map)."""
+    from distributed import Client, LocalCluster
+
+    from pipeline.graph import _cluster_map
+
+    assert _cluster_map(square_on_a_worker, [3, 1, 2]) == [9, 1, 4]  # no cluster: here, in order
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        task = client.submit(_cluster_map, square_on_a_worker, list(range(12)), pure=False)
+        assert task.result() == [x * x for x in range(12)]
+        # the items ran as tasks of their own, not inside the calling task
+        prefixes = client.run_on_scheduler(
+            lambda dask_scheduler: list(dask_scheduler.task_prefixes)
+        )
+        assert "square_on_a_worker" in prefixes
