@@ -591,6 +591,45 @@ class _Problem:
             shift_c[big] = move[big] + dc2
         return out, np.stack([shift_r, shift_c], axis=1)
 
+    def distances(
+        self, cls: str, p: np.ndarray, *, best_m: float = np.inf, early_abandon: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
+        """Hausdorff distances of candidates ``p`` (n, k) of class ``cls`` to the real shadow.
+
+        Candidates buried to their full height (no object) get inf. The others are
+        simulated in batches of similar size (a tight simulation window each), in
+        that order; with ``early_abandon`` a candidate that cannot beat the best
+        distance so far (starting at ``best_m``) is abandoned (inf).
+
+        Returns
+        -------
+        distances : ndarray (n,)
+        shifts : ndarray (n, 2)
+            Registration shift (rows, cols) of each candidate's object.
+        order : ndarray of int
+            The candidates evaluated, in evaluation order.
+        n_abandoned : int
+        best_m : float
+            The best distance after them.
+        """
+        dist = np.full(len(p), np.inf)
+        shifts = np.zeros((len(p), 2))
+        full = _full_height(cls, p[:, 0], p[:, 3] if cls == "cone" else 1.0)
+        valid = p[:, {"cylinder": 3, "sphere": 1, "cone": 1}[cls]] < full - 1e-6
+        idx = np.nonzero(valid)[0]
+        # Batches of similar size share a tight simulation window.
+        size = p[idx, 0] + (0.5 * p[idx, 1] if cls == "cylinder" else 0.0)
+        idx = idx[np.argsort(size, kind="stable")]
+        best, n_abandoned = best_m, 0
+        for start in range(0, idx.size, _BATCH):
+            sel = idx[start : start + _BATCH]
+            masks, shifts[sel] = self.shadows(cls, p[sel])
+            res = self.matcher.match(masks, best_m=best, early_abandon=early_abandon)
+            n_abandoned += int(res.abandoned.sum())
+            dist[sel] = res.distance_m
+            best = min(best, res.best_m)
+        return dist, shifts, idx, n_abandoned, best
+
 
 # ---------------------------------------------------------------------------
 # Per-class models: parameter names, height kernels, grids
@@ -674,24 +713,14 @@ class _Search:
 
     def evaluate(self, p: np.ndarray, best_m: float) -> tuple[np.ndarray, float]:
         """Distances of candidates ``p`` (n, k); returns (distances, best after them)."""
-        dist = np.full(len(p), np.inf)
-        full = _full_height(self.cls, p[:, 0], p[:, 3] if self.cls == "cone" else 1.0)
-        valid = p[:, {"cylinder": 3, "sphere": 1, "cone": 1}[self.cls]] < full - 1e-6
-        idx = np.nonzero(valid)[0]
-        # Batches of similar size share a tight simulation window.
-        size = p[idx, 0] + (0.5 * p[idx, 1] if self.cls == "cylinder" else 0.0)
-        idx = idx[np.argsort(size, kind="stable")]
-        best = best_m
-        for start in range(0, idx.size, _BATCH):
-            sel = idx[start : start + _BATCH]
-            masks, shifts = self.problem.shadows(self.cls, p[sel])
-            res = self.problem.matcher.match(masks, best_m=best, early_abandon=self.early_abandon)
-            self.n_evaluated += sel.size
-            self.n_abandoned += int(res.abandoned.sum())
-            dist[sel] = res.distance_m
-            best = min(best, res.best_m)
-            for k in np.nonzero(np.isfinite(res.distance_m))[0]:
-                self._offer(res.distance_m[k], p[sel[k]], shifts[k])
+        dist, shifts, order, n_abandoned, best = self.problem.distances(
+            self.cls, p, best_m=best_m, early_abandon=self.early_abandon
+        )
+        self.n_evaluated += order.size
+        self.n_abandoned += n_abandoned
+        for k in order:  # offered in evaluation order, as the tie-break expects
+            if np.isfinite(dist[k]):
+                self._offer(dist[k], p[k], shifts[k])
         return dist, best
 
     def _offer(self, h: float, p: np.ndarray, shift: np.ndarray) -> None:

@@ -29,6 +29,7 @@ __all__ = [
     "ClassFit",
     "Contact",
     "ContactGeometry",
+    "axis_difference_deg",
     "orientation_to_bearing",
 ]
 
@@ -184,6 +185,12 @@ class Contact:
                 f"contact {self.contact_id}: side must be 'port' or 'starboard', got {self.side!r}"
             )
             raise ValueError(msg)
+
+
+def axis_difference_deg(a_deg: Any, b_deg: Any) -> np.ndarray:
+    """Signed difference ``a - b`` of axes (angles modulo 180), degrees in [-90, 90)."""
+    d = np.asarray(a_deg, dtype=np.float64) - np.asarray(b_deg, dtype=np.float64)
+    return (d + 90.0) % 180.0 - 90.0
 
 
 def orientation_to_bearing(orientation_deg: float, heading_deg: float, side: str) -> float:

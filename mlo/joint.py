@@ -41,7 +41,7 @@ simulated shadows for the cylinder, 50 for the sphere, 120 for the cone; on this
 machine about 0.15 ms each, the Hausdorff matching most of it.
 
 The views' shadow problems, the simulation, registration and matching are the
-per-view classifier's own (``mlo.classify._Problem`` and ``_Search``): one
+per-view classifier's own (``mlo.classify._Problem.distances``): one
 implementation of the forward model, so joint and per-view distances are the
 same quantity.
 """
@@ -49,13 +49,13 @@ same quantity.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from mlo import classify as _classify
-from mlo.contact import CLASSES, Contact, orientation_to_bearing
+from mlo.contact import CLASSES, Contact, axis_difference_deg, orientation_to_bearing
 from mlo.errors import MLOError
 from mlo.shapes import CONE_HEIGHT_RATIO, CONE_TOP_RATIO
 
@@ -169,7 +169,7 @@ def joint_views(contacts: Sequence[Contact], *, min_cot: float | None = 1.0) -> 
 
 
 class _View:
-    """One view's prepared shadow problem and a per-class search on it."""
+    """One view's prepared shadow problem (the per-view classifier's)."""
 
     def __init__(self, contact: Contact, *, crop_margin_m: float, pad_px: int):
         est = _classify.initial_estimates(contact)
@@ -178,15 +178,7 @@ class _View:
 
     def distances(self, cls: str, shared: np.ndarray) -> np.ndarray:
         """Hausdorff distances (m) of shared-parameter rows ``shared`` in this view."""
-        search = _classify._Search(
-            self.problem,
-            cls,
-            cone_model="paper",
-            early_abandon=False,
-            dimensions=_classify.MINE_DIMENSIONS,
-        )
-        dist, _ = search.evaluate(_view_params(cls, shared, self.contact), np.inf)
-        return dist
+        return self.problem.distances(cls, _view_params(cls, shared, self.contact))[0]
 
 
 def _view_params(cls: str, shared: np.ndarray, contact: Contact) -> np.ndarray:
@@ -262,7 +254,7 @@ def _bearings(seeds: np.ndarray) -> np.ndarray:
     cand = np.concatenate([seeds[:, 2] if len(seeds) else np.zeros(0), np.arange(0.0, 180.0, 60.0)])
     out: list[float] = []
     for b in np.mod(cand, 180.0):
-        if all(abs((b - o + 90.0) % 180.0 - 90.0) >= 0.5 * _STEP_BEARING_DEG for o in out):
+        if all(abs(axis_difference_deg(b, o)) >= 0.5 * _STEP_BEARING_DEG for o in out):
             out.append(float(b))
     return np.asarray(out)
 
@@ -357,49 +349,44 @@ def joint_fit(
         msg = f"n_refine must be >= 0, got {n_refine!r}"
         raise JointFitError(msg)
     views = list(_views) if _views is not None else _prepare(contacts, crop_margin_m, pad_px)
-    seen: dict[tuple[float, ...], np.ndarray] = {}
+    seen: dict[tuple[float, ...], np.ndarray] = {}  # candidate -> its distance in each view
+    best: list[Any] = [None, np.inf]  # best candidate's key and mean distance (inf: none yet)
 
     def run(rows: np.ndarray) -> None:
-        rows = rows[[tuple(np.round(r, 6)) not in seen for r in rows]]
-        if not len(rows):
+        keys = [tuple(np.round(r, 6)) for r in rows]
+        new = [i for i, k in enumerate(keys) if k not in seen]
+        if not new:
             return
-        per_view = np.stack([v.distances(cls, rows) for v in views], axis=1)
-        for r, d in zip(rows, per_view, strict=True):
-            seen[tuple(np.round(r, 6))] = d
+        per_view = np.stack([v.distances(cls, rows[new]) for v in views], axis=1)
+        for i, d in zip(new, per_view, strict=True):
+            seen[keys[i]] = d
+            mean = float(np.mean(d))  # inf in any view -> inf
+            if mean < best[1] or best[0] is None:
+                best[:] = [keys[i], mean]
 
     seeds = _seeds(cls, [v.contact for v in views])
     run(_coarse_grid(cls, _bearings(seeds) if cls == "cylinder" else np.zeros(0)))
     run(seeds)
-    best = _best(seen)
-    scale, halvings, moves = 1.0, 0, 0
     # Compass search: move while a step improves (at most 2 n_refine moves), else halve.
+    scale, halvings, moves = 1.0, 0, 0
     while halvings < n_refine:
+        before = best[1]
         run(_neighbours(cls, np.asarray(best[0]), scale))
-        moved = _best(seen)
-        if np.mean(moved[1]) < np.mean(best[1]) and moves < 2 * n_refine:
-            best, moves = moved, moves + 1
+        if best[1] < before and moves < 2 * n_refine:
+            moves += 1
         else:
-            best = moved
             scale, halvings = 0.5 * scale, halvings + 1
-    key, dist = best
-    table = np.stack(list(seen.values()))
-    own = np.min(table, axis=0)
+    dist = seen[best[0]]
+    own = np.min(np.stack(list(seen.values())), axis=0)
     return JointFit(
         cls=cls,
-        params=_shared_params(cls, np.asarray(key)),
+        params=_shared_params(cls, np.asarray(best[0])),
         distance_m=float(np.mean(dist)),
         view_distances_m=tuple(float(d) for d in dist),
         own_distances_m=tuple(float(d) for d in own),
         contact_ids=tuple(v.contact.contact_id for v in views),
         n_evaluated=len(seen) * len(views),
     )
-
-
-def _best(seen: Mapping[tuple[float, ...], np.ndarray]) -> tuple[tuple[float, ...], np.ndarray]:
-    keys = list(seen)
-    means = np.array([np.mean(seen[k]) for k in keys])  # inf in any view -> inf
-    k = int(np.argmin(means))
-    return keys[k], seen[keys[k]]
 
 
 def _prepare(contacts: Sequence[Contact], crop_margin_m: float, pad_px: int) -> list[_View]:

@@ -62,7 +62,7 @@ import pandas as pd
 import pyproj
 from scipy.optimize import linear_sum_assignment
 
-from mlo.contact import CLASSES, orientation_to_bearing
+from mlo.contact import CLASSES, axis_difference_deg, orientation_to_bearing
 from mlo.errors import MLOError
 from mlo.evidence import FRAME
 
@@ -199,8 +199,7 @@ def match_positions(
 
 
 def _axis_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = np.mod(np.asarray(a) - np.asarray(b), 180.0)
-    return np.minimum(d, 180.0 - d)
+    return np.abs(axis_difference_deg(a, b))
 
 
 def _ratio(num: float, den: float) -> float:

@@ -54,13 +54,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from mlo import evidence
-from mlo.contact import CLASSES, Contact, orientation_to_bearing
+from mlo.contact import CLASSES, Contact, axis_difference_deg, orientation_to_bearing
 from mlo.errors import MLOError
 from mlo.provenance import provenance_record
 
@@ -690,7 +690,7 @@ def _axial_deviation(bearings_deg: np.ndarray) -> np.ndarray:
     """Deviations (degrees, in [-90, 90)) of axes from their circular mean axis."""
     doubled = np.deg2rad(2.0 * bearings_deg)
     mean = np.rad2deg(np.arctan2(np.mean(np.sin(doubled)), np.mean(np.cos(doubled)))) / 2.0
-    return (bearings_deg - mean + 90.0) % 180.0 - 90.0
+    return axis_difference_deg(bearings_deg, mean)
 
 
 def _check_consistency_options(
@@ -803,7 +803,7 @@ JOINT_ROUND_RAMP_M: tuple[float, float] = (0.02, 0.06)
 def _aspect_span(contacts: Sequence[Contact]) -> float:
     """Largest difference of the views' headings as axes (degrees, in [0, 90])."""
     h = np.array([c.geometry.heading_deg for c in contacts], dtype=np.float64)
-    d = np.abs((h[:, None] - h[None, :] + 90.0) % 180.0 - 90.0)
+    d = np.abs(axis_difference_deg(h[:, None], h[None, :]))
     return float(d.max()) if h.size else 0.0
 
 
@@ -866,31 +866,30 @@ def joint_cylinder_mass(
 
 
 def _joint_request(
-    group: Sequence[Contact],
-    decision: str,
-    reliability: np.ndarray,
-    *,
-    min_cot: float | None,
-    min_span_deg: float,
-) -> tuple[str | None, list[Contact]]:
-    """Whether a target gets a joint fit: (reason it does not, or None; the views to fit).
+    group: Sequence[Contact], decision: str, reliability: np.ndarray, *, min_span_deg: float
+) -> tuple[str | None, str, list[Contact]]:
+    """Whether a target gets a joint fit: ``(why not, as text, views to fit)``.
 
-    Only views whose say on which mine fusion trusts fully (``reliability``, the
-    truncation and nadir discounts, 1) are fitted: a view that saw a cut shadow
-    would pull the shared parameters towards a smaller object in every class.
+    ``why`` is None (fit these views) or a code for the run summary: ``"decision"``,
+    ``"views"`` (fewer than two to fit) or ``"aspect"``. Only views whose say on
+    which mine fusion trusts fully (``reliability``: the truncation and nadir
+    discounts, so no view nearer nadir than ``nadir_cot``) are fitted: a view that
+    saw a cut shadow would pull the shared parameters towards a smaller object in
+    every class.
     """
     from mlo.joint import joint_views
 
     if decision not in ("sphere", "cone"):
-        return f"decision {decision}: it only tells a cylinder from a sphere or cone", []
+        text = f"decision {decision}: it only tells a cylinder from a sphere or cone"
+        return "decision", text, []
     trusted = [c for c, r in zip(group, reliability, strict=True) if r >= 1.0 - 1e-9]
-    views = joint_views(trusted, min_cot=min_cot)
+    views = joint_views(trusted, min_cot=None)  # the reliability holds the nadir discount
     if len(views) < 2:
-        return f"{len(views)} view(s) to fit (two needed)", []
+        return "views", f"{len(views)} view(s) to fit (two needed)", []
     span = _aspect_span(views)
     if span < min_span_deg:
-        return f"headings span {span:.0f} deg as axes (< {min_span_deg:g})", []
-    return None, views
+        return "aspect", f"headings span {span:.0f} deg as axes (< {min_span_deg:g})", []
+    return None, "", views
 
 
 def joint_round_mass(
@@ -962,6 +961,20 @@ def _joint_result(
         "burial_m": cyl["burial_m"],
     }
     return info, (None if mass[evidence.THETA] >= 1.0 else mass), params
+
+
+class _Combined(NamedTuple):
+    """One target after its views are combined (pass 1 of :func:`fuse_targets`)."""
+
+    group: list[Contact]
+    views: np.ndarray
+    mass: np.ndarray
+    conflict: float
+    decision: str
+    height: float
+    view_decisions: list[str]
+    joint: dict[str, Any]  # Target.info["joint_fit"] so far
+    to_fit: list[Contact]  # views of a joint fit; empty: none
 
 
 def _guarded_joint_fits(views: list[Contact]) -> dict[str, Any] | str:
@@ -1272,7 +1285,7 @@ def fuse_targets(
             missed[j] = sorted(set(covered[j]) - seen)
 
     # Pass 1: each target's views combined; which targets get a joint fit.
-    combined = []
+    combined: list[_Combined] = []
     for idx, missed_legs in zip(members, missed, strict=True):
         group = [contacts[i] for i in idx]
         views = masses[idx]
@@ -1294,38 +1307,32 @@ def fuse_targets(
                 views = np.concatenate([views, agreement[None]])
         mass, conflict = evidence.combine_many(views, rule=rule)
         decision = str(evidence.decide(mass))
-        request: tuple[str | None, list[Contact]] = ("off", [])
+        joint: dict[str, Any] = {"skipped": "off"}
+        to_fit: list[Contact] = []
         if joint_weight is not None:
-            request = _joint_request(
-                group,
-                decision,
-                class_reliab[idx],
-                min_cot=nadir_cot,
-                min_span_deg=joint_min_span_deg,
+            why, text, to_fit = _joint_request(
+                group, decision, class_reliab[idx], min_span_deg=joint_min_span_deg
             )
-        combined.append((group, views, mass, conflict, decision, height, view_decisions, request))
-    # The joint fits, the costly part, all at once (``joint_map`` may run them in parallel).
-    todo = [k for k, item in enumerate(combined) if item[7][0] is None]
-    fitted = dict(
-        zip(
-            todo,
-            (joint_map or _serial_map)(_guarded_joint_fits, [combined[k][7][1] for k in todo]),
-            strict=True,
+            joint = {"skipped": text, "why": why} if why else {}
+        combined.append(
+            _Combined(group, views, mass, conflict, decision, height, view_decisions, joint, to_fit)
         )
-    )
+    # The joint fits, the costly part, all at once (``joint_map`` may run them in parallel).
+    todo = [t for t, item in enumerate(combined) if item.to_fit]
+    fits = (joint_map or _serial_map)(_guarded_joint_fits, [combined[t].to_fit for t in todo])
+    fitted = dict(zip(todo, fits, strict=True))
 
     # Pass 2: the targets.
     targets = []
-    for k, (label, idx, position) in enumerate(zip(uniq, members, positions, strict=True)):
-        group, views, mass, conflict, decision, height, view_decisions, request = combined[k]
-        missed_legs = missed[k]
-        joint_info: dict[str, Any] = {"skipped": request[0]} if request[0] else {}
+    for t, (label, idx, position) in enumerate(zip(uniq, members, positions, strict=True)):
+        group, views, mass, conflict, decision, height, view_decisions, joint_info, _ = combined[t]
+        missed_legs = missed[t]
         joint_params: dict[str, float] | None = None
-        if k in fitted and isinstance(fitted[k], str):  # the fit failed: no evidence
-            joint_info = {"error": fitted[k]}
-        elif k in fitted:
+        if isinstance(fitted.get(t), str):  # the fit failed: no evidence
+            joint_info = {"error": fitted[t], "why": "failed"}
+        elif t in fitted:
             joint_info, joint_mass, joint_params = _joint_result(
-                fitted[k],
+                fitted[t],
                 weight=float(joint_weight),
                 ramp_m=joint_ramp_m,
                 round_weight=joint_round_weight,

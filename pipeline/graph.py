@@ -844,15 +844,14 @@ def _compute_distributed(client: Any, graph: Any, progress: bool) -> Any:
     return future.result()
 
 
-def _joint_reason(reason: str) -> str:
-    """Category of a ``Target.info["joint_fit"]["skipped"]`` reason, for the run summary."""
-    if reason.startswith("decision"):
-        return "decided cylinder or clutter"
-    if reason.startswith("headings"):
-        return "views from one aspect"
-    if reason == "fit failed":
-        return "fit failed, see the target's info"
-    return "fewer than two views to fit"
+#: Run-summary wording of the codes of ``Target.info["joint_fit"]["why"]``
+#: (:func:`pipeline.fuse.fuse_targets`): why a target was not jointly fitted.
+_JOINT_NOT_FITTED = {
+    "decision": "decided cylinder or clutter",
+    "views": "fewer than two views to fit",
+    "aspect": "views from one aspect",
+    "failed": "fit failed, see the target's info",
+}
 
 
 def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
@@ -885,11 +884,10 @@ def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
         if s.reused:
             skipped = _add(skipped, {f"leg stages reused from cache ({st})": 1 for st in s.reused})
     stage_seconds.update(outcome.seconds)
-    for t in outcome.targets:  # joint fits not made, by reason (pipeline.fuse.fuse_targets)
-        joint = (getattr(t, "info", None) or {}).get("joint_fit", {})
-        reason = joint.get("skipped") or ("fit failed" if "error" in joint else None)
-        if reason and reason != "off":
-            skipped = _add(skipped, {f"targets not jointly fitted ({_joint_reason(reason)})": 1})
+    for t in outcome.targets:  # joint fits not made, by reason
+        why = (getattr(t, "info", None) or {}).get("joint_fit", {}).get("why")
+        if why:
+            skipped = _add(skipped, {f"targets not jointly fitted ({_JOINT_NOT_FITTED[why]})": 1})
     return RunSummary(
         legs=legs,
         n_contacts=len(outcome.contacts),

@@ -163,3 +163,12 @@ def test_joint_cone_of_one_height_tells_a_tall_cone_from_a_sphere(fitted):
     for seed in (0, 1):  # one sphere fits all views clearly better than one cone
         fits, _, _ = fitted["sphere", seed]
         assert fits["cone"].distance_m - fits["sphere"].distance_m > 0.02, seed
+
+
+def test_axis_difference_is_signed_and_modulo_180():
+    from mlo.contact import axis_difference_deg
+
+    assert axis_difference_deg(10.0, 170.0) == pytest.approx(20.0)
+    assert axis_difference_deg(170.0, 10.0) == pytest.approx(-20.0)
+    assert axis_difference_deg(0.0, 90.0) == pytest.approx(-90.0)  # [-90, 90)
+    np.testing.assert_allclose(axis_difference_deg([0.0, 359.0], 180.0), [0.0, -1.0])
