@@ -36,11 +36,11 @@ CONFIGS = (
 )
 
 
-def _decisions(truth, out: Path, score) -> dict[str, tuple[str, str]]:
-    """Object id -> (true class, fused decision) of the objects matched to a target."""
-    import pandas as pd
+def _decisions(truth, targets, score) -> dict[str, tuple[str, str]]:
+    """Object id -> (true class, fused decision) of the objects matched to a target.
 
-    targets = pd.read_csv(out / "targets.csv").set_index("target_id")
+    ``targets`` is the run's targets.csv indexed by ``target_id``.
+    """
     objects = {o["id"]: o for o in truth["objects"]}
     return {
         m["object"]: (objects[m["object"]]["class"], str(targets.loc[m["target"], "decision"]))
@@ -65,6 +65,7 @@ def _paired(base: dict, other: dict) -> dict[str, int]:
 
 def compare(surveys, work: Path) -> None:
     """Run every survey with every configuration; print metrics, cost and paired changes."""
+    import pandas as pd
     from scipy.stats import binomtest
 
     from pipeline.config import PipelineConfig
@@ -73,7 +74,7 @@ def compare(surveys, work: Path) -> None:
 
     scores = {name: [] for name, _ in CONFIGS}
     decisions = {name: {} for name, _ in CONFIGS}
-    seconds = {name: {"fuse": 0.0, "run": 0.0, "fitted": 0} for name, _ in CONFIGS}
+    cost = {name: {"fuse": 0.0, "run": 0.0, "fitted": 0} for name, _ in CONFIGS}
     cluster, client = _cluster(2)
     try:
         for seed, result, _ in surveys:
@@ -82,16 +83,14 @@ def compare(surveys, work: Path) -> None:
                 out = work / f"run-{seed}-{name.replace(' ', '_')}"
                 start = time.perf_counter()
                 summary = run_survey(result.paths, out, config, scheduler=client)
-                seconds[name]["run"] += time.perf_counter() - start
-                seconds[name]["fuse"] += summary.stage_seconds.get("fuse", 0.0)
+                cost[name]["run"] += time.perf_counter() - start
+                cost[name]["fuse"] += summary.stage_seconds.get("fuse", 0.0)
                 score = score_run(result.truth, out)
                 scores[name].append(score)
-                for key, value in _decisions(result.truth, out, score).items():
+                targets = pd.read_csv(out / "targets.csv").set_index("target_id")
+                for key, value in _decisions(result.truth, targets, score).items():
                     decisions[name][(seed, key)] = value
-                import pandas as pd
-
-                status = pd.read_csv(out / "targets.csv")["joint_fit"].fillna("")
-                seconds[name]["fitted"] += int((status == "fitted").sum())
+                cost[name]["fitted"] += int((targets["joint_fit"] == "fitted").sum())
     finally:
         client.close()
         cluster.close()
@@ -107,7 +106,7 @@ def compare(surveys, work: Path) -> None:
             "fuse": "fuse stage s (all surveys)",
             "run": "run s (all surveys)",
         }[what]
-        print(f"  {label:32s}" + "".join(fmt.format(seconds[n][what]) for n, _ in CONFIGS))
+        print(f"  {label:32s}" + "".join(fmt.format(cost[n][what]) for n, _ in CONFIGS))
     base = decisions["views only"]
     for name, _ in CONFIGS[1:]:
         c = _paired(base, decisions[name])
