@@ -93,17 +93,13 @@ def _warm_up() -> None:
         importlib.import_module(name)
 
 
-def _cluster(workers: int):
-    from distributed import Client, LocalCluster
+def _cluster(workers: int, **kwargs):
+    """A warmed-up :func:`pipeline.graph.local_cluster` (``mlo run``'s) and its client."""
+    from distributed import Client
 
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",
-        silence_logs=40,
-        config={"scheduler": "synchronous"},  # as run_survey's own LocalCluster
-    )
+    from pipeline.graph import local_cluster
+
+    cluster = local_cluster(workers, **kwargs)
     client = Client(cluster)
     client.run(_warm_up)
     return cluster, client

@@ -31,9 +31,15 @@ stage's own dask arrays (the lazily read leg, detection tiles) are computed by
 the worker's default scheduler: the LocalCluster made here sets it to
 ``"synchronous"`` (parallelism comes from running legs and classification
 batches side by side; shipping one leg's blocks round the cluster costs more
-than it gains). Workers of an existing cluster should be started with
-``DASK_SCHEDULER=synchronous`` for the same behaviour; without it they hand
-those computations back to the cluster, which works but is slower.
+than it gains). Its worker processes also run without the malloc setting that
+``distributed``'s nanny gives every worker (:func:`local_cluster`,
+:data:`UNSET_WORKER_ENVIRON`) and without its statistical profiler: with both, the
+per-leg stages ran 1.1-1.5x slower.
+Workers of an existing cluster should be started with ``DASK_SCHEDULER=synchronous``
+for the same behaviour (without it they hand those computations back to the
+cluster, which works but is slower) and with a dask configuration file that sets
+``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_`` to ``null`` (the
+README shows one).
 
 Stage table: :data:`STAGES` maps every stage to the function that does it
 (:func:`stage_functions` builds a table with some entries replaced, e.g. by tests);
@@ -73,6 +79,7 @@ __all__ = [
     "build_graph",
     "check_scheduler",
     "expand_inputs",
+    "local_cluster",
     "run_survey",
     "stage_functions",
 ]
@@ -792,6 +799,86 @@ def check_scheduler(workers: int | None, scheduler: Any) -> None:
         raise ValueError(msg)
 
 
+#: Environment variables that ``distributed``'s nanny sets in every worker process it
+#: spawns (``distributed.nanny.pre-spawn-environ``) and that :func:`local_cluster` leaves
+#: unset. ``MALLOC_TRIM_THRESHOLD_=65536`` asks glibc to hand freed memory back to the
+#: system at once; setting any malloc threshold also turns off glibc's adaptive mmap
+#: threshold, so every numpy temporary above 128 KiB is a fresh ``mmap``, page-faulted
+#: in and unmapped again. The per-leg stages allocate many such temporaries (``python
+#: -m benchmarks cluster`` measures the cost side by side).
+UNSET_WORKER_ENVIRON: tuple[str, ...] = ("MALLOC_TRIM_THRESHOLD_",)
+
+# Their values when this module was imported: what the user exported, before any nanny
+# of this process wrote its own into os.environ (a nanny sets its pre-spawn variables in
+# the process that creates it, and later workers inherit them).
+_EXPORTED_ENVIRON: dict[str, str | None] = {k: os.environ.get(k) for k in UNSET_WORKER_ENVIRON}
+
+
+def local_cluster(
+    workers: int, *, trim_memory: bool = False, profile: bool = False, **kwargs: Any
+) -> Any:
+    """The :class:`distributed.LocalCluster` that ``run_survey(workers=N)`` runs on.
+
+    ``workers`` single-threaded worker processes whose own dask computations run
+    synchronously (see the module docstring) and a dashboard on any free port.
+    Two of ``distributed``'s defaults for its workers are off, each costing the
+    per-leg stages time (``python -m benchmarks cluster`` measures both):
+    ``MALLOC_TRIM_THRESHOLD_`` (:data:`UNSET_WORKER_ENVIRON`) and the workers'
+    statistical profiler (``distributed.worker.profile``: a look at the running
+    task's Python stack every 10 ms, for the dashboard's Profile page).
+    Keywords are passed on to ``LocalCluster`` and override these. Use it as a
+    context manager, or close it.
+
+    Parameters
+    ----------
+    workers : int
+    trim_memory : bool, default False
+        Keep the nanny's :data:`UNSET_WORKER_ENVIRON` (``MALLOC_TRIM_THRESHOLD_``):
+        freed memory goes back to the system at once, and the stages run slower.
+        False (default): the workers get the value the user exported, if any, else
+        glibc's default.
+    profile : bool, default False
+        Keep the workers' statistical profiler.
+    **kwargs
+        More ``LocalCluster`` options.
+    """
+    from distributed import LocalCluster
+
+    options: dict[str, Any] = {
+        "n_workers": workers,
+        "threads_per_worker": 1,
+        "processes": True,
+        "dashboard_address": ":0",  # any free port: never clashes with another cluster
+        "silence_logs": 40,
+        # a leg's own dask arrays are computed inside its task, in the worker:
+        # shipping its blocks round the cluster costs more than it gains
+        "config": {"scheduler": "synchronous", "distributed.worker.profile.enabled": profile},
+    }
+    options.update(kwargs)
+    if trim_memory:
+        return LocalCluster(**options)
+    # The nanny reads its pre-spawn variables when it is created and the workers
+    # inherit os.environ when spawned, both inside LocalCluster(): None drops a
+    # variable from the nanny's defaults (distributed.nanny._get_env_variables), and
+    # os.environ holds the user's value meanwhile, not one an earlier nanny left.
+    saved = {k: os.environ.get(k) for k in UNSET_WORKER_ENVIRON}
+    unset = {f"distributed.nanny.pre-spawn-environ.{k}": None for k in UNSET_WORKER_ENVIRON}
+    try:
+        _set_environ(_EXPORTED_ENVIRON)
+        with dask.config.set(unset):
+            return LocalCluster(**options)
+    finally:
+        _set_environ(saved)
+
+
+def _set_environ(values: Mapping[str, str | None]) -> None:
+    for k, v in values.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
 def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool) -> tuple[Any, str]:
     """Compute the graph on the chosen scheduler; return (result, scheduler description)."""
     if scheduler is not None and not isinstance(scheduler, str):
@@ -807,21 +894,9 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
             return _compute_distributed(client, graph, progress), f"distributed {scheduler}"
     check_scheduler(workers, scheduler)
     if scheduler is None and workers is not None:
-        from distributed import Client, LocalCluster
+        from distributed import Client
 
-        with (
-            LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",  # any free port: never clashes with another cluster
-                silence_logs=40,
-                # a leg's own dask arrays are computed inside its task, in the worker:
-                # shipping its blocks round the cluster costs more than it gains
-                config={"scheduler": "synchronous"},
-            ) as cluster,
-            Client(cluster) as client,
-        ):
+        with local_cluster(workers) as cluster, Client(cluster) as client:
             return _compute_distributed(client, graph, progress), f"LocalCluster({workers} workers)"
     name = scheduler or "threads"
     if progress:

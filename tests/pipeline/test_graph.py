@@ -238,15 +238,9 @@ def test_local_schedulers_agree(tmp_path, scheduler):
 
 
 def _local_cluster():
-    from distributed import LocalCluster
+    from pipeline.graph import local_cluster
 
-    return LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # any free port: never clashes with another cluster
-        silence_logs=50,
-    )
+    return local_cluster(2, silence_logs=50)  # mlo run's cluster
 
 
 @pytest.fixture(scope="module")
@@ -274,6 +268,40 @@ def test_distributed_client_and_address_agree(tmp_path, cluster):
     pd.testing.assert_frame_equal(
         pd.read_csv(tmp_path / "a" / "contacts.csv"), pd.read_csv(tmp_path / "b" / "contacts.csv")
     )
+
+
+def _malloc_trim_threshold():
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_")
+
+
+def _profiler_on():
+    return dask.config.get("distributed.worker.profile.enabled")
+
+
+@pytest.mark.slow
+def test_local_cluster_workers_run_without_malloc_trim_and_profiler(monkeypatch):
+    """mlo run's workers: glibc's adaptive malloc (unless the user exported a setting of
+    their own) and no statistical profiler; distributed's defaults on request."""
+    from distributed import Client
+
+    import pipeline.graph as graph
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    monkeypatch.setattr(graph, "_EXPORTED_ENVIRON", {"MALLOC_TRIM_THRESHOLD_": None})
+    # distributed's default; its nanny also writes it into this process's environment
+    with graph.local_cluster(1, trim_memory=True, profile=True) as c, Client(c) as client:
+        assert list(client.run(_malloc_trim_threshold).values()) == ["65536"]
+        assert list(client.run(_profiler_on).values()) == [True]
+    assert os.environ.get("MALLOC_TRIM_THRESHOLD_") == "65536"
+    # which a later cluster's workers do not inherit
+    with graph.local_cluster(2) as c, Client(c) as client:
+        assert list(client.run(_malloc_trim_threshold).values()) == [None, None]
+        assert list(client.run(_profiler_on).values()) == [False, False]
+    assert os.environ.get("MALLOC_TRIM_THRESHOLD_") == "65536"  # left as it was
+    # a value the user exported is theirs to keep
+    monkeypatch.setattr(graph, "_EXPORTED_ENVIRON", {"MALLOC_TRIM_THRESHOLD_": "1048576"})
+    with graph.local_cluster(1) as c, Client(c) as client:
+        assert list(client.run(_malloc_trim_threshold).values()) == ["1048576"]
 
 
 @pytest.mark.slow
