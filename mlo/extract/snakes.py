@@ -227,6 +227,12 @@ class _Energy:
 
 # Moves: (which boundaries, step). 0 h0, 1 h1, 2 s0, 3 s1; (1, 2) = interface.
 _MOVES = [((k,), d) for k in range(4) for d in (-2, -1, 1, 2)] + [((1, 2), d) for d in (-1, 1)]
+# The same as a (move, boundary) table of steps: every move is scored on every active
+# row in one set of array operations (a Python loop over the 18 moves, each on arrays
+# of a few tens of rows, spent most of the snakes' time in numpy call overhead).
+_MOVE_STEPS = np.zeros((len(_MOVES), 4, 1), dtype=np.int64)
+for _m, (_keys, _d) in enumerate(_MOVES):
+    _MOVE_STEPS[_m, list(_keys), 0] = _d
 
 
 def cooperating_snakes(
@@ -309,50 +315,46 @@ def cooperating_snakes(
         has_dn = r + 1 < st.r1
         up_idx = np.maximum(r - 1, 0)
         dn_idx = np.minimum(r + 1, n_rows - 1)
-        cur = [a[r] for a in arrs]
-        nb_up = [a[up_idx] for a in arrs]
-        nb_dn = [a[dn_idx] for a in arrs]
+        cur = np.stack([a[r] for a in arrs])  # (4, rows)
+        nb_up = np.stack([a[up_idx] for a in arrs])
+        nb_dn = np.stack([a[dn_idx] for a in arrs])
 
+        # Every move on every row: (moves, 4, rows) boundaries after the move. A move
+        # that leaves a contour alone re-reads that contour's current sums, the same
+        # numbers as cur_h / cur_s.
+        new = cur[None] + _MOVE_STEPS
+        h0, h1, s0, s1 = new[:, 0], new[:, 1], new[:, 2], new[:, 3]
+        ok = (
+            (h0 >= 0)
+            & (h0 <= h1)
+            & (h1 <= s0)
+            & (s0 <= h1 + gap_px)
+            & (s0 < s1)
+            & (s1 <= n_cols)
+            & (s1 - s0 <= cap_sh)
+        )
+        nh_s, nh_n = en.row_sums(r, h0, h1)
+        ns_s, ns_n = en.row_sums(r, s0, s1)
+        j_new = en.j_of(
+            sh - cur_h[0] + nh_s,
+            nh - cur_h[1] + nh_n,
+            ss - cur_s[0] + ns_s,
+            ns - cur_s[1] + ns_n,
+        )
+        # Smoothness change per boundary (0 for a boundary the move leaves), summed
+        # over the four in order as the moves' own boundaries were.
+        step = smooth * (
+            np.where(has_up, np.abs(new - nb_up) - np.abs(cur - nb_up), 0)
+            + np.where(has_dn, np.abs(new - nb_dn) - np.abs(cur - nb_dn), 0)
+        )
+        dsm = 0.0 + step[:, 0] + step[:, 1] + step[:, 2] + step[:, 3]
+        delta = np.where(ok, j_new - j0 + dsm, np.inf)
+        # The first move better than the best so far by more than 1e-9, in move order.
         best_d = np.zeros(r.size)
         best_m = np.full(r.size, -1)
-        for m, (keys, d) in enumerate(_MOVES):
-            new = list(cur)
-            for k in keys:
-                new[k] = cur[k] + d
-            h0, h1, s0, s1 = new
-            ok = (
-                (h0 >= 0)
-                & (h0 <= h1)
-                & (h1 <= s0)
-                & (s0 <= h1 + gap_px)
-                & (s0 < s1)
-                & (s1 <= n_cols)
-                & (s1 - s0 <= cap_sh)
-            )
-            if 0 in keys or 1 in keys:
-                nh_s, nh_n = en.row_sums(r, h0, h1)
-            else:
-                nh_s, nh_n = cur_h
-            if 2 in keys or 3 in keys:
-                ns_s, ns_n = en.row_sums(r, s0, s1)
-            else:
-                ns_s, ns_n = cur_s
-            j_new = en.j_of(
-                sh - cur_h[0] + nh_s,
-                nh - cur_h[1] + nh_n,
-                ss - cur_s[0] + ns_s,
-                ns - cur_s[1] + ns_n,
-            )
-            dsm = 0.0
-            for k in keys:
-                v, w = cur[k], cur[k] + d
-                dsm = dsm + smooth * (
-                    np.where(has_up, np.abs(w - nb_up[k]) - np.abs(v - nb_up[k]), 0)
-                    + np.where(has_dn, np.abs(w - nb_dn[k]) - np.abs(v - nb_dn[k]), 0)
-                )
-            delta = np.where(ok, j_new - j0 + dsm, np.inf)
-            better = delta < best_d - 1e-9
-            best_d = np.where(better, delta, best_d)
+        for m in range(len(_MOVES)):
+            better = delta[m] < best_d - 1e-9
+            best_d = np.where(better, delta[m], best_d)
             best_m = np.where(better, m, best_m)
         moved = False
         for parity in (0, 1):
@@ -365,9 +367,10 @@ def cooperating_snakes(
                 rows_m = r[sel & (best_m == m)]
                 for k in keys:
                     [trial.h0, trial.h1, trial.s0, trial.s1][k][rows_m] += d
-            if en.energy(trial) < e_now - 1e-9:
+            e_t = en.energy(trial)
+            if e_t < e_now - 1e-9:
                 st = trial
-                e_now = en.energy(st)
+                e_now = e_t
                 moved = True
         if not moved and (best_m >= 0).any():
             i = int(np.argmin(best_d))
@@ -402,6 +405,7 @@ def cooperating_snakes(
             if m_high > m_back > 0
             else math.inf
         )
+        shifts = np.arange(-grow_shift, grow_shift + 1)
         for k in (1, 3, 5):
             if n_act + k > cap_rows:
                 break
@@ -415,26 +419,25 @@ def cooperating_snakes(
                 slope = (st.h1[ref] - st.h1[inner]) / span if span > 0 else 0.0
                 rows_new = ref + step * np.arange(1, k + 1)
                 base = np.rint(slope * np.arange(1, k + 1)).astype(np.int64)
-                for shift in range(-grow_shift, grow_shift + 1):
-                    offs = base + shift
-                    h0n, h1n = st.h0[ref] + offs, st.h1[ref] + offs
-                    s0n, s1n = st.s0[ref] + offs, st.s1[ref] + offs
-                    if h0n.min() < 0 or s1n.max() > n_cols:
-                        continue
-                    ah, an = en.row_sums(rows_new, h0n, h1n)
-                    if highlight_support and not (
-                        an.sum() > 0 and ah.sum() > support_level * an.sum()
-                    ):
+                # Every shift at once: (shifts, k) new intervals and their row sums
+                # (an out-of-range trial reads clipped, discarded values).
+                offs_all = base[None, :] + shifts[:, None]
+                h0n, h1n = st.h0[ref] + offs_all, st.h1[ref] + offs_all
+                s0n, s1n = st.s0[ref] + offs_all, st.s1[ref] + offs_all
+                inside = (h0n.min(axis=1) >= 0) & (s1n.max(axis=1) <= n_cols)
+                ah, an = (v.sum(axis=1) for v in en.row_sums(rows_new, h0n, h1n))
+                bs, bn = (v.sum(axis=1) for v in en.row_sums(rows_new, s0n, s1n))
+                # Each of the 4 boundaries steps by the offset differences.
+                steps = np.abs(np.diff(offs_all, prepend=0, axis=1)).sum(axis=1)
+                for i in np.flatnonzero(inside):
+                    if highlight_support and not (an[i] > 0 and ah[i] > support_level * an[i]):
                         # The new rows' highlight is better explained by the seabed:
                         # a shadow with nothing to cast it (a rock's shadow running on).
                         continue
-                    bs, bn = en.row_sums(rows_new, s0n, s1n)
-                    j_t = float(en.j_of(sh + ah.sum(), nh + an.sum(), ss + bs.sum(), ns + bn.sum()))
-                    # Each of the 4 boundaries steps by the offset differences.
-                    d_smooth = smooth * 4.0 * float(np.abs(np.diff(offs, prepend=0)).sum())
-                    e_t = e_now + (j_t - j_now) + d_smooth
+                    j_t = float(en.j_of(sh + ah[i], nh + an[i], ss + bs[i], ns + bn[i]))
+                    e_t = e_now + (j_t - j_now) + smooth * 4.0 * float(steps[i])
                     if best_trial is None or e_t < best_trial[0]:
-                        best_trial = (e_t, end, k, offs)
+                        best_trial = (e_t, end, k, offs_all[i])
         if n_act > 1:
             for end in ("top", "bottom"):
                 r_out = st.r0 if end == "top" else st.r1 - 1
