@@ -21,12 +21,12 @@ both directions, and a KD-tree of the towfish track for the inverse mapping.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
 import pyproj
 import xarray as xr
-from pyproj.aoi import AreaOfInterest
 from pyproj.database import query_utm_crs_info
 from scipy import ndimage
 from scipy.spatial import cKDTree
@@ -92,20 +92,35 @@ def survey_crs(lon: Any, lat: Any) -> pyproj.CRS:
     if not (-180.0 <= lon_c <= 180.0 and -90.0 <= lat_c <= 90.0):
         msg = f"survey centre ({lon_c:.6g}, {lat_c:.6g}) is not in WGS84 degrees"
         raise NavigationError(msg)
-    infos = query_utm_crs_info(
-        datum_name="WGS 84",
-        area_of_interest=AreaOfInterest(lon_c, lat_c, lon_c, lat_c),
-    )
-    codes = sorted(
-        info.code
-        for info in infos
-        if info.auth_name == "EPSG" and info.code.startswith(("326", "327")) and not info.deprecated
-    )
+    codes = [
+        code
+        for code, (west, south, east, north) in _utm_zones()
+        if west <= lon_c <= east and south <= lat_c <= north
+    ]
     if not codes:
         msg = f"no WGS84 UTM zone covers the survey centre ({lon_c:.6f}, {lat_c:.6f})"
         raise NavigationError(msg)
     # On a zone boundary both zones qualify; the lower-numbered (western) one is taken.
-    return pyproj.CRS.from_epsg(int(codes[0]))
+    return pyproj.CRS.from_epsg(codes[0])
+
+
+@functools.lru_cache(maxsize=1)
+def _utm_zones() -> tuple[tuple[int, tuple[float, float, float, float]], ...]:
+    """Every WGS84 UTM zone (EPSG 326xx north, 327xx south, not deprecated) with its
+    area of use (west, south, east, north), in code order, from pyproj's CRS database.
+
+    Queried once per process: a query of the database takes about 0.16 s whether it
+    asks for one point's zones or all of them, and :func:`survey_crs` is called for
+    every leg. The areas are those the query by area of interest tests (bounds
+    included: a point on a zone boundary is in both zones).
+    """
+    infos = query_utm_crs_info(datum_name="WGS 84")
+    zones = [
+        (int(info.code), tuple(float(v) for v in info.area_of_use.bounds))
+        for info in infos
+        if info.auth_name == "EPSG" and info.code.startswith(("326", "327")) and not info.deprecated
+    ]
+    return tuple(sorted(zones))
 
 
 class Georeferencer:

@@ -22,6 +22,26 @@ def test_survey_crs_is_the_utm_zone_of_the_centre(lon, lat, epsg):
     assert survey_crs(np.array([lon - 0.01, lon + 0.01]), np.array([lat, lat])).to_epsg() == epsg
 
 
+def test_survey_crs_agrees_with_pyprojs_area_of_interest_query():
+    """survey_crs filters the zones it read once; pyproj's own query by the point is the
+    reference, at zone and hemisphere boundaries (both zones qualify: the western one)."""
+    from pyproj.aoi import AreaOfInterest
+    from pyproj.database import query_utm_crs_info
+
+    rng = np.random.default_rng(3)
+    points = [(-72.0, 10.0), (-66.0, 48.5), (0.0, 0.0), (6.0, -45.0), (180.0, 5.0), (-180.0, -5.0)]
+    points += [(3.0, 60.0), (9.0, 79.0), (15.0, 84.0), (-100.0, -80.0)]
+    points += list(zip(rng.uniform(-180, 180, 8), rng.uniform(-80, 84, 8), strict=True))
+    for lon, lat in points:
+        infos = query_utm_crs_info(
+            datum_name="WGS 84", area_of_interest=AreaOfInterest(lon, lat, lon, lat)
+        )
+        codes = sorted(
+            int(i.code) for i in infos if i.code.startswith(("326", "327")) and not i.deprecated
+        )
+        assert survey_crs(lon, lat).to_epsg() == codes[0], (lon, lat)
+
+
 def test_survey_crs_bad_input():
     with pytest.raises(NavigationError, match="finite"):
         survey_crs(np.nan, 10.0)
