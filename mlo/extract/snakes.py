@@ -207,6 +207,13 @@ class _Energy:
             return j
         # The balloon pushes only a dark shadow (full at a shadow/background mean ratio
         # of 0.2, none from 0.7): a faint "shadow" must not be inflated along the seabed.
+        if np.ndim(ss) == 0 and np.ndim(ns) == 0 and np.ndim(sb) == 0:
+            # Scalar fast path (the row-extent trials, energies): the same operations
+            # on Python floats, without numpy's per-call overhead on 0-d values.
+            ns_f = float(ns)
+            ratio_f = (float(ss) / max(ns_f, 1.0)) / max(float(sb) / max(float(nb), 1.0), 1e-12)
+            weight_f = min(max((0.7 - ratio_f) / 0.5, 0.0), 1.0)
+            return j - self.pressure * weight_f * ns_f
         ratio = (np.asarray(ss) / np.maximum(ns, 1.0)) / np.maximum(
             np.asarray(sb) / np.maximum(nb, 1.0), 1e-12
         )
