@@ -5,7 +5,8 @@ Accuracy
     simulated with several seeds, run through :func:`pipeline.graph.run_survey` on the
     XTF files exactly as ``mlo demo`` does (2 workers), and scored with
     :func:`pipeline.evaluate.score_run`: fused targets against single views, mean,
-    standard deviation, min and max over the seeds.
+    standard deviation, min and max over the seeds, and the fused rates pooled over the
+    seeds with Wilson 95 % intervals.
 Scaling
     Wall time of :func:`run_survey` (cache off) on 1, 2, 4 and 8 legs of one survey,
     with 1 and 2 single-threaded workers of a :class:`distributed.LocalCluster`,
@@ -203,6 +204,37 @@ def _print_errors(rows) -> None:
         "  correct per class/subtype: "
         + ", ".join(f"{k} {c}/{n}" for k, (c, n) in sorted(totals.items()))
     )
+    _print_pooled(rows)
+
+
+def _print_pooled(rows) -> None:
+    """The confusion's rates pooled over the seeds, with Wilson 95 % intervals.
+
+    The spread over 5 seeds says how surveys differ; the interval says what the pooled
+    count can resolve (65 mines cannot tell 0.83 from 0.90).
+    """
+    from scipy.stats import binomtest
+
+    from mlo.contact import CLASSES
+
+    def count(truth, decisions):
+        return sum(
+            r["fused"]["confusion"][t].get(d, 0) for r in rows for t in truth for d in decisions
+        )
+
+    def total(truth):  # missed objects included, as in the "_all" rates
+        return sum(sum(r["fused"]["confusion"][t].values()) for r in rows for t in truth)
+
+    pooled = (
+        ("mines of the correct class", sum(count([c], [c]) for c in CLASSES), total(CLASSES)),
+        ("mines called a mine", count(CLASSES, CLASSES), total(CLASSES)),
+        ("clutter rejection", count(["clutter"], ["clutter"]), total(["clutter"])),
+    )
+    print("  pooled over the seeds (fused; Wilson 95 % interval):")
+    for label, k, n in pooled:
+        if n:
+            ci = binomtest(k, n).proportion_ci(method="wilson")
+            print(f"    {label:28s} {k:4d} / {n:<4d} = {k / n:.3f} [{ci.low:.3f}, {ci.high:.3f}]")
 
 
 def scaling(result, leg_counts, runs, work: Path) -> None:
