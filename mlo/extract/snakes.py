@@ -234,12 +234,19 @@ class _Energy:
 
 # Moves: (which boundaries, step). 0 h0, 1 h1, 2 s0, 3 s1; (1, 2) = interface.
 _MOVES = [((k,), d) for k in range(4) for d in (-2, -1, 1, 2)] + [((1, 2), d) for d in (-1, 1)]
+
+
 # The same as a (move, boundary) table of steps: every move is scored on every active
 # row in one set of array operations (a Python loop over the 18 moves, each on arrays
 # of a few tens of rows, spent most of the snakes' time in numpy call overhead).
-_MOVE_STEPS = np.zeros((len(_MOVES), 4, 1), dtype=np.int64)
-for _m, (_keys, _d) in enumerate(_MOVES):
-    _MOVE_STEPS[_m, list(_keys), 0] = _d
+def _move_steps() -> np.ndarray:
+    steps = np.zeros((len(_MOVES), 4, 1), dtype=np.int64)
+    for m, (keys, d) in enumerate(_MOVES):
+        steps[m, list(keys), 0] = d
+    return steps
+
+
+_MOVE_STEPS = _move_steps()
 
 
 def cooperating_snakes(
@@ -350,11 +357,11 @@ def cooperating_snakes(
         )
         # Smoothness change per boundary (0 for a boundary the move leaves), summed
         # over the four in order as the moves' own boundaries were.
-        step = smooth * (
+        d_boundary = smooth * (
             np.where(has_up, np.abs(new - nb_up) - np.abs(cur - nb_up), 0)
             + np.where(has_dn, np.abs(new - nb_dn) - np.abs(cur - nb_dn), 0)
         )
-        dsm = 0.0 + step[:, 0] + step[:, 1] + step[:, 2] + step[:, 3]
+        dsm = 0.0 + d_boundary[:, 0] + d_boundary[:, 1] + d_boundary[:, 2] + d_boundary[:, 3]
         delta = np.where(ok, j_new - j0 + dsm, np.inf)
         # The first move better than the best so far by more than 1e-9, in move order.
         best_d = np.zeros(r.size)
@@ -435,14 +442,14 @@ def cooperating_snakes(
                 ah, an = (v.sum(axis=1) for v in en.row_sums(rows_new, h0n, h1n))
                 bs, bn = (v.sum(axis=1) for v in en.row_sums(rows_new, s0n, s1n))
                 # Each of the 4 boundaries steps by the offset differences.
-                steps = np.abs(np.diff(offs_all, prepend=0, axis=1)).sum(axis=1)
+                moved_px = np.abs(np.diff(offs_all, prepend=0, axis=1)).sum(axis=1)
                 for i in np.flatnonzero(inside):
                     if highlight_support and not (an[i] > 0 and ah[i] > support_level * an[i]):
                         # The new rows' highlight is better explained by the seabed:
                         # a shadow with nothing to cast it (a rock's shadow running on).
                         continue
                     j_t = float(en.j_of(sh + ah[i], nh + an[i], ss + bs[i], ns + bn[i]))
-                    e_t = e_now + (j_t - j_now) + smooth * 4.0 * float(steps[i])
+                    e_t = e_now + (j_t - j_now) + smooth * 4.0 * float(moved_px[i])
                     if best_trial is None or e_t < best_trial[0]:
                         best_trial = (e_t, end, k, offs_all[i])
         if n_act > 1:
