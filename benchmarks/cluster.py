@@ -29,12 +29,12 @@ reference's. Then the ratios, each from the same rounds.
 from __future__ import annotations
 
 import tempfile
-import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from benchmarks.pipeline import _cluster, _PeakMemory, _quick_spec, _simulate, _warm_up
+from benchmarks.pipeline import _cluster, _measured_run, _quick_spec, _simulate, _warm_up
 
 DEFAULTS = {"trim_memory": True, "profile": True}  # distributed's
 MLO_RUN = {"trim_memory": False, "profile": False}  # local_cluster's
@@ -72,24 +72,20 @@ def _worker_settings() -> str:
     return f"{os.environ.get('MALLOC_TRIM_THRESHOLD_', 'unset')} / {'on' if profile else 'off'}"
 
 
-def _run(paths, out: Path, client) -> tuple[float, dict[str, float], float]:
-    """Wall seconds, per-leg stage seconds and peak worker MiB of one run."""
-    import os
+class _Run(NamedTuple):
+    wall_s: float
+    stage_s: dict[str, float]
+    peak_mib: float
+    out: Path
 
-    from pipeline.config import PipelineConfig
-    from pipeline.graph import run_survey
 
-    config = PipelineConfig().replace(cache={"enabled": False})
-    scheduler = "synchronous" if client is None else client
-    pids = [os.getpid()] if client is None else list(client.run(os.getpid).values())
-    with _PeakMemory(pids) as memory:
-        start = time.perf_counter()
-        summary = run_survey(paths, out, config, scheduler=scheduler)
-        wall = time.perf_counter() - start
+def _run(paths, out: Path, client) -> _Run:
+    """One run, on ``client``'s cluster or (None) in this process."""
+    summary, wall, peak = _measured_run(paths, out, "synchronous" if client is None else client)
     if summary.n_failed:
         msg = f"benchmark run failed: {summary.failures}"
         raise RuntimeError(msg)
-    return wall, {s: summary.stage_seconds.get(s, 0.0) for s in STAGES}, memory.peak_mib
+    return _Run(wall, {s: summary.stage_seconds.get(s, 0.0) for s in STAGES}, peak, out)
 
 
 def compare(paths, work: Path, rounds: int) -> None:
@@ -98,13 +94,13 @@ def compare(paths, work: Path, rounds: int) -> None:
     import pandas as pd
 
     _warm_up()  # the plain process's stage imports, as the workers' (not timed)
-    rows: dict[str, list] = {name: [] for name, _, _ in CONFIGS}
+    rows: dict[str, list[_Run]] = {name: [] for name, _, _ in CONFIGS}
     environ: dict[str, set[str]] = {name: set() for name, _, _ in CONFIGS}
     for r in range(rounds):
         for i, (name, workers, options) in enumerate(CONFIGS):
             out = work / f"round{r}-config{i}"
             if workers is None:
-                rows[name].append((*_run(paths, out, None), out))
+                rows[name].append(_run(paths, out, None))
                 environ[name].add("(this process)")
             else:
                 # a fresh cluster for each run, closed after it: an idle cluster's
@@ -112,14 +108,13 @@ def compare(paths, work: Path, rounds: int) -> None:
                 cluster, client = _cluster(workers, **options)
                 try:
                     environ[name].update(client.run(_worker_settings).values())
-                    rows[name].append((*_run(paths, out, client), out))
+                    rows[name].append(_run(paths, out, client))
                 finally:
                     client.close()
                     cluster.close()
-            print(f"  round {r + 1}: {name}: {rows[name][-1][0]:.1f} s", flush=True)
+            print(f"  round {r + 1}: {name}: {rows[name][-1].wall_s:.1f} s", flush=True)
 
-    reference = pd.read_csv(rows[CONFIGS[0][0]][0][3] / "targets.csv")
-    keep = [c for c in reference.columns if c not in ("provenance",)]
+    reference = pd.read_csv(rows[CONFIGS[0][0]][0].out / "targets.csv")
     print(
         f"\n  {'configuration':28s} {'malloc trim / profiler':>22s} {'wall s':>8s} "
         + "".join(f"{s + ' s':>15s}" for s in STAGES)
@@ -128,12 +123,10 @@ def compare(paths, work: Path, rounds: int) -> None:
     wall = {}
     for name, _, _ in CONFIGS:
         runs = rows[name]
-        wall[name] = np.array([w for w, _, _, _ in runs])
-        stage = {s: np.median([st[s] for _, st, _, _ in runs]) for s in STAGES}
-        peak = max(p for _, _, p, _ in runs)
-        same = all(
-            pd.read_csv(out / "targets.csv")[keep].equals(reference[keep]) for *_, out in runs
-        )
+        wall[name] = np.array([run.wall_s for run in runs])
+        stage = {s: np.median([run.stage_s[s] for run in runs]) for s in STAGES}
+        peak = max(run.peak_mib for run in runs)
+        same = all(pd.read_csv(run.out / "targets.csv").equals(reference) for run in runs)
         env = ",".join(sorted(environ[name]))
         print(
             f"  {name:28s} {env:>22s} {np.median(wall[name]):8.1f} "

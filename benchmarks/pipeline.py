@@ -106,6 +106,26 @@ def _cluster(workers: int, **kwargs):
     return cluster, client
 
 
+def _measured_run(paths, out: Path, scheduler, config=None):
+    """``(summary, wall seconds, peak MiB)`` of one :func:`pipeline.graph.run_survey`.
+
+    ``scheduler``: a connected Client (the peak is its workers' largest resident memory)
+    or a local scheduler name (this process's). ``config`` default: cache off.
+    """
+    from pipeline.config import PipelineConfig
+    from pipeline.graph import run_survey
+
+    if config is None:
+        config = PipelineConfig().replace(cache={"enabled": False})
+    local = isinstance(scheduler, str)
+    pids = [os.getpid()] if local else list(scheduler.run(os.getpid).values())
+    with _PeakMemory(pids) as memory:
+        start = time.perf_counter()
+        summary = run_survey(paths, out, config, scheduler=scheduler)
+        wall = time.perf_counter() - start
+    return summary, wall, memory.peak_mib
+
+
 def _quick_spec(seed: int, legs: int):
     from mlo.sim.simulate import survey_spec
 
@@ -189,11 +209,14 @@ def _print_errors(rows) -> None:
     from mlo.evidence import FRAME
 
     columns = (*FRAME, "missed")
+    confusion = {
+        cls: {c: sum(r["fused"]["confusion"][cls].get(c, 0) for r in rows) for c in columns}
+        for cls in FRAME
+    }
     print("\n  fused confusion over all seeds (rows: truth, columns: decision)")
     print("  " + " " * 9 + "".join(f"{c:>9s}" for c in columns))
     for cls in FRAME:
-        counts = [sum(r["fused"]["confusion"][cls].get(c, 0) for r in rows) for c in columns]
-        print(f"  {cls:9s}" + "".join(f"{n:9d}" for n in counts))
+        print(f"  {cls:9s}" + "".join(f"{confusion[cls][c]:9d}" for c in columns))
     totals: dict[str, list[int]] = {}
     for r in rows:
         for key, entry in r["fused"]["by_subtype"].items():
@@ -204,11 +227,11 @@ def _print_errors(rows) -> None:
         "  correct per class/subtype: "
         + ", ".join(f"{k} {c}/{n}" for k, (c, n) in sorted(totals.items()))
     )
-    _print_pooled(rows)
+    _print_pooled(confusion)
 
 
-def _print_pooled(rows) -> None:
-    """The confusion's rates pooled over the seeds, with Wilson 95 % intervals.
+def _print_pooled(confusion) -> None:
+    """Rates of the confusion summed over the seeds, with Wilson 95 % intervals.
 
     The spread over 5 seeds says how surveys differ; the interval says what the pooled
     count can resolve (65 mines cannot tell 0.83 from 0.90).
@@ -218,12 +241,10 @@ def _print_pooled(rows) -> None:
     from mlo.contact import CLASSES
 
     def count(truth, decisions):
-        return sum(
-            r["fused"]["confusion"][t].get(d, 0) for r in rows for t in truth for d in decisions
-        )
+        return sum(confusion[t][d] for t in truth for d in decisions)
 
     def total(truth):  # missed objects included, as in the "_all" rates
-        return sum(sum(r["fused"]["confusion"][t].values()) for r in rows for t in truth)
+        return sum(sum(confusion[t].values()) for t in truth)
 
     pooled = (
         ("mines of the correct class", sum(count([c], [c]) for c in CLASSES), total(CLASSES)),
@@ -241,15 +262,11 @@ def scaling(result, leg_counts, runs, work: Path) -> None:
     """Wall time and worker peak memory for each (workers, legs) in ``runs``."""
     from distributed import get_task_stream
 
-    from pipeline.config import PipelineConfig
-    from pipeline.graph import run_survey
-
     pings = [leg["n_pings"] for leg in result.truth["legs"]]
     print(
         f"\nscaling: legs of {int(np.mean(pings))} pings x {result.legs[0].sizes['sample']} "
         "samples x 2 sides; cache off; seconds of run_survey only"
     )
-    config = PipelineConfig().replace(cache={"enabled": False})
     times: dict[tuple[int, int], float] = {}
     print(
         "  (task s: time spent in tasks summed over workers; when it grows with the number\n"
@@ -262,13 +279,10 @@ def scaling(result, leg_counts, runs, work: Path) -> None:
     for workers, k in runs:
         cluster, client = _cluster(workers)
         try:
-            pids = list(client.run(os.getpid).values())
-            with _PeakMemory(pids) as memory, get_task_stream(client) as stream:
-                start = time.perf_counter()
-                summary = run_survey(
-                    result.paths[:k], work / f"scale-w{workers}-l{k}", config, scheduler=client
+            with get_task_stream(client) as stream:
+                summary, wall, peak_mib = _measured_run(
+                    result.paths[:k], work / f"scale-w{workers}-l{k}", client
                 )
-                wall = time.perf_counter() - start
         finally:
             client.close()
             cluster.close()
@@ -283,7 +297,7 @@ def scaling(result, leg_counts, runs, work: Path) -> None:
         times[(workers, k)] = wall
         print(
             f"  {workers:7d} {k:5d} {wall:8.1f} {wall / k:8.2f} {busy:8.1f} "
-            f"{memory.peak_mib:16.0f} {os.getloadavg()[0]:9.2f}",
+            f"{peak_mib:16.0f} {os.getloadavg()[0]:9.2f}",
             flush=True,
         )
     for k in leg_counts:
