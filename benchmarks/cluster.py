@@ -12,7 +12,8 @@ this pipeline time:
 
 :func:`pipeline.graph.local_cluster`, the cluster of ``mlo run --workers N``, turns
 both off. This benchmark runs the same survey (:func:`pipeline.graph.run_survey`,
-cache off) on one plain process (dask's synchronous scheduler, the reference) and on
+cache off) on one plain process (dask's synchronous scheduler, the reference: one
+thread for everything, as a single-threaded worker has) and on
 1 and 2 workers with ``distributed``'s defaults, with ``mlo run``'s, and (1 worker)
 with each default alone. Each run is on a fresh cluster, warmed up (every stage
 imported) and not timed, and closed after it (an idle cluster's scheduler would

@@ -48,6 +48,7 @@ the defaults import their ``mlo`` / ``pipeline`` module on first use.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import os
@@ -899,13 +900,18 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
         with local_cluster(workers) as cluster, Client(cluster) as client:
             return _compute_distributed(client, graph, progress), f"LocalCluster({workers} workers)"
     name = scheduler or "threads"
-    if progress:
-        from dask.diagnostics import ProgressBar
+    # dask.compute(scheduler=...) applies to this graph only: the dask arrays a task
+    # computes inside (the lazily read leg, detection tiles) would still go to the
+    # default, threaded scheduler. "synchronous" means one thread for all of it.
+    nested = dask.config.set(scheduler=name) if name == "synchronous" else contextlib.nullcontext()
+    with nested:
+        if progress:
+            from dask.diagnostics import ProgressBar
 
-        with ProgressBar(minimum=2.0):
+            with ProgressBar(minimum=2.0):
+                (result,) = dask.compute(graph, scheduler=name)
+        else:
             (result,) = dask.compute(graph, scheduler=name)
-    else:
-        (result,) = dask.compute(graph, scheduler=name)
     return result, f"local {name}"
 
 
@@ -1010,6 +1016,10 @@ def run_survey(
         ``"threads"``, ``"processes"``, ``"synchronous"`` (dask's local schedulers),
         an address ``"tcp://HOST:PORT"`` of a running scheduler, or a connected
         Client. With neither ``workers`` nor ``scheduler``: local threads.
+        ``"synchronous"`` runs everything in the calling thread, the dask arrays
+        the stages compute inside their tasks too (for debugging, and as the
+        one-core reference of the benchmarks); with the others those arrays go to
+        dask's default (threaded) scheduler.
     cache_dir : path-like, optional
         Cache folder (default ``out_dir/.cache``; disabled by ``config.cache.enabled``).
     progress : bool, default False

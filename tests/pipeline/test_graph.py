@@ -237,6 +237,36 @@ def test_local_schedulers_agree(tmp_path, scheduler):
     assert summary.provenance["scheduler"] == f"local {scheduler}"
 
 
+@pytest.mark.parametrize(("scheduler", "one_thread"), [("synchronous", True), ("threads", False)])
+def test_synchronous_scheduler_runs_the_stages_own_dask_arrays_in_one_thread(
+    tmp_path, scheduler, one_thread
+):
+    # A stage's own dask arrays (the lazily read leg, detection tiles) are computed
+    # inside its task: with "synchronous" in the caller's thread as well, with
+    # "threads" on dask's default threaded scheduler (several threads here).
+    import dask.array as da
+
+    seen = set()
+
+    def find_contacts(gr_leg, **kw):
+        def where(block):
+            seen.add(threading.get_ident())
+            time.sleep(0.01)  # lets a threaded scheduler spread the blocks
+            return block
+
+        da.ones((8, 8), chunks=2).map_blocks(where).sum().compute()
+        return fk.fake_find_contacts(gr_leg, **kw)
+
+    paths = fk.survey(tmp_path, n_legs=1)
+    stages = {**fk.FAKE_LEG_STAGES, "find_contacts": find_contacts}
+    run_survey(paths, tmp_path / "o", _no_cache(), scheduler=scheduler, stages=stages)
+    if one_thread:
+        assert seen == {threading.get_ident()}
+    else:
+        assert len(seen) > 1
+    assert dask.config.get("scheduler", None) != "synchronous"  # the caller's config is restored
+
+
 def _local_cluster():
     from pipeline.graph import local_cluster
 
