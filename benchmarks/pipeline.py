@@ -150,26 +150,33 @@ def _simulate(spec, folder: Path):
 SEEDS = (20260614, 1, 2, 3, 4)
 
 
-def simulate_seeds(work: Path, seeds=SEEDS) -> list:
-    """``[(seed, simulated survey, seconds)]`` of the built-in survey for each seed."""
+def iter_seeds(work: Path, seeds=SEEDS):
+    """``(seed, simulated survey, seconds)`` of the built-in survey, one seed at a time."""
     from mlo.sim.simulate import survey_spec
 
-    out = []
     for seed in seeds:
         result, sim_s = _simulate(survey_spec(seed=seed), work / f"sim{seed}")
-        out.append((seed, result, sim_s))
-    return out
+        yield seed, result, sim_s
+
+
+def simulate_seeds(work: Path, seeds=SEEDS) -> list:
+    """``[(seed, simulated survey, seconds)]`` of the built-in survey for each seed."""
+    return list(iter_seeds(work, seeds))
 
 
 def accuracy(surveys, work: Path) -> None:
-    """Score each (seed, simulated survey) on a 2-worker cluster; print the spread."""
+    """Score each (seed, simulated survey) on a 2-worker cluster; print the spread.
+
+    ``surveys``: any iterable (e.g. :func:`iter_seeds`, which simulates each survey
+    when its turn comes).
+    """
     from pipeline.config import PipelineConfig
     from pipeline.evaluate import score_run
     from pipeline.graph import run_survey
 
     config = PipelineConfig().replace(cache={"enabled": False})
     rows = []
-    print(f"accuracy over {len(surveys)} seed(s), 2 workers")
+    print("accuracy, 2 workers, seed by seed")
     cluster, client = _cluster(2)
     try:
         for seed, result, sim_s in surveys:
@@ -192,7 +199,8 @@ def accuracy(surveys, work: Path) -> None:
         client.close()
         cluster.close()
     head = f"{'fused: mean +- sd [min, max]':>34s}   {'single view: mean +- sd':>24s}"
-    print(f"\n  {'metric':28s} {head}")
+    print(f"\n  over {len(rows)} seed(s)")
+    print(f"  {'metric':28s} {head}")
     for key, label in METRICS:
         fused = np.array([r["fused"][key] for r in rows], dtype=float)
         single = np.array([r["single_view"][key] for r in rows], dtype=float)
@@ -320,7 +328,7 @@ def main(quick: bool = False) -> None:
             accuracy([(1, result, sim_s)], work)
             scaling(result, [2], [(1, 2), (2, 2)], work)
             return
-        accuracy(simulate_seeds(work), work)
+        accuracy(iter_seeds(work), work)
         eight, _ = _simulate(survey_spec(legs=8), work / "sim8")
         legs = [1, 2, 4, 8]
         # 1 and 2 workers interleaved, so that both see the same load on a shared machine
