@@ -6,7 +6,8 @@ Accuracy
     XTF files exactly as ``mlo demo`` does (2 workers), and scored with
     :func:`pipeline.evaluate.score_run`: fused targets against single views, mean,
     standard deviation, min and max over the seeds, and the fused rates pooled over the
-    seeds with Wilson 95 % intervals.
+    seeds with Wilson 95 % intervals. Surveys differ a lot (the correct-class rate by
+    about 0.08 from seed to seed): ``python -m benchmarks accuracy`` runs 25 seeds.
 Scaling
     Wall time of :func:`run_survey` (cache off) on 1, 2, 4 and 8 legs of one survey,
     with 1 and 2 single-threaded workers of a :class:`distributed.LocalCluster`,
