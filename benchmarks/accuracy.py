@@ -15,7 +15,7 @@ every default had been set.
 Prints what the pipeline benchmark prints (per seed, the spread, the fused confusion,
 the pooled rates with Wilson 95 % intervals), for all 25 seeds.
 
-``python -m benchmarks accuracy [--quick]`` (about 15 minutes on 2 cores); quick mode:
+``python -m benchmarks accuracy [--quick]`` (about 13 minutes on 2 cores); quick mode:
 two short 2-leg surveys.
 """
 

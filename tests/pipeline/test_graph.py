@@ -237,34 +237,36 @@ def test_local_schedulers_agree(tmp_path, scheduler):
     assert summary.provenance["scheduler"] == f"local {scheduler}"
 
 
-@pytest.mark.parametrize(("scheduler", "one_thread"), [("synchronous", True), ("threads", False)])
-def test_synchronous_scheduler_runs_the_stages_own_dask_arrays_in_one_thread(
-    tmp_path, scheduler, one_thread
-):
+@pytest.mark.parametrize("scheduler", ["synchronous", "threads"])
+def test_synchronous_means_one_thread_for_the_stages_own_dask_arrays_too(tmp_path, scheduler):
     # A stage's own dask arrays (the lazily read leg, detection tiles) are computed
-    # inside its task: with "synchronous" in the caller's thread as well, with
-    # "threads" on dask's default threaded scheduler (several threads here).
+    # inside its task: with "synchronous" in the caller's thread as well; with
+    # "threads" on dask's default scheduler, which the run leaves alone.
     import dask.array as da
 
     seen = set()
+    configured = []
 
     def find_contacts(gr_leg, **kw):
         def where(block):
             seen.add(threading.get_ident())
-            time.sleep(0.01)  # lets a threaded scheduler spread the blocks
             return block
 
+        configured.append(dask.config.get("scheduler", None))
         da.ones((8, 8), chunks=2).map_blocks(where).sum().compute()
         return fk.fake_find_contacts(gr_leg, **kw)
 
     paths = fk.survey(tmp_path, n_legs=1)
     stages = {**fk.FAKE_LEG_STAGES, "find_contacts": find_contacts}
+    before = dask.config.get("scheduler", None)
     run_survey(paths, tmp_path / "o", _no_cache(), scheduler=scheduler, stages=stages)
-    if one_thread:
+    if scheduler == "synchronous":
+        assert configured == ["synchronous"]
         assert seen == {threading.get_ident()}
     else:
-        assert len(seen) > 1
-    assert dask.config.get("scheduler", None) != "synchronous"  # the caller's config is restored
+        assert configured == [before]
+        assert threading.get_ident() not in seen  # the blocks ran on pool threads
+    assert dask.config.get("scheduler", None) == before  # the caller's config is restored
 
 
 def _local_cluster():
