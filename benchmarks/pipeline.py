@@ -242,8 +242,8 @@ def _print_errors(rows) -> None:
 def _print_pooled(confusion) -> None:
     """Rates of the confusion summed over the seeds, with Wilson 95 % intervals.
 
-    The spread over 5 seeds says how surveys differ; the interval says what the pooled
-    count can resolve (65 mines cannot tell 0.83 from 0.90).
+    The spread over the seeds says how surveys differ; the interval says what the
+    pooled count can resolve (the 65 mines of 5 seeds cannot tell 0.83 from 0.90).
     """
     from scipy.stats import binomtest
 

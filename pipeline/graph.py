@@ -900,18 +900,17 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
         with local_cluster(workers) as cluster, Client(cluster) as client:
             return _compute_distributed(client, graph, progress), f"LocalCluster({workers} workers)"
     name = scheduler or "threads"
-    # dask.compute(scheduler=...) applies to this graph only: the dask arrays a task
-    # computes inside (the lazily read leg, detection tiles) would still go to the
-    # default, threaded scheduler. "synchronous" means one thread for all of it.
-    nested = dask.config.set(scheduler=name) if name == "synchronous" else contextlib.nullcontext()
-    with nested:
+    with contextlib.ExitStack() as stack:
+        if name == "synchronous":
+            # dask.compute(scheduler=...) applies to this graph only: the dask arrays a
+            # task computes inside (the lazily read leg, detection tiles) would still
+            # go to the default, threaded scheduler. "synchronous" is one thread for all.
+            stack.enter_context(dask.config.set(scheduler=name))
         if progress:
             from dask.diagnostics import ProgressBar
 
-            with ProgressBar(minimum=2.0):
-                (result,) = dask.compute(graph, scheduler=name)
-        else:
-            (result,) = dask.compute(graph, scheduler=name)
+            stack.enter_context(ProgressBar(minimum=2.0))
+        (result,) = dask.compute(graph, scheduler=name)
     return result, f"local {name}"
 
 
