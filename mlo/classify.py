@@ -80,7 +80,7 @@ from skimage.measure import regionprops
 
 from mlo.contact import CLASSES, ClassFit, Contact
 from mlo.errors import ConfigError, MLOError
-from mlo.evidence import mass_from_memberships
+from mlo.evidence import MassError, mass_from_memberships, validate_mass_parameters
 from mlo.match import ShadowMatcher
 from mlo.provenance import provenance_record
 from mlo.shadow import object_shadow_range_first
@@ -107,6 +107,7 @@ __all__ = [
     "omega_haus",
     "omega_high",
     "omega_par",
+    "validate_classify_parameters",
 ]
 
 #: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres.
@@ -1000,8 +1001,21 @@ def _check_tables(
     """Both membership tables cover every class with usable entries."""
     needed = {"cylinder": ("radius_m", "length_m"), "sphere": ("radius_m",), "cone": ("radius_m",)}
     problems = []
+    for table, label in ((dimensions, "dimensions"), (elongation_table, "elongation_table")):
+        if not isinstance(table, Mapping):
+            msg = f"{label} must be a table {{class: ...}}, got {table!r}"
+            raise ConfigError(msg)
+        unknown = sorted(str(k) for k in table if k not in needed)
+        if unknown:
+            problems.append(f"{label} has unknown class(es) {unknown}; valid: {list(needed)}")
     for cls, names in needed.items():
         entry = dimensions.get(cls, {})
+        if not isinstance(entry, Mapping):
+            problems.append(
+                f"dimensions[{cls!r}] must be a table {{parameter: [low, high, ramp]}}, "
+                f"got {entry!r}"
+            )
+            entry = {}
         for name in names:
             if name not in entry:
                 problems.append(f"dimensions[{cls!r}] needs {name!r}")
@@ -1011,13 +1025,13 @@ def _check_tables(
                 problems.append(
                     f"dimensions[{cls!r}] has unknown parameter {name!r}; valid: {list(known)}"
                 )
-            if len(value) != 3 or not (0 <= value[0] <= value[1] and value[2] > 0):
+            if not (_is_triple(value) and 0 <= value[0] <= value[1] and value[2] > 0):
                 problems.append(
                     f"dimensions[{cls!r}][{name!r}] must be (low, high, ramp) "
                     f"with 0 <= low <= high and ramp > 0, got {value!r}"
                 )
         el = elongation_table.get(cls)
-        if el is None or len(el) != 3 or el[0] == el[1] or not 0 <= el[2] <= 1:
+        if not _is_triple(el) or el[0] == el[1] or not 0 <= el[2] <= 1:
             problems.append(
                 f"elongation_table[{cls!r}] must be (alpha_at_0, alpha_at_1, floor) "
                 f"with distinct alphas and floor in [0, 1], got {el!r}"
@@ -1025,6 +1039,87 @@ def _check_tables(
     if problems:
         msg = "; ".join(problems)
         raise ConfigError(msg)
+
+
+def validate_classify_parameters(
+    *,
+    clutter_threshold: float = 0.18,
+    haus_expected_m: float = 0.1,
+    haus_sigma_m: float = 0.6,
+    haus_relative_sigma_m: float = 0.2,
+    skip_cheap_zero: bool = True,
+    early_abandon: bool = True,
+    radius_margin: float = 2.5,
+    length_margin: float = 2.0,
+    max_steps: int = 10,
+    max_sweeps: int = 2,
+    crop_margin_m: float = 1.0,
+    pad_px: int = 8,
+    cone_model: str = "paper",
+    refine: bool = True,
+    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
+    elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
+) -> None:
+    """Check the keywords of :func:`classify_contact` (which calls this first).
+
+    Same keywords and defaults as :func:`classify_contact`; the clutter threshold is
+    checked by :func:`mlo.evidence.validate_mass_parameters`.
+
+    Raises
+    ------
+    ConfigError
+        On the first bad value, naming the keyword (and, for a table, the entry).
+    """
+    _check_choice("cone_model", cone_model, CONE_MODELS)
+    try:
+        validate_mass_parameters(clutter_threshold=clutter_threshold)
+    except MassError as exc:
+        raise ConfigError(exc.problem) from None
+    numbers = {
+        "haus_expected_m": haus_expected_m,
+        "haus_sigma_m": haus_sigma_m,
+        "haus_relative_sigma_m": haus_relative_sigma_m,
+        "crop_margin_m": crop_margin_m,
+        "radius_margin": radius_margin,
+        "length_margin": length_margin,
+    }
+    for name, value in numbers.items():
+        least = 1 if name.endswith("_margin") else 0
+        if not (_is_number(value) and np.isfinite(value) and value > least):
+            msg = f"{name} must be a finite number > {least}, got {value!r}"
+            raise ConfigError(msg)
+    for name, value, least in (
+        ("max_steps", max_steps, 1),
+        ("max_sweeps", max_sweeps, 1),
+        ("pad_px", pad_px, 0),
+    ):
+        if not (_is_number(value) and int(value) == value and value >= least):
+            msg = f"{name} must be an integer >= {least}, got {value!r}"
+            raise ConfigError(msg)
+    for name, value in (
+        ("skip_cheap_zero", skip_cheap_zero),
+        ("early_abandon", early_abandon),
+        ("refine", refine),
+    ):
+        if not isinstance(value, (bool, np.bool_)):
+            msg = f"{name} must be a boolean, got {value!r}"
+            raise ConfigError(msg)
+    _check_tables(dimensions, elongation_table)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
+def _is_triple(value: Any) -> bool:
+    """Whether ``value`` is a sequence of three finite numbers."""
+    return (
+        isinstance(value, (tuple, list, np.ndarray))
+        and len(value) == 3
+        and all(_is_number(v) and np.isfinite(v) for v in value)
+    )
 
 
 def _check_contact(contact: Contact) -> None:
@@ -1123,23 +1218,7 @@ def classify_contact(
         "dimensions": dimensions,
         "elongation_table": elongation_table,
     }
-    _check_choice("cone_model", cone_model, CONE_MODELS)
-    if not 0.0 <= clutter_threshold <= 1.0:
-        msg = f"clutter_threshold must be in [0, 1], got {clutter_threshold}"
-        raise ConfigError(msg)
-    for name in ("haus_expected_m", "haus_sigma_m", "haus_relative_sigma_m", "crop_margin_m"):
-        if not params[name] > 0:
-            msg = f"{name} must be > 0, got {params[name]}"
-            raise ConfigError(msg)
-    for name in ("radius_margin", "length_margin"):
-        if not params[name] > 1:
-            msg = f"{name} must be > 1, got {params[name]}"
-            raise ConfigError(msg)
-    for name, least in (("max_steps", 1), ("max_sweeps", 1), ("pad_px", 0)):
-        if int(params[name]) != params[name] or params[name] < least:
-            msg = f"{name} must be an integer >= {least}, got {params[name]}"
-            raise ConfigError(msg)
-    _check_tables(dimensions, elongation_table)
+    validate_classify_parameters(**params)
     _check_contact(contact)
     t0 = time.perf_counter()
     fits: dict[str, ClassFit] = {}

@@ -83,6 +83,7 @@ __all__ = [
     "table1_rows",
     "vacuous",
     "validate_mass",
+    "validate_mass_parameters",
 ]
 
 #: The frame of discernment; bit ``i`` of a subset index stands for ``FRAME[i]``.
@@ -641,6 +642,45 @@ def decide(m: Any) -> str | np.ndarray:
 # ---------------------------------------------------------------- mass assignment
 
 
+def validate_mass_parameters(
+    *,
+    clutter_threshold: float = 0.18,
+    ignorance: float = 0.1,
+    sphere_cone_ambiguity: float = 1.0 / 3.0,
+) -> None:
+    """Check the keywords of :func:`mass_from_memberships` (which calls this first).
+
+    Parameters
+    ----------
+    clutter_threshold, ignorance, sphere_cone_ambiguity : float
+        As in :func:`mass_from_memberships`.
+
+    Raises
+    ------
+    MassError
+        When ``clutter_threshold`` is not in (0, 1], ``ignorance`` not finite and
+        >= 0, or ``sphere_cone_ambiguity`` not in [0, 1] (or one is not a number).
+    """
+    values = {
+        "clutter_threshold": clutter_threshold,
+        "ignorance": ignorance,
+        "sphere_cone_ambiguity": sphere_cone_ambiguity,
+    }
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+            msg = f"{name} must be a number, got {value!r}"
+            raise MassError(msg)
+    if not 0.0 < clutter_threshold <= 1.0:
+        msg = f"clutter_threshold must be in (0, 1], got {clutter_threshold!r}"
+        raise MassError(msg)
+    if not (np.isfinite(ignorance) and ignorance >= 0.0):
+        msg = f"ignorance must be finite and >= 0, got {ignorance!r}"
+        raise MassError(msg)
+    if not 0.0 <= sphere_cone_ambiguity <= 1.0:
+        msg = f"sphere_cone_ambiguity must be in [0, 1], got {sphere_cone_ambiguity!r}"
+        raise MassError(msg)
+
+
 def mass_from_memberships(
     omega_cyl: Any,
     omega_sph: Any,
@@ -737,17 +777,13 @@ def mass_from_memberships(
     row at omega = 0.4 has Bel(cyl) = 0.42 > omega, the row at 0.84 has 0.71 <
     omega), so we keep the principled rule and accept these differences.
     """
+    validate_mass_parameters(
+        clutter_threshold=clutter_threshold,
+        ignorance=ignorance,
+        sphere_cone_ambiguity=sphere_cone_ambiguity,
+    )
     t = float(clutter_threshold)
-    if not 0.0 < t <= 1.0:
-        msg = f"clutter_threshold must be in (0, 1], got {clutter_threshold!r}"
-        raise MassError(msg)
-    if not (np.isfinite(ignorance) and ignorance >= 0.0):
-        msg = f"ignorance must be finite and >= 0, got {ignorance!r}"
-        raise MassError(msg)
     kappa = float(sphere_cone_ambiguity)
-    if not 0.0 <= kappa <= 1.0:
-        msg = f"sphere_cone_ambiguity must be in [0, 1], got {sphere_cone_ambiguity!r}"
-        raise MassError(msg)
     omegas = np.broadcast_arrays(
         *(np.asarray(w, dtype=np.float64) for w in (omega_cyl, omega_sph, omega_cone))
     )

@@ -65,6 +65,7 @@ __all__ = [
     "to_ground_range",
     "track_bottom",
     "trend_windows",
+    "validate_preprocess_params",
     "with_bottom_track",
 ]
 
@@ -653,13 +654,8 @@ def to_ground_range(
         When no ground range is imaged (altitude beyond the slant range).
     """
     _require_slant_leg(leg, "to_ground_range")
-    if pixel_size_m is None:
-        pixel = default_pixel_size_m(leg)
-    else:
-        pixel = float(pixel_size_m)
-        if not (np.isfinite(pixel) and pixel > 0):
-            msg = f"pixel_size_m must be a positive number of metres, got {pixel_size_m}"
-            raise ValueError(msg)
+    _check_ground_grid(pixel_size_m, max_ground_range_m)
+    pixel = default_pixel_size_m(leg) if pixel_size_m is None else float(pixel_size_m)
     slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
     altitude = np.asarray(leg["altitude"].values, dtype=np.float64)
     if max_ground_range_m is None:
@@ -667,11 +663,6 @@ def to_ground_range(
         max_ground = float(slant_to_ground_range(slant[-1], alt_min))
     else:
         max_ground = float(max_ground_range_m)
-        if not (np.isfinite(max_ground) and max_ground > 0):
-            msg = (
-                f"max_ground_range_m must be a positive number of metres, got {max_ground_range_m}"
-            )
-            raise ValueError(msg)
     n_ground = int(np.floor(max_ground / pixel + 1e-9)) if np.isfinite(max_ground) else 0
     if n_ground < 1:
         msg = (
@@ -880,6 +871,53 @@ def with_bottom_track(leg: xr.Dataset, **kw: Any) -> xr.Dataset:
 ALTITUDE_SOURCES: tuple[str, ...] = ("recorded", "bottom_track")
 
 
+def validate_preprocess_params(
+    *,
+    pixel_size_m: float | None = None,
+    max_ground_range_m: float | None = None,
+    altitude: str = "recorded",
+    **kw: Any,
+) -> None:
+    """Check the keywords of :func:`preprocess` (which calls this before any work).
+
+    Raises
+    ------
+    TypeError
+        On a keyword :func:`normalise` does not take (the valid ones listed).
+    ValueError
+        On an unknown ``altitude`` source or a pixel size or range that is not a
+        positive number of metres.
+    """
+    valid = {
+        "window_pings",
+        "max_trend_pings",
+        "trend_smooth_m",
+        "min_valid_fraction",
+        "trend",
+    }
+    unknown = sorted(set(kw) - valid)
+    if unknown:
+        msg = f"unknown preprocess option(s) {unknown}; valid: {sorted(valid)}"
+        raise TypeError(msg)
+    if altitude not in ALTITUDE_SOURCES:
+        msg = f"altitude must be one of {ALTITUDE_SOURCES}, got {altitude!r}"
+        raise ValueError(msg)
+    _check_ground_grid(pixel_size_m, max_ground_range_m)
+
+
+def _check_ground_grid(pixel_size_m: float | None, max_ground_range_m: float | None) -> None:
+    """``pixel_size_m`` and ``max_ground_range_m`` None or positive finite metres."""
+    for name, value in (("pixel_size_m", pixel_size_m), ("max_ground_range_m", max_ground_range_m)):
+        if value is None:
+            continue
+        number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+            value, (bool, np.bool_)
+        )
+        if not (number and np.isfinite(value) and value > 0):
+            msg = f"{name} must be a positive number of metres, got {value}"
+            raise ValueError(msg)
+
+
 def preprocess(
     leg: xr.Dataset,
     *,
@@ -909,20 +947,9 @@ def preprocess(
     xarray.Dataset
         The GR leg (see :func:`to_ground_range`), seabed background mean ~1.
     """
-    valid = {
-        "window_pings",
-        "max_trend_pings",
-        "trend_smooth_m",
-        "min_valid_fraction",
-        "trend",
-    }
-    unknown = sorted(set(kw) - valid)
-    if unknown:
-        msg = f"unknown preprocess option(s) {unknown}; valid: {sorted(valid)}"
-        raise TypeError(msg)
-    if altitude not in ALTITUDE_SOURCES:
-        msg = f"altitude must be one of {ALTITUDE_SOURCES}, got {altitude!r}"
-        raise ValueError(msg)
+    validate_preprocess_params(
+        pixel_size_m=pixel_size_m, max_ground_range_m=max_ground_range_m, altitude=altitude, **kw
+    )
     if altitude == "bottom_track":
         leg = with_bottom_track(leg)
     return to_ground_range(

@@ -16,9 +16,17 @@ TOML has no null: a key whose default is a value but that may be turned off
 (documented "None for none", e.g. ``[fuse] nadir_cot``) takes the string
 ``"none"`` for None, and :meth:`PipelineConfig.to_toml` writes it so.
 
-Unknown sections, unknown keys and values of the wrong type are refused with a
-:class:`~mlo.errors.ConfigError` that names the file and lists the valid keys
-or values. Every section has a stable content hash (:meth:`PipelineConfig.section_hash`)
+The whole configuration is validated when it is made, before any work: unknown
+sections, unknown keys (also inside the tables ``[detect] limits`` etc.), values
+of the wrong type and values out of range are refused with a
+:class:`~mlo.errors.ConfigError` that names the file, the section and the key and
+lists the valid keys or values. Where a stage function checks a value itself
+(e.g. :func:`mlo.evidence.validate_mass_parameters`, :class:`mlo.detect.SizeLimits`,
+:func:`mlo.classify.validate_classify_parameters`), the section runs that same
+check (:meth:`Section.check_stage`), so the rules live in one place. Every
+number that sizes an allocation or a loop (pixel sizes, tile sizes, pads,
+counts, distances) has an upper bound as well as a lower one, documented with
+the field. Every section has a stable content hash (:meth:`PipelineConfig.section_hash`)
 so that the cache (:mod:`pipeline.cache`) can tell which stages a change affects:
 a stage's results are reused exactly when the file and every section it depends
 on (:data:`STAGE_DEPENDS`) are unchanged.
@@ -38,12 +46,13 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 from mlo import __version__
-from mlo.errors import ConfigError
+from mlo.errors import ConfigError, MLOError
 
 __all__ = [
     "SECTIONS",
@@ -83,6 +92,16 @@ def _override(**bounds: float) -> Any:
     return field(default=None, metadata={"omit_none": True, **bounds})
 
 
+def _added_kw(default: Any, **bounds: float) -> Any:
+    """A stage-function keyword added after results were cached under this section's hash.
+
+    It is left out of the content hash while at its default (which is what the stage
+    did before the key existed), so adding it keeps every cached result valid; any
+    other value is hashed.
+    """
+    return field(default=default, metadata={"hash_default": False, **bounds})
+
+
 class Section:
     """Mixin of every configuration section: validation, kwargs, dict and hash."""
 
@@ -97,8 +116,41 @@ class Section:
             if problem is None:
                 problem = _bound_problem(value, f.metadata)
             if problem is not None:
-                msg = f"[{self.name}] {f.name} = {value!r}: {problem}"
-                raise ConfigError(msg)
+                self._refuse(f.name, problem)
+        self.check_stage()
+
+    def check_stage(self) -> None:
+        """Run the stage's own checks of the values (none here; sections override it).
+
+        Called by ``__post_init__`` after the types and bounds are checked; raises
+        :class:`~mlo.errors.ConfigError` through :meth:`_stage_check`.
+        """
+
+    def _refuse(self, key: str, problem: str) -> typing.NoReturn:
+        msg = f"[{self.name}] {key} = {getattr(self, key)!r}: {problem}"
+        raise ConfigError(msg)
+
+    def _stage_check(self, key: str, check: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
+        """``check(*args, **kwargs)``, one of the stage's own checks of ``key``.
+
+        Its error (ValueError, TypeError or an :class:`~mlo.errors.MLOError`) becomes
+        a ConfigError naming this section and ``key``.
+        """
+        try:
+            check(*args, **kwargs)
+        except MLOError as exc:
+            self._refuse(key, exc.problem)
+        except (ValueError, TypeError) as exc:
+            self._refuse(key, str(exc))
+
+    def _table_check(self, key: str, valid: Iterable[str]) -> dict[str, Any]:
+        """The table ``key`` (empty when None), its keys checked against ``valid``."""
+        table = dict(getattr(self, key) or {})
+        valid = list(valid)
+        unknown = sorted(set(table) - set(valid))
+        if unknown:
+            self._refuse(key, f"unknown key(s) {unknown}; valid keys: {valid}")
+        return table
 
     @classmethod
     def nullable(cls, key: str) -> bool:
@@ -130,12 +182,14 @@ class Section:
         """A stable hash of the section's name, values and the software version (hex, 16 chars).
 
         Fields that only spread the work (``hashed=False``) are left out, so changing
-        them reuses cached results.
+        them reuses cached results, and so are keys added later while at their
+        default (:func:`_added_kw`).
         """
         values = {
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)  # type: ignore[arg-type]
             if f.metadata.get("hashed", True)
+            and (f.metadata.get("hash_default", True) or getattr(self, f.name) != f.default)
         }
         payload = json.dumps(
             {"section": self.name, "values": values, "version": __version__},
@@ -204,6 +258,17 @@ def _toml_value(value: Any) -> str:
     return json.dumps(value)
 
 
+def _keywords(fn: Callable[..., Any]) -> list[str]:
+    """The keyword-only parameters of ``fn``, in order."""
+    import inspect
+
+    return [
+        name
+        for name, p in inspect.signature(fn).parameters.items()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY
+    ]
+
+
 @dataclass(frozen=True)
 class IOConfig(Section):
     """Reading legs (:func:`mlo.io.open_xtf`).
@@ -211,11 +276,21 @@ class IOConfig(Section):
     Attributes
     ----------
     block_pings : int, default 1000
-        Pings per dask block of the lazily read intensity; bounds the memory of one read.
+        Pings per dask block of the lazily read intensity; bounds the memory of one
+        read (2 x block_pings x samples x 4 bytes). In [1, 10,000]: a block of 10,000
+        pings of 16,384 samples a side is 1.3 GB, already more than a worker should
+        hold for one read.
+    nonfinite : {"error", "mask"}, default "error"
+        Non-finite samples (possible only with floating-point sample formats):
+        ``"error"`` fails the leg (:class:`~mlo.errors.SonarDataError`); ``"mask"``
+        keeps them as no data (NaN; inf becomes NaN), counts them in the leg's
+        ``nonfinite_samples`` attribute and warns
+        (:class:`~mlo.errors.SonarDataWarning`).
     """
 
     name: ClassVar[str] = "io"
-    block_pings: int = _kw(1000, ge=1)
+    block_pings: int = _kw(1000, ge=1, le=10_000)
+    nonfinite: Literal["error", "mask"] = _added_kw("error")
 
 
 @dataclass(frozen=True)
@@ -225,18 +300,30 @@ class PreprocessConfig(Section):
     Attributes
     ----------
     pixel_size_m : float or None, default None
-        Ground-range pixel size, metres; None uses the leg's own across-track resolution.
+        Ground-range pixel size, metres; None uses the leg's own across-track
+        resolution. In [0.005, 5]: no sidescan resolves 5 mm, and the ground-range
+        image grows as its inverse (1e-6 m would be a 100 GiB image); over 5 m no
+        mine is more than a pixel.
     max_ground_range_m : float or None, default None
         Cut the ground-range image at this range, metres; None keeps the whole swath.
+        At most 2,000 m (beyond the longest-range towed sidescans' swath).
     altitude : {"recorded", "bottom_track"}, default "recorded"
         The altitude that masks the water column and maps slant to ground range:
-        the leg's recorded one, or one tracked from the first seabed return.
+        the leg's recorded one, or one tracked from the first seabed return
+        (checked by :func:`mlo.preprocess.validate_preprocess_params`).
     """
 
     name: ClassVar[str] = "preprocess"
-    pixel_size_m: float | None = _kw(None, gt=0.0)
-    max_ground_range_m: float | None = _kw(None, gt=0.0)
-    altitude: Literal["recorded", "bottom_track"] = _kw("recorded")
+    pixel_size_m: float | None = _kw(None, ge=0.005, le=5.0)
+    max_ground_range_m: float | None = _kw(None, le=2000.0)
+    altitude: str = _kw("recorded")
+
+    def check_stage(self) -> None:
+        """:func:`mlo.preprocess.validate_preprocess_params`, key by key."""
+        from mlo.preprocess import validate_preprocess_params
+
+        for key, value in self.kwargs().items():
+            self._stage_check(key, validate_preprocess_params, **{key: value})
 
 
 @dataclass(frozen=True)
@@ -246,20 +333,30 @@ class DetectConfig(Section):
     Attributes
     ----------
     tile_pings, tile_cols : int, default 512 and 512
-        Tile size, pixels.
+        Tile size, pixels, in [16, 4096]: the MRF holds about ten float arrays of a
+        tile and an offset table per pixel, 1 GB and more for a 4096 x 4096 tile.
     halo_px : int, default 32
-        Halo on each side of a tile, pixels.
+        Halo on each side of a tile, pixels, in [0, 256] (a halo is read and
+        segmented with every tile; 256 px is 5 m at 2 cm, far more than a shadow).
     use_prescreen : bool, default True
         Skip the MRF on tiles that hold nothing but seabed.
-    prescreen_params, segment_params : table, optional
-        Keywords of :func:`mlo.detect.prescreen` and :func:`mlo.detect.segment_full`.
+    prescreen_params : table, optional
+        Keywords of :func:`mlo.detect.prescreen`, checked by
+        :func:`mlo.detect.validate_prescreen_params`.
+    segment_params : table, optional
+        Keywords of :func:`mlo.detect.segment_full` (``data_window`` and those of
+        :func:`mlo.detect.segment_passes`), checked by
+        :func:`mlo.detect.validate_segment_params` (which bounds its counts and
+        windows).
     limits : table, optional
-        Fields of :class:`mlo.detect.SizeLimits` (mine-like sizes, metres), also used
-        by extraction.
+        Fields of :class:`mlo.detect.SizeLimits` (mine-like sizes, metres, each in
+        [0, 50]), also used by extraction.
     background_m : float, default 8.0
-        Block size of the MRF's local normalisation, metres.
+        Block size of the MRF's local normalisation, metres, in (0, 50] (at most
+        10,000 pixels at the smallest pixel size).
     lookahead_m : float, default 1.5
-        Range behind a highlight in which the MRF prior looks for shadow, metres.
+        Range behind a highlight in which the MRF prior looks for shadow, metres, in
+        [0, 5]: the MRF keeps an offset per pixel of it for every tile pixel.
     weak_shadow_ratio : float, default 0.85
         A mine-sized highlight without an MRF shadow is kept when the seabed behind
         it is darker than this ratio of the seabed around.
@@ -274,19 +371,32 @@ class DetectConfig(Section):
     """
 
     name: ClassVar[str] = "detect"
-    tile_pings: int = _kw(512, ge=16)
-    tile_cols: int = _kw(512, ge=16)
-    halo_px: int = _kw(32, ge=0)
+    tile_pings: int = _kw(512, ge=16, le=4096)
+    tile_cols: int = _kw(512, ge=16, le=4096)
+    halo_px: int = _kw(32, ge=0, le=256)
     use_prescreen: bool = _kw(True)
     prescreen_params: dict[str, Any] | None = field(default=None)
     segment_params: dict[str, Any] | None = field(default=None)
     limits: dict[str, Any] | None = field(default=None)
-    background_m: float = _kw(8.0, gt=0.0)
-    lookahead_m: float = _kw(1.5, ge=0.0)
+    background_m: float = _kw(8.0, gt=0.0, le=50.0)
+    lookahead_m: float = _kw(1.5, ge=0.0, le=5.0)
     weak_shadow_ratio: float = _kw(0.85, gt=0.0)
     strong_highlight_ratio: float = _kw(3.0, gt=0.0)
     split_necks: bool = _kw(True)
     thin_pass: bool = _kw(True)
+
+    def check_stage(self) -> None:
+        """The nested tables: their keys, then the detection stage's own checks."""
+        from mlo.detect import SizeLimits, prescreen, validate_prescreen_params
+        from mlo.detect.mrf import DATA_WINDOW, segment_passes, validate_segment_params
+
+        pre = self._table_check("prescreen_params", _keywords(prescreen))
+        self._stage_check("prescreen_params", validate_prescreen_params, **pre)
+        seg = self._table_check("segment_params", ["data_window", *_keywords(segment_passes)])
+        window = seg.pop("data_window", DATA_WINDOW)
+        self._stage_check("segment_params", validate_segment_params, (window,), **seg)
+        limits = self._table_check("limits", [f.name for f in dataclasses.fields(SizeLimits)])
+        self._stage_check("limits", SizeLimits, **limits)
 
 
 @dataclass(frozen=True)
@@ -297,18 +407,26 @@ class ExtractConfig(Section):
     ----------
     snippet_along_m, snippet_before_m, snippet_after_m : float, default 8, 3 and 9
         Snippet window, metres: along track (centred) and in range before / after
-        the highlight centroid.
+        the highlight centroid. Each in (0, 20]: a snippet is cut and snaked per
+        candidate, and 20 m holds any mine's highlight and shadow.
     snake_params : table, optional
-        Keys of :class:`mlo.extract.contacts.SnakeParams`.
+        Keys of :class:`mlo.extract.SnakeParams`, checked by
+        :func:`mlo.extract.validate_snake_params` (``max_iter`` at most 1,000).
 
     The mine-like size limits are those of ``[detect] limits``.
     """
 
     name: ClassVar[str] = "extract"
-    snippet_along_m: float = _kw(8.0, gt=0.0)
-    snippet_before_m: float = _kw(3.0, gt=0.0)
-    snippet_after_m: float = _kw(9.0, gt=0.0)
+    snippet_along_m: float = _kw(8.0, gt=0.0, le=20.0)
+    snippet_before_m: float = _kw(3.0, gt=0.0, le=20.0)
+    snippet_after_m: float = _kw(9.0, gt=0.0, le=20.0)
     snake_params: dict[str, Any] | None = field(default=None)
+
+    def check_stage(self) -> None:
+        """:func:`mlo.extract.validate_snake_params` (which lists the valid keys)."""
+        from mlo.extract import validate_snake_params
+
+        self._stage_check("snake_params", validate_snake_params, **dict(self.snake_params or {}))
 
 
 @dataclass(frozen=True)
@@ -318,14 +436,18 @@ class ClassifyConfig(Section):
     The search and membership settings are overrides: a key left out (None)
     keeps :func:`mlo.classify.classify_contact`'s own documented default, so the
     classifier's tuning lives in one place. ``mlo run --print-config`` lists only
-    the keys that are set.
+    the keys that are set. A key that is set is checked by
+    :func:`mlo.classify.validate_classify_parameters` (the classifier's own check,
+    with the lower bounds); the upper bounds below are the configuration's.
 
     Attributes
     ----------
     batches_per_leg : int, default 4
         Classification tasks per leg (pipeline only): a leg's contacts are dealt
         round-robin into this many batches, which run in parallel. Not part of
-        the cache key (it changes how the work is spread, not its results).
+        the cache key (it changes how the work is spread, not its results). In
+        [1, 64]: more tasks than a cluster's cores only add scheduling (the graph's
+        planning grows faster than linearly with the number of tasks).
     classify_false_alarms : bool, default False
         Also classify contacts that extraction flagged as false alarms (pipeline only).
     haus_expected_m, haus_sigma_m, haus_relative_sigma_m : float, optional
@@ -335,20 +457,25 @@ class ClassifyConfig(Section):
     early_abandon : bool, optional
         Early abandonment in the Hausdorff matcher (lossless).
     radius_margin, length_margin : float, optional
-        Search-range factors around the initial estimates.
-    max_steps, max_sweeps : int, optional
-        Grid steps per parameter and coordinate-descent sweeps (cylinder).
+        Search-range factors around the initial estimates, at most 10 (the
+        synthetic objects, and their height maps, grow with the range searched).
+    max_steps : int, optional
+        Grid steps per parameter, at most 50 (a two-parameter grid is max_steps**2
+        shadow simulations).
+    max_sweeps : int, optional
+        Coordinate-descent sweeps (cylinder), at most 20.
     crop_margin_m : float, optional
-        Margin around the shadow kept for matching, metres.
+        Margin around the shadow kept for matching, metres, at most 10.
     pad_px : int, optional
-        Padding of the synthetic height map, pixels.
+        Padding of the synthetic height map, pixels, at most 256 (the map is
+        simulated for every candidate; 1e8 asks for gigabytes).
     cone_model : str, optional
-        Cone parameterisation.
+        Cone parameterisation (:data:`mlo.classify.CONE_MODELS`).
     refine : bool, optional
         Refine the coarse best fit on a pixel-step grid.
     dimensions : table, optional
         Plausible mine dimensions per class, ``{class: {param: [low, high, ramp]}}``
-        (metres): a mission-specific classifier.
+        (metres): a mission-specific classifier. Every class must be given.
     elongation_table : table, optional
         Highlight-elongation membership per class, ``{class: [low, high, floor]}``.
 
@@ -356,23 +483,30 @@ class ClassifyConfig(Section):
     """
 
     name: ClassVar[str] = "classify"
-    batches_per_leg: int = _pipeline(4, hashed=False, ge=1)
+    batches_per_leg: int = _pipeline(4, hashed=False, ge=1, le=64)
     classify_false_alarms: bool = _pipeline(False)
-    haus_expected_m: float | None = _override(gt=0.0)
-    haus_sigma_m: float | None = _override(gt=0.0)
-    haus_relative_sigma_m: float | None = _override(gt=0.0)
+    haus_expected_m: float | None = _override()
+    haus_sigma_m: float | None = _override()
+    haus_relative_sigma_m: float | None = _override()
     skip_cheap_zero: bool | None = _override()
     early_abandon: bool | None = _override()
-    radius_margin: float | None = _override(gt=1.0)
-    length_margin: float | None = _override(gt=1.0)
-    max_steps: int | None = _override(ge=1)
-    max_sweeps: int | None = _override(ge=1)
-    crop_margin_m: float | None = _override(gt=0.0)
-    pad_px: int | None = _override(ge=0)
+    radius_margin: float | None = _override(le=10.0)
+    length_margin: float | None = _override(le=10.0)
+    max_steps: int | None = _override(le=50)
+    max_sweeps: int | None = _override(le=20)
+    crop_margin_m: float | None = _override(le=10.0)
+    pad_px: int | None = _override(le=256)
     cone_model: str | None = _override()
     refine: bool | None = _override()
     dimensions: dict[str, Any] | None = field(default=None, metadata={"omit_none": True})
     elongation_table: dict[str, Any] | None = field(default=None, metadata={"omit_none": True})
+
+    def check_stage(self) -> None:
+        """:func:`mlo.classify.validate_classify_parameters`, for each key that is set."""
+        from mlo.classify import validate_classify_parameters
+
+        for key, value in self.kwargs().items():
+            self._stage_check(key, validate_classify_parameters, **{key: value})
 
 
 @dataclass(frozen=True)
@@ -382,11 +516,19 @@ class EvidenceConfig(Section):
     Attributes
     ----------
     clutter_threshold : float, default 0.18
-        The paper's clutter threshold: memberships below it leave mass on clutter.
+        The paper's clutter threshold: memberships below it leave mass on clutter;
+        in (0, 1] (:func:`mlo.evidence.validate_mass_parameters`).
     """
 
     name: ClassVar[str] = "evidence"
-    clutter_threshold: float = _kw(0.18, ge=0.0, le=1.0)
+    clutter_threshold: float = _kw(0.18)
+
+    def check_stage(self) -> None:
+        """:func:`mlo.evidence.validate_mass_parameters`."""
+        from mlo.evidence import validate_mass_parameters
+
+        for key, value in self.kwargs().items():
+            self._stage_check(key, validate_mass_parameters, **{key: value})
 
 
 @dataclass(frozen=True)
@@ -396,54 +538,77 @@ class GeoConfig(Section):
     Attributes
     ----------
     layback_m : float, default 0.0
-        Distance of the sonar behind the navigation reference point, metres.
+        Distance of the sonar behind the navigation reference point, metres, in
+        [-1,000, 1,000] (a mine-hunting tow cable is at most a few hundred metres;
+        1e30 puts every contact at infinity).
     heading_source : {"recorded", "course"}, optional
         The direction the beams are perpendicular to: the recorded heading, or the
         smoothed course over ground (unset: the Georeferencer's default).
     heading_offset_deg : float, optional
-        Added to the recorded heading (e.g. magnetic declination), degrees.
+        Added to the recorded heading (e.g. magnetic declination), degrees, in
+        [-180, 180].
     course_window_m : float, optional
-        Smoothing length of the course over ground, metres.
+        Smoothing length of the course over ground, metres, in (0, 1,000] (the
+        smoothing window, in pings, grows with it).
     """
 
     name: ClassVar[str] = "geo"
-    layback_m: float = _kw(0.0)
+    layback_m: float = _kw(0.0, ge=-1000.0, le=1000.0)
     heading_source: Literal["recorded", "course"] | None = _override()
-    heading_offset_deg: float | None = _override()
-    course_window_m: float | None = _override(gt=0.0)
+    heading_offset_deg: float | None = _override(ge=-180.0, le=180.0)
+    course_window_m: float | None = _override(gt=0.0, le=1000.0)
 
 
 @dataclass(frozen=True)
 class AssociateConfig(Section):
     """Associating contacts across legs (:func:`pipeline.associate.associate`).
 
+    The error terms are checked by :func:`pipeline.associate.association_gate`
+    (finite, >= 0, not all zero when the gate is derived; ``p_gate`` in (0, 1));
+    the upper bounds are the configuration's.
+
     Attributes
     ----------
     gate_m : float or None, default None
-        Gating distance between two views of one object, metres. None derives it
-        from the error terms below and the survey's largest ground range with
-        :func:`pipeline.associate.association_gate`.
+        Gating distance between two views of one object, metres, in (0, 1,000].
+        None derives it from the error terms below and the survey's largest ground
+        range with :func:`pipeline.associate.association_gate`.
     nav_sigma_m : float, default 1.5
-        Per-axis navigation error of a leg, metres.
+        Per-axis navigation error of a leg, metres, at most 1,000 (the gate, and the
+        neighbourhoods searched, grow with it; 1e300 overflows).
     detection_sigma_m : float, default 0.5
-        Per-axis error of a contact's position within its image, metres.
+        Per-axis error of a contact's position within its image, metres, at most 100.
     heading_sigma_deg : float, default 0.5
-        Heading error, degrees.
+        Heading error, degrees, at most 45.
     p_gate : float, default 0.997
         Probability that two views of one object fall within the gate.
     """
 
     name: ClassVar[str] = "associate"
-    gate_m: float | None = _kw(None, gt=0.0)
-    nav_sigma_m: float = _kw(1.5, ge=0.0)
-    detection_sigma_m: float = _kw(0.5, ge=0.0)
-    heading_sigma_deg: float = _kw(0.5, ge=0.0)
-    p_gate: float = _kw(0.997, gt=0.0, le=0.999999)
+    gate_m: float | None = _kw(None, gt=0.0, le=1000.0)
+    nav_sigma_m: float = _kw(1.5, le=1000.0)
+    detection_sigma_m: float = _kw(0.5, le=100.0)
+    heading_sigma_deg: float = _kw(0.5, le=45.0)
+    p_gate: float = _kw(0.997)
+
+    def check_stage(self) -> None:
+        """:func:`pipeline.associate.association_gate`, key by key, then all together."""
+        from pipeline.associate import association_gate
+
+        terms = {k: v for k, v in self.kwargs().items() if k != "gate_m"}
+        for key, value in terms.items():
+            self._stage_check(key, association_gate, **{key: value})
+        if self.gate_m is None:
+            self._stage_check("gate_m", association_gate, **terms)
 
 
 @dataclass(frozen=True)
 class FuseConfig(Section):
     """Fusing the views of a target (:func:`pipeline.fuse.fuse_targets`).
+
+    The options of :func:`pipeline.fuse.fuse_targets` are checked by
+    :func:`pipeline.fuse.validate_fuse_options` (the ranges below in brackets);
+    the upper bounds of the distances are the configuration's.
 
     Attributes
     ----------
@@ -453,9 +618,10 @@ class FuseConfig(Section):
         Per-view reliability discounting (:func:`pipeline.fuse.view_reliability`);
         ``"none"`` in a file for none.
     alpha_min : float, default 0.5
-        Floor of the per-view reliabilities when discounting.
+        Floor of the per-view reliabilities when discounting, in [0, 1].
     view_sigma_m : float, default 1.6
-        Prior per-axis position error of one view, metres (fused position).
+        Prior per-axis position error of one view, metres (fused position), in
+        (0, 1,000].
     false_alarms : {"evidence", "drop"}, default "evidence"
         What becomes of contacts that extraction flagged as false alarms (pipeline
         only). ``"evidence"``: they are associated and fused like any view, with
@@ -471,11 +637,13 @@ class FuseConfig(Section):
         as missed-view evidence (pipeline only; :func:`pipeline.fuse.missed_view_mass`).
     p_detect : float, default 0.5
         Probability that a covering leg yields a classified contact of a mine
-        (used with ``missed_views``).
+        (used with ``missed_views``), in [0, 1).
     coverage_min_range_m : float, default 8.0
-        Nearest ground range at which a leg counts as covering a point (the nadir gap).
+        Nearest ground range at which a leg counts as covering a point (the nadir
+        gap), metres, in [0, 2,000].
     coverage_max_range_m : float or None, default None
-        Farthest such range; None: the narrowest swath of the survey's legs.
+        Farthest such range, metres, in (0, 2,000]; None: the narrowest swath of the
+        survey's legs.
     min_height_m : float or None, default 0.3
         Smallest visible height of a plausible mine, metres: lower targets get
         clutter evidence (:func:`pipeline.fuse.low_height_mass`); ``"none"`` for none.
@@ -492,33 +660,43 @@ class FuseConfig(Section):
         but not which mine (:func:`pipeline.fuse.fuse_targets`); ``"none"`` for none.
     joint_weight : float or None, default 0.9
         Weight of the joint-fit evidence for a cylinder seen from several aspects
-        (:func:`pipeline.fuse.joint_cylinder_mass`); ``"none"`` for none.
+        (:func:`pipeline.fuse.joint_cylinder_mass`), in [0, 1); ``"none"`` for none.
     joint_min_span_deg : float, default 30.0
-        Least spread of a target's view headings (as axes) for a joint fit.
+        Least spread of a target's view headings (as axes) for a joint fit, in
+        [0, 90].
     joint_round_weight : float or None, default 0.9
         Weight of the joint fit's sphere-against-cone evidence
-        (:func:`pipeline.fuse.joint_round_mass`); ``"none"`` for none.
+        (:func:`pipeline.fuse.joint_round_mass`), in [0, 1); ``"none"`` for none.
     """
 
     name: ClassVar[str] = "fuse"
-    rule: Literal["dempster", "yager", "dubois_prade"] = _kw("dempster")
-    discounting: Literal["range", "grazing", "fit"] | None = _kw("grazing")
-    alpha_min: float = _kw(0.5, ge=0.0, le=1.0)
-    view_sigma_m: float = _kw(1.6, gt=0.0)
+    rule: str = _kw("dempster")
+    discounting: str | None = _kw("grazing")
+    alpha_min: float = _kw(0.5)
+    view_sigma_m: float = _kw(1.6, gt=0.0, le=1000.0)
     false_alarms: Literal["evidence", "drop"] = _pipeline("evidence")
-    false_alarm_weight: float = _kw(0.7, ge=0.0, le=0.999999)
+    false_alarm_weight: float = _kw(0.7)
     missed_views: bool = _pipeline(False)
-    p_detect: float = _kw(0.5, ge=0.0, le=0.999999)
-    coverage_min_range_m: float = _pipeline(8.0, ge=0.0)
-    coverage_max_range_m: float | None = _pipeline(None, gt=0.0)
-    min_height_m: float | None = _kw(0.3, ge=0.0)
-    height_ramp_m: float = _kw(0.05, gt=0.0)
-    height_weight: float = _kw(0.999, ge=0.0, le=0.999999)
-    truncation_floor: float = _kw(0.2, ge=0.0, le=1.0)
-    nadir_cot: float | None = _kw(1.0, gt=0.0)
-    joint_weight: float | None = _kw(0.9, ge=0.0, le=0.999999)
-    joint_min_span_deg: float = _kw(30.0, ge=0.0, le=90.0)
-    joint_round_weight: float | None = _kw(0.9, ge=0.0, le=0.999999)
+    p_detect: float = _kw(0.5)
+    coverage_min_range_m: float = _pipeline(8.0, ge=0.0, le=2000.0)
+    coverage_max_range_m: float | None = _pipeline(None, gt=0.0, le=2000.0)
+    min_height_m: float | None = _kw(0.3)
+    height_ramp_m: float = _kw(0.05)
+    height_weight: float = _kw(0.999)
+    truncation_floor: float = _kw(0.2)
+    nadir_cot: float | None = _kw(1.0)
+    joint_weight: float | None = _kw(0.9)
+    joint_min_span_deg: float = _kw(30.0)
+    joint_round_weight: float | None = _kw(0.9)
+
+    def check_stage(self) -> None:
+        """:func:`pipeline.fuse.validate_fuse_options`, key by key."""
+        from pipeline.fuse import validate_fuse_options
+
+        checked = set(_keywords(validate_fuse_options))
+        for key, value in self.kwargs().items():
+            if key in checked:
+                self._stage_check(key, validate_fuse_options, **{key: value})
 
 
 @dataclass(frozen=True)

@@ -86,6 +86,7 @@ __all__ = [
     "swath_coverage",
     "target_visible_height",
     "truncation_reliability",
+    "validate_fuse_options",
     "view_reliability",
 ]
 
@@ -996,6 +997,62 @@ def _serial_map(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
 # ---------------------------------------------------------------------- fusion
 
 
+def validate_fuse_options(
+    *,
+    rule: str = "dempster",
+    discounting: str | Callable[[Contact], float] | None = "grazing",
+    alpha_min: float = 0.5,
+    p_detect: float = 0.5,
+    false_alarm_weight: float = 0.7,
+    min_height_m: float | None = 0.3,
+    height_ramp_m: float = 0.05,
+    height_weight: float = 0.999,
+    truncation_ramp: tuple[float, float] | None = (0.4, 0.7),
+    truncation_floor: float = 0.2,
+    nadir_cot: float | None = 1.0,
+    joint_weight: float | None = 0.9,
+    joint_ramp_m: tuple[float, float] = JOINT_RAMP_M,
+    joint_min_span_deg: float = 30.0,
+    joint_round_weight: float | None = 0.9,
+) -> None:
+    """Check the options of :func:`fuse_targets` (which calls this before any work).
+
+    Same keywords and defaults as :func:`fuse_targets`.
+
+    Raises
+    ------
+    FusionError
+        On the first bad option: an unknown rule or discounting (the valid ones
+        listed) or a value out of its documented range.
+    """
+    if rule not in evidence.RULES:
+        msg = f"unknown combination rule {rule!r}; valid: {list(evidence.RULES)}"
+        raise FusionError(msg)
+    if discounting is not None and not callable(discounting) and discounting not in DISCOUNTING:
+        msg = (
+            f"unknown discounting {discounting!r}; valid: None, {sorted(DISCOUNTING)} or a callable"
+        )
+        raise FusionError(msg)
+    if not 0.0 <= alpha_min <= 1.0:
+        msg = f"alpha_min must be in [0, 1], got {alpha_min!r}"
+        raise FusionError(msg)
+    missed_view_mass(p_detect)
+    false_alarm_view_mass(false_alarm_weight)
+    if min_height_m is not None:
+        low_height_mass(
+            np.nan, min_height_m=min_height_m, ramp_m=height_ramp_m, weight=height_weight
+        )
+    if truncation_ramp is not None:
+        truncation_reliability([], ramp=truncation_ramp, floor=truncation_floor)
+    if joint_weight is not None:
+        _check_joint_options(joint_weight, joint_ramp_m, joint_min_span_deg)
+        if joint_round_weight is not None:
+            _check_joint_options(joint_round_weight, JOINT_ROUND_RAMP_M)
+    if nadir_cot is not None and not nadir_cot > 0:
+        msg = f"nadir_cot must be positive or None, got {nadir_cot!r}"
+        raise FusionError(msg)
+
+
 def fuse_targets(
     contacts: Sequence[Contact],
     labels: Any,
@@ -1152,17 +1209,23 @@ def fuse_targets(
     support it), the views' plausibilities of that class are the weights.
     Cost O(n) masses combined, O(n_views) per target.
     """
-    if rule not in evidence.RULES:
-        msg = f"unknown combination rule {rule!r}; valid: {list(evidence.RULES)}"
-        raise FusionError(msg)
-    if discounting is not None and not callable(discounting) and discounting not in DISCOUNTING:
-        msg = (
-            f"unknown discounting {discounting!r}; valid: None, {sorted(DISCOUNTING)} or a callable"
-        )
-        raise FusionError(msg)
-    if not 0.0 <= alpha_min <= 1.0:
-        msg = f"alpha_min must be in [0, 1], got {alpha_min!r}"
-        raise FusionError(msg)
+    validate_fuse_options(
+        rule=rule,
+        discounting=discounting,
+        alpha_min=alpha_min,
+        p_detect=p_detect,
+        false_alarm_weight=false_alarm_weight,
+        min_height_m=min_height_m,
+        height_ramp_m=height_ramp_m,
+        height_weight=height_weight,
+        truncation_ramp=truncation_ramp,
+        truncation_floor=truncation_floor,
+        nadir_cot=nadir_cot,
+        joint_weight=joint_weight,
+        joint_ramp_m=joint_ramp_m,
+        joint_min_span_deg=joint_min_span_deg,
+        joint_round_weight=joint_round_weight,
+    )
     labels = np.asarray(labels)
     xa = np.asarray(x, dtype=np.float64)
     ya = np.asarray(y, dtype=np.float64)
@@ -1217,23 +1280,8 @@ def fuse_targets(
             ).items()
         },
     }
-    if min_height_m is not None:  # validates before any work
-        low_height_mass(
-            np.nan, min_height_m=min_height_m, ramp_m=height_ramp_m, weight=height_weight
-        )
-    if covering_legs is not None:
-        missed_view_mass(p_detect)  # validates p_detect before any work
     consistency = tuple(consistency)
     _check_consistency_options(consistency, consistency_sigma)
-    if truncation_ramp is not None:  # validates before any work
-        truncation_reliability([], ramp=truncation_ramp, floor=truncation_floor)
-    if joint_weight is not None:  # validates before any work
-        _check_joint_options(joint_weight, joint_ramp_m, joint_min_span_deg)
-        if joint_round_weight is not None:
-            _check_joint_options(joint_round_weight, JOINT_ROUND_RAMP_M)
-    if nadir_cot is not None and not nadir_cot > 0:
-        msg = f"nadir_cot must be positive or None, got {nadir_cot!r}"
-        raise FusionError(msg)
     if view_accuracy is not None and n:
         geometry_reliability(contacts[0], view_accuracy)  # validates the table before any work
     if n == 0:

@@ -17,8 +17,9 @@ from mlo.detect.mrf import (
     SegmentResult,
     segment,
     segment_full,
+    validate_segment_params,
 )
-from mlo.detect.tiles import Detections, detect, prescreen
+from mlo.detect.tiles import Detections, detect, prescreen, validate_prescreen_params
 
 __all__ = [
     "BACKGROUND",
@@ -35,4 +36,6 @@ __all__ = [
     "prescreen",
     "segment",
     "segment_full",
+    "validate_prescreen_params",
+    "validate_segment_params",
 ]

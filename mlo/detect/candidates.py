@@ -44,6 +44,8 @@ from mlo.detect.mrf import HIGHLIGHT, SHADOW
 __all__ = ["Candidate", "SizeLimits", "find_pairs", "max_shadow_length_m"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+#: Largest value of a SizeLimits length, metres.
+_MAX_LIMIT_M = 50.0
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,26 @@ class SizeLimits:
     shadow_margin_m: float = 1.0
     gap_m: float = 1.0
     min_overlap: float = 0.5
+
+    def __post_init__(self) -> None:
+        """Every limit a number of metres in [0, 50]; ``min_overlap`` in [0, 1].
+
+        50 m is far beyond any mine (a wreck's size), and keeps the windows that
+        these limits size (e.g. a snake's rows, ``max_along_m / pixel``) bounded.
+
+        Raises
+        ------
+        ValueError
+            Naming the first bad field.
+        """
+        for name, value in self.__dict__.items():
+            high = 1.0 if name == "min_overlap" else _MAX_LIMIT_M
+            number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+                value, (bool, np.bool_)
+            )
+            if not (number and 0.0 <= value <= high):
+                msg = f"SizeLimits.{name} must be a number in [0, {high:g}], got {value!r}"
+                raise ValueError(msg)
 
 
 @dataclass

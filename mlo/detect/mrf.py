@@ -51,6 +51,7 @@ __all__ = [
     "segment_full",
     "segment_passes",
     "speckle_thresholds",
+    "validate_segment_params",
 ]
 
 SHADOW: int = 0
@@ -416,24 +417,27 @@ def segment_passes(
     if img.ndim != 2:
         msg = f"segment: image must be 2-D (pings, ground range), got shape {img.shape}"
         raise ValueError(msg)
-    windows = [window_shape(w, name="segment: data_window") for w in data_windows]
-    if not windows:
-        msg = "segment: at least one data window is needed"
-        raise ValueError(msg)
+    windows = validate_segment_params(
+        data_windows,
+        n_iter=n_iter,
+        n_sweeps=n_sweeps,
+        beta=beta,
+        class_prior=class_prior,
+        init_window=init_window,
+        init_p=init_p,
+        init_shadow=init_shadow,
+        init_highlight=init_highlight,
+        shadow_max_ratio=shadow_max_ratio,
+        highlight_min_ratio=highlight_min_ratio,
+        gamma_shadow=gamma_shadow,
+        gamma_highlight=gamma_highlight,
+        shadow_gap_px=shadow_gap_px,
+        lookahead_px=lookahead_px,
+        min_class_px=min_class_px,
+        background_block=background_block,
+        background_clip=background_clip,
+    )
     prior = np.asarray(class_prior, dtype=np.float64)
-    if prior.shape != (3,) or np.any(prior <= 0):
-        msg = f"segment: class_prior must be 3 positive numbers, got {class_prior}"
-        raise ValueError(msg)
-    for name, value in (("n_iter", n_iter), ("n_sweeps", n_sweeps)):
-        if value < 1:
-            msg = f"segment: {name} must be >= 1, got {value}"
-            raise ValueError(msg)
-    if not 0 < shadow_max_ratio < 1 < highlight_min_ratio:
-        msg = (
-            "segment: need 0 < shadow_max_ratio < 1 < highlight_min_ratio, got "
-            f"{shadow_max_ratio}, {highlight_min_ratio}"
-        )
-        raise ValueError(msg)
     prior = prior / prior.sum()
     x = img.astype(np.float32, copy=True)
     valid = np.isfinite(x)
@@ -494,6 +498,114 @@ def segment_passes(
         )
         for window in windows
     ]
+
+
+#: Upper bounds of the counts and pixel lengths of :func:`validate_segment_params`:
+#: far beyond any useful value, they keep the loops and windows they size bounded.
+_MAX_ROUNDS = 100
+_MAX_WINDOW_PX = 255
+_MAX_LENGTH_PX = 10_000
+_MAX_CLASS_PX = 1_000_000
+
+
+def validate_segment_params(
+    data_windows: Sequence[int | tuple[int, int]] = (DATA_WINDOW,),
+    *,
+    n_iter: int = 3,
+    n_sweeps: int = 4,
+    beta: float = 1.5,
+    class_prior: tuple[float, float, float] = (0.05, 0.90, 0.05),
+    init_window: int = 5,
+    init_p: float = 1e-4,
+    init_shadow: float = 0.6,
+    init_highlight: float = 2.0,
+    shadow_max_ratio: float = 0.7,
+    highlight_min_ratio: float = 2.5,
+    gamma_shadow: float = 2.0,
+    gamma_highlight: float = 2.0,
+    shadow_gap_px: int = 4,
+    lookahead_px: int = 15,
+    min_class_px: int = 20,
+    background_block: int = 0,
+    background_clip: tuple[float, float] = (0.5, 2.0),
+) -> list[tuple[int, int]]:
+    """Check the keywords of :func:`segment_passes` (which calls this first).
+
+    Same keywords and defaults as :func:`segment_passes`. Besides the ranges
+    documented there: ``n_iter`` and ``n_sweeps`` are integers in [1, 100], the
+    window sides (``data_windows``, ``init_window``) at most 255 pixels, the pixel
+    lengths (``shadow_gap_px``, ``lookahead_px``, ``background_block``) integers in
+    [0, 10,000] (50 m at 5 mm pixels) and ``min_class_px`` one in [0, 10**6].
+
+    Returns
+    -------
+    list of (int, int)
+        The data windows as (rows, cols).
+
+    Raises
+    ------
+    ValueError
+        Naming the first bad keyword.
+    """
+    windows = [window_shape(w, name="segment: data_window") for w in data_windows]
+    if not windows:
+        msg = "segment: at least one data window is needed"
+        raise ValueError(msg)
+    if max(max(w) for w in windows) > _MAX_WINDOW_PX:
+        msg = f"segment: data_window sides must be <= {_MAX_WINDOW_PX}, got {list(data_windows)}"
+        raise ValueError(msg)
+    ints = {
+        "n_iter": (n_iter, 1, _MAX_ROUNDS),
+        "n_sweeps": (n_sweeps, 1, _MAX_ROUNDS),
+        "init_window": (init_window, 1, _MAX_WINDOW_PX),
+        "shadow_gap_px": (shadow_gap_px, 0, _MAX_LENGTH_PX),
+        "lookahead_px": (lookahead_px, 0, _MAX_LENGTH_PX),
+        "min_class_px": (min_class_px, 0, _MAX_CLASS_PX),
+        "background_block": (background_block, 0, _MAX_LENGTH_PX),
+    }
+    for name, (value, low, high) in ints.items():
+        integer = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+        if not (integer and low <= value <= high):
+            msg = f"segment: {name} must be an integer in [{low}, {high}], got {value!r}"
+            raise ValueError(msg)
+    floats = {
+        "beta": beta,
+        "init_p": init_p,
+        "init_shadow": init_shadow,
+        "init_highlight": init_highlight,
+        "shadow_max_ratio": shadow_max_ratio,
+        "highlight_min_ratio": highlight_min_ratio,
+        "gamma_shadow": gamma_shadow,
+        "gamma_highlight": gamma_highlight,
+    }
+    for name, value in floats.items():
+        number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+            value, (bool, np.bool_)
+        )
+        if not (number and np.isfinite(value)):
+            msg = f"segment: {name} must be a finite number, got {value!r}"
+            raise ValueError(msg)
+    for name, value, size in (
+        ("class_prior", class_prior, 3),
+        ("background_clip", background_clip, 2),
+    ):
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = np.full(1, np.nan)
+        if arr.shape != (size,) or not np.all(np.isfinite(arr) & (arr > 0)):
+            msg = f"segment: {name} must be {size} positive numbers, got {value!r}"
+            raise ValueError(msg)
+    if not 0 < shadow_max_ratio < 1 < highlight_min_ratio:
+        msg = (
+            "segment: need 0 < shadow_max_ratio < 1 < highlight_min_ratio, got "
+            f"{shadow_max_ratio}, {highlight_min_ratio}"
+        )
+        raise ValueError(msg)
+    if not 0 < init_p < 1:
+        msg = f"segment: init_p must be in (0, 1), got {init_p!r}"
+        raise ValueError(msg)
+    return windows
 
 
 def _optimise(

@@ -38,7 +38,7 @@ from mlo.detect.mrf import (
 from mlo.errors import SonarDataError
 from mlo.leg import SIDES
 
-__all__ = ["Detections", "detect", "prescreen"]
+__all__ = ["Detections", "detect", "prescreen", "validate_prescreen_params"]
 
 
 @dataclass
@@ -120,6 +120,40 @@ def prescreen(
     mean /= level
     dark, bright = speckle_thresholds(mean, p=p, shadow=shadow, highlight=highlight)
     return bool(np.count_nonzero((mean < dark) | (mean > bright)) >= min_boxes)
+
+
+def validate_prescreen_params(
+    *,
+    window: int = 5,
+    p: float = 1e-8,
+    shadow: float = 0.6,
+    highlight: float = 2.0,
+    min_boxes: int = 3,
+) -> None:
+    """Check the keywords of :func:`prescreen` (:func:`detect` calls this before any tile).
+
+    ``window`` must be an integer in [1, 255] pixels (the box mean's side),
+    ``min_boxes`` one in [1, 10**6], ``p`` in (0, 1), ``shadow`` and ``highlight``
+    positive numbers.
+
+    Raises
+    ------
+    ValueError
+        Naming the first bad keyword.
+    """
+    for name, value, high in (("window", window, 255), ("min_boxes", min_boxes, 1_000_000)):
+        integer = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+        if not (integer and 1 <= value <= high):
+            msg = f"prescreen: {name} must be an integer in [1, {high}], got {value!r}"
+            raise ValueError(msg)
+    for name, value in (("p", p), ("shadow", shadow), ("highlight", highlight)):
+        number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+            value, (bool, np.bool_)
+        )
+        if not (number and np.isfinite(value) and value > 0 and (name != "p" or value < 1)):
+            where = "(0, 1)" if name == "p" else "> 0"
+            msg = f"prescreen: {name} must be a number {where}, got {value!r}"
+            raise ValueError(msg)
 
 
 def _segment_block(
@@ -307,6 +341,7 @@ def detect(
         msg = f"detect: halo_px must be >= 0, got {halo_px}"
         raise ValueError(msg)
     pre = dict(prescreen_params or {})
+    validate_prescreen_params(**pre)
     seg = dict(segment_params or {})
     thin_window = window_shape(thin_window, name="detect: thin_window", pair_only=True)
     lim = SizeLimits() if limits is None else limits

@@ -17,6 +17,7 @@ from mlo.extract.contacts import (
     mine_log_lr,
     object_column,
     shadow_height,
+    validate_snake_params,
 )
 from mlo.extract.snakes import (
     SnakeState,
@@ -44,4 +45,5 @@ __all__ = [
     "shadow_height",
     "shadow_rows",
     "state_masks",
+    "validate_snake_params",
 ]

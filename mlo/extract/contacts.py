@@ -61,6 +61,7 @@ __all__ = [
     "mine_log_lr",
     "object_column",
     "shadow_height",
+    "validate_snake_params",
 ]
 
 
@@ -183,20 +184,70 @@ class SnakeParams(dict):
     }
 
     def __init__(self, **kw: Any) -> None:
-        unknown = sorted(set(kw) - set(self.DEFAULTS))
-        if unknown:
-            msg = f"unknown snake parameter(s) {unknown}; valid: {sorted(self.DEFAULTS)}"
-            raise ValueError(msg)
+        validate_snake_params(**kw)
         weights = dict(kw.get("evidence_weights", self.DEFAULTS["evidence_weights"]))
-        bad = sorted(set(weights) - set(EVIDENCE_FEATURES))
-        if bad:
-            msg = f"unknown evidence feature(s) {bad}; valid: {list(EVIDENCE_FEATURES)}"
-            raise ValueError(msg)
-        beam = float(kw.get("beamwidth_deg", self.DEFAULTS["beamwidth_deg"]))
-        if not 0.0 <= beam < 90.0:
-            msg = f"beamwidth_deg must be in [0, 90) degrees, got {beam}"
-            raise ValueError(msg)
         super().__init__({**self.DEFAULTS, **kw, "evidence_weights": weights})
+
+
+#: Most descent steps :func:`validate_snake_params` accepts (``max_iter``).
+_MAX_SNAKE_ITER = 1000
+
+
+def validate_snake_params(**kw: Any) -> None:
+    """Check keys of :class:`SnakeParams` (its constructor calls this).
+
+    Unknown keys are refused with the valid ones listed; ``max_iter`` must be an
+    integer in [1, 1000] (the descents' loop), ``highlight_support`` and
+    ``shadow_own_rows`` booleans, the other keys finite numbers (``beamwidth_deg``
+    in [0, 90) degrees), ``evidence_weights`` a table of numbers keyed by
+    :data:`EVIDENCE_FEATURES`.
+
+    Raises
+    ------
+    ValueError
+        Naming the first bad key.
+    """
+    unknown = sorted(set(kw) - set(SnakeParams.DEFAULTS))
+    if unknown:
+        msg = f"unknown snake parameter(s) {unknown}; valid: {sorted(SnakeParams.DEFAULTS)}"
+        raise ValueError(msg)
+
+    def number(value: Any) -> bool:
+        return (
+            isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, (bool, np.bool_))
+            and bool(np.isfinite(value))
+        )
+
+    for key, value in kw.items():
+        default = SnakeParams.DEFAULTS[key]
+        if key == "evidence_weights":
+            if not isinstance(value, Mapping):
+                msg = f"evidence_weights must be a table {{feature: weight}}, got {value!r}"
+                raise ValueError(msg)
+            bad = sorted(set(value) - set(EVIDENCE_FEATURES))
+            if bad:
+                msg = f"unknown evidence feature(s) {bad}; valid: {list(EVIDENCE_FEATURES)}"
+                raise ValueError(msg)
+            if not all(number(w) for w in value.values()):
+                msg = f"evidence_weights must be finite numbers, got {dict(value)!r}"
+                raise ValueError(msg)
+        elif isinstance(default, bool):
+            if not isinstance(value, (bool, np.bool_)):
+                msg = f"{key} must be a boolean, got {value!r}"
+                raise ValueError(msg)
+        elif key == "max_iter":
+            integer = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+            if not (integer and 1 <= value <= _MAX_SNAKE_ITER):
+                msg = f"max_iter must be an integer in [1, {_MAX_SNAKE_ITER}], got {value!r}"
+                raise ValueError(msg)
+        elif not number(value):
+            msg = f"{key} must be a finite number, got {value!r}"
+            raise ValueError(msg)
+    beam = kw.get("beamwidth_deg", SnakeParams.DEFAULTS["beamwidth_deg"])
+    if not 0.0 <= beam < 90.0:
+        msg = f"beamwidth_deg must be in [0, 90) degrees, got {beam}"
+        raise ValueError(msg)
 
 
 #: Features of :func:`mine_log_lr` (keys of the sizes :func:`judge` returns).

@@ -56,8 +56,8 @@ def test_int_is_accepted_where_a_float_is_expected(tmp_path):
     [
         ("[detector]\nx = 1\n", "valid sections: ['io', 'preprocess'"),
         ("[fuse]\nrul = 'x'\n", "valid keys: ['rule', 'discounting', 'alpha_min'"),
-        ("[fuse]\ndiscounting = 'weight'\n", "must be one of ['range', 'grazing', 'fit']"),
-        ("[fuse]\nrule = 'average'\n", "must be one of ['dempster', 'yager', 'dubois_prade']"),
+        ("[fuse]\ndiscounting = 'weight'\n", "valid: None, ['fit', 'grazing', 'range']"),
+        ("[fuse]\nrule = 'average'\n", "valid: ['dempster', 'yager', 'dubois_prade']"),
         ("[io]\nblock_pings = 1.5\n", "must be an integer"),
         ("[io]\nblock_pings = true\n", "must be an integer"),
         ("[io]\nblock_pings = 0\n", "must be >= 1"),
@@ -113,7 +113,7 @@ def test_none_turns_off_a_key_with_a_default(tmp_path):
     # a key whose default is None stays out of the text; "none" is refused where None is not valid
     assert "coverage_max_range_m" not in PipelineConfig().to_toml()
     path.write_text('[fuse]\nrule = "none"\n')
-    with pytest.raises(ConfigError, match="must be one of"):
+    with pytest.raises(ConfigError, match="unknown combination rule 'none'"):
         PipelineConfig.from_toml(path)
 
 
@@ -221,7 +221,10 @@ def test_section_defaults_are_the_stage_functions_own():
 
 
 def test_overrides_are_passed_only_when_set():
-    config = PipelineConfig().replace(classify={"max_steps": 6, "dimensions": {"sphere": {}}})
-    assert config.classify.kwargs() == {"max_steps": 6, "dimensions": {"sphere": {}}}
+    from mlo.classify import FLAT_CAP_DIMENSIONS
+
+    table = {c: {k: list(v) for k, v in d.items()} for c, d in FLAT_CAP_DIMENSIONS.items()}
+    config = PipelineConfig().replace(classify={"max_steps": 6, "dimensions": table})
+    assert config.classify.kwargs() == {"max_steps": 6, "dimensions": table}
     assert "haus_sigma_m" not in config.classify.kwargs()
     assert "haus_sigma_m" not in tomllib.loads(PipelineConfig().to_toml())["classify"]
