@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 import pyproj
 import xarray as xr
+from pyproj.crs import GeographicCRS, ProjectedCRS
+from pyproj.crs.coordinate_operation import PolarStereographicBConversion
 from pyproj.database import query_utm_crs_info
 from scipy import ndimage
 from scipy.spatial import cKDTree
@@ -61,45 +63,123 @@ def _course(x: np.ndarray, y: np.ndarray, *, window_m: float, source: str | None
     return np.rad2deg(np.arctan2(dx, dy))
 
 
+def _longitude_arc_centre(lon: np.ndarray) -> float:
+    """Centre (degrees) of the shortest arc of the circle holding every longitude.
+
+    The complement of the largest gap between consecutive longitudes on the circle.
+    When the longitudes span at most 180 deg the gap across +-180 is the largest,
+    and the arc is their range ``[min, max]`` (O(n), no sort); otherwise the
+    longitudes are sorted (O(n log n)) and the arc starts after the largest gap
+    (e.g. 179.9 E .. 179.9 W: centre 180, the arc 0.2 deg wide). The centre is in
+    [-180, 180].
+    """
+    lo = float(lon.min())
+    hi = float(lon.max())
+    if hi - lo <= 180.0:
+        return 0.5 * (lo + hi)
+    ordered = np.sort(lon, axis=None)
+    gaps = np.diff(ordered)
+    i = int(np.argmax(gaps))
+    wrap = 360.0 - (hi - lo)
+    if wrap >= gaps[i]:
+        return 0.5 * (lo + hi)
+    centre = 0.5 * (float(ordered[i + 1]) + float(ordered[i]) + 360.0)
+    return centre - 360.0 if centre > 180.0 else centre
+
+
+def _polar_crs(lon_c: float, lat_c: float) -> pyproj.CRS:
+    """Polar stereographic (variant B, WGS84) true to scale at ``lat_c``, oriented on ``lon_c``.
+
+    The standard parallel and the longitude of origin are the survey centre rounded
+    to 0.01 deg, so that legs of one survey usually share the CRS and its name stays
+    legible.
+    """
+    lat_ts = round(lat_c, 2)
+    lon_0 = round(lon_c, 2)
+    if lon_0 <= -180.0:
+        lon_0 += 360.0
+    pole = "North" if lat_ts > 0 else "South"
+    conversion = PolarStereographicBConversion(
+        latitude_standard_parallel=lat_ts, longitude_origin=lon_0
+    )
+    name = f"WGS 84 / Polar Stereographic {pole} (lat_ts {lat_ts:.2f}, lon_0 {lon_0:.2f})"
+    return ProjectedCRS(conversion, name=name, geodetic_crs=GeographicCRS(datum="WGS84"))
+
+
 def survey_crs(lon: Any, lat: Any) -> pyproj.CRS:
-    """The WGS84 UTM zone of a survey's centre, from pyproj's CRS database.
+    """A conformal projected CRS for a survey: the WGS84 UTM zone of its centre, or a
+    polar stereographic projection beyond UTM's 84 N / 80 S.
+
+    The centre is that of the survey's bounding box on the sphere: the middle of
+    the latitudes' range and the middle of the shortest arc of the circle holding
+    every longitude, so a survey across the antimeridian (179.9 E .. 179.9 W) is
+    centred on 180 deg and gets UTM zone 60 or 1 (central meridian 177 E or
+    177 W), not a zone near Greenwich.
+
+    - Between 80 S and 84 N: the UTM zone (EPSG:326xx north, 327xx south, from
+      pyproj's CRS database) whose area of use contains the centre; on a zone
+      boundary the lower-numbered zone. Its scale factor at a point ``dlon`` (deg)
+      from the zone's central meridian is about ``0.9996 (1 + (dlon cos(lat))^2 / 2)``
+      (``dlon`` in radians in the formula): -0.04 % .. +0.10 % across a 6 deg
+      zone on the equator. A survey wider than its zone keeps the zone of its
+      centre: for a longitude arc ``w`` wide, ``dlon <= w / 2 + 3 deg``, which
+      bounds the scale error at its far edge by that formula: on the equator
+      +0.6 % at ``dlon`` = 6.4 deg and +1.0 % at 8.1 deg (the far edge of a
+      survey 10 deg wide), at 45 N +0.27 % and +0.46 %. Distances there are too
+      long by that factor; a survey that wide is better split.
+    - Beyond 84 N or 80 S (no UTM zone): polar stereographic variant B on WGS84
+      (EPSG method 9829), true to scale on the centre's parallel and oriented on
+      the centre's meridian (both rounded to 0.01 deg). The scale error grows
+      about as ``dlat (90 - |lat|) / 2`` (radians) with the distance ``dlat``
+      from that parallel: +-0.04 % over 84.5 .. 85.5 N, +0.14 % .. -0.05 % over
+      85 N .. the pole. (UPS, EPSG:5041 / 5042, is not used: its scale is 0.9967
+      at 84 N and 0.994 at the pole, distances 0.3 % to 0.6 % short.)
 
     Parameters
     ----------
     lon, lat : float or array_like
-        Longitude(s) and latitude(s) in WGS84 degrees; the centre of their
-        bounding box is used.
+        Longitude(s) in [-180, 180] and latitude(s) in [-90, 90], WGS84 degrees
+        (e.g. every contact of a survey).
 
     Returns
     -------
     pyproj.CRS
-        The projected UTM CRS (EPSG:326xx north, 327xx south) whose area of use
-        contains the centre.
+        The projected CRS (easting, northing in metres).
 
     Raises
     ------
     NavigationError
-        When the coordinates are not finite WGS84 degrees or no UTM zone covers
-        the centre (beyond 84 N / 80 S).
+        When the coordinates are empty, not finite, or not WGS84 degrees.
+
+    Notes
+    -----
+    O(n) for n points whose longitudes span at most 180 deg (their range is the
+    shortest arc); O(n log n) otherwise (one sort): 100,000 points in a few
+    milliseconds. The UTM zones are read from pyproj's database once per process.
     """
     lon = np.asarray(lon, dtype=np.float64)
     lat = np.asarray(lat, dtype=np.float64)
     if lon.size == 0 or lat.size == 0 or not (np.isfinite(lon).all() and np.isfinite(lat).all()):
         msg = "survey_crs needs finite longitudes and latitudes"
         raise NavigationError(msg)
-    lon_c = 0.5 * (float(lon.min()) + float(lon.max()))
-    lat_c = 0.5 * (float(lat.min()) + float(lat.max()))
-    if not (-180.0 <= lon_c <= 180.0 and -90.0 <= lat_c <= 90.0):
-        msg = f"survey centre ({lon_c:.6g}, {lat_c:.6g}) is not in WGS84 degrees"
+    lon_lo, lon_hi = float(lon.min()), float(lon.max())
+    lat_lo, lat_hi = float(lat.min()), float(lat.max())
+    if not (-180.0 <= lon_lo <= lon_hi <= 180.0 and -90.0 <= lat_lo <= lat_hi <= 90.0):
+        msg = (
+            f"survey coordinates are not WGS84 degrees: longitudes [{lon_lo:.6g}, "
+            f"{lon_hi:.6g}] (valid [-180, 180]), latitudes [{lat_lo:.6g}, {lat_hi:.6g}] "
+            "(valid [-90, 90])"
+        )
         raise NavigationError(msg)
+    lon_c = _longitude_arc_centre(lon)
+    lat_c = 0.5 * (lat_lo + lat_hi)
     codes = [
         code
         for code, (west, south, east, north) in _utm_zones()
         if west <= lon_c <= east and south <= lat_c <= north
     ]
     if not codes:
-        msg = f"no WGS84 UTM zone covers the survey centre ({lon_c:.6f}, {lat_c:.6f})"
-        raise NavigationError(msg)
+        return _polar_crs(lon_c, lat_c)
     # On a zone boundary both zones qualify; the lower-numbered (western) one is taken.
     return pyproj.CRS.from_epsg(codes[0])
 
@@ -214,9 +294,13 @@ class Georeferencer:
         ax = np.asarray(ax, dtype=np.float64)
         ay = np.asarray(ay, dtype=np.float64)
         # Grid bearing of true north at each ping (meridian convergence), from the
-        # same transformer: a point 1e-5 deg further north.
-        nx, ny = self.transformer.transform(lon, np.minimum(lat + 1e-5, 90.0))
-        north = np.rad2deg(np.arctan2(np.asarray(nx) - ax, np.asarray(ny) - ay))
+        # same transformer: towards a point 1e-5 deg further north on the meridian,
+        # or from one 1e-5 deg further south within 1e-5 deg of the North Pole
+        # (where the meridian's direction is still defined by its longitude).
+        step = np.where(lat + 1e-5 <= 90.0, 1e-5, -1e-5)
+        nx, ny = self.transformer.transform(lon, lat + step)
+        sign = np.sign(step)
+        north = np.rad2deg(np.arctan2(sign * (np.asarray(nx) - ax), sign * (np.asarray(ny) - ay)))
         if heading_source == "course":
             grid = _course(ax, ay, window_m=float(course_window_m), source=source)
             self.heading = np.unwrap(grid - north, period=360.0)

@@ -45,8 +45,108 @@ def test_survey_crs_agrees_with_pyprojs_area_of_interest_query():
 def test_survey_crs_bad_input():
     with pytest.raises(NavigationError, match="finite"):
         survey_crs(np.nan, 10.0)
-    with pytest.raises(NavigationError, match="no WGS84 UTM zone"):
-        survey_crs(10.0, 89.0)
+    with pytest.raises(NavigationError, match="finite"):
+        survey_crs([], [])
+    with pytest.raises(NavigationError, match=r"not WGS84 degrees: longitudes \[170, 190\]"):
+        survey_crs([170.0, 190.0], [10.0, 10.0])
+    with pytest.raises(NavigationError, match=r"latitudes \[10, 91\]"):
+        survey_crs([10.0, 10.0], [10.0, 91.0])
+
+
+def survey_points(lon_c, lat_c, *, n=2000, half_deg=0.1, seed=0):
+    """Contacts scattered over a survey centred on (lon_c, lat_c), longitudes wrapped."""
+    rng = np.random.default_rng(seed)
+    lat = np.clip(lat_c + rng.uniform(-half_deg, half_deg, n), -90.0, 90.0)
+    lon = lon_c + rng.uniform(-half_deg, half_deg, n)
+    return (lon + 180.0) % 360.0 - 180.0, lat
+
+
+def projected_vs_geodesic(crs, lon, lat, *, seed=0, dist_m=5.0):
+    """Relative error of projected distances between each point and one dist_m away."""
+    rng = np.random.default_rng(seed)
+    az = rng.uniform(0.0, 360.0, lon.size)
+    lon2, lat2, _ = GEOD.fwd(lon, lat, az, np.full(lon.size, dist_m))
+    transformer = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    x1, y1 = transformer.transform(lon, lat)
+    x2, y2 = transformer.transform(lon2, lat2)
+    return np.hypot(x2 - x1, y2 - y1) / GEOD.inv(lon, lat, lon2, lat2)[2] - 1.0
+
+
+@pytest.mark.parametrize(
+    ("lon_c", "lat_c", "epsg"),
+    [
+        (180.0, 51.5, (32660, 32601)),  # Aleutians, across the antimeridian
+        (180.0, -17.0, (32760, 32701)),  # Fiji
+        (-179.95, 0.5, (32601,)),  # most contacts west of 180
+        (179.95, -0.5, (32760,)),
+        (10.0, 83.9, (32632,)),  # UTM's northern limit
+        (10.0, 85.0, None),  # polar stereographic
+        (-120.0, 89.0, None),
+        (0.0, 89.95, None),  # the pole inside the survey
+        (45.0, -80.5, None),
+        (180.0, -85.0, None),
+    ],
+)
+def test_survey_crs_distances_agree_with_geodesics(lon_c, lat_c, epsg):
+    """A survey's CRS is conformal with scale within 0.1 % over the survey: across the
+    antimeridian (where the centre of the longitudes' range is near 0 deg) and beyond
+    UTM's 84 N / 80 S (where no UTM zone exists)."""
+    lon, lat = survey_points(lon_c, lat_c)
+    crs = survey_crs(lon, lat)
+    assert crs.is_projected
+    if epsg is None:
+        assert "Polar Stereographic" in crs.name
+        assert crs.to_epsg() is None
+    else:
+        assert crs.to_epsg() in epsg
+        central_meridian = -183.0 + 6.0 * (crs.to_epsg() % 100)
+        assert abs((lon_c - central_meridian + 180.0) % 360.0 - 180.0) <= 3.0
+    # UTM's scale is 1.0010 at a zone's edge on the equator, and 1.0011 at 3.1 deg from
+    # the central meridian, where the surveys centred 0.05 deg from 180 end.
+    np.testing.assert_array_less(np.abs(projected_vs_geodesic(crs, lon, lat)), 1.1e-3)
+    # The same survey with its points in another order, or by one point: the same CRS.
+    perm = np.random.default_rng(1).permutation(lon.size)
+    assert survey_crs(lon[perm], lat[perm]) == crs
+
+
+def test_survey_crs_longitude_arc_across_180():
+    # 179.9 E .. 179.9 W: the shortest arc is 0.2 deg wide, centred on 180.
+    assert survey_crs([179.9, -179.9], [10.0, 10.0]).to_epsg() == 32660
+    assert survey_crs([-179.8, 179.9], [10.0, 10.0]).to_epsg() == 32601  # centre 179.95 W
+    assert survey_crs([-179.9, 179.8], [10.0, 10.0]).to_epsg() == 32660  # centre 179.95 E
+    # The mean of the longitudes (near 0 deg) is not their centre: the weights do not matter.
+    lon = np.r_[np.full(640, -179.95), np.full(360, 179.95)]
+    assert survey_crs(lon, np.full(1000, 51.5)).to_epsg() in (32660, 32601)
+    # A survey that does not cross 180 is unchanged: the centre of its range.
+    assert survey_crs([-10.0, 150.0], [0.0, 0.0]).to_epsg() == 32642  # centre 70 E
+    # Longitudes all round the circle (a survey around the pole): any arc, a CRS.
+    ring = np.linspace(-180.0, 180.0, 37)
+    assert "Polar Stereographic" in survey_crs(ring, np.full(37, 88.0)).name
+
+
+def test_survey_crs_of_100000_points():
+    rng = np.random.default_rng(5)
+    lon = (179.95 + rng.uniform(0.0, 0.1, 100_000) + 180.0) % 360.0 - 180.0
+    lat = rng.uniform(-17.1, -17.0, 100_000)
+    assert survey_crs(lon, lat).to_epsg() in (32701, 32760)
+
+
+def test_survey_crs_wider_than_a_zone_keeps_the_zone_of_its_centre():
+    """The documented bound: scale ~0.9996 (1 + (dlon cos(lat))^2 / 2) at dlon from the
+    central meridian, dlon <= half the survey's width + 3 deg."""
+    lon = np.array([170.0, -170.0])  # 20 deg wide across the antimeridian
+    for lat0 in (0.0, 45.0):
+        crs = survey_crs(lon, np.full(2, lat0))
+        assert crs.to_epsg() in (32660, 32601, 32760, 32701)
+        proj = pyproj.Proj(crs)
+        for edge in lon:
+            dlon = 10.0 + 3.0
+            bound = 0.9996 * (1.0 + (np.deg2rad(dlon) * np.cos(np.deg2rad(lat0))) ** 2 / 2)
+            scale = proj.get_factors(edge, lat0).meridional_scale
+            assert scale <= bound * (1 + 1e-3)
+    # The examples of the docstring: 1 % at 8.1 deg from the central meridian at the equator.
+    proj = pyproj.Proj(survey_crs(3.0, 0.0))
+    assert proj.get_factors(3.0 + 8.1, 0.0).meridional_scale == pytest.approx(1.0097, abs=1e-4)
 
 
 def track_leg(seed, *, n=400, heading=None, curve=0.0):
@@ -257,3 +357,44 @@ def test_opensidescan_pick_lies_on_the_caris_wreck(scotsman_xtf, shared_data):
     side2, ping2, ground2 = geo.lonlat_to_pixel(lon, lat)
     lon2, lat2 = geo.pixel_to_lonlat(side2, ping2, ground2)
     assert GEOD.inv(lon, lat, lon2, lat2)[2] < 0.1
+
+
+def geodesic_leg(lon0, lat0, azimuth, *, n=60, step_m=0.5):
+    """A leg along a geodesic from (lon0, lat0), its heading the geodesic's azimuth."""
+    leg = synthetic_leg(0, n_ping=n)
+    lon, lat, heading = np.empty(n), np.empty(n), np.empty(n)
+    lon[0], lat[0], heading[0] = lon0, lat0, azimuth
+    for i in range(1, n):  # building test input, not a hot path
+        lon[i], lat[i], back = GEOD.fwd(lon[i - 1], lat[i - 1], heading[i - 1], step_m)
+        heading[i] = (back + 180.0) % 360.0
+    return leg.assign_coords(lon=("ping", lon), lat=("ping", lat), heading=("ping", heading))
+
+
+@pytest.mark.parametrize(
+    ("lon0", "lat0", "azimuth"),
+    [
+        (179.99998, 0.5, 90.0),  # eastward across the antimeridian
+        (-179.99998, -0.5, 270.0),  # westward
+        (179.99998, 51.5, 80.0),
+        (10.0, 89.99985, 0.0),  # across the North Pole
+        (45.0, 85.0, 300.0),
+        (45.0, -80.5, 30.0),
+    ],
+)
+def test_pixels_against_geodesics_at_the_antimeridian_and_the_poles(lon0, lat0, azimuth):
+    leg = geodesic_leg(lon0, lat0, azimuth)
+    lon, lat = leg["lon"].values, leg["lat"].values
+    if lat0 < 89.0:
+        assert np.ptp(lon) > 359.0 or abs(lon0) < 170.0  # the leg crosses +-180
+    geo = Georeferencer(leg)
+    pings = np.arange(5, 55, 7)
+    for side, offset in (("starboard", 90.0), ("port", -90.0)):
+        plon, plat = geo.pixel_to_lonlat(side, pings.astype(float), 25.0)
+        az, _, dist = GEOD.inv(lon[pings], lat[pings], plon, plat)
+        np.testing.assert_allclose(dist, 25.0, atol=0.025)  # scale within 0.1 %
+        turn = (az - (leg["heading"].values[pings] + offset) + 180.0) % 360.0 - 180.0
+        np.testing.assert_allclose(turn, 0.0, atol=0.01)
+        side2, ping2, ground2 = geo.lonlat_to_pixel(plon, plat)
+        assert np.all(side2 == side)
+        np.testing.assert_allclose(ping2, pings, atol=1e-6)
+        np.testing.assert_allclose(ground2, 25.0, atol=1e-6)
