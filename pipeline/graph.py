@@ -56,6 +56,7 @@ import platform
 import time
 import traceback
 import uuid
+from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -76,10 +77,13 @@ __all__ = [
     "LOCAL_SCHEDULERS",
     "STAGES",
     "LegState",
+    "SurveyGraph",
     "SurveyOutcome",
     "build_graph",
+    "build_survey_graph",
     "check_scheduler",
     "expand_inputs",
+    "leg_ids",
     "local_cluster",
     "run_survey",
     "stage_functions",
@@ -229,6 +233,11 @@ class LegState:
     warnings : list of str
         Warnings of the leg's stages (navigation repaired, samples masked, ...), kept
         here because a warning issued in a worker never reaches the user.
+    file_hash : str or None
+        The file's content key when the run was planned (None when not cached): a
+        leg whose file no longer has it when it is read gives no result, so that a
+        file replaced during the run never has the other file's results cached
+        under its key.
     """
 
     leg_id: str
@@ -243,6 +252,7 @@ class LegState:
     reused: list[str] = field(default_factory=list)
     error: dict[str, str] | None = None
     warnings: list[str] = field(default_factory=list)
+    file_hash: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -288,6 +298,23 @@ def _timed(state: LegState, stage: str, fn: Callable[[], Any]) -> tuple[Any, Leg
         )
     seconds = {stage: state.seconds.get(stage, 0.0) + time.perf_counter() - start}
     return value, state.evolve(seconds=seconds)
+
+
+def _file_changed(state: LegState, config: PipelineConfig) -> LegState | None:
+    """The state failed with a clear error when the file is not the one planned, else None."""
+    if state.file_hash is None:
+        return None
+    try:
+        now = file_key(state.path, mode=config.cache.file_hash)
+    except OSError as exc:
+        now = f"unreadable ({exc})"
+    if now == state.file_hash:
+        return None
+    msg = (
+        "the file changed (or was replaced) during the run, after it was planned; "
+        "its results are not kept: run again"
+    )
+    return state.evolve(error=_error_record("verify file", MLOError(msg, path=state.path)))
 
 
 # ----------------------------------------------------------------------------- per-leg tasks
@@ -339,6 +366,9 @@ def _task_find_contacts(
     gr_leg, state = _timed(state, "read and preprocess", state.gr_leg.compute)
     if not state.ok:
         return state
+    changed = _file_changed(state, config)  # the samples just read are the planned file's
+    if changed is not None:
+        return changed.evolve(gr_leg=None)
 
     def work() -> tuple[list[Contact], dict[str, int], Track]:
         contacts, skipped = stages["find_contacts"](
@@ -372,9 +402,14 @@ def _cacheable(state: LegState) -> dict[str, Any]:
     }
 
 
-def _task_load(state: LegState, cache: StageCache, stage: str, key: str) -> LegState:
+def _task_load(
+    state: LegState, config: PipelineConfig, cache: StageCache, stage: str, key: str
+) -> LegState:
     """Load a cached stage result into the state (the graph only holds this when it exists)."""
     start = time.perf_counter()
+    changed = _file_changed(state, config)  # the entry is the planned file's: is the file?
+    if changed is not None:
+        return changed
     value = cache.load(stage, key)
     if value is None:
         msg = f"cache entry {cache.path(stage, key)} could not be read; run again to recompute it"
@@ -501,6 +536,24 @@ def _task_georeference(
         dataclasses.replace(c, lat=float(la), lon=float(lo))
         for c, lo, la in zip(state.contacts, lon, lat, strict=True)
     ]
+    n_lost = int(np.count_nonzero(~(np.isfinite(lon) & np.isfinite(lat))))
+    if n_lost == len(contacts):
+        msg = (
+            f"georeferencing gave no finite position for any of the leg's {n_lost} contacts "
+            "(navigation or [geo] settings out of range?)"
+        )
+        return state.evolve(error=_error_record("georeference", MLOError(msg, path=state.path)))
+    if n_lost:
+        note = (
+            f"{n_lost} of {len(contacts)} contacts have no finite position after "
+            "georeferencing and are not fused"
+        )
+        return state.evolve(
+            contacts=contacts,
+            leg=None,
+            warnings=[note],
+            skipped=_add(state.skipped, {"contacts without a finite position (not fused)": n_lost}),
+        )
     return state.evolve(contacts=contacts, leg=None)
 
 
@@ -581,7 +634,7 @@ def _task_survey(
     import pyproj
 
     start = time.perf_counter()
-    crs = stages["survey_crs"](float(np.mean(lon)), float(np.mean(lat)))
+    crs = stages["survey_crs"](lon, lat)  # all positions: a mean longitude is wrong across 180
     transformer = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
     x, y = transformer.transform(lon, lat)
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
@@ -638,15 +691,47 @@ def expand_inputs(inputs: Iterable[str | os.PathLike]) -> list[Path]:
     return list(unique)
 
 
-def _leg_ids(paths: Sequence[Path]) -> list[str]:
-    """File stems, made unique with ``-2``, ``-3``... in input order."""
-    seen: dict[str, int] = {}
-    ids = []
-    for p in paths:
-        stem = p.stem
-        seen[stem] = seen.get(stem, 0) + 1
-        ids.append(stem if seen[stem] == 1 else f"{stem}-{seen[stem]}")
-    return ids
+def leg_ids(paths: Sequence[str | os.PathLike]) -> list[str]:
+    """The legs' ids: unique by construction, from the paths alone.
+
+    A file whose stem no other input shares is its stem (``leg_00``). Files that
+    share a stem are told apart by their paths below the deepest folder they
+    share, without the suffix (``x/leg_00`` and ``y/leg_00``; with it where only
+    the suffix differs). Should two ids still be equal (names contrived to clash),
+    those legs take their absolute paths, which no other id can equal: a stem
+    holds no ``/`` and a relative path does not start with one. The ids do not
+    depend on the order of the inputs.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        Distinct files (as :func:`expand_inputs` gives them).
+
+    Raises
+    ------
+    ValueError
+        When a path is given twice.
+    """
+    resolved = [Path(p).resolve() for p in paths]
+    if len(set(resolved)) != len(resolved):
+        msg = "a leg file is given twice"
+        raise ValueError(msg)
+    by_stem: dict[str, list[int]] = {}
+    for i, p in enumerate(resolved):
+        by_stem.setdefault(p.stem, []).append(i)
+    ids = [p.stem for p in resolved]
+    for members in by_stem.values():
+        if len(members) == 1:
+            continue
+        base = Path(os.path.commonpath([resolved[i].parent for i in members]))
+        relative = [resolved[i].relative_to(base) for i in members]
+        names = [r.with_suffix("").as_posix() for r in relative]
+        if len(set(names)) < len(names):  # leg.xtf and leg.XTF in one folder
+            names = [r.as_posix() for r in relative]
+        for i, name in zip(members, names, strict=True):
+            ids[i] = name
+    counts = Counter(ids)
+    return [p.as_posix() if counts[i] > 1 else i for i, p in zip(ids, resolved, strict=True)]
 
 
 @dataclass
@@ -657,6 +742,34 @@ class _Plan:
     path: Path
     file_hash: str | None
     reuse: str | None  # "classify", "contacts" or None
+
+
+@dataclass
+class SurveyGraph:
+    """The survey's lazy tasks: one final task per leg, and the survey task over them.
+
+    Attributes
+    ----------
+    legs : list of dask.delayed.Delayed
+        Per leg, the task that computes its final :class:`LegState`.
+    states : list of LegState
+        Per leg, its state before any task ran (id, path): what the leg is
+        reported as when its tasks are lost (:func:`run_survey`).
+    survey : dask.delayed.Delayed
+        Computes to a :class:`SurveyOutcome` from ``legs``.
+    config : PipelineConfig
+    stages : dict
+        The stage table the tasks use.
+    token : str
+        Makes the task keys of this build unique.
+    """
+
+    legs: list[Any]
+    states: list[LegState]
+    survey: Any
+    config: PipelineConfig
+    stages: dict[str, Any]
+    token: str
 
 
 def build_graph(
@@ -684,6 +797,17 @@ def build_graph(
     dask.delayed.Delayed
         Computes to a :class:`SurveyOutcome`. Nothing runs until it is computed.
     """
+    return build_survey_graph(paths, config, cache=cache, stages=stages).survey
+
+
+def build_survey_graph(
+    paths: Sequence[str | os.PathLike],
+    config: PipelineConfig | None = None,
+    *,
+    cache: StageCache | None = None,
+    stages: Mapping[str, Callable[..., Any]] | None = None,
+) -> SurveyGraph:
+    """The survey's lazy tasks, per leg and for the survey (see :func:`build_graph`)."""
     from dask import delayed
 
     config = PipelineConfig() if config is None else config
@@ -692,9 +816,12 @@ def build_graph(
     paths = [Path(p) for p in paths]
     token = uuid.uuid4().hex[:8]  # task keys unique per build, so a shared cluster never mixes runs
     finals = []
-    for plan in _plans(paths, config, cache):
-        name = f"{plan.leg_id}-{token}"
-        state = LegState(plan.leg_id, str(plan.path))
+    initial = []
+    for i, plan in enumerate(_plans(paths, config, cache)):
+        # the position makes the task keys unique whatever the leg ids are
+        name = f"{plan.leg_id}-{i}-{token}"
+        state = LegState(plan.leg_id, str(plan.path), file_hash=plan.file_hash)
+        initial.append(state)
         # a leg whose file could not be hashed (cache off, unreadable) is not cached
         leg_cache = cache if plan.file_hash is not None else StageCache(os.devnull, enabled=False)
         keys = {
@@ -708,12 +835,17 @@ def build_graph(
         opened = None
         if plan.reuse == "classify":
             classified = delayed(_task_load, pure=False)(
-                state, leg_cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
+                state, config, leg_cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
             )
         else:
             if plan.reuse == "contacts":
                 found = delayed(_task_load, pure=False)(
-                    state, leg_cache, "contacts", keys["contacts"], dask_key_name=f"load-{name}"
+                    state,
+                    config,
+                    leg_cache,
+                    "contacts",
+                    keys["contacts"],
+                    dask_key_name=f"load-{name}",
                 )
             else:
                 opened = delayed(_task_open, pure=False)(
@@ -750,12 +882,15 @@ def build_graph(
                 dask_key_name=f"georef-{name}",
             )
         )
-    return delayed(_task_survey, pure=False)(finals, config, table, dask_key_name=f"survey-{token}")
+    survey = delayed(_task_survey, pure=False)(
+        finals, config, table, dask_key_name=f"survey-{token}"
+    )
+    return SurveyGraph(finals, initial, survey, config, table, token)
 
 
 def _plans(paths: Sequence[Path], config: PipelineConfig, cache: StageCache) -> list[_Plan]:
     plans = []
-    for leg_id, path in zip(_leg_ids(paths), paths, strict=True):
+    for leg_id, path in zip(leg_ids(paths), paths, strict=True):
         file_hash = None
         reuse = None
         if cache.enabled and path.is_file():
@@ -815,6 +950,13 @@ UNSET_WORKER_ENVIRON: tuple[str, ...] = ("MALLOC_TRIM_THRESHOLD_",)
 _EXPORTED_ENVIRON: dict[str, str | None] = {k: os.environ.get(k) for k in UNSET_WORKER_ENVIRON}
 
 
+#: Worker deaths a task of :func:`local_cluster` may be part of before it is given up
+#: (``distributed.scheduler.allowed-failures``; distributed's default is 3): a leg
+#: that kills its worker, e.g. by exhausting its memory, is retried once on another
+#: worker, then reported failed (:func:`run_survey`) without taking more workers down.
+ALLOWED_FAILURES = 1
+
+
 def local_cluster(
     workers: int, *, trim_memory: bool = False, profile: bool = False, **kwargs: Any
 ) -> Any:
@@ -856,8 +998,11 @@ def local_cluster(
         "config": {"scheduler": "synchronous", "distributed.worker.profile.enabled": profile},
     }
     options.update(kwargs)
+    # The scheduler (in this process) reads this when LocalCluster() creates it.
+    retry_once = dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES})
     if trim_memory:
-        return LocalCluster(**options)
+        with retry_once:
+            return LocalCluster(**options)
     # The nanny reads its pre-spawn variables when it is created and the workers
     # inherit os.environ when spawned, both inside LocalCluster(): None drops a
     # variable from the nanny's defaults (distributed.nanny._get_env_variables), and
@@ -866,7 +1011,7 @@ def local_cluster(
     unset = {f"distributed.nanny.pre-spawn-environ.{k}": None for k in UNSET_WORKER_ENVIRON}
     try:
         _set_environ(_EXPORTED_ENVIRON)
-        with dask.config.set(unset):
+        with dask.config.set(unset), retry_once:
             return LocalCluster(**options)
     finally:
         _set_environ(saved)
@@ -880,8 +1025,26 @@ def _set_environ(values: Mapping[str, str | None]) -> None:
             os.environ[k] = v
 
 
-def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool) -> tuple[Any, str]:
-    """Compute the graph on the chosen scheduler; return (result, scheduler description)."""
+#: How long ``run_survey(scheduler="tcp://...")`` waits to reach a scheduler.
+CONNECT_TIMEOUT_S = 10.0
+
+
+def _connect(address: str) -> Any:
+    """A Client of the scheduler at ``address``, or a clear MLOError within seconds."""
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
+    except (OSError, TimeoutError) as exc:
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        msg = f"cannot reach the dask scheduler at {address} ({reason})"
+        raise MLOError(msg) from None
+
+
+def _compute(
+    graph: SurveyGraph, *, workers: int | None, scheduler: Any, progress: bool
+) -> tuple[SurveyOutcome, str]:
+    """Compute the survey on the chosen scheduler; return (outcome, scheduler description)."""
     if scheduler is not None and not isinstance(scheduler, str):
         from distributed import Client
 
@@ -889,9 +1052,7 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
             address = scheduler.scheduler.address
             return _compute_distributed(scheduler, graph, progress), f"distributed {address}"
     if isinstance(scheduler, str) and "://" in scheduler:
-        from distributed import Client
-
-        with Client(scheduler) as client:
+        with _connect(scheduler) as client:
             return _compute_distributed(client, graph, progress), f"distributed {scheduler}"
     check_scheduler(workers, scheduler)
     if scheduler is None and workers is not None:
@@ -910,18 +1071,55 @@ def _compute(graph: Any, *, workers: int | None, scheduler: Any, progress: bool)
             from dask.diagnostics import ProgressBar
 
             stack.enter_context(ProgressBar(minimum=2.0))
-        (result,) = dask.compute(graph, scheduler=name)
+        (result,) = dask.compute(graph.survey, scheduler=name)
     return result, f"local {name}"
 
 
-def _compute_distributed(client: Any, graph: Any, progress: bool) -> Any:
-    future = client.compute(graph)
+def _lost_leg(state: LegState, exc: BaseException | None) -> LegState:
+    """The state of a leg whose tasks the cluster gave up on (their workers died)."""
+    from distributed import KilledWorker
+
+    if isinstance(exc, KilledWorker):
+        msg = (
+            "the worker process running this leg died, and again when the leg was "
+            "retried on another (killed, or over its memory limit: is the leg too "
+            "large for one worker's share of memory?); the other legs are not affected"
+        )
+    elif exc is None:
+        msg = "the cluster cancelled this leg's tasks"
+    else:
+        msg = f"the cluster lost this leg's tasks ({type(exc).__name__}: {exc})"
+    kind = "Cancelled" if exc is None else type(exc).__name__
+    return state.evolve(error={"stage": "worker", "type": kind, "message": msg})
+
+
+def _compute_distributed(client: Any, graph: SurveyGraph, progress: bool) -> SurveyOutcome:
+    """The legs' tasks, then the survey task over those that completed.
+
+    The legs are computed as futures of their own, so that a leg whose tasks the
+    cluster gives up on (``KilledWorker``: its worker died each time it ran, e.g.
+    over its memory limit) is reported failed while the others complete, instead
+    of failing the one survey task and so the whole run.
+    """
+    from distributed import wait
+
+    futures = client.compute(graph.legs)
     if progress:
         from distributed import progress as show_progress
 
-        show_progress(future)
+        show_progress(futures)
         print(flush=True)
-    return future.result()
+    wait(futures)
+    legs = []
+    for state, future in zip(graph.states, futures, strict=True):
+        if future.status == "finished":
+            legs.append(future)  # resolved on the worker that runs the survey task
+        else:
+            legs.append(_lost_leg(state, future.exception() if future.status == "error" else None))
+    survey = client.submit(
+        _task_survey, legs, graph.config, graph.stages, key=f"survey-{graph.token}", pure=False
+    )
+    return survey.result()
 
 
 #: Run-summary wording of the codes of ``Target.info["joint_fit"]["why"]``
@@ -1050,7 +1248,7 @@ def run_survey(
     started = datetime.now(UTC)
     wall = time.perf_counter()
     start = time.perf_counter()
-    graph = build_graph(legs, config, cache=cache, stages=stages)
+    graph = build_survey_graph(legs, config, cache=cache, stages=stages)
     build_seconds = time.perf_counter() - start
     outcome, where = _compute(graph, workers=workers, scheduler=scheduler, progress=progress)
     summary = _summarise(outcome, config)

@@ -1,7 +1,8 @@
 """Small stand-in stages for testing the graph, cache and report without sonar processing.
 
 A fake leg file is JSON: ``{"lat0": ..., "lon0": ..., "objects": [[dnorth_m, deast_m,
-"class"], ...], "fail": null | "open" | "find_contacts" | "classify" | "crash",
+"class"], ...], "fail": null | "open" | "find_contacts" | "classify" | "crash" | "die"
+(the process running its detection kills itself: only on a distributed cluster),
 "sleep": seconds, "warn": a warning of the open stage or ""}``. Every object becomes
 one contact; the fake georeferencer puts it back at its true position, so contacts of
 one object on different legs coincide and association groups them. Stage calls are
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -46,7 +48,7 @@ def write_leg(
     return path
 
 
-def fake_open(path: Path, *, leg_id: str, block_pings: int = 1000):
+def fake_open(path: Path, *, leg_id: str, **io: Any):
     _count("open", leg_id)
     try:
         spec = json.loads(Path(path).read_text())
@@ -102,6 +104,8 @@ def fake_find_contacts(gr_leg, *, detect, extract):
         with open(spec["log"], "a") as fh:
             fh.write(f"find_contacts {leg_id} {os.getpid()}\n")
     time.sleep(spec["sleep"])
+    if spec["fail"] == "die":  # as a worker over its memory limit is killed by its nanny
+        os.kill(os.getpid(), signal.SIGKILL)
     if spec["fail"] == "crash":
         raise ZeroDivisionError("unexpected failure inside a stage")
     if spec["fail"] == "find_contacts":

@@ -2,13 +2,26 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
+import subprocess
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.cache import SAMPLE_BYTES, StageCache, file_key
+import pipeline.cache as cache_module
+from mlo.contact import ClassFit
+from pipeline.cache import (
+    CACHE_FORMAT,
+    SAMPLE_BYTES,
+    CacheCodecError,
+    StageCache,
+    decode,
+    encode,
+    file_key,
+)
 from pipeline.config import PipelineConfig
 from pipeline.graph import run_survey
 from tests.pipeline import _fake_stages as fk
@@ -79,21 +92,40 @@ def test_store_and_load(tmp_path):
     assert cache.has("contacts", key)
     assert cache.load("contacts", key) == {"contacts": [1, 2]}
     assert cache.load("classify", key) is None  # another stage
-    assert [p.name for p in (tmp_path / "c").iterdir()] == [f"contacts-{key}.pkl"]  # no temp
+    assert [p.name for p in (tmp_path / "c").iterdir()] == [f"contacts-{key}.npz"]  # no temp
     assert cache.clear() == 1 and not cache.has("contacts", key)
 
 
 def test_an_unreadable_entry_is_a_miss_and_is_removed(tmp_path):
     cache = StageCache(tmp_path)
     key = StageCache.key("leg", "cd" * 32, "0123456789abcdef")
-    cache.path("contacts", key).write_bytes(b"\x80\x05truncated")
+    path = cache.path("contacts", key)
+    path.write_bytes(b"PK\x03\x04truncated")
     assert cache.load("contacts", key) is None
-    assert not cache.path("contacts", key).exists()
-    # a readable pickle of another format version is a miss too
-    cache.path("contacts", key).write_bytes(
-        pickle.dumps({"format": -1, "stage": "contacts", "key": key, "value": 1})
-    )
+    assert not path.exists()
+
+
+def test_an_entry_of_an_older_release_is_a_miss_when_planning(tmp_path, monkeypatch):
+    """0.4.2 planned 'reuse' from the file's existence, then failed the leg on load, run
+    after run ('run again to recompute it' did not help)."""
+    cache = StageCache(tmp_path)
+    key = StageCache.key("leg", "cd" * 32, "0123456789abcdef")
+    monkeypatch.setattr(cache_module, "CACHE_FORMAT", CACHE_FORMAT - 1)
+    cache.store("contacts", key, 1)
+    monkeypatch.undo()
+    assert cache.path("contacts", key).exists()
+    assert not cache.has("contacts", key)  # a miss ...
+    assert not cache.path("contacts", key).exists()  # ... removed, replaced when stored
     assert cache.load("contacts", key) is None
+
+
+def test_a_stale_entry_is_recomputed_in_a_run(first_run, monkeypatch):
+    paths, out = first_run
+    monkeypatch.setattr(cache_module, "CACHE_FORMAT", CACHE_FORMAT + 1)  # a newer release
+    summary, calls = _run(paths, out)
+    assert summary.n_failed == 0 and calls["find_contacts"] == 3
+    summary, calls = _run(paths, out)
+    assert summary.n_failed == 0 and calls == {}  # and cached again in the new format
 
 
 def test_a_disabled_cache_stores_nothing(tmp_path):
@@ -222,9 +254,9 @@ def test_a_cache_entry_removed_after_planning_is_reported(first_run, monkeypatch
 
     real_load = graph._task_load
 
-    def load_after_removal(state, cache, stage, key):
+    def load_after_removal(state, config, cache, stage, key):
         cache.path(stage, key).unlink()
-        return real_load(state, cache, stage, key)
+        return real_load(state, config, cache, stage, key)
 
     monkeypatch.setattr(graph, "_task_load", load_after_removal)
     summary, _ = _run(paths, out)
@@ -233,3 +265,71 @@ def test_a_cache_entry_removed_after_planning_is_reported(first_run, monkeypatch
     monkeypatch.undo()
     summary, calls = _run(paths, out)  # the next run recomputes it from the detections
     assert summary.n_failed == 0 and calls == {"classify": 9}
+
+
+# ----------------------------------------------------------------------------- data, never code
+
+
+class _Payload:
+    """Writes a marker file when unpickled."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (subprocess.call, (["touch", self.marker],))
+
+
+def test_a_planted_pickle_runs_no_code(first_run, tmp_path):
+    """0.4.2 loaded cache entries with pickle: a planted one ran code on the next run."""
+    paths, out = first_run
+    marker = tmp_path / "pwned"
+    entries = sorted((out / ".cache").glob("*.npz"))
+    assert entries
+    for entry in entries:  # every entry a pickle, or an npz of a pickled object array
+        if entry.name.startswith("contacts"):
+            entry.write_bytes(pickle.dumps(_Payload(marker)))
+        else:
+            with entry.open("wb") as fh:
+                np.savez(fh, header=np.array([_Payload(marker)], dtype=object))
+    summary, calls = _run(paths, out)
+    assert not marker.exists()
+    assert summary.n_failed == 0 and calls["find_contacts"] == 3  # misses, recomputed
+    assert {leg["reused"] == [] for leg in summary.legs} == {True}
+
+
+def test_the_codec_refuses_types_outside_the_project(tmp_path):
+    tree, arrays = encode({"fit": ClassFit(0.1, {"radius_m": 0.3}, 1.0, 1.0, 1.0, 1.0)})
+    tree["fit"]["type"] = "subprocess:Popen"
+    with pytest.raises(CacheCodecError, match="only dataclasses"):
+        decode(tree, arrays)
+    tree["fit"]["type"] = "pipeline.graph:run_survey"
+    with pytest.raises(CacheCodecError, match="not a dataclass"):
+        decode(tree, arrays)
+    with pytest.raises(CacheCodecError, match="cannot be cached"):
+        encode({"x": object()})
+    with pytest.raises(CacheCodecError, match="Python objects"):
+        encode(np.array([1, "a"], dtype=object))
+    # a value that cannot be cached is simply not stored
+    assert StageCache(tmp_path).store("contacts", "k", {1, 2}) is None
+
+
+def test_the_codec_keeps_types_and_values():
+    fit = ClassFit(float("inf"), {"radius_m": 0.3}, 1.0, 0.5, np.float64(0.25), 0.0, 3, None)
+    value = {
+        "fits": {"cone": fit},
+        "tuple": (1, 2.5, "x", None, True),
+        "nan": float("nan"),
+        "keys": {1: "one", (2, 3): "pair", "$": "dollar"},
+        "scalars": [np.float64(1.5), np.int64(-3), np.bool_(True), np.float32(2.0)],
+        "arrays": [np.arange(6, dtype=np.float32).reshape(2, 3), np.zeros((0, 2)), np.eye(2) > 0],
+    }
+    back = decode(*encode(value))
+    assert back["fits"]["cone"] == fit and dataclasses.is_dataclass(back["fits"]["cone"])
+    assert back["tuple"] == value["tuple"] and type(back["tuple"]) is tuple
+    assert np.isnan(back["nan"])
+    assert back["keys"] == value["keys"]
+    for a, b in zip(back["scalars"], value["scalars"], strict=True):
+        assert type(a) is type(b) and a == b
+    for a, b in zip(back["arrays"], value["arrays"], strict=True):
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)

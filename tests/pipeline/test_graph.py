@@ -212,7 +212,7 @@ def test_same_stem_in_two_folders_gives_two_legs(tmp_path):
     objects = [[0.0, 0.0, "sphere"]]
     legs = [fk.write_leg(tmp_path / d / "leg.xtf", objects) for d in ("a", "b")]
     summary = run_survey(legs, tmp_path / "out", _no_cache(), stages=fk.FAKE_LEG_STAGES)
-    assert [leg["leg_id"] for leg in summary.legs] == ["leg", "leg-2"]
+    assert [leg["leg_id"] for leg in summary.legs] == ["a/leg", "b/leg"]
     assert summary.n_targets == 1
     assert pd.read_csv(tmp_path / "out" / "targets.csv")["n_views"].tolist() == [2]
 
