@@ -7,10 +7,13 @@ the section and the key, and ``mlo run --config bad.toml`` exits 2 before any wo
 
 from __future__ import annotations
 
+import hashlib
+import json
 import tomllib
 
 import pytest
 
+from mlo import __version__
 from mlo.errors import ConfigError
 from pipeline.cli import main
 from pipeline.config import SECTIONS, PipelineConfig
@@ -162,11 +165,11 @@ def test_io_nonfinite_is_passed_to_open_xtf_and_hashed_only_when_set():
     assert masked.section_hash("io") != default.section_hash("io")
     # at its default the new key is left out of the hash: results cached before it
     # existed are still found
-    payload = {f: v for f, v in default.io.to_dict().items() if f != "nonfinite"}
-    without = type(default.io).__new__(type(default.io))
-    object.__setattr__(without, "block_pings", payload["block_pings"])
-    object.__setattr__(without, "nonfinite", "error")
-    assert without.content_hash() == default.section_hash("io")
+    values = {k: v for k, v in default.io.to_dict().items() if k != "nonfinite"}
+    payload = json.dumps(
+        {"section": "io", "values": values, "version": __version__}, sort_keys=True
+    )
+    assert hashlib.sha256(payload.encode()).hexdigest()[:16] == default.section_hash("io")
 
 
 def test_print_config_round_trips_and_the_default_validates(capsys, tmp_path):
