@@ -609,9 +609,31 @@ def _cluster_map(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
         return client.gather(client.map(fn, items, pure=False))
 
 
+def _distinct_contacts(states: list[LegState]) -> list[LegState]:
+    """The states, with a leg failed whose contact ids an earlier leg already holds.
+
+    Leg ids are unique (:func:`leg_ids`) and the stages name contacts after their
+    leg, so this holds unless a stage names them otherwise; a leg's results are
+    then reported lost rather than silently mixed with another's.
+    """
+    owner: dict[str, str] = {}
+    out = []
+    for s in states:
+        ids = [c.contact_id for c in (s.contacts or [])] if s.ok else []
+        clash = sorted({owner[i] for i in ids if i in owner})
+        if clash:
+            msg = f"contact ids of leg {s.leg_id} are those of leg(s) {clash}: results not used"
+            s = s.evolve(error=_error_record("survey", MLOError(msg, path=s.path)))
+        else:
+            owner.update(dict.fromkeys(ids, s.leg_id))
+        out.append(s)
+    return out
+
+
 def _task_survey(
     states: list[LegState], config: PipelineConfig, stages: Mapping[str, Any]
 ) -> SurveyOutcome:
+    states = _distinct_contacts(states)
     contacts = [c for s in states if s.ok for c in (s.contacts or [])]
     # Classified views, and (with false_alarms="evidence") unclassified flagged
     # ones, which fuse_targets counts as clutter evidence; a contact the

@@ -168,3 +168,20 @@ def test_a_leg_that_kills_its_worker_fails_alone(tmp_path):
     t = pd.read_csv(out / "targets.csv")
     assert sorted(t["decision"]) == ["clutter", "clutter", "cylinder", "sphere"]
     assert (out / "summary.json").exists()
+
+
+def test_a_stage_that_reuses_another_legs_contact_ids_fails_that_leg(tmp_path):
+    paths = fk.survey(tmp_path, n_legs=2)
+
+    def same_ids(gr_leg, **kw):
+        contacts, skipped = fk.fake_find_contacts(gr_leg, **kw)
+        for i, c in enumerate(contacts):
+            c.contact_id = f"c{i}"
+        return contacts, skipped
+
+    stages = {**fk.FAKE_LEG_STAGES, "find_contacts": same_ids}
+    summary = run_survey(paths, tmp_path / "out", _no_cache(), stages=stages)
+    assert summary.n_failed == 1
+    (failure,) = summary.failures
+    assert failure["leg_id"] == "leg_01" and "leg_00" in failure["message"]
+    assert pd.read_csv(tmp_path / "out" / "contacts.csv")["contact_id"].is_unique
