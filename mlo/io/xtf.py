@@ -44,6 +44,7 @@ Conventions applied (each recorded in the returned attrs):
 from __future__ import annotations
 
 import array
+import bisect
 import ctypes
 import os
 import struct
@@ -68,11 +69,24 @@ from mlo.errors import (
     XTFFileNotFoundError,
     XTFFormatError,
 )
+from mlo.io.budget import (
+    DEFAULT_MAX_LEG_BYTES,
+    check_working_set,
+    ground_range_pixels,
+    validate_limit,
+)
 from mlo.leg import make_leg, validate_leg
+from mlo.preprocess import PIXEL_SIZE_LIMITS_M, default_pixel_size_m, track_bottom
 from mlo.provenance import stamp
 
 __all__ = [
+    "DEFAULT_MAX_LEG_BYTES",
     "KNOT_M_S",
+    "MAX_PULSES_IN_WATER",
+    "MAX_SAMPLES_PER_CHANNEL",
+    "MAX_SLANT_RANGE_M",
+    "MIN_RANGE_WINDOW_FRACTION",
+    "SOUND_SPEED_LIMITS_M_S",
     "NavigationRepairWarning",
     "SonarDataWarning",
     "XTFFileNotFoundError",
@@ -94,6 +108,23 @@ NAV_UNITS_LATLON = 3
 _MAX_CHANNELS = 6
 _PORT_ORDERS = ("far_to_near", "near_to_far")
 _NONFINITE = ("error", "mask")
+
+# Plausibility bounds on the header values that size the leg's arrays (see open_xtf).
+#: Sound speed accepted (m/s): sea water is 1440-1560, cold fresh water ~1400.
+SOUND_SPEED_LIMITS_M_S: tuple[float, float] = (1300.0, 1800.0)
+#: Largest slant range accepted (m): the longest-range sidescans (GLORIA, 6.5 kHz)
+#: imaged up to ~30 km per side; deep-tow systems reach a few km.
+MAX_SLANT_RANGE_M: float = 30_000.0
+#: A ping interval may be as short as the two-way travel time to the slant range
+#: divided by this (multi-pulse sidescans keep 2 pulses in the water; 4 is generous).
+MAX_PULSES_IN_WATER: int = 4
+#: The samples (from the TimeDelay's range to the slant range) must span at least this
+#: fraction of the slant range: a thinner window is a header error, and would make the
+#: ground-range image (0 to the slant range) up to 1/fraction times the stored samples.
+MIN_RANGE_WINDOW_FRACTION: float = 0.05
+#: Most samples per channel and ping accepted (sidescans record up to a few 10**4).
+MAX_SAMPLES_PER_CHANNEL: int = 2**20
+
 #: Angles interpolated on the circle: name -> (lowest value, period), degrees.
 _WRAP: dict[str, tuple[float, float]] = {"heading": (0.0, 360.0), "lon": (-180.0, 360.0)}
 
@@ -622,6 +653,93 @@ def _ping_times(headers: np.ndarray, path: Path) -> np.ndarray:
     return date.astype("datetime64[ns]") + ns.astype("timedelta64[ns]")
 
 
+def _longest_increasing(values: np.ndarray) -> np.ndarray:
+    """Indices of a longest strictly increasing subsequence of ``values`` (O(n log n))."""
+    tails: list[int] = []  # tails[k]: index of the smallest last value of an increasing run of k+1
+    tail_values: list[int] = []
+    parent = np.full(values.size, -1, dtype=np.int64)
+    for i, v in enumerate(values.tolist()):
+        k = bisect.bisect_left(tail_values, v)
+        if k:
+            parent[i] = tails[k - 1]
+        if k == len(tails):
+            tails.append(i)
+            tail_values.append(v)
+        else:
+            tails[k] = i
+            tail_values[k] = v
+    out = np.empty(len(tails), dtype=np.int64)
+    i = tails[-1] if tails else -1
+    for k in range(len(tails) - 1, -1, -1):
+        out[k] = i
+        i = parent[i]
+    return out
+
+
+def _repair_times(time: np.ndarray, headers: np.ndarray, path: Path) -> tuple[np.ndarray, int, str]:
+    """Ping times made strictly increasing: (times, pings re-timed, description or "").
+
+    Times that repeat the ping before (duplicated stamps, or times quantised to whole
+    seconds with several pings per second) or that are out of time order carry no
+    usable time. The good times are the first ping of every run of equal times that
+    lies on a longest increasing sequence of them; the others are re-timed by linear
+    interpolation between the nearest good times, in PingNumber when it increases
+    strictly (so that dropped pings keep their gap), else in ping order, and
+    extrapolated at the ends with the median interval of the good times.
+    """
+    t = time.astype(np.int64)
+    n = t.size
+    if n < 2 or np.all(np.diff(t) > 0):
+        return time, 0, ""
+    starts = np.flatnonzero(np.r_[True, np.diff(t) != 0])  # first ping of each run of equal times
+    good_idx = starts[_longest_increasing(t[starts])]
+    if good_idx.size < 2:
+        msg = (
+            f"every one of the {n} sonar pings has the same time ({time[0]}): the ping "
+            "interval cannot be known, so neither the along-track spacing nor the navigation "
+            "can be"
+        )
+        raise XTFFormatError(msg, path=path)
+    if good_idx.size < 0.5 * starts.size:
+        msg = (
+            f"ping times out of order: only {good_idx.size} of the {starts.size} distinct ping "
+            f"times (of {n} pings) are in increasing order; the times cannot be repaired"
+        )
+        raise XTFFormatError(msg, path=path)
+    numbers = headers["PingNumber"].astype(np.int64)
+    if np.all(np.diff(numbers) > 0):
+        k = (numbers - numbers[0]).astype(np.float64)
+        basis = "PingNumber"
+    else:
+        k = np.arange(n, dtype=np.float64)
+        basis = "ping order"
+    good = np.zeros(n, dtype=bool)
+    good[good_idx] = True
+    rel = (t - t[good_idx[0]]).astype(np.float64)  # ns since the first good time: exact
+    kg, tg = k[good], rel[good]
+    step = float(np.median(np.diff(tg) / np.diff(kg)))  # ns per ping
+    new = np.interp(k, kg, tg)
+    new = np.where(k < kg[0], tg[0] - (kg[0] - k) * step, new)
+    new = np.where(k > kg[-1], tg[-1] + (k - kg[-1]) * step, new)
+    out = np.where(good, t, t[good_idx[0]] + np.rint(new).astype(np.int64))
+    if not np.all(np.diff(out) > 0):  # e.g. more pings between two good times than ns
+        msg = "ping times repeat or go backwards and cannot be re-timed in increasing order"
+        raise XTFFormatError(msg, path=path)
+    bad = ~good
+    repeats = int(np.count_nonzero(bad[1:] & (t[1:] == t[:-1])))
+    n_bad = int(np.count_nonzero(bad))
+    quantised = ""
+    if np.all(headers["HSeconds"] == 0):
+        quantised = ", as times quantised to whole seconds (HSeconds 0 on every ping) do"
+    description = (
+        f"{n_bad} of {n} ping times re-timed ({repeats} repeat the time of the ping before"
+        f"{quantised}; {n_bad - repeats} out of time order): set by linear interpolation in "
+        f"{basis} between the nearest good times (median ping interval {step * 1e-9:.4g} s); "
+        f"the other {n - n_bad} times are the file's"
+    )
+    return out.astype("datetime64[ns]"), n_bad, description
+
+
 def _file_crs(header: np.void, path: Path, crs: Any) -> pyproj.CRS:
     if crs is not None:
         try:
@@ -706,8 +824,10 @@ def _navigation(
     """Per-ping nav (repaired), the slice of pings kept, attrs and the missing mask."""
     h = index.headers
     path = index.path
-    time = _ping_times(h, path)
+    time, n_retimed, retimed = _repair_times(_ping_times(h, path), h, path)
     lon, lat, has_position, attrs = _positions(h, index.file_header, path, crs)
+    attrs["pings_retimed"] = n_retimed
+    attrs["retiming"] = retimed
     nav = {
         "lat": lat,
         "lon": lon,
@@ -732,14 +852,9 @@ def _navigation(
         raise NavigationError(msg, path=path)
     first, last = int(np.argmax(good)), n - 1 - int(np.argmax(good[::-1]))
     keep = slice(first, last + 1)
-    t_ns = time.astype(np.int64)
-    t_good = t_ns[good]
-    if np.all(np.diff(t_good) > 0):
-        x = (t_ns - t_ns[first]).astype(np.float64) * 1e-9
-        attrs["nav_interpolation"] = "time"
-    else:
-        x = np.arange(n, dtype=np.float64)
-        attrs["nav_interpolation"] = "ping (times not increasing)"
+    # times are strictly increasing (_repair_times)
+    x = (time.astype(np.int64) - time.astype(np.int64)[first]).astype(np.float64) * 1e-9
+    attrs["nav_interpolation"] = "time"
     inner = good[keep]
     repaired = int(np.count_nonzero(~inner))
     out: dict[str, np.ndarray] = {"time": time[keep]}
@@ -809,6 +924,120 @@ def _read_block(
     return out
 
 
+def _check_sample_grid(
+    path: Path,
+    *,
+    sound_speed: float,
+    sound_source: str,
+    r_max: float,
+    r0: float,
+    n_samples: int,
+    interval_s: float | None,
+) -> None:
+    """Refuse header values no sidescan records (they would size the arrays: see open_xtf)."""
+    lo, hi = SOUND_SPEED_LIMITS_M_S
+    if not (lo <= sound_speed <= hi):
+        msg = (
+            f"implausible sound speed {sound_speed:.6g} m/s ({sound_source}): sound in water "
+            f"travels at {lo:.0f} to {hi:.0f} m/s (XTF's SoundVelocity is half of it); pass "
+            "sound_speed_m_s= if the file is wrong"
+        )
+        raise XTFFormatError(msg, path=path)
+    if not (np.isfinite(r_max) and 0 < r_max <= MAX_SLANT_RANGE_M):
+        msg = (
+            f"implausible slant range {r_max:.6g} m in the ping channel headers: no sidescan "
+            f"images beyond {MAX_SLANT_RANGE_M:.0f} m"
+        )
+        raise XTFFormatError(msg, path=path)
+    two_way = 2.0 * r_max / sound_speed
+    if interval_s is not None and interval_s * MAX_PULSES_IN_WATER < two_way:
+        msg = (
+            f"implausible slant range {r_max:.6g} m: the pings are {interval_s:.4g} s apart "
+            f"(median) but an echo from {r_max:.6g} m takes {two_way:.4g} s to return at "
+            f"{sound_speed:.6g} m/s (a sidescan pings at most {MAX_PULSES_IN_WATER} times in "
+            "that time); the slant range, the sound speed or the ping times are wrong"
+        )
+        raise XTFFormatError(msg, path=path)
+    if not np.isfinite(r0) or r0 < 0:
+        msg = (
+            f"the TimeDelay of the ping channel headers puts the first sample at {r0:.6g} m: "
+            "a delay must be finite and not negative"
+        )
+        raise XTFFormatError(msg, path=path)
+    window = (r_max - r0) / r_max
+    if window < MIN_RANGE_WINDOW_FRACTION:
+        msg = (
+            f"implausible sample window: the TimeDelay puts the first sample at {r0:.6g} m and "
+            f"the slant range is {r_max:.6g} m, so the {n_samples} samples per side would cover "
+            f"only {100 * max(window, 0.0):.3g} % of the range (a sidescan records at least "
+            f"{100 * MIN_RANGE_WINDOW_FRACTION:.0f} %; a ground-range image from 0 to "
+            f"{r_max:.6g} m would be almost empty); the slant range or the TimeDelay is wrong"
+        )
+        raise XTFFormatError(msg, path=path)
+    if n_samples > MAX_SAMPLES_PER_CHANNEL:
+        msg = (
+            f"implausible sample count: {n_samples} samples per channel and ping, more than "
+            f"the {MAX_SAMPLES_PER_CHANNEL} any sidescan records"
+        )
+        raise XTFFormatError(msg, path=path)
+
+
+def _default_pixel_m(leg: xr.Dataset) -> float:
+    """The ground-range pixel preprocessing uses by default (its smallest when it cannot tell)."""
+    try:
+        return default_pixel_size_m(leg)
+    except SonarDataError:  # no ping spacing (1 ping, speed 0): preprocessing refuses it itself
+        slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
+        bin_m = float(np.median(np.diff(slant))) if slant.size > 1 else 0.0
+        return max(PIXEL_SIZE_LIMITS_M[0], bin_m)
+
+
+def _altitude_from_bottom_track(
+    ds: xr.Dataset, in_file: np.ndarray, path: Path
+) -> tuple[xr.Dataset, str]:
+    """The leg with its (missing) recorded altitude replaced by the sonar's bottom track.
+
+    ``in_file``: the kept pings' SensorPrimaryAltitude, before navigation repair.
+    """
+    recorded = np.asarray(ds["altitude"].values, dtype=np.float64)
+    what = "0" if np.all(in_file == 0) else "0 or negative"
+    track = track_bottom(ds)
+    # track_bottom keeps the recorded altitude (0) where it finds no return
+    found = np.isfinite(track.values) & (track.values > 0)
+    n = found.size
+    n_found = int(np.count_nonzero(found))
+    if n_found == 0:
+        msg = (
+            f"the recorded altitude (SensorPrimaryAltitude) is {what} on every ping, i.e. "
+            "missing, and no bottom return was found in the sonar data to stand in for it: "
+            "without an altitude the water column cannot be masked nor slant range mapped "
+            "to ground range"
+        )
+        raise NavigationError(msg, path=path)
+    pings = np.arange(n, dtype=np.float64)
+    altitude = np.interp(pings, pings[found], track.values[found])
+    ds = ds.assign_coords(
+        altitude_recorded=("ping", recorded, dict(ds["altitude"].attrs)),
+        altitude=(
+            "ping",
+            altitude,
+            {"units": "m", "long_name": "altitude from the sidescan's first bottom return"},
+        ),
+    )
+    stamp(
+        ds,
+        "track_bottom",
+        {"reason": "recorded altitude missing", "fallback_pings": n - n_found},
+    )
+    note = (
+        f"{path}: the recorded altitude (SensorPrimaryAltitude) is {what} on every ping, i.e. "
+        f"missing: using the altitude of the sonar's first bottom return instead "
+        f"(mlo.preprocess.track_bottom; found on {n_found} of {n} pings, the others "
+        f"interpolated; median {float(np.median(altitude)):.3g} m)"
+    )
+    return ds, note
+
+
 def _positive(value: float | None, name: str) -> None:
     if value is not None and not (np.isfinite(value) and value > 0):
         msg = f"{name} must be a positive number, got {value!r}"
@@ -826,6 +1055,7 @@ def open_xtf(
     crs: Any = None,
     frequency_hz: float | None = None,
     sound_speed_m_s: float | None = None,
+    max_leg_bytes: float | None = DEFAULT_MAX_LEG_BYTES,
 ) -> xr.Dataset:
     """Open an XTF sidescan file as a Leg with lazily read intensity.
 
@@ -853,6 +1083,13 @@ def open_xtf(
         Projection of projected navigation (NavUnits != 3), overriding the file's.
     frequency_hz, sound_speed_m_s : float, optional
         Used when the file does not record them (zero), or to override them.
+        ``sound_speed_m_s`` must lie in :data:`SOUND_SPEED_LIMITS_M_S`.
+    max_leg_bytes : float or None, default :data:`~mlo.io.budget.DEFAULT_MAX_LEG_BYTES` (4 GiB)
+        Refuse the leg when reading and preprocessing it would need more memory than
+        this many bytes (:func:`mlo.io.budget.leg_working_set_bytes`: the ground-range
+        image preprocessing makes at its default pixel size, plus one block being
+        read and resampled), estimated from the headers before anything is read.
+        None for no limit.
 
     Returns
     -------
@@ -866,16 +1103,47 @@ def open_xtf(
     ------
     XTFFormatError
         Missing (:class:`XTFFileNotFoundError`), empty, not-XTF, truncated or
-        corrupt file.
+        corrupt file; header values no sidescan records (see below); ping times
+        that cannot be repaired (all equal, or mostly out of order).
     SonarDataError
-        No sidescan channels, no pings, changing sample grid, non-finite samples.
+        No sidescan channels, no pings, changing sample grid, non-finite samples;
+        a leg whose working set would exceed ``max_leg_bytes``.
     NavigationError
-        No usable navigation, or projected navigation without a projection.
+        No usable navigation, or projected navigation without a projection; a
+        recorded altitude that is missing (0) on every ping with no bottom return
+        in the data to stand in for it.
 
     Warns
     -----
     NavigationRepairWarning
-        When pings with missing navigation were interpolated or dropped.
+        When pings with missing navigation were interpolated or dropped, when ping
+        times were re-timed, or when the altitude was taken from the bottom track.
+
+    Notes
+    -----
+    Header values that size the leg's arrays are checked before anything is
+    allocated: the sound speed must lie in :data:`SOUND_SPEED_LIMITS_M_S`, the
+    slant range must not exceed :data:`MAX_SLANT_RANGE_M` nor be farther than an
+    echo can return from between pings (the median ping interval times
+    :data:`MAX_PULSES_IN_WATER`, at the sound speed), the TimeDelay must leave a
+    sample window of at least :data:`MIN_RANGE_WINDOW_FRACTION` of the slant range
+    (the ground-range image spans 0 to the slant range whatever the window: a 30 m
+    window at 10 km made 88 349 pixels per side from 1024 samples), and at most
+    :data:`MAX_SAMPLES_PER_CHANNEL` samples per channel. Then the working set is
+    estimated and compared with ``max_leg_bytes``.
+
+    Ping times that repeat the ping before (duplicated stamps, or whole-second
+    times with several pings per second, e.g. HSeconds 0 on every ping) or go out
+    of time order are re-timed by linear interpolation in PingNumber between the
+    nearest good times (``attrs["pings_retimed"]``, ``attrs["retiming"]``), so
+    that the along-track spacing and the navigation interpolation see the ping
+    rate; the good times are kept.
+
+    A recorded altitude that is 0 (or negative) on every ping is missing, not
+    real: the altitude is then the sonar's first bottom return
+    (:func:`mlo.preprocess.track_bottom`, interpolated over pings where none is
+    found), the recorded one is kept as coordinate ``altitude_recorded`` and
+    ``attrs["altitude_source"]`` says which is used.
     """
     if not isinstance(block_pings, (int, np.integer)) or block_pings < 1:
         msg = f"block_pings must be a positive integer, got {block_pings!r}"
@@ -888,6 +1156,14 @@ def open_xtf(
         raise ValueError(msg)
     _positive(frequency_hz, "frequency_hz")
     _positive(sound_speed_m_s, "sound_speed_m_s")
+    lo, hi = SOUND_SPEED_LIMITS_M_S
+    if sound_speed_m_s is not None and not (lo <= sound_speed_m_s <= hi):
+        msg = (
+            f"sound_speed_m_s must be a sound speed in water ({lo:.0f} to {hi:.0f} m/s), "
+            f"got {sound_speed_m_s!r}"
+        )
+        raise ValueError(msg)
+    max_leg_bytes = validate_limit(max_leg_bytes)
     path = Path(path)
     index = index_xtf(path, channels=channels)
     nav, keep, nav_attrs, missing = _navigation(index, crs)
@@ -901,7 +1177,8 @@ def open_xtf(
         first = int(kept[np.flatnonzero(index.nonfinite[keep])[0]])
         msg = (
             f"{n_bad} non-finite (NaN or inf) samples in {np.count_nonzero(index.nonfinite[keep])} "
-            f"pings (first: ping {first}); open with nonfinite='mask' to keep them as NaN"
+            f"pings (first: ping {first}); open with nonfinite='mask' to keep them as NaN "
+            '(in `mlo run`: set `[io] nonfinite = "mask"` in the configuration file)'
         )
         raise SonarDataError(msg, path=path)
 
@@ -946,6 +1223,17 @@ def open_xtf(
         raise SonarDataError(msg, path=path)
     r0 = float(np.median(delay)) * sound_speed / 2.0
     ns = index.n_samples
+    t_ns = nav["time"].astype(np.int64)
+    interval = float(np.median(np.diff(t_ns))) * 1e-9 if t_ns.size > 1 else None
+    _check_sample_grid(
+        path,
+        sound_speed=sound_speed,
+        sound_source=sound_source,
+        r_max=r_max,
+        r0=r0,
+        n_samples=ns,
+        interval_s=interval,
+    )
     dr = (r_max - r0) / ns
     slant_range = r0 + (np.arange(ns) + 0.5) * dr
 
@@ -1039,11 +1327,39 @@ def open_xtf(
         "crs": None if crs is None else str(crs),
         "frequency_hz": frequency_hz,
         "sound_speed_m_s": sound_speed_m_s,
+        "max_leg_bytes": max_leg_bytes,
     }
     stamp(ds, "io.open_xtf", params)
     validate_leg(ds, path=str(path))
-    repaired, dropped = nav_attrs["nav_pings_repaired"], nav_attrs["nav_pings_dropped"]
+
+    # The memory the leg will take downstream, before any of it is read.
+    pixel = _default_pixel_m(ds)
+    altitude_min = float(np.min(nav["altitude"]))
+    n_ground = ground_range_pixels(float(slant_range[-1]), altitude_min, pixel)
+    check_working_set(
+        n_pings=int(headers.shape[0]),
+        n_samples=ns,
+        n_ground=n_ground,
+        block_pings=int(block_pings),
+        max_leg_bytes=max_leg_bytes,
+        path=path,
+        detail=f" of {pixel:.3g} m (the default of mlo.preprocess) to {n_ground * pixel:.6g} m",
+    )
+
     notes: list[str] = []
+    if nav_attrs["pings_retimed"]:
+        msg = f"{path}: {nav_attrs['retiming']}"
+        notes.append(msg)
+        warnings.warn(NavigationRepairWarning(msg), stacklevel=2)
+    if not np.any(nav["altitude"] > 0):
+        in_file = headers["SensorPrimaryAltitude"].astype(np.float64)
+        ds, msg = _altitude_from_bottom_track(ds, in_file, path)
+        ds.attrs["altitude_source"] = "bottom track (the recorded altitude is missing)"
+        notes.append(msg)
+        warnings.warn(NavigationRepairWarning(msg), stacklevel=2)
+    else:
+        ds.attrs["altitude_source"] = "recorded (SensorPrimaryAltitude)"
+    repaired, dropped = nav_attrs["nav_pings_repaired"], nav_attrs["nav_pings_dropped"]
     if repaired or dropped:
         msg = (
             f"{path}: navigation missing (zero position, negative altitude or non-finite "

@@ -142,6 +142,9 @@ def test_nan_and_inf_samples(tmp_path):
         SonarDataError,
         r"3 non-finite \(NaN or inf\) samples in 2 pings \(first: ping 3\).*nonfinite='mask'",
     )
+    # `mlo run` users set it in the configuration file, not as a keyword
+    exc = _raises(path, SonarDataError, "non-finite")
+    assert 'in `mlo run`: set `[io] nonfinite = "mask"` in the configuration file' in str(exc)
     # the documented repair: keep them as NaN, counted and warned
     with pytest.warns(SonarDataWarning, match="3 non-finite samples kept as NaN"):
         leg = open_xtf(path, nonfinite="mask")

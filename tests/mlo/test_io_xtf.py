@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import struct
 import warnings
 from pathlib import Path
 
@@ -13,7 +14,14 @@ import pyxtf
 
 from mlo.errors import NavigationError, SonarDataError
 from mlo.io import NavigationRepairWarning, open_xtf
-from mlo.io.xtf import KNOT_M_S
+from mlo.io.xtf import (
+    FILE_HEADER_SIZE,
+    KNOT_M_S,
+    PING_CHAN_DTYPE,
+    PING_CHAN_SIZE,
+    PING_HEADER_DTYPE,
+    PING_HEADER_SIZE,
+)
 from mlo.leg import validate_leg
 
 T0 = np.datetime64("2021-06-30T23:59:59.00", "ns")
@@ -41,6 +49,7 @@ def raw_xtf(
     times_cs: np.ndarray | None = None,
     heading: np.ndarray | None = None,
     n_sonar_channels: int | None = None,
+    altitude: np.ndarray | None = None,
 ) -> Path:
     """Write an XTF file with pyxtf's own structures (independent of mlo's writer).
 
@@ -54,6 +63,7 @@ def raw_xtf(
     x = -68.8 + np.arange(n_pings) * 1e-5 if x is None else np.asarray(x, dtype=float)
     y = 48.4 + np.arange(n_pings) * 2e-5 if y is None else np.asarray(y, dtype=float)
     heading = np.full(n_pings, 10.0) if heading is None else heading
+    altitude = 5.0 + 0.1 * np.arange(n_pings) if altitude is None else np.asarray(altitude)
     times_cs = np.arange(n_pings) * 13 if times_cs is None else times_cs
     sr = np.broadcast_to(np.asarray(slant_range, dtype=float), (n_pings,))
     fh = pyxtf.XTFFileHeader()
@@ -85,7 +95,7 @@ def raw_xtf(
             p.SensorXcoordinate, p.SensorYcoordinate = x[i], y[i]
         p.SensorSpeed = 2.0
         p.SensorHeading = heading[i]
-        p.SensorPrimaryAltitude = 5.0 + 0.1 * i
+        p.SensorPrimaryAltitude = altitude[i]
         p.SensorDepth = 20.0
         p.SensorPitch = 1.0
         p.SensorRoll = -1.0
@@ -106,6 +116,38 @@ def raw_xtf(
         chunks.append(p.to_bytes())
     path.write_bytes(b"".join(chunks))
     return path
+
+
+def rewrite_pings(src: Path, dst: Path, *, ping=None, chan=None) -> Path:
+    """Copy an XTF file with its ping headers and ping channel headers edited in place.
+
+    ``ping(i, header)`` and ``chan(i, c, channel_header)`` are called for the i-th sonar
+    ping (and its c-th channel) with numpy records (``PING_HEADER_DTYPE``,
+    ``PING_CHAN_DTYPE``) that write through to the copy, e.g. ``header["HSeconds"] = 0``.
+    """
+    buf = bytearray(Path(src).read_bytes())
+    info_at = pyxtf.XTFFileHeader.ChanInfo.offset
+    info_size = ctypes.sizeof(pyxtf.XTFChanInfo)
+    bps_at = pyxtf.XTFChanInfo.BytesPerSample.offset
+    pos, i = FILE_HEADER_SIZE, 0
+    while pos + 14 <= len(buf):
+        _magic, kind, _sub, n_chans, n_bytes = struct.unpack_from("<HBBH4xI", buf, pos)
+        if kind == int(pyxtf.XTFHeaderType.sonar):
+            if ping is not None:
+                ping(i, np.ndarray((), PING_HEADER_DTYPE, buffer=buf, offset=pos))
+            off = pos + PING_HEADER_SIZE
+            for c in range(n_chans):
+                header = np.ndarray((), PING_CHAN_DTYPE, buffer=buf, offset=off)
+                number = int(header["ChannelNumber"])
+                n_samples = int(header["NumSamples"])
+                bps = buf[info_at + number * info_size + bps_at]
+                if chan is not None:
+                    chan(i, c, header)
+                off += PING_CHAN_SIZE + n_samples * bps
+            i += 1
+        pos += n_bytes
+    Path(dst).write_bytes(bytes(buf))
+    return Path(dst)
 
 
 # --------------------------------------------------------------------------- real data
