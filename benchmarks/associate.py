@@ -12,16 +12,28 @@ offsets estimated from the first association and removed).
 
 Accuracy against the truth: pair precision and recall (pairs of contacts put in
 one group / truly of one object) and the share of objects whose views form
-exactly one group. ``python -m benchmarks associate [--quick]``.
+exactly one group.
+
+Dense cluster: 10,000 contacts (3,000 with ``--quick``) of 8 legs scattered
+uniformly in 20 x 20 m, all within about one gate (7.9 m) of each other: time
+and peak memory (resident, above the process's before the call) of
+``associate(..., refine=True)``, the candidate pairs kept and the targets. At
+commit 0df65a2 (every pair within the gate, ~15 million, in a networkx graph)
+10,000 took 125 s and 5 GB; with ``max_per_leg`` (each contact's 8 nearest per
+other leg) a few seconds and under 100 MB. ``python -m benchmarks associate
+[--quick]``.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
+import psutil
+from scipy.spatial import cKDTree
 
-from pipeline.associate import associate, association_gate
+from pipeline.associate import associate, association_gate, candidate_pairs
 
 N_LEGS = 8
 P_SEEN = 0.65
@@ -80,6 +92,73 @@ def pair_scores(labels: np.ndarray, truth: np.ndarray) -> tuple[float, float, fl
     return precision, recall, float(exact.mean())
 
 
+class _PeakRss:
+    """Largest resident memory of this process above its level at entry, MiB, sampled
+    every 10 ms in a thread."""
+
+    def __init__(self) -> None:
+        self._proc = psutil.Process()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self.base = self.peak = 0.0
+
+    def _rss(self) -> float:
+        return self._proc.memory_info().rss / 2**20
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self._rss())
+            self._stop.wait(0.01)
+
+    def __enter__(self) -> _PeakRss:
+        self.base = self.peak = self._rss()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._rss())
+
+    @property
+    def above_mib(self) -> float:
+        return self.peak - self.base
+
+
+def dense_cluster(n_contacts: int, *, rng: np.random.Generator, side_m: float = 20.0):
+    """Contacts of N_LEGS legs scattered uniformly in a side_m x side_m square."""
+    x, y = rng.uniform(0.0, side_m, size=(2, n_contacts))
+    legs = np.array([f"leg_{i:02d}" for i in range(N_LEGS)])[rng.integers(0, N_LEGS, n_contacts)]
+    return x, y, legs
+
+
+def dense_row(n_contacts: int) -> None:
+    """Time and peak memory of associating a dense cluster; one contact per leg checked."""
+    x, y, legs = dense_cluster(n_contacts, rng=np.random.default_rng(0))
+    gate = association_gate()
+    with _PeakRss() as mem:
+        start = time.perf_counter()
+        labels = associate(x, y, legs, gate_m=gate, refine=True)
+        elapsed = time.perf_counter() - start
+    codes = np.unique(legs, return_inverse=True)[1]
+    xy = np.column_stack([x, y])
+    n_pairs = len(candidate_pairs(xy, codes, gate)[0])
+    # Every pair of different legs within the gate (dual-tree counts, ordered pairs).
+    tree = cKDTree(xy)
+    within = int(tree.count_neighbors(tree, gate)) - n_contacts
+    for leg in range(N_LEGS):
+        own = cKDTree(xy[codes == leg])
+        within -= int(own.count_neighbors(own, gate)) - own.n
+    order = np.lexsort((codes, labels))
+    same = (labels[order][1:] == labels[order][:-1]) & (codes[order][1:] == codes[order][:-1])
+    print(
+        f"dense: {n_contacts} contacts of {N_LEGS} legs in 20 x 20 m (gate {gate:.2f} m): "
+        f"{elapsed:.2f} s, peak +{mem.above_mib:.0f} MiB, {n_pairs} candidate pairs "
+        f"(of {within // 2} within the gate), "
+        f"{labels.max() + 1} targets, {'one contact per leg' if not same.any() else 'BROKEN'}"
+    )
+
+
 def main(quick: bool = False) -> None:
     sizes = [2_000, 6_000, 20_000] if quick else [10_000, 30_000, 100_000]
     nav = float(np.hypot(NAV_SIGMA_M, DRIFT_M))
@@ -109,3 +188,4 @@ def main(quick: bool = False) -> None:
             f"scaling (refine={refine}): {n1 / n0:.1f}x contacts took {t1 / t0:.1f}x time "
             f"(linear {n1 / n0:.1f}x, quadratic {(n1 / n0) ** 2:.0f}x)"
         )
+    dense_row(3_000 if quick else 10_000)

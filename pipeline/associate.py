@@ -2,24 +2,40 @@
 
 Contacts are points in the survey's projected CRS (metres). Two contacts are a
 *candidate pair* when they come from different legs and lie within the gate of
-each other (KD-tree gating, :func:`candidate_pairs`); the candidates form an
-undirected graph whose edge weight is the distance (:func:`candidate_graph` as
-a :mod:`networkx` graph; the connected components of all contacts are taken
-with ``scipy.sparse.csgraph`` for speed and only over-merged components are
-built as networkx graphs). Each connected component is a group unless it holds two
-contacts of one leg or is not a clique (a chain of objects closer together than
-the gate); such a component is *split* by greedy agglomeration on the distances
-(nearest pairs first, merging two partial groups only when their legs are
-disjoint and every cross pair is a candidate pair, i.e. complete linkage within
-the gate). Every group therefore has at most one contact per leg and a diameter
-within the gate.
+each other, and one of them is among the ``max_per_leg`` nearest contacts of the
+other's leg to it (KD-tree gating, :func:`candidate_pairs`); the candidates form
+an undirected graph whose edge weight is the distance (:func:`candidate_graph` as
+a :mod:`networkx` graph; :func:`associate` keeps it as arrays: components with
+``scipy.sparse.csgraph``, splits by a union-find over the sorted edges). Each
+connected component is a group unless it holds two contacts of one leg or is not
+a clique (a chain of objects closer together than the gate); such a component is
+*split* by greedy agglomeration on the distances (nearest pairs first, merging two
+partial groups only when their legs are disjoint and every cross pair is a
+candidate pair, i.e. complete linkage within the gate). Every group therefore has
+at most one contact per leg and a diameter within the gate.
 
-Complexity, for n contacts and E candidate pairs: the KD-tree build is
-O(n log n), the gating query O(n log n + E), the graph and its components
-O(n + E), the split O(E_c log E_c + E_c s^2) per over-merged component with E_c
-edges and groups of at most s (the number of legs) contacts. For a survey with
-bounded contact density E = O(n), so association is O(n log n) overall, not
-O(n^2).
+Dense clusters. Without the ``max_per_leg`` bound the candidate pairs of n
+contacts packed within one gate number ~n^2 / 2 (10,000 contacts in 20 x 20 m:
+15 million pairs, 125 s and 5 GB, mostly the graph and the Python sort of its
+edges). With it each contact contributes at most ``max_per_leg`` pairs per other
+leg, its nearest views of that leg, so E <= n (L - 1) max_per_leg for L legs
+whatever the density. The grouping is unchanged wherever no contact has more
+than ``max_per_leg`` contacts of one other leg within the gate (a pair is dropped
+only when neither contact is among the other's ``max_per_leg`` nearest of its
+leg); that is every contact of a survey of separate objects (the benchmark's
+100,000 contacts, 15 % of their objects 2-9 m from another, have at most 5). In
+a denser cluster the greedy split, which pairs nearest views first, would only
+reach a farther view of a leg after the nearer ones had been taken by other
+groups; there such views stay apart, so targets are smaller (more of them),
+each still one contact per leg within the gate: the objects are closer together
+than the navigation error and cannot be told apart by position anyway.
+
+Complexity, for n contacts of L legs and E candidate pairs: one KD-tree per leg,
+O(n log n) to build; the gating queries O(n' (log n + max_per_leg)) for the n' <=
+n (L - 1) contacts inside the bounding box (grown by the gate) of another leg;
+the components O(n + E); the split O(E_c log E_c + E_c s^2) over the E_c edges of
+the over-merged components, groups of at most s (<= L) contacts. Memory O(n + E).
+So association is O(n log n) for a fixed number of legs, at any contact density.
 """
 
 from __future__ import annotations
@@ -35,6 +51,7 @@ from scipy.spatial import cKDTree
 from mlo.errors import MLOError
 
 __all__ = [
+    "MAX_PER_LEG",
     "AssociationError",
     "associate",
     "association_gate",
@@ -44,6 +61,21 @@ __all__ = [
     "is_valid_group",
     "split_component",
 ]
+
+#: Default ``max_per_leg`` of :func:`candidate_pairs`: the nearest contacts of each
+#: other leg a contact is paired with. Above the largest count of one leg's contacts
+#: within the gate of a contact in a survey of separate objects (5 on the benchmark),
+#: so only clusters denser than the gate can resolve are affected.
+MAX_PER_LEG: int = 8
+
+#: Largest accepted value of each error term of :func:`association_gate` (and its
+#: unit): beyond these the model is not a sonar survey's (and squares overflow).
+_GATE_TERM_MAX: dict[str, tuple[float, str]] = {
+    "nav_sigma_m": (1_000.0, "m"),
+    "detection_sigma_m": (1_000.0, "m"),
+    "heading_sigma_deg": (90.0, "deg"),
+    "max_range_m": (100_000.0, "m"),
+}
 
 
 class AssociationError(MLOError, ValueError):
@@ -76,13 +108,14 @@ def association_gate(
     Parameters
     ----------
     nav_sigma_m : float, default 1.5
-        Per-axis navigation error of a leg, metres.
+        Per-axis navigation error of a leg, metres, in [0, 1,000].
     detection_sigma_m : float, default 0.5
-        Per-axis error of a contact's position within its image, metres.
+        Per-axis error of a contact's position within its image, metres, in
+        [0, 1,000].
     heading_sigma_deg : float, default 0.5
-        Heading error, degrees.
+        Heading error, degrees, in [0, 90].
     max_range_m : float, default 50
-        Largest ground range of a contact, metres.
+        Largest ground range of a contact, metres, in [0, 100,000].
     p_gate : float, default 0.997
         Probability that two views of one object fall within the gate, in (0, 1).
 
@@ -90,6 +123,12 @@ def association_gate(
     -------
     float
         The gate, metres. With the defaults about 7.9 m.
+
+    Raises
+    ------
+    AssociationError
+        A term not finite, negative or above its bound (a ``ValueError``, never an
+        ``OverflowError``); ``p_gate`` outside (0, 1); every term zero.
     """
     values = {
         "nav_sigma_m": nav_sigma_m,
@@ -98,15 +137,16 @@ def association_gate(
         "max_range_m": max_range_m,
     }
     for name, value in values.items():
-        if not (np.isfinite(value) and value >= 0):
-            msg = f"{name} must be finite and >= 0, got {value!r}"
+        upper, unit = _GATE_TERM_MAX[name]
+        if not (np.isfinite(value) and 0 <= value <= upper):
+            msg = f"{name} must be finite and in [0, {upper:,g}] {unit}, got {value!r}"
             raise AssociationError(msg)
-    if not 0.0 < p_gate < 1.0:
+    if not (np.isfinite(p_gate) and 0.0 < p_gate < 1.0):
         msg = f"p_gate must be in (0, 1), got {p_gate!r}"
         raise AssociationError(msg)
-    lever = max_range_m * np.deg2rad(heading_sigma_deg)
-    sigma = np.sqrt(nav_sigma_m**2 + detection_sigma_m**2 + lever**2)
-    gate = np.sqrt(2.0) * sigma * np.sqrt(-2.0 * np.log1p(-p_gate))
+    lever = float(max_range_m) * np.deg2rad(float(heading_sigma_deg))
+    sigma = np.sqrt(float(nav_sigma_m) ** 2 + float(detection_sigma_m) ** 2 + lever**2)
+    gate = np.sqrt(2.0) * sigma * np.sqrt(-2.0 * np.log1p(-float(p_gate)))
     if gate <= 0:
         msg = "association_gate: every error term is zero, the gate would be 0 m"
         raise AssociationError(msg)
@@ -135,8 +175,56 @@ def _validate(x: Any, y: Any, leg: Any, gate_m: float) -> tuple[np.ndarray, np.n
     return xy, leg_codes.ravel()
 
 
+def _check_max_per_leg(max_per_leg: int | None) -> int | None:
+    if max_per_leg is None:
+        return None
+    if isinstance(max_per_leg, bool) or int(max_per_leg) != max_per_leg or max_per_leg < 1:
+        msg = f"max_per_leg must be an integer >= 1 or None, got {max_per_leg!r}"
+        raise AssociationError(msg)
+    return int(max_per_leg)
+
+
+def _nearest_per_leg_keys(
+    xy: np.ndarray, leg_codes: np.ndarray, gate_m: float, max_per_leg: int
+) -> np.ndarray:
+    """Sorted unique keys ``i * n + j`` (i < j) of the capped candidate pairs."""
+    n = len(xy)
+    order = np.argsort(leg_codes, kind="stable")
+    bounds = np.searchsorted(leg_codes[order], np.arange(int(leg_codes.max()) + 2))
+    # The tree is asked for neighbours a hair beyond the gate; the exact test is the
+    # distance recomputed by the caller, as for the uncapped pairs.
+    reach = gate_m * (1.0 + 1e-9)
+    keys = []
+    for leg in range(len(bounds) - 1):
+        members = order[bounds[leg] : bounds[leg + 1]]
+        if members.size == 0:
+            continue
+        own = xy[members]
+        low = own.min(axis=0) - reach
+        high = own.max(axis=0) + reach
+        near = (leg_codes != leg) & np.all((xy >= low) & (xy <= high), axis=1)
+        queries = np.flatnonzero(near)
+        if queries.size == 0:
+            continue
+        k = min(max_per_leg, members.size)
+        dist, nearest = cKDTree(own).query(
+            xy[queries], k=list(range(1, k + 1)), distance_upper_bound=reach
+        )
+        hit = np.isfinite(dist)
+        i = np.broadcast_to(queries[:, None], hit.shape)[hit]
+        j = members[nearest[hit]]
+        keys.append(np.minimum(i, j).astype(np.int64) * n + np.maximum(i, j))
+    if not keys:
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(np.concatenate(keys))
+
+
 def candidate_pairs(
-    xy: np.ndarray, leg_codes: np.ndarray, gate_m: float
+    xy: np.ndarray,
+    leg_codes: np.ndarray,
+    gate_m: float,
+    *,
+    max_per_leg: int | None = MAX_PER_LEG,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Candidate pairs: contacts of different legs within ``gate_m`` of each other.
 
@@ -147,21 +235,41 @@ def candidate_pairs(
     leg_codes : ndarray of int, shape (n,)
         Leg of each contact.
     gate_m : float
+    max_per_leg : int or None, default :data:`MAX_PER_LEG`
+        A pair is kept when one of its contacts is among the ``max_per_leg``
+        nearest contacts of the other's leg to it (so each contact brings at most
+        ``max_per_leg`` pairs per other leg); None keeps every pair within the gate
+        (~n^2 / 2 pairs for n contacts within one gate).
 
     Returns
     -------
     pairs : ndarray of int, shape (E, 2)
-        ``i < j`` index pairs, never within a leg.
+        ``i < j`` index pairs, never within a leg, in lexicographic order.
     dist : ndarray, shape (E,)
-        Their distances, metres.
+        Their distances, metres, each ``<= gate_m``.
 
     Notes
     -----
-    ``cKDTree.query_pairs``: O(n log n + E).
+    With ``max_per_leg``: one KD-tree per leg, queried for the k nearest within
+    the gate by the contacts of other legs inside its bounding box grown by the
+    gate, O(n log n + n (L - 1) max_per_leg) time and memory at most for L legs.
+    With None: ``cKDTree.query_pairs``, O(n log n + E).
     """
-    pairs = cKDTree(xy).query_pairs(gate_m, output_type="ndarray")
-    pairs = pairs[leg_codes[pairs[:, 0]] != leg_codes[pairs[:, 1]]]
+    max_per_leg = _check_max_per_leg(max_per_leg)
+    n = len(xy)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.intp), np.zeros(0)
+    if max_per_leg is None:
+        pairs = cKDTree(xy).query_pairs(gate_m, output_type="ndarray")
+        pairs = pairs[leg_codes[pairs[:, 0]] != leg_codes[pairs[:, 1]]]
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    else:
+        keys = _nearest_per_leg_keys(xy, leg_codes, gate_m, max_per_leg)
+        pairs = np.column_stack([keys // n, keys % n]).astype(np.intp)
     dist = np.hypot(*(xy[pairs[:, 0]] - xy[pairs[:, 1]]).T)
+    if max_per_leg is not None:
+        inside = dist <= gate_m
+        pairs, dist = pairs[inside], dist[inside]
     return pairs, dist
 
 
@@ -176,8 +284,14 @@ def _graph(
     return graph
 
 
-def candidate_graph(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> nx.Graph:
-    """The candidate pairs as a :mod:`networkx` graph.
+def candidate_graph(
+    xy: np.ndarray,
+    leg_codes: np.ndarray,
+    gate_m: float,
+    *,
+    max_per_leg: int | None = MAX_PER_LEG,
+) -> nx.Graph:
+    """The candidate pairs (:func:`candidate_pairs`) as a :mod:`networkx` graph.
 
     Returns
     -------
@@ -185,7 +299,7 @@ def candidate_graph(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> nx.
         Nodes ``0 .. n-1`` (attribute ``leg``), edges with attribute ``weight``
         (distance, m). Never an edge within a leg.
     """
-    pairs, dist = candidate_pairs(xy, leg_codes, gate_m)
+    pairs, dist = candidate_pairs(xy, leg_codes, gate_m, max_per_leg=max_per_leg)
     return _graph(pairs, dist, leg_codes, np.arange(len(xy)))
 
 
@@ -204,6 +318,65 @@ def is_valid_group(graph: nx.Graph, nodes: set[int] | list[int]) -> bool:
     return all(len(adj[v].keys() & nodes) == k - 1 for v in nodes)
 
 
+def _split_edges(
+    pairs: np.ndarray, dist: np.ndarray, leg_codes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The greedy complete-linkage split of :func:`split_component`, on arrays.
+
+    Parameters
+    ----------
+    pairs : ndarray of int, shape (E, 2)
+        Edges ``i < j`` between nodes ``0 .. n-1``; dist their lengths.
+    leg_codes : ndarray of int, shape (n,)
+
+    Returns
+    -------
+    nodes, roots : ndarray of int
+        Every node touched by an edge and the root of its group (a node of the
+        group); nodes without edges are groups of their own.
+
+    Notes
+    -----
+    Edges in increasing distance (ties by ``i``, then ``j``); a union-find with
+    each group's member list and its legs as a bit set (a Python int), and the
+    edges in a set of keys ``i * n + j`` for the cross-pair test. O(E log E) for
+    the sort and O(E s^2) for the tests, groups of at most s contacts.
+    """
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    n = int(max(int(pairs.max()) + 1, len(leg_codes)))
+    order = np.lexsort((pairs[:, 1], pairs[:, 0], dist))
+    us = pairs[order, 0].tolist()
+    vs = pairs[order, 1].tolist()
+    keys = pairs[:, 0].astype(np.int64) * n + pairs[:, 1]
+    edges = set(keys.tolist())
+    nodes = np.unique(pairs)
+    root = {v: v for v in nodes.tolist()}
+    members = {v: [v] for v in root}
+    legs = {v: 1 << int(leg_codes[v]) for v in root}
+
+    def find(v: int) -> int:
+        while root[v] != v:
+            root[v] = root[root[v]]
+            v = root[v]
+        return v
+
+    for u, v in zip(us, vs, strict=True):
+        ru, rv = find(u), find(v)
+        if ru == rv or legs[ru] & legs[rv]:
+            continue
+        if not all(
+            (a * n + b if a < b else b * n + a) in edges for a in members[ru] for b in members[rv]
+        ):
+            continue
+        if len(members[ru]) < len(members[rv]):
+            ru, rv = rv, ru
+        root[rv] = ru
+        members[ru].extend(members.pop(rv))
+        legs[ru] |= legs.pop(rv)
+    return nodes, np.array([find(v) for v in nodes.tolist()], dtype=np.int64)
+
+
 def split_component(graph: nx.Graph, nodes: set[int]) -> list[set[int]]:
     """Split a component into groups with one contact per leg, nearest pairs first.
 
@@ -213,46 +386,40 @@ def split_component(graph: nx.Graph, nodes: set[int]) -> list[set[int]]:
     into valid groups (see :func:`is_valid_group`).
 
     Complexity: O(E log E + E s^2) for E edges in the component and groups of
-    at most s contacts.
+    at most s contacts (the kernel :func:`associate` runs on arrays).
     """
-    adj = graph.adj
-    root = {v: v for v in nodes}
-    members = {v: [v] for v in nodes}
-    legs = {v: {graph.nodes[v]["leg"]} for v in nodes}
-    edges = sorted(
-        ((d["weight"], u, v) for u in nodes for v, d in adj[u].items() if u < v and v in root),
-        key=lambda e: e[0],
-    )
-
-    def find(v: int) -> int:
-        while root[v] != v:
-            root[v] = root[root[v]]
-            v = root[v]
-        return v
-
-    for _, u, v in edges:
-        ru, rv = find(u), find(v)
-        if ru == rv or legs[ru] & legs[rv]:
-            continue
-        if not all(b in adj[a] for a in members[ru] for b in members[rv]):
-            continue
-        if len(members[ru]) < len(members[rv]):
-            ru, rv = rv, ru
-        root[rv] = ru
-        members[ru].extend(members.pop(rv))
-        legs[ru] |= legs.pop(rv)
-    return [set(group) for group in members.values()]
+    index = sorted(nodes)
+    local = {v: i for i, v in enumerate(index)}
+    legs = [graph.nodes[v]["leg"] for v in index]
+    _, leg_codes = np.unique(np.asarray(legs, dtype=str), return_inverse=True)
+    edges = [
+        (local[u], local[v], d["weight"])
+        for u in index
+        for v, d in graph.adj[u].items()
+        if v in local and local[u] < local[v]
+    ]
+    pairs = np.array([(u, v) for u, v, _ in edges], dtype=np.int64).reshape(-1, 2)
+    dist = np.array([w for _, _, w in edges], dtype=np.float64)
+    touched, roots = _split_edges(pairs, dist, leg_codes.ravel())
+    groups: dict[int, set[int]] = {}
+    for v, r in zip(touched.tolist(), roots.tolist(), strict=True):
+        groups.setdefault(r, set()).add(index[v])
+    alone = set(range(len(index))) - set(touched.tolist())
+    return list(groups.values()) + [{index[v]} for v in sorted(alone)]
 
 
-def _group(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> np.ndarray:
+def _group(
+    xy: np.ndarray, leg_codes: np.ndarray, gate_m: float, max_per_leg: int | None
+) -> np.ndarray:
     """Labels from the candidate pairs' (split) components, numbered by first contact.
 
     Components and their validity (one contact per leg, a clique) are found for
-    all contacts at once with ``scipy.sparse.csgraph`` and ``np.bincount``; only
-    the over-merged components go into a networkx graph to be split.
+    all contacts at once with ``scipy.sparse.csgraph`` and ``np.bincount``; the
+    edges of the over-merged components are split together by :func:`_split_edges`
+    (components do not interact).
     """
     n = len(xy)
-    pairs, dist = candidate_pairs(xy, leg_codes, gate_m)
+    pairs, dist = candidate_pairs(xy, leg_codes, gate_m, max_per_leg=max_per_leg)
     adjacency = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     n_comp, comp = connected_components(adjacency, directed=False)
     sizes = np.bincount(comp, minlength=n_comp)
@@ -264,12 +431,10 @@ def _group(xy: np.ndarray, leg_codes: np.ndarray, gate_m: float) -> np.ndarray:
     labels = comp.astype(np.int64)
     bad_edges = ~valid[comp[pairs[:, 0]]]
     if np.any(bad_edges):
-        graph = _graph(pairs[bad_edges], dist[bad_edges], leg_codes, np.flatnonzero(~valid[comp]))
-        next_label = n_comp
-        for component in nx.connected_components(graph):
-            for group in split_component(graph, component):
-                labels[list(group)] = next_label
-                next_label += 1
+        nodes, roots = _split_edges(pairs[bad_edges], dist[bad_edges], leg_codes)
+        # Every node of an over-merged component has an edge: each gets a label past
+        # the components', that of its group's root.
+        labels[nodes] = n_comp + roots
     # Renumber 0..k-1 in order of each group's first contact.
     _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
     rank = np.empty(len(first), dtype=np.int64)
@@ -365,6 +530,7 @@ def associate(
     refine_p: float = 0.9999,
     min_views: int = 3,
     max_rounds: int = 3,
+    max_per_leg: int | None = MAX_PER_LEG,
 ) -> np.ndarray:
     """Target label of every contact.
 
@@ -398,6 +564,12 @@ def associate(
     max_rounds : int, default 3
         Refinement rounds (offsets re-estimated from the previous round's
         groups); stops early when the labels no longer change.
+    max_per_leg : int or None, default :data:`MAX_PER_LEG`
+        Each contact is paired with at most its ``max_per_leg`` nearest contacts
+        of each other leg within the gate (:func:`candidate_pairs`), which bounds
+        the work and memory in clusters denser than the gate (see the module
+        docstring: the grouping changes only where a contact has more contacts of
+        one leg within the gate); None pairs every two contacts within the gate.
 
     Returns
     -------
@@ -413,10 +585,13 @@ def associate(
 
     Notes
     -----
-    O(n log n) for bounded contact density (see the module docstring); the
-    refinement runs the association twice.
+    O(n log n) for a fixed number of legs at any contact density, memory O(n L
+    max_per_leg) for L legs (see the module docstring; 10,000 contacts of 8 legs in
+    20 x 20 m take seconds and a few hundred MB, not minutes and 5 GB); the
+    refinement runs the association up to ``max_rounds + 1`` times.
     """
     xy, leg_codes = _validate(x, y, leg, gate_m)
+    max_per_leg = _check_max_per_leg(max_per_leg)
     if not 0.0 < refine_p < 1.0:
         msg = f"refine_p must be in (0, 1), got {refine_p!r}"
         raise AssociationError(msg)
@@ -428,7 +603,7 @@ def associate(
         raise AssociationError(msg)
     if len(xy) == 0:
         return np.zeros(0, dtype=np.int64)
-    labels = _group(xy, leg_codes, gate_m)
+    labels = _group(xy, leg_codes, gate_m, max_per_leg)
     if not refine:
         return labels
     total = np.zeros((int(leg_codes.max()) + 1, 2))
@@ -443,7 +618,7 @@ def associate(
         k = int(np.bincount(labels).max())
         tail = (1.0 - refine_p) / max(k * (k - 1) / 2, 1.0)
         gate = min(gate_m, np.sqrt(2.0) * sigma * np.sqrt(-2.0 * np.log(tail)))
-        new = _group(xy - total[leg_codes], leg_codes, gate)
+        new = _group(xy - total[leg_codes], leg_codes, gate, max_per_leg)
         converged = np.array_equal(new, labels)
         labels = new
         if converged:

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import networkx as nx
 import numpy as np
 import pytest
 
 from pipeline.associate import (
+    MAX_PER_LEG,
     AssociationError,
     associate,
     association_gate,
     candidate_graph,
+    candidate_pairs,
     estimate_leg_offsets,
     is_valid_group,
+    split_component,
 )
 
 
@@ -193,3 +197,107 @@ def test_refine_needs_enough_groups():
         associate(x, y, legs, gate_m=5.0, min_views=1)
     with pytest.raises(AssociationError, match="refine_p"):
         associate(x, y, legs, gate_m=5.0, refine_p=0.0)
+
+
+def test_gate_refuses_absurd_error_terms():
+    # 1e300 squared overflowed (OverflowError); every term is bounded, with a ValueError.
+    for name in ("nav_sigma_m", "detection_sigma_m", "heading_sigma_deg", "max_range_m"):
+        for value in (1e300, np.inf, np.nan, -1.0):
+            with pytest.raises(AssociationError, match=f"{name} must be finite and in") as info:
+                association_gate(**{name: value})
+            assert isinstance(info.value, ValueError)
+    with pytest.raises(AssociationError, match=r"in \[0, 1,000\] m, got 1e\+300"):
+        association_gate(nav_sigma_m=1e300)
+    with pytest.raises(AssociationError, match="p_gate"):
+        association_gate(p_gate=np.nan)
+    # The bounds themselves are accepted (the configuration's are within them).
+    assert np.isfinite(association_gate(nav_sigma_m=1000.0, heading_sigma_deg=90.0))
+    assert np.isfinite(association_gate(max_range_m=100_000.0, detection_sigma_m=1000.0))
+
+
+def dense_cluster(n, *, n_legs=8, side_m=20.0, seed=0):
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(0.0, side_m, (2, n))
+    legs = np.array([f"L{i}" for i in range(n_legs)])[rng.integers(0, n_legs, n)]
+    return x, y, legs
+
+
+def test_dense_cluster_is_bounded_and_keeps_one_contact_per_leg():
+    """3,000 contacts in 20 x 20 m, all within about one gate of each other: ~1.3
+    million pairs within the gate, of which each contact keeps its MAX_PER_LEG nearest
+    per other leg (no timing: the benchmark times 10,000)."""
+    x, y, legs = dense_cluster(3000)
+    gate = association_gate()
+    xy = np.column_stack([x, y])
+    codes = np.unique(legs, return_inverse=True)[1]
+    pairs, dist = candidate_pairs(xy, codes, gate)
+    assert len(pairs) <= len(x) * 7 * MAX_PER_LEG
+    assert np.all(dist <= gate) and np.all(codes[pairs[:, 0]] != codes[pairs[:, 1]])
+    assert np.all(pairs[:, 0] < pairs[:, 1])
+    for refine in (False, True):
+        labels = associate(x, y, legs, gate_m=gate, refine=refine)
+        assert labels.shape == (3000,)
+        keys = set((pairs[:, 0] * len(x) + pairs[:, 1]).tolist())
+        for k in np.unique(labels):
+            members = np.flatnonzero(labels == k)
+            assert len(set(legs[members])) == len(members)  # one contact per leg
+            if not refine:  # a clique of the candidate pairs: within the gate
+                assert all(a * len(x) + b in keys for a in members for b in members if a < b)
+        # A bounded result, not one target per contact: most views are grouped.
+        assert labels.max() + 1 < 0.5 * len(x)
+
+
+def test_max_per_leg_changes_nothing_for_separate_objects():
+    """On surveys of separate objects, some 2-9 m apart, no contact has more than
+    MAX_PER_LEG contacts of one leg within the gate: the pairs and the labels are those
+    of the uncapped gate."""
+    from benchmarks.associate import synthetic_contacts
+
+    for seed in range(3):
+        x, y, legs, _ = synthetic_contacts(4000, rng=np.random.default_rng(seed))
+        xy = np.column_stack([x, y])
+        codes = np.unique(legs, return_inverse=True)[1]
+        capped, d_capped = candidate_pairs(xy, codes, 8.6)
+        full, d_full = candidate_pairs(xy, codes, 8.6, max_per_leg=None)
+        np.testing.assert_array_equal(capped, full)
+        np.testing.assert_array_equal(d_capped, d_full)
+        for refine in (False, True):
+            np.testing.assert_array_equal(
+                associate(x, y, legs, gate_m=8.6, refine=refine),
+                associate(x, y, legs, gate_m=8.6, refine=refine, max_per_leg=None),
+            )
+
+
+def test_capped_pairs_are_each_contacts_nearest_per_leg():
+    # Legs a (0, 0.1, 0.2) and b (1.0, 1.1, 1.2) on a line, one nearest each: every a
+    # keeps b0 (its nearest b), every b keeps a2; the other 4 of the 9 pairs are dropped.
+    xy = np.column_stack([[0.0, 0.1, 0.2, 1.0, 1.1, 1.2], np.zeros(6)])
+    codes = np.array([0, 0, 0, 1, 1, 1])
+    pairs, dist = candidate_pairs(xy, codes, 5.0, max_per_leg=1)
+    assert pairs.tolist() == [[0, 3], [1, 3], [2, 3], [2, 4], [2, 5]]
+    np.testing.assert_allclose(dist, [1.0, 0.9, 0.8, 0.9, 1.0])
+    assert len(candidate_pairs(xy, codes, 5.0, max_per_leg=3)[0]) == 9
+    assert len(candidate_pairs(xy, codes, 5.0, max_per_leg=None)[0]) == 9
+    assert candidate_pairs(xy, codes, 0.85, max_per_leg=1)[0].tolist() == [[2, 3]]  # gated
+    for bad in (0, 1.5, True, -2):
+        with pytest.raises(AssociationError, match="max_per_leg"):
+            candidate_pairs(xy, codes, 5.0, max_per_leg=bad)
+        with pytest.raises(AssociationError, match="max_per_leg"):
+            associate(xy[:, 0], xy[:, 1], codes, gate_m=5.0, max_per_leg=bad)
+
+
+def test_split_component_partitions_into_valid_groups():
+    x, y, legs = dense_cluster(300, n_legs=4, side_m=10.0, seed=2)
+    xy = np.column_stack([x, y])
+    codes = np.unique(legs, return_inverse=True)[1]
+    graph = candidate_graph(xy, codes, 3.0)
+    labels = associate(x, y, legs, gate_m=3.0, refine=False)
+    groups = []
+    for component in nx.connected_components(graph):
+        parts = split_component(graph, component)
+        assert set().union(*parts) == component
+        assert sum(len(p) for p in parts) == len(component)
+        assert all(is_valid_group(graph, p) for p in parts)
+        groups += [frozenset(p) for p in parts]
+    # The networkx function and the array kernel of associate agree.
+    assert set(groups) == groups_of(labels)
