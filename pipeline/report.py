@@ -36,6 +36,11 @@
 ``summary.json``
     The run summary (:class:`RunSummary`) with the SHA-256 of every other output.
 
+In both CSV files a text cell starting with ``=``, ``+``, ``-``, ``@``, tab,
+carriage return or ``'`` is prefixed with ``'`` against formula injection
+(:func:`csv_escape`, each item of the ``;``-separated ``legs`` and
+``contact_ids``; undone by :func:`csv_unescape`); numbers are not.
+
 Atomicity: everything is first written into a hidden temporary folder inside
 ``out_dir``; then the old ``summary.json`` is removed, every file is moved into
 place with :func:`os.replace` (atomic on one file system), and ``summary.json``
@@ -75,6 +80,9 @@ __all__ = [
     "Track",
     "check_output_backends",
     "contacts_table",
+    "csv_escape",
+    "csv_safe",
+    "csv_unescape",
     "targets_table",
     "write_outputs",
 ]
@@ -407,12 +415,69 @@ class _Run:
     dpi: int
 
 
+#: First characters that make a spreadsheet read a cell as a formula (OWASP, CSV
+#: injection): ``=``, ``+``, ``-``, ``@``, tab and carriage return; and the quote that
+#: escapes them, so that escaping can be undone (:func:`csv_unescape`).
+_FORMULA_STARTS: tuple[str, ...] = ("=", "+", "-", "@", "\t", "\r", "'")
+
+#: Text columns holding ``;``-separated lists: every item is escaped (a spreadsheet
+#: that splits on ``;`` would otherwise see an item as a cell).
+_LIST_COLUMNS: frozenset[str] = frozenset({"legs", "contact_ids"})
+
+
+def csv_escape(text: str) -> str:
+    """``text`` with a ``'`` in front when it starts like a spreadsheet formula.
+
+    A cell starting with ``=``, ``+``, ``-``, ``@``, tab or carriage return is
+    prefixed with a single quote (OWASP's defence against CSV formula injection: a
+    leg named ``=HYPERLINK(...)`` stays text), and so is one starting with ``'``,
+    which makes the escaping reversible (:func:`csv_unescape`). O(len(text)).
+    """
+    return "'" + text if text.startswith(_FORMULA_STARTS) else text
+
+
+def csv_unescape(text: str, *, items: bool = False) -> str:
+    """The text :func:`csv_escape` was given: one leading quote removed if it added one.
+
+    With ``items=True`` each item of a ``;``-separated list (the ``legs`` and
+    ``contact_ids`` columns) is unescaped. O(len(text)).
+    """
+    if items:
+        return ";".join(csv_unescape(item) for item in text.split(";"))
+    return text[1:] if text.startswith("'") and text[1:].startswith(_FORMULA_STARTS) else text
+
+
+def _escape_cell(value: Any, *, items: bool) -> Any:
+    if not isinstance(value, str):
+        return value
+    if items:
+        return ";".join(csv_escape(item) for item in value.split(";"))
+    return csv_escape(value)
+
+
+def csv_safe(table: pd.DataFrame) -> pd.DataFrame:
+    """A copy of ``table`` whose text cells are escaped with :func:`csv_escape`.
+
+    Only ``str`` cells change (in the items of the ``;``-separated ``legs`` and
+    ``contact_ids`` lists, each item); numbers, NaN and numeric columns are left
+    as they are, so a negative longitude stays a number. O(cells).
+    """
+    out = table.copy()
+    for name in out.columns:
+        if out[name].dtype == object or pd.api.types.is_string_dtype(out[name].dtype):
+            items = name in _LIST_COLUMNS
+            out[name] = out[name].map(lambda v, items=items: _escape_cell(v, items=items))
+    return out
+
+
 def _write_targets_csv(run: _Run, path: Path) -> None:
-    run.targets_df.to_csv(path, index=False)
+    """``targets.csv``: text cells escaped against formula injection (:func:`csv_safe`)."""
+    csv_safe(run.targets_df).to_csv(path, index=False)
 
 
 def _write_contacts_csv(run: _Run, path: Path) -> None:
-    run.contacts_df.to_csv(path, index=False)
+    """``contacts.csv``: text cells escaped against formula injection (:func:`csv_safe`)."""
+    csv_safe(run.contacts_df).to_csv(path, index=False)
 
 
 def _write_geojson(run: _Run, path: Path) -> None:
@@ -678,6 +743,14 @@ def write_outputs(
     dpi: int = 120,
 ) -> dict[str, Path]:
     """Write every output of a run into ``out_dir``, atomically.
+
+    In ``targets.csv`` and ``contacts.csv`` every text cell that starts like a
+    spreadsheet formula (``=``, ``+``, ``-``, ``@``, tab, carriage return) or with
+    ``'`` gets a ``'`` in front (:func:`csv_escape`, OWASP's defence against CSV
+    injection; each item of the ``;``-separated ``legs`` and ``contact_ids``), so
+    an input named ``=HYPERLINK(...).xtf`` is shown, not run; numeric cells are
+    never changed (``-68.8`` stays a number). Readers undo it with
+    :func:`csv_unescape`. The other outputs hold the text as it is.
 
     Parameters
     ----------

@@ -323,3 +323,102 @@ def test_a_missing_netcdf_backend_is_reported_before_any_work(monkeypatch):
     )
     with pytest.raises(MLOError, match=r"not installed: \['h5py'\]"):
         report.check_output_backends()
+
+
+EVIL = '=HYPERLINK("http://x")'
+
+
+def test_csv_text_cells_are_escaped_against_formula_injection(tmp_path, run_data):
+    """A leg named like a formula (input file ``=HYPERLINK(...).xtf``) is written as text
+    ('=...) in both CSV files, as are the other formula starts; numbers, negative ones
+    included, stay numbers; csv_unescape gives the names back."""
+    import csv
+
+    targets, contacts, summary = run_data
+    names = {"leg_00": EVIL, "leg_01": "+1+1", "leg_02": "@SUM(A1)"}
+
+    def rename(text):
+        for old, new in names.items():
+            text = text.replace(old, new)
+        return text
+
+    for c in contacts:
+        c.leg_id = rename(c.leg_id)
+        c.contact_id = rename(c.contact_id)
+        c.lon = -abs(c.lon) - 68.0  # west longitudes: negative numbers
+    for t in targets:
+        t.legs = [rename(leg) for leg in t.legs]
+        t.contact_ids = [rename(cid) for cid in t.contact_ids]
+        t.lon = -abs(t.lon) - 68.0
+    flagged = next(c for c in contacts if c.false_alarm is not None)
+    flagged.false_alarm = "-2+3\ttab"
+    write_outputs(tmp_path, targets, contacts, summary)
+
+    with (tmp_path / "contacts.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["leg"] for r in rows} == {"'" + v for v in names.values()}
+    assert any(r["leg"] == "'" + EVIL for r in rows)
+    for r in rows:
+        assert r["contact_id"].startswith(("'=", "'+", "'@"))
+        assert r["target_id"] == "" or not r["target_id"].startswith("'")
+        assert float(r["lon"]) < -68.0 and r["lon"].startswith("-")  # a number
+        assert report.csv_unescape(r["leg"]) in names.values()
+    assert [r["false_alarm"] for r in rows if r["false_alarm"].startswith("'-")] == ["'-2+3\ttab"]
+    with (tmp_path / "targets.csv").open(newline="") as fh:
+        trows = list(csv.DictReader(fh))
+    assert len(trows) == len(targets)
+    for r, t in zip(
+        sorted(trows, key=lambda r: r["target_id"]),
+        sorted(targets, key=lambda t: t.target_id),
+        strict=True,
+    ):
+        assert r["legs"].split(";") == ["'" + leg for leg in t.legs]
+        assert all(cid.startswith("'") for cid in r["contact_ids"].split(";"))
+        assert report.csv_unescape(r["legs"], items=True) == ";".join(t.legs)
+        assert report.csv_unescape(r["contact_ids"], items=True) == ";".join(t.contact_ids)
+        assert float(r["lon"]) == pytest.approx(t.lon) and float(r["lon"]) < 0
+    # pandas reads the numeric columns as numbers.
+    t_df = pd.read_csv(tmp_path / "targets.csv")
+    assert t_df["lon"].dtype == np.float64 and (t_df["lon"] < -68.0).all()
+    # The other outputs hold the names as they are.
+    geo = json.loads((tmp_path / "targets.geojson").read_text())
+    assert any(EVIL in f["properties"]["legs"] for f in geo["features"])
+
+
+@pytest.mark.parametrize(
+    ("text", "escaped"),
+    [
+        ("=1+1", "'=1+1"),
+        ("+1", "'+1"),
+        ("-1", "'-1"),
+        ("@x", "'@x"),
+        ("\tx", "'\tx"),
+        ("\rx", "'\rx"),
+        ("'=x", "''=x"),  # a leading quote too, so unescaping is exact
+        ("'plain", "''plain"),
+        ("leg_00", "leg_00"),
+        ("a=b", "a=b"),
+        ("", ""),
+    ],
+)
+def test_csv_escape_round_trip(text, escaped):
+    assert report.csv_escape(text) == escaped
+    assert report.csv_unescape(escaped) == text
+
+
+def test_csv_safe_changes_only_text_cells():
+    df = pd.DataFrame(
+        {
+            "lon": [-68.8, 1.0],
+            "n": [-1, 2],
+            "leg": ["-a", "b"],
+            "legs": ["a;=b", "-c;d"],
+            "mixed": [np.nan, "=x"],
+        }
+    )
+    safe = report.csv_safe(df)
+    assert safe["lon"].tolist() == [-68.8, 1.0] and safe["n"].tolist() == [-1, 2]
+    assert safe["leg"].tolist() == ["'-a", "b"]
+    assert safe["legs"].tolist() == ["a;'=b", "'-c;d"]
+    assert np.isnan(safe["mixed"][0]) and safe["mixed"][1] == "'=x"
+    assert df["leg"].tolist() == ["-a", "b"]  # a copy
