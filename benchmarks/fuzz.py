@@ -18,6 +18,17 @@ The mutations (:func:`mutate`):
   or inside a ping's 256-byte header (the first ping's or a random ping's), with
   random bytes or extreme values (0x00, 0xff, 0x7f).
 
+Besides the random mutations, :data:`HEADER_CASES` rewrites every ping of each
+source with plausible-looking but wrong header values (:func:`header_cases`): slant
+ranges of 10 km, 30 km and 1e7 m with a TimeDelay that keeps the samples on the
+last few metres (a 2 MB file that once asked preprocessing for 5 GB), the same with
+pings slow enough for the range, sample counts larger than the packets, the full
+sound speed where XTF stores half, duplicated, whole-second, equal and reversed ping
+times, and an altitude of 0 on every ping. Each is opened, preprocessed and searched
+for contacts in the worker and must end as its table entry says: a clear error
+(``"error"``) or a leg that opens with a repair warning (``"warning"``), never a
+crash or a hang, with the worker's peak RSS printed after each.
+
 The test ``tests/test_fuzz.py`` uses the same functions on a few files and also
 feeds fuzzed files to ``mlo run`` in one batch with good legs.
 """
@@ -26,7 +37,9 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import re
+import resource
 import shutil
+import struct
 import tempfile
 import time
 import traceback
@@ -102,6 +115,173 @@ def mutate(data: bytes, kind: str, rng: np.random.Generator) -> bytes:
     return bytes(buf)
 
 
+def rewrite_pings(data: bytes, *, ping: Any = None, chan: Any = None) -> bytes:
+    """A copy of an XTF file's bytes with its sonar ping headers edited in place.
+
+    ``ping(i, header)`` and ``chan(i, c, channel_header)`` are called for the i-th sonar
+    ping (and its c-th channel) with numpy records (``mlo.io.xtf.PING_HEADER_DTYPE``,
+    ``PING_CHAN_DTYPE``) that write through to the copy.
+    """
+    import ctypes
+
+    import pyxtf
+
+    from mlo.io.xtf import PING_CHAN_DTYPE, PING_CHAN_SIZE, PING_HEADER_DTYPE
+
+    buf = bytearray(data)
+    info_at = pyxtf.XTFFileHeader.ChanInfo.offset
+    info_size = ctypes.sizeof(pyxtf.XTFChanInfo)
+    bps_at = pyxtf.XTFChanInfo.BytesPerSample.offset
+    pos, i = FILE_HEADER_BYTES, 0
+    while pos + 14 <= len(buf):
+        _magic, kind, _sub, n_chans, n_bytes = struct.unpack_from("<HBBH4xI", buf, pos)
+        if n_bytes < 14:
+            break
+        if kind == 0:  # sonar
+            if ping is not None:
+                ping(i, np.ndarray((), PING_HEADER_DTYPE, buffer=buf, offset=pos))
+            off = pos + PING_HEADER_BYTES
+            for c in range(n_chans):
+                header = np.ndarray((), PING_CHAN_DTYPE, buffer=buf, offset=off)
+                number, n_samples = int(header["ChannelNumber"]), int(header["NumSamples"])
+                bps = buf[info_at + number * info_size + bps_at] if number < 6 else 0
+                if chan is not None:
+                    chan(i, c, header)
+                off += PING_CHAN_SIZE + n_samples * bps
+            i += 1
+        pos += n_bytes
+    return bytes(buf)
+
+
+_TIME_FIELDS = ("Year", "Month", "Day", "Hour", "Minute", "Second", "HSeconds")
+
+
+def _ping_times(data: bytes) -> np.ndarray:
+    """datetime64[ns] of every sonar ping (Year..HSeconds)."""
+    fields: list[tuple[int, ...]] = []
+    rewrite_pings(data, ping=lambda _i, h: fields.append(tuple(int(h[k]) for k in _TIME_FIELDS)))
+    out = []
+    for y, mo, d, hh, mi, ss, cs in fields:
+        day = np.datetime64(f"{y:04d}-{mo:02d}-{d:02d}", "ns")
+        out.append(day + np.timedelta64(((hh * 60 + mi) * 60 + ss) * 100 + cs, "10ms"))
+    return np.array(out, dtype="datetime64[ns]")
+
+
+def _set_time(header: np.ndarray, t: np.datetime64) -> None:
+    moment = t.astype("datetime64[us]").item()
+    values = (
+        moment.year,
+        moment.month,
+        moment.day,
+        moment.hour,
+        moment.minute,
+        moment.second,
+        moment.microsecond // 10_000,
+    )
+    for name, value in zip(_TIME_FIELDS, values, strict=True):
+        header[name] = value
+
+
+def _far_range(slant_range: float, window_m: float | None):
+    """A channel-header edit: SlantRange ``slant_range``, TimeDelay keeping ``window_m``."""
+
+    def chan(_i: int, _c: int, header: np.ndarray) -> None:
+        old = float(header["SlantRange"])
+        header["SlantRange"] = slant_range
+        width = old if window_m is None else window_m
+        header["TimeDelay"] = 2.0 * (slant_range - width) / 1500.0
+
+    return chan
+
+
+def _with_times(times: np.ndarray):
+    return lambda i, header: _set_time(header, times[i])
+
+
+#: name -> (what the headers claim, the outcome required: "error" or "warning").
+HEADER_CASES: dict[str, tuple[str, str]] = {
+    "range_10km": ("SlantRange 10 km, TimeDelay keeping the recorded window", "error"),
+    "range_30km": ("SlantRange 30 km, TimeDelay keeping the recorded window", "error"),
+    "range_1e7m": ("SlantRange 1e7 m, TimeDelay keeping the recorded window", "error"),
+    "range_10km_no_delay": ("SlantRange 10 km, TimeDelay 0", "error"),
+    "range_10km_slow_pings": ("SlantRange 10 km (last 30 m recorded), pings 14 s apart", "error"),
+    "samples_huge": ("NumSamples 2**31 on every channel", "error"),
+    "sound_full": ("SoundVelocity 1500 (the full speed; XTF stores half)", "error"),
+    "times_duplicated": ("every second ping repeats the time of the one before", "warning"),
+    "times_whole_seconds": ("HSeconds 0 on every ping", "warning"),
+    "times_equal": ("every ping at the same time", "error"),
+    "times_reversed": ("ping times in reverse order", "error"),
+    "altitude_zero": ("SensorPrimaryAltitude 0 on every ping", "warning"),
+}
+
+
+def header_cases(data: bytes) -> dict[str, bytes]:
+    """The files of :data:`HEADER_CASES` made from one good XTF file's bytes."""
+    times = _ping_times(data)
+    n = times.size
+    pairs = times[np.arange(n) // 2 * 2]
+    whole = times.astype("datetime64[s]").astype("datetime64[ns]")
+    slow = times[0] + np.arange(n) * np.timedelta64(14, "s")
+
+    def set_field(name: str, value: float):
+        def edit(_i: int, header: np.ndarray) -> None:
+            header[name] = value
+
+        return edit
+
+    def samples(_i: int, _c: int, header: np.ndarray) -> None:
+        header["NumSamples"] = 2**31
+
+    out = {
+        "range_10km": rewrite_pings(data, chan=_far_range(1e4, None)),
+        "range_30km": rewrite_pings(data, chan=_far_range(3e4, None)),
+        "range_1e7m": rewrite_pings(data, chan=_far_range(1e7, None)),
+        "range_10km_no_delay": rewrite_pings(
+            data, chan=lambda _i, _c, h: h.__setitem__("SlantRange", 1e4)
+        ),
+        "range_10km_slow_pings": rewrite_pings(
+            data, ping=_with_times(slow), chan=_far_range(1e4, 30.0)
+        ),
+        "samples_huge": rewrite_pings(data, chan=samples),
+        "sound_full": rewrite_pings(data, ping=set_field("SoundVelocity", 1500.0)),
+        "times_duplicated": rewrite_pings(data, ping=_with_times(pairs)),
+        "times_whole_seconds": rewrite_pings(data, ping=_with_times(whole)),
+        "times_equal": rewrite_pings(data, ping=_with_times(np.full(n, times[n // 2]))),
+        "times_reversed": rewrite_pings(data, ping=_with_times(times[::-1])),
+        "altitude_zero": rewrite_pings(data, ping=set_field("SensorPrimaryAltitude", 0.0)),
+    }
+    assert set(out) == set(HEADER_CASES)
+    return out
+
+
+def run_header_cases(
+    sources: dict[str, bytes], folder: Path, runner: Runner
+) -> list[tuple[str, str, str, str, str, float, bool]]:
+    """Every :data:`HEADER_CASES` file of every source through open, preprocess, detection.
+
+    Returns
+    -------
+    list of (source, case, expected, status, message, peak RSS MB, as expected)
+        ``status`` as :meth:`Runner.run`, with "ok" split into "warning" (the leg
+        opened with a repair warning) and "ok"; the peak RSS is the worker's
+        high-water mark after the case.
+    """
+    rows = []
+    for src in sorted(sources):
+        for case, data in header_cases(sources[src]).items():
+            path = folder / f"header_{src}_{case}.xtf"
+            path.write_bytes(data)
+            status, kind, message, _sec = runner.run(path, downstream=True)
+            if status == "ok":
+                status = "warning" if "warn:" in message else "ok"
+            expected = HEADER_CASES[case][1]
+            good = status == expected and (status != "error" or path.name in message)
+            text = f"{kind}: {message}" if kind else message
+            rows.append((src, case, expected, status, text, runner.last_peak_mb, good))
+            path.unlink()
+    return rows
+
+
 def simulated_leg_bytes(folder: Path) -> Path:
     """A small simulated leg written as XTF (a 30 m line with two objects)."""
     import dataclasses
@@ -129,7 +309,8 @@ def open_and_read(path: str, *, downstream: bool = False) -> tuple[str, str, str
     Returns
     -------
     (status, type, message)
-        status "ok" (a valid Leg, finite intensity), "error" (an
+        status "ok" (a valid Leg, finite intensity; message: its open warnings, each
+        prefixed "warn: ", and with ``downstream`` the contacts found), "error" (an
         :class:`~mlo.errors.MLOError`) or "crash" (any other exception, message with the
         traceback's last lines; or a returned leg that fails :func:`mlo.leg.validate_leg`
         or has non-finite intensity).
@@ -152,6 +333,7 @@ def open_and_read(path: str, *, downstream: bool = False) -> tuple[str, str, str
             validate_leg(leg)
         except LegValidationError as exc:  # open_xtf must never return an invalid Leg
             return "crash", "InvalidLeg", str(exc)
+        notes = [f"warn: {w}" for w in str(leg.attrs.get("open_warnings", "")).split("\n") if w]
         if downstream:
             from mlo.extract import find_contacts
             from mlo.preprocess import preprocess
@@ -159,8 +341,8 @@ def open_and_read(path: str, *, downstream: bool = False) -> tuple[str, str, str
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 contacts = find_contacts(preprocess(leg).load())
-            return "ok", "", f"{len(contacts)} contacts"
-        return "ok", "", ""
+            notes.append(f"{len(contacts)} contacts")
+        return "ok", "", " | ".join(notes)
     except MLOError as exc:
         return "error", type(exc).__name__, str(exc)
     except Exception as exc:  # anything else is a crash: the benchmark counts it
@@ -168,12 +350,16 @@ def open_and_read(path: str, *, downstream: bool = False) -> tuple[str, str, str
         return "crash", type(exc).__name__, f"{exc} | " + " | ".join(tb[-3:])
 
 
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
 def _worker(conn: Any) -> None:
     while True:
         job = conn.recv()
         if job is None:
             return
-        conn.send(open_and_read(job[0], downstream=job[1]))
+        conn.send((*open_and_read(job[0], downstream=job[1]), _peak_rss_mb()))
 
 
 class Runner:
@@ -183,10 +369,17 @@ class Runner:
     ----------
     timeout_s : float
         Time limit per file, seconds.
+
+    Attributes
+    ----------
+    last_peak_mb : float
+        The worker's peak RSS (its high-water mark, MB) after the last file; NaN
+        when the worker died or hung.
     """
 
     def __init__(self, *, timeout_s: float = 30.0) -> None:
         self.timeout_s = timeout_s
+        self.last_peak_mb = float("nan")
         self._ctx = mp.get_context("spawn")
         self._proc: Any = None
         self._conn: Any = None
@@ -215,13 +408,14 @@ class Runner:
                 return "hang", "Startup", "worker did not start", 120.0
             self._conn.recv()
         t0 = time.perf_counter()
+        self.last_peak_mb = float("nan")
         self._conn.send((str(path), downstream))
         try:
             ready = self._conn.poll(self.timeout_s)
             if not ready:
                 self._stop()
                 return "hang", "Timeout", f"no answer in {self.timeout_s} s", self.timeout_s
-            status, kind, message = self._conn.recv()
+            status, kind, message, self.last_peak_mb = self._conn.recv()
         except (EOFError, ConnectionError):
             code = self._proc.exitcode if self._proc is not None else None
             self._stop()
@@ -343,6 +537,7 @@ def main(quick: bool = False) -> None:
                 for p in [q for s_, q in opened if s_ == src][: limit[src]]
             ]
             runner.timeout_s = 2 * timeout
+            header_rows = run_header_cases(sources, folder, runner)
             for path in chosen:
                 status, kind, message, sec = runner.run(path, downstream=True)
                 down[status] += 1
@@ -378,6 +573,19 @@ def main(quick: bool = False) -> None:
     )
     for k, v in down_kinds.most_common():
         print(f"    {v:4d}  {k}")
+    n_good = sum(row[-1] for row in header_rows)
+    print(
+        f"  plausible-looking wrong headers (every ping rewritten), open + preprocess + "
+        f"find_contacts: {len(header_rows)} files, {n_good} as required (a clear error or a "
+        f"repair warning), peak worker RSS {max(row[5] for row in header_rows):.0f} MB"
+    )
+    for src, case, expected, status, message, peak, good in header_rows:
+        flag = "" if good else "  <-- NOT AS REQUIRED"
+        problem = re.sub(r"\S*header_\w+\.xtf: ", "", message)  # the file's name
+        print(
+            f"    {src:10s} {case:22s} want {expected:7s} got {status:7s} {peak:6.0f} MB  "
+            f"{problem[:120]}{flag}"
+        )
     print(
         "  files cut exactly at a packet boundary (valid short XTF): open, preprocess, "
         "find_contacts"

@@ -5,7 +5,11 @@ Fuzzed copies (fixed seed) of the real Scotsman leg and of a small simulated leg
 :class:`~mlo.errors.MLOError` naming the file, within a time limit, in a worker
 process (:class:`benchmarks.fuzz.Runner`); and ``mlo run`` over all of them in one
 batch with two good legs reports every bad file in the summary by name while the
-good legs still give their targets. ``python -m benchmarks fuzz`` tries many more.
+good legs still give their targets. Plausible-looking but wrong headers on every
+ping (:data:`benchmarks.fuzz.HEADER_CASES`: slant ranges of 10 km to 1e7 m, duplicated
+or whole-second times, no altitude, ...) each give a clear error or a repair warning
+through preprocessing and detection, in bounded memory. ``python -m benchmarks fuzz``
+tries many more.
 """
 
 from __future__ import annotations
@@ -18,7 +22,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmarks.fuzz import MUTATIONS, Runner, mutate, open_and_read, packet_offsets
+from benchmarks.fuzz import (
+    HEADER_CASES,
+    MUTATIONS,
+    Runner,
+    mutate,
+    open_and_read,
+    packet_offsets,
+    run_header_cases,
+)
 from pipeline.cli import main
 
 TIME_LIMIT_S = 20.0
@@ -172,3 +184,23 @@ def test_a_file_cut_at_a_packet_boundary_runs(good_legs, tmp_path):
     assert status == {"leg_01": "ok", "short": "ok"}, summary["failures"]
     short = next(leg for leg in summary["legs"] if leg["leg_id"] == "short")
     assert short["n_pings"] == 12
+
+
+def test_plausible_but_wrong_headers_give_an_error_or_a_warning(good_legs, scotsman_xtf, tmp_path):
+    """Regression: a 10 km SlantRange (TimeDelay keeping 30 m of samples) asked for 5 GB."""
+    shutil.copy(scotsman_xtf, tmp_path / "scotsman.xtf")  # never touch ../shared
+    sources = {
+        "scotsman": (tmp_path / "scotsman.xtf").read_bytes(),
+        "sim": (good_legs[0] / "leg_00.xtf").read_bytes(),
+    }
+    runner = Runner(timeout_s=3 * TIME_LIMIT_S)
+    try:
+        rows = run_header_cases(sources, tmp_path, runner)
+    finally:
+        runner.close()
+    assert len(rows) == 2 * len(HEADER_CASES)
+    for src, case, expected, status, message, peak_mb, good in rows:
+        assert good, f"{src} {case}: wanted {expected}, got {status}: {message}"
+        assert peak_mb < 1024, f"{src} {case}: worker peak RSS {peak_mb:.0f} MB"
+        if status == "warning":
+            assert "contacts" in message  # preprocessed and searched too

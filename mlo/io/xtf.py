@@ -693,17 +693,18 @@ def _repair_times(time: np.ndarray, headers: np.ndarray, path: Path) -> tuple[np
         return time, 0, ""
     starts = np.flatnonzero(np.r_[True, np.diff(t) != 0])  # first ping of each run of equal times
     good_idx = starts[_longest_increasing(t[starts])]
-    if good_idx.size < 2:
+    if starts.size == 1:
         msg = (
             f"every one of the {n} sonar pings has the same time ({time[0]}): the ping "
             "interval cannot be known, so neither the along-track spacing nor the navigation "
             "can be"
         )
         raise XTFFormatError(msg, path=path)
-    if good_idx.size < 0.5 * starts.size:
+    if good_idx.size < max(2, 0.5 * starts.size):
         msg = (
-            f"ping times out of order: only {good_idx.size} of the {starts.size} distinct ping "
-            f"times (of {n} pings) are in increasing order; the times cannot be repaired"
+            f"ping times out of order: the longest increasing sequence of them holds only "
+            f"{good_idx.size} of the {starts.size} times the {n} pings carry (a run of equal "
+            "times counted once); the times cannot be repaired"
         )
         raise XTFFormatError(msg, path=path)
     numbers = headers["PingNumber"].astype(np.int64)

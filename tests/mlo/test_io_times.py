@@ -80,8 +80,13 @@ def test_times_that_cannot_be_repaired(tmp_path):
         open_xtf(same)
     shuffled = np.random.default_rng(1).permutation(CLEAN_CS)
     scrambled = raw_xtf(tmp_path / "x.xtf", n_pings=N, times_cs=shuffled)
-    with pytest.raises(XTFFormatError, match=r"x\.xtf: ping times out of order: only \d+ of"):
+    with pytest.raises(
+        XTFFormatError, match=r"x\.xtf: ping times out of order: .* holds only \d+ of the 40"
+    ):
         open_xtf(scrambled)
+    backwards = raw_xtf(tmp_path / "r.xtf", n_pings=N, times_cs=CLEAN_CS[::-1])
+    with pytest.raises(XTFFormatError, match=r"r\.xtf: ping times out of order: .* only 1 of"):
+        open_xtf(backwards)
 
 
 def test_good_times_are_left_alone(tmp_path):
