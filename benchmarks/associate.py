@@ -19,9 +19,9 @@ uniformly in 20 x 20 m, all within about one gate (7.9 m) of each other: time
 and peak memory (resident, above the process's before the call) of
 ``associate(..., refine=True)``, the candidate pairs kept and the targets. At
 commit 0df65a2 (every pair within the gate, ~15 million, in a networkx graph)
-10,000 took 125 s and 5 GB; with ``max_per_leg`` (each contact's 8 nearest per
-other leg) a few seconds and under 100 MB. ``python -m benchmarks associate
-[--quick]``.
+10,000 took 158 s and 7 GB (maximum resident); with ``max_per_leg`` (each
+contact's 8 nearest per other leg, 338,000 pairs) 4.5 s and +44 MiB.
+``python -m benchmarks associate [--quick]``.
 """
 
 from __future__ import annotations

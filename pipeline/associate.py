@@ -16,14 +16,16 @@ at most one contact per leg and a diameter within the gate.
 
 Dense clusters. Without the ``max_per_leg`` bound the candidate pairs of n
 contacts packed within one gate number ~n^2 / 2 (10,000 contacts in 20 x 20 m:
-15 million pairs, 125 s and 5 GB, mostly the graph and the Python sort of its
-edges). With it each contact contributes at most ``max_per_leg`` pairs per other
-leg, its nearest views of that leg, so E <= n (L - 1) max_per_leg for L legs
-whatever the density. The grouping is unchanged wherever no contact has more
-than ``max_per_leg`` contacts of one other leg within the gate (a pair is dropped
-only when neither contact is among the other's ``max_per_leg`` nearest of its
-leg); that is every contact of a survey of separate objects (the benchmark's
-100,000 contacts, 15 % of their objects 2-9 m from another, have at most 5). In
+15 million pairs, 158 s and 7 GB at commit 0df65a2, mostly the networkx graph
+and the Python sort of its edges). With it each contact brings at most
+``max_per_leg`` pairs per other leg, its nearest views of that leg, so
+E <= n (L - 1) max_per_leg for L legs whatever the density. The grouping is
+unchanged wherever no contact has more than ``max_per_leg`` contacts of one
+other leg within the gate (a pair is dropped only when neither contact is among
+the other's ``max_per_leg`` nearest of its leg); that is every contact of a
+survey of separate objects (in the benchmark's surveys of 10,000 to 100,000
+contacts, 15 % of their objects 2-9 m from another, a contact has at most 7
+contacts of one other leg within the 8.6 m gate). In
 a denser cluster the greedy split, which pairs nearest views first, would only
 reach a farther view of a leg after the nearer ones had been taken by other
 groups; there such views stay apart, so targets are smaller (more of them),
@@ -64,7 +66,7 @@ __all__ = [
 
 #: Default ``max_per_leg`` of :func:`candidate_pairs`: the nearest contacts of each
 #: other leg a contact is paired with. Above the largest count of one leg's contacts
-#: within the gate of a contact in a survey of separate objects (5 on the benchmark),
+#: within the gate of a contact in a survey of separate objects (7 on the benchmark),
 #: so only clusters denser than the gate can resolve are affected.
 MAX_PER_LEG: int = 8
 
@@ -587,8 +589,9 @@ def associate(
     -----
     O(n log n) for a fixed number of legs at any contact density, memory O(n L
     max_per_leg) for L legs (see the module docstring; 10,000 contacts of 8 legs in
-    20 x 20 m take seconds and a few hundred MB, not minutes and 5 GB); the
-    refinement runs the association up to ``max_rounds + 1`` times.
+    20 x 20 m take 4.5 s and 44 MiB more than the process held before, where every
+    pair within the gate took 158 s and 7 GB); the refinement runs the association
+    up to ``max_rounds + 1`` times.
     """
     xy, leg_codes = _validate(x, y, leg, gate_m)
     max_per_leg = _check_max_per_leg(max_per_leg)
