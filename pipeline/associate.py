@@ -33,8 +33,9 @@ each still one contact per leg within the gate: the objects are closer together
 than the navigation error and cannot be told apart by position anyway.
 
 Complexity, for n contacts of L legs and E candidate pairs: one KD-tree per leg,
-O(n log n) to build; the gating queries O(n' (log n + max_per_leg)) for the n' <=
-n (L - 1) contacts inside the bounding box (grown by the gate) of another leg;
+O(n log n) to build; a vectorised bounding-box test per leg, O(n L); the gating
+queries O(n' (log n + max_per_leg)) for the n' <= n (L - 1) contacts inside the
+bounding box (grown by the gate) of another leg;
 the components O(n + E); the split O(E_c log E_c + E_c s^2) over the E_c edges of
 the over-merged components, groups of at most s (<= L) contacts. Memory O(n + E).
 So association is O(n log n) for a fixed number of legs, at any contact density.
