@@ -7,6 +7,9 @@ same survey: the simulation's parameters are recorded in ``OUT/legs/survey.json`
 ``mlo run`` would; :func:`pipeline.evaluate.score_run` scores the outputs against
 the truth, fused targets against single views, and the score goes to
 ``OUT/score.json``.
+
+The options and ``OUT`` are checked before the simulation, and ``OUT`` is locked
+(:class:`pipeline.outdir.RunLock`) from the simulation to the score.
 """
 
 from __future__ import annotations
@@ -19,7 +22,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pipeline.commands.run import add_execution_arguments, config_from_args, execute
+from pipeline.commands.run import (
+    add_execution_arguments,
+    check_execution_options,
+    config_from_args,
+    execute,
+)
+from pipeline.outdir import RunLock
 
 __all__ = ["QUALITY_BARS", "add_arguments", "quality_lines", "run", "simulated_survey"]
 
@@ -120,12 +129,18 @@ def quality_lines(score: dict[str, Any]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate (or reuse) the survey, run the pipeline, print the score; 0 if every leg ran."""
-    from pipeline.evaluate import format_score, score_run
-
     if args.print_config:
         print(config_from_args(args).to_toml(), end="")
         return 0
     out: Path = args.out
+    check_execution_options(args, out)  # before the simulation, not after it
+    with RunLock(out):
+        return _simulate_run_score(args, out)
+
+
+def _simulate_run_score(args: argparse.Namespace, out: Path) -> int:
+    from pipeline.evaluate import format_score, score_run
+
     start = time.perf_counter()
     paths, truth_path, reused = simulated_survey(out / "legs", seed=args.seed, legs=args.legs)
     if reused:

@@ -3,23 +3,56 @@
 Exit status: 0 when every leg completed, 1 when some legs failed (the others'
 results are written and the failures are listed in ``summary.json``), 2 on bad
 arguments or inputs.
+
+Everything that can be checked is checked before any work (:func:`check_execution_options`):
+the configuration, the scheduler (a ``tcp://`` address must answer), the output
+and cache folders (they must be folders this process can write into), and no
+other run may be writing into the output folder (:class:`pipeline.outdir.RunLock`).
+``--workers`` is lowered to what the machine and the survey can use (:func:`cap_workers`).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import socket
+import struct
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
+from urllib.parse import urlsplit
 
-from mlo.errors import ConfigError
+from mlo.errors import ConfigError, MLOError
+from pipeline.outdir import RunLock, check_out_dir
 
 if TYPE_CHECKING:  # imported lazily at run time, so that 'mlo --help' stays fast
     from pipeline.config import PipelineConfig
     from pipeline.report import RunSummary
 
-__all__ = ["add_arguments", "add_execution_arguments", "config_from_args", "execute", "run"]
+__all__ = [
+    "DEFAULT_SCHEDULER_PORT",
+    "SCHEDULER_PROBE_TIMEOUT",
+    "WORKER_MEMORY_BYTES",
+    "add_arguments",
+    "add_execution_arguments",
+    "cap_workers",
+    "check_execution_options",
+    "check_scheduler_reachable",
+    "config_from_args",
+    "execute",
+    "run",
+]
+
+#: Memory set aside per worker process by :func:`cap_workers`: a worker holds one
+#: leg at a time; a simulated 2-leg survey peaks at 0.27 GB in one process
+#: (``--scheduler synchronous``), a real leg of a few thousand pings at a few times that.
+WORKER_MEMORY_BYTES = 1 << 30
+
+#: Seconds :func:`check_scheduler_reachable` waits for a scheduler to accept a connection.
+SCHEDULER_PROBE_TIMEOUT = 3.0
+
+#: The port of ``tcp://HOST`` without one (``distributed``'s default scheduler port).
+DEFAULT_SCHEDULER_PORT = 8786
 
 
 def add_execution_arguments(parser: argparse.ArgumentParser) -> None:
@@ -85,9 +118,185 @@ def config_from_args(args: argparse.Namespace) -> PipelineConfig:
     return config
 
 
-def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummary:
-    """Run the survey as the options say; print and return the RunSummary."""
-    from pipeline.graph import check_scheduler, expand_inputs, run_survey
+def _cpu_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask where there is one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to new processes, or None when unknown."""
+    try:
+        import psutil
+    except ImportError:
+        pass
+    else:
+        return int(psutil.virtual_memory().available)
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def cap_workers(
+    requested: int,
+    n_legs: int,
+    *,
+    cores: int | None = None,
+    available_bytes: int | None = None,
+    worker_bytes: int = WORKER_MEMORY_BYTES,
+) -> tuple[int, str | None]:
+    """The number of local worker processes to start for ``--workers requested``.
+
+    At most one per CPU core this process may use, one per leg (a leg is one
+    task: a worker more has nothing to do) and one per ``worker_bytes`` of
+    available memory; never fewer than one.
+
+    Parameters
+    ----------
+    requested : int
+        ``--workers``, >= 1.
+    n_legs : int
+        Legs in the survey.
+    cores : int, optional
+        CPU cores to allow for; default those of this process's affinity mask
+        (``os.sched_getaffinity``), else ``os.cpu_count()``.
+    available_bytes : int, optional
+        Available memory; default psutil's ``virtual_memory().available``, else
+        ``MemAvailable`` of ``/proc/meminfo``; no memory limit when neither is known.
+    worker_bytes : int, default WORKER_MEMORY_BYTES
+        Memory to set aside per worker.
+
+    Returns
+    -------
+    n : int
+        Workers to start, ``1 <= n <= requested``.
+    reason : str or None
+        Why ``n < requested``: the limits that set ``n`` (e.g. ``"2 CPU cores"``,
+        ``"1 CPU core, 1 leg"``); None when the request stands.
+    """
+    cores = _cpu_cores() if cores is None else cores
+    available_bytes = _available_memory() if available_bytes is None else available_bytes
+    limits = [(max(1, cores), _plural(cores, "CPU core")), (max(1, n_legs), _plural(n_legs, "leg"))]
+    if available_bytes is not None:
+        by_memory = max(1, available_bytes // worker_bytes)
+        limits.append(
+            (
+                by_memory,
+                f"{available_bytes / 2**30:.1f} GiB of memory available "
+                f"for {worker_bytes / 2**30:g} GiB per worker",
+            )
+        )
+    n = min([requested] + [limit for limit, _ in limits])
+    if n >= requested:
+        return requested, None
+    return n, ", ".join(why for limit, why in limits if limit == n)
+
+
+def check_scheduler_reachable(address: str, *, timeout: float = SCHEDULER_PROBE_TIMEOUT) -> None:
+    """Refuse a ``tcp://HOST:PORT`` scheduler address where no dask scheduler answers.
+
+    A plain TCP connection, closed again at once (no dask client): nothing
+    listening, an unknown host or no answer fail within ``timeout`` seconds
+    rather than after ``distributed``'s 30 s connect timeout. A dask server sends
+    its handshake as soon as it accepts a connection (``distributed.comm``: an
+    8-byte frame length, then the frames), so a service that accepts but sends
+    nothing, closes, or sends something else (a web server, the scheduler's
+    dashboard port) is refused too: a dask client would wait on it forever or
+    fail on its bytes. Addresses of other protocols (``tls://``, ``inproc://``,
+    ...) are not probed.
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://HOST:PORT`` (``tcp://HOST`` means port 8786, distributed's default).
+    timeout : float, default SCHEDULER_PROBE_TIMEOUT
+        Seconds to wait for the connection, and again for the handshake.
+
+    Raises
+    ------
+    ConfigError
+        When the address has no host or a port that is not a number.
+    MLOError
+        ``cannot reach the dask scheduler at ADDRESS (why)``: connection refused,
+        no answer, unknown host, unreachable network; or ``no dask scheduler
+        answers at ADDRESS (why)``: something else listens there.
+    """
+    parts = urlsplit(address)
+    if parts.scheme != "tcp":
+        return
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host = port = None
+    if not host or (port is None and parts.netloc.endswith(":")):
+        msg = f"a scheduler address is 'tcp://HOST:PORT', got {address!r}"
+        raise ConfigError(msg)
+    port = DEFAULT_SCHEDULER_PORT if port is None else port
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            not_dask = _dask_handshake_problem(sock, timeout)
+    except ConnectionRefusedError:
+        why = "connection refused"
+    except TimeoutError:
+        why = f"no answer within {timeout:g} s"
+    except socket.gaierror:
+        why = f"unknown host {host!r}"
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+    else:
+        if not_dask is None:
+            return
+        msg = f"no dask scheduler answers at {address} ({not_dask})"
+        raise MLOError(msg)
+    msg = f"cannot reach the dask scheduler at {address} ({why})"
+    raise MLOError(msg)
+
+
+def _dask_handshake_problem(sock: socket.socket, timeout: float) -> str | None:
+    """Why what answers on ``sock`` is not a dask server, or None when it looks like one."""
+    sock.settimeout(timeout)
+    head = b""
+    try:
+        while len(head) < 8:
+            chunk = sock.recv(8 - len(head))
+            if not chunk:
+                return "it accepted the connection and closed it"
+            head += chunk
+    except TimeoutError:
+        return f"it accepted the connection but sent no dask handshake within {timeout:g} s"
+    (n_bytes,) = struct.unpack("Q", head)  # distributed.comm.tcp: native-order uint64
+    if not 0 < n_bytes < 1 << 24:  # a handshake is a few hundred bytes
+        return (
+            "it accepted the connection but does not speak dask's protocol; "
+            f"a scheduler's default port is {DEFAULT_SCHEDULER_PORT}"
+        )
+    return None
+
+
+def check_execution_options(args: argparse.Namespace, out: Path) -> PipelineConfig:
+    """Check the execution options before any work; return the PipelineConfig.
+
+    The configuration, ``--workers`` (>= 1), ``--scheduler`` (a known name, or an
+    address that answers: :func:`check_scheduler_reachable`), then the output
+    folder and, when caching is on, the cache folder (each created if absent and
+    proven writable: :func:`pipeline.outdir.check_out_dir`).
+
+    Raises
+    ------
+    MLOError
+        On the first problem found (:class:`~mlo.errors.ConfigError` for a bad option).
+    """
+    from pipeline.graph import check_scheduler
 
     config = config_from_args(args)
     workers, scheduler = args.workers, args.scheduler
@@ -98,20 +307,49 @@ def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummar
         check_scheduler(workers, scheduler)
     except ValueError as exc:  # an unknown scheduler name
         raise ConfigError(str(exc)) from None
+    if isinstance(scheduler, str) and "://" in scheduler:
+        check_scheduler_reachable(scheduler)
+    check_out_dir(out)
+    if config.cache.enabled:
+        cache_dir = out / ".cache" if args.cache_dir is None else args.cache_dir
+        check_out_dir(cache_dir, what="cache folder")
+    return config
+
+
+def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummary:
+    """Run the survey as the options say; print and return the RunSummary.
+
+    The inputs and options are checked first (:func:`check_execution_options`),
+    then ``out`` is locked (:class:`pipeline.outdir.RunLock`) for the whole run.
+    """
+    from pipeline.graph import expand_inputs, run_survey
+
     legs = expand_inputs(paths)
+    config = check_execution_options(args, out)
+    workers, scheduler = args.workers, args.scheduler
     if workers is None and scheduler is None:
         workers = max(1, min(os.cpu_count() or 1, len(legs)))
-    how = f"{workers} local worker(s)" if scheduler is None else f"scheduler {scheduler}"
-    print(f"mlo: {len(legs)} leg(s) -> {out} on {how}", flush=True)
-    summary = run_survey(
-        legs,
-        out,
-        config,
-        workers=workers,
-        scheduler=scheduler,
-        cache_dir=args.cache_dir,
-        progress=not args.no_progress and sys.stdout.isatty(),
-    )
+    elif workers is not None:
+        capped, reason = cap_workers(workers, len(legs))
+        if reason is not None:
+            print(
+                f"mlo {args.command}: warning: --workers {workers} lowered to {capped} ({reason})",
+                file=sys.stderr,
+                flush=True,
+            )
+        workers = capped
+    with RunLock(out):
+        how = f"{workers} local worker(s)" if scheduler is None else f"scheduler {scheduler}"
+        print(f"mlo: {len(legs)} leg(s) -> {out} on {how}", flush=True)
+        summary = run_survey(
+            legs,
+            out,
+            config,
+            workers=workers,
+            scheduler=scheduler,
+            cache_dir=args.cache_dir,
+            progress=not args.no_progress and sys.stdout.isatty(),
+        )
     print(summary.format())
     print(f"outputs in {out}: " + ", ".join(sorted(summary.outputs)) + ", summary.json")
     return summary
