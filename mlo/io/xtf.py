@@ -39,6 +39,20 @@ Conventions applied (each recorded in the returned attrs):
 - ``attrs["layback_m"]`` is the median of the ping headers' ``Layback`` (0 when the
   file does not record one); positions are those in the file (sensor position when
   recorded, else ship position: ``attrs["nav_source"]``), with no layback applied.
+- Ping times that repeat the ping before (duplicated stamps; whole-second times,
+  HSeconds 0, with several pings per second) or go out of time order are re-timed
+  by linear interpolation in PingNumber between the nearest good times, with a
+  :class:`NavigationRepairWarning` (``attrs["pings_retimed"]``, ``attrs["retiming"]``);
+  times that cannot be repaired (all equal, mostly out of order) are refused.
+- A recorded altitude of 0 (or below) on every ping is missing: the altitude of the
+  sonar's first bottom return stands in for it, with a warning
+  (``attrs["altitude_source"]``, coordinate ``altitude_recorded``); with no return
+  in the data, :class:`NavigationError`.
+- Header values that size the leg's arrays are checked against physical bounds
+  (:data:`SOUND_SPEED_LIMITS_M_S`, :data:`MAX_SLANT_RANGE_M`, the ping interval,
+  :data:`MIN_RANGE_WINDOW_FRACTION`, :data:`MAX_SAMPLES_PER_CHANNEL`), and the
+  leg's working set (:mod:`mlo.io.budget`) against ``max_leg_bytes``, before
+  anything is read.
 """
 
 from __future__ import annotations
@@ -1002,9 +1016,12 @@ def _altitude_from_bottom_track(
     """
     recorded = np.asarray(ds["altitude"].values, dtype=np.float64)
     what = "0" if np.all(in_file == 0) else "0 or negative"
-    track = track_bottom(ds)
+    try:
+        values = track_bottom(ds).values
+    except ValueError:  # a slant range shorter than track_bottom's min_range_m
+        values = np.zeros(recorded.shape)
     # track_bottom keeps the recorded altitude (0) where it finds no return
-    found = np.isfinite(track.values) & (track.values > 0)
+    found = np.isfinite(values) & (values > 0)
     n = found.size
     n_found = int(np.count_nonzero(found))
     if n_found == 0:
@@ -1016,7 +1033,7 @@ def _altitude_from_bottom_track(
         )
         raise NavigationError(msg, path=path)
     pings = np.arange(n, dtype=np.float64)
-    altitude = np.interp(pings, pings[found], track.values[found])
+    altitude = np.interp(pings, pings[found], values[found])
     ds = ds.assign_coords(
         altitude_recorded=("ping", recorded, dict(ds["altitude"].attrs)),
         altitude=(
