@@ -139,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _simulate_run_score(args: argparse.Namespace, out: Path) -> int:
+    """The demo's work, once its options are checked and ``out`` is locked."""
     from pipeline.evaluate import format_score, score_run
 
     start = time.perf_counter()
