@@ -206,7 +206,7 @@ HEADER_CASES: dict[str, tuple[str, str]] = {
     "range_10km_no_delay": ("SlantRange 10 km, TimeDelay 0", "error"),
     "range_10km_slow_pings": ("SlantRange 10 km (last 30 m recorded), pings 14 s apart", "error"),
     "samples_huge": ("NumSamples 2**31 on every channel", "error"),
-    "sound_full": ("SoundVelocity 1500 (the full speed; XTF stores half)", "error"),
+    "sound_full": ("SoundVelocity 1500 (the full speed; XTF stores half)", "warning"),
     "times_duplicated": ("every second ping repeats the time of the one before", "warning"),
     "times_whole_seconds": ("HSeconds 0 on every ping", "warning"),
     "times_equal": ("every ping at the same time", "error"),

@@ -1202,6 +1202,7 @@ def open_xtf(
 
     # Sound speed: XTF's SoundVelocity is half the speed of sound.
     half = headers["SoundVelocity"].astype(np.float64)
+    sound_note = ""
     if sound_speed_m_s is None:
         valid = np.isfinite(half) & (half > 0)
         if not np.any(valid):
@@ -1211,6 +1212,16 @@ def open_xtf(
             raise SonarDataError(msg, path=path)
         sound_speed = float(2.0 * np.median(half[valid]))
         sound_source = "file (2 x SoundVelocity)"
+        lo, hi = SOUND_SPEED_LIMITS_M_S
+        if sound_speed > hi and lo <= sound_speed / 2.0 <= hi:
+            # Some writers store the full sound speed, against XTF's convention: a
+            # doubled value no water has, whose half is one, is that speed.
+            sound_speed /= 2.0
+            sound_source = "file (SoundVelocity, stored as the full sound speed)"
+            sound_note = (
+                f"{path}: SoundVelocity {sound_speed:.6g} m/s is the full sound speed, not "
+                "half of it as XTF defines; used as it is (pass sound_speed_m_s= to override)"
+            )
     else:
         sound_speed = float(sound_speed_m_s)
         sound_source = "argument"
@@ -1365,6 +1376,9 @@ def open_xtf(
     )
 
     notes: list[str] = []
+    if sound_note:
+        notes.append(sound_note)
+        warnings.warn(SonarDataWarning(sound_note), stacklevel=2)
     if nav_attrs["pings_retimed"]:
         msg = f"{path}: {nav_attrs['retiming']}"
         notes.append(msg)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mlo.errors import MLOError, SonarDataError, XTFFormatError
+from mlo.errors import MLOError, SonarDataError, SonarDataWarning, XTFFormatError
 from mlo.io import open_xtf
 from mlo.io.budget import (
     DEFAULT_MAX_LEG_BYTES,
@@ -94,17 +94,25 @@ def test_negative_time_delay(tmp_path):
 
 
 def test_sound_speed_outside_water(tmp_path):
-    # a recorder that stores the full sound speed, not XTF's half
-    path = raw_xtf(tmp_path / "c.xtf", sound_velocity=1500.0)
+    path = raw_xtf(tmp_path / "c.xtf", sound_velocity=3000.0)
     _refused(
         path,
         XTFFormatError,
-        r"implausible sound speed 3000 m/s \(file \(2 x SoundVelocity\)\).*1300 to 1800 m/s"
+        r"implausible sound speed 6000 m/s \(file \(2 x SoundVelocity\)\).*1300 to 1800 m/s"
         r".*pass sound_speed_m_s=",
     )
     assert open_xtf(path, sound_speed_m_s=1500.0).attrs["sound_speed_m_s"] == 1500.0
     with pytest.raises(ValueError, match=r"sound_speed_m_s must be a sound speed in water"):
         open_xtf(path, sound_speed_m_s=15000.0)
+
+
+def test_a_file_that_stores_the_full_sound_speed_is_read_with_a_warning(tmp_path):
+    """Against XTF's convention (half the speed), some writers store the full speed."""
+    path = raw_xtf(tmp_path / "c.xtf", sound_velocity=1500.0)
+    with pytest.warns(SonarDataWarning, match="SoundVelocity 1500 m/s is the full sound speed"):
+        leg = open_xtf(path)
+    assert leg.attrs["sound_speed_m_s"] == 1500.0
+    assert "full sound speed" in leg.attrs["open_warnings"]
 
 
 def test_more_samples_per_channel_than_any_sidescan(tmp_path):
