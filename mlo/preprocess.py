@@ -616,6 +616,30 @@ def _ground_kernel(
     return np.where(inside, value, np.nan).astype(np.float32)
 
 
+def _check_working_set(leg: xr.Dataset, intensity: xr.DataArray, n_ground: int, pixel: float):
+    """Refuse a ground-range image larger than the leg's reading limit, before allocating it.
+
+    The reader (:func:`mlo.io.open_xtf`) records its ``max_leg_bytes`` in the leg's
+    attrs and checks the image at the default pixel size; a pixel size chosen here
+    can make a larger one (half the pixel, twice the image).
+    """
+    # imported here: mlo.io's reader imports this module
+    from mlo.io.budget import DEFAULT_MAX_LEG_BYTES, check_working_set
+
+    limit = float(leg.attrs.get("max_leg_bytes", DEFAULT_MAX_LEG_BYTES))
+    block = max(intensity.data.chunks[1]) if _is_dask(intensity) else intensity.sizes["ping"]
+    check_working_set(
+        n_pings=int(intensity.sizes["ping"]),
+        n_samples=int(intensity.sizes["sample"]),
+        n_ground=n_ground,
+        block_pings=int(block),
+        max_leg_bytes=limit if np.isfinite(limit) else None,
+        path=_source(leg),
+        detail=f" of {pixel:.3g} m to {n_ground * pixel:.6g} m",
+        keyword="a larger pixel_size_m, or open_xtf(..., max_leg_bytes=...)",
+    )
+
+
 def to_ground_range(
     leg: xr.Dataset,
     *,
@@ -670,10 +694,11 @@ def to_ground_range(
             f"{altitude.min():.3f} m, pixel {pixel:.3f} m"
         )
         raise SonarDataError(msg, path=_source(leg))
-    ground = (np.arange(n_ground, dtype=np.float64) + 0.5) * pixel
     intensity = leg["intensity"].transpose("side", "ping", "sample")
     if _is_dask(intensity):
         intensity = intensity.chunk({"side": -1, "sample": -1})
+    _check_working_set(leg, intensity, n_ground, pixel)
+    ground = (np.arange(n_ground, dtype=np.float64) + 0.5) * pixel
     altitude_da = xr.DataArray(altitude, dims=("ping",))
     if _is_dask(intensity):
         altitude_da = altitude_da.chunk({"ping": intensity.data.chunks[1]})

@@ -350,8 +350,9 @@ class StageCache:
     def store(self, stage: str, key: str, value: Any) -> Path | None:
         """Store ``value`` atomically; return its path.
 
-        None when the cache is disabled or the value holds something the format
-        cannot (see the module docstring): that result is then not cached.
+        None when the cache is disabled, when the value holds something the format
+        cannot (see the module docstring) or when the entry cannot be written (disk
+        full, folder gone): that result is then not cached, and the run goes on.
         """
         if not self.enabled:
             return None
@@ -362,16 +363,21 @@ class StageCache:
         members = {f"a{i}": a for i, a in enumerate(arrays)}
         members["header"] = _json_member({"format": CACHE_FORMAT, "stage": stage, "key": key})
         members["tree"] = _json_member(tree)
-        self.root.mkdir(parents=True, exist_ok=True)
         path = self.path(stage, key)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=self.root)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=self.root)
+        except OSError:
+            return None
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez(fh, **members)
             os.replace(tmp, path)
-        except BaseException:
+        except BaseException as exc:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+            if isinstance(exc, OSError):
+                return None
             raise
         return path
 

@@ -53,6 +53,7 @@ from typing import Any, ClassVar, Literal
 
 from mlo import __version__
 from mlo.errors import ConfigError, MLOError
+from mlo.io.budget import DEFAULT_MAX_LEG_BYTES
 
 __all__ = [
     "SECTIONS",
@@ -286,11 +287,20 @@ class IOConfig(Section):
         keeps them as no data (NaN; inf becomes NaN), counts them in the leg's
         ``nonfinite_samples`` attribute and warns
         (:class:`~mlo.errors.SonarDataWarning`).
+    max_leg_bytes : int or None, default 4 GiB (:data:`mlo.io.budget.DEFAULT_MAX_LEG_BYTES`)
+        A leg whose working set (its ground-range image, one block being read and
+        one being resampled: :func:`mlo.io.budget.leg_working_set_bytes`) would be
+        larger is refused before anything is allocated, with its size in the
+        message; ``"none"`` for no limit. At least 1 MiB. Not part of the cache
+        key: it decides whether a leg is read, not what reading it gives.
     """
 
     name: ClassVar[str] = "io"
     block_pings: int = _kw(1000, ge=1, le=10_000)
     nonfinite: Literal["error", "mask"] = _added_kw("error")
+    max_leg_bytes: int | None = field(
+        default=DEFAULT_MAX_LEG_BYTES, metadata={"hashed": False, "ge": 1 << 20}
+    )
 
 
 @dataclass(frozen=True)

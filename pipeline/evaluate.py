@@ -65,6 +65,7 @@ from scipy.optimize import linear_sum_assignment
 from mlo.contact import CLASSES, axis_difference_deg, orientation_to_bearing
 from mlo.errors import MLOError
 from mlo.evidence import FRAME
+from pipeline.report import csv_restore
 
 __all__ = [
     "PARAMS",
@@ -129,6 +130,7 @@ def _read_table(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
         raise ScoreError(msg, path=path)
     try:
         df = pd.read_csv(path, dtype={"target_id": str, "contact_id": str, "leg": str})
+        df = csv_restore(df)  # the ids as they are, not as escaped for spreadsheets
     except pd.errors.EmptyDataError:
         return pd.DataFrame(columns=list(required))
     except (OSError, ValueError) as exc:

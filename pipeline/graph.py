@@ -71,6 +71,7 @@ from mlo.contact import Contact
 from mlo.errors import MLOError
 from pipeline.cache import StageCache, file_key
 from pipeline.config import PipelineConfig
+from pipeline.outdir import RunLock, check_out_dir
 from pipeline.report import RunSummary, Track, check_output_backends, write_outputs
 
 __all__ = [
@@ -1254,7 +1255,9 @@ def run_survey(
     Raises
     ------
     MLOError
-        On bad inputs (missing files, empty folders). A leg that fails while
+        On bad inputs (missing files, empty folders), an output folder that cannot
+        be written or that another run is writing to (:class:`pipeline.outdir.RunLock`),
+        or a scheduler address that cannot be reached. A leg that fails while
         running does not raise: it is in ``summary.failures``.
     ValueError
         On both ``workers`` and ``scheduler`` given, or an unknown scheduler.
@@ -1264,9 +1267,27 @@ def run_survey(
     config = PipelineConfig() if config is None else config
     out_dir = Path(out_dir)
     legs = expand_inputs(paths)
+    # One run per output folder (re-entrant: `mlo run` already holds it); checks the
+    # folder can be written before any work.
+    with RunLock(out_dir):
+        return _run_survey(legs, out_dir, config, workers, scheduler, cache_dir, progress, stages)
+
+
+def _run_survey(
+    legs: list[Path],
+    out_dir: Path,
+    config: PipelineConfig,
+    workers: int | None,
+    scheduler: Any,
+    cache_dir: str | os.PathLike | None,
+    progress: bool,
+    stages: Mapping[str, Callable[..., Any]] | None,
+) -> RunSummary:
     cache = StageCache(
         out_dir / ".cache" if cache_dir is None else cache_dir, enabled=config.cache.enabled
     )
+    if cache.enabled:
+        check_out_dir(cache.root, what="cache folder")
     started = datetime.now(UTC)
     wall = time.perf_counter()
     start = time.perf_counter()

@@ -470,6 +470,22 @@ def csv_safe(table: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def csv_restore(table: pd.DataFrame) -> pd.DataFrame:
+    """A copy of a table read back from a CSV written with :func:`csv_safe`, unescaped.
+
+    The inverse of :func:`csv_safe` on its ``str`` cells (:func:`csv_unescape`, per
+    item in the ``legs`` and ``contact_ids`` lists). O(cells).
+    """
+    out = table.copy()
+    for name in out.columns:
+        if out[name].dtype == object or pd.api.types.is_string_dtype(out[name].dtype):
+            items = name in _LIST_COLUMNS
+            out[name] = out[name].map(
+                lambda v, items=items: csv_unescape(v, items=items) if isinstance(v, str) else v
+            )
+    return out
+
+
 def _write_targets_csv(run: _Run, path: Path) -> None:
     """``targets.csv``: text cells escaped against formula injection (:func:`csv_safe`)."""
     csv_safe(run.targets_df).to_csv(path, index=False)

@@ -1359,6 +1359,8 @@ def open_xtf(
         "max_leg_bytes": max_leg_bytes,
     }
     stamp(ds, "io.open_xtf", params)
+    # the limit travels with the leg: preprocessing checks its own image against it
+    ds.attrs["max_leg_bytes"] = float("inf") if max_leg_bytes is None else float(max_leg_bytes)
     validate_leg(ds, path=str(path))
 
     # The memory the leg will take downstream, before any of it is read.

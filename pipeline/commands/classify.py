@@ -71,6 +71,7 @@ def read_detect_dir(folder: Path) -> list[Any]:
     import pandas as pd
 
     from mlo.contact import Contact, ContactGeometry
+    from pipeline.report import csv_restore
 
     table_path, arrays_path = folder / "contacts.csv", folder / "contacts.npz"
     for path in (table_path, arrays_path):
@@ -78,7 +79,9 @@ def read_detect_dir(folder: Path) -> list[Any]:
             msg = "missing: not the output folder of 'mlo detect'"
             raise MLOError(msg, path=path)
     try:
-        table = pd.read_csv(table_path, keep_default_na=False, dtype={"false_alarm": str})
+        table = csv_restore(
+            pd.read_csv(table_path, keep_default_na=False, dtype={"false_alarm": str})
+        )
     except (ValueError, pd.errors.ParserError) as exc:
         msg = f"cannot read the contacts table: {exc}"
         raise MLOError(msg, path=table_path) from exc
@@ -180,6 +183,7 @@ def run(args: argparse.Namespace) -> int:
     """Classify the contacts of a detect folder; write ``classified.csv`` and ``classify.json``."""
     from mlo import __version__
     from mlo.classify import classify_contacts
+    from pipeline.report import csv_safe
 
     folder = Path(args.dir)
     contacts = read_detect_dir(folder)
@@ -189,7 +193,8 @@ def run(args: argparse.Namespace) -> int:
     done = classify_contacts(todo, **kwargs)
     elapsed = time.perf_counter() - start
     table = classified_table(done)
-    _atomic_write(folder / "classified.csv", lambda f: f.write(table.to_csv(index=False).encode()))
+    csv = csv_safe(table).to_csv(index=False)  # text cells escaped against formula injection
+    _atomic_write(folder / "classified.csv", lambda f: f.write(csv.encode()))
     decisions = table["decision"].value_counts().to_dict() if len(table) else {}
     summary = {
         "dir": str(folder),

@@ -203,7 +203,10 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     table = contacts_table(contacts)
-    _atomic_write(out / "contacts.csv", lambda f: f.write(table.to_csv(index=False).encode()))
+    from pipeline.report import csv_safe  # text cells escaped against formula injection
+
+    csv = csv_safe(table).to_csv(index=False)
+    _atomic_write(out / "contacts.csv", lambda f: f.write(csv.encode()))
     arrays: dict[str, np.ndarray] = {}
     for c in contacts:
         for name in (

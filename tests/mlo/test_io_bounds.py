@@ -213,3 +213,19 @@ def test_real_leg_opens_within_the_default_limit(scotsman_xtf):
     assert leg.attrs["pings_retimed"] == 0
     assert leg.attrs["altitude_source"] == "recorded (SensorPrimaryAltitude)"
     assert "altitude_recorded" not in leg.coords
+
+
+def test_preprocessing_checks_its_own_image_against_the_legs_limit(tmp_path):
+    """A pixel size chosen for preprocessing can make a larger image than the reader
+    checked (at the default pixel): the limit the leg was read with applies there too."""
+    from mlo.preprocess import preprocess
+
+    path = raw_xtf(tmp_path / "a.xtf")
+    leg = open_xtf(path, max_leg_bytes=1 << 20)  # about 0.1 MB at the default pixel
+    assert leg.attrs["max_leg_bytes"] == 1 << 20
+    preprocess(leg)  # the default pixel: within the limit
+    with pytest.raises(SonarDataError, match=r"a.xtf.*more than the limit.*0.005 m"):
+        preprocess(leg, pixel_size_m=0.005)  # about 14 MB
+    unlimited = open_xtf(path, max_leg_bytes=None)
+    assert unlimited.attrs["max_leg_bytes"] == float("inf")
+    preprocess(unlimited, pixel_size_m=0.005)
