@@ -43,6 +43,7 @@ import struct
 import tempfile
 import time
 import traceback
+import warnings
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -488,6 +489,48 @@ def short_legs(data: bytes, folder: Path, name: str, cuts: tuple[int, ...]) -> l
     return lines
 
 
+def same_named_legs(sources: dict[str, bytes], folder: Path) -> list[str]:
+    """Legs named to clash: ``x/leg_00``, ``y/leg_00`` (other files) and ``z/leg_00-2``.
+
+    Run together (synchronous, no cache) and each alone: every leg keeps its own
+    contacts under an id of its own (0.4.2 replaced ``y``'s by ``z``'s, exit 0).
+    Returns the lines to print.
+    """
+    from mlo.errors import MLOWarning
+    from pipeline.config import PipelineConfig
+    from pipeline.graph import run_survey
+
+    datas = list(sources.values())
+    names = ["x/leg_00.xtf", "y/leg_00.xtf", "z/leg_00-2.xtf"]
+    legs = []
+    for i, name in enumerate(names):
+        path = folder / "same_named" / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(datas[i % len(datas)])
+        legs.append(path)
+    config = PipelineConfig().replace(cache={"enabled": False})
+
+    def run(paths: list[Path], out: Path) -> Any:
+        with warnings.catch_warnings():  # navigation repairs: in the summary, not here
+            warnings.simplefilter("ignore", MLOWarning)
+            return run_survey(paths, out, config, scheduler="synchronous")
+
+    together = run(legs, folder / "same_named_out")
+    lines = []
+    ok = len({leg["leg_id"] for leg in together.legs}) == len(legs)
+    for i, (path, leg) in enumerate(zip(legs, together.legs, strict=True)):
+        alone = run([path], folder / f"alone_{i}")
+        same = leg["n_contacts"] == alone.legs[0]["n_contacts"] and leg["path"] == str(path)
+        ok &= same
+        lines.append(
+            f"    {path.relative_to(folder / 'same_named')!s:16s} id {leg['leg_id']:10s} "
+            f"{leg['status']:6s} contacts together {leg['n_contacts']:3d}, alone "
+            f"{alone.legs[0]['n_contacts']:3d}{'' if same else '  <-- NOT THE SAME'}"
+        )
+    head = "as required" if ok else "NOT AS REQUIRED"
+    return [f"  legs whose names clash, run together and alone: {head}", *lines]
+
+
 def main(quick: bool = False) -> None:
     """Fuzz open_xtf and print the counts (``quick``: 24 files, else 1000)."""
     n = 24 if quick else 1000
@@ -538,6 +581,7 @@ def main(quick: bool = False) -> None:
             ]
             runner.timeout_s = 2 * timeout
             header_rows = run_header_cases(sources, folder, runner)
+            clashing = same_named_legs(sources, folder)
             for path in chosen:
                 status, kind, message, sec = runner.run(path, downstream=True)
                 down[status] += 1
@@ -586,6 +630,8 @@ def main(quick: bool = False) -> None:
             f"    {src:10s} {case:22s} want {expected:7s} got {status:7s} {peak:6.0f} MB  "
             f"{problem[:120]}{flag}"
         )
+    for line in clashing:
+        print(line)
     print(
         "  files cut exactly at a packet boundary (valid short XTF): open, preprocess, "
         "find_contacts"
