@@ -53,7 +53,6 @@ from typing import Any, ClassVar, Literal
 
 from mlo import __version__
 from mlo.errors import ConfigError, MLOError
-from mlo.io.budget import DEFAULT_MAX_LEG_BYTES
 
 __all__ = [
     "SECTIONS",
@@ -298,9 +297,9 @@ class IOConfig(Section):
     name: ClassVar[str] = "io"
     block_pings: int = _kw(1000, ge=1, le=10_000)
     nonfinite: Literal["error", "mask"] = _added_kw("error")
-    max_leg_bytes: int | None = field(
-        default=DEFAULT_MAX_LEG_BYTES, metadata={"hashed": False, "ge": 1 << 20}
-    )
+    # mlo.io.budget.DEFAULT_MAX_LEG_BYTES (a test checks they agree): importing it here
+    # would import the reader, xarray and dask with the configuration
+    max_leg_bytes: int | None = field(default=4 << 30, metadata={"hashed": False, "ge": 1 << 20})
 
 
 @dataclass(frozen=True)

@@ -205,3 +205,15 @@ def test_mlo_run_with_a_bad_config_exits_2_before_any_work(capsys, tmp_path, tex
     assert lines[0].startswith(f"mlo run: error: {bad}: {key}"), lines[0]
     assert "Traceback" not in captured.err + captured.out
     assert not (out / "summary.json").exists()
+
+
+def test_the_leg_memory_limit_is_the_readers_and_reaches_it():
+    from mlo.io.budget import DEFAULT_MAX_LEG_BYTES
+
+    assert PipelineConfig().io.max_leg_bytes == DEFAULT_MAX_LEG_BYTES
+    assert PipelineConfig().io.kwargs()["max_leg_bytes"] == DEFAULT_MAX_LEG_BYTES
+    config = PipelineConfig.from_dict({"io": {"max_leg_bytes": "none"}})
+    assert config.io.kwargs()["max_leg_bytes"] is None
+    assert config.section_hash("io") == PipelineConfig().section_hash("io")  # not a result
+    with pytest.raises(ConfigError, match=r"\[io\] max_leg_bytes = 5: must be >= 1048576"):
+        PipelineConfig.from_dict({"io": {"max_leg_bytes": 5}})
