@@ -165,7 +165,10 @@ def test_io_nonfinite_is_passed_to_open_xtf_and_hashed_only_when_set():
     assert masked.section_hash("io") != default.section_hash("io")
     # at its default the new key is left out of the hash: results cached before it
     # existed are still found
-    values = {k: v for k, v in default.io.to_dict().items() if k != "nonfinite"}
+    # (max_leg_bytes is never hashed: it decides whether a leg is read, not the result)
+    values = {
+        k: v for k, v in default.io.to_dict().items() if k not in ("nonfinite", "max_leg_bytes")
+    }
     payload = json.dumps(
         {"section": "io", "values": values, "version": __version__}, sort_keys=True
     )
