@@ -19,8 +19,10 @@ uniformly in 20 x 20 m, all within about one gate (7.9 m) of each other: time
 and peak memory (resident, above the process's before the call) of
 ``associate(..., refine=True)``, the candidate pairs kept and the targets. At
 commit 0df65a2 (every pair within the gate, ~15 million, in a networkx graph)
-10,000 took 158 s and 7 GB (maximum resident); with ``max_per_leg`` (each
-contact's 8 nearest per other leg, 338,000 pairs) 4.5 s and +44 MiB.
+10,000 took 158 s and 7 GB (maximum resident); now, its ~15 million pairs being
+above ``MAX_PAIRS`` (2 million, counted without being made), each contact keeps
+its 8 nearest per other leg (``max_per_leg``, 338,000 pairs): 4.2-4.7 s and +44 MiB.
+The 3,000 of ``--quick`` (1.3 million pairs) are below the budget: every pair.
 ``python -m benchmarks associate [--quick]``.
 """
 

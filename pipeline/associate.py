@@ -14,23 +14,23 @@ partial groups only when their legs are disjoint and every cross pair is a
 candidate pair, i.e. complete linkage within the gate). Every group therefore has
 at most one contact per leg and a diameter within the gate.
 
-Dense clusters. Without the ``max_per_leg`` bound the candidate pairs of n
-contacts packed within one gate number ~n^2 / 2 (10,000 contacts in 20 x 20 m:
-15 million pairs, 158 s and 7 GB at commit 0df65a2, mostly the networkx graph
-and the Python sort of its edges). With it each contact brings at most
-``max_per_leg`` pairs per other leg, its nearest views of that leg, so
-E <= n (L - 1) max_per_leg for L legs whatever the density. The grouping is
-unchanged wherever no contact has more than ``max_per_leg`` contacts of one
+Dense clusters. The candidate pairs of n contacts packed within one gate number
+~n^2 / 2 (10,000 contacts in 20 x 20 m: 15 million pairs, 158 s and 7 GB at
+commit 0df65a2, mostly the networkx graph and the Python sort of its edges).
+The pairs are therefore counted first, without being made
+(``cKDTree.count_neighbors``); up to ``max_pairs`` (:data:`MAX_PAIRS`) every pair is
+kept, and the grouping is exactly that of all pairs. Above it each contact
+brings at most ``max_per_leg`` pairs per other leg, its nearest views of that
+leg, so E <= n (L - 1) max_per_leg for L legs whatever the density. The grouping
+then changes only where a contact has more than ``max_per_leg`` contacts of one
 other leg within the gate (a pair is dropped only when neither contact is among
-the other's ``max_per_leg`` nearest of its leg); that is every contact of a
-survey of separate objects (in the benchmark's surveys of 10,000 to 100,000
-contacts, 15 % of their objects 2-9 m from another, a contact has at most 7
-contacts of one other leg within the 8.6 m gate). In
-a denser cluster the greedy split, which pairs nearest views first, would only
+the other's ``max_per_leg`` nearest of its leg): this happens in real surveys
+too, where false alarms crowd a patch of seabed (the built-in demo survey has
+contacts with 18 of one other leg within its 7.9 m gate), hence the count. In
+such a cluster the greedy split, which pairs nearest views first, would only
 reach a farther view of a leg after the nearer ones had been taken by other
 groups; there such views stay apart, so targets are smaller (more of them),
-each still one contact per leg within the gate: the objects are closer together
-than the navigation error and cannot be told apart by position anyway.
+each still one contact per leg within the gate.
 
 Complexity, for n contacts of L legs and E candidate pairs: one KD-tree per leg,
 O(n log n) to build; a vectorised bounding-box test per leg, O(n L); the gating
@@ -66,10 +66,16 @@ __all__ = [
 ]
 
 #: Default ``max_per_leg`` of :func:`candidate_pairs`: the nearest contacts of each
-#: other leg a contact is paired with. Above the largest count of one leg's contacts
-#: within the gate of a contact in a survey of separate objects (7 on the benchmark),
-#: so only clusters denser than the gate can resolve are affected.
+#: other leg a contact is paired with, once the survey's pairs within the gate
+#: exceed :data:`MAX_PAIRS`.
 MAX_PER_LEG: int = 8
+
+#: Candidate pairs within the gate above which :func:`candidate_pairs` caps them
+#: (``max_per_leg``): every pair is kept below it, so the grouping of any survey
+#: of that size is exactly that of all pairs (a survey's pairs number a few per
+#: contact; 2 million pairs hold about 100 MB through the grouping). They are
+#: counted without being made (``cKDTree.count_neighbors``).
+MAX_PAIRS: int = 2_000_000
 
 #: Largest accepted value of each error term of :func:`association_gate` (and its
 #: unit): beyond these the model is not a sonar survey's (and squares overflow).
@@ -228,6 +234,7 @@ def candidate_pairs(
     gate_m: float,
     *,
     max_per_leg: int | None = MAX_PER_LEG,
+    max_pairs: int = MAX_PAIRS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Candidate pairs: contacts of different legs within ``gate_m`` of each other.
 
@@ -239,10 +246,13 @@ def candidate_pairs(
         Leg of each contact.
     gate_m : float
     max_per_leg : int or None, default :data:`MAX_PER_LEG`
-        A pair is kept when one of its contacts is among the ``max_per_leg``
-        nearest contacts of the other's leg to it (so each contact brings at most
-        ``max_per_leg`` pairs per other leg); None keeps every pair within the gate
-        (~n^2 / 2 pairs for n contacts within one gate).
+        When the pairs within the gate number more than ``max_pairs``, a pair is
+        kept only when one of its contacts is among the ``max_per_leg`` nearest
+        contacts of the other's leg to it (so each contact brings at most
+        ``max_per_leg`` pairs per other leg); None keeps every pair within the
+        gate whatever their number (~n^2 / 2 for n contacts within one gate).
+    max_pairs : int, default :data:`MAX_PAIRS`
+        Every pair is kept up to this many (pairs of one leg included in the count).
 
     Returns
     -------
@@ -253,17 +263,24 @@ def candidate_pairs(
 
     Notes
     -----
-    With ``max_per_leg``: one KD-tree per leg, queried for the k nearest within
-    the gate by the contacts of other legs inside its bounding box grown by the
-    gate, O(n log n + n (L - 1) max_per_leg) time and memory at most for L legs.
-    With None: ``cKDTree.query_pairs``, O(n log n + E).
+    Below ``max_pairs`` (or with ``max_per_leg=None``): ``cKDTree.query_pairs``,
+    O(n log n + E). Above it: one KD-tree per leg, queried for the k nearest
+    within the gate by the contacts of other legs inside its bounding box grown
+    by the gate, O(n log n + n (L - 1) max_per_leg) time and memory at most for L
+    legs. The pairs are counted by a dual-tree traversal, in memory O(n).
     """
     max_per_leg = _check_max_per_leg(max_per_leg)
     n = len(xy)
     if n < 2:
         return np.zeros((0, 2), dtype=np.intp), np.zeros(0)
+    tree = cKDTree(xy)
+    if max_per_leg is not None:
+        # ordered pairs within the gate, each contact with itself included
+        n_pairs = (int(tree.count_neighbors(tree, gate_m)) - n) // 2
+        if n_pairs <= max_pairs:
+            max_per_leg = None
     if max_per_leg is None:
-        pairs = cKDTree(xy).query_pairs(gate_m, output_type="ndarray")
+        pairs = tree.query_pairs(gate_m, output_type="ndarray")
         pairs = pairs[leg_codes[pairs[:, 0]] != leg_codes[pairs[:, 1]]]
         pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
     else:
@@ -412,7 +429,11 @@ def split_component(graph: nx.Graph, nodes: set[int]) -> list[set[int]]:
 
 
 def _group(
-    xy: np.ndarray, leg_codes: np.ndarray, gate_m: float, max_per_leg: int | None
+    xy: np.ndarray,
+    leg_codes: np.ndarray,
+    gate_m: float,
+    max_per_leg: int | None,
+    max_pairs: int = MAX_PAIRS,
 ) -> np.ndarray:
     """Labels from the candidate pairs' (split) components, numbered by first contact.
 
@@ -422,7 +443,9 @@ def _group(
     (components do not interact).
     """
     n = len(xy)
-    pairs, dist = candidate_pairs(xy, leg_codes, gate_m, max_per_leg=max_per_leg)
+    pairs, dist = candidate_pairs(
+        xy, leg_codes, gate_m, max_per_leg=max_per_leg, max_pairs=max_pairs
+    )
     adjacency = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     n_comp, comp = connected_components(adjacency, directed=False)
     sizes = np.bincount(comp, minlength=n_comp)
@@ -534,6 +557,7 @@ def associate(
     min_views: int = 3,
     max_rounds: int = 3,
     max_per_leg: int | None = MAX_PER_LEG,
+    max_pairs: int = MAX_PAIRS,
 ) -> np.ndarray:
     """Target label of every contact.
 
@@ -568,11 +592,13 @@ def associate(
         Refinement rounds (offsets re-estimated from the previous round's
         groups); stops early when the labels no longer change.
     max_per_leg : int or None, default :data:`MAX_PER_LEG`
-        Each contact is paired with at most its ``max_per_leg`` nearest contacts
-        of each other leg within the gate (:func:`candidate_pairs`), which bounds
-        the work and memory in clusters denser than the gate (see the module
-        docstring: the grouping changes only where a contact has more contacts of
-        one leg within the gate); None pairs every two contacts within the gate.
+        Where the pairs within the gate number more than ``max_pairs``, each
+        contact is paired with at most its ``max_per_leg`` nearest contacts of
+        each other leg within the gate (:func:`candidate_pairs`), which bounds the
+        work and memory in clusters denser than the gate (see the module
+        docstring); None pairs every two contacts within the gate.
+    max_pairs : int, default :data:`MAX_PAIRS`
+        Below this many pairs within the gate, every pair is kept.
 
     Returns
     -------
@@ -607,7 +633,7 @@ def associate(
         raise AssociationError(msg)
     if len(xy) == 0:
         return np.zeros(0, dtype=np.int64)
-    labels = _group(xy, leg_codes, gate_m, max_per_leg)
+    labels = _group(xy, leg_codes, gate_m, max_per_leg, max_pairs)
     if not refine:
         return labels
     total = np.zeros((int(leg_codes.max()) + 1, 2))
@@ -622,7 +648,7 @@ def associate(
         k = int(np.bincount(labels).max())
         tail = (1.0 - refine_p) / max(k * (k - 1) / 2, 1.0)
         gate = min(gate_m, np.sqrt(2.0) * sigma * np.sqrt(-2.0 * np.log(tail)))
-        new = _group(xy - total[leg_codes], leg_codes, gate, max_per_leg)
+        new = _group(xy - total[leg_codes], leg_codes, gate, max_per_leg, max_pairs)
         converged = np.array_equal(new, labels)
         labels = new
         if converged:

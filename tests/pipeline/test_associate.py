@@ -224,18 +224,21 @@ def dense_cluster(n, *, n_legs=8, side_m=20.0, seed=0):
 
 def test_dense_cluster_is_bounded_and_keeps_one_contact_per_leg():
     """3,000 contacts in 20 x 20 m, all within about one gate of each other: ~1.3
-    million pairs within the gate, of which each contact keeps its MAX_PER_LEG nearest
-    per other leg (no timing: the benchmark times 10,000)."""
+    million pairs within the gate, of which (above a budget of 100,000 pairs) each
+    contact keeps its MAX_PER_LEG nearest per other leg (no timing: the benchmark
+    times 10,000, above the default budget)."""
     x, y, legs = dense_cluster(3000)
     gate = association_gate()
     xy = np.column_stack([x, y])
     codes = np.unique(legs, return_inverse=True)[1]
-    pairs, dist = candidate_pairs(xy, codes, gate)
+    budget = 100_000
+    assert len(candidate_pairs(xy, codes, gate, max_per_leg=None)[0]) > 10 * budget
+    pairs, dist = candidate_pairs(xy, codes, gate, max_pairs=budget)
     assert len(pairs) <= len(x) * 7 * MAX_PER_LEG
     assert np.all(dist <= gate) and np.all(codes[pairs[:, 0]] != codes[pairs[:, 1]])
     assert np.all(pairs[:, 0] < pairs[:, 1])
     for refine in (False, True):
-        labels = associate(x, y, legs, gate_m=gate, refine=refine)
+        labels = associate(x, y, legs, gate_m=gate, refine=refine, max_pairs=budget)
         assert labels.shape == (3000,)
         keys = set((pairs[:, 0] * len(x) + pairs[:, 1]).tolist())
         for k in np.unique(labels):
@@ -273,12 +276,16 @@ def test_capped_pairs_are_each_contacts_nearest_per_leg():
     # keeps b0 (its nearest b), every b keeps a2; the other 4 of the 9 pairs are dropped.
     xy = np.column_stack([[0.0, 0.1, 0.2, 1.0, 1.1, 1.2], np.zeros(6)])
     codes = np.array([0, 0, 0, 1, 1, 1])
-    pairs, dist = candidate_pairs(xy, codes, 5.0, max_per_leg=1)
+    pairs, dist = candidate_pairs(xy, codes, 5.0, max_per_leg=1, max_pairs=0)
     assert pairs.tolist() == [[0, 3], [1, 3], [2, 3], [2, 4], [2, 5]]
     np.testing.assert_allclose(dist, [1.0, 0.9, 0.8, 0.9, 1.0])
-    assert len(candidate_pairs(xy, codes, 5.0, max_per_leg=3)[0]) == 9
+    assert len(candidate_pairs(xy, codes, 5.0, max_per_leg=3, max_pairs=0)[0]) == 9
     assert len(candidate_pairs(xy, codes, 5.0, max_per_leg=None)[0]) == 9
-    assert candidate_pairs(xy, codes, 0.85, max_per_leg=1)[0].tolist() == [[2, 3]]  # gated
+    # below the budget (15 pairs within the gate, one leg's included), every pair
+    assert len(candidate_pairs(xy, codes, 5.0, max_per_leg=1, max_pairs=15)[0]) == 9
+    assert len(candidate_pairs(xy, codes, 5.0, max_per_leg=1, max_pairs=14)[0]) == 5
+    gated = candidate_pairs(xy, codes, 0.85, max_per_leg=1, max_pairs=0)[0]
+    assert gated.tolist() == [[2, 3]]
     for bad in (0, 1.5, True, -2):
         with pytest.raises(AssociationError, match="max_per_leg"):
             candidate_pairs(xy, codes, 5.0, max_per_leg=bad)
@@ -301,3 +308,15 @@ def test_split_component_partitions_into_valid_groups():
         groups += [frozenset(p) for p in parts]
     # The networkx function and the array kernel of associate agree.
     assert set(groups) == groups_of(labels)
+
+
+def test_a_crowded_patch_of_a_small_survey_is_grouped_as_with_every_pair():
+    """300 contacts in 10 x 10 m (a patch of false alarms): many contacts have more than
+    MAX_PER_LEG of one leg within the gate, but the survey's pairs are far below
+    MAX_PAIRS, so every pair is kept and the grouping is exact."""
+    x, y, legs = dense_cluster(300, n_legs=4, side_m=10.0, seed=1)
+    for refine in (False, True):
+        np.testing.assert_array_equal(
+            associate(x, y, legs, gate_m=8.0, refine=refine),
+            associate(x, y, legs, gate_m=8.0, refine=refine, max_per_leg=None),
+        )
