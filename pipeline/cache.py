@@ -57,11 +57,12 @@ import importlib
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
+from mlo.atomic import atomic_write
 
 __all__ = [
     "CACHE_FORMAT",
@@ -366,19 +367,10 @@ class StageCache:
         path = self.path(stage, key)
         try:
             self.root.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=self.root)
+            with atomic_write(path) as fh:
+                np.savez(fh, **members)
         except OSError:
             return None
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **members)
-            os.replace(tmp, path)
-        except BaseException as exc:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            if isinstance(exc, OSError):
-                return None
-            raise
         return path
 
     def clear(self) -> int:

@@ -43,7 +43,7 @@ carriage return or ``'`` is prefixed with ``'`` against formula injection
 
 Atomicity: everything is first written into a hidden temporary folder inside
 ``out_dir``; then the old ``summary.json`` is removed, every file is moved into
-place with :func:`os.replace` (atomic on one file system), and ``summary.json``
+place with :func:`mlo.atomic.move_into_place` (atomic on one file system), and ``summary.json``
 comes last. A run that crashes or is killed leaves the previous outputs (or
 none): never a half-written file. ``summary.json`` is the mark of a complete set,
 and its ``outputs`` hashes tell which run each file came from.
@@ -67,6 +67,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from mlo.atomic import move_into_place
 from mlo.contact import CLASSES, Contact
 from mlo.errors import MLOError
 from mlo.provenance import jsonable
@@ -807,7 +808,7 @@ def write_outputs(
             (out_dir / "summary.json").unlink()
         final = {}
         for name in OUTPUT_FILES:
-            os.replace(staged[name], out_dir / name)
+            move_into_place(staged[name], out_dir / name)
             final[name] = out_dir / name
         return final
     finally:

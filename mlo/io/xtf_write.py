@@ -23,13 +23,13 @@ What an XTF file can hold, and so what a round trip keeps:
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pyxtf
 import xarray as xr
 
+from mlo.atomic import atomic_write
 from mlo.errors import SonarDataError
 from mlo.io.xtf import (
     CHANNEL_PORT,
@@ -251,42 +251,36 @@ def write_xtf(
     layback = float(leg.attrs["layback_m"]) if "layback_m" in leg.attrs else 0.0
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(_file_header(leg, path, ns, dtype.itemsize, fmt))
-            for i0 in range(0, n_pings, block_pings):
-                sl = slice(i0, min(i0 + block_pings, n_pings))
-                values = np.asarray(leg["intensity"].isel(ping=sl).values)
-                if sample_format == "uint16":
-                    finite = np.isfinite(values)
-                    if not np.all(finite):
-                        msg = (
-                            f"{int(values.size - finite.sum())} non-finite intensity values "
-                            f"in pings {sl.start}..{sl.stop - 1}; uint16 XTF cannot hold them "
-                            "(use sample_format='float32')"
-                        )
-                        raise SonarDataError(msg, path=path)
-                    values = np.clip(np.rint(values), 0, _UINT16_MAX)
-                block = np.repeat(template[np.newaxis], sl.stop - sl.start)
-                hdr = block["hdr"]
-                for name, values_t in tfields.items():
-                    hdr[name] = values_t[sl]
-                hdr["PingNumber"] = ping_numbers[sl]
-                hdr["SensorXcoordinate"] = hdr["ShipXcoordinate"] = nav["lon"][sl]
-                hdr["SensorYcoordinate"] = hdr["ShipYcoordinate"] = nav["lat"][sl]
-                hdr["SensorHeading"] = hdr["ShipGyro"] = nav["heading"][sl]
-                hdr["SensorSpeed"] = hdr["ShipSpeed"] = nav["speed"][sl] / KNOT_M_S
-                hdr["SensorPrimaryAltitude"] = nav["altitude"][sl]
-                hdr["SensorDepth"] = nav["depth"][sl]
-                hdr["SensorPitch"] = nav["pitch"][sl]
-                hdr["SensorRoll"] = nav["roll"][sl]
-                hdr["Layback"] = layback
-                block["d0"] = values[0, :, ::-1]  # port far-to-near, as XTF stores it
-                block["d1"] = values[1]
-                f.write(block.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as f:
+        f.write(_file_header(leg, path, ns, dtype.itemsize, fmt))
+        for i0 in range(0, n_pings, block_pings):
+            sl = slice(i0, min(i0 + block_pings, n_pings))
+            values = np.asarray(leg["intensity"].isel(ping=sl).values)
+            if sample_format == "uint16":
+                finite = np.isfinite(values)
+                if not np.all(finite):
+                    msg = (
+                        f"{int(values.size - finite.sum())} non-finite intensity values "
+                        f"in pings {sl.start}..{sl.stop - 1}; uint16 XTF cannot hold them "
+                        "(use sample_format='float32')"
+                    )
+                    raise SonarDataError(msg, path=path)
+                values = np.clip(np.rint(values), 0, _UINT16_MAX)
+            block = np.repeat(template[np.newaxis], sl.stop - sl.start)
+            hdr = block["hdr"]
+            for name, values_t in tfields.items():
+                hdr[name] = values_t[sl]
+            hdr["PingNumber"] = ping_numbers[sl]
+            hdr["SensorXcoordinate"] = hdr["ShipXcoordinate"] = nav["lon"][sl]
+            hdr["SensorYcoordinate"] = hdr["ShipYcoordinate"] = nav["lat"][sl]
+            hdr["SensorHeading"] = hdr["ShipGyro"] = nav["heading"][sl]
+            hdr["SensorSpeed"] = hdr["ShipSpeed"] = nav["speed"][sl] / KNOT_M_S
+            hdr["SensorPrimaryAltitude"] = nav["altitude"][sl]
+            hdr["SensorDepth"] = nav["depth"][sl]
+            hdr["SensorPitch"] = nav["pitch"][sl]
+            hdr["SensorRoll"] = nav["roll"][sl]
+            hdr["Layback"] = layback
+            block["d0"] = values[0, :, ::-1]  # port far-to-near, as XTF stores it
+            block["d1"] = values[1]
+            f.write(block.tobytes())
     return path

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import xarray as xr
 
+from mlo.atomic import atomic_write
 from mlo.io import write_xtf
 
 __all__ = ["read_truth", "write_leg", "write_truth"]
@@ -27,15 +27,9 @@ def write_leg(leg: xr.Dataset, path: str | os.PathLike) -> Path:
 def write_truth(truth: dict[str, Any], path: str | os.PathLike) -> Path:
     """Write truth.json atomically (temporary file in the same folder, then rename)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=".truth-", suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(truth, f, indent=1, allow_nan=False)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(path, "w") as f:
+        json.dump(truth, f, indent=1, allow_nan=False)
+        f.write("\n")
     return path
 
 

@@ -20,15 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
+from mlo.atomic import atomic_write
 from mlo.errors import MLOError
 from pipeline.commands.detect import CONTACT_COLUMNS
 
@@ -168,17 +166,6 @@ def classified_table(contacts: list[Any]) -> Any:
     return pd.DataFrame(rows)
 
 
-def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def run(args: argparse.Namespace) -> int:
     """Classify the contacts of a detect folder; write ``classified.csv`` and ``classify.json``."""
     from mlo import __version__
@@ -194,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - start
     table = classified_table(done)
     csv = csv_safe(table).to_csv(index=False)  # text cells escaped against formula injection
-    _atomic_write(folder / "classified.csv", lambda f: f.write(csv.encode()))
+    with atomic_write(folder / "classified.csv") as f:
+        f.write(csv.encode())
     decisions = table["decision"].value_counts().to_dict() if len(table) else {}
     summary = {
         "dir": str(folder),
@@ -209,9 +197,8 @@ def run(args: argparse.Namespace) -> int:
         "time_s": elapsed,
         "median_ms_per_contact": float(np.median(table["time_ms"])) if len(table) else 0.0,
     }
-    _atomic_write(
-        folder / "classify.json", lambda f: f.write(json.dumps(summary, indent=2).encode())
-    )
+    with atomic_write(folder / "classify.json", "w") as f:
+        f.write(json.dumps(summary, indent=2))
     counts = ", ".join(f"{k} {v}" for k, v in sorted(summary["decisions"].items())) or "none"
     print(
         f"{folder}: classified {len(done)} of {len(contacts)} contacts ({counts}) in "

@@ -17,11 +17,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any
 
+from mlo.atomic import atomic_write
 from pipeline.commands.run import (
     add_execution_arguments,
     check_execution_options,
@@ -96,9 +96,8 @@ def simulated_survey(
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with atomic_write(path, "w") as f:
+        f.write(text)
 
 
 def quality_lines(score: dict[str, Any]) -> list[str]:

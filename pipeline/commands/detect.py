@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from mlo.atomic import atomic_write
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -98,17 +97,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the MRF on every tile (default: skip tiles that hold only seabed)",
     )
     parser.add_argument("--dpi", type=int, default=110, help="resolution of the PNG")
-
-
-def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def contacts_table(contacts: list[Contact]) -> Any:
@@ -206,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.report import csv_safe  # text cells escaped against formula injection
 
     csv = csv_safe(table).to_csv(index=False)
-    _atomic_write(out / "contacts.csv", lambda f: f.write(csv.encode()))
+    with atomic_write(out / "contacts.csv") as f:
+        f.write(csv.encode())
     arrays: dict[str, np.ndarray] = {}
     for c in contacts:
         for name in (
@@ -217,7 +206,8 @@ def run(args: argparse.Namespace) -> int:
             "shadow_contour",
         ):
             arrays[f"{c.contact_id}__{name}"] = np.asarray(getattr(c, name))
-    _atomic_write(out / "contacts.npz", lambda f: np.savez_compressed(f, **arrays))
+    with atomic_write(out / "contacts.npz") as f:
+        np.savez_compressed(f, **arrays)
     summary = {
         "file": str(args.file),
         "leg_id": str(gr_leg.attrs.get("leg_id", "")),
@@ -228,12 +218,11 @@ def run(args: argparse.Namespace) -> int:
         "detect_params": detections.params,
         "preprocess": {"pixel_size_m": args.pixel_size, "altitude": args.altitude},
     }
-    _atomic_write(
-        out / "detect.json",
-        lambda f: f.write(json.dumps(summary, indent=2, default=float).encode()),
-    )
+    with atomic_write(out / "detect.json", "w") as f:
+        f.write(json.dumps(summary, indent=2, default=float))
     fig = contacts_figure(gr_leg, contacts, title=str(gr_leg.attrs.get("leg_id", "")))
-    _atomic_write(out / "contacts.png", lambda f: fig.savefig(f, format="png", dpi=args.dpi))
+    with atomic_write(out / "contacts.png") as f:
+        fig.savefig(f, format="png", dpi=args.dpi)
     n_ok = summary["contacts"] - summary["false_alarms"]
     st = detections.stats
     print(
