@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from skimage import measure
@@ -249,6 +250,31 @@ def _move_steps() -> np.ndarray:
 _MOVE_STEPS = _move_steps()
 
 
+class _Descent(NamedTuple):
+    """Fixed settings of one :func:`cooperating_snakes` descent."""
+
+    gap_px: int
+    cap_rows: int
+    cap_sh: int
+    grow_shift: int
+    highlight_support: bool
+
+
+class _Totals(NamedTuple):
+    """Region sums of a state and its criterion ``j`` (no smoothness term)."""
+
+    sh: float
+    nh: float
+    ss: float
+    ns: float
+    j: float
+
+
+def _totals(en: _Energy, st: SnakeState) -> _Totals:
+    sh, nh, ss, ns = en.totals(st)
+    return _Totals(sh, nh, ss, ns, float(en.j_of(sh, nh, ss, ns)))
+
+
 def cooperating_snakes(
     image: np.ndarray,
     state: SnakeState,
@@ -310,182 +336,20 @@ def cooperating_snakes(
     en = _Energy(img, smooth, shadow_pressure)
     st = state.copy()
     e_start = en.energy(st)
-    cap_rows = n_rows if max_rows is None else max_rows
-    cap_sh = n_cols if max_shadow_px is None else max_shadow_px
+    opts = _Descent(
+        gap_px=gap_px,
+        cap_rows=n_rows if max_rows is None else max_rows,
+        cap_sh=n_cols if max_shadow_px is None else max_shadow_px,
+        grow_shift=grow_shift,
+        highlight_support=highlight_support,
+    )
     converged = False
     iterations = 0
     for _ in range(max_iter):
         iterations += 1
-        sh, nh, ss, ns = en.totals(st)
-        j0 = float(en.j_of(sh, nh, ss, ns))
-        e_now = j0 + en.smooth_of(st)
-        r = en.rows[st.r0 : st.r1]
-        arrs = [st.h0, st.h1, st.s0, st.s1]
-        cur_h = en.row_sums(r, st.h0[r], st.h1[r])
-        cur_s = en.row_sums(r, st.s0[r], st.s1[r])
-        # Neighbour values of each boundary on the active rows (NaN-free: a missing
-        # neighbour is flagged), for the smoothness change of a move on one row.
-        has_up = r - 1 >= st.r0
-        has_dn = r + 1 < st.r1
-        up_idx = np.maximum(r - 1, 0)
-        dn_idx = np.minimum(r + 1, n_rows - 1)
-        cur = np.stack([a[r] for a in arrs])  # (4, rows)
-        nb_up = np.stack([a[up_idx] for a in arrs])
-        nb_dn = np.stack([a[dn_idx] for a in arrs])
-
-        # Every move on every row: (moves, 4, rows) boundaries after the move. A move
-        # that leaves a contour alone re-reads that contour's current sums, the same
-        # numbers as cur_h / cur_s.
-        new = cur[None] + _MOVE_STEPS
-        h0, h1, s0, s1 = new[:, 0], new[:, 1], new[:, 2], new[:, 3]
-        ok = (
-            (h0 >= 0)
-            & (h0 <= h1)
-            & (h1 <= s0)
-            & (s0 <= h1 + gap_px)
-            & (s0 < s1)
-            & (s1 <= n_cols)
-            & (s1 - s0 <= cap_sh)
-        )
-        nh_s, nh_n = en.row_sums(r, h0, h1)
-        ns_s, ns_n = en.row_sums(r, s0, s1)
-        j_new = en.j_of(
-            sh - cur_h[0] + nh_s,
-            nh - cur_h[1] + nh_n,
-            ss - cur_s[0] + ns_s,
-            ns - cur_s[1] + ns_n,
-        )
-        # Smoothness change per boundary (0 for a boundary the move leaves), summed
-        # over the four in order as the moves' own boundaries were.
-        d_boundary = smooth * (
-            np.where(has_up, np.abs(new - nb_up) - np.abs(cur - nb_up), 0)
-            + np.where(has_dn, np.abs(new - nb_dn) - np.abs(cur - nb_dn), 0)
-        )
-        dsm = 0.0 + d_boundary[:, 0] + d_boundary[:, 1] + d_boundary[:, 2] + d_boundary[:, 3]
-        delta = np.where(ok, j_new - j0 + dsm, np.inf)
-        # The first move better than the best so far by more than 1e-9, in move order.
-        best_d = np.zeros(r.size)
-        best_m = np.full(r.size, -1)
-        for m in range(len(_MOVES)):
-            better = delta[m] < best_d - 1e-9
-            best_d = np.where(better, delta[m], best_d)
-            best_m = np.where(better, m, best_m)
-        moved = False
-        for parity in (0, 1):
-            sel = (best_m >= 0) & (r % 2 == parity)
-            if not sel.any():
-                continue
-            trial = st.copy()
-            for m in np.unique(best_m[sel]):
-                keys, d = _MOVES[m]
-                rows_m = r[sel & (best_m == m)]
-                for k in keys:
-                    [trial.h0, trial.h1, trial.s0, trial.s1][k][rows_m] += d
-            e_t = en.energy(trial)
-            if e_t < e_now - 1e-9:
-                st = trial
-                e_now = e_t
-                moved = True
-        if not moved and (best_m >= 0).any():
-            i = int(np.argmin(best_d))
-            keys, d = _MOVES[best_m[i]]
-            trial = st.copy()
-            for k in keys:
-                [trial.h0, trial.h1, trial.s0, trial.s1][k][r[i]] += d
-            e_t = en.energy(trial)
-            if e_t < e_now - 1e-9:
-                st = trial
-                e_now = e_t
-                moved = True
-        # Row-extent moves, each scored exactly.
-        # Growth of the shared row extent: 1, 3 or 5 new rows at once (a single speckled
-        # row can stop a greedy one-row growth), their intervals extrapolated from the
-        # boundary slope of the last rows and shifted by up to grow_shift columns, so
-        # that the contours can follow an oblique structure (a ripple) as a real
-        # object's shadow never would.
-        # Each trial is scored from the row sums of the rows it adds or removes (no
-        # state copy); only the best one is applied.
-        sh, nh, ss, ns = en.totals(st)
-        j_now = float(en.j_of(sh, nh, ss, ns))
-        best_trial: tuple[float, str, int, np.ndarray | None] | None = None
-        n_act = st.r1 - st.r0
-        n_back = en.total_n - nh - ns
-        m_back = (en.total_s - sh - ss) / n_back if n_back > 0 else 0.0
-        m_high = sh / nh if nh > 0 else 0.0
-        # Mean above which pixels are likelier under the highlight's Gamma law than
-        # under the seabed's (same shape): log(m_h / m_b) / (1 / m_b - 1 / m_h).
-        support_level = (
-            math.log(m_high / m_back) / (1.0 / m_back - 1.0 / m_high)
-            if m_high > m_back > 0
-            else math.inf
-        )
-        shifts = np.arange(-grow_shift, grow_shift + 1)
-        for k in (1, 3, 5):
-            if n_act + k > cap_rows:
-                break
-            for end in ("top", "bottom"):
-                if (end == "top" and st.r0 - k < 0) or (end == "bottom" and st.r1 + k > n_rows):
-                    continue
-                ref = st.r0 if end == "top" else st.r1 - 1
-                step = -1 if end == "top" else 1
-                span = min(4, n_act - 1)
-                inner = ref - step * span
-                slope = (st.h1[ref] - st.h1[inner]) / span if span > 0 else 0.0
-                rows_new = ref + step * np.arange(1, k + 1)
-                base = np.rint(slope * np.arange(1, k + 1)).astype(np.int64)
-                # Every shift at once: (shifts, k) new intervals and their row sums
-                # (an out-of-range trial reads clipped, discarded values).
-                offs_all = base[None, :] + shifts[:, None]
-                h0n, h1n = st.h0[ref] + offs_all, st.h1[ref] + offs_all
-                s0n, s1n = st.s0[ref] + offs_all, st.s1[ref] + offs_all
-                inside = (h0n.min(axis=1) >= 0) & (s1n.max(axis=1) <= n_cols)
-                ah, an = (v.sum(axis=1) for v in en.row_sums(rows_new, h0n, h1n))
-                bs, bn = (v.sum(axis=1) for v in en.row_sums(rows_new, s0n, s1n))
-                # Each of the 4 boundaries steps by the offset differences.
-                moved_px = np.abs(np.diff(offs_all, prepend=0, axis=1)).sum(axis=1)
-                for i in np.flatnonzero(inside):
-                    if highlight_support and not (an[i] > 0 and ah[i] > support_level * an[i]):
-                        # The new rows' highlight is better explained by the seabed:
-                        # a shadow with nothing to cast it (a rock's shadow running on).
-                        continue
-                    j_t = float(en.j_of(sh + ah[i], nh + an[i], ss + bs[i], ns + bn[i]))
-                    e_t = e_now + (j_t - j_now) + smooth * 4.0 * float(moved_px[i])
-                    if best_trial is None or e_t < best_trial[0]:
-                        best_trial = (e_t, end, k, offs_all[i])
-        if n_act > 1:
-            for end in ("top", "bottom"):
-                r_out = st.r0 if end == "top" else st.r1 - 1
-                r_in = r_out + (1 if end == "top" else -1)
-                ah, an = en.row_sums(np.array([r_out]), st.h0[[r_out]], st.h1[[r_out]])
-                bs, bn = en.row_sums(np.array([r_out]), st.s0[[r_out]], st.s1[[r_out]])
-                j_t = float(en.j_of(sh - ah.sum(), nh - an.sum(), ss - bs.sum(), ns - bn.sum()))
-                d_smooth = -smooth * float(
-                    sum(abs(a[r_out] - a[r_in]) for a in (st.h0, st.h1, st.s0, st.s1))
-                )
-                e_t = e_now + (j_t - j_now) + d_smooth
-                if best_trial is None or e_t < best_trial[0]:
-                    best_trial = (e_t, end, -1, None)
-        if best_trial is not None and best_trial[0] < e_now - 1e-9:
-            _, end, k, offs = best_trial
-            st = st.copy()
-            if k < 0:
-                if end == "top":
-                    st.r0 += 1
-                else:
-                    st.r1 -= 1
-            else:
-                ref = st.r0 if end == "top" else st.r1 - 1
-                step = -1 if end == "top" else 1
-                rows_new = ref + step * np.arange(1, k + 1)
-                for arr in (st.h0, st.h1, st.s0, st.s1):
-                    arr[rows_new] = arr[ref] + offs
-                if end == "top":
-                    st.r0 -= k
-                else:
-                    st.r1 += k
-            e_now = en.energy(st)
-            moved = True
-        if not moved:
+        st, e_now, moved = _interval_step(en, st, opts)
+        st, e_now, grown = _extent_step(en, st, e_now, opts)
+        if not (moved or grown):
             converged = True
             break
     sh, nh, ss, ns = en.totals(st)
@@ -500,6 +364,240 @@ def cooperating_snakes(
         "mean_background": (en.total_s - sh - ss) / nb if nb else float("nan"),
     }
     return st, info
+
+
+def _best_row_moves(
+    en: _Energy, st: SnakeState, tot: _Totals, opts: _Descent
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each active row's best improving interval move: ``(rows, delta, move)``, -1 = none."""
+    n_rows, n_cols = en.P.shape[0], en.P.shape[1] - 1
+    smooth = en.smooth
+    r = en.rows[st.r0 : st.r1]
+    arrs = [st.h0, st.h1, st.s0, st.s1]
+    cur_h = en.row_sums(r, st.h0[r], st.h1[r])
+    cur_s = en.row_sums(r, st.s0[r], st.s1[r])
+    # Neighbour values of each boundary on the active rows (NaN-free: a missing
+    # neighbour is flagged), for the smoothness change of a move on one row.
+    has_up = r - 1 >= st.r0
+    has_dn = r + 1 < st.r1
+    up_idx = np.maximum(r - 1, 0)
+    dn_idx = np.minimum(r + 1, n_rows - 1)
+    cur = np.stack([a[r] for a in arrs])  # (4, rows)
+    nb_up = np.stack([a[up_idx] for a in arrs])
+    nb_dn = np.stack([a[dn_idx] for a in arrs])
+
+    # Every move on every row: (moves, 4, rows) boundaries after the move. A move
+    # that leaves a contour alone re-reads that contour's current sums, the same
+    # numbers as cur_h / cur_s.
+    new = cur[None] + _MOVE_STEPS
+    h0, h1, s0, s1 = new[:, 0], new[:, 1], new[:, 2], new[:, 3]
+    ok = (
+        (h0 >= 0)
+        & (h0 <= h1)
+        & (h1 <= s0)
+        & (s0 <= h1 + opts.gap_px)
+        & (s0 < s1)
+        & (s1 <= n_cols)
+        & (s1 - s0 <= opts.cap_sh)
+    )
+    nh_s, nh_n = en.row_sums(r, h0, h1)
+    ns_s, ns_n = en.row_sums(r, s0, s1)
+    j_new = en.j_of(
+        tot.sh - cur_h[0] + nh_s,
+        tot.nh - cur_h[1] + nh_n,
+        tot.ss - cur_s[0] + ns_s,
+        tot.ns - cur_s[1] + ns_n,
+    )
+    # Smoothness change per boundary (0 for a boundary the move leaves), summed
+    # over the four in order as the moves' own boundaries were.
+    d_boundary = smooth * (
+        np.where(has_up, np.abs(new - nb_up) - np.abs(cur - nb_up), 0)
+        + np.where(has_dn, np.abs(new - nb_dn) - np.abs(cur - nb_dn), 0)
+    )
+    dsm = 0.0 + d_boundary[:, 0] + d_boundary[:, 1] + d_boundary[:, 2] + d_boundary[:, 3]
+    delta = np.where(ok, j_new - tot.j + dsm, np.inf)
+    # The first move better than the best so far by more than 1e-9, in move order.
+    best_d = np.zeros(r.size)
+    best_m = np.full(r.size, -1)
+    for m in range(len(_MOVES)):
+        better = delta[m] < best_d - 1e-9
+        best_d = np.where(better, delta[m], best_d)
+        best_m = np.where(better, m, best_m)
+    return r, best_d, best_m
+
+
+def _interval_step(en: _Energy, st: SnakeState, opts: _Descent) -> tuple[SnakeState, float, bool]:
+    """One step of interval moves: the rows' best moves, even rows then odd rows.
+
+    Returns the state, its energy and whether it moved. When neither parity's
+    combined moves lower the exact energy, the single best move is tried alone.
+    """
+    tot = _totals(en, st)
+    e_now = tot.j + en.smooth_of(st)
+    r, best_d, best_m = _best_row_moves(en, st, tot, opts)
+    moved = False
+    for parity in (0, 1):
+        sel = (best_m >= 0) & (r % 2 == parity)
+        if not sel.any():
+            continue
+        trial = st.copy()
+        for m in np.unique(best_m[sel]):
+            keys, d = _MOVES[m]
+            rows_m = r[sel & (best_m == m)]
+            for k in keys:
+                [trial.h0, trial.h1, trial.s0, trial.s1][k][rows_m] += d
+        e_t = en.energy(trial)
+        if e_t < e_now - 1e-9:
+            st = trial
+            e_now = e_t
+            moved = True
+    if not moved and (best_m >= 0).any():
+        i = int(np.argmin(best_d))
+        keys, d = _MOVES[best_m[i]]
+        trial = st.copy()
+        for k in keys:
+            [trial.h0, trial.h1, trial.s0, trial.s1][k][r[i]] += d
+        e_t = en.energy(trial)
+        if e_t < e_now - 1e-9:
+            st = trial
+            e_now = e_t
+            moved = True
+    return st, e_now, moved
+
+
+#: A row-extent trial: (energy, end "top"/"bottom", rows added or -1 = one removed,
+#: column offsets of the added rows or None).
+_ExtentTrial = tuple[float, str, int, np.ndarray | None]
+
+
+def _grow_trials(
+    en: _Energy, st: SnakeState, e_now: float, tot: _Totals, opts: _Descent
+) -> _ExtentTrial | None:
+    """Best growth of the shared row extent by 1, 3 or 5 rows at either end.
+
+    The new rows' intervals are extrapolated from the boundary slope of the last rows
+    and shifted by up to ``grow_shift`` columns, so that the contours can follow an
+    oblique structure (a ripple) as a real object's shadow never would. Each trial is
+    scored from the row sums of the rows it adds (no state copy).
+    """
+    n_rows, n_cols = en.P.shape[0], en.P.shape[1] - 1
+    sh, nh, ss, ns, j_now = tot
+    best_trial: _ExtentTrial | None = None
+    n_act = st.r1 - st.r0
+    n_back = en.total_n - nh - ns
+    m_back = (en.total_s - sh - ss) / n_back if n_back > 0 else 0.0
+    m_high = sh / nh if nh > 0 else 0.0
+    # Mean above which pixels are likelier under the highlight's Gamma law than
+    # under the seabed's (same shape): log(m_h / m_b) / (1 / m_b - 1 / m_h).
+    support_level = (
+        math.log(m_high / m_back) / (1.0 / m_back - 1.0 / m_high)
+        if m_high > m_back > 0
+        else math.inf
+    )
+    shifts = np.arange(-opts.grow_shift, opts.grow_shift + 1)
+    for k in (1, 3, 5):
+        if n_act + k > opts.cap_rows:
+            break
+        for end in ("top", "bottom"):
+            if (end == "top" and st.r0 - k < 0) or (end == "bottom" and st.r1 + k > n_rows):
+                continue
+            ref = st.r0 if end == "top" else st.r1 - 1
+            step = -1 if end == "top" else 1
+            span = min(4, n_act - 1)
+            inner = ref - step * span
+            slope = (st.h1[ref] - st.h1[inner]) / span if span > 0 else 0.0
+            rows_new = ref + step * np.arange(1, k + 1)
+            base = np.rint(slope * np.arange(1, k + 1)).astype(np.int64)
+            # Every shift at once: (shifts, k) new intervals and their row sums
+            # (an out-of-range trial reads clipped, discarded values).
+            offs_all = base[None, :] + shifts[:, None]
+            h0n, h1n = st.h0[ref] + offs_all, st.h1[ref] + offs_all
+            s0n, s1n = st.s0[ref] + offs_all, st.s1[ref] + offs_all
+            inside = (h0n.min(axis=1) >= 0) & (s1n.max(axis=1) <= n_cols)
+            ah, an = (v.sum(axis=1) for v in en.row_sums(rows_new, h0n, h1n))
+            bs, bn = (v.sum(axis=1) for v in en.row_sums(rows_new, s0n, s1n))
+            # Each of the 4 boundaries steps by the offset differences.
+            moved_px = np.abs(np.diff(offs_all, prepend=0, axis=1)).sum(axis=1)
+            for i in np.flatnonzero(inside):
+                if opts.highlight_support and not (an[i] > 0 and ah[i] > support_level * an[i]):
+                    # The new rows' highlight is better explained by the seabed:
+                    # a shadow with nothing to cast it (a rock's shadow running on).
+                    continue
+                j_t = float(en.j_of(sh + ah[i], nh + an[i], ss + bs[i], ns + bn[i]))
+                e_t = e_now + (j_t - j_now) + en.smooth * 4.0 * float(moved_px[i])
+                if best_trial is None or e_t < best_trial[0]:
+                    best_trial = (e_t, end, k, offs_all[i])
+    return best_trial
+
+
+def _shrink_trials(
+    en: _Energy, st: SnakeState, e_now: float, tot: _Totals, best_trial: _ExtentTrial | None
+) -> _ExtentTrial | None:
+    """``best_trial`` or the removal of the first or last row if that scores lower."""
+    if st.r1 - st.r0 <= 1:
+        return best_trial
+    sh, nh, ss, ns, j_now = tot
+    for end in ("top", "bottom"):
+        r_out = st.r0 if end == "top" else st.r1 - 1
+        r_in = r_out + (1 if end == "top" else -1)
+        ah, an = en.row_sums(np.array([r_out]), st.h0[[r_out]], st.h1[[r_out]])
+        bs, bn = en.row_sums(np.array([r_out]), st.s0[[r_out]], st.s1[[r_out]])
+        j_t = float(en.j_of(sh - ah.sum(), nh - an.sum(), ss - bs.sum(), ns - bn.sum()))
+        d_smooth = -en.smooth * float(
+            sum(abs(a[r_out] - a[r_in]) for a in (st.h0, st.h1, st.s0, st.s1))
+        )
+        e_t = e_now + (j_t - j_now) + d_smooth
+        if best_trial is None or e_t < best_trial[0]:
+            best_trial = (e_t, end, -1, None)
+    return best_trial
+
+
+def _extent_step(
+    en: _Energy, st: SnakeState, e_now: float, opts: _Descent
+) -> tuple[SnakeState, float, bool]:
+    """The best row-extent move (growth or loss of end rows), applied if it lowers J.
+
+    Growth adds 1, 3 or 5 new rows at once (a single speckled row can stop a greedy
+    one-row growth). Returns the state, its energy and whether it moved.
+    """
+    tot = _totals(en, st)
+    best_trial = _grow_trials(en, st, e_now, tot, opts)
+    best_trial = _shrink_trials(en, st, e_now, tot, best_trial)
+    if best_trial is None or not best_trial[0] < e_now - 1e-9:
+        return st, e_now, False
+    _, end, k, offs = best_trial
+    st = st.copy()
+    if k < 0:
+        if end == "top":
+            st.r0 += 1
+        else:
+            st.r1 -= 1
+    else:
+        ref = st.r0 if end == "top" else st.r1 - 1
+        step = -1 if end == "top" else 1
+        rows_new = ref + step * np.arange(1, k + 1)
+        for arr in (st.h0, st.h1, st.s0, st.s1):
+            arr[rows_new] = arr[ref] + offs
+        if end == "top":
+            st.r0 -= k
+        else:
+            st.r1 += k
+    return st, en.energy(st), True
+
+
+class _ShadowRun(NamedTuple):
+    """Fixed settings of :func:`shadow_rows`: the held highlight's sums and the limits."""
+
+    sh: float
+    nh: float
+    max_rows: int
+    grow_shift: int
+    taper: int
+
+
+#: A shadow-extent trial: (energy change, end "top"/"bottom", rows added or -1 = one
+#: removed, the added rows' ``s0`` and ``s1`` or None).
+_ShadowTrial = tuple[float, str, int, np.ndarray | None, np.ndarray | None]
 
 
 def shadow_rows(
@@ -554,128 +652,173 @@ def shadow_rows(
         ``iterations`` and ``rows_moved`` (shadow rows gained, negative if lost).
     """
     img = np.asarray(image, dtype=np.float64)
-    n_rows, n_cols = img.shape
+    n_rows = img.shape[0]
     en = _Energy(img, smooth, shadow_pressure)
     st = state.copy()
     a0, b0 = st.shadow_extent()
     st.sr0, st.sr1 = a0, b0
     sh, nh, _, _ = en.totals(state)
+    run = _ShadowRun(sh, nh, max_rows, grow_shift, taper)
     steps = 4 * n_rows if max_iter is None else max_iter
-
-    def shadow_sums(s: SnakeState) -> tuple[float, float]:
-        rr = en.rows[s.sr0 : s.sr1]
-        a, b = en.row_sums(rr, s.s0[rr], s.s1[rr])
-        return float(a.sum()), float(b.sum())
-
     iterations = 0
     for _ in range(steps):
         iterations += 1
-        ss, ns = shadow_sums(st)
+        ss, ns = _shadow_sums(en, st)
         j_now = float(en.j_of(sh, nh, ss, ns))
-        n_act = st.sr1 - st.sr0
-        best: tuple[float, str, int, np.ndarray | None, np.ndarray | None] | None = None
-        for k in (1, 3, 5):
-            if n_act + k > max_rows:
-                break
-            for end in ("top", "bottom"):
-                if (end == "top" and st.sr0 - k < 0) or (end == "bottom" and st.sr1 + k > n_rows):
-                    continue
-                ref = st.sr0 if end == "top" else st.sr1 - 1
-                step = -1 if end == "top" else 1
-                rows_new = ref + step * np.arange(1, k + 1)
-                j_idx = np.arange(1, k + 1)
-                for shift in range(-grow_shift, grow_shift + 1):
-                    for t in range(taper + 1):
-                        s0n = np.full(k, st.s0[ref] + shift)
-                        s1n = st.s1[ref] + shift - t * j_idx
-                        if s0n.min() < 0 or s1n.max() > n_cols or (s1n <= s0n).any():
-                            continue
-                        inside = (rows_new >= st.r0) & (rows_new < st.r1)
-                        if (s0n[inside] < st.h1[rows_new[inside]]).any():
-                            # Back into the highlight's rows: behind the highlight only.
-                            continue
-                        bs, bn = en.row_sums(rows_new, s0n, s1n)
-                        j_t = float(en.j_of(sh, nh, ss + bs.sum(), ns + bn.sum()))
-                        d_sm = smooth * float(
-                            np.abs(np.diff(s0n, prepend=st.s0[ref])).sum()
-                            + np.abs(np.diff(s1n, prepend=st.s1[ref])).sum()
-                        )
-                        e_t = j_t - j_now + d_sm
-                        if best is None or e_t < best[0]:
-                            best = (e_t, end, k, s0n, s1n)
-        if shrink and n_act > 1:
-            for end in ("top", "bottom"):
-                r_out = st.sr0 if end == "top" else st.sr1 - 1
-                # The shadow keeps a row shared with the highlight.
-                rest = (st.sr0 + 1, st.sr1) if end == "top" else (st.sr0, st.sr1 - 1)
-                if rest[0] >= st.r1 or rest[1] <= st.r0:
-                    continue
-                r_in = r_out + (1 if end == "top" else -1)
-                bs, bn = en.row_sums(np.array([r_out]), st.s0[[r_out]], st.s1[[r_out]])
-                j_t = float(en.j_of(sh, nh, ss - bs.sum(), ns - bn.sum()))
-                d_sm = -smooth * float(
-                    abs(st.s0[r_out] - st.s0[r_in]) + abs(st.s1[r_out] - st.s1[r_in])
-                )
-                e_t = j_t - j_now + d_sm
-                if best is None or e_t < best[0]:
-                    best = (e_t, end, -1, None, None)
+        best = _shadow_grow_trials(en, st, ss, ns, j_now, run)
+        if shrink:
+            best = _shadow_shrink_trials(en, st, ss, ns, j_now, run, best)
         moved = False
         if best is not None and best[0] < -1e-9:
-            _, end, k, s0n, s1n = best
-            if k < 0:
-                if end == "top":
-                    st.sr0 += 1
-                else:
-                    st.sr1 -= 1
-            else:
-                ref = st.sr0 if end == "top" else st.sr1 - 1
-                step = -1 if end == "top" else 1
-                rows_new = ref + step * np.arange(1, k + 1)
-                st.s0[rows_new] = s0n
-                st.s1[rows_new] = s1n
-                if end == "top":
-                    st.sr0 -= k
-                else:
-                    st.sr1 += k
+            _apply_shadow_extent(st, best)
             moved = True
-        # Interval moves on the shadow's rows outside the highlight's extent (inside
-        # it, the cooperating descent placed them), each row's best improving one,
-        # applied together when they lower the exact energy.
-        own = en.rows[st.sr0 : st.sr1]
-        own = own[(own < st.r0) | (own >= st.r1)]
-        if own.size:
-            ss, ns = shadow_sums(st)
-            j_cur = float(en.j_of(sh, nh, ss, ns))
-            e_now = j_cur + _shadow_smooth(st, smooth)
-            cur_s, cur_n = en.row_sums(own, st.s0[own], st.s1[own])
-            best_d = np.zeros(own.size)
-            best_m = np.full(own.size, -1)
-            moves = [(k, d) for k in (0, 1) for d in (-2, -1, 1, 2)]
-            for m, (k, d) in enumerate(moves):
-                s0n = st.s0[own] + (d if k == 0 else 0)
-                s1n = st.s1[own] + (d if k == 1 else 0)
-                ok = (s0n >= 0) & (s0n < s1n) & (s1n <= n_cols)
-                ns_s, ns_n = en.row_sums(own, s0n, s1n)
-                j_new = en.j_of(sh, nh, ss - cur_s + ns_s, ns - cur_n + ns_n)
-                delta = np.where(ok, j_new - j_cur, np.inf)
-                better = delta < best_d - 1e-9
-                best_d = np.where(better, delta, best_d)
-                best_m = np.where(better, m, best_m)
-            if (best_m >= 0).any():
-                trial = st.copy()
-                for m in np.unique(best_m[best_m >= 0]):
-                    k, d = moves[m]
-                    rows_m = own[best_m == m]
-                    (trial.s0 if k == 0 else trial.s1)[rows_m] += d
-                ts, tn = shadow_sums(trial)
-                e_t = float(en.j_of(sh, nh, ts, tn)) + _shadow_smooth(trial, smooth)
-                if e_t < e_now - 1e-9:
-                    st = trial
-                    moved = True
-        if not moved:
+        st, shifted = _shadow_interval_step(en, st, run)
+        if not (moved or shifted):
             break
     info = {"iterations": iterations, "rows_moved": (st.sr1 - st.sr0) - (b0 - a0)}
     return st, info
+
+
+def _shadow_sums(en: _Energy, s: SnakeState) -> tuple[float, float]:
+    """Intensity sum and pixel count of the shadow over its own rows."""
+    rr = en.rows[s.sr0 : s.sr1]
+    a, b = en.row_sums(rr, s.s0[rr], s.s1[rr])
+    return float(a.sum()), float(b.sum())
+
+
+def _shadow_grow_trials(
+    en: _Energy, st: SnakeState, ss: float, ns: float, j_now: float, run: _ShadowRun
+) -> _ShadowTrial | None:
+    """Best growth of the shadow by 1, 3 or 5 rows at either end (energy change)."""
+    n_rows, n_cols = en.P.shape[0], en.P.shape[1] - 1
+    sh, nh = run.sh, run.nh
+    n_act = st.sr1 - st.sr0
+    best: _ShadowTrial | None = None
+    for k in (1, 3, 5):
+        if n_act + k > run.max_rows:
+            break
+        for end in ("top", "bottom"):
+            if (end == "top" and st.sr0 - k < 0) or (end == "bottom" and st.sr1 + k > n_rows):
+                continue
+            ref = st.sr0 if end == "top" else st.sr1 - 1
+            step = -1 if end == "top" else 1
+            rows_new = ref + step * np.arange(1, k + 1)
+            j_idx = np.arange(1, k + 1)
+            for shift in range(-run.grow_shift, run.grow_shift + 1):
+                for t in range(run.taper + 1):
+                    s0n = np.full(k, st.s0[ref] + shift)
+                    s1n = st.s1[ref] + shift - t * j_idx
+                    if s0n.min() < 0 or s1n.max() > n_cols or (s1n <= s0n).any():
+                        continue
+                    inside = (rows_new >= st.r0) & (rows_new < st.r1)
+                    if (s0n[inside] < st.h1[rows_new[inside]]).any():
+                        # Back into the highlight's rows: behind the highlight only.
+                        continue
+                    bs, bn = en.row_sums(rows_new, s0n, s1n)
+                    j_t = float(en.j_of(sh, nh, ss + bs.sum(), ns + bn.sum()))
+                    d_sm = en.smooth * float(
+                        np.abs(np.diff(s0n, prepend=st.s0[ref])).sum()
+                        + np.abs(np.diff(s1n, prepend=st.s1[ref])).sum()
+                    )
+                    e_t = j_t - j_now + d_sm
+                    if best is None or e_t < best[0]:
+                        best = (e_t, end, k, s0n, s1n)
+    return best
+
+
+def _shadow_shrink_trials(
+    en: _Energy,
+    st: SnakeState,
+    ss: float,
+    ns: float,
+    j_now: float,
+    run: _ShadowRun,
+    best: _ShadowTrial | None,
+) -> _ShadowTrial | None:
+    """``best`` or the loss of the shadow's first or last row if that scores lower."""
+    if st.sr1 - st.sr0 <= 1:
+        return best
+    for end in ("top", "bottom"):
+        r_out = st.sr0 if end == "top" else st.sr1 - 1
+        # The shadow keeps a row shared with the highlight.
+        rest = (st.sr0 + 1, st.sr1) if end == "top" else (st.sr0, st.sr1 - 1)
+        if rest[0] >= st.r1 or rest[1] <= st.r0:
+            continue
+        r_in = r_out + (1 if end == "top" else -1)
+        bs, bn = en.row_sums(np.array([r_out]), st.s0[[r_out]], st.s1[[r_out]])
+        j_t = float(en.j_of(run.sh, run.nh, ss - bs.sum(), ns - bn.sum()))
+        d_sm = -en.smooth * float(abs(st.s0[r_out] - st.s0[r_in]) + abs(st.s1[r_out] - st.s1[r_in]))
+        e_t = j_t - j_now + d_sm
+        if best is None or e_t < best[0]:
+            best = (e_t, end, -1, None, None)
+    return best
+
+
+def _apply_shadow_extent(st: SnakeState, best: _ShadowTrial) -> None:
+    """Apply a shadow-extent trial to ``st`` in place."""
+    _, end, k, s0n, s1n = best
+    if k < 0:
+        if end == "top":
+            st.sr0 += 1
+        else:
+            st.sr1 -= 1
+        return
+    ref = st.sr0 if end == "top" else st.sr1 - 1
+    step = -1 if end == "top" else 1
+    rows_new = ref + step * np.arange(1, k + 1)
+    st.s0[rows_new] = s0n
+    st.s1[rows_new] = s1n
+    if end == "top":
+        st.sr0 -= k
+    else:
+        st.sr1 += k
+
+
+#: Interval moves of :func:`_shadow_interval_step`: (0 = ``s0``, 1 = ``s1``; step).
+_SHADOW_MOVES = [(k, d) for k in (0, 1) for d in (-2, -1, 1, 2)]
+
+
+def _shadow_interval_step(en: _Energy, st: SnakeState, run: _ShadowRun) -> tuple[SnakeState, bool]:
+    """Interval moves on the shadow's rows outside the highlight's extent.
+
+    Inside it, the cooperating descent placed them. Each row's best improving move is
+    kept and they are applied together when they lower the exact energy. Returns the
+    state and whether it moved.
+    """
+    own = en.rows[st.sr0 : st.sr1]
+    own = own[(own < st.r0) | (own >= st.r1)]
+    if not own.size:
+        return st, False
+    n_cols = en.P.shape[1] - 1
+    sh, nh = run.sh, run.nh
+    ss, ns = _shadow_sums(en, st)
+    j_cur = float(en.j_of(sh, nh, ss, ns))
+    e_now = j_cur + _shadow_smooth(st, en.smooth)
+    cur_s, cur_n = en.row_sums(own, st.s0[own], st.s1[own])
+    best_d = np.zeros(own.size)
+    best_m = np.full(own.size, -1)
+    for m, (k, d) in enumerate(_SHADOW_MOVES):
+        s0n = st.s0[own] + (d if k == 0 else 0)
+        s1n = st.s1[own] + (d if k == 1 else 0)
+        ok = (s0n >= 0) & (s0n < s1n) & (s1n <= n_cols)
+        ns_s, ns_n = en.row_sums(own, s0n, s1n)
+        j_new = en.j_of(sh, nh, ss - cur_s + ns_s, ns - cur_n + ns_n)
+        delta = np.where(ok, j_new - j_cur, np.inf)
+        better = delta < best_d - 1e-9
+        best_d = np.where(better, delta, best_d)
+        best_m = np.where(better, m, best_m)
+    if not (best_m >= 0).any():
+        return st, False
+    trial = st.copy()
+    for m in np.unique(best_m[best_m >= 0]):
+        k, d = _SHADOW_MOVES[m]
+        rows_m = own[best_m == m]
+        (trial.s0 if k == 0 else trial.s1)[rows_m] += d
+    ts, tn = _shadow_sums(en, trial)
+    e_t = float(en.j_of(sh, nh, ts, tn)) + _shadow_smooth(trial, en.smooth)
+    if e_t < e_now - 1e-9:
+        return trial, True
+    return st, False
 
 
 def _shadow_smooth(st: SnakeState, smooth: float) -> float:
