@@ -770,25 +770,63 @@ def find_contacts(
     gr_leg: xr.Dataset,
     *,
     detect_params: Mapping[str, Any] | None = None,
+    return_detections: bool = False,
     **kw: Any,
-) -> list[Contact]:
-    """Detect and extract in one call (what the pipeline uses).
+) -> list[Contact] | tuple[list[Contact], Detections]:
+    """Detect and extract in one call: the one per-leg chain.
+
+    ``mlo run`` (the survey graph's ``find_contacts`` stage), ``mlo detect`` and
+    the notebooks all find a leg's contacts with this function, so that they
+    agree on the same leg with the same parameters.
 
     Parameters
     ----------
     gr_leg : xarray.Dataset
-        A ground-range leg.
+        A ground-range leg (computed: detection and extraction both read its image).
     detect_params : mapping, optional
-        Keyword arguments of :func:`mlo.detect.detect`.
+        Keyword arguments of :func:`mlo.detect.detect` (the ``[detect]`` section of
+        the pipeline's configuration); ``limits`` may be a
+        :class:`~mlo.detect.SizeLimits` or a mapping of its fields.
+    return_detections : bool, default False
+        Also return the :class:`~mlo.detect.Detections` (their ``stats`` and
+        ``params``).
     **kw
-        Keyword arguments of :func:`extract`.
+        Keyword arguments of :func:`extract` (the ``[extract]`` section).
 
     Returns
     -------
-    list of Contact
+    contacts : list of Contact
+        As :func:`extract` gives them (false alarms flagged).
+    detections : Detections
+        Only when ``return_detections`` is True.
+
+    Examples
+    --------
+    >>> import dataclasses, tempfile
+    >>> from pathlib import Path
+    >>> from mlo.extract import find_contacts
+    >>> from mlo.io import open_leg
+    >>> from mlo.preprocess import preprocess
+    >>> from mlo.sim.simulate import simulate_survey, survey_spec
+    >>> spec = dataclasses.replace(
+    ...     survey_spec(legs=1, objects=1), line_length_m=20.0, object_area_m=(6.0, 6.0)
+    ... )
+    >>> survey = simulate_survey(spec, Path(tempfile.mkdtemp()))
+    >>> gr = preprocess(open_leg(survey.paths[0])).load()
+    >>> contacts, detections = find_contacts(
+    ...     gr, detect_params={"limits": {"max_along_m": 4.0}}, return_detections=True
+    ... )
+    >>> [(c.contact_id, c.false_alarm is None) for c in contacts][:2]
+    [('leg_00-p0000', True), ('leg_00-s0000', False)]
+    >>> detections.stats["tiles"] > 0
+    True
     """
-    detections = detect(gr_leg, **dict(detect_params or {}))
-    return extract(gr_leg, detections, **kw)
+    detect_params = dict(detect_params or {})
+    if isinstance(detect_params.get("limits"), Mapping):
+        detect_params["limits"] = SizeLimits(**detect_params["limits"])
+    detections = detect(gr_leg, **detect_params)
+    contacts = extract(gr_leg, detections, **kw)
+    return (contacts, detections) if return_detections else contacts
 
 
 def extract_view(

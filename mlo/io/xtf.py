@@ -62,6 +62,7 @@ import bisect
 import ctypes
 import os
 import struct
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -447,6 +448,58 @@ def _select_channels(
     return int(channels[0]), int(channels[1])
 
 
+def _ping_channels(
+    packet: bytes,
+    *,
+    n_chans: int,
+    n_bytes: int,
+    where: tuple[int, int],
+    chan_info: np.ndarray,
+    dtypes: list[np.dtype],
+    legacy_counts: list[int],
+    want: dict[int, int],
+    path: Path,
+) -> dict[int, tuple[int, int, bytes]]:
+    """The wanted channels of one sonar packet: side -> (data offset, samples, channel header).
+
+    ``n_bytes`` is the packet's size in its header and ``where`` its (packet number,
+    byte position), for the messages;
+    ``want`` maps channel numbers to sides (0 port, 1 starboard).
+    """
+    n_packet, pos = where
+    found: dict[int, tuple[int, int, bytes]] = {}
+    off = PING_HEADER_SIZE
+    for c in range(n_chans):
+        if off + PING_CHAN_SIZE > n_bytes:
+            msg = (
+                f"corrupt: sonar packet {n_packet} at byte {pos} ({n_bytes} bytes) "
+                f"ends inside the header of its channel {c}"
+            )
+            raise XTFFormatError(msg, path=path)
+        (number,) = _CHAN_NUMBER.unpack_from(packet, off)
+        if number >= len(chan_info):
+            msg = (
+                f"corrupt: sonar packet {n_packet} at byte {pos} has data for channel "
+                f"{number} but the file header lists {len(chan_info)} channels"
+            )
+            raise XTFFormatError(msg, path=path)
+        (n_samp,) = _CHAN_NSAMPLES.unpack_from(packet, off + _CHAN_NSAMPLES_OFFSET)
+        if n_samp == 0:
+            n_samp = legacy_counts[number]
+        data_off = off + PING_CHAN_SIZE
+        end = data_off + n_samp * dtypes[number].itemsize
+        if end > n_bytes:
+            msg = (
+                f"corrupt: sonar packet {n_packet} at byte {pos} ({n_bytes} bytes) "
+                f"claims {n_samp} samples for channel {number}, more than it holds"
+            )
+            raise XTFFormatError(msg, path=path)
+        if number in want:
+            found[want[number]] = (data_off, n_samp, packet[off:data_off])
+        off = end
+    return found
+
+
 def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = None) -> XTFIndex:
     """Index an XTF file in one sequential pass.
 
@@ -538,36 +591,17 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
             if n_bytes < PING_HEADER_SIZE:
                 msg = f"corrupt: sonar packet {n_packet} at byte {pos} is only {n_bytes} bytes"
                 raise XTFFormatError(msg, path=path)
-            found: dict[int, tuple[int, int, bytes]] = {}
-            off = PING_HEADER_SIZE
-            for c in range(n_chans):
-                if off + PING_CHAN_SIZE > n_bytes:
-                    msg = (
-                        f"corrupt: sonar packet {n_packet} at byte {pos} ({n_bytes} bytes) "
-                        f"ends inside the header of its channel {c}"
-                    )
-                    raise XTFFormatError(msg, path=path)
-                (number,) = _CHAN_NUMBER.unpack_from(packet, off)
-                if number >= len(chan_info):
-                    msg = (
-                        f"corrupt: sonar packet {n_packet} at byte {pos} has data for channel "
-                        f"{number} but the file header lists {len(chan_info)} channels"
-                    )
-                    raise XTFFormatError(msg, path=path)
-                (n_samp,) = _CHAN_NSAMPLES.unpack_from(packet, off + _CHAN_NSAMPLES_OFFSET)
-                if n_samp == 0:
-                    n_samp = legacy_counts[number]
-                data_off = off + PING_CHAN_SIZE
-                end = data_off + n_samp * dtypes[number].itemsize
-                if end > n_bytes:
-                    msg = (
-                        f"corrupt: sonar packet {n_packet} at byte {pos} ({n_bytes} bytes) "
-                        f"claims {n_samp} samples for channel {number}, more than it holds"
-                    )
-                    raise XTFFormatError(msg, path=path)
-                if number in want:
-                    found[want[number]] = (data_off, n_samp, packet[off:data_off])
-                off = end
+            found = _ping_channels(
+                packet,
+                n_chans=n_chans,
+                n_bytes=n_bytes,
+                where=(n_packet, pos),
+                chan_info=chan_info,
+                dtypes=dtypes,
+                legacy_counts=legacy_counts,
+                want=want,
+                path=path,
+            )
             if len(found) == 2:
                 headers.append(packet[:PING_HEADER_SIZE])
                 chan_headers.append(found[0][2])
@@ -1062,6 +1096,322 @@ def _positive(value: float | None, name: str) -> None:
         raise ValueError(msg)
 
 
+_IO_DIR = str(Path(__file__).resolve().parent) + os.sep
+
+
+def _warn_caller(warning: Warning) -> None:
+    """Issue ``warning`` at the reader's caller: the first frame outside ``mlo/io``.
+
+    The same line whether :func:`open_xtf` is called directly or through
+    :func:`mlo.io.open_leg` (Python 3.12's ``skip_file_prefixes``, by hand).
+    """
+    frame = sys._getframe(1)
+    level = 2
+    while frame.f_back is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(
+        _IO_DIR
+    ):
+        frame = frame.f_back
+        level += 1
+    warnings.warn(warning, stacklevel=level)
+
+
+def _check_open_arguments(
+    *,
+    block_pings: int,
+    port_order: str,
+    nonfinite: str,
+    frequency_hz: float | None,
+    sound_speed_m_s: float | None,
+) -> None:
+    """Refuse keyword values of :func:`open_xtf` before the file is touched."""
+    if not isinstance(block_pings, (int, np.integer)) or block_pings < 1:
+        msg = f"block_pings must be a positive integer, got {block_pings!r}"
+        raise ValueError(msg)
+    if port_order not in _PORT_ORDERS:
+        msg = f"port_order must be one of {_PORT_ORDERS}, got {port_order!r}"
+        raise ValueError(msg)
+    if nonfinite not in _NONFINITE:
+        msg = f"nonfinite must be one of {_NONFINITE}, got {nonfinite!r}"
+        raise ValueError(msg)
+    _positive(frequency_hz, "frequency_hz")
+    _positive(sound_speed_m_s, "sound_speed_m_s")
+    lo, hi = SOUND_SPEED_LIMITS_M_S
+    if sound_speed_m_s is not None and not (lo <= sound_speed_m_s <= hi):
+        msg = (
+            f"sound_speed_m_s must be a sound speed in water ({lo:.0f} to {hi:.0f} m/s), "
+            f"got {sound_speed_m_s!r}"
+        )
+        raise ValueError(msg)
+
+
+def _count_nonfinite(index: XTFIndex, keep: slice, kept: np.ndarray, nonfinite: str) -> int:
+    """Non-finite samples in the kept pings; refused unless ``nonfinite == "mask"``."""
+    n_bad = int(index.nonfinite[keep].sum())
+    if n_bad and nonfinite == "error":
+        first = int(kept[np.flatnonzero(index.nonfinite[keep])[0]])
+        msg = (
+            f"{n_bad} non-finite (NaN or inf) samples in {np.count_nonzero(index.nonfinite[keep])} "
+            f"pings (first: ping {first}); open with nonfinite='mask' to keep them as NaN "
+            '(in `mlo run`: set `[io] nonfinite = "mask"` in the configuration file)'
+        )
+        raise SonarDataError(msg, path=index.path)
+    return n_bad
+
+
+@dataclass(frozen=True)
+class _SoundSpeed:
+    """The leg's sound speed (m/s), where it came from, and a note to warn with (or "")."""
+
+    speed: float
+    source: str
+    note: str
+
+
+def _sound_speed(headers: np.ndarray, sound_speed_m_s: float | None, path: Path) -> _SoundSpeed:
+    """The sound speed: the argument, else twice the median SoundVelocity of the pings."""
+    if sound_speed_m_s is not None:
+        return _SoundSpeed(float(sound_speed_m_s), "argument", "")
+    # XTF's SoundVelocity is half the speed of sound.
+    half = headers["SoundVelocity"].astype(np.float64)
+    valid = np.isfinite(half) & (half > 0)
+    if not np.any(valid):
+        msg = "the ping headers record no sound speed (SoundVelocity is 0); pass sound_speed_m_s="
+        raise SonarDataError(msg, path=path)
+    sound_speed = float(2.0 * np.median(half[valid]))
+    lo, hi = SOUND_SPEED_LIMITS_M_S
+    if sound_speed > hi and lo <= sound_speed / 2.0 <= hi:
+        # Some writers store the full sound speed, against XTF's convention: a
+        # doubled value no water has, whose half is one, is that speed.
+        sound_speed /= 2.0
+        note = (
+            f"{path}: SoundVelocity {sound_speed:.6g} m/s is the full sound speed, not "
+            "half of it as XTF defines; used as it is (pass sound_speed_m_s= to override)"
+        )
+        return _SoundSpeed(
+            sound_speed, "file (SoundVelocity, stored as the full sound speed)", note
+        )
+    return _SoundSpeed(sound_speed, "file (2 x SoundVelocity)", "")
+
+
+@dataclass(frozen=True)
+class _RangeGrid:
+    """The leg's slant-range sample grid (metres) and where its extent came from."""
+
+    slant_range: np.ndarray
+    r_max: float
+    r0: float
+    source: str
+
+
+def _range_grid(
+    chan: np.ndarray,
+    kept: np.ndarray,
+    nav: dict[str, np.ndarray],
+    sound: _SoundSpeed,
+    n_samples: int,
+    path: Path,
+) -> _RangeGrid:
+    """Sample centres from the ping channel headers' slant range and TimeDelay, checked."""
+    sr = chan["SlantRange"].astype(np.float64)
+    delay = chan["TimeDelay"].astype(np.float64)
+    if np.all(sr > 0):
+        slant_source = "ping channel headers (SlantRange)"
+    else:
+        duration = chan["TimeDuration"].astype(np.float64)
+        if not np.all(duration > 0):
+            msg = (
+                "slant range unknown: the ping channel headers have neither SlantRange nor "
+                "TimeDuration"
+            )
+            raise SonarDataError(msg, path=path)
+        sr = np.where(sr > 0, sr, sound.speed * (delay + duration) / 2.0)
+        slant_source = "ping channel headers (TimeDelay + TimeDuration x sound speed / 2)"
+    r_max = float(np.median(sr))
+    if np.any(np.abs(sr - r_max) > 1e-3 * r_max):
+        bad = np.flatnonzero(np.any(np.abs(sr - r_max) > 1e-3 * r_max, axis=1))
+        msg = (
+            f"the slant range changes within the leg ({sr.min():.3f}..{sr.max():.3f} m; "
+            f"{bad.size} pings differ from the median {r_max:.3f} m, first ping "
+            f"{int(kept[bad[0]])}); a Leg needs one sample grid: split the file where it changes"
+        )
+        raise SonarDataError(msg, path=path)
+    r0 = float(np.median(delay)) * sound.speed / 2.0
+    t_ns = nav["time"].astype(np.int64)
+    interval = float(np.median(np.diff(t_ns))) * 1e-9 if t_ns.size > 1 else None
+    _check_sample_grid(
+        path,
+        sound_speed=sound.speed,
+        sound_source=sound.source,
+        r_max=r_max,
+        r0=r0,
+        n_samples=n_samples,
+        interval_s=interval,
+    )
+    dr = (r_max - r0) / n_samples
+    slant_range = r0 + (np.arange(n_samples) + 0.5) * dr
+    return _RangeGrid(slant_range, r_max, r0, slant_source)
+
+
+def _frequency(
+    index: XTFIndex, chan: np.ndarray, frequency_hz: float | None, path: Path
+) -> tuple[float, str]:
+    """(frequency in Hz, its source): the argument, the channel table, the ping headers (kHz)."""
+    if frequency_hz is not None:
+        return frequency_hz, "argument"
+    infos = index.chan_info[list(index.channels)]
+    khz = infos["Frequency"].astype(np.float64)
+    source = "channel table (kHz)"
+    if not np.all(khz > 0):
+        khz = np.median(chan["Frequency"].astype(np.float64), axis=0)
+        source = "ping channel headers (kHz)"
+    if not np.all(khz > 0):
+        msg = "the file records no sonar frequency; pass frequency_hz="
+        raise SonarDataError(msg, path=path)
+    return float(np.max(khz)) * 1000.0, source
+
+
+def _lazy_intensity(
+    index: XTFIndex, keep: slice, *, block_pings: int, port_order: str, nonfinite: str
+) -> da.Array:
+    """Intensity (2, n_pings, n_samples) float32: one delayed read per block of pings."""
+    path = index.path
+    ns = index.n_samples
+    offsets = index.data_offsets[keep]
+    name = index.sample_dtype.str
+    reverse = port_order == "far_to_near"
+    token = dask.base.tokenize(
+        str(path), index.file_size, path.stat().st_mtime_ns, offsets, reverse, nonfinite
+    )
+    blocks = []
+    for i0 in range(0, offsets.shape[0], block_pings):
+        block = offsets[i0 : i0 + block_pings]
+        task = dask.delayed(_read_block, pure=True)(
+            str(path),
+            block,
+            ns,
+            name,
+            reverse,
+            nonfinite,
+            dask_key_name=f"open_xtf-{token}-{i0}",
+        )
+        blocks.append(da.from_delayed(task, shape=(2, block.shape[0], ns), dtype=np.float32))
+    return da.concatenate(blocks, axis=1)
+
+
+def _file_attrs(index: XTFIndex, *, leg_id: str | None, port_order: str) -> dict[str, Any]:
+    """The leg attrs that describe the file: sonar, source, leg id, channels, sample type."""
+    header = index.file_header
+    sonar = _text(header["SonarName"])
+    if not sonar:
+        code = int(header["SonarType"])
+        try:
+            sonar = f"XTF SonarType {code} ({pyxtf.XTFSonarType(code).name})"
+        except ValueError:
+            sonar = f"XTF SonarType {code}"
+    port, stbd = index.channels
+    path = index.path
+    return {
+        "sonar": sonar,
+        "source": str(path),
+        "leg_id": path.stem if leg_id is None else str(leg_id),
+        "recording_program": _text(header["RecordingProgramName"]),
+        "port_channel": port,
+        "starboard_channel": stbd,
+        "port_channel_name": _text(index.chan_info["ChannelName"][port]),
+        "starboard_channel_name": _text(index.chan_info["ChannelName"][stbd]),
+        "n_channels": int(index.chan_info.shape[0]),
+        "channel_types": ",".join(str(int(t)) for t in index.chan_info["TypeOfChannel"]),
+        "sample_format": index.sample_dtype.name,
+        "port_order_in_file": port_order,
+        "n_pings_file": int(index.headers.shape[0]),
+    }
+
+
+def _with_ping_numbers(ds: xr.Dataset, kept: np.ndarray, headers: np.ndarray) -> xr.Dataset:
+    """The leg with coordinates ``file_ping`` (index among the file's pings) and ``ping_number``."""
+    return ds.assign_coords(
+        file_ping=("ping", kept.astype(np.int64), {"long_name": "index among the file's pings"}),
+        ping_number=(
+            "ping",
+            headers["PingNumber"].astype(np.int64),
+            {"long_name": "XTF PingNumber"},
+        ),
+    )
+
+
+def _check_leg_budget(
+    ds: xr.Dataset,
+    nav: dict[str, np.ndarray],
+    slant_range: np.ndarray,
+    *,
+    block_pings: int,
+    max_leg_bytes: float | None,
+    path: Path,
+) -> None:
+    """Refuse the leg when its working set downstream exceeds ``max_leg_bytes`` (unread)."""
+    pixel = _default_pixel_m(ds)
+    altitude_min = float(np.min(nav["altitude"]))
+    n_ground = ground_range_pixels(float(slant_range[-1]), altitude_min, pixel)
+    check_working_set(
+        n_pings=int(ds.sizes["ping"]),
+        n_samples=int(slant_range.size),
+        n_ground=n_ground,
+        block_pings=block_pings,
+        max_leg_bytes=max_leg_bytes,
+        path=path,
+        detail=f" of {pixel:.3g} m (the default of mlo.preprocess) to {n_ground * pixel:.6g} m",
+    )
+
+
+def _repairs(
+    ds: xr.Dataset,
+    headers: np.ndarray,
+    nav: dict[str, np.ndarray],
+    nav_attrs: dict[str, Any],
+    *,
+    missing: np.ndarray,
+    n_bad: int,
+    sound: _SoundSpeed,
+) -> tuple[xr.Dataset, list[str]]:
+    """Warn of each repair made while opening, in order; the leg (altitude set) and the notes.
+
+    The altitude is taken from the bottom track when the recorded one is missing on
+    every ping (which may refuse the leg, after the warnings before it were issued).
+    """
+    path = Path(ds.attrs["source"])
+    notes: list[str] = []
+
+    def warn(category: type[Warning], msg: str) -> None:
+        notes.append(msg)
+        _warn_caller(category(msg))
+
+    if sound.note:
+        warn(SonarDataWarning, sound.note)
+    if nav_attrs["pings_retimed"]:
+        warn(NavigationRepairWarning, f"{path}: {nav_attrs['retiming']}")
+    if not np.any(nav["altitude"] > 0):
+        in_file = headers["SensorPrimaryAltitude"].astype(np.float64)
+        ds, msg = _altitude_from_bottom_track(ds, in_file, path)
+        ds.attrs["altitude_source"] = "bottom track (the recorded altitude is missing)"
+        warn(NavigationRepairWarning, msg)
+    else:
+        ds.attrs["altitude_source"] = "recorded (SensorPrimaryAltitude)"
+    repaired, dropped = nav_attrs["nav_pings_repaired"], nav_attrs["nav_pings_dropped"]
+    if repaired or dropped:
+        msg = (
+            f"{path}: navigation missing (zero position, negative altitude or non-finite "
+            f"values) for "
+            f"{int(missing.sum())} of {int(missing.size)} pings: {repaired} interpolated in "
+            f"{nav_attrs['nav_interpolation']}, {dropped} dropped at the ends "
+            f"({nav_attrs['nav_pings_dropped_start']} at the start, "
+            f"{nav_attrs['nav_pings_dropped_end']} at the end)"
+        )
+        warn(NavigationRepairWarning, msg)
+    if n_bad:
+        warn(SonarDataWarning, f"{path}: {n_bad} non-finite samples kept as NaN (nonfinite='mask')")
+    return ds, notes
+
+
 def open_xtf(
     path: str | os.PathLike,
     *,
@@ -1163,190 +1513,43 @@ def open_xtf(
     found), the recorded one is kept as coordinate ``altitude_recorded`` and
     ``attrs["altitude_source"]`` says which is used.
     """
-    if not isinstance(block_pings, (int, np.integer)) or block_pings < 1:
-        msg = f"block_pings must be a positive integer, got {block_pings!r}"
-        raise ValueError(msg)
-    if port_order not in _PORT_ORDERS:
-        msg = f"port_order must be one of {_PORT_ORDERS}, got {port_order!r}"
-        raise ValueError(msg)
-    if nonfinite not in _NONFINITE:
-        msg = f"nonfinite must be one of {_NONFINITE}, got {nonfinite!r}"
-        raise ValueError(msg)
-    _positive(frequency_hz, "frequency_hz")
-    _positive(sound_speed_m_s, "sound_speed_m_s")
-    lo, hi = SOUND_SPEED_LIMITS_M_S
-    if sound_speed_m_s is not None and not (lo <= sound_speed_m_s <= hi):
-        msg = (
-            f"sound_speed_m_s must be a sound speed in water ({lo:.0f} to {hi:.0f} m/s), "
-            f"got {sound_speed_m_s!r}"
-        )
-        raise ValueError(msg)
+    _check_open_arguments(
+        block_pings=block_pings,
+        port_order=port_order,
+        nonfinite=nonfinite,
+        frequency_hz=frequency_hz,
+        sound_speed_m_s=sound_speed_m_s,
+    )
     max_leg_bytes = validate_limit(max_leg_bytes)
     path = Path(path)
     index = index_xtf(path, channels=channels)
     nav, keep, nav_attrs, missing = _navigation(index, crs)
-    n_file = index.headers.shape[0]
-    kept = np.arange(n_file)[keep]
+    kept = np.arange(index.headers.shape[0])[keep]
     headers = index.headers[keep]
     chan = index.chan_headers[keep]
-
-    n_bad = int(index.nonfinite[keep].sum())
-    if n_bad and nonfinite == "error":
-        first = int(kept[np.flatnonzero(index.nonfinite[keep])[0]])
-        msg = (
-            f"{n_bad} non-finite (NaN or inf) samples in {np.count_nonzero(index.nonfinite[keep])} "
-            f"pings (first: ping {first}); open with nonfinite='mask' to keep them as NaN "
-            '(in `mlo run`: set `[io] nonfinite = "mask"` in the configuration file)'
-        )
-        raise SonarDataError(msg, path=path)
-
-    # Sound speed: XTF's SoundVelocity is half the speed of sound.
-    half = headers["SoundVelocity"].astype(np.float64)
-    sound_note = ""
-    if sound_speed_m_s is None:
-        valid = np.isfinite(half) & (half > 0)
-        if not np.any(valid):
-            msg = (
-                "the ping headers record no sound speed (SoundVelocity is 0); pass sound_speed_m_s="
-            )
-            raise SonarDataError(msg, path=path)
-        sound_speed = float(2.0 * np.median(half[valid]))
-        sound_source = "file (2 x SoundVelocity)"
-        lo, hi = SOUND_SPEED_LIMITS_M_S
-        if sound_speed > hi and lo <= sound_speed / 2.0 <= hi:
-            # Some writers store the full sound speed, against XTF's convention: a
-            # doubled value no water has, whose half is one, is that speed.
-            sound_speed /= 2.0
-            sound_source = "file (SoundVelocity, stored as the full sound speed)"
-            sound_note = (
-                f"{path}: SoundVelocity {sound_speed:.6g} m/s is the full sound speed, not "
-                "half of it as XTF defines; used as it is (pass sound_speed_m_s= to override)"
-            )
-    else:
-        sound_speed = float(sound_speed_m_s)
-        sound_source = "argument"
-
-    # Slant range from the ping channel headers.
-    sr = chan["SlantRange"].astype(np.float64)
-    delay = chan["TimeDelay"].astype(np.float64)
-    if np.all(sr > 0):
-        slant_source = "ping channel headers (SlantRange)"
-    else:
-        duration = chan["TimeDuration"].astype(np.float64)
-        if not np.all(duration > 0):
-            msg = (
-                "slant range unknown: the ping channel headers have neither SlantRange nor "
-                "TimeDuration"
-            )
-            raise SonarDataError(msg, path=path)
-        sr = np.where(sr > 0, sr, sound_speed * (delay + duration) / 2.0)
-        slant_source = "ping channel headers (TimeDelay + TimeDuration x sound speed / 2)"
-    r_max = float(np.median(sr))
-    if np.any(np.abs(sr - r_max) > 1e-3 * r_max):
-        bad = np.flatnonzero(np.any(np.abs(sr - r_max) > 1e-3 * r_max, axis=1))
-        msg = (
-            f"the slant range changes within the leg ({sr.min():.3f}..{sr.max():.3f} m; "
-            f"{bad.size} pings differ from the median {r_max:.3f} m, first ping "
-            f"{int(kept[bad[0]])}); a Leg needs one sample grid: split the file where it changes"
-        )
-        raise SonarDataError(msg, path=path)
-    r0 = float(np.median(delay)) * sound_speed / 2.0
-    ns = index.n_samples
-    t_ns = nav["time"].astype(np.int64)
-    interval = float(np.median(np.diff(t_ns))) * 1e-9 if t_ns.size > 1 else None
-    _check_sample_grid(
-        path,
-        sound_speed=sound_speed,
-        sound_source=sound_source,
-        r_max=r_max,
-        r0=r0,
-        n_samples=ns,
-        interval_s=interval,
+    n_bad = _count_nonfinite(index, keep, kept, nonfinite)
+    sound = _sound_speed(headers, sound_speed_m_s, path)
+    grid = _range_grid(chan, kept, nav, sound, index.n_samples, path)
+    frequency, freq_source = _frequency(index, chan, frequency_hz, path)
+    intensity = _lazy_intensity(
+        index, keep, block_pings=block_pings, port_order=port_order, nonfinite=nonfinite
     )
-    dr = (r_max - r0) / ns
-    slant_range = r0 + (np.arange(ns) + 0.5) * dr
-
-    # Frequency (kHz in XTF).
-    freq_source = "argument"
-    frequency = frequency_hz
-    if frequency is None:
-        infos = index.chan_info[list(index.channels)]
-        khz = infos["Frequency"].astype(np.float64)
-        freq_source = "channel table (kHz)"
-        if not np.all(khz > 0):
-            khz = np.median(chan["Frequency"].astype(np.float64), axis=0)
-            freq_source = "ping channel headers (kHz)"
-        if not np.all(khz > 0):
-            msg = "the file records no sonar frequency; pass frequency_hz="
-            raise SonarDataError(msg, path=path)
-        frequency = float(np.max(khz)) * 1000.0
-
-    # Intensity: one delayed read per block of pings.
-    offsets = index.data_offsets[keep]
-    name = index.sample_dtype.str
-    reverse = port_order == "far_to_near"
-    token = dask.base.tokenize(
-        str(path), index.file_size, path.stat().st_mtime_ns, offsets, reverse, nonfinite
-    )
-    blocks = []
-    for i0 in range(0, offsets.shape[0], block_pings):
-        block = offsets[i0 : i0 + block_pings]
-        task = dask.delayed(_read_block, pure=True)(
-            str(path),
-            block,
-            ns,
-            name,
-            reverse,
-            nonfinite,
-            dask_key_name=f"open_xtf-{token}-{i0}",
-        )
-        blocks.append(da.from_delayed(task, shape=(2, block.shape[0], ns), dtype=np.float32))
-    intensity = da.concatenate(blocks, axis=1)
-
-    header = index.file_header
-    sonar = _text(header["SonarName"])
-    if not sonar:
-        code = int(header["SonarType"])
-        try:
-            sonar = f"XTF SonarType {code} ({pyxtf.XTFSonarType(code).name})"
-        except ValueError:
-            sonar = f"XTF SonarType {code}"
-    port, stbd = index.channels
     attrs: dict[str, Any] = {
         "frequency_hz": float(frequency),
-        "sound_speed_m_s": sound_speed,
-        "slant_range_max_m": r_max,
-        "sonar": sonar,
-        "source": str(path),
-        "leg_id": path.stem if leg_id is None else str(leg_id),
-        "recording_program": _text(header["RecordingProgramName"]),
-        "port_channel": port,
-        "starboard_channel": stbd,
-        "port_channel_name": _text(index.chan_info["ChannelName"][port]),
-        "starboard_channel_name": _text(index.chan_info["ChannelName"][stbd]),
-        "n_channels": int(index.chan_info.shape[0]),
-        "channel_types": ",".join(str(int(t)) for t in index.chan_info["TypeOfChannel"]),
-        "sample_format": index.sample_dtype.name,
-        "port_order_in_file": port_order,
-        "n_pings_file": int(n_file),
+        "sound_speed_m_s": sound.speed,
+        "slant_range_max_m": grid.r_max,
+        **_file_attrs(index, leg_id=leg_id, port_order=port_order),
         "nonfinite_samples": n_bad,
-        "sound_speed_source": sound_source,
-        "slant_range_source": slant_source,
+        "sound_speed_source": sound.source,
+        "slant_range_source": grid.source,
         "frequency_source": freq_source,
-        "time_delay_range_m": r0,
+        "time_delay_range_m": grid.r0,
         "layback_m": float(np.median(headers["Layback"].astype(np.float64))),
         "packet_counts": ", ".join(f"{k}={v}" for k, v in index.packet_counts.items()),
         **nav_attrs,
     }
-    ds = make_leg(intensity, slant_range=slant_range, nav=nav, attrs=attrs)
-    ds = ds.assign_coords(
-        file_ping=("ping", kept.astype(np.int64), {"long_name": "index among the file's pings"}),
-        ping_number=(
-            "ping",
-            headers["PingNumber"].astype(np.int64),
-            {"long_name": "XTF PingNumber"},
-        ),
-    )
+    ds = make_leg(intensity, slant_range=grid.slant_range, nav=nav, attrs=attrs)
+    ds = _with_ping_numbers(ds, kept, headers)
     params = {
         "block_pings": int(block_pings),
         "leg_id": leg_id,
@@ -1362,53 +1565,16 @@ def open_xtf(
     # the limit travels with the leg: preprocessing checks its own image against it
     ds.attrs["max_leg_bytes"] = float("inf") if max_leg_bytes is None else float(max_leg_bytes)
     validate_leg(ds, path=str(path))
-
     # The memory the leg will take downstream, before any of it is read.
-    pixel = _default_pixel_m(ds)
-    altitude_min = float(np.min(nav["altitude"]))
-    n_ground = ground_range_pixels(float(slant_range[-1]), altitude_min, pixel)
-    check_working_set(
-        n_pings=int(headers.shape[0]),
-        n_samples=ns,
-        n_ground=n_ground,
+    _check_leg_budget(
+        ds,
+        nav,
+        grid.slant_range,
         block_pings=int(block_pings),
         max_leg_bytes=max_leg_bytes,
         path=path,
-        detail=f" of {pixel:.3g} m (the default of mlo.preprocess) to {n_ground * pixel:.6g} m",
     )
-
-    notes: list[str] = []
-    if sound_note:
-        notes.append(sound_note)
-        warnings.warn(SonarDataWarning(sound_note), stacklevel=2)
-    if nav_attrs["pings_retimed"]:
-        msg = f"{path}: {nav_attrs['retiming']}"
-        notes.append(msg)
-        warnings.warn(NavigationRepairWarning(msg), stacklevel=2)
-    if not np.any(nav["altitude"] > 0):
-        in_file = headers["SensorPrimaryAltitude"].astype(np.float64)
-        ds, msg = _altitude_from_bottom_track(ds, in_file, path)
-        ds.attrs["altitude_source"] = "bottom track (the recorded altitude is missing)"
-        notes.append(msg)
-        warnings.warn(NavigationRepairWarning(msg), stacklevel=2)
-    else:
-        ds.attrs["altitude_source"] = "recorded (SensorPrimaryAltitude)"
-    repaired, dropped = nav_attrs["nav_pings_repaired"], nav_attrs["nav_pings_dropped"]
-    if repaired or dropped:
-        msg = (
-            f"{path}: navigation missing (zero position, negative altitude or non-finite "
-            f"values) for "
-            f"{int(missing.sum())} of {n_file} pings: {repaired} interpolated in "
-            f"{nav_attrs['nav_interpolation']}, {dropped} dropped at the ends "
-            f"({nav_attrs['nav_pings_dropped_start']} at the start, "
-            f"{nav_attrs['nav_pings_dropped_end']} at the end)"
-        )
-        notes.append(msg)
-        warnings.warn(NavigationRepairWarning(msg), stacklevel=2)
-    if n_bad:
-        msg = f"{path}: {n_bad} non-finite samples kept as NaN (nonfinite='mask')"
-        notes.append(msg)
-        warnings.warn(SonarDataWarning(msg), stacklevel=2)
+    ds, notes = _repairs(ds, headers, nav, nav_attrs, missing=missing, n_bad=n_bad, sound=sound)
     # the warnings also travel with the leg: a warning raised in a worker process or
     # thread never reaches the user, the leg's attrs reach the run summary
     ds.attrs["open_warnings"] = "\n".join(notes)
