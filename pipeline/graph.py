@@ -2,9 +2,10 @@
 
 Per leg (one chain of :func:`dask.delayed` tasks each)::
 
-    open (mlo.io.open_xtf, lazy) ─► preprocess (mlo.preprocess.preprocess, lazy)
+    open (mlo.io.open_leg, the reader of the file's format; lazy)
+      ─► preprocess (mlo.preprocess.preprocess, lazy)
       ─► find contacts (the ground-range leg is computed: read and preprocessed, once;
-         then mlo.detect.detect + mlo.extract.extract)
+         then mlo.extract.find_contacts: detection + extraction)
       ─► classify, in ``classify.batches_per_leg`` parallel batches (mlo.classify.classify_contacts)
       ─► merge ─► georeference (mlo.geo.Georeferencer)
 
@@ -98,9 +99,9 @@ LOCAL_SCHEDULERS: tuple[str, ...] = ("threads", "processes", "synchronous")
 
 
 def _open(path: Path, *, leg_id: str, **kw: Any) -> Any:
-    from mlo.io import open_xtf
+    from mlo.io import open_leg
 
-    return open_xtf(path, leg_id=leg_id, **kw)
+    return open_leg(path, leg_id=leg_id, **kw)
 
 
 def _preprocess(leg: Any, **kw: Any) -> Any:
@@ -112,15 +113,11 @@ def _preprocess(leg: Any, **kw: Any) -> Any:
 def _find_contacts(
     gr_leg: Any, *, detect: Mapping[str, Any], extract: Mapping[str, Any]
 ) -> tuple[list[Contact], dict[str, int]]:
-    from mlo.detect import SizeLimits
-    from mlo.detect import detect as run_detect
-    from mlo.extract import extract as run_extract
+    from mlo.extract import find_contacts
 
-    detect = dict(detect)
-    if detect.get("limits") is not None:
-        detect["limits"] = SizeLimits(**detect["limits"])
-    detections = run_detect(gr_leg, **detect)
-    contacts = run_extract(gr_leg, detections, **extract)
+    contacts, detections = find_contacts(
+        gr_leg, detect_params=detect, return_detections=True, **extract
+    )
     stats = detections.stats
     skipped = {"empty tiles (prescreen)": int(stats.get("tiles_skipped", 0))}
     return contacts, skipped
@@ -684,20 +681,27 @@ def _task_survey(
 
 
 def expand_inputs(inputs: Iterable[str | os.PathLike]) -> list[Path]:
-    """XTF files from files and folders (a folder gives its ``*.xtf`` files, recursively, sorted).
+    """Sonar files from files and folders (a folder gives its legs, recursively, sorted).
+
+    A folder's legs are its files with a suffix of :data:`mlo.io.READERS` (``*.xtf``,
+    any case); a file given by name is taken whatever its suffix (reading refuses
+    one of no known format, naming it).
 
     Raises
     ------
     MLOError
-        When an input does not exist, or a folder holds no XTF file, or nothing is given.
+        When an input does not exist, or a folder holds no leg, or nothing is given.
     """
+    from mlo.io import suffixes
+
+    known = suffixes()
     paths: list[Path] = []
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            found = sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() == ".xtf")
+            found = sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() in known)
             if not found:
-                msg = "folder holds no .xtf file"
+                msg = f"folder holds no {' or '.join(known)} file"
                 raise MLOError(msg, path=p)
             paths.extend(found)
         elif p.exists():
