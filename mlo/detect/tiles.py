@@ -18,7 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import dask
 import dask.array as da
@@ -302,12 +302,8 @@ def detect(
         highlight one pixel deep in range, or the shadow of a cylinder pointing at the
         sonar (three or four pings wide), into the seabed when the seabed law is broad
         (rock), and its smoothing bridges a mine's highlight to a stone's beside it; a
-        window one column wide keeps them apart. Default True: on simulated rocky legs
-        that :mod:`benchmarks.detect` does not use (survey seeds 10-15, 72 mines) it
-        found 3 more mines after false-alarm removal (63 -> 66, Pd 0.875 -> 0.917) for
-        4 % more false alarms (7,648 -> 7,978 per km2); on the flat and rippled legs of
-        those seeds (144 mines, all found either way) it changed no figure. It runs the
-        MRF twice.
+        window one column wide keeps them apart. Default True: it finds more mines on
+        rocky seabed for a few per cent more false alarms. It runs the MRF twice.
     thin_window : (int, int)
         The second pass's ``data_window`` (rows, columns). Default (3, 1).
 
@@ -319,20 +315,11 @@ def detect(
     ------
     SonarDataError
         If the leg is not a ground-range leg or lacks its pixel sizes.
+    ValueError
+        If a tile is smaller than 16 pixels, ``halo_px`` is negative, or
+        ``prescreen_params`` or ``thin_window`` is invalid.
     """
-    leg_id = str(gr_leg.attrs.get("leg_id", "?"))
-    problems = []
-    if "ground_range" not in gr_leg.dims:
-        problems.append("no 'ground_range' dim (run mlo.preprocess.preprocess first)")
-    for key in ("pixel_along_m", "pixel_across_m"):
-        value = gr_leg.attrs.get(key)
-        if not isinstance(value, (int, float, np.number)) or not value > 0:
-            problems.append(f"attribute {key!r} must be a positive number, got {value!r}")
-    if "altitude" not in gr_leg.coords:
-        problems.append("per-ping coordinate 'altitude' is missing")
-    if problems:
-        msg = f"leg {leg_id}: not a ground-range leg: " + "; ".join(problems)
-        raise SonarDataError(msg)
+    _check_leg(gr_leg)
     for name, value in (("tile_pings", tile_pings), ("tile_cols", tile_cols)):
         if value < 16:
             msg = f"detect: {name} must be >= 16, got {value}"
@@ -353,51 +340,15 @@ def detect(
     seg.setdefault("lookahead_px", max(1, round(lookahead_m / pix_ac)))
     seg.setdefault("shadow_gap_px", max(1, round(lim.gap_m / pix_ac)))
     start = time.perf_counter()
-    label_arrays, flag_arrays, image_arrays = [], [], []
-    for side in SIDES:
-        arr = gr_leg["intensity"].sel(side=side).data
-        if not isinstance(arr, da.Array):
-            arr = da.from_array(np.asarray(arr), chunks=(tile_pings, tile_cols))
-        else:
-            arr = arr.rechunk((tile_pings, tile_cols))
-        # dask refuses a halo deeper than the array (a leg of a few pings).
-        depth = (
-            min(halo_px, tile_pings // 2, max(arr.shape[0] - 1, 0)),
-            min(halo_px, tile_cols // 2, max(arr.shape[1] - 1, 0)),
-        )
-        labs = da.map_overlap(
-            _segment_block,
-            arr,
-            depth={0: depth[0], 1: depth[1]},
-            boundary="none",
-            trim=True,
-            dtype=np.uint8,
-            use_prescreen=use_prescreen,
-            prescreen_params=pre,
-            segment_params=seg,
-            thin_window=thin_window if thin_pass else None,
-        )
-        flags = da.map_overlap(
-            _flag_block,
-            arr,
-            depth={0: depth[0], 1: depth[1]},
-            boundary="none",
-            trim=False,
-            chunks=((1,) * arr.numblocks[0], (1,) * arr.numblocks[1]),
-            dtype=bool,
-            use_prescreen=use_prescreen,
-            prescreen_params=pre,
-        )
-        label_arrays.append(labs)
-        flag_arrays.append(flags)
-        image_arrays.append(arr)
-    computed = dask.compute(*label_arrays, *flag_arrays, *image_arrays)
-    n = len(SIDES)
-    codes = np.stack(computed[:n])
-    labels_np = codes % 3 if thin_pass else codes
-    thin_np = codes // 3 if thin_pass else None
-    flags_np = computed[n : 2 * n]
-    images_np = computed[2 * n :]
+    tiles = _segment_sides(
+        gr_leg,
+        tile=(tile_pings, tile_cols),
+        halo_px=halo_px,
+        use_prescreen=use_prescreen,
+        prescreen_params=pre,
+        segment_params=seg,
+        thin_window=thin_window if thin_pass else None,
+    )
     seconds = time.perf_counter() - start
     candidates: list[Candidate] = []
     stats: dict[str, Any] = {"per_side": {}}
@@ -408,51 +359,28 @@ def detect(
             "pixel_across_m": pix_ac,
             "ground_range_m": gr,
             "altitude_m": alt,
-            "valid": np.isfinite(images_np[k]),
+            "valid": np.isfinite(tiles.images[k]),
             "limits": lim,
-            "image": images_np[k],
+            "image": tiles.images[k],
             "weak_shadow_ratio": weak_shadow_ratio,
             "strong_highlight_ratio": strong_highlight_ratio,
             "split_necks": split_necks,
         }
-        cands = find_pairs(labels_np[k], **pair_kw)
+        cands = find_pairs(tiles.labels[k], **pair_kw)
         n_thin = 0
-        if thin_np is not None:
+        if tiles.thin is not None:
             cands, n_thin = _merge_passes(
-                cands, find_pairs(thin_np[k], **pair_kw), labels_np[k].shape
+                cands, find_pairs(tiles.thin[k], **pair_kw), tiles.labels[k].shape
             )
         candidates.extend(cands)
         stats["per_side"][side] = {
-            "tiles": int(flags_np[k].size),
-            "tiles_skipped": int(np.count_nonzero(~flags_np[k])),
+            "tiles": int(tiles.flags[k].size),
+            "tiles_skipped": int(np.count_nonzero(~tiles.flags[k])),
             "candidates": len(cands),
             "thin_pass_candidates": n_thin,
             "flagged": sum(c.flag is not None for c in cands),
         }
-    n_pix = int(labels_np.size)
-    tiles = sum(s["tiles"] for s in stats["per_side"].values())
-    skipped = sum(s["tiles_skipped"] for s in stats["per_side"].values())
-    stats.update(
-        tiles=tiles,
-        tiles_skipped=skipped,
-        pixels=n_pix,
-        seconds=seconds,
-        megapixels_per_s=n_pix / 1e6 / seconds if seconds > 0 else float("inf"),
-        candidates=len(candidates),
-        thin_pass_candidates=sum(s["thin_pass_candidates"] for s in stats["per_side"].values()),
-        flagged=sum(c.flag is not None for c in candidates),
-    )
-    labels = xr.DataArray(
-        labels_np,
-        dims=("side", "ping", "ground_range"),
-        coords={
-            "side": list(SIDES),
-            "ping": gr_leg["ping"],
-            "ground_range": gr_leg["ground_range"],
-        },
-        name="labels",
-        attrs={"flag_values": [0, 1, 2], "flag_meanings": "shadow background highlight"},
-    )
+    _leg_totals(stats, candidates, n_pix=int(tiles.labels.size), seconds=seconds)
     params = {
         "tile_pings": tile_pings,
         "tile_cols": tile_cols,
@@ -469,4 +397,139 @@ def detect(
         "segment_params": seg,
         "limits": lim.__dict__,
     }
-    return Detections(labels=labels, candidates=candidates, stats=stats, params=params)
+    return Detections(
+        labels=_labels_array(gr_leg, tiles.labels),
+        candidates=candidates,
+        stats=stats,
+        params=params,
+    )
+
+
+def _check_leg(gr_leg: xr.Dataset) -> None:
+    """Refuse a leg that is not a ground-range leg with its pixel sizes and altitude.
+
+    Raises
+    ------
+    SonarDataError
+        Listing every problem found.
+    """
+    leg_id = str(gr_leg.attrs.get("leg_id", "?"))
+    problems = []
+    if "ground_range" not in gr_leg.dims:
+        problems.append("no 'ground_range' dim (run mlo.preprocess.preprocess first)")
+    for key in ("pixel_along_m", "pixel_across_m"):
+        value = gr_leg.attrs.get(key)
+        if not isinstance(value, (int, float, np.number)) or not value > 0:
+            problems.append(f"attribute {key!r} must be a positive number, got {value!r}")
+    if "altitude" not in gr_leg.coords:
+        problems.append("per-ping coordinate 'altitude' is missing")
+    if problems:
+        msg = f"leg {leg_id}: not a ground-range leg: " + "; ".join(problems)
+        raise SonarDataError(msg)
+
+
+class _Segmented(NamedTuple):
+    """What :func:`_segment_sides` computed, one entry per side of :data:`SIDES`."""
+
+    #: First-pass MRF labels, shape (side, ping, ground_range).
+    labels: np.ndarray
+    #: Thin-pass labels (same shape), or None without the thin pass.
+    thin: np.ndarray | None
+    #: Per side, the prescreen's keep flag of each tile.
+    flags: tuple[np.ndarray, ...]
+    #: Per side, the intensity image.
+    images: tuple[np.ndarray, ...]
+
+
+def _segment_sides(
+    gr_leg: xr.Dataset,
+    *,
+    tile: tuple[int, int],
+    halo_px: int,
+    use_prescreen: bool,
+    prescreen_params: Mapping[str, Any],
+    segment_params: Mapping[str, Any],
+    thin_window: tuple[int, int] | None,
+) -> _Segmented:
+    """Both sides segmented tile by tile with halos, in one ``dask.compute``."""
+    label_arrays, flag_arrays, image_arrays = [], [], []
+    for side in SIDES:
+        arr = gr_leg["intensity"].sel(side=side).data
+        if not isinstance(arr, da.Array):
+            arr = da.from_array(np.asarray(arr), chunks=tile)
+        else:
+            arr = arr.rechunk(tile)
+        # dask refuses a halo deeper than the array (a leg of a few pings).
+        depth = (
+            min(halo_px, tile[0] // 2, max(arr.shape[0] - 1, 0)),
+            min(halo_px, tile[1] // 2, max(arr.shape[1] - 1, 0)),
+        )
+        labs = da.map_overlap(
+            _segment_block,
+            arr,
+            depth={0: depth[0], 1: depth[1]},
+            boundary="none",
+            trim=True,
+            dtype=np.uint8,
+            use_prescreen=use_prescreen,
+            prescreen_params=prescreen_params,
+            segment_params=segment_params,
+            thin_window=thin_window,
+        )
+        flags = da.map_overlap(
+            _flag_block,
+            arr,
+            depth={0: depth[0], 1: depth[1]},
+            boundary="none",
+            trim=False,
+            chunks=((1,) * arr.numblocks[0], (1,) * arr.numblocks[1]),
+            dtype=bool,
+            use_prescreen=use_prescreen,
+            prescreen_params=prescreen_params,
+        )
+        label_arrays.append(labs)
+        flag_arrays.append(flags)
+        image_arrays.append(arr)
+    computed = dask.compute(*label_arrays, *flag_arrays, *image_arrays)
+    n = len(SIDES)
+    codes = np.stack(computed[:n])
+    thin = thin_window is not None
+    return _Segmented(
+        labels=codes % 3 if thin else codes,
+        thin=codes // 3 if thin else None,
+        flags=computed[n : 2 * n],
+        images=computed[2 * n :],
+    )
+
+
+def _leg_totals(
+    stats: dict[str, Any], candidates: list[Candidate], *, n_pix: int, seconds: float
+) -> None:
+    """Add the whole leg's figures to ``stats`` (whose ``per_side`` is filled)."""
+    tiles = sum(s["tiles"] for s in stats["per_side"].values())
+    skipped = sum(s["tiles_skipped"] for s in stats["per_side"].values())
+    stats.update(
+        tiles=tiles,
+        tiles_skipped=skipped,
+        pixels=n_pix,
+        seconds=seconds,
+        megapixels_per_s=n_pix / 1e6 / seconds if seconds > 0 else float("inf"),
+        candidates=len(candidates),
+        thin_pass_candidates=sum(s["thin_pass_candidates"] for s in stats["per_side"].values()),
+        flagged=sum(c.flag is not None for c in candidates),
+    )
+
+
+def _labels_array(gr_leg: xr.Dataset, labels: np.ndarray) -> xr.DataArray:
+    """The labels (side, ping, ground_range) with the leg's coordinates and flag attrs."""
+    return xr.DataArray(
+        labels,
+        dims=("side", "ping", "ground_range"),
+        coords={
+            "side": list(SIDES),
+            "ping": gr_leg["ping"],
+            "ground_range": gr_leg["ground_range"],
+        },
+        name="labels",
+        attrs={"flag_values": [0, 1, 2], "flag_meanings": "shadow background highlight"},
+    )

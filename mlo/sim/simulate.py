@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -205,6 +205,11 @@ def simulate_survey(
     Returns
     -------
     SurveyResult
+
+    Raises
+    ------
+    ValueError
+        If ``write`` is True without ``out_dir``, or the objects cannot be placed.
     """
     if write and out_dir is None:
         msg = "out_dir is required when write=True"
@@ -224,101 +229,33 @@ def simulate_survey(
     ground_z = seabed.height(obj_xy[:, 0], obj_xy[:, 1]) if objects else np.zeros(0)
     tops = np.array([top_height(s, float(z)) for s, z in zip(scene.solids, ground_z, strict=True)])
     bearings = np.array([_axis_bearing(o) for o in objects])
+    survey = _Survey(
+        spec=spec,
+        scene=scene,
+        grid=grid,
+        params={"spec": dataclasses.asdict(spec)},
+        obj_xy=obj_xy,
+        ground_z=ground_z,
+        tops=tops,
+        bearings=bearings,
+        object_masks=object_masks,
+    )
     legs, paths, tracks, leg_entries, masks = [], [], [], [], []
     views: list[list[dict[str, Any]]] = [[] for _ in objects]
     t0 = np.datetime64(spec.start_time, "ns")
     leg_seeds = s_legs.spawn(len(plans))
-    params = {"spec": dataclasses.asdict(spec)}
     for plan, leg_seed in zip(plans, leg_seeds, strict=True):
-        rng = np.random.default_rng(leg_seed)
-        track = simulate_track(plan, spec, rng)
-        z_bed = seabed.height(track.xy[:, 0], track.xy[:, 1])
-        z_sonar = z_bed + track.altitude_m
-        res = render_pings(
-            scene,
-            np.column_stack([track.xy, z_sonar]),
-            track.heading_deg,
-            altitude_m=track.altitude_m,
-            pitch_deg=track.pitch_deg,
-            roll_deg=track.roll_deg,
-            spec=sonar,
-            rng=rng,
-            components=object_masks,
-        )
-        if object_masks:
-            bin_m = sonar.slant_range_max_m / sonar.n_samples
-            level = mean_seabed_level(res.components["seabed_unoccluded"], smooth_px=1.0 / bin_m)
-            hl, sh = render_object_masks(res.components, seabed_mean=level)
-            masks.append(np.where(hl, 1, np.where(sh, 2, 0)).astype(np.int8))
-        intensity = quantise(res.amplitude)
-        lon, lat = grid.to_lonlat(track.nav_xy[:, 0], track.nav_xy[:, 1])
-        north = grid.grid_north_bearing(track.nav_xy[:, 0], track.nav_xy[:, 1])
-        true_north = grid.grid_north_bearing(track.xy[:, 0], track.xy[:, 1])
-        time = t0 + np.round(track.time_s * 100).astype(np.int64) * np.timedelta64(10, "ms")
-        # values as an XTF file stores them (float32 fields), so a round trip is exact
-        f32 = np.float32
-        nav = {
-            "time": time,
-            "lat": lat,
-            "lon": lon,
-            "heading": np.mod(track.nav_heading_deg + north, 360.0).astype(f32),
-            "altitude": track.altitude_m.astype(f32),
-            "depth": (spec.water_depth_m - z_sonar).astype(f32),
-            "speed": track.speed_m_s.astype(f32),
-            "pitch": track.pitch_deg.astype(f32),
-            "roll": track.roll_deg.astype(f32),
-        }
-        leg = make_leg(
-            intensity,
-            slant_range=res.slant_range,
-            nav=nav,
-            attrs={
-                "frequency_hz": float(sonar.frequency_hz),
-                "sound_speed_m_s": float(sonar.sound_speed_m_s),
-                "slant_range_max_m": float(sonar.slant_range_max_m),
-                "sonar": "mlo.sim",
-                "source": f"mlo.sim simulated survey, seed {spec.seed}",
-                "leg_id": plan.leg_id,
-            },
-        )
-        stamp(leg, "mlo.sim.simulate_survey", {**params, "leg": dataclasses.asdict(plan)})
-        validate_leg(leg)
-        legs.append(leg)
-        tracks.append(track)
-        file = f"{plan.leg_id}.xtf"
+        leg = _simulate_leg(survey, plan, np.random.default_rng(leg_seed), t0)
+        if leg.mask is not None:
+            masks.append(leg.mask)
+        legs.append(leg.leg)
+        tracks.append(leg.track)
         if write:
-            paths.append(write_leg(leg, out / file))
-        if objects:
-            for i, v in enumerate(
-                object_views(
-                    obj_xy,
-                    ground_z,
-                    tops,
-                    bearings,
-                    track,
-                    z_sonar,
-                    leg_id=plan.leg_id,
-                    slant_range_max_m=sonar.slant_range_max_m,
-                    n_samples=sonar.n_samples,
-                    heading_true_offset_deg=true_north,
-                )
-            ):
-                views[i].append(v)
-        plan_heading_true = float(
-            np.mod(plan.heading_deg + grid.grid_north_bearing(*plan.start_xy)[0], 360.0)
-        )
-        leg_entries.append(
-            {
-                "leg_id": plan.leg_id,
-                "file": file,
-                "heading_deg": plan_heading_true,
-                "n_pings": int(track.xy.shape[0]),
-                "start_time": str(time[0]),
-                "length_m": plan.length_m,
-                "nav_error_rms_m": float(np.sqrt(np.mean((track.nav_xy - track.xy) ** 2))),
-            }
-        )
-        t0 = time[-1] + np.timedelta64(int(spec.leg_gap_s * 1e3), "ms")
+            paths.append(write_leg(leg.leg, out / leg.entry["file"]))
+        for i, v in enumerate(leg.views):
+            views[i].append(v)
+        leg_entries.append(leg.entry)
+        t0 = leg.time[-1] + np.timedelta64(int(spec.leg_gap_s * 1e3), "ms")
     g_max = float(np.sqrt(sonar.slant_range_max_m**2 - spec.motion.altitude_m**2))
     truth = {
         "seed": int(spec.seed),
@@ -331,7 +268,7 @@ def simulate_survey(
             "northing": float(grid.n0),
         },
         "sonar": dataclasses.asdict(sonar),
-        "provenance": [provenance_record("mlo.sim.simulate_survey", params)],
+        "provenance": [provenance_record("mlo.sim.simulate_survey", survey.params)],
         "legs": leg_entries,
         "objects": [
             _truth_object(o, grid, float(z), float(top), v)
@@ -349,6 +286,128 @@ def simulate_survey(
         plans=plans,
         object_masks=masks,
     )
+
+
+@dataclass(frozen=True)
+class _Survey:
+    """What every leg of :func:`simulate_survey` shares: the scene and the objects' truth."""
+
+    spec: SurveySpec
+    scene: Scene
+    grid: LocalGrid
+    #: Provenance parameters of the survey.
+    params: dict[str, Any]
+    #: Objects' scene positions (n, 2), seabed heights, top heights and axis bearings.
+    obj_xy: np.ndarray
+    ground_z: np.ndarray
+    tops: np.ndarray
+    bearings: np.ndarray
+    #: Whether to return the legs' true object masks.
+    object_masks: bool
+
+
+class _SimLeg(NamedTuple):
+    """One rendered leg of :func:`simulate_survey`."""
+
+    leg: xr.Dataset
+    track: Track
+    #: Ping times (datetime64[ns]).
+    time: np.ndarray
+    #: True object masks (2, n_pings, n_samples), or None when not asked for.
+    mask: np.ndarray | None
+    #: Each object's view in this leg (empty without objects).
+    views: list[dict[str, Any]]
+    #: The leg's entry of truth.json.
+    entry: dict[str, Any]
+
+
+def _simulate_leg(
+    survey: _Survey, plan: LegPlan, rng: np.random.Generator, t0: np.datetime64
+) -> _SimLeg:
+    """Fly and render one leg starting at time ``t0``; its Leg, masks, views and entry."""
+    spec, grid, sonar = survey.spec, survey.grid, survey.spec.sonar
+    track = simulate_track(plan, spec, rng)
+    z_bed = survey.scene.seabed.height(track.xy[:, 0], track.xy[:, 1])
+    z_sonar = z_bed + track.altitude_m
+    res = render_pings(
+        survey.scene,
+        np.column_stack([track.xy, z_sonar]),
+        track.heading_deg,
+        altitude_m=track.altitude_m,
+        pitch_deg=track.pitch_deg,
+        roll_deg=track.roll_deg,
+        spec=sonar,
+        rng=rng,
+        components=survey.object_masks,
+    )
+    mask = None
+    if survey.object_masks:
+        bin_m = sonar.slant_range_max_m / sonar.n_samples
+        level = mean_seabed_level(res.components["seabed_unoccluded"], smooth_px=1.0 / bin_m)
+        hl, sh = render_object_masks(res.components, seabed_mean=level)
+        mask = np.where(hl, 1, np.where(sh, 2, 0)).astype(np.int8)
+    intensity = quantise(res.amplitude)
+    lon, lat = grid.to_lonlat(track.nav_xy[:, 0], track.nav_xy[:, 1])
+    north = grid.grid_north_bearing(track.nav_xy[:, 0], track.nav_xy[:, 1])
+    true_north = grid.grid_north_bearing(track.xy[:, 0], track.xy[:, 1])
+    time = t0 + np.round(track.time_s * 100).astype(np.int64) * np.timedelta64(10, "ms")
+    # values as an XTF file stores them (float32 fields), so a round trip is exact
+    f32 = np.float32
+    nav = {
+        "time": time,
+        "lat": lat,
+        "lon": lon,
+        "heading": np.mod(track.nav_heading_deg + north, 360.0).astype(f32),
+        "altitude": track.altitude_m.astype(f32),
+        "depth": (spec.water_depth_m - z_sonar).astype(f32),
+        "speed": track.speed_m_s.astype(f32),
+        "pitch": track.pitch_deg.astype(f32),
+        "roll": track.roll_deg.astype(f32),
+    }
+    leg = make_leg(
+        intensity,
+        slant_range=res.slant_range,
+        nav=nav,
+        attrs={
+            "frequency_hz": float(sonar.frequency_hz),
+            "sound_speed_m_s": float(sonar.sound_speed_m_s),
+            "slant_range_max_m": float(sonar.slant_range_max_m),
+            "sonar": "mlo.sim",
+            "source": f"mlo.sim simulated survey, seed {spec.seed}",
+            "leg_id": plan.leg_id,
+        },
+    )
+    stamp(leg, "mlo.sim.simulate_survey", {**survey.params, "leg": dataclasses.asdict(plan)})
+    validate_leg(leg)
+    views = []
+    if survey.obj_xy.shape[0]:
+        views = list(
+            object_views(
+                survey.obj_xy,
+                survey.ground_z,
+                survey.tops,
+                survey.bearings,
+                track,
+                z_sonar,
+                leg_id=plan.leg_id,
+                slant_range_max_m=sonar.slant_range_max_m,
+                n_samples=sonar.n_samples,
+                heading_true_offset_deg=true_north,
+            )
+        )
+    plan_heading_true = float(
+        np.mod(plan.heading_deg + grid.grid_north_bearing(*plan.start_xy)[0], 360.0)
+    )
+    entry = {
+        "leg_id": plan.leg_id,
+        "file": f"{plan.leg_id}.xtf",
+        "heading_deg": plan_heading_true,
+        "n_pings": int(track.xy.shape[0]),
+        "start_time": str(time[0]),
+        "length_m": plan.length_m,
+        "nav_error_rms_m": float(np.sqrt(np.mean((track.nav_xy - track.xy) ** 2))),
+    }
+    return _SimLeg(leg, track, time, mask, views, entry)
 
 
 def _truth_object(

@@ -16,7 +16,7 @@ import copy
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -181,6 +181,12 @@ def simulate_view(
     -------
     SimView
 
+    Raises
+    ------
+    ValueError
+        If ``side`` or the seabed preset is unknown, ``altitude_m``, ``ground_range_m``
+        or ``pixel_m`` is not positive, or the object's top is not below the sonar.
+
     Examples
     --------
     >>> import numpy as np
@@ -207,6 +213,116 @@ def simulate_view(
         )
         raise ValueError(msg)
     sonar = SonarSpec() if sonar is None else sonar
+    fr = _view_frame(
+        obj,
+        altitude_m=altitude_m,
+        ground_range_m=ground_range_m,
+        aspect_deg=aspect_deg,
+        pixel_m=pixel_m,
+        side=side,
+        heading_deg=heading_deg,
+        extent_m=extent_m,
+    )
+    if isinstance(seabed, str):
+        spec = seabed_preset(seabed, _preset_extent(fr))
+        seabed_name = seabed
+    else:
+        spec = seabed
+        seabed_name = "custom"
+    res, view_sonar = _render_view(
+        fr, spec, altitude_m=altitude_m, heading_deg=heading_deg, side=side, sonar=sonar, rng=rng
+    )
+    snippet, highlight, shadow = _ground_snippet(
+        res, fr, altitude_m=altitude_m, pixel_m=pixel_m, side=side, sonar=view_sonar
+    )
+    geometry = ContactGeometry(
+        altitude_m=float(altitude_m),
+        range0_m=float(fr.ground_range[0]),
+        pixel_along_m=float(pixel_m),
+        pixel_across_m=float(pixel_m),
+        heading_deg=float(heading_deg % 360.0),
+        side=side,
+    )
+    truth = dict(fr.placed)
+    truth.update(
+        {
+            "aspect_deg": float(aspect_deg),
+            "top_height_m": float(fr.h_top),
+            "ground_range_m": float(ground_range_m),
+            "center_rc": [float((fr.n_rows - 1) / 2), float((ground_range_m - fr.g0) / pixel_m)],
+        }
+    )
+    h_top = fr.h_top
+    info = {
+        "altitude_m": float(altitude_m),
+        "thin_beam_shadow_length_m": float(h_top * ground_range_m / (altitude_m - h_top)),
+        "seabed": seabed_name,
+        "sonar": dataclasses.asdict(view_sonar),
+    }
+    info["provenance"] = provenance_record(
+        "mlo.sim.simulate_view",
+        {
+            "object": dict(obj),
+            "altitude_m": altitude_m,
+            "ground_range_m": ground_range_m,
+            "aspect_deg": aspect_deg,
+            "pixel_m": pixel_m,
+            "side": side,
+            "heading_deg": heading_deg,
+            "seabed": seabed_name if isinstance(seabed, str) else dataclasses.asdict(seabed),
+            "sonar": info["sonar"],
+        },
+    )
+    return SimView(
+        snippet=snippet.astype(np.float32),
+        geometry=geometry,
+        true_shadow_mask=shadow,
+        true_highlight_mask=highlight,
+        object=truth,
+        ground_range=fr.ground_range,
+        info=info,
+    )
+
+
+class _ViewFrame(NamedTuple):
+    """The placed object and the snippet's grid of :func:`simulate_view`."""
+
+    #: Scene-frame unit vectors along track and across track (towards the side imaged).
+    along: np.ndarray
+    across: np.ndarray
+    #: Truth dict of the object at its scene position and bearing.
+    placed: dict[str, Any]
+    #: Height of the object's top above the seabed and its bounding radius, metres.
+    h_top: float
+    reach: float
+    #: Snippet rows (pings), along-track position of each (metres) and the along-track
+    #: extent (metres).
+    n_rows: int
+    s: np.ndarray
+    along_m: float
+    #: Ground range of the first column and of every column, metres.
+    g0: float
+    ground_range: np.ndarray
+
+
+def _view_frame(
+    obj: Mapping[str, Any],
+    *,
+    altitude_m: float,
+    ground_range_m: float,
+    aspect_deg: float,
+    pixel_m: float,
+    side: str,
+    heading_deg: float,
+    extent_m: tuple[float, float] | None,
+) -> _ViewFrame:
+    """Place the object and size the snippet around it and its thin-beam shadow.
+
+    Raises
+    ------
+    ValueError
+        If the object's top is not below the sonar.
+    """
     sgn = 1.0 if side == "starboard" else -1.0
     hd = np.deg2rad(heading_deg)
     along = np.array([np.sin(hd), np.cos(hd)])
@@ -234,47 +350,72 @@ def simulate_view(
     ground_range = g0 + pixel_m * np.arange(n_cols)
     n_rows = int(np.ceil(along_m / pixel_m))
     s = (np.arange(n_rows) - (n_rows - 1) / 2) * pixel_m
+    return _ViewFrame(along, across, placed, h_top, reach, n_rows, s, along_m, g0, ground_range)
 
-    if isinstance(seabed, str):
-        half = max(along_m, 2.0) / 2 + reach + 2.0
-        pts = np.array(
-            [
-                -half * along + 0.0 * across,
-                half * along,
-                -half * along + (ground_range[-1] + 2) * across,
-                half * along + (ground_range[-1] + 2) * across,
-                (g0 - 4) * across - half * along,
-                (g0 - 4) * across + half * along,
-            ]
-        )
-        extent = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
-        spec = seabed_preset(seabed, tuple(float(v) for v in extent))
-        seabed_name = seabed
-    else:
-        spec = seabed
-        seabed_name = "custom"
+
+def _preset_extent(fr: _ViewFrame) -> tuple[float, float, float, float]:
+    """Scene extent (x0, x1, y0, y1) of a seabed preset that covers the view's patch."""
+    along, across, ground_range, g0 = fr.along, fr.across, fr.ground_range, fr.g0
+    half = max(fr.along_m, 2.0) / 2 + fr.reach + 2.0
+    pts = np.array(
+        [
+            -half * along + 0.0 * across,
+            half * along,
+            -half * along + (ground_range[-1] + 2) * across,
+            half * along + (ground_range[-1] + 2) * across,
+            (g0 - 4) * across - half * along,
+            (g0 - 4) * across + half * along,
+        ]
+    )
+    extent = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
+    return tuple(float(v) for v in extent)
+
+
+def _render_view(
+    fr: _ViewFrame,
+    spec: SeabedSpec,
+    *,
+    altitude_m: float,
+    heading_deg: float,
+    side: str,
+    sonar: SonarSpec,
+    rng: np.random.Generator,
+) -> tuple[Any, SonarSpec]:
+    """Build the seabed and render the pings of the straight track past the object.
+
+    Returns the renderer's result (with components) and the sonar whose slant range
+    was extended to cover the snippet.
+    """
     bed = build_seabed(spec, rng)
-    scene = Scene.from_objects(bed, [placed])
-    track = s[:, None] * along[None, :]
+    scene = Scene.from_objects(bed, [fr.placed])
+    track = fr.s[:, None] * fr.along[None, :]
     z_bed = bed.height(track[:, 0], track[:, 1])
     position = np.column_stack([track, z_bed + altitude_m])
     d_r = sonar.slant_range_max_m / sonar.n_samples
-    r_need = float(np.hypot(ground_range[-1] + 1.0, altitude_m + 1.0))
+    r_need = float(np.hypot(fr.ground_range[-1] + 1.0, altitude_m + 1.0))
     n_s = int(np.ceil(r_need / d_r))
     view_sonar = replace(sonar, slant_range_max_m=n_s * d_r, n_samples=n_s)
     res = render_pings(
         scene,
         position,
-        np.full(n_rows, float(heading_deg)),
-        altitude_m=np.full(n_rows, float(altitude_m)),
+        np.full(fr.n_rows, float(heading_deg)),
+        altitude_m=np.full(fr.n_rows, float(altitude_m)),
         spec=view_sonar,
         rng=rng,
-        ground_window_m=(max(g0 - 3.0, 0.0), ground_range[-1] + 1.0),
+        ground_window_m=(max(fr.g0 - 3.0, 0.0), fr.ground_range[-1] + 1.0),
         sides=(side,),
         components=True,
     )
+    return res, view_sonar
+
+
+def _ground_snippet(
+    res: Any, fr: _ViewFrame, *, altitude_m: float, pixel_m: float, side: str, sonar: SonarSpec
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ground-range snippet of background mean 1 and the true highlight and shadow masks."""
+    ground_range = fr.ground_range
     k = _SIDES.index(side)
-    alt = np.full(n_rows, float(altitude_m))
+    alt = np.full(fr.n_rows, float(altitude_m))
     amp = slant_to_ground(res.amplitude[k], res.slant_range, ground_range, alt)
     comp = {
         name: slant_to_ground(v[k], res.slant_range, ground_range, alt)
@@ -286,53 +427,8 @@ def simulate_view(
     # background mean 1: divide by the mean seabed level of each column (the range
     # trend of beam pattern and TVG), scaled on pixels that neither mask touches
     r_col = np.sqrt(ground_range**2 + altitude_m**2)
-    trend = np.sqrt(e_mean) * tvg_amplitude(view_sonar, r_col)[None, :]
+    trend = np.sqrt(e_mean) * tvg_amplitude(sonar, r_col)[None, :]
     ratio = amp / np.where(trend > 0, trend, np.nan)
     background = ~(highlight | shadow) & np.isfinite(ratio)
     snippet = ratio / np.nanmean(ratio[background])
-    geometry = ContactGeometry(
-        altitude_m=float(altitude_m),
-        range0_m=float(ground_range[0]),
-        pixel_along_m=float(pixel_m),
-        pixel_across_m=float(pixel_m),
-        heading_deg=float(heading_deg % 360.0),
-        side=side,
-    )
-    truth = dict(placed)
-    truth.update(
-        {
-            "aspect_deg": float(aspect_deg),
-            "top_height_m": float(h_top),
-            "ground_range_m": float(ground_range_m),
-            "center_rc": [float((n_rows - 1) / 2), float((ground_range_m - g0) / pixel_m)],
-        }
-    )
-    info = {
-        "altitude_m": float(altitude_m),
-        "thin_beam_shadow_length_m": float(h_top * ground_range_m / (altitude_m - h_top)),
-        "seabed": seabed_name,
-        "sonar": dataclasses.asdict(view_sonar),
-    }
-    info["provenance"] = provenance_record(
-        "mlo.sim.simulate_view",
-        {
-            "object": dict(obj),
-            "altitude_m": altitude_m,
-            "ground_range_m": ground_range_m,
-            "aspect_deg": aspect_deg,
-            "pixel_m": pixel_m,
-            "side": side,
-            "heading_deg": heading_deg,
-            "seabed": seabed_name if isinstance(seabed, str) else dataclasses.asdict(seabed),
-            "sonar": info["sonar"],
-        },
-    )
-    return SimView(
-        snippet=snippet.astype(np.float32),
-        geometry=geometry,
-        true_shadow_mask=shadow,
-        true_highlight_mask=highlight,
-        object=truth,
-        ground_range=ground_range,
-        info=info,
-    )
+    return snippet, highlight, shadow
