@@ -65,9 +65,7 @@ class SizeLimits:
         3 m cylinder seen broadside, plus speckle).
     max_highlight_across_m : float
         Largest highlight extent in range (default 4.0: like ``max_along_m``, a 3 m
-        cylinder, now pointing in range, plus speckle; at 3.0, 2 of 216 mine views of
-        survey seeds 10-15 were flagged too large, 3.1 m, and 4 non-mine candidates in
-        18 legs pass at 4.0).
+        cylinder, now pointing in range, plus speckle; 3.0 flagged some mine views).
     max_height_m : float
         Tallest mine considered, for the shadow-length limit (default 1.5).
     shadow_margin_m : float
@@ -211,12 +209,8 @@ def find_pairs(
         Defaults 0.85, 1.0 m and 3.0.
     split_necks : bool
         Cut a highlight too large only because a mine touches a rock or two at its
-        necks, when that gives two or three mine-sized pieces (default True). On the
-        simulated legs of ``python -m benchmarks detect`` (seeds 0-4) this finds one
-        more rocky mine after false-alarm removal of 59 (0.831 -> 0.847) for 3 % more
-        false alarms; on 5 simulated surveys (``benchmarks.pipeline``) it finds no
-        more mine targets (all were found) and makes 2 more false mine targets in all
-        (single-view cylinder calls on pieces of rocks).
+        necks, when that gives two or three mine-sized pieces (default True: it finds
+        more mines on rocky seabed for a few per cent more false alarms).
 
     Returns
     -------

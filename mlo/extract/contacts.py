@@ -68,50 +68,27 @@ __all__ = [
 class SnakeParams(dict):
     """Defaults of the snake stage (a dict, so it goes into provenance as is).
 
+    How each default was chosen (trials and figures) is in ``docs/calibration.md``.
+
     Keys
     ----
     smooth : float
         Boundary smoothness weight (default 0.5).
     max_iter : int
-        Most descent steps of each of the two descents (default 3). On the full
-        ``python -m benchmarks detect`` run, 10 and 300 gave the same Pd before and after
-        removal (0.960 / 0.932), false alarms after removal 1,896 and 1,902 per km2 and
-        median mine shadow IoU 0.759 both, and 10 took 0.86 x the extraction CPU time of
-        300 side by side (a rocky leg's 126 candidates); 3 took 0.38 x with the same Pd,
-        IoU 0.763 and 5 % more false alarms (2,005 per km2). Through the whole pipeline
-        (the 5 survey seeds of ``python -m benchmarks pipeline``) 3 against 10 gave fused
-        mines of the correct class 0.769 and 0.769, mine / not-mine 0.742 and 0.758,
-        clutter rejection 0.491 and 0.509 (one object of 55 apart) in 0.55 x the run
-        time, and ``python -m benchmarks pareto`` puts 3 on the time-error front (or within
-        5 % of it) of both the extraction and the detection table, 10 on neither. Descents on the
-        calibration legs stop (converge) after 9 steps at the median, 29 at the 99th
-        percentile: 3 stops most of them early, at no measured cost.
+        Most descent steps of each of the two descents (default 3: the detection
+        benchmark's Pd of 10 or 300 steps in 0.38 x the time of 300).
     shadow_pressure : float
         Balloon force on the shadow snake while it decides the contact (see
         :func:`mlo.extract.cooperating_snakes`; default 0.1). The false-alarm tests
-        (size, contrast) judge this result. Chosen on simulated legs: with 0.3, held-out
-        rocky legs lost 6 more of 59 mines (shadows inflated into the rock's own
-        shadows past mine size).
+        (size, contrast) judge this result. Small: a larger one inflates shadows into
+        a rock's own shadow past mine size.
     shape_pressure : float
         Balloon force of a second descent, from the same initial contours, for the
         reported masks and contours, whose along-track length may not grow past the
         decided one (default 2.0; equal to ``shadow_pressure``: no second descent). The
-        false-alarm tests do not use it. The criterion alone puts a shadow's edge where
-        the inside and outside Gamma laws are equally likely: with a shadow mean ``m_s``
-        and a seabed mean ``m_b`` a pixel of intensity ``x`` joins the shadow when ``x <
-        (log(m_b / m_s) + p) / (1 / m_s - 1 / m_b)`` (``p`` the balloon), which for
-        ``m_s = 0.1 m_b`` and no balloon is 0.26 ``m_b``: inside the blurred edge (beam
-        spreading, penumbra, the partly filled far end) that the true shadow and the
-        classifier's line-of-sight model put at half the seabed level, where ``p = 2.65``
-        would move it. Chosen on simulated views the benchmark does not use (its view
-        recipe, rng seeds 1020-1024, 135 mine views): median shadow IoU 0.745, 0.756,
-        0.781, 0.795, 0.821, 0.833, 0.827 and 0.825 at 0.3 (the former default, from a
-        sweep that stopped at 0.35), 0.5, 0.8, 1.2, 2, 3, 4 and 6; at 2 against 0.3 the
-        share of the true shadow covered rises from 0.78 to 0.87 and the share of the
-        reported shadow inside the true one falls from 0.98 to 0.95. 2 is the largest
-        that leaves a hard-edged shadow in speckle where it is (the box shadows of
-        ``tests/mlo/test_extract.py``: same masks as at 0.3; at 2.5 and 3 the far end
-        and the first rows run a pixel or two into the seabed).
+        false-alarm tests do not use it. 2.0 moves the shadow's edge out to the blurred
+        edge's half level (the criterion alone puts it inside), the largest that leaves a
+        hard-edged shadow where it is.
     highlight_support : bool
         The snakes' shared row extent grows only by rows whose highlight is likelier
         under the highlight's law than the seabed's (``highlight_support`` of
@@ -122,14 +99,8 @@ class SnakeParams(dict):
         its own statistics (:func:`mlo.extract.snakes.shadow_rows`: its first and last rows
         grow or shrink by themselves, the highlight held fixed), not by the highlight's
         rows, within the decided extent plus the beam's smearing (``beamwidth_deg``).
-        Default True. The decision (false-alarm tests) does not use it. On simulated
-        views (``benchmarks.classify`` view recipe, rng seeds 1-6, 249 mines with a
-        pair, extracted masks) it raised the correct class of mines from 68.7 % to
-        72.3 % (spheres called cones 27 to 26 of 83, cones correct 64 to 68) and the
-        median mine shadow IoU from 0.750 to 0.757, at 1.05 x the extraction CPU time; with
-        a margin of the full smearing at the shadow's far end (0.8 degrees) instead, the
-        shadows ran on along track (extent over the true one p90 1.58 against 1.40) and
-        the class figure was 70.3 %; without shrinking, 67.5 %.
+        Default True (more mines of the correct class on simulated views). The decision
+        (false-alarm tests) does not use it.
     beamwidth_deg : float
         Horizontal beam width (one-way -3 dB, degrees) for that cap: a shadow is at most
         as long along track as its object plus ``R tan(beamwidth)`` at its range ``R``;
@@ -143,24 +114,9 @@ class SnakeParams(dict):
         Its constant term.
     min_log_lr : float
         A contact whose mine log-likelihood ratio is under this is flagged (default
-        -5.5). Weights and offset were fitted on simulated legs the benchmark does not
-        use (``benchmarks.detect`` recipe, survey seeds 10-15, flat, rippled and rocky
-        seabeds: 216 mine views, about 4,700 false-alarm candidates), with the snakes as
-        they are here (highlight support on): Fisher's linear discriminant of the log
-        features (Gaussian class laws with a shared covariance, whose log-likelihood
-        ratio is linear). The threshold, first -4.5 (leave-one-seed-out on those legs:
-        rocky false alarms cut 7.4 x), was chosen again with the MRF's thin pass and
-        the benchmark's match of a mine by a contact on its own echo or shadow, over
-        three seed sets of 15-18 legs (10-15, 0-4 and 40-44; mines lost to removal of
-        those found before / false alarms cut): -4.5 1.4 / 1.7 / 3.0 % and 87-90 %;
-        -5.0 0.9 / 1.7 / 2.4 %, 82-85 %; -5.5 0.5 / 1.7 / 1.8 %, 76-80 %; -6.0 0.5 /
-        1.7 / 1.2 %, 70-73 %. -5.5 is the highest with every set under 2 %. On seeds
-        50-54, which the choice did not see: lost 1.7 % at -4.5, 1.1 % at -5.5, false
-        alarms cut 86 % and 76 %. The lost mines are on rock, where the ring's texture
-        is as bright as a mine's echo. The former separate rules (highlight under
-        2.2 x, shadow over 0.5 x the snippet's seabed unless the highlight is 4 x),
-        without highlight support, cut the rocky false alarms by 7.7 x and lost 22.7 %
-        of the rocky mines (7.3 % of all).
+        -5.5: the highest that loses under 2 % of the mines found on every calibration
+        seed set). Weights and offset: Fisher's linear discriminant of the log features,
+        fitted on simulated legs the benchmark does not use.
     """
 
     DEFAULTS: Mapping[str, Any] = {
