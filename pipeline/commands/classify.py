@@ -14,6 +14,15 @@ them with ``--include-false-alarms``) and writes into DIR:
   classes, evaluations and timing.
 
 Both files are written to a temporary name and renamed into place.
+
+Parameters come from ``--config FILE``, the TOML file of ``mlo run``
+(:meth:`pipeline.config.PipelineConfig.from_toml`; its ``[classify]`` and
+``[evidence]`` sections), or its defaults without one, so that ``mlo classify`` on the
+output of ``mlo detect`` decides what ``mlo run`` decides with the same file. The
+options are shortcuts for keys of that file and, when given, win over it:
+``--clutter-threshold`` is ``[evidence] clutter_threshold``, ``--cone-model`` is
+``[classify] cone_model`` and ``--include-false-alarms`` is ``[classify]
+classify_false_alarms = true``.
 """
 
 from __future__ import annotations
@@ -28,7 +37,7 @@ import numpy as np
 
 from mlo.atomic import atomic_write
 from mlo.errors import MLOError
-from pipeline.commands.detect import CONTACT_COLUMNS
+from pipeline.commands.detect import CONTACT_COLUMNS, load_config
 
 __all__ = ["add_arguments", "classified_table", "read_detect_dir", "run"]
 
@@ -39,23 +48,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``mlo classify``."""
     parser.add_argument("dir", type=Path, help="output folder of 'mlo detect'")
     parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="TOML configuration of 'mlo run' ([classify], [evidence]); the options below "
+        "win over it",
+    )
+    parser.add_argument(
         "--clutter-threshold",
         type=float,
-        default=0.18,
+        default=None,
         metavar="T",
-        help="clutter threshold of the mass function (default 0.18, as in the paper)",
+        help="clutter threshold of the mass function, [evidence] clutter_threshold "
+        "(default 0.18, as in the paper)",
     )
     parser.add_argument(
         "--cone-model",
         choices=("paper", "three_parameter"),
-        default="paper",
-        help="truncated cone: the paper's fixed ratios (default) or three parameters",
+        default=None,
+        help="truncated cone, [classify] cone_model: the paper's fixed ratios (default) or "
+        "three parameters",
     )
     parser.add_argument(
         "--include-false-alarms",
         action="store_true",
-        help="also classify contacts that extraction flagged as false alarms",
+        help="also classify contacts that extraction flagged as false alarms, [classify] "
+        "classify_false_alarms = true",
     )
+
+
+#: Options of ``mlo classify`` -> the classifier keyword they set when given.
+_OPTION_KEYS: dict[str, str] = {
+    "clutter_threshold": "clutter_threshold",
+    "cone_model": "cone_model",
+}
 
 
 def read_detect_dir(folder: Path) -> list[Any]:
@@ -173,9 +200,14 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.report import csv_safe
 
     folder = Path(args.dir)
+    config = load_config(args.config)
+    kwargs = {**config.classify.kwargs(), **config.evidence.kwargs()}  # as mlo run passes them
+    for option, key in _OPTION_KEYS.items():
+        if getattr(args, option) is not None:
+            kwargs[key] = getattr(args, option)
+    include = args.include_false_alarms or config.classify.classify_false_alarms
     contacts = read_detect_dir(folder)
-    todo = [c for c in contacts if args.include_false_alarms or c.false_alarm is None]
-    kwargs = {"clutter_threshold": args.clutter_threshold, "cone_model": args.cone_model}
+    todo = [c for c in contacts if include or c.false_alarm is None]
     start = time.perf_counter()
     done = classify_contacts(todo, **kwargs)
     elapsed = time.perf_counter() - start
@@ -188,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
         "dir": str(folder),
         "software": f"mlo {__version__}",
         "params": kwargs,
+        **({} if args.config is None else {"config": str(args.config)}),
         "contacts": len(contacts),
         "classified": len(done),
         "false_alarms_not_classified": len(contacts) - len(done),

@@ -1,8 +1,9 @@
-"""``mlo detect FILE --out DIR``: detect and extract the contacts of one leg.
+"""``mlo detect FILE --out DIR [--config FILE]``: detect and extract the contacts of one leg.
 
-Reads the XTF leg (:func:`mlo.io.open_xtf`), makes it a ground-range leg
+Reads the leg (:func:`mlo.io.open_leg`), makes it a ground-range leg
 (:func:`mlo.preprocess.preprocess`), finds the contacts (:func:`mlo.extract.find_contacts`:
-MRF detection, cooperating snakes, false-alarm flags) and writes into DIR:
+MRF detection, cooperating snakes, false-alarm flags; the chain ``mlo run`` uses) and
+writes into DIR:
 
 - ``contacts.csv``: one row per contact (flagged false alarms included, with the reason):
   ``contact_id, leg, side, ping, ground_range_m, object_ground_range_m, row0, range0_m,
@@ -18,6 +19,15 @@ MRF detection, cooperating snakes, false-alarm flags) and writes into DIR:
 
 Every file is written to a temporary name and renamed into place, so an interrupted
 run leaves either the previous file or none.
+
+Parameters come from ``--config FILE``, the TOML file of ``mlo run``
+(:meth:`pipeline.config.PipelineConfig.from_toml`; its ``[io]``, ``[preprocess]``,
+``[detect]`` and ``[extract]`` sections), or its defaults without one, so that
+``mlo detect`` finds the contacts ``mlo run`` finds on the same leg with the same file
+(contacts are named by the file's stem, as ``mlo run`` names a leg whose stem no other
+input shares). The options are shortcuts for keys of that file and, when given, win
+over it: ``--pixel-size`` is ``[preprocess] pixel_size_m``, ``--altitude`` is
+``[preprocess] altitude`` and ``--no-prescreen`` is ``[detect] use_prescreen = false``.
 """
 
 from __future__ import annotations
@@ -36,6 +46,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from mlo.contact import Contact
+    from pipeline.config import PipelineConfig
 
 __all__ = [
     "CONTACT_COLUMNS",
@@ -43,7 +54,9 @@ __all__ = [
     "add_arguments",
     "contacts_figure",
     "contacts_table",
+    "load_config",
     "run",
+    "stage_kwargs",
 ]
 
 #: Columns of ``contacts.csv`` that rebuild a Contact (``mlo classify`` reads them).
@@ -78,23 +91,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path, help="XTF file")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="TOML configuration of 'mlo run' ([io], [preprocess], [detect], [extract]); "
+        "the options below win over it",
+    )
+    parser.add_argument(
         "--pixel-size",
         type=float,
         default=None,
         metavar="M",
-        help="ground-range pixel size in metres (default: the along-track ping spacing)",
+        help="ground-range pixel size in metres, [preprocess] pixel_size_m (default: the "
+        "along-track ping spacing)",
     )
     parser.add_argument(
         "--altitude",
         choices=("recorded", "bottom_track"),
-        default="recorded",
-        help="altitude for the water column and ground range: the file's (default), or "
-        "the sonar's own first bottom return",
+        default=None,
+        help="altitude for the water column and ground range, [preprocess] altitude: the "
+        "file's (default), or the sonar's own first bottom return",
     )
     parser.add_argument(
         "--no-prescreen",
         action="store_true",
-        help="run the MRF on every tile (default: skip tiles that hold only seabed)",
+        help="run the MRF on every tile, [detect] use_prescreen = false (default: skip "
+        "tiles that hold only seabed)",
     )
     parser.add_argument("--dpi", type=int, default=110, help="resolution of the PNG")
 
@@ -175,18 +198,63 @@ def contacts_figure(gr_leg: xr.Dataset, contacts: list[Contact], *, title: str =
     return fig
 
 
+def load_config(path: Path | None) -> PipelineConfig:
+    """The configuration of ``--config FILE`` (:meth:`PipelineConfig.from_toml`), or the default.
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read or holds a bad value (naming the section and key).
+    """
+    from pipeline.config import PipelineConfig
+
+    return PipelineConfig() if path is None else PipelineConfig.from_toml(path)
+
+
+#: Options of ``mlo detect`` -> (section, key) of the configuration they set when given.
+_OPTION_KEYS: dict[str, tuple[str, str]] = {
+    "pixel_size": ("preprocess", "pixel_size_m"),
+    "altitude": ("preprocess", "altitude"),
+}
+
+
+def stage_kwargs(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The keywords of each stage: ``--config`` (or the defaults), then the options given.
+
+    Returns
+    -------
+    dict
+        ``{"io": ..., "preprocess": ..., "detect": ..., "extract": ...}``, the keyword
+        arguments of :func:`mlo.io.open_leg`, :func:`mlo.preprocess.preprocess`,
+        :func:`mlo.detect.detect` and :func:`mlo.extract.extract`, as ``mlo run``
+        passes them.
+    """
+    config = load_config(args.config)
+    kw = {
+        name: getattr(config, name).kwargs() for name in ("io", "preprocess", "detect", "extract")
+    }
+    for option, (section, key) in _OPTION_KEYS.items():
+        value = getattr(args, option)
+        if value is not None:
+            kw[section][key] = value
+    if args.no_prescreen:
+        kw["detect"]["use_prescreen"] = False
+    return kw
+
+
 def run(args: argparse.Namespace) -> int:
     """Detect and extract the contacts of one leg; write table, snippets, stats and picture."""
     from mlo import __version__
-    from mlo.detect import detect
-    from mlo.extract import extract
-    from mlo.io import open_xtf
+    from mlo.extract import find_contacts
+    from mlo.io import open_leg
     from mlo.preprocess import preprocess
 
-    leg = open_xtf(args.file)
-    gr_leg = preprocess(leg, pixel_size_m=args.pixel_size, altitude=args.altitude).load()
-    detections = detect(gr_leg, use_prescreen=not args.no_prescreen)
-    contacts = extract(gr_leg, detections)
+    kw = stage_kwargs(args)
+    leg = open_leg(args.file, **kw["io"])
+    gr_leg = preprocess(leg, **kw["preprocess"]).load()
+    contacts, detections = find_contacts(
+        gr_leg, detect_params=kw["detect"], return_detections=True, **kw["extract"]
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -216,8 +284,10 @@ def run(args: argparse.Namespace) -> int:
         "false_alarms": sum(c.false_alarm is not None for c in contacts),
         "stats": detections.stats,
         "detect_params": detections.params,
-        "preprocess": {"pixel_size_m": args.pixel_size, "altitude": args.altitude},
+        "preprocess": {k: kw["preprocess"][k] for k in ("pixel_size_m", "altitude")},
     }
+    if args.config is not None:
+        summary["config"] = str(args.config)
     with atomic_write(out / "detect.json", "w") as f:
         f.write(json.dumps(summary, indent=2, default=float))
     fig = contacts_figure(gr_leg, contacts, title=str(gr_leg.attrs.get("leg_id", "")))

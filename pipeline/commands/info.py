@@ -17,7 +17,7 @@ import numpy as np
 import pyproj
 import xarray as xr
 
-from mlo.io import NavigationRepairWarning, SonarDataWarning, open_xtf
+from mlo.io import NavigationRepairWarning, SonarDataWarning, open_leg
 
 __all__ = ["add_arguments", "run", "summarise"]
 
@@ -29,12 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def summarise(leg: xr.Dataset, *, notes: list[str] | None = None) -> dict[str, Any]:
-    """The figures ``mlo info`` prints, from a Leg opened by :func:`mlo.io.open_xtf`.
+    """The figures ``mlo info`` prints, from a Leg opened by :func:`mlo.io.open_leg`.
 
     Parameters
     ----------
     leg : xarray.Dataset
-        A Leg as returned by ``open_xtf`` (its attrs carry the file-level facts).
+        A Leg as returned by ``open_leg`` (its attrs carry the file-level facts).
     notes : list of str, optional
         Warnings issued while opening, reported verbatim.
 
@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         # is re-issued unchanged below.
         warnings.simplefilter("always", NavigationRepairWarning)
         warnings.simplefilter("always", SonarDataWarning)
-        leg = open_xtf(args.file)
+        leg = open_leg(args.file)
     notes = []
     for w in caught:
         if issubclass(w.category, (NavigationRepairWarning, SonarDataWarning)):

@@ -170,10 +170,10 @@ def _altitude_source(gr_leg: xr.Dataset) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Read the file, preprocess it, draw the quicklook and write the PNG."""
-    from mlo.io import open_xtf
+    from mlo.io import open_leg
     from mlo.preprocess import preprocess
 
-    leg = open_xtf(args.file)
+    leg = open_leg(args.file)
     gr_leg = preprocess(leg, pixel_size_m=args.pixel_size, altitude=args.altitude).load()
     fig = quicklook_figure(gr_leg, percentiles=tuple(args.percentiles), layback_m=args.layback)
     out = Path(args.out)
