@@ -1,6 +1,7 @@
 """Model-based classification of one contact (paper sections 3.4, 3.5; DESIGN 4.4, 4.5).
 
-For each shape class (cylinder, sphere, truncated cone) the classifier searches
+For each shape model of :data:`mlo.shapes.SHAPES` (cylinder, sphere, truncated
+cone; one table entry per shape, DESIGN 4.8) the classifier searches
 the parameters whose line-of-sight shadow (:mod:`mlo.shadow` over a height map of
 :mod:`mlo.shapes`) best matches the contact's extracted shadow in the Hausdorff
 sense (:mod:`mlo.match`), then turns the best distance, the fitted dimensions and
@@ -41,8 +42,8 @@ and shadow plus ``crop_margin_m``: cells further away cannot improve a match.
 The crop ends at the last recorded column of the snippet: a shadow that runs past
 the swath's far end is cut there in the image, and the synthetic shadows are cut
 at the same place (``contact.info["classify"]["shadow_censored"]`` records when
-the real shadow reaches it; its length is then a lower bound). On calibration
-surveys 101-112 this changed one far view's decision and no fused one.
+the real shadow reaches it; its length is then a lower bound; calibration effect:
+docs/calibration.md).
 The modified (mean) Hausdorff distance of each class's best fit is recorded in
 ``contact.info["classify"]["mean_distance_m"]`` for review; it is not used.
 
@@ -64,33 +65,33 @@ Memberships
 - ``omega_final`` = the product. A class whose cheap factors are already zero
   (``omega_high``, or ``omega_par`` everywhere on its search grid) is not searched
   at all: the product would be zero whatever the Hausdorff distance. The skip is
-  lossless; it is recorded in ``ClassFit.skipped`` and counted in
-  ``contact.info["classify"]``.
+  lossless; it is recorded in ``ClassFit.skipped`` (``ClassFit.skip_code``
+  ``"cheap_factors_zero"``) and counted in ``contact.info["classify"]``.
+
+Each fit's factors are data (``ClassFit.factors``, ``{"haus", "par", "high"}``);
+the mass function takes the ``omega_final`` of each model's ``evidence`` class
+(:mod:`mlo.shapes`). The classifier also sets ``Contact.estimates`` (the
+:class:`InitialEstimates`, also recorded as ``info["classify"]["initial"]``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+import types
 from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
 from skimage.measure import regionprops
 
-from mlo.contact import CLASSES, ClassFit, Contact
+from mlo.contact import CLASSES, FACTORS, SKIP_REASONS, ClassFit, Contact
 from mlo.errors import ConfigError, MLOError
-from mlo.evidence import MassError, mass_from_memberships, validate_mass_parameters
+from mlo.evidence import MassError, mass_from_memberships, ramp, validate_mass_parameters
 from mlo.match import ShadowMatcher
 from mlo.provenance import provenance_record
 from mlo.shadow import object_shadow_range_first
-from mlo.shapes import (
-    CONE_HEIGHT_RATIO,
-    CONE_TOP_RATIO,
-    cone_heights,
-    cylinder_heights,
-    sphere_heights,
-)
+from mlo.shapes import SHAPES, ShapeModel, local, size_cap
 
 __all__ = [
     "CONE_MODELS",
@@ -110,18 +111,17 @@ __all__ = [
     "validate_classify_parameters",
 ]
 
-#: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres.
+Table = Mapping[str, Mapping[str, tuple[float, float, float]]]
+
+#: Plausible dimensions of real mines per class: parameter -> (low, high, ramp), metres,
+#: read-only (each shape model's own row, :data:`mlo.shapes.SHAPES`).
 #: ``omega_par`` is 1 on [low, high] and falls linearly to 0 at ``low - ramp`` and
 #: ``high + ramp``. The paper's "general mine-like dimensions", chosen (not fitted):
 #: cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m, spherical mines of
 #: radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Pass another table as
 #: ``dimensions`` to :func:`classify_contact` for a mission-specific classifier (e.g.
 #: :data:`FLAT_CAP_DIMENSIONS`). Burial is not constrained.
-MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
-    "cylinder": {"radius_m": (0.2, 0.6, 0.1), "length_m": (1.0, 3.5, 0.5)},
-    "sphere": {"radius_m": (0.3, 1.0, 0.15)},
-    "cone": {"radius_m": (0.4, 1.2, 0.2)},
-}
+MINE_DIMENSIONS: Table = types.MappingProxyType({c: SHAPES[c].dimensions for c in CLASSES})
 
 #: :data:`MINE_DIMENSIONS` plus a ``visible_height_ratio`` row per class: the height
 #: the fitted object shows above the seabed over its (base) radius, ``(2 r - burial) / r``
@@ -129,22 +129,20 @@ MINE_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
 #: :data:`DERIVED_PARAMETERS`). A mine proud or sunk by up to 40 % of its diameter shows
 #: at least 1.2 radii (factor 0 below 0.8), a truncated cone at least half its base
 #: radius (0 below 0.35): low flat clutter (tyres, flat rocks) is matched only at
-#: burials that leave flatter caps. Lower bounds chosen by a grid on views of scene
-#: seeds 1-5 (``python -m benchmarks.classify``), checked on seeds 30-34. Not the
-#: default: on the rich simulator's *true* masks it raises clutter rejection (seeds
-#: 10-13: 44 -> 52 %, mines called mine 98.8 -> 98.2 %), but on shadows extracted by
-#: :mod:`mlo.extract` a quarter of the spheres' shadows come out at under 40 % of their
-#: true length, those fits need flat caps, and mines called mine fall (seeds 1-3:
-#: 92.7 -> 77.2 %; seeds 10-13: 96.3 -> 79.9 %). With the fuller extracted shadows of a
-#: shape balloon of 3 (``mlo.extract.SnakeParams``; the default is 2) it still costs mines
-#: through the pipeline (simulated calibration surveys 101-106: fused clutter rejection
-#: 0.500 -> 0.561, mines decided clutter 2 -> 9 of 78). Use it where the shadows' length is
-#: trusted (e.g. hand-checked contacts, or an extraction that keeps full shadow lengths).
-FLAT_CAP_DIMENSIONS: dict[str, dict[str, tuple[float, float, float]]] = {
-    "cylinder": {**MINE_DIMENSIONS["cylinder"], "visible_height_ratio": (1.2, 2.0, 0.4)},
-    "sphere": {**MINE_DIMENSIONS["sphere"], "visible_height_ratio": (1.2, 2.0, 0.4)},
-    "cone": {**MINE_DIMENSIONS["cone"], "visible_height_ratio": (0.5, 1.5, 0.15)},
-}
+#: burials that leave flatter caps. Not the default: it costs mines whose extracted
+#: shadows are short (calibration: docs/calibration.md). Use it where the shadows'
+#: length is trusted (e.g. hand-checked contacts, or an extraction that keeps full
+#: shadow lengths). Read-only.
+FLAT_CAP_DIMENSIONS: Table = types.MappingProxyType(
+    {
+        cls: types.MappingProxyType({**MINE_DIMENSIONS[cls], "visible_height_ratio": row})
+        for cls, row in (
+            ("cylinder", (1.2, 2.0, 0.4)),
+            ("sphere", (1.2, 2.0, 0.4)),
+            ("cone", (0.5, 1.5, 0.15)),
+        )
+    }
+)
 
 #: Quantities :func:`omega_par` derives from a class's fitted parameters when a
 #: dimension table names them (and the parameters do not hold them already).
@@ -155,27 +153,16 @@ DERIVED_PARAMETERS: tuple[str, ...] = ("visible_height_ratio",)
 #: falling otherwise), constant outside. A floor > 0 keeps a class possible whatever
 #: the highlight says: an end-on cylinder's highlight is short (elongation 1.3-2.2 in
 #: the simulator), a sphere's crescent is elongated (1.7-3.3), so elongation is weak
-#: evidence; calibrated together with :func:`omega_haus` (see there).
-ELONGATION: dict[str, tuple[float, float, float]] = {
-    "cylinder": (1.5, 4.0, 0.6),
-    "sphere": (10.0, 5.0, 0.0),
-    "cone": (10.0, 5.0, 0.0),
-}
+#: evidence; calibrated together with :func:`omega_haus` (see there). Read-only (each
+#: shape model's own row).
+ELONGATION: Mapping[str, tuple[float, float, float]] = types.MappingProxyType(
+    {c: SHAPES[c].elongation for c in CLASSES}
+)
 
 #: Cone models: the paper's one-parameter cone (top = 0.5 x base, height = 0.8 x base)
-#: or a three-parameter cone with the top and height ratios searched too.
+#: or a three-parameter cone with the top and height ratios searched too
+#: (:data:`mlo.shapes.CONE_TOP_RATIOS`, :data:`mlo.shapes.CONE_HEIGHT_RATIOS`).
 CONE_MODELS: tuple[str, str] = ("paper", "three_parameter")
-
-#: Ratios searched by the three-parameter cone: top / base and height / base.
-_CONE_TOP_RATIOS = (0.3, 0.5, 0.7)
-_CONE_HEIGHT_RATIOS = (0.5, 0.8, 1.1)
-
-#: Parameters each class's fit reports (ClassFit.params), for validating tables.
-_FITTED: dict[str, tuple[str, ...]] = {
-    "cylinder": ("radius_m", "length_m", "orientation_deg", "burial_m"),
-    "sphere": ("radius_m", "burial_m"),
-    "cone": ("radius_m", "burial_m", "top_radius_m", "height_m"),
-}
 
 _TIE_M = 1e-9
 _MOVE_PX = 2  # column shifts above this re-simulate the object at the shifted range
@@ -188,11 +175,6 @@ class ClassificationError(MLOError):
 
 # ---------------------------------------------------------------------------
 # Memberships
-
-
-def _ramp(x: np.ndarray, x0: float, x1: float) -> np.ndarray:
-    """0 at x0, 1 at x1, linear between, clipped (x0 > x1 gives a falling ramp)."""
-    return np.clip((np.asarray(x, dtype=np.float64) - x0) / (x1 - x0), 0.0, 1.0)
 
 
 def omega_haus(
@@ -238,10 +220,8 @@ def omega_haus(
 
     Notes
     -----
-    The defaults here and in :data:`ELONGATION` were chosen by a grid search on 420
-    simulated single views (seeds 1-5 of ``benchmarks/classify.py``'s scene
-    generator: rich simulator, true masks); the benchmark reports accuracy on
-    seeds 10-13, which the calibration did not see.
+    The defaults here and in :data:`ELONGATION` were calibrated on simulated single
+    views not used by the benchmark's accuracy figures (docs/calibration.md).
     """
     raw = np.asarray(hausdorff_m, dtype=np.float64)
     finite = np.isfinite(raw)
@@ -260,13 +240,15 @@ def omega_par(
     cls: str,
     params: Mapping[str, float | np.ndarray],
     *,
-    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
+    dimensions: Table = MINE_DIMENSIONS,
+    shapes: Mapping[str, ShapeModel] = SHAPES,
 ) -> np.ndarray:
     """Plausibility of fitted dimensions for a real mine of class ``cls``.
 
     Parameters
     ----------
-    cls : {"cylinder", "sphere", "cone"}
+    cls : str
+        A shape of ``shapes`` (by default ``"cylinder"``, ``"sphere"`` or ``"cone"``).
     params : mapping of str to float or ndarray
         Fitted parameters, metres: at least those in ``dimensions[cls]``, except the
         :data:`DERIVED_PARAMETERS`, which are computed from ``radius_m``, ``burial_m``
@@ -274,23 +256,35 @@ def omega_par(
         :mod:`mlo.shapes`, a missing ``burial_m`` is 0 (proud) and a missing cone
         ``height_m`` the paper's ``CONE_HEIGHT_RATIO * radius_m``.
     dimensions : mapping, default :data:`MINE_DIMENSIONS`
-        ``cls -> parameter -> (low, high, ramp)``.
+        ``cls -> parameter -> (low, high, ramp)``; a shape it does not name takes its
+        model's own row (:attr:`mlo.shapes.ShapeModel.dimensions`).
+    shapes : mapping, default :data:`mlo.shapes.SHAPES`
 
     Returns
     -------
     ndarray
         Product of one trapezoid per parameter, in [0, 1].
     """
-    _check_class(cls)
+    _check_class(cls, shapes)
     out = np.float64(1.0)
-    for name, (lo, hi, ramp) in dimensions[cls].items():
-        value = params[name] if name in params else _derived(cls, name, params)
+    for name, (lo, hi, width) in _row(dimensions, cls, shapes, "dimensions").items():
+        value = params[name] if name in params else _derived(cls, name, params, shapes)
         x = np.asarray(value, dtype=np.float64)
-        out = out * np.minimum(_ramp(x, lo - ramp, lo), _ramp(x, hi + ramp, hi))
+        out = out * np.minimum(ramp(x, lo - width, lo), ramp(x, hi + width, hi))
     return np.asarray(out)
 
 
-def _derived(cls: str, name: str, params: Mapping[str, float | np.ndarray]) -> np.ndarray:
+def _row(table: Mapping[str, Any], cls: str, shapes: Mapping[str, ShapeModel], attr: str) -> Any:
+    """``table[cls]``, else the shape model's own row (``attr`` of its model)."""
+    return table[cls] if cls in table else getattr(shapes[cls], attr)
+
+
+def _derived(
+    cls: str,
+    name: str,
+    params: Mapping[str, float | np.ndarray],
+    shapes: Mapping[str, ShapeModel] = SHAPES,
+) -> np.ndarray:
     """A :data:`DERIVED_PARAMETERS` quantity from fitted parameters (see MINE_DIMENSIONS)."""
     if name != "visible_height_ratio":
         msg = (
@@ -300,10 +294,7 @@ def _derived(cls: str, name: str, params: Mapping[str, float | np.ndarray]) -> n
         raise ConfigError(msg)
     # Defaults as in mlo.shapes: proud (burial 0) and the paper's cone height.
     r = np.asarray(params["radius_m"], dtype=np.float64)
-    if cls == "cone":
-        full = np.asarray(params.get("height_m", CONE_HEIGHT_RATIO * r), dtype=np.float64)
-    else:
-        full = 2.0 * r
+    full = shapes[cls].params_full_height(params)
     return (full - np.asarray(params.get("burial_m", 0.0), dtype=np.float64)) / r
 
 
@@ -312,32 +303,36 @@ def omega_high(
     elongation: float,
     *,
     elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
+    shapes: Mapping[str, ShapeModel] = SHAPES,
 ) -> float:
     """Membership of the highlight elongation ``alpha`` (>= 1) for class ``cls``.
 
     Parameters
     ----------
-    cls : {"cylinder", "sphere", "cone"}
+    cls : str
+        A shape of ``shapes`` (by default ``"cylinder"``, ``"sphere"`` or ``"cone"``).
     elongation : float
         Major over minor axis of the highlight's moment ellipse; NaN (no usable
         highlight) gives 1: no evidence either way.
     elongation_table : mapping, default :data:`ELONGATION`
+        A shape it does not name takes its model's own row.
+    shapes : mapping, default :data:`mlo.shapes.SHAPES`
 
     Returns
     -------
     float
         Membership in [0, 1].
     """
-    _check_class(cls)
+    _check_class(cls, shapes)
     if not np.isfinite(elongation):
         return 1.0
-    a0, a1, floor = elongation_table[cls]
-    return float(floor + (1.0 - floor) * _ramp(elongation, a0, a1))
+    a0, a1, floor = _row(elongation_table, cls, shapes, "elongation")
+    return float(floor + (1.0 - floor) * ramp(elongation, a0, a1))
 
 
-def _check_class(cls: str) -> None:
-    if cls not in CLASSES:
-        msg = f"unknown class {cls!r}; valid classes: {list(CLASSES)}"
+def _check_class(cls: str, shapes: Mapping[str, ShapeModel] = SHAPES) -> None:
+    if cls not in shapes:
+        msg = f"unknown class {cls!r}; valid classes: {list(shapes)}"
         raise ConfigError(msg)
 
 
@@ -482,7 +477,9 @@ class _Problem:
         self.target_row = 0.5 * (rows[0] + rows[-1]) + self.pad
         self.target_col = float(np.median(np.argmax(real[rows], axis=1))) + self.pad_c0
 
-    def _simulate(self, cls: str, p: np.ndarray, move_c: np.ndarray) -> tuple[np.ndarray, int, int]:
+    def _simulate(
+        self, shape: ShapeModel, p: np.ndarray, move_c: np.ndarray
+    ) -> tuple[np.ndarray, int, int]:
         """Shadows of candidates ``p`` centred ``move_c`` columns beyond the nominal centre.
 
         Heights are built only over the window of the grid the batch's objects can
@@ -492,13 +489,7 @@ class _Problem:
         shadows ``(n_cols, n, rb - ra)`` of rows ``ra .. rb`` of the padded grid
         (other rows have none) and ``ra``, ``rb``.
         """
-        if cls == "cylinder":
-            theta = np.deg2rad(p[:, 2])
-            half_l, rad = 0.5 * p[:, 1], p[:, 0]
-            ext_r = half_l * np.abs(np.cos(theta)) + rad * np.abs(np.sin(theta))
-            ext_c = half_l * np.abs(np.sin(theta)) + rad * np.abs(np.cos(theta))
-        else:
-            ext_r = ext_c = p[:, 0]
+        ext_r, ext_c = shape.extent(p)
         n_pr, n_pc = self.dy.size, self.dx.size
         hr = int(np.ceil(ext_r.max() / self.pa)) + 1
         hc = int(np.ceil(ext_c.max() / self.pc)) + 1
@@ -511,7 +502,7 @@ class _Problem:
             dx = (self.dx[ca:cb] - np.float32(move_c[0] * self.pc))[:, None, None]
         else:
             dx = self.dx[ca:cb, None, None] - (move_c * self.pc).astype(np.float32)[None, :, None]
-        heights = _heights(dy, dx, cls, p)
+        heights = _heights(dy, dx, shape, p)
         shadow = object_shadow_range_first(
             heights, ca, self.ground, self.altitude, check_input=False
         )
@@ -561,7 +552,7 @@ class _Problem:
             if s1 > s0 and t1 > t0:
                 out[k, s0 + r_off : s1 + r_off, t0 + c_off : t1 + c_off] = sh[t0:t1, i, s0:s1].T
 
-    def shadows(self, cls: str, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def shadows(self, shape: ShapeModel | str, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Registered synthetic shadows on the crop, and the (row, col) object shifts.
 
         Pass 1 simulates every candidate at the nominal centre and measures the
@@ -571,9 +562,10 @@ class _Problem:
         shadow is cast from the right range; the residual shift is then applied to
         the image (clipped to the padding).
         """
+        shape = _model(shape)
         n = len(p)
         move = np.zeros(n)
-        sh, ra, rb = self._simulate(cls, p, move)
+        sh, ra, rb = self._simulate(shape, p, move)
         dr, dc = self._register(sh, ra, rb)
         out = np.zeros((n, *self.shape), dtype=bool)
         small = np.abs(dc) <= _MOVE_PX
@@ -583,7 +575,7 @@ class _Problem:
         big = np.nonzero(~small)[0]
         if big.size:
             move[big] = dc[big]
-            sh2, ra2, rb2 = self._simulate(cls, p[big], move[big])
+            sh2, ra2, rb2 = self._simulate(shape, p[big], move[big])
             dr2, dc2 = self._register(sh2, ra2, rb2)
             dr2 = np.clip(dr2, -self.pad, self.pad)
             dc2 = np.clip(dc2, -self.pad_c0, self.pad)
@@ -593,9 +585,17 @@ class _Problem:
         return out, np.stack([shift_r, shift_c], axis=1)
 
     def distances(
-        self, cls: str, p: np.ndarray, *, best_m: float = np.inf, early_abandon: bool = False
+        self,
+        shape: ShapeModel | str,
+        p: np.ndarray,
+        *,
+        best_m: float = np.inf,
+        early_abandon: bool = False,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
-        """Hausdorff distances of candidates ``p`` (n, k) of class ``cls`` to the real shadow.
+        """Hausdorff distances of candidates ``p`` (n, k) of a shape to the real shadow.
+
+        ``shape`` is a :class:`mlo.shapes.ShapeModel` (or the name of one of
+        :data:`mlo.shapes.SHAPES`); ``p`` holds its :attr:`~mlo.shapes.ShapeModel.columns`.
 
         Candidates buried to their full height (no object) get inf. The others are
         simulated in batches of similar size (a tight simulation window each), in
@@ -613,18 +613,17 @@ class _Problem:
         best_m : float
             The best distance after them.
         """
+        shape = _model(shape)
         dist = np.full(len(p), np.inf)
         shifts = np.zeros((len(p), 2))
-        full = _full_height(cls, p[:, 0], p[:, 3] if cls == "cone" else 1.0)
-        valid = p[:, {"cylinder": 3, "sphere": 1, "cone": 1}[cls]] < full - 1e-6
+        valid = p[:, shape.burial_column] < shape.full_height(p) - 1e-6
         idx = np.nonzero(valid)[0]
         # Batches of similar size share a tight simulation window.
-        size = p[idx, 0] + (0.5 * p[idx, 1] if cls == "cylinder" else 0.0)
-        idx = idx[np.argsort(size, kind="stable")]
+        idx = idx[np.argsort(shape.size(p[idx]), kind="stable")]
         best, n_abandoned = best_m, 0
         for start in range(0, idx.size, _BATCH):
             sel = idx[start : start + _BATCH]
-            masks, shifts[sel] = self.shadows(cls, p[sel])
+            masks, shifts[sel] = self.shadows(shape, p[sel])
             res = self.matcher.match(masks, best_m=best, early_abandon=early_abandon)
             n_abandoned += int(res.abandoned.sum())
             dist[sel] = res.distance_m
@@ -633,67 +632,35 @@ class _Problem:
 
 
 # ---------------------------------------------------------------------------
-# Per-class models: parameter names, height kernels, grids
+# The search over one shape model's parameters
 
 
-def _heights(dy: np.ndarray, dx: np.ndarray, cls: str, p: np.ndarray) -> np.ndarray:
+def _model(shape: ShapeModel | str) -> ShapeModel:
+    """A shape model, or the model of that name in :data:`mlo.shapes.SHAPES`."""
+    return SHAPES[shape] if isinstance(shape, str) else shape
+
+
+def _heights(dy: np.ndarray, dx: np.ndarray, shape: ShapeModel | str, p: np.ndarray) -> np.ndarray:
     """Batch of height maps for parameters ``p`` (n, k), range-first: (cols, n, rows)."""
     col = [p[None, :, i, None].astype(np.float32) for i in range(p.shape[1])]
-    if cls == "cylinder":
-        return cylinder_heights(dy, dx, col[0], col[1], col[2], col[3])
-    if cls == "sphere":
-        return sphere_heights(dy, dx, col[0], col[1])
-    # cone: radius, burial, top ratio, height ratio
-    return cone_heights(dy, dx, col[0], col[0] * col[2], col[0] * col[3], col[1])
-
-
-def _full_height(
-    cls: str, radius: np.ndarray, height_ratio: np.ndarray | float = 1.0
-) -> np.ndarray:
-    if cls == "cone":
-        return np.asarray(radius) * height_ratio
-    return 2.0 * np.asarray(radius)
-
-
-def _axis(lo: float, hi: float, step: float, max_steps: int) -> np.ndarray:
-    """Values from lo to hi with step >= ``step`` and at most ``max_steps`` values."""
-    step = max(step, (hi - lo) / max(max_steps - 1, 1))
-    n = int(np.floor((hi - lo) / step + 1e-9)) + 1
-    return lo + step * np.arange(n)
-
-
-def _params_dict(cls: str, p: np.ndarray, cone_model: str) -> dict[str, float]:
-    if cls == "cylinder":
-        return {
-            "radius_m": float(p[0]),
-            "length_m": float(p[1]),
-            "orientation_deg": float(p[2] % 180.0),
-            "burial_m": float(p[3]),
-        }
-    if cls == "sphere":
-        return {"radius_m": float(p[0]), "burial_m": float(p[1])}
-    return {
-        "radius_m": float(p[0]),
-        "burial_m": float(p[1]),
-        "top_radius_m": float(p[0] * p[2]),
-        "height_m": float(p[0] * p[3]),
-    }
+    return _model(shape).kernel(dy, dx, col)
 
 
 class _Search:
-    """Evaluates candidates of one class, keeps the best with the mine-like tie-break."""
+    """Evaluates candidates of one shape, keeps the best with the mine-like tie-break."""
 
     def __init__(
         self,
         problem: _Problem,
-        cls: str,
+        shape: ShapeModel | str,
         *,
-        cone_model: str,
         early_abandon: bool,
-        dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
+        dimensions: Table,
+        shapes: Mapping[str, ShapeModel] = SHAPES,
     ):
-        self.problem, self.cls = problem, cls
-        self.cone_model = cone_model
+        self.problem = problem
+        self.shape = _model(shape)
+        self.cls = self.shape.name
         self.early_abandon = early_abandon
         self.n_evaluated = 0
         self.n_abandoned = 0
@@ -701,21 +668,24 @@ class _Search:
         self.best_p: np.ndarray | None = None
         self.best_key = (-np.inf, -np.inf)
         self.best_shift = np.zeros(2)
-        self.dimensions = dimensions
-        sizes = {k: v for k, v in dimensions[cls].items() if k not in DERIVED_PARAMETERS}
+        self.dimensions = {self.cls: _row(dimensions, self.cls, shapes, "dimensions")}
+        self.shapes = {self.cls: self.shape}
+        row = self.dimensions[self.cls]
+        sizes = {k: v for k, v in row.items() if k not in DERIVED_PARAMETERS}
         mid = {k: 0.5 * (lo + hi) for k, (lo, hi, _) in sizes.items()}
         span = {k: max(hi - lo, 1e-9) for k, (lo, hi, _) in sizes.items()}
         self._mid, self._span = mid, span
 
     def _tie_key(self, p: np.ndarray) -> tuple[float, float]:
-        d = _params_dict(self.cls, p, self.cone_model)
+        d = self.shape.to_params(p)
         typical = -sum(abs(d[k] - self._mid[k]) / self._span[k] for k in self._mid)
-        return (float(omega_par(self.cls, d, dimensions=self.dimensions)), typical)
+        par = omega_par(self.cls, d, dimensions=self.dimensions, shapes=self.shapes)
+        return (float(par), typical)
 
     def evaluate(self, p: np.ndarray, best_m: float) -> tuple[np.ndarray, float]:
         """Distances of candidates ``p`` (n, k); returns (distances, best after them)."""
         dist, shifts, order, n_abandoned, best = self.problem.distances(
-            self.cls, p, best_m=best_m, early_abandon=self.early_abandon
+            self.shape, p, best_m=best_m, early_abandon=self.early_abandon
         )
         self.n_evaluated += order.size
         self.n_abandoned += n_abandoned
@@ -735,44 +705,13 @@ class _Search:
                 self.best_shift = shift
 
 
-def _size_cap(
-    cls: str, name: str, dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]]
-) -> float:
-    """Largest size searched, metres: 1.25 x the outer edge of the plausible range.
-
-    An object clearly too big for a mine can still win the match (and get
-    ``omega_par = 0``) while the grid stays bounded.
-    """
-    _lo, hi, ramp = dimensions[cls][name]
-    return 1.25 * (hi + ramp)
-
-
-def _start(
-    cls: str,
-    est: InitialEstimates,
-    step: float,
-    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
-) -> dict[str, float]:
-    """Moment- and shadow-based initial parameters of a class."""
-    size = est.major_m if np.isfinite(est.major_m) else est.shadow_width_m
-    if cls == "cylinder":
-        minor = est.minor_m if np.isfinite(est.minor_m) else est.height_m
-        radius = max(0.5 * max(est.height_m, minor), step)
-        theta = est.orientation_deg if np.isfinite(est.orientation_deg) else 0.0
-        return {
-            "radius_m": min(radius, _size_cap(cls, "radius_m", dimensions)),
-            "length_m": min(max(size, 2 * step), _size_cap(cls, "length_m", dimensions)),
-            "orientation_deg": theta,
-            "burial_m": max(2 * radius - est.height_m, 0.0),
-        }
-    radius = max(0.5 * max(size, est.shadow_width_m), step)
-    radius = min(radius, _size_cap(cls, "radius_m", dimensions))
-    full = CONE_HEIGHT_RATIO * radius if cls == "cone" else 2 * radius
-    return {"radius_m": radius, "burial_m": float(np.clip(full - est.height_m, 0.0, full - step))}
+def _size_cap(cls: str, name: str, dimensions: Table) -> float:
+    """Largest size searched, metres: :func:`mlo.shapes.size_cap` of ``dimensions[cls]``."""
+    return size_cap(dimensions[cls], name)
 
 
 def _grids(
-    cls: str,
+    shape: ShapeModel,
     est: InitialEstimates,
     step: float,
     *,
@@ -780,43 +719,25 @@ def _grids(
     length_margin: float,
     max_steps: int,
     cone_model: str,
-    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
-) -> dict[str, np.ndarray]:
-    """The coarse search axes of a class: wide margins around the initial values."""
-    start = _start(cls, est, step, dimensions)
-    r0 = start["radius_m"]
-    r_hi = min(r0 * radius_margin, _size_cap(cls, "radius_m", dimensions))
-    radius = _axis(max(step, r0 / radius_margin), max(r_hi, step), step, max_steps)
-    if cls == "cylinder":
-        l0 = start["length_m"]
-        l_hi = min(l0 * length_margin, _size_cap(cls, "length_m", dimensions))
-        length = _axis(max(2 * step, l0 / length_margin), max(l_hi, 2 * step), step, max_steps)
-        orientation = np.arange(0.0, 180.0 - 1e-9, 180.0 / np.ceil(180.0 / _dtheta(step, l0)))
-        burial = _axis(0.0, max(2 * radius[-1] - 2 * step, 0.0), step, max_steps)
-        return {
-            "radius_m": radius,
-            "length_m": length,
-            "orientation_deg": orientation,
-            "burial_m": burial,
-        }
-    h_ratio = CONE_HEIGHT_RATIO if cls == "cone" else 2.0
-    if cls == "cone" and cone_model == "three_parameter":
-        h_ratio = max(_CONE_HEIGHT_RATIOS)
-    burial = _axis(0.0, max(h_ratio * radius[-1] - 2 * step, 0.0), step, max_steps)
-    return {"radius_m": radius, "burial_m": burial}
+    row: Mapping[str, tuple[float, float, float]],
+) -> tuple[dict[str, float], dict[str, np.ndarray], list[tuple[float, ...]]]:
+    """Start, coarse search axes (wide margins around the start) and variants of a shape."""
 
+    def cap(name: str) -> float:
+        return size_cap(row, name)
 
-def _dtheta(step: float, length_m: float) -> float:
-    """Orientation step (deg) that moves the cylinder's ends by about one pixel, 4-15 deg."""
-    return float(np.clip(np.rad2deg(step / (0.5 * max(length_m, step))), 4.0, 15.0))
-
-
-def _local(axis: np.ndarray, value: float, step: float, *, lo: float) -> np.ndarray:
-    """Pixel-step values within half a coarse step of ``value`` (never below ``lo``)."""
-    coarse = float(np.diff(axis).max()) if axis.size > 1 else step
-    k = int(np.ceil(0.5 * coarse / step - 1e-9))
-    vals = value + step * np.arange(-k, k + 1)
-    return vals[vals >= lo - 1e-12]
+    start = shape.start(est, step, cap)
+    variants = shape.variants(cone_model)
+    grids = shape.grids(
+        start,
+        step,
+        cap,
+        radius_margin=radius_margin,
+        length_margin=length_margin,
+        max_steps=max_steps,
+        variants=variants,
+    )
+    return start, grids, variants
 
 
 def fit_class(
@@ -833,15 +754,22 @@ def fit_class(
     cone_model: str = "paper",
     early_abandon: bool = True,
     refine: bool = True,
-    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
+    dimensions: Table = MINE_DIMENSIONS,
+    shapes: Mapping[str, ShapeModel] = SHAPES,
     _problem: _Problem | None = None,
 ) -> tuple[dict[str, float], float, dict[str, Any]]:
     """Best-matching parameters of one class for a contact's shadow.
 
+    The shape model (``shapes[cls]``) says how: an exhaustive search of every
+    (radius, burial) of its grid and every variant (the cone's ratios), or a
+    coordinate descent over its axes from its starts; then the same on a pixel-step
+    grid around the best (``refine``).
+
     Parameters
     ----------
     contact : Contact
-    cls : {"cylinder", "sphere", "cone"}
+    cls : str
+        A shape of ``shapes`` (by default ``"cylinder"``, ``"sphere"`` or ``"cone"``).
     estimates : InitialEstimates, optional
         Default :func:`initial_estimates` of the contact.
     radius_margin, length_margin : float, default 2.5 and 2.0
@@ -852,11 +780,8 @@ def fit_class(
         coarser); the refinement then searches pixel steps within half a coarse step
         of the coarse best.
     max_sweeps : int, default 2
-        Coordinate-descent sweeps per start (cylinder). On the 864 true-mask views of
-        ``python -m benchmarks pareto`` 2 sweeps changed 8 decisions against 4 (5 better,
-        2 worse) at 0.94x the time, no worse in radius error; 1 sweep, 0.77x, left the
-        class error as it was but no longer recovers its own model in every case of
-        the tests (a 0.4 m cylinder at 135 degrees: Hausdorff 0.22 m).
+        Coordinate-descent sweeps per start (cylinder): 2 as the better trade of
+        decisions against time (calibration: docs/calibration.md).
     crop_margin_m : float, default 1.0
         Margin around the highlight and shadow's bounding box, metres.
     pad_px : int, default 8
@@ -867,7 +792,10 @@ def fit_class(
     refine : bool, default True
         Pixel-step refinement around the coarse best.
     dimensions : mapping, default :data:`MINE_DIMENSIONS`
-        Plausible mine dimensions: they cap the search sizes and break ties.
+        Plausible mine dimensions: they cap the search sizes and break ties (a shape
+        the table does not name takes its model's own row).
+    shapes : mapping, default :data:`mlo.shapes.SHAPES`
+        The shape models by name.
 
     Returns
     -------
@@ -879,81 +807,69 @@ def fit_class(
         ``n_evaluated``, ``n_abandoned``, ``shift_rc`` (registration of the best) and
         ``center_rc`` (the fitted object's centre in snippet pixels).
     """
-    _check_class(cls)
+    _check_class(cls, shapes)
     _check_choice("cone_model", cone_model, CONE_MODELS)
+    shape = shapes[cls]
     est = initial_estimates(contact) if estimates is None else estimates
     g = contact.geometry
     problem = _problem or _Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
     step = max(g.pixel_along_m, g.pixel_across_m)
-    grids = _grids(
-        cls,
+    row = _row(dimensions, cls, shapes, "dimensions")
+    start, grids, variants = _grids(
+        shape,
         est,
         step,
         radius_margin=radius_margin,
         length_margin=length_margin,
         max_steps=max_steps,
         cone_model=cone_model,
-        dimensions=dimensions,
+        row=row,
     )
-    search = _Search(
-        problem, cls, cone_model=cone_model, early_abandon=early_abandon, dimensions=dimensions
-    )
-    if cls == "cylinder":
-        start = _start(cls, est, step, dimensions)
-        names = ("radius_m", "length_m", "orientation_deg", "burial_m")
-        axes = [grids[n] for n in names]
-        for turn in (0.0, 90.0):
-            s = dict(start, orientation_deg=(start["orientation_deg"] + turn) % 180.0)
-            _coordinate_descent(search, axes, [s[n] for n in names], max_sweeps=max_sweeps)
+    search = _Search(problem, shape, early_abandon=early_abandon, dimensions={cls: row})
+    if shape.search == "descent":
+        axes = [grids[n] for n in shape.columns]
+        for point in shape.starts(start):
+            first = [point[n] for n in shape.columns]
+            _coordinate_descent(search, axes, first, max_sweeps=max_sweeps)
         if refine and search.best_p is not None:
-            r, length, theta, b = search.best_p
-            dth = _dtheta(step, length)
-            fine = [
-                _local(axes[0], r, step, lo=step),
-                _local(axes[1], length, step, lo=2 * step),
-                theta + dth * np.arange(-2, 3),
-                _local(axes[3], b, step, lo=0.0),
-            ]
+            fine = shape.fine(axes, search.best_p, step)
             _coordinate_descent(search, fine, list(search.best_p), max_sweeps=max_sweeps)
     else:
-        if cls == "cone" and cone_model == "three_parameter":
-            ratios = [(t, h) for t in _CONE_TOP_RATIOS for h in _CONE_HEIGHT_RATIOS]
-        else:
-            ratios = [(CONE_TOP_RATIO, CONE_HEIGHT_RATIO)]
-        _exhaustive(search, grids["radius_m"], grids["burial_m"], ratios)
+        _exhaustive(search, grids["radius_m"], grids["burial_m"], variants)
         if refine and search.best_p is not None:
             best = search.best_p
-            ratio = [(best[2], best[3])] if cls == "cone" else ratios
             _exhaustive(
                 search,
-                _local(grids["radius_m"], best[0], step, lo=step),
-                _local(grids["burial_m"], best[1], step, lo=0.0),
-                ratio,
+                local(grids["radius_m"], best[0], step, lo=step),
+                local(grids["burial_m"], best[1], step, lo=0.0),
+                [tuple(best[2:])],
             )
     info: dict[str, Any] = {"n_evaluated": search.n_evaluated, "n_abandoned": search.n_abandoned}
     if search.best_p is None:
         return {}, float("inf"), info
     dr, dc = (int(v) for v in search.best_shift)
-    best_mask, _ = problem.shadows(cls, search.best_p[None])
+    best_mask, _ = problem.shadows(shape, search.best_p[None])
     info["mean_distance_m"] = problem.matcher.mean_distance(best_mask[0])
     info["shift_rc"] = [dr, dc]
     info["center_rc"] = [
         problem.center_rc[0] + dr - problem.pad + problem.r0,
         problem.center_rc[1] + dc - problem.pad_c0 + problem.c0,
     ]
-    return _params_dict(cls, search.best_p, cone_model), float(search.best_h), info
+    return shape.to_params(search.best_p), float(search.best_h), info
 
 
 def _exhaustive(
     search: _Search,
     radius: np.ndarray,
     burial: np.ndarray,
-    ratios: list[tuple[float, float]],
+    variants: list[tuple[float, ...]],
 ) -> None:
-    """Every (radius, burial[, cone ratios]) combination, in one batched evaluation."""
+    """Every (radius, burial[, variant]) combination, in one batched evaluation."""
     mesh = np.stack(np.meshgrid(radius, burial, indexing="ij"), -1).reshape(-1, 2)
-    if search.cls == "cone":
-        mesh = np.concatenate([np.column_stack([mesh, np.tile(r, (len(mesh), 1))]) for r in ratios])
+    if len(search.shape.columns) > 2:
+        mesh = np.concatenate(
+            [np.column_stack([mesh, np.tile(v, (len(mesh), 1))]) for v in variants]
+        )
     search.evaluate(mesh, search.best_h)
 
 
@@ -995,11 +911,16 @@ def _check_choice(name: str, value: str, valid: Iterable[str]) -> None:
 
 
 def _check_tables(
-    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]],
+    dimensions: Table,
     elongation_table: Mapping[str, tuple[float, float, float]],
+    shapes: Mapping[str, ShapeModel] = SHAPES,
 ) -> None:
-    """Both membership tables cover every class with usable entries."""
-    needed = {"cylinder": ("radius_m", "length_m"), "sphere": ("radius_m",), "cone": ("radius_m",)}
+    """Both membership tables cover every shape with usable entries.
+
+    A table must name each mine class (:data:`mlo.contact.CLASSES`); another shape
+    (a clutter or toy model) it leaves out takes its model's own rows.
+    """
+    needed = {name: model.required for name, model in shapes.items()}
     problems = []
     for table, label in ((dimensions, "dimensions"), (elongation_table, "elongation_table")):
         if not isinstance(table, Mapping):
@@ -1009,7 +930,8 @@ def _check_tables(
         if unknown:
             problems.append(f"{label} has unknown class(es) {unknown}; valid: {list(needed)}")
     for cls, names in needed.items():
-        entry = dimensions.get(cls, {})
+        own = cls not in CLASSES  # a shape the table may leave out
+        entry = dimensions.get(cls, shapes[cls].dimensions if own else {})
         if not isinstance(entry, Mapping):
             problems.append(
                 f"dimensions[{cls!r}] must be a table {{parameter: [low, high, ramp]}}, "
@@ -1019,7 +941,7 @@ def _check_tables(
         for name in names:
             if name not in entry:
                 problems.append(f"dimensions[{cls!r}] needs {name!r}")
-        known = (*_FITTED[cls], *DERIVED_PARAMETERS)
+        known = (*shapes[cls].fitted, *DERIVED_PARAMETERS)
         for name, value in entry.items():
             if name not in known:
                 problems.append(
@@ -1030,7 +952,7 @@ def _check_tables(
                     f"dimensions[{cls!r}][{name!r}] must be (low, high, ramp) "
                     f"with 0 <= low <= high and ramp > 0, got {value!r}"
                 )
-        el = elongation_table.get(cls)
+        el = elongation_table.get(cls, shapes[cls].elongation if own else None)
         if not _is_triple(el) or el[0] == el[1] or not 0 <= el[2] <= 1:
             problems.append(
                 f"elongation_table[{cls!r}] must be (alpha_at_0, alpha_at_1, floor) "
@@ -1057,8 +979,9 @@ def validate_classify_parameters(
     pad_px: int = 8,
     cone_model: str = "paper",
     refine: bool = True,
-    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
+    dimensions: Table = MINE_DIMENSIONS,
     elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
+    shapes: Mapping[str, ShapeModel] = SHAPES,
 ) -> None:
     """Check the keywords of :func:`classify_contact` (which calls this first).
 
@@ -1104,7 +1027,25 @@ def validate_classify_parameters(
         if not isinstance(value, (bool, np.bool_)):
             msg = f"{name} must be a boolean, got {value!r}"
             raise ConfigError(msg)
-    _check_tables(dimensions, elongation_table)
+    _check_shapes(shapes)
+    _check_tables(dimensions, elongation_table, shapes)
+
+
+def _check_shapes(shapes: Mapping[str, ShapeModel]) -> None:
+    """``shapes`` maps names to :class:`mlo.shapes.ShapeModel` of that name."""
+    if not isinstance(shapes, Mapping) or not shapes:
+        msg = f"shapes must be a non-empty table {{name: ShapeModel}}, got {shapes!r}"
+        raise ConfigError(msg)
+    for name, model in shapes.items():
+        if not isinstance(model, ShapeModel) or model.name != name:
+            msg = f"shapes[{name!r}] must be a ShapeModel named {name!r}, got {model!r}"
+            raise ConfigError(msg)
+        if model.evidence is not None and model.evidence not in CLASSES:
+            msg = (
+                f"shapes[{name!r}].evidence must be one of {list(CLASSES)} or None, "
+                f"got {model.evidence!r}"
+            )
+            raise ConfigError(msg)
 
 
 def _is_number(value: Any) -> bool:
@@ -1159,8 +1100,9 @@ def classify_contact(
     pad_px: int = 8,
     cone_model: str = "paper",
     refine: bool = True,
-    dimensions: Mapping[str, Mapping[str, tuple[float, float, float]]] = MINE_DIMENSIONS,
+    dimensions: Table = MINE_DIMENSIONS,
     elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
+    shapes: Mapping[str, ShapeModel] = SHAPES,
 ) -> Contact:
     """Classify one contact: per-class shadow fits, memberships and a mass function.
 
@@ -1181,17 +1123,24 @@ def classify_contact(
         Search settings, see :func:`fit_class`.
     dimensions : mapping, default :data:`MINE_DIMENSIONS`
         Plausible mine dimensions (``omega_par``, search caps, ties): e.g. a
-        mission-specific table of the mines expected.
+        mission-specific table of the mines expected. It must name the mine classes;
+        another shape it leaves out takes its model's own row.
     elongation_table : mapping, default :data:`ELONGATION`
-        ``omega_high`` per class.
+        ``omega_high`` per class (the same rule).
+    shapes : mapping, default :data:`mlo.shapes.SHAPES`
+        The shape models to fit, by name: add a shape with
+        ``shapes={**SHAPES, name: model}`` (recorded in the provenance when not the
+        default).
 
     Returns
     -------
     Contact
-        A copy with ``fits`` (class -> :class:`~mlo.contact.ClassFit`), ``mass`` (16,)
-        from :func:`mlo.evidence.mass_from_memberships`, ``info["classify"]`` (initial
-        estimates, skipped classes, evaluations, time) and a provenance record.
-        A contact with an empty shadow gets zero memberships for every class.
+        A copy with ``fits`` (shape name -> :class:`~mlo.contact.ClassFit`), ``mass``
+        (16,) from :func:`mlo.evidence.mass_from_memberships` (each model's
+        ``omega_final`` given to its ``evidence`` class), ``estimates`` (the
+        :class:`InitialEstimates`), ``info["classify"]`` (initial estimates, skipped
+        classes, evaluations, time) and a provenance record. A contact with an empty
+        shadow gets zero memberships for every class (and no estimates).
 
     Raises
     ------
@@ -1199,6 +1148,24 @@ def classify_contact(
         Bad geometry (altitude or pixel size not positive, ...).
     ConfigError
         Bad keyword values.
+
+    Examples
+    --------
+    A proud sphere of radius 0.5 m, its shadow cast by line of sight:
+
+    >>> import numpy as np
+    >>> from mlo.contact import Contact, ContactGeometry
+    >>> from mlo.evidence import decide
+    >>> from mlo.shadow import line_of_sight_shadow
+    >>> from mlo.shapes import sphere_height
+    >>> geom = ContactGeometry(8.0, 18.5, 0.08, 0.05, 0.0, "starboard")
+    >>> h = sphere_height((60, 140), 0.08, 0.05, radius_m=0.5, center_rc=(30, 30))
+    >>> shadow = line_of_sight_shadow(h, geom.ground_range(140), 8.0)
+    >>> snippet = np.ones((60, 140), np.float32)
+    >>> c = Contact("c1", "L", "starboard", 30.0, 20.0, geom, snippet, (h > 0) & ~shadow, shadow)
+    >>> out = classify_contact(c)
+    >>> list(out.fits), decide(out.mass)
+    (['cylinder', 'sphere', 'cone'], 'sphere')
     """
     params = {
         "clutter_threshold": clutter_threshold,
@@ -1218,10 +1185,9 @@ def classify_contact(
         "dimensions": dimensions,
         "elongation_table": elongation_table,
     }
-    validate_classify_parameters(**params)
+    validate_classify_parameters(**params, shapes=shapes)
     _check_contact(contact)
     t0 = time.perf_counter()
-    fits: dict[str, ClassFit] = {}
     record: dict[str, Any] = {
         "skipped": [],
         "n_evaluated": {},
@@ -1229,103 +1195,165 @@ def classify_contact(
         "center_rc": {},
         "mean_distance_m": {},
     }
+    est = None
     if not np.asarray(contact.shadow_mask).any():
-        for cls in CLASSES:
-            fits[cls] = ClassFit(np.inf, {}, 0.0, 0.0, 0.0, 0.0, 0, "empty shadow")
-            record["skipped"].append(cls)
+        fits = {
+            cls: ClassFit(
+                np.inf,
+                {},
+                factors=dict.fromkeys(FACTORS, 0.0),
+                skipped=SKIP_REASONS["empty_shadow"],
+                skip_code="empty_shadow",
+            )
+            for cls in shapes
+        }
+        record["skipped"].extend(shapes)
         record["initial"] = None
     else:
         est = initial_estimates(contact)
         record["initial"] = dataclasses.asdict(est)
-        problem = _Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
-        record["shadow_censored"] = problem.censored
-        step = max(contact.geometry.pixel_along_m, contact.geometry.pixel_across_m)
-        searched: dict[str, tuple[dict[str, float], float, dict[str, Any]]] = {}
-        cheap: dict[str, tuple[float, float]] = {}
-        for cls in CLASSES:
-            w_high = omega_high(cls, est.elongation, elongation_table=elongation_table)
-            grids = _grids(
-                cls,
-                est,
-                step,
-                radius_margin=radius_margin,
-                length_margin=length_margin,
-                max_steps=max_steps,
-                cone_model=cone_model,
-                dimensions=dimensions,
-            )
-            best_par = 1.0
-            for name, (lo, hi, ramp) in dimensions[cls].items():
-                if name not in grids:
-                    # A derived ratio (e.g. visible_height_ratio) has no grid axis of its
-                    # own; its factor is bounded by 1, which keeps the skip lossless.
-                    continue
-                tr = np.minimum(
-                    _ramp(grids[name], lo - ramp, lo), _ramp(grids[name], hi + ramp, hi)
-                )
-                best_par *= float(tr.max())
-            cheap[cls] = (w_high, best_par)
-            if skip_cheap_zero and w_high * best_par == 0.0:
-                reason = (
-                    f"cheap factors zero (omega_high={w_high:.3g}, max omega_par={best_par:.3g})"
-                )
-                fits[cls] = ClassFit(np.inf, {}, 0.0, best_par, w_high, 0.0, 0, reason)
-                record["skipped"].append(cls)
-                continue
-            searched[cls] = fit_class(
-                contact,
-                cls,
-                estimates=est,
-                radius_margin=radius_margin,
-                length_margin=length_margin,
-                max_steps=max_steps,
-                max_sweeps=max_sweeps,
-                cone_model=cone_model,
-                early_abandon=early_abandon,
-                refine=refine,
-                dimensions=dimensions,
-                _problem=problem,
-            )
-        # The reference fit: the best distance among the classes the cheap factors
-        # leave possible (so that skipping them changes nothing).
-        possible = [searched[c][1] for c in searched if cheap[c][0] * cheap[c][1] > 0]
-        best_h = min(possible, default=np.inf)
-        record["best_hausdorff_m"] = best_h
-        for cls, (fitted, h, info) in searched.items():
-            w_high = cheap[cls][0]
-            w_haus = float(
-                omega_haus(
-                    h,
-                    best_m=best_h,
-                    expected_m=haus_expected_m,
-                    sigma_m=haus_sigma_m,
-                    relative_sigma_m=haus_relative_sigma_m,
-                )
-            )
-            w_par = float(omega_par(cls, fitted, dimensions=dimensions)) if fitted else 0.0
-            fits[cls] = ClassFit(
-                h, fitted, w_haus, w_par, w_high, w_haus * w_par * w_high, info["n_evaluated"]
-            )
-            record["n_evaluated"][cls] = info["n_evaluated"]
-            record["n_abandoned"][cls] = info["n_abandoned"]
-            if "center_rc" in info:
-                record["center_rc"][cls] = info["center_rc"]
-                record["mean_distance_m"][cls] = info["mean_distance_m"]
-        fits = {cls: fits[cls] for cls in CLASSES}
+        search = {k: params[k] for k in _SEARCH_KEYWORDS}
+        haus = {
+            "expected_m": haus_expected_m,
+            "sigma_m": haus_sigma_m,
+            "relative_sigma_m": haus_relative_sigma_m,
+        }
+        tables = {"dimensions": dimensions, "elongation_table": elongation_table}
+        fits = _fit_shapes(contact, est, record, shapes, tables, search, haus, skip_cheap_zero)
     record["n_skipped"] = len(record["skipped"])
     record["time_s"] = time.perf_counter() - t0
-    mass = _mass(fits, clutter_threshold)
+    mass = _mass(fits, shapes, clutter_threshold)
     info_out = {**contact.info, "classify": record}
-    prov = [*contact.provenance, provenance_record("classify", params)]
-    return dataclasses.replace(contact, fits=fits, mass=mass, info=info_out, provenance=prov)
+    recorded = {k: _plain(v) for k, v in params.items()}
+    if shapes is not SHAPES:
+        recorded["shapes"] = list(shapes)
+    prov = [*contact.provenance, provenance_record("classify", recorded)]
+    return dataclasses.replace(
+        contact, fits=fits, mass=mass, info=info_out, provenance=prov, estimates=est
+    )
 
 
-def _mass(fits: Mapping[str, ClassFit], clutter_threshold: float) -> np.ndarray:
+#: Keywords of :func:`classify_contact` that :func:`fit_class` takes.
+_SEARCH_KEYWORDS = (
+    "radius_margin",
+    "length_margin",
+    "max_steps",
+    "max_sweeps",
+    "crop_margin_m",
+    "pad_px",
+    "cone_model",
+    "early_abandon",
+    "refine",
+)
+
+
+def _fit_shapes(
+    contact: Contact,
+    est: InitialEstimates,
+    record: dict[str, Any],
+    shapes: Mapping[str, ShapeModel],
+    tables: Mapping[str, Any],
+    search: Mapping[str, Any],
+    haus: Mapping[str, float],
+    skip_cheap_zero: bool,
+) -> dict[str, ClassFit]:
+    """Every shape's fit and memberships (a shape whose cheap factors are zero skipped)."""
+    dimensions, elongation_table = tables["dimensions"], tables["elongation_table"]
+    problem = _Problem(contact, est, crop_margin_m=search["crop_margin_m"], pad_px=search["pad_px"])
+    record["shadow_censored"] = problem.censored
+    step = max(contact.geometry.pixel_along_m, contact.geometry.pixel_across_m)
+    fits: dict[str, ClassFit] = {}
+    searched: dict[str, tuple[dict[str, float], float, dict[str, Any]]] = {}
+    cheap: dict[str, tuple[float, float]] = {}
+    for cls, shape in shapes.items():
+        w_high = omega_high(cls, est.elongation, elongation_table=elongation_table, shapes=shapes)
+        row = _row(dimensions, cls, shapes, "dimensions")
+        _, grids, _ = _grids(
+            shape,
+            est,
+            step,
+            radius_margin=search["radius_margin"],
+            length_margin=search["length_margin"],
+            max_steps=search["max_steps"],
+            cone_model=search["cone_model"],
+            row=row,
+        )
+        best_par = _best_par(row, grids)
+        cheap[cls] = (w_high, best_par)
+        if skip_cheap_zero and w_high * best_par == 0.0:
+            reason = (
+                f"{SKIP_REASONS['cheap_factors_zero']} "
+                f"(omega_high={w_high:.3g}, max omega_par={best_par:.3g})"
+            )
+            factors = {"haus": 0.0, "par": best_par, "high": w_high}
+            fits[cls] = ClassFit(
+                np.inf, {}, factors=factors, skipped=reason, skip_code="cheap_factors_zero"
+            )
+            record["skipped"].append(cls)
+            continue
+        searched[cls] = fit_class(
+            contact,
+            cls,
+            estimates=est,
+            **search,
+            dimensions=dimensions,
+            shapes=shapes,
+            _problem=problem,
+        )
+    # The reference fit: the best distance among the classes the cheap factors
+    # leave possible (so that skipping them changes nothing).
+    possible = [searched[c][1] for c in searched if cheap[c][0] * cheap[c][1] > 0]
+    best_h = min(possible, default=np.inf)
+    record["best_hausdorff_m"] = best_h
+    for cls, (fitted, h, info) in searched.items():
+        w_haus = float(omega_haus(h, best_m=best_h, **haus))
+        par = omega_par(cls, fitted, dimensions=dimensions, shapes=shapes) if fitted else 0.0
+        factors = {"haus": w_haus, "par": float(par), "high": cheap[cls][0]}
+        fits[cls] = ClassFit(h, fitted, factors=factors, n_evaluated=info["n_evaluated"])
+        record["n_evaluated"][cls] = info["n_evaluated"]
+        record["n_abandoned"][cls] = info["n_abandoned"]
+        if "center_rc" in info:
+            record["center_rc"][cls] = info["center_rc"]
+            record["mean_distance_m"][cls] = info["mean_distance_m"]
+    return {cls: fits[cls] for cls in shapes}
+
+
+def _best_par(row: Mapping[str, tuple[float, float, float]], grids: Mapping[str, Any]) -> float:
+    """The largest ``omega_par`` a shape's grid allows (an upper bound: lossless skip)."""
+    best_par = 1.0
+    for name, (lo, hi, width) in row.items():
+        if name not in grids:
+            # A derived ratio (e.g. visible_height_ratio) has no grid axis of its
+            # own; its factor is bounded by 1, which keeps the skip lossless.
+            continue
+        tr = np.minimum(ramp(grids[name], lo - width, lo), ramp(grids[name], hi + width, hi))
+        best_par *= float(tr.max())
+    return best_par
+
+
+def _plain(value: Any) -> Any:
+    """Nested read-only tables as dicts (for the provenance record)."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _mass(
+    fits: Mapping[str, ClassFit], shapes: Mapping[str, ShapeModel], clutter_threshold: float
+) -> np.ndarray:
+    """The mass function: each mine class's membership from the models that support it.
+
+    Several models of one class give it their largest ``omega_final``; a model with
+    ``evidence=None`` gives none (see :mod:`mlo.shapes`).
+    """
+    omega: dict[str, float] = {}
+    for cls, fit in fits.items():
+        evidence = shapes[cls].evidence
+        if evidence is not None:
+            w = fit.omega_final
+            omega[evidence] = w if evidence not in omega else max(omega[evidence], w)
     return mass_from_memberships(
-        fits["cylinder"].omega_final,
-        fits["sphere"].omega_final,
-        fits["cone"].omega_final,
-        clutter_threshold=clutter_threshold,
+        *(omega.get(c, 0.0) for c in CLASSES), clutter_threshold=clutter_threshold
     )
 
 

@@ -19,22 +19,41 @@ on port; :func:`orientation_to_bearing` converts to a true bearing.
 
 from __future__ import annotations
 
+import types
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from mlo.classify import InitialEstimates
+
 __all__ = [
     "CLASSES",
+    "FACTORS",
+    "SKIP_REASONS",
     "ClassFit",
     "Contact",
     "ContactGeometry",
     "axis_difference_deg",
+    "bearing_to_orientation",
     "orientation_to_bearing",
 ]
 
-#: The shape classes searched by the classifier (the frame adds "clutter").
+#: The mine classes of the mass function's frame (the frame adds "clutter"); the
+#: classifier's shape models (:data:`mlo.shapes.SHAPES`) map their fits onto them.
 CLASSES: tuple[str, str, str] = ("cylinder", "sphere", "cone")
+
+#: Membership factors of a :class:`ClassFit` (``omega_<name>``), in the order the
+#: outputs write them; ``omega_final`` is their product.
+FACTORS: tuple[str, ...] = ("haus", "par", "high")
+
+#: Why a class search was skipped: :attr:`ClassFit.skip_code` -> short label (the
+#: human-readable :attr:`ClassFit.skipped` message starts with it).
+SKIP_REASONS: Mapping[str, str] = types.MappingProxyType(
+    {"empty_shadow": "empty shadow", "cheap_factors_zero": "cheap factors zero"}
+)
 
 
 @dataclass(frozen=True)
@@ -67,9 +86,13 @@ class ContactGeometry:
         return self.range0_m + self.pixel_across_m * np.arange(n_cols, dtype=np.float64)
 
 
-@dataclass
+@dataclass(init=False)
 class ClassFit:
     """The best fit of one shape class to a contact's shadow.
+
+    Construct it with the factors as data (``factors={"haus": ..., "par": ...,
+    "high": ...}``) or, as before, with ``omega_haus, omega_par, omega_high`` (and
+    ``omega_final``) positionally or by keyword.
 
     Attributes
     ----------
@@ -78,22 +101,74 @@ class ClassFit:
     params : dict of str to float
         Best parameters (``radius_m``, ``length_m``, ``orientation_deg``, ``burial_m``,
         ``top_radius_m``, ``height_m`` as apply to the class).
-    omega_haus, omega_par, omega_high, omega_final : float
-        Membership factors and their product.
+    factors : dict of str to float
+        Membership factors by name (:data:`FACTORS` for the classifier's fits); each is
+        also readable as ``omega_<name>`` (NaN when the fit has no such factor).
+    omega_final : float
+        The final membership: the product of the factors unless given.
     n_evaluated : int
         Synthetic shadows simulated for this class.
     skipped : str or None
-        Why the search was skipped (e.g. ``"cheap factors zero"``), or None.
+        Why the search was skipped, human-readable (e.g. ``"cheap factors zero
+        (omega_high=0, ...)"``), or None.
+    skip_code : str or None
+        The same as a short code, a key of :data:`SKIP_REASONS`, or None.
     """
 
     hausdorff_m: float
     params: dict[str, float]
-    omega_haus: float
-    omega_par: float
-    omega_high: float
+    factors: dict[str, float]
     omega_final: float
     n_evaluated: int = 0
     skipped: str | None = None
+    skip_code: str | None = None
+
+    def __init__(
+        self,
+        hausdorff_m: float,
+        params: dict[str, float],
+        omega_haus: float | None = None,
+        omega_par: float | None = None,
+        omega_high: float | None = None,
+        omega_final: float | None = None,
+        n_evaluated: int = 0,
+        skipped: str | None = None,
+        *,
+        factors: Mapping[str, float] | None = None,
+        skip_code: str | None = None,
+    ) -> None:
+        legacy = {"haus": omega_haus, "par": omega_par, "high": omega_high}
+        if factors is None:
+            factors = {k: v for k, v in legacy.items() if v is not None}
+        elif any(v is not None for v in legacy.values()):
+            msg = "ClassFit: give the factors either as factors= or as omega_*, not both"
+            raise TypeError(msg)
+        if omega_final is None:
+            omega_final = 1.0
+            for value in factors.values():
+                omega_final = omega_final * value
+        self.hausdorff_m = hausdorff_m
+        self.params = params
+        self.factors = dict(factors)
+        self.omega_final = omega_final
+        self.n_evaluated = n_evaluated
+        self.skipped = skipped
+        self.skip_code = skip_code
+
+    @property
+    def omega_haus(self) -> float:
+        """The Hausdorff-fit factor ``factors["haus"]`` (NaN without it)."""
+        return self.factors.get("haus", float("nan"))
+
+    @property
+    def omega_par(self) -> float:
+        """The size-plausibility factor ``factors["par"]`` (NaN without it)."""
+        return self.factors.get("par", float("nan"))
+
+    @property
+    def omega_high(self) -> float:
+        """The highlight-elongation factor ``factors["high"]`` (NaN without it)."""
+        return self.factors.get("high", float("nan"))
 
 
 @dataclass
@@ -131,13 +206,21 @@ class Contact:
     false_alarm : str or None
         Why extraction flagged it as a false alarm (kept for review), or None.
     fits : dict of str to ClassFit
-        Per class of :data:`CLASSES`, after classification.
+        Per shape model of the classifier (:data:`mlo.shapes.SHAPES`: the classes of
+        :data:`CLASSES`), after classification.
     mass : ndarray, shape (16,) or None
         Mass function over bitmask subsets of the frame (see :mod:`mlo.evidence`).
     info : dict
         Anything else a stage wants to record (detection scores, elongation, ...).
     provenance : list of dict
         One record per stage that touched the contact.
+    estimates : InitialEstimates or None
+        The moment- and shadow-based first guesses the classifier started from
+        (:func:`mlo.classify.initial_estimates`: ``height_m``, ``elongation``, ...);
+        None before classification or with an empty shadow.
+    mine_log_lr : float
+        Extraction's mine-against-seabed evidence (:func:`mlo.extract.contacts.mine_log_lr`),
+        NaN when extraction did not judge the contact.
     """
 
     contact_id: str
@@ -160,6 +243,8 @@ class Contact:
     mass: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     provenance: list[dict[str, Any]] = field(default_factory=list)
+    estimates: InitialEstimates | None = None
+    mine_log_lr: float = float("nan")
 
     @property
     def position_ground_range_m(self) -> float:
@@ -217,3 +302,28 @@ def orientation_to_bearing(orientation_deg: float, heading_deg: float, side: str
         msg = f"side must be 'port' or 'starboard', got {side!r}"
         raise ValueError(msg)
     return float(np.mod(bearing, 180.0))
+
+
+def bearing_to_orientation(bearing_deg: Any, heading_deg: float, side: str) -> np.ndarray:
+    """Inverse of :func:`orientation_to_bearing`: snippet-frame axis angles.
+
+    Parameters
+    ----------
+    bearing_deg : float or ndarray
+        Axis bearings, degrees true.
+    heading_deg : float
+        Vehicle heading, degrees true.
+    side : {"port", "starboard"}
+
+    Returns
+    -------
+    ndarray
+        Axis angles from along track towards away-from-sonar, in [0, 180).
+    """
+    b = np.asarray(bearing_deg, dtype=np.float64)
+    if side == "starboard":
+        return np.mod(b - heading_deg, 180.0)
+    if side == "port":
+        return np.mod(heading_deg - b, 180.0)
+    msg = f"side must be 'port' or 'starboard', got {side!r}"
+    raise ValueError(msg)

@@ -43,21 +43,23 @@ machine about 0.15 ms each, the Hausdorff matching most of it.
 The views' shadow problems, the simulation, registration and matching are the
 per-view classifier's own (``mlo.classify._Problem.distances``): one
 implementation of the forward model, so joint and per-view distances are the
-same quantity.
+same quantity. Each shape's shared parameters, bounds, coarse grid, seeds and
+steps are its :class:`mlo.shapes.JointModel` (``SHAPES[cls].joint``): this module
+is generic over them.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from mlo import classify as _classify
-from mlo.contact import CLASSES, Contact, axis_difference_deg, orientation_to_bearing
+from mlo.contact import CLASSES, Contact, bearing_to_orientation
 from mlo.errors import MLOError
-from mlo.shapes import CONE_HEIGHT_RATIO, CONE_TOP_RATIO
+from mlo.shapes import SHAPES, ShapeModel
 
 __all__ = [
     "JointFit",
@@ -67,21 +69,6 @@ __all__ = [
     "joint_fits",
     "joint_views",
 ]
-
-#: Burial fractions (of the full height) of the coarse grid.
-_BURIAL_FRACTIONS = (0.0, 0.2, 0.4)
-#: Coarse grid steps: radius, length (m) and bearing (degrees).
-_STEP_RADIUS_M = 0.1
-_STEP_LENGTH_M = 0.4
-_STEP_BEARING_DEG = 20.0
-#: Largest burial fraction searched (the per-view search's burial axis ends below the top).
-_MAX_BURIAL_FRACTION = 0.6
-#: The joint cone's top / base and height / base ratios: searched (the per-view search
-#: keeps the paper's 0.5 and 0.8, its "one parameter when ideally three are required"),
-#: within these ranges; its coarse grid is at the paper's top ratio and these heights.
-_CONE_TOP_RANGE = (0.2, 0.8)
-_CONE_HEIGHT_RANGE = (0.4, 1.3)
-_CONE_HEIGHTS = (0.7, 1.1)
 
 
 class JointFitError(MLOError, ValueError):
@@ -123,31 +110,6 @@ class JointFit:
     n_evaluated: int
 
 
-def bearing_to_orientation(bearing_deg: Any, heading_deg: float, side: str) -> np.ndarray:
-    """Inverse of :func:`mlo.contact.orientation_to_bearing`: snippet-frame axis angles.
-
-    Parameters
-    ----------
-    bearing_deg : float or ndarray
-        Axis bearings, degrees true.
-    heading_deg : float
-        Vehicle heading, degrees true.
-    side : {"port", "starboard"}
-
-    Returns
-    -------
-    ndarray
-        Axis angles from along track towards away-from-sonar, in [0, 180).
-    """
-    b = np.asarray(bearing_deg, dtype=np.float64)
-    if side == "starboard":
-        return np.mod(b - heading_deg, 180.0)
-    if side == "port":
-        return np.mod(heading_deg - b, 180.0)
-    msg = f"side must be 'port' or 'starboard', got {side!r}"
-    raise ValueError(msg)
-
-
 def joint_views(contacts: Sequence[Contact], *, min_cot: float | None = 1.0) -> list[Contact]:
     """The views of a target a joint fit can use.
 
@@ -176,137 +138,54 @@ class _View:
         self.contact = contact
         self.problem = _classify._Problem(contact, est, crop_margin_m=crop_margin_m, pad_px=pad_px)
 
-    def distances(self, cls: str, shared: np.ndarray) -> np.ndarray:
+    def distances(self, shape: ShapeModel, shared: np.ndarray) -> np.ndarray:
         """Hausdorff distances (m) of shared-parameter rows ``shared`` in this view."""
-        return self.problem.distances(cls, _view_params(cls, shared, self.contact))[0]
+        g = self.contact.geometry
+        rows = shape.joint.view_rows(shared, g.heading_deg, self.contact.side)
+        return self.problem.distances(shape, rows)[0]
 
 
-def _view_params(cls: str, shared: np.ndarray, contact: Contact) -> np.ndarray:
-    """Per-view candidate rows (as :mod:`mlo.classify` searches them) of shared rows."""
-    r = shared[:, 0]
-    if cls == "cylinder":
-        theta = bearing_to_orientation(shared[:, 2], contact.geometry.heading_deg, contact.side)
-        return np.column_stack([r, shared[:, 1], theta, shared[:, 3] * 2.0 * r])
-    if cls == "sphere":
-        return np.column_stack([r, shared[:, 1] * 2.0 * r])
-    # cone: (radius, burial fraction, top / base, height / base)
-    return np.column_stack([r, shared[:, 1] * shared[:, 3] * r, shared[:, 2], shared[:, 3]])
+def _bounds(shape: ShapeModel) -> list[tuple[float, float]]:
+    """(low, high) of each shared parameter: from the plausible mine dimensions.
 
-
-def _shared_params(cls: str, row: np.ndarray) -> dict[str, float]:
-    r = float(row[0])
-    if cls == "cylinder":
-        return {
-            "radius_m": r,
-            "length_m": float(row[1]),
-            "bearing_deg": float(row[2] % 180.0),
-            "burial_m": float(row[3] * 2.0 * r),
-        }
-    if cls == "sphere":
-        return {"radius_m": r, "burial_m": float(row[1] * 2.0 * r)}
-    return {
-        "radius_m": r,
-        "burial_m": float(row[1] * row[3] * r),
-        "top_radius_m": float(row[2] * r),
-        "height_m": float(row[3] * r),
-    }
-
-
-def _bounds(cls: str) -> list[tuple[float, float]]:
-    """(low, high) of each shared parameter.
-
-    Radius and length: the plausible mine dimensions (:data:`mlo.classify.MINE_DIMENSIONS`,
-    ramps included); the cylinder's length out to the per-view search's size cap,
-    so that a pipe or log is fitted at its length and its ``omega_par`` is 0.
+    Radius and length: :data:`mlo.classify.MINE_DIMENSIONS` (ramps included; a shape
+    it does not name: its model's own row); the cylinder's length out to the
+    per-view search's size cap, so that a pipe or log is fitted at its length and its
+    ``omega_par`` is 0.
     """
-    dims = _classify.MINE_DIMENSIONS[cls]
-    lo, hi, ramp = dims["radius_m"]
-    out = [(max(lo - ramp, 0.1), hi + ramp)]
-    if cls == "cylinder":
-        l_lo, _, l_ramp = dims["length_m"]
-        out += [(l_lo - l_ramp, _classify._size_cap(cls, "length_m", _classify.MINE_DIMENSIONS))]
-        out += [(-np.inf, np.inf)]  # bearing: periodic
-    out += [(0.0, _MAX_BURIAL_FRACTION)]
-    if cls == "cone":
-        out += [_CONE_TOP_RANGE, _CONE_HEIGHT_RANGE]
-    return out
+    dims = _classify.MINE_DIMENSIONS.get(shape.name, shape.dimensions)
+    return shape.joint.bounds(dims)
 
 
-def _coarse_grid(cls: str, bearings: np.ndarray) -> np.ndarray:
-    """Coarse grid; the cylinder's only at the given axis bearings."""
-    b = _bounds(cls)
-    if cls != "cylinder":
-        radius = np.arange(b[0][0], b[0][1] + 1e-9, _STEP_RADIUS_M)
-        axes = [radius, np.asarray(_BURIAL_FRACTIONS)]
-        if cls == "cone":
-            axes += [[CONE_TOP_RATIO], list(_CONE_HEIGHTS)]
-        mesh = np.meshgrid(*axes, indexing="ij")
-        return np.column_stack([m.ravel() for m in mesh])
-    radius = np.linspace(b[0][0] + 0.5 * _STEP_RADIUS_M, b[0][1] - 0.5 * _STEP_RADIUS_M, 4)
-    length = np.geomspace(b[1][0] + _STEP_LENGTH_M, b[1][1], 6)
-    mesh = np.meshgrid(radius, length, bearings, [0.15], indexing="ij")
-    rows = np.column_stack([m.ravel() for m in mesh])
-    return rows[rows[:, 1] >= 2.0 * rows[:, 0]]
-
-
-def _bearings(seeds: np.ndarray) -> np.ndarray:
-    """Axis bearings to search: the views' own fits' and every 60 degrees, deduplicated."""
-    cand = np.concatenate([seeds[:, 2] if len(seeds) else np.zeros(0), np.arange(0.0, 180.0, 60.0)])
-    out: list[float] = []
-    for b in np.mod(cand, 180.0):
-        if all(abs(axis_difference_deg(b, o)) >= 0.5 * _STEP_BEARING_DEG for o in out):
-            out.append(float(b))
-    return np.asarray(out)
-
-
-def _seeds(cls: str, views: Sequence[Contact]) -> np.ndarray:
+def _seeds(shape: ShapeModel, views: Sequence[Contact]) -> np.ndarray:
     """Each view's own fit of the class, as shared-parameter rows."""
     rows = []
     for c in views:
-        fit = c.fits.get(cls) if c.fits else None
+        fit = c.fits.get(shape.name) if c.fits else None
         if fit is None or not fit.params or not np.isfinite(fit.hausdorff_m):
             continue
         p = fit.params
         r = float(p.get("radius_m", np.nan))
         if not (np.isfinite(r) and r > 0):
             continue
-        if cls == "cylinder":
-            full = 2.0 * r
-            bearing = orientation_to_bearing(
-                float(p["orientation_deg"]), c.geometry.heading_deg, c.side
-            )
-            rows.append([r, float(p["length_m"]), bearing, float(p["burial_m"]) / full])
-        elif cls == "sphere":
-            rows.append([r, float(p.get("burial_m", 0.0)) / (2.0 * r)])
-        else:
-            height = float(p.get("height_m", CONE_HEIGHT_RATIO * r))
-            top = float(p.get("top_radius_m", CONE_TOP_RATIO * r))
-            rows.append([r, float(p.get("burial_m", 0.0)) / height, top / r, height / r])
+        rows.append(shape.joint.seed(p, r, c.geometry.heading_deg, c.side))
     if not rows:
-        return np.zeros((0, 2 if cls == "sphere" else 4))
-    return _clip(cls, np.asarray(rows, dtype=np.float64))
+        return np.zeros((0, len(shape.joint.shared)))
+    return _clip(shape, np.asarray(rows, dtype=np.float64))
 
 
-def _clip(cls: str, rows: np.ndarray) -> np.ndarray:
-    for k, (lo, hi) in enumerate(_bounds(cls)):
+def _clip(shape: ShapeModel, rows: np.ndarray) -> np.ndarray:
+    for k, (lo, hi) in enumerate(_bounds(shape)):
         if np.isfinite(lo):
             rows[:, k] = np.clip(rows[:, k], lo, hi)
-    if cls == "cylinder":
-        rows[:, 1] = np.maximum(rows[:, 1], 2.0 * rows[:, 0])  # elongated: no discs
-        rows[:, 2] = np.mod(rows[:, 2], 180.0)
-    return rows
+    return shape.joint.constrain(rows)
 
 
-def _neighbours(cls: str, centre: np.ndarray, scale: float) -> np.ndarray:
+def _neighbours(shape: ShapeModel, centre: np.ndarray, scale: float) -> np.ndarray:
     """``centre`` moved one step up and down each axis (the coarse steps times ``scale``)."""
-    steps = [0.5 * _STEP_RADIUS_M]
-    if cls == "cylinder":
-        steps += [0.5 * _STEP_LENGTH_M, 0.5 * _STEP_BEARING_DEG]
-    steps += [0.1]
-    if cls == "cone":
-        steps += [0.1, 0.1]  # top / base, height / base
+    steps = list(shape.joint.steps)
     moves = np.concatenate([np.diag(steps), -np.diag(steps)]) * scale
-    return _clip(cls, centre[None, :] + moves)
+    return _clip(shape, centre[None, :] + moves)
 
 
 def joint_fit(
@@ -316,6 +195,7 @@ def joint_fit(
     n_refine: int = 4,
     crop_margin_m: float = 1.0,
     pad_px: int = 8,
+    shapes: Mapping[str, ShapeModel] = SHAPES,
     _views: Sequence[_View] | None = None,
 ) -> JointFit:
     """Fit one object of class ``cls`` with parameters shared by ``contacts``.
@@ -325,13 +205,17 @@ def joint_fit(
     contacts : sequence of Contact
         Views of one object, each classified and with a shadow and a highlight
         (see :func:`joint_views`); at least two.
-    cls : {"cylinder", "sphere", "cone"}
+    cls : str
+        A shape of ``shapes`` with a joint model (by default ``"cylinder"``,
+        ``"sphere"`` or ``"cone"``).
     n_refine : int, default 4
         Step halvings of a compass search after the coarse grid and the seeds: the
         best point moves one step up or down one parameter while that is better
         (at most ``2 n_refine`` moves), else the steps are halved.
     crop_margin_m, pad_px
         As in :func:`mlo.classify.classify_contact`.
+    shapes : mapping, default :data:`mlo.shapes.SHAPES`
+        The shape models by name.
 
     Returns
     -------
@@ -340,11 +224,14 @@ def joint_fit(
     Raises
     ------
     JointFitError
-        Fewer than two views, an unusable view, or an unknown class.
+        Fewer than two views, an unusable view, or an unknown class (or one without
+        a joint model).
     """
-    if cls not in CLASSES:
-        msg = f"unknown class {cls!r}; valid classes: {list(CLASSES)}"
+    valid = [name for name, model in shapes.items() if model.joint is not None]
+    if cls not in valid:
+        msg = f"unknown class {cls!r}; valid classes: {valid}"
         raise JointFitError(msg)
+    shape = shapes[cls]
     if n_refine < 0:
         msg = f"n_refine must be >= 0, got {n_refine!r}"
         raise JointFitError(msg)
@@ -357,21 +244,21 @@ def joint_fit(
         new = [i for i, k in enumerate(keys) if k not in seen]
         if not new:
             return
-        per_view = np.stack([v.distances(cls, rows[new]) for v in views], axis=1)
+        per_view = np.stack([v.distances(shape, rows[new]) for v in views], axis=1)
         for i, d in zip(new, per_view, strict=True):
             seen[keys[i]] = d
             mean = float(np.mean(d))  # inf in any view -> inf
             if mean < best[1] or best[0] is None:
                 best[:] = [keys[i], mean]
 
-    seeds = _seeds(cls, [v.contact for v in views])
-    run(_coarse_grid(cls, _bearings(seeds) if cls == "cylinder" else np.zeros(0)))
+    seeds = _seeds(shape, [v.contact for v in views])
+    run(shape.joint.coarse(_bounds(shape), seeds))
     run(seeds)
     # Compass search: move while a step improves (at most 2 n_refine moves), else halve.
     scale, halvings, moves = 1.0, 0, 0
     while halvings < n_refine:
         before = best[1]
-        run(_neighbours(cls, np.asarray(best[0]), scale))
+        run(_neighbours(shape, np.asarray(best[0]), scale))
         if best[1] < before and moves < 2 * n_refine:
             moves += 1
         else:
@@ -380,7 +267,7 @@ def joint_fit(
     own = np.min(np.stack(list(seen.values())), axis=0)
     return JointFit(
         cls=cls,
-        params=_shared_params(cls, np.asarray(best[0])),
+        params=shape.joint.to_params(np.asarray(best[0])),
         distance_m=float(np.mean(dist)),
         view_distances_m=tuple(float(d) for d in dist),
         own_distances_m=tuple(float(d) for d in own),
@@ -408,7 +295,11 @@ def joint_fits(
     n_refine: int = 4,
     crop_margin_m: float = 1.0,
     pad_px: int = 8,
+    shapes: Mapping[str, ShapeModel] = SHAPES,
 ) -> dict[str, JointFit]:
     """:func:`joint_fit` of each class in ``classes`` over the same views (prepared once)."""
     views = _prepare(contacts, crop_margin_m, pad_px)
-    return {cls: joint_fit(contacts, cls, n_refine=n_refine, _views=views) for cls in classes}
+    return {
+        cls: joint_fit(contacts, cls, n_refine=n_refine, shapes=shapes, _views=views)
+        for cls in classes
+    }

@@ -12,15 +12,46 @@ The public functions take scalar parameters and return one ``(n_rows, n_cols)``
 map. The ``*_heights`` kernels take parameter arrays and broadcast them against
 the grid, so the classifier builds a batch ``(n_candidates, n_rows, n_cols)`` of
 maps in one vectorised call.
+
+Shape models
+------------
+:data:`SHAPES` is the one table of the shapes the classifier fits (DESIGN 4.8): one
+:class:`ShapeModel` per shape, with its parameters, height kernel, starting values
+from the initial estimates, search grids and kind, plausible dimensions,
+elongation membership, the element of the mass function's frame its membership
+supports, and (:class:`JointModel`) how the multi-view joint fit
+(:mod:`mlo.joint`) parametrises it. :mod:`mlo.classify` and :mod:`mlo.joint` are
+generic over the models: adding a shape is one entry (pass
+``shapes={**SHAPES, name: model}`` to :func:`mlo.classify.classify_contact`).
+
+A model's ``evidence`` names the mine class of the frame {cylinder, sphere, cone,
+clutter} (:mod:`mlo.evidence`) whose membership its ``omega_final`` is: several
+models of one class give the class their largest. A model with ``evidence=None``
+(a clutter shape, a toy) is fitted and reported (its fit among the contact's
+``fits``, its columns in ``contacts.csv``) and takes part in the contact's
+reference distance of ``omega_haus`` (so a clutter model that explains a shadow
+better than every mine shape lowers the mines' memberships, which raises the
+clutter mass), but its own membership feeds no mass.
 """
 
 from __future__ import annotations
 
+import types
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
+
+from mlo.contact import axis_difference_deg, bearing_to_orientation, orientation_to_bearing
 
 __all__ = [
     "CONE_HEIGHT_RATIO",
     "CONE_TOP_RATIO",
+    "SEARCH_KINDS",
+    "SHAPES",
+    "JointModel",
+    "ShapeModel",
     "cone_height",
     "cone_heights",
     "cylinder_height",
@@ -272,3 +303,606 @@ def cone_height(
 
 def _default_center(shape: tuple[int, int]) -> tuple[float, float]:
     return ((shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0)
+
+
+# ---------------------------------------------------------------------------
+# Shape models: one entry per shape (DESIGN 4.8)
+
+#: How a model's parameters are searched: every combination of a radius and a
+#: burial axis (and the model's fixed variants), or coordinate descent over the
+#: model's axes from its starts (:func:`mlo.classify.fit_class`).
+SEARCH_KINDS: tuple[str, str] = ("exhaustive", "descent")
+
+Triple = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class JointModel:
+    """How :mod:`mlo.joint` fits one set of a shape's parameters to every view.
+
+    Attributes
+    ----------
+    shared : tuple of str
+        Shared-parameter columns (a burial is a fraction of the full height).
+    steps : tuple of float
+        Compass-search step of each shared column (before halvings).
+    bounds : callable
+        ``bounds(dims) -> [(low, high), ...]`` per shared column from the shape's row
+        of :data:`mlo.classify.MINE_DIMENSIONS` (``-inf``: periodic, not clipped).
+    coarse : callable
+        ``coarse(bounds, seeds) -> rows``: the coarse grid (``seeds``: the views' own
+        fits as shared rows).
+    view_rows : callable
+        ``view_rows(shared, heading_deg, side) -> rows``: per-view candidate rows of
+        :class:`ShapeModel` columns.
+    to_params : callable
+        ``to_params(row) -> dict``: reported parameters of a shared row.
+    seed : callable
+        ``seed(params, radius_m, heading_deg, side) -> list``: a view's own fit
+        (:class:`mlo.contact.ClassFit` params) as a shared row.
+    constrain : callable
+        ``constrain(rows) -> rows`` after clipping to the bounds (in place).
+    """
+
+    shared: tuple[str, ...]
+    steps: tuple[float, ...]
+    bounds: Callable[[Mapping[str, Triple]], list[tuple[float, float]]]
+    coarse: Callable[[list[tuple[float, float]], np.ndarray], np.ndarray]
+    view_rows: Callable[[np.ndarray, float, str], np.ndarray]
+    to_params: Callable[[np.ndarray], dict[str, float]]
+    seed: Callable[[Mapping[str, float], float, float, str], list[float]]
+    constrain: Callable[[np.ndarray], np.ndarray] = lambda rows: rows
+
+
+@dataclass(frozen=True)
+class ShapeModel:
+    """One shape the classifier fits: everything the search needs to know of it.
+
+    Candidate rows ``p`` (n, k) hold the :attr:`columns`; the per-class search,
+    memberships and joint fit are generic over these attributes.
+
+    Attributes
+    ----------
+    name : str
+    columns : tuple of str
+        Searched columns of a candidate row; must include ``radius_m`` first and
+        ``burial_m`` (an exhaustive search: ``radius_m, burial_m`` then the variant's).
+    fitted : tuple of str
+        Reported parameters (:attr:`mlo.contact.ClassFit.params`).
+    required : tuple of str
+        Rows a dimension table must give the shape.
+    dimensions : mapping
+        The shape's default plausible dimensions ``{param: (low, high, ramp)}``.
+    elongation : (float, float, float)
+        The shape's default ``omega_high`` row ``(alpha_at_0, alpha_at_1, floor)``.
+    evidence : str or None
+        Mine class of the mass function the membership supports, or None (see the
+        module docstring).
+    search : {"exhaustive", "descent"}
+    kernel : callable
+        ``kernel(dy, dx, cols) -> heights``, ``cols`` the float32 columns.
+    full_height : callable
+        ``full_height(p) -> (n,)``: the burial at which nothing shows.
+    params_full_height : callable
+        ``params_full_height(params) -> ndarray``: the same from fitted parameters
+        (for ``visible_height_ratio``).
+    extent : callable
+        ``extent(p) -> (along, across)`` half-extents of the footprints, metres.
+    size : callable
+        ``size(p) -> (n,)``: batch-ordering key (similar sizes share a window).
+    to_params : callable
+        ``to_params(row) -> dict``: reported parameters of a candidate row.
+    start : callable
+        ``start(est, step, cap) -> dict`` from :class:`mlo.classify.InitialEstimates`;
+        ``cap(name)`` is the largest size searched.
+    grids : callable
+        ``grids(start, step, cap, *, radius_margin, length_margin, max_steps,
+        variants) -> {column: axis}`` (coarse).
+    variants : callable
+        ``variants(cone_model) -> [tuple, ...]``: fixed trailing columns searched
+        with every (radius, burial) of an exhaustive search.
+    starts : callable or None
+        Descent: ``starts(start) -> [dict, ...]``, the starting points.
+    fine : callable or None
+        Descent: ``fine(axes, best, step) -> axes`` of the pixel-step refinement.
+    joint : JointModel or None
+        None: no joint multi-view fit.
+    """
+
+    name: str
+    columns: tuple[str, ...]
+    fitted: tuple[str, ...]
+    required: tuple[str, ...]
+    dimensions: Mapping[str, Triple]
+    elongation: Triple
+    evidence: str | None
+    search: str
+    kernel: Callable[[np.ndarray, np.ndarray, list[np.ndarray]], np.ndarray]
+    full_height: Callable[[np.ndarray], np.ndarray]
+    params_full_height: Callable[[Mapping[str, Any]], np.ndarray]
+    extent: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    size: Callable[[np.ndarray], np.ndarray]
+    to_params: Callable[[np.ndarray], dict[str, float]]
+    start: Callable[[Any, float, Callable[[str], float]], dict[str, float]]
+    grids: Callable[..., dict[str, np.ndarray]]
+    variants: Callable[[str], list[tuple[float, ...]]] = lambda _cone_model: [()]
+    starts: Callable[[dict[str, float]], list[dict[str, float]]] | None = None
+    fine: Callable[[list[np.ndarray], np.ndarray, float], list[np.ndarray]] | None = None
+    joint: JointModel | None = None
+
+    def __post_init__(self) -> None:
+        problems = []
+        if self.search not in SEARCH_KINDS:
+            problems.append(f"search must be one of {list(SEARCH_KINDS)}, got {self.search!r}")
+        if self.columns[:1] != ("radius_m",) or "burial_m" not in self.columns:
+            problems.append(
+                f"columns must start with 'radius_m' and hold 'burial_m', got {self.columns}"
+            )
+        if self.search == "exhaustive" and self.columns[1:2] != ("burial_m",):
+            problems.append("an exhaustive search needs columns ('radius_m', 'burial_m', ...)")
+        if self.search == "descent" and (self.starts is None or self.fine is None):
+            problems.append("a descent search needs starts and fine")
+        if problems:
+            msg = f"shape model {self.name!r}: " + "; ".join(problems)
+            raise ValueError(msg)
+
+    @property
+    def burial_column(self) -> int:
+        """Index of ``burial_m`` in :attr:`columns`."""
+        return self.columns.index("burial_m")
+
+
+# Grid helpers (pixel-step search axes) ------------------------------------
+
+
+def size_cap(row: Mapping[str, Triple], name: str) -> float:
+    """Largest size searched, metres: 1.25 x the outer edge of the plausible range.
+
+    An object clearly too big for a mine can still win the match (and get
+    ``omega_par = 0``) while the grid stays bounded.
+    """
+    _lo, hi, ramp = row[name]
+    return 1.25 * (hi + ramp)
+
+
+def axis(lo: float, hi: float, step: float, max_steps: int) -> np.ndarray:
+    """Values from lo to hi with step >= ``step`` and at most ``max_steps`` values."""
+    step = max(step, (hi - lo) / max(max_steps - 1, 1))
+    n = int(np.floor((hi - lo) / step + 1e-9)) + 1
+    return lo + step * np.arange(n)
+
+
+def dtheta(step: float, length_m: float) -> float:
+    """Orientation step (deg) that moves the cylinder's ends by about one pixel, 4-15 deg."""
+    return float(np.clip(np.rad2deg(step / (0.5 * max(length_m, step))), 4.0, 15.0))
+
+
+def local(values: np.ndarray, value: float, step: float, *, lo: float) -> np.ndarray:
+    """Pixel-step values within half a coarse step of ``value`` (never below ``lo``)."""
+    coarse = float(np.diff(values).max()) if values.size > 1 else step
+    k = int(np.ceil(0.5 * coarse / step - 1e-9))
+    vals = value + step * np.arange(-k, k + 1)
+    return vals[vals >= lo - 1e-12]
+
+
+def _size(est: Any) -> float:
+    return est.major_m if np.isfinite(est.major_m) else est.shadow_width_m
+
+
+def _radius_axis(
+    start: Mapping[str, float],
+    step: float,
+    cap: Callable[[str], float],
+    radius_margin: float,
+    max_steps: int,
+) -> np.ndarray:
+    r0 = start["radius_m"]
+    r_hi = min(r0 * radius_margin, cap("radius_m"))
+    return axis(max(step, r0 / radius_margin), max(r_hi, step), step, max_steps)
+
+
+# Cylinder (4-D, coordinate descent) ----------------------------------------
+
+
+def _cylinder_start(est: Any, step: float, cap: Callable[[str], float]) -> dict[str, float]:
+    minor = est.minor_m if np.isfinite(est.minor_m) else est.height_m
+    radius = max(0.5 * max(est.height_m, minor), step)
+    theta = est.orientation_deg if np.isfinite(est.orientation_deg) else 0.0
+    return {
+        "radius_m": min(radius, cap("radius_m")),
+        "length_m": min(max(_size(est), 2 * step), cap("length_m")),
+        "orientation_deg": theta,
+        "burial_m": max(2 * radius - est.height_m, 0.0),
+    }
+
+
+def _cylinder_grids(
+    start: Mapping[str, float],
+    step: float,
+    cap: Callable[[str], float],
+    *,
+    radius_margin: float,
+    length_margin: float,
+    max_steps: int,
+    variants: list[tuple[float, ...]],
+) -> dict[str, np.ndarray]:
+    radius = _radius_axis(start, step, cap, radius_margin, max_steps)
+    l0 = start["length_m"]
+    l_hi = min(l0 * length_margin, cap("length_m"))
+    length = axis(max(2 * step, l0 / length_margin), max(l_hi, 2 * step), step, max_steps)
+    orientation = np.arange(0.0, 180.0 - 1e-9, 180.0 / np.ceil(180.0 / dtheta(step, l0)))
+    burial = axis(0.0, max(2 * radius[-1] - 2 * step, 0.0), step, max_steps)
+    return {
+        "radius_m": radius,
+        "length_m": length,
+        "orientation_deg": orientation,
+        "burial_m": burial,
+    }
+
+
+def _cylinder_starts(start: dict[str, float]) -> list[dict[str, float]]:
+    """The moment-based start and the axis turned by 90 degrees (end-on ambiguity)."""
+    return [
+        dict(start, orientation_deg=(start["orientation_deg"] + turn) % 180.0)
+        for turn in (0.0, 90.0)
+    ]
+
+
+def _cylinder_fine(axes: list[np.ndarray], best: np.ndarray, step: float) -> list[np.ndarray]:
+    r, length, theta, b = best
+    dth = dtheta(step, length)
+    return [
+        local(axes[0], r, step, lo=step),
+        local(axes[1], length, step, lo=2 * step),
+        theta + dth * np.arange(-2, 3),
+        local(axes[3], b, step, lo=0.0),
+    ]
+
+
+def _cylinder_extent(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    theta = np.deg2rad(p[:, 2])
+    half_l, rad = 0.5 * p[:, 1], p[:, 0]
+    ext_r = half_l * np.abs(np.cos(theta)) + rad * np.abs(np.sin(theta))
+    ext_c = half_l * np.abs(np.sin(theta)) + rad * np.abs(np.cos(theta))
+    return ext_r, ext_c
+
+
+def _cylinder_params(p: np.ndarray) -> dict[str, float]:
+    return {
+        "radius_m": float(p[0]),
+        "length_m": float(p[1]),
+        "orientation_deg": float(p[2] % 180.0),
+        "burial_m": float(p[3]),
+    }
+
+
+# Round shapes (2-D radius x burial, exhaustive) -----------------------------
+
+
+def _round_start(
+    est: Any, step: float, cap: Callable[[str], float], *, full_ratio: float
+) -> dict[str, float]:
+    radius = max(0.5 * max(_size(est), est.shadow_width_m), step)
+    radius = min(radius, cap("radius_m"))
+    full = full_ratio * radius
+    return {"radius_m": radius, "burial_m": float(np.clip(full - est.height_m, 0.0, full - step))}
+
+
+def _round_grids(
+    start: Mapping[str, float],
+    step: float,
+    cap: Callable[[str], float],
+    *,
+    radius_margin: float,
+    length_margin: float,
+    max_steps: int,
+    variants: list[tuple[float, ...]],
+    height_ratio: Callable[[list[tuple[float, ...]]], float],
+) -> dict[str, np.ndarray]:
+    radius = _radius_axis(start, step, cap, radius_margin, max_steps)
+    h_ratio = height_ratio(variants)
+    burial = axis(0.0, max(h_ratio * radius[-1] - 2 * step, 0.0), step, max_steps)
+    return {"radius_m": radius, "burial_m": burial}
+
+
+def _round_extent(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return p[:, 0], p[:, 0]
+
+
+def _radius_size(p: np.ndarray) -> np.ndarray:
+    return p[:, 0]
+
+
+def _two_radii(p: np.ndarray) -> np.ndarray:
+    return 2.0 * p[:, 0]
+
+
+def _two_radii_of(params: Mapping[str, Any]) -> np.ndarray:
+    return 2.0 * np.asarray(params["radius_m"], dtype=np.float64)
+
+
+def _sphere_params(p: np.ndarray) -> dict[str, float]:
+    return {"radius_m": float(p[0]), "burial_m": float(p[1])}
+
+
+#: Ratios searched by the three-parameter cone (``cone_model="three_parameter"``):
+#: top / base and height / base.
+CONE_TOP_RATIOS = (0.3, 0.5, 0.7)
+CONE_HEIGHT_RATIOS = (0.5, 0.8, 1.1)
+
+
+def _cone_variants(cone_model: str) -> list[tuple[float, ...]]:
+    """The cone's (top / base, height / base): the paper's, or a grid of them."""
+    if cone_model == "three_parameter":
+        return [(t, h) for t in CONE_TOP_RATIOS for h in CONE_HEIGHT_RATIOS]
+    return [(CONE_TOP_RATIO, CONE_HEIGHT_RATIO)]
+
+
+def _cone_params(p: np.ndarray) -> dict[str, float]:
+    return {
+        "radius_m": float(p[0]),
+        "burial_m": float(p[1]),
+        "top_radius_m": float(p[0] * p[2]),
+        "height_m": float(p[0] * p[3]),
+    }
+
+
+def _cone_full_of(params: Mapping[str, Any]) -> np.ndarray:
+    r = np.asarray(params["radius_m"], dtype=np.float64)
+    return np.asarray(params.get("height_m", CONE_HEIGHT_RATIO * r), dtype=np.float64)
+
+
+# Joint (multi-view) parametrisations ----------------------------------------
+
+#: Burial fractions (of the full height) of the joint coarse grid.
+_BURIAL_FRACTIONS = (0.0, 0.2, 0.4)
+#: Joint coarse grid steps: radius, length (m) and bearing (degrees).
+_STEP_RADIUS_M = 0.1
+_STEP_LENGTH_M = 0.4
+_STEP_BEARING_DEG = 20.0
+#: Largest joint burial fraction (the per-view search's burial axis ends below the top).
+_MAX_BURIAL_FRACTION = 0.6
+#: The joint cone's top / base and height / base ratios: searched (the per-view search
+#: keeps the paper's 0.5 and 0.8, its "one parameter when ideally three are required"),
+#: within these ranges; its coarse grid is at the paper's top ratio and these heights.
+_CONE_TOP_RANGE = (0.2, 0.8)
+_CONE_HEIGHT_RANGE = (0.4, 1.3)
+_CONE_HEIGHTS = (0.7, 1.1)
+
+
+def _joint_radius_bounds(dims: Mapping[str, Triple]) -> tuple[float, float]:
+    """The plausible radii with their ramps (not below 0.1 m)."""
+    lo, hi, ramp = dims["radius_m"]
+    return (max(lo - ramp, 0.1), hi + ramp)
+
+
+def _joint_cylinder_bounds(dims: Mapping[str, Triple]) -> list[tuple[float, float]]:
+    """Radius, length out to the per-view size cap (a pipe is fitted at its length), bearing."""
+    l_lo, _, l_ramp = dims["length_m"]
+    return [
+        _joint_radius_bounds(dims),
+        (l_lo - l_ramp, size_cap(dims, "length_m")),
+        (-np.inf, np.inf),  # bearing: periodic
+        (0.0, _MAX_BURIAL_FRACTION),
+    ]
+
+
+def _joint_sphere_bounds(dims: Mapping[str, Triple]) -> list[tuple[float, float]]:
+    return [_joint_radius_bounds(dims), (0.0, _MAX_BURIAL_FRACTION)]
+
+
+def _joint_cone_bounds(dims: Mapping[str, Triple]) -> list[tuple[float, float]]:
+    return [*_joint_sphere_bounds(dims), _CONE_TOP_RANGE, _CONE_HEIGHT_RANGE]
+
+
+def _bearings(seeds: np.ndarray) -> np.ndarray:
+    """Axis bearings to search: the views' own fits' and every 60 degrees, deduplicated."""
+    cand = np.concatenate([seeds[:, 2] if len(seeds) else np.zeros(0), np.arange(0.0, 180.0, 60.0)])
+    out: list[float] = []
+    for b in np.mod(cand, 180.0):
+        if all(abs(axis_difference_deg(b, o)) >= 0.5 * _STEP_BEARING_DEG for o in out):
+            out.append(float(b))
+    return np.asarray(out)
+
+
+def _joint_cylinder_coarse(b: list[tuple[float, float]], seeds: np.ndarray) -> np.ndarray:
+    """Coarse grid at the views' own fitted axis bearings and every 60 degrees."""
+    bearings = _bearings(seeds)
+    radius = np.linspace(b[0][0] + 0.5 * _STEP_RADIUS_M, b[0][1] - 0.5 * _STEP_RADIUS_M, 4)
+    length = np.geomspace(b[1][0] + _STEP_LENGTH_M, b[1][1], 6)
+    mesh = np.meshgrid(radius, length, bearings, [0.15], indexing="ij")
+    rows = np.column_stack([m.ravel() for m in mesh])
+    return rows[rows[:, 1] >= 2.0 * rows[:, 0]]
+
+
+def _joint_round_coarse(
+    b: list[tuple[float, float]], seeds: np.ndarray, *, extra: tuple[list[float], ...] = ()
+) -> np.ndarray:
+    radius = np.arange(b[0][0], b[0][1] + 1e-9, _STEP_RADIUS_M)
+    mesh = np.meshgrid(radius, np.asarray(_BURIAL_FRACTIONS), *extra, indexing="ij")
+    return np.column_stack([m.ravel() for m in mesh])
+
+
+def _joint_cone_coarse(b: list[tuple[float, float]], seeds: np.ndarray) -> np.ndarray:
+    return _joint_round_coarse(b, seeds, extra=([CONE_TOP_RATIO], list(_CONE_HEIGHTS)))
+
+
+def _joint_cylinder_rows(shared: np.ndarray, heading_deg: float, side: str) -> np.ndarray:
+    r = shared[:, 0]
+    theta = bearing_to_orientation(shared[:, 2], heading_deg, side)
+    return np.column_stack([r, shared[:, 1], theta, shared[:, 3] * 2.0 * r])
+
+
+def _joint_sphere_rows(shared: np.ndarray, heading_deg: float, side: str) -> np.ndarray:
+    r = shared[:, 0]
+    return np.column_stack([r, shared[:, 1] * 2.0 * r])
+
+
+def _joint_cone_rows(shared: np.ndarray, heading_deg: float, side: str) -> np.ndarray:
+    # (radius, burial fraction, top / base, height / base)
+    r = shared[:, 0]
+    return np.column_stack([r, shared[:, 1] * shared[:, 3] * r, shared[:, 2], shared[:, 3]])
+
+
+def _joint_cylinder_params(row: np.ndarray) -> dict[str, float]:
+    r = float(row[0])
+    return {
+        "radius_m": r,
+        "length_m": float(row[1]),
+        "bearing_deg": float(row[2] % 180.0),
+        "burial_m": float(row[3] * 2.0 * r),
+    }
+
+
+def _joint_sphere_params(row: np.ndarray) -> dict[str, float]:
+    r = float(row[0])
+    return {"radius_m": r, "burial_m": float(row[1] * 2.0 * r)}
+
+
+def _joint_cone_params(row: np.ndarray) -> dict[str, float]:
+    r = float(row[0])
+    return {
+        "radius_m": r,
+        "burial_m": float(row[1] * row[3] * r),
+        "top_radius_m": float(row[2] * r),
+        "height_m": float(row[3] * r),
+    }
+
+
+def _joint_cylinder_seed(p: Mapping[str, float], r: float, heading: float, side: str) -> list:
+    full = 2.0 * r
+    bearing = orientation_to_bearing(float(p["orientation_deg"]), heading, side)
+    return [r, float(p["length_m"]), bearing, float(p["burial_m"]) / full]
+
+
+def _joint_sphere_seed(p: Mapping[str, float], r: float, heading: float, side: str) -> list:
+    return [r, float(p.get("burial_m", 0.0)) / (2.0 * r)]
+
+
+def _joint_cone_seed(p: Mapping[str, float], r: float, heading: float, side: str) -> list:
+    height = float(p.get("height_m", CONE_HEIGHT_RATIO * r))
+    top = float(p.get("top_radius_m", CONE_TOP_RATIO * r))
+    return [r, float(p.get("burial_m", 0.0)) / height, top / r, height / r]
+
+
+def _joint_cylinder_constrain(rows: np.ndarray) -> np.ndarray:
+    rows[:, 1] = np.maximum(rows[:, 1], 2.0 * rows[:, 0])  # elongated: no discs
+    rows[:, 2] = np.mod(rows[:, 2], 180.0)
+    return rows
+
+
+def _partial(fn: Callable[..., Any], **kw: Any) -> Callable[..., Any]:
+    """``fn`` with keywords bound (a plain function, so models compare by identity)."""
+
+    def bound(*args: Any, **more: Any) -> Any:
+        return fn(*args, **kw, **more)
+
+    bound.__name__ = bound.__qualname__ = f"{fn.__name__}[{kw}]"
+    return bound
+
+
+def _cone_height_ratio(variants: list[tuple[float, ...]]) -> float:
+    return max(h for _, h in variants)
+
+
+def _ratio(value: float) -> Callable[[list[tuple[float, ...]]], float]:
+    return lambda _variants: value
+
+
+#: The shapes the classifier fits (DESIGN 4.3, 4.8), by name: read-only. Plausible
+#: dimensions are the paper's "general mine-like dimensions", chosen (not fitted):
+#: cylindrical ground mines of radius 0.2-0.6 m and length 1-3.5 m, spherical mines
+#: of radius 0.3-1.0 m, truncated cones of base radius 0.4-1.2 m. Elongation rows:
+#: see :data:`mlo.classify.ELONGATION`.
+SHAPES: Mapping[str, ShapeModel] = types.MappingProxyType(
+    {
+        "cylinder": ShapeModel(
+            name="cylinder",
+            columns=("radius_m", "length_m", "orientation_deg", "burial_m"),
+            fitted=("radius_m", "length_m", "orientation_deg", "burial_m"),
+            required=("radius_m", "length_m"),
+            dimensions=types.MappingProxyType(
+                {"radius_m": (0.2, 0.6, 0.1), "length_m": (1.0, 3.5, 0.5)}
+            ),
+            elongation=(1.5, 4.0, 0.6),
+            evidence="cylinder",
+            search="descent",
+            kernel=lambda dy, dx, c: cylinder_heights(dy, dx, c[0], c[1], c[2], c[3]),
+            full_height=_two_radii,
+            params_full_height=_two_radii_of,
+            extent=_cylinder_extent,
+            size=lambda p: p[:, 0] + 0.5 * p[:, 1],
+            to_params=_cylinder_params,
+            start=_cylinder_start,
+            grids=_cylinder_grids,
+            starts=_cylinder_starts,
+            fine=_cylinder_fine,
+            joint=JointModel(
+                shared=("radius_m", "length_m", "bearing_deg", "burial_fraction"),
+                steps=(0.5 * _STEP_RADIUS_M, 0.5 * _STEP_LENGTH_M, 0.5 * _STEP_BEARING_DEG, 0.1),
+                bounds=_joint_cylinder_bounds,
+                coarse=_joint_cylinder_coarse,
+                view_rows=_joint_cylinder_rows,
+                to_params=_joint_cylinder_params,
+                seed=_joint_cylinder_seed,
+                constrain=_joint_cylinder_constrain,
+            ),
+        ),
+        "sphere": ShapeModel(
+            name="sphere",
+            columns=("radius_m", "burial_m"),
+            fitted=("radius_m", "burial_m"),
+            required=("radius_m",),
+            dimensions=types.MappingProxyType({"radius_m": (0.3, 1.0, 0.15)}),
+            elongation=(10.0, 5.0, 0.0),
+            evidence="sphere",
+            search="exhaustive",
+            kernel=lambda dy, dx, c: sphere_heights(dy, dx, c[0], c[1]),
+            full_height=_two_radii,
+            params_full_height=_two_radii_of,
+            extent=_round_extent,
+            size=_radius_size,
+            to_params=_sphere_params,
+            start=_partial(_round_start, full_ratio=2),
+            grids=_partial(_round_grids, height_ratio=_ratio(2.0)),
+            joint=JointModel(
+                shared=("radius_m", "burial_fraction"),
+                steps=(0.5 * _STEP_RADIUS_M, 0.1),
+                bounds=_joint_sphere_bounds,
+                coarse=_joint_round_coarse,
+                view_rows=_joint_sphere_rows,
+                to_params=_joint_sphere_params,
+                seed=_joint_sphere_seed,
+            ),
+        ),
+        "cone": ShapeModel(
+            name="cone",
+            columns=("radius_m", "burial_m", "top_ratio", "height_ratio"),
+            fitted=("radius_m", "burial_m", "top_radius_m", "height_m"),
+            required=("radius_m",),
+            dimensions=types.MappingProxyType({"radius_m": (0.4, 1.2, 0.2)}),
+            elongation=(10.0, 5.0, 0.0),
+            evidence="cone",
+            search="exhaustive",
+            # radius, burial, top ratio, height ratio
+            kernel=lambda dy, dx, c: cone_heights(dy, dx, c[0], c[0] * c[2], c[0] * c[3], c[1]),
+            full_height=lambda p: p[:, 0] * p[:, 3],
+            params_full_height=_cone_full_of,
+            extent=_round_extent,
+            size=_radius_size,
+            to_params=_cone_params,
+            start=_partial(_round_start, full_ratio=CONE_HEIGHT_RATIO),
+            grids=_partial(_round_grids, height_ratio=_cone_height_ratio),
+            variants=_cone_variants,
+            joint=JointModel(
+                shared=("radius_m", "burial_fraction", "top_ratio", "height_ratio"),
+                steps=(0.5 * _STEP_RADIUS_M, 0.1, 0.1, 0.1),
+                bounds=_joint_cone_bounds,
+                coarse=_joint_cone_coarse,
+                view_rows=_joint_cone_rows,
+                to_params=_joint_cone_params,
+                seed=_joint_cone_seed,
+            ),
+        ),
+    }
+)

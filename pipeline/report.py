@@ -68,7 +68,7 @@ import pandas as pd
 import xarray as xr
 
 from mlo.atomic import move_into_place
-from mlo.contact import CLASSES, Contact
+from mlo.contact import CLASSES, FACTORS, Contact
 from mlo.errors import MLOError
 from mlo.provenance import jsonable
 
@@ -349,12 +349,16 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
         Gives each contact its ``target_id`` (empty when it is in no target).
     """
     target_of = _target_of(targets)
+    # Per shape (the mine classes first, then any other shape model fitted): its
+    # membership factors (omega_<factor>) and fitted parameters, in order of appearance.
     param_names: dict[str, list[str]] = {c: [] for c in CLASSES}
+    factor_names: dict[str, list[str]] = {c: list(FACTORS) for c in CLASSES}
     for contact in contacts:
         for cls, fit in contact.fits.items():
-            for key in fit.params:
-                if key not in param_names.setdefault(cls, []):
-                    param_names[cls].append(key)
+            for names, keys in ((param_names, fit.params), (factor_names, fit.factors)):
+                for key in keys:
+                    if key not in names.setdefault(cls, []):
+                        names[cls].append(key)
     rows = []
     for c in contacts:
         row: dict[str, Any] = {
@@ -379,16 +383,17 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
                 "ground_range_m": float(c.ground_range_m),
                 "object_ground_range_m": float(c.object_ground_range_m),
                 "false_alarm": c.false_alarm or "",
-                "mine_log_lr": float(
-                    c.info.get("extract", {}).get("sizes", {}).get("log_lr", np.nan)
-                ),
+                "mine_log_lr": float(c.mine_log_lr),
                 "error": _error_text(c.info.get("classify_error")),
             }
         )
-        for cls in CLASSES:
+        for cls in param_names:
             fit = c.fits.get(cls)
-            for attr in ("hausdorff_m", "omega_haus", "omega_par", "omega_high", "omega_final"):
-                row[f"{cls}_{attr}"] = np.nan if fit is None else float(getattr(fit, attr))
+            row[f"{cls}_hausdorff_m"] = np.nan if fit is None else float(fit.hausdorff_m)
+            for name in factor_names[cls]:
+                value = np.nan if fit is None else fit.factors.get(name, np.nan)
+                row[f"{cls}_omega_{name}"] = float(value)
+            row[f"{cls}_omega_final"] = np.nan if fit is None else float(fit.omega_final)
             row[f"{cls}_skipped"] = "" if fit is None or fit.skipped is None else fit.skipped
             for key in param_names[cls]:
                 value = np.nan if fit is None else fit.params.get(key, np.nan)

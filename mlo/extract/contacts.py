@@ -594,6 +594,7 @@ def _snake_contact(
         row0=row0,
         false_alarm=reason,
         info=info,
+        mine_log_lr=float(sizes.get("log_lr", np.nan)),
     )
 
 

@@ -180,9 +180,7 @@ def test_shadow_cut_by_the_swath_end_is_matched_as_cut():
 def test_ties_go_to_the_most_mine_like(cylinder_contact):
     est = initial_estimates(cylinder_contact)
     problem = _Problem(cylinder_contact, est, crop_margin_m=1.0, pad_px=8)
-    search = _Search(
-        problem, "sphere", cone_model="paper", early_abandon=True, dimensions=MINE_DIMENSIONS
-    )
+    search = _Search(problem, "sphere", early_abandon=True, dimensions=MINE_DIMENSIONS)
     search._offer(0.2, np.array([1.6, 0.0]), np.zeros(2))  # implausibly big sphere
     search._offer(0.2, np.array([0.6, 0.1]), np.zeros(2))  # same distance, mine-like
     search._offer(0.2, np.array([0.9, 0.1]), np.zeros(2))  # plausible but less typical
