@@ -34,8 +34,8 @@ the worker's default scheduler: the LocalCluster made here sets it to
 batches side by side; shipping one leg's blocks round the cluster costs more
 than it gains). Its worker processes also run without the malloc setting that
 ``distributed``'s nanny gives every worker (:func:`local_cluster`,
-:data:`UNSET_WORKER_ENVIRON`) and without its statistical profiler: with both, a
-4-leg survey ran 1.48x slower on one worker and 1.54x on two.
+:data:`UNSET_WORKER_ENVIRON`) and without its statistical profiler: both make the
+per-leg stages markedly slower (``python -m benchmarks cluster`` measures it).
 Workers of an existing cluster should be started with ``DASK_SCHEDULER=synchronous``
 for the same behaviour (without it they hand those computations back to the
 cluster, which works but is slower) and with a dask configuration file that sets

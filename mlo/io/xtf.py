@@ -1495,8 +1495,8 @@ def open_xtf(
     echo can return from between pings (the median ping interval times
     :data:`MAX_PULSES_IN_WATER`, at the sound speed), the TimeDelay must leave a
     sample window of at least :data:`MIN_RANGE_WINDOW_FRACTION` of the slant range
-    (the ground-range image spans 0 to the slant range whatever the window: a 30 m
-    window at 10 km made 88 349 pixels per side from 1024 samples), and at most
+    (the ground-range image spans 0 to the slant range whatever the window, so a
+    thin window makes a huge, almost empty image), and at most
     :data:`MAX_SAMPLES_PER_CHANNEL` samples per channel. Then the working set is
     estimated and compared with ``max_leg_bytes``.
 
