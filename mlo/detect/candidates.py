@@ -147,6 +147,20 @@ def max_shadow_length_m(
 
     Line of sight from a sonar at ``altitude_m``: ``L = h R / (A - h)``; infinite when the
     object is as tall as the sonar is high.
+
+    Parameters
+    ----------
+    ground_range_m : float or ndarray
+        Ground range of the object, metres.
+    altitude_m : float or ndarray
+        Sonar altitude, metres.
+    height_m : float
+        Object height, metres.
+
+    Returns
+    -------
+    ndarray
+        Shadow length, metres (broadcast of the inputs).
     """
     r = np.asarray(ground_range_m, dtype=np.float64)
     a = np.asarray(altitude_m, dtype=np.float64)

@@ -184,6 +184,17 @@ def speckle_thresholds(
     dark) and at least ``shadow_floor`` (on strongly textured seabed the quantile would
     run to zero), the bright one at least ``highlight`` and at most ``highlight_cap``.
 
+    Parameters
+    ----------
+    box_means : ndarray
+        Box means of the image relative to their median (any shape).
+    p : float
+        Per-box probability that plain seabed crosses a threshold.
+    shadow, highlight : float
+        Largest dark and least bright threshold.
+    shadow_floor, highlight_cap : float
+        Least dark and largest bright threshold. Defaults 0.3 and 3.5.
+
     Returns
     -------
     (dark, bright) : tuple of float
@@ -412,6 +423,11 @@ def segment_passes(
     -------
     list of SegmentResult
         One per data window, in order.
+
+    Raises
+    ------
+    ValueError
+        If ``image`` is not 2-D or a keyword is invalid (:func:`validate_segment_params`).
     """
     img = np.asarray(image)
     if img.ndim != 2:
@@ -536,6 +552,17 @@ def validate_segment_params(
     window sides (``data_windows``, ``init_window``) at most 255 pixels, the pixel
     lengths (``shadow_gap_px``, ``lookahead_px``, ``background_block``) integers in
     [0, 10,000] (50 m at 5 mm pixels) and ``min_class_px`` one in [0, 10**6].
+
+    Parameters
+    ----------
+    data_windows : sequence of int or (int, int)
+        The data windows (default: the one of :func:`segment_full`).
+    n_iter, n_sweeps, beta, class_prior, init_window, init_p, init_shadow, init_highlight
+        As in :func:`segment_passes`.
+    shadow_max_ratio, highlight_min_ratio, gamma_shadow, gamma_highlight, shadow_gap_px
+        As in :func:`segment_passes`.
+    lookahead_px, min_class_px, background_block, background_clip
+        As in :func:`segment_passes`.
 
     Returns
     -------

@@ -136,6 +136,11 @@ def validate_prescreen_params(
     ``min_boxes`` one in [1, 10**6], ``p`` in (0, 1), ``shadow`` and ``highlight``
     positive numbers.
 
+    Parameters
+    ----------
+    window, p, shadow, highlight, min_boxes
+        As in :func:`prescreen`.
+
     Raises
     ------
     ValueError

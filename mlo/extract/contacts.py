@@ -158,6 +158,11 @@ def validate_snake_params(**kw: Any) -> None:
     in [0, 90) degrees), ``evidence_weights`` a table of numbers keyed by
     :data:`EVIDENCE_FEATURES`.
 
+    Parameters
+    ----------
+    **kw
+        Keys of :class:`SnakeParams`.
+
     Raises
     ------
     ValueError
@@ -231,6 +236,19 @@ def mine_log_lr(
     Gamma shape (smooth seabed: a contrast means more), the shadow's longest row (m),
     the highlight area (m2) and the along-track extent (m). NaN if a weighted feature is
     NaN (no ring: the contrast is undefined).
+
+    Parameters
+    ----------
+    sizes : mapping of str to float
+        A contact's measurements (keys of :data:`EVIDENCE_FEATURES` among them).
+    weights : mapping of str to float
+        Weight of each feature's log.
+    offset : float
+        Constant term.
+
+    Returns
+    -------
+    float
     """
     total = float(offset)
     for key, w in weights.items():
@@ -445,6 +463,17 @@ def shadow_height(state: SnakeState, geometry: ContactGeometry) -> dict[str, flo
     sonar at altitude ``A`` is cast by an object of height ``h = A L / (R + L)`` (flat
     seabed). Returns the median and the largest over the contact's rows
     (``shadow_height_m``, ``shadow_height_max_m``); 0 for an empty state.
+
+    Parameters
+    ----------
+    state : SnakeState
+        The snake's contours (the shadow over its own rows).
+    geometry : ContactGeometry
+        How the snippet was seen (altitude, range of column 0, pixel size).
+
+    Returns
+    -------
+    dict of str to float
     """
     r = np.arange(state.r0, state.r1)
     if r.size == 0:
@@ -466,6 +495,15 @@ def object_column(highlight: np.ndarray, shadow: np.ndarray) -> float:
     returned (NaN when no row has both). On simulated legs (survey seeds 10-15, 216
     mine views) the highlight centroid lies 0.39-0.52 m nearer the sonar than the
     object's centre (median per seabed), this boundary 0.03-0.10 m.
+
+    Parameters
+    ----------
+    highlight, shadow : ndarray of bool, shape (n_rows, n_cols)
+
+    Returns
+    -------
+    float
+        Column (pixels, may be fractional).
     """
     cols = np.arange(highlight.shape[1])
     far_h = np.where(highlight, cols, -1).max(axis=1)
@@ -822,6 +860,11 @@ def extract_view(
         With ``row0 = 0`` and ``ping``/``ground_range_m`` in the snippet's own frame;
         ``false_alarm = "no highlight-shadow pair found"`` (empty masks) when the MRF
         finds none.
+
+    Raises
+    ------
+    ValueError
+        If ``snippet`` is not 2-D, or parameters are invalid.
     """
     img = np.asarray(snippet, dtype=np.float32)
     if img.ndim != 2:

@@ -91,7 +91,18 @@ class SnakeState:
 
 
 def state_masks(state: SnakeState, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Highlight and shadow masks (bool, ``shape``) of a state."""
+    """Highlight and shadow masks (bool, ``shape``) of a state.
+
+    Parameters
+    ----------
+    state : SnakeState
+    shape : (int, int)
+        Snippet shape (rows, columns).
+
+    Returns
+    -------
+    highlight, shadow : ndarray of bool, shape ``shape``
+    """
     cols = np.arange(shape[1])[None, :]
     active = np.zeros(shape[0], dtype=bool)
     active[state.r0 : state.r1] = True
@@ -109,6 +120,15 @@ def mask_contour(mask: np.ndarray) -> np.ndarray:
     The iso-contour at level 0.5 of the zero-padded mask (skimage.measure.find_contours),
     so it runs along pixel edges' midpoints and is closed (first point = last point).
     Empty mask -> shape (0, 2).
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (n_rows, n_cols)
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        (row, col) points, pixels of ``mask``'s frame.
     """
     if not mask.any():
         return np.empty((0, 2))
@@ -123,6 +143,17 @@ def init_from_masks(highlight: np.ndarray, shadow: np.ndarray, *, gap_px: int) -
 
     Rows of the shared extent lacking either region get intervals interpolated from
     their neighbours.
+
+    Parameters
+    ----------
+    highlight, shadow : ndarray of bool, shape (n_rows, n_cols)
+        MRF masks in the snippet frame.
+    gap_px : int
+        Largest range gap between the highlight's far edge and the shadow's near edge.
+
+    Returns
+    -------
+    SnakeState or None
     """
     n_rows, n_cols = highlight.shape
     hrows = highlight.any(axis=1)

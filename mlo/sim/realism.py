@@ -73,6 +73,11 @@ def fit_families(values: np.ndarray) -> dict[str, dict[str, float]]:
     dict
         Per family ``{"shape": ..., "scale": ..., "ks": ...}`` (Rayleigh has no shape),
         plus ``"moments": {"mean", "cv", "skew"}``.
+
+    Raises
+    ------
+    ValueError
+        With fewer than 50 positive finite values.
     """
     v = np.asarray(values, dtype=np.float64).ravel()
     v = v[np.isfinite(v) & (v > 0)]
@@ -111,6 +116,15 @@ def k_shape_moments(amplitude: np.ndarray) -> float:
     For K-distributed intensity ``I = A**2`` the normalised second moment is
     ``<I^2>/<I>^2 = 2 (1 + 1/nu)``; ``inf`` (Rayleigh) when the ratio is <= 2.
     Speckle averaging of the recorder lowers the ratio, so compare like with like.
+
+    Parameters
+    ----------
+    amplitude : ndarray
+        Amplitude values (any shape; non-finite and non-positive dropped).
+
+    Returns
+    -------
+    float
     """
     a = np.asarray(amplitude, dtype=np.float64).ravel()
     a = a[np.isfinite(a) & (a > 0)]
@@ -186,6 +200,11 @@ def region_ratio(
     Returns
     -------
     float
+
+    Raises
+    ------
+    ValueError
+        If no background rows lie beside the box.
     """
     rows, cols = box
     region = np.asarray(image[rows, cols], dtype=np.float64).ravel()
@@ -233,6 +252,11 @@ def plain_seabed_mask(
     Returns
     -------
     ndarray of bool, shape (n_pings, n_samples)
+
+    Raises
+    ------
+    ValueError
+        If ``side`` is not "port" or "starboard".
     """
     if side not in ("port", "starboard"):
         msg = f"side must be 'port' or 'starboard', got {side!r}"
@@ -256,7 +280,18 @@ def plain_seabed_mask(
 
 
 def find_box(mask: np.ndarray, shape: tuple[int, int]) -> Box | None:
-    """The first (row-major) box of ``shape`` lying wholly inside ``mask``, or None."""
+    """The first (row-major) box of ``shape`` lying wholly inside ``mask``, or None.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (n_rows, n_cols)
+    shape : (int, int)
+        Box size (rows, columns).
+
+    Returns
+    -------
+    (slice, slice) or None
+    """
     rows, cols = shape
     if mask.shape[0] < rows or mask.shape[1] < cols:
         return None

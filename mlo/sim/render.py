@@ -166,6 +166,17 @@ def mean_seabed_level(seabed: np.ndarray, *, smooth_px: float) -> np.ndarray:
     """Mean over the pings (axis -2) of a seabed power, Gaussian-smoothed along the columns.
 
     Returns shape (..., 1, n_cols). ``smooth_px`` is the sigma in columns (at least 1).
+
+    Parameters
+    ----------
+    seabed : ndarray, shape (..., n_pings, n_cols)
+        Speckle-free seabed power.
+    smooth_px : float
+        Gaussian sigma along the columns (at least 1).
+
+    Returns
+    -------
+    ndarray, shape (..., 1, n_cols)
     """
     mean = np.nanmean(seabed, axis=-2)
     return ndimage.gaussian_filter1d(mean, max(float(smooth_px), 1.0), axis=-1, mode="nearest")[
@@ -204,12 +215,33 @@ def object_masks(
 
 
 def quantise(amplitude: np.ndarray) -> np.ndarray:
-    """Round and clip to the uint16 range, as float32 (exact through an XTF round trip)."""
+    """Round and clip to the uint16 range, as float32 (exact through an XTF round trip).
+
+    Parameters
+    ----------
+    amplitude : ndarray
+
+    Returns
+    -------
+    ndarray of float32
+        Same shape, integer values in [0, 65535].
+    """
     return np.clip(np.rint(amplitude), 0, 65535).astype(np.float32)
 
 
 def tvg_amplitude(spec: SonarSpec, slant_range_m: np.ndarray) -> np.ndarray:
-    """Amplitude gain (counts per unit envelope) applied at each slant range, metres."""
+    """Amplitude gain (counts per unit envelope) applied at each slant range, metres.
+
+    Parameters
+    ----------
+    spec : SonarSpec
+    slant_range_m : ndarray
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``slant_range_m``.
+    """
     r = np.asarray(slant_range_m, dtype=np.float64)
     tvg_db = spec.tvg_log_factor * np.log10(r) + 2.0 * spec.tvg_absorption_db_m * r
     return spec.counts_gain * 10 ** (tvg_db / 20.0)
@@ -268,6 +300,12 @@ def render_pings(
     Returns
     -------
     RenderResult
+
+    Raises
+    ------
+    ValueError
+        If a side is unknown, an attitude array's shape differs from ``position``'s, or
+        an altitude is not positive.
     """
     spec = SonarSpec() if spec is None else spec
     bad = [s for s in sides if s not in ("port", "starboard")]

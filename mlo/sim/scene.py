@@ -184,7 +184,24 @@ SEABED_PRESETS: dict[str, dict[str, Any]] = {
 
 
 def seabed_preset(name: str, extent_m: tuple[float, float, float, float]) -> SeabedSpec:
-    """A :class:`SeabedSpec` from :data:`SEABED_PRESETS` covering ``extent_m``."""
+    """A :class:`SeabedSpec` from :data:`SEABED_PRESETS` covering ``extent_m``.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SEABED_PRESETS`.
+    extent_m : (float, float, float, float)
+        Scene extent (x0, x1, y0, y1), metres.
+
+    Returns
+    -------
+    SeabedSpec
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a preset.
+    """
     if name not in SEABED_PRESETS:
         msg = f"unknown seabed preset {name!r}; valid: {sorted(SEABED_PRESETS)}"
         raise ValueError(msg)
@@ -401,6 +418,11 @@ def make_solid(obj: Mapping[str, Any], seabed: Seabed | None = None) -> Solid:
     Returns
     -------
     Solid
+
+    Raises
+    ------
+    ValueError
+        If the class, subtype or material is unknown.
     """
     cls = obj["class"]
     subtype = obj.get("subtype", "mine")
@@ -484,7 +506,23 @@ def make_solid(obj: Mapping[str, Any], seabed: Seabed | None = None) -> Solid:
 
 
 def top_height(solid: Solid, ground_z: float = 0.0) -> float:
-    """Height (m) of the solid's highest point above ``ground_z``."""
+    """Height (m) of the solid's highest point above ``ground_z``.
+
+    Parameters
+    ----------
+    solid : Solid
+    ground_z : float
+        Seabed height, metres. Default 0.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    TypeError
+        If ``solid`` is of no known solid type.
+    """
     if isinstance(solid, Ellipsoid):
         return _ellipsoid_top(solid) - ground_z
     if isinstance(solid, HorizontalCylinder):
@@ -539,6 +577,11 @@ def random_object(cls: str, subtype: str, rng: np.random.Generator) -> dict[str,
     -------
     dict
         ``{"class", "subtype", "params"}``.
+
+    Raises
+    ------
+    ValueError
+        If the class or subtype is unknown, or a mine class is given another subtype.
     """
     u = rng.uniform
     if cls in _MINE_CLASSES and subtype != "mine":

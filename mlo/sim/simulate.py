@@ -79,6 +79,10 @@ def default_survey() -> SurveySpec:
     Every class (cylinder, sphere, cone) and every clutter kind (rock, boulder,
     box, tyre, pipe, log) is present; the seabed has two ripple fields, mud,
     gravel and rock patches and a gentle slope.
+
+    Returns
+    -------
+    SurveySpec
     """
     return SurveySpec()
 
@@ -94,6 +98,26 @@ def survey_spec(
 
     ``legs`` legs are split into ``legs - legs // 3`` parallel lines and ``legs // 3``
     cross lines.
+
+    Parameters
+    ----------
+    seed : int, optional
+        Random seed of the scene, objects and legs.
+    legs : int, optional
+        Number of legs (at least 1).
+    objects : int, optional
+        Number of objects.
+    base : SurveySpec, optional
+        The survey to change (default :func:`default_survey`).
+
+    Returns
+    -------
+    SurveySpec
+
+    Raises
+    ------
+    ValueError
+        If ``legs`` is under 1.
     """
     spec = default_survey() if base is None else base
     changes: dict[str, Any] = {}
@@ -118,10 +142,20 @@ def place_objects(spec: SurveySpec, rng: np.random.Generator) -> list[dict[str, 
     uniform in ``spec.object_area_m`` with at least ``min_separation_m`` plus both
     objects' sizes between centres.
 
+    Parameters
+    ----------
+    spec : SurveySpec
+    rng : numpy.random.Generator
+
     Returns
     -------
     list of dict
         Truth dicts with ``id``, ``class``, ``subtype``, ``x``, ``y`` and ``params``.
+
+    Raises
+    ------
+    ValueError
+        If an object finds no place in 2,000 draws.
     """
     kinds = list(_EVERY_KIND[: spec.n_objects])
     n_mine = n_clutter = 0
