@@ -1228,7 +1228,7 @@ def run_survey(
     Parameters
     ----------
     paths : sequence of path-like
-        XTF files or folders of them (:func:`expand_inputs`).
+        Sonar files (a format of :data:`mlo.io.READERS`) or folders of them (:func:`expand_inputs`).
     out_dir : path-like
         Outputs (:mod:`pipeline.report`) and, by default, the cache (``out_dir/.cache``).
     config : PipelineConfig, optional

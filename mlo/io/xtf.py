@@ -500,6 +500,22 @@ def _ping_channels(
     return found
 
 
+def _one_sample_grid(ns: np.ndarray, dtypes: tuple[np.dtype, np.dtype], path: Path) -> None:
+    """Refuse a leg whose samples per channel ``ns`` (n_pings, 2) or (port, stbd) types differ."""
+    port_dtype, stbd_dtype = dtypes
+    if np.any(ns != ns[0, 0]):
+        bad = int(np.argmax(np.any(ns != ns[0, 0], axis=1)))
+        msg = (
+            "the number of samples changes within the leg (port/starboard "
+            f"{tuple(ns[0].tolist())} at ping 0, {tuple(ns[bad].tolist())} at ping {bad}); "
+            "a Leg needs one sample grid: split the file where it changes"
+        )
+        raise SonarDataError(msg, path=path)
+    if port_dtype != stbd_dtype:
+        msg = f"port and starboard samples differ in type ({port_dtype} vs {stbd_dtype})"
+        raise SonarDataError(msg, path=path)
+
+
 def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = None) -> XTFIndex:
     """Index an XTF file in one sequential pass.
 
@@ -633,17 +649,7 @@ def index_xtf(path: str | os.PathLike, *, channels: tuple[int, int] | None = Non
         )
         raise SonarDataError(msg, path=path)
     ns = np.frombuffer(n_samples_seen, dtype=np.int64).reshape(-1, 2)
-    if np.any(ns != ns[0, 0]):
-        bad = int(np.argmax(np.any(ns != ns[0, 0], axis=1)))
-        msg = (
-            "the number of samples changes within the leg (port/starboard "
-            f"{tuple(ns[0].tolist())} at ping 0, {tuple(ns[bad].tolist())} at ping {bad}); "
-            "a Leg needs one sample grid: split the file where it changes"
-        )
-        raise SonarDataError(msg, path=path)
-    if dtypes[port] != dtypes[stbd]:
-        msg = f"port and starboard samples differ in type ({dtypes[port]} vs {dtypes[stbd]})"
-        raise SonarDataError(msg, path=path)
+    _one_sample_grid(ns, (dtypes[port], dtypes[stbd]), path)
     n_pings = len(headers)
     return XTFIndex(
         path=path,
