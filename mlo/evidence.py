@@ -77,6 +77,7 @@ __all__ = [
     "mass_from_memberships",
     "pignistic",
     "plausibility",
+    "ramp",
     "singleton_beliefs",
     "singleton_plausibilities",
     "subset_name",
@@ -129,6 +130,31 @@ class MassError(MLOError, ValueError):
 # --------------------------------------------------------------------------- subsets
 
 
+def ramp(value: Any, lo: float, hi: float) -> np.ndarray:
+    """0 at ``lo``, 1 at ``hi``, linear between, clipped (``lo > hi`` gives a falling ramp).
+
+    The one ramp of the membership and evidence functions (:mod:`mlo.classify`,
+    :mod:`pipeline.fuse`).
+
+    Parameters
+    ----------
+    value : float or array_like
+    lo, hi : float
+        Where the ramp is 0 and where it is 1 (``lo != hi``).
+
+    Returns
+    -------
+    ndarray
+        float64, the shape of ``value`` (0-d for a scalar).
+
+    Examples
+    --------
+    >>> ramp([0.0, 0.25, 1.0], 0.0, 0.5).tolist()
+    [0.0, 0.5, 1.0]
+    """
+    return np.clip((np.asarray(value, dtype=np.float64) - lo) / (hi - lo), 0.0, 1.0)
+
+
 def bit(name: str) -> int:
     """Bitmask of one frame element (``"cylinder"`` -> 1, ..., ``"clutter"`` -> 8)."""
     if name not in _BIT:
@@ -159,7 +185,7 @@ def mass_from_dict(masses: Mapping[Any, float]) -> np.ndarray:
     Examples
     --------
     >>> m = mass_from_dict({"cylinder": 0.7, ("sphere", "cone"): 0.2, "Theta": 0.1})
-    >>> m[1], m[6], m[15]
+    >>> float(m[1]), float(m[6]), float(m[15])
     (0.7, 0.2, 0.1)
     """
     m = np.zeros(N_SUBSETS)
@@ -553,6 +579,25 @@ def combine_many(masses: Any, *, rule: str = "dempster") -> tuple[np.ndarray, fl
     arithmetic of the module docstring, which also detects exact total conflict.
     Cost: O(n_views * 256) per row for Dempster and Yager, O(n_views * 4096)
     for Dubois-Prade (and for Dempster's fallback at total conflict).
+
+    Examples
+    --------
+    Two views that both support the cylinder, one also the clutter: the conflict is
+    the product of the cylinder and clutter masses, 0.6 x 0.3.
+
+    >>> a = mass_from_dict({"cylinder": 0.6, "Theta": 0.4})
+    >>> b = mass_from_dict({"cylinder": 0.5, "clutter": 0.3, "Theta": 0.2})
+    >>> m, conflict = combine_many([a, b])
+    >>> conflict
+    0.18
+    >>> str(decide(m)), singleton_beliefs(m).round(4).tolist()
+    ('cylinder', [0.7561, 0.0, 0.0, 0.1463])
+
+    A batch: views on the first axis, then one row per target, one conflict each.
+
+    >>> m, conflict = combine_many(np.stack([np.stack([a, b]), np.stack([b, a])]))
+    >>> m.shape, conflict.tolist()
+    ((2, 16), [0.18, 0.18])
     """
     _check_rule(rule)
     arr = validate_mass(masses, name="masses")

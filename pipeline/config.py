@@ -615,9 +615,14 @@ class AssociateConfig(Section):
 class FuseConfig(Section):
     """Fusing the views of a target (:func:`pipeline.fuse.fuse_targets`).
 
-    The options of :func:`pipeline.fuse.fuse_targets` are checked by
-    :func:`pipeline.fuse.validate_fuse_options` (the ranges below in brackets);
-    the upper bounds of the distances are the configuration's.
+    ``rule`` and ``view_sigma_m`` are keywords of :func:`pipeline.fuse.fuse_targets`.
+    The keys that are options of an evidence source (the ``options`` of the classes
+    of :data:`pipeline.fuse.EVIDENCE_SOURCES`, e.g. ``nadir_cot``) are not: from them
+    :meth:`kwargs` makes the ``sources`` keyword (:meth:`sources`). Each key is checked
+    by :func:`pipeline.fuse.validate_fuse_options` (the sources' own checks; the
+    ranges below in brackets); the upper bounds of the distances are the
+    configuration's. A new evidence source is one class in
+    :data:`pipeline.fuse.EVIDENCE_SOURCES` and its options as keys here.
 
     Attributes
     ----------
@@ -680,32 +685,48 @@ class FuseConfig(Section):
 
     name: ClassVar[str] = "fuse"
     rule: str = _kw("dempster")
-    discounting: str | None = _kw("grazing")
-    alpha_min: float = _kw(0.5)
+    discounting: str | None = _pipeline("grazing")
+    alpha_min: float = _pipeline(0.5)
     view_sigma_m: float = _kw(1.6, gt=0.0, le=1000.0)
     false_alarms: Literal["evidence", "drop"] = _pipeline("evidence")
-    false_alarm_weight: float = _kw(0.7)
+    false_alarm_weight: float = _pipeline(0.7)
     missed_views: bool = _pipeline(False)
-    p_detect: float = _kw(0.5)
+    p_detect: float = _pipeline(0.5)
     coverage_min_range_m: float = _pipeline(8.0, ge=0.0, le=2000.0)
     coverage_max_range_m: float | None = _pipeline(None, gt=0.0, le=2000.0)
-    min_height_m: float | None = _kw(0.3)
-    height_ramp_m: float = _kw(0.05)
-    height_weight: float = _kw(0.999)
-    truncation_floor: float = _kw(0.2)
-    nadir_cot: float | None = _kw(1.0)
-    joint_weight: float | None = _kw(0.9)
-    joint_min_span_deg: float = _kw(30.0)
-    joint_round_weight: float | None = _kw(0.9)
+    min_height_m: float | None = _pipeline(0.3)
+    height_ramp_m: float = _pipeline(0.05)
+    height_weight: float = _pipeline(0.999)
+    truncation_floor: float = _pipeline(0.2)
+    nadir_cot: float | None = _pipeline(1.0)
+    joint_weight: float | None = _pipeline(0.9)
+    joint_min_span_deg: float = _pipeline(30.0)
+    joint_round_weight: float | None = _pipeline(0.9)
 
     def check_stage(self) -> None:
         """:func:`pipeline.fuse.validate_fuse_options`, key by key."""
         from pipeline.fuse import validate_fuse_options
 
-        checked = set(_keywords(validate_fuse_options))
-        for key, value in self.kwargs().items():
-            if key in checked:
-                self._stage_check(key, validate_fuse_options, **{key: value})
+        self._stage_check("rule", validate_fuse_options, rule=self.rule)
+        for key, value in self._source_options().items():
+            self._stage_check(key, validate_fuse_options, **{key: value})
+
+    def _source_options(self) -> dict[str, Any]:
+        """The keys that are options of an evidence source, with their values."""
+        from pipeline.fuse import EVIDENCE_SOURCES
+
+        options = {key for cls in EVIDENCE_SOURCES.values() for key in cls.options}
+        return {key: getattr(self, key) for key in self.valid_keys() if key in options}
+
+    def sources(self) -> tuple[Any, ...]:
+        """The evidence sources of fusion (:func:`pipeline.fuse.evidence_sources`) of these keys."""
+        from pipeline.fuse import evidence_sources
+
+        return evidence_sources(**self._source_options())
+
+    def kwargs(self) -> dict[str, Any]:
+        """``rule``, ``view_sigma_m`` and ``sources`` for :func:`pipeline.fuse.fuse_targets`."""
+        return {**super().kwargs(), "sources": self.sources()}
 
 
 @dataclass(frozen=True)

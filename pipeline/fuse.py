@@ -19,10 +19,9 @@ whose own height estimate is well below the target's saw a truncated shadow and
 is discounted (:func:`truncation_reliability`, on by default). So is every view
 by its grazing geometry (``discounting="grazing"``, :func:`view_reliability`)
 and, for which mine it saw, every view nearer nadir than its altitude
-(``nadir_cot``); both on by default, see :func:`fuse_targets`. Measured on
-calibration surveys (seeds 101-108 of :func:`mlo.sim.simulate.survey_spec`,
-disjoint from the benchmark's), with two options that are off by default
-because their gains there were below what those surveys resolve:
+(``nadir_cot``); both on by default. Two options are off by default because their
+gains on the calibration surveys (seeds 101-112 of :func:`mlo.sim.simulate.survey_spec`,
+disjoint from the benchmark's) were below what those surveys resolve:
 
 - discounting every view by the measured accuracy of views at its grazing
   geometry (:func:`geometry_reliability`, :data:`VIEW_ACCURACY_BY_COT`);
@@ -38,23 +37,19 @@ cylinder, whose views alone look round), that is evidence for the cylinder
 (:func:`joint_cylinder_mass`); when one truncated cone of one height explains them
 better than one sphere (a cone taller than the paper's), evidence against the sphere,
 and the other way round (:func:`joint_round_mass`). Both on by default
-(``joint_weight``, ``joint_round_weight`` of :func:`fuse_targets`). Each object's fused
-decision paired against the same code without them: calibration surveys 101-112, 10
-mines right that were wrong, 4 wrong that were right (mines of the correct class 0.878
--> 0.917), clutter 68 -> 69 of 132; the 5 surveys of ``python -m benchmarks pipeline``,
-which the ramps were not chosen on, 2 against 1 (0.815 -> 0.831). The cylinder evidence
-alone (an earlier version of the search): calibration 4 against 1, benchmark 2 against
-0. The sphere-against-cone evidence on top of the cylinder's: calibration 6 against 3
-(tall cones called cone, spheres no longer cone; two tall cones and a sphere lost),
-benchmark 1 against 1: kept for its physical case and the rich-renderer tests
-(``tests/mlo/test_joint.py``), but its gain is not yet significant.
+(:class:`JointFits`): they set right more mines than they set wrong.
+
+Each piece of evidence is an :class:`EvidenceSource` (a small validated object, one
+class each, listed in :data:`EVIDENCE_SOURCES`); :func:`fuse_targets` applies a tuple
+of them. The measurements behind the defaults are in ``docs/calibration.md``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from types import MappingProxyType
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -159,15 +154,12 @@ class Target:
 # ------------------------------------------------------------------ reliabilities
 
 
-def _ramp(value: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """0 at ``lo``, 1 at ``hi``, linear between (lo > hi gives a falling ramp)."""
-    return np.clip((value - lo) / (hi - lo), 0.0, 1.0)
-
-
 def _by_range(contact: Contact, alpha_min: float) -> float:
     # Far views have lower signal-to-noise and coarser across-track sampling of
     # the shadow relative to its length: full trust to 30 m, alpha_min from 60 m.
-    return alpha_min + (1 - alpha_min) * float(_ramp(np.float64(contact.ground_range_m), 60, 30))
+    return alpha_min + (1 - alpha_min) * float(
+        evidence.ramp(np.float64(contact.ground_range_m), 60, 30)
+    )
 
 
 def _cot_grazing(contact: Contact) -> float:
@@ -180,7 +172,9 @@ def _by_grazing(contact: Contact, alpha_min: float) -> float:
     # grazing (near nadir) the shadow is a few pixels and says little about the
     # shape. Full trust once cot(grazing) >= 3 (grazing <= 18.4 deg), alpha_min
     # at cot(grazing) <= 0.5 (grazing >= 63 deg).
-    return alpha_min + (1 - alpha_min) * float(_ramp(np.float64(_cot_grazing(contact)), 0.5, 3.0))
+    return alpha_min + (1 - alpha_min) * float(
+        evidence.ramp(np.float64(_cot_grazing(contact)), 0.5, 3.0)
+    )
 
 
 def _by_fit(contact: Contact, alpha_min: float) -> float:
@@ -194,11 +188,13 @@ def _by_fit(contact: Contact, alpha_min: float) -> float:
 
 
 #: Discounting options of :func:`fuse_targets` (name -> reliability(contact, alpha_min)).
-DISCOUNTING: dict[str, Callable[[Contact, float], float]] = {
-    "range": _by_range,
-    "grazing": _by_grazing,
-    "fit": _by_fit,
-}
+DISCOUNTING: Mapping[str, Callable[[Contact, float], float]] = MappingProxyType(
+    {
+        "range": _by_range,
+        "grazing": _by_grazing,
+        "fit": _by_fit,
+    }
+)
 
 
 def view_reliability(
@@ -246,6 +242,29 @@ VIEW_ACCURACY_BY_COT: tuple[tuple[float, ...], tuple[float, ...]] = (
 )
 
 
+def _check_accuracy(
+    accuracy: tuple[Sequence[float], Sequence[float]], n_classes: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The knots and accuracies of a table of :func:`geometry_reliability`, checked."""
+    knots = np.asarray(accuracy[0], dtype=np.float64)
+    acc = np.asarray(accuracy[1], dtype=np.float64)
+    if (
+        knots.ndim != 1
+        or knots.shape != acc.shape
+        or len(knots) < 1
+        or np.any(np.diff(knots) <= 0)
+        or not np.all(np.isfinite(acc))
+        or np.any(acc > 1.0)
+        or np.max(acc) <= 1.0 / n_classes
+    ):
+        msg = (
+            "accuracy must be (knots, accuracies) of equal length with increasing knots, "
+            f"accuracies <= 1 and some above 1 / n_classes; got {accuracy!r}"
+        )
+        raise FusionError(msg)
+    return knots, acc
+
+
 def geometry_reliability(
     contact: Contact,
     accuracy: tuple[Sequence[float], Sequence[float]] = VIEW_ACCURACY_BY_COT,
@@ -277,22 +296,7 @@ def geometry_reliability(
     float
         Reliability in [0, 1].
     """
-    knots = np.asarray(accuracy[0], dtype=np.float64)
-    acc = np.asarray(accuracy[1], dtype=np.float64)
-    if (
-        knots.ndim != 1
-        or knots.shape != acc.shape
-        or len(knots) < 1
-        or np.any(np.diff(knots) <= 0)
-        or not np.all(np.isfinite(acc))
-        or np.any(acc > 1.0)
-        or np.max(acc) <= 1.0 / n_classes
-    ):
-        msg = (
-            "accuracy must be (knots, accuracies) of equal length with increasing knots, "
-            f"accuracies <= 1 and some above 1 / n_classes; got {accuracy!r}"
-        )
-        raise FusionError(msg)
+    knots, acc = _check_accuracy(accuracy, n_classes)
     a = float(np.interp(_cot_grazing(contact), knots, acc))
     alpha = (n_classes * a - 1.0) / (n_classes * float(np.max(acc)) - 1.0)
     return float(np.clip(alpha, 0.0, 1.0))
@@ -585,7 +589,7 @@ def truncation_reliability(
         return alpha
     ok = np.isfinite(heights)
     ratio = heights[ok] / target
-    alpha[ok] = floor + (1.0 - floor) * _ramp(ratio, lo, hi)
+    alpha[ok] = floor + (1.0 - floor) * evidence.ramp(ratio, lo, hi)
     return alpha
 
 
@@ -658,7 +662,7 @@ def low_height_mass(
         raise FusionError(msg)
     if not np.isfinite(height_m):
         return evidence.vacuous()
-    plausible = float(_ramp(np.float64(height_m), min_height_m - ramp_m, min_height_m))
+    plausible = float(evidence.ramp(np.float64(height_m), min_height_m - ramp_m, min_height_m))
     support = weight * (1.0 - plausible)
     return evidence.mass_from_dict({"clutter": support, "Theta": 1.0 - support})
 
@@ -681,10 +685,12 @@ def low_height_mass(
 #:   objects (174 dof). The medians of the per-target spreads differ more (0.08
 #:   against 0.25 for cones) than these pooled values: a sphere's views agree
 #:   but for an occasional gross misfit, which the Gaussian model weighs fully.
-CONSISTENCY_SIGMA: dict[str, tuple[float, float]] = {
-    "cylinder": (11.8, 180.0 / np.sqrt(12.0)),
-    "sphere": (0.224, 0.260),
-}
+CONSISTENCY_SIGMA: Mapping[str, tuple[float, float]] = MappingProxyType(
+    {
+        "cylinder": (11.8, 180.0 / np.sqrt(12.0)),
+        "sphere": (0.224, 0.260),
+    }
+)
 
 
 def _axial_deviation(bearings_deg: np.ndarray) -> np.ndarray:
@@ -747,12 +753,9 @@ def consistency_mass(
         Each view's own decision (:func:`mlo.evidence.decide` of its mass;
         anything for an unclassified view).
     checks : sequence of {"cylinder", "sphere"}, default ("sphere",)
-        Which checks to make. On the calibration surveys (with the default
-        truncation discount of :func:`fuse_targets`) the sphere check raised the
-        mines of the correct class from 0.808 to 0.817 (mean of 8 surveys) and
-        adding the cylinder check took it back to 0.808: it turns cylinder mines
-        with one stray axis into other classes about as often as it rejects a
-        box.
+        Which checks to make. The cylinder check turns cylinder mines with one stray
+        axis into other classes about as often as it rejects a box
+        (``docs/calibration.md``).
     sigma : mapping of check to (sigma_in, sigma_out), optional
         Default :data:`CONSISTENCY_SIGMA`.
 
@@ -838,12 +841,8 @@ def joint_cylinder_mass(
     omega_par`` of the joint cylinder's radius and length
     (:func:`mlo.classify.omega_par`: a pipe or log fitted at its length gets none).
 
-    Measured on calibration surveys 101-112 (joint fits of every target with two
-    or more views at ground range >= altitude from headings >= 30 degrees apart,
-    with the first version of the search, the paper's cone): margin above 0.04 m
-    for 56 of 59 cylinder mines (9 of the 10 whose views' fused decision was not
-    cylinder) and 6 of 94 sphere and cone mines, above 0.06 m for 1 of 94; hence
-    the ramp 0.04-0.10 m.
+    The ramp 0.04-0.10 m separates the margins of cylinder mines from those of
+    sphere and cone mines on the calibration surveys (``docs/calibration.md``).
 
     Returns
     -------
@@ -862,7 +861,7 @@ def joint_cylinder_mass(
         return evidence.vacuous(), margin
     cyl = fits["cylinder"].params
     plausible = float(omega_par("cylinder", {k: cyl[k] for k in ("radius_m", "length_m")}))
-    support = weight * float(_ramp(np.float64(margin), lo, hi)) * plausible
+    support = weight * float(evidence.ramp(np.float64(margin), lo, hi)) * plausible
     return evidence.mass_from_dict({"cylinder": support, "Theta": 1.0 - support}), margin
 
 
@@ -911,10 +910,8 @@ def joint_round_mass(
     Per view, a cone taller than the paper's (0.8 x its base radius) is often
     fitted best by a sphere; with one height for all the views it is not.
 
-    Measured on calibration surveys 101-112 (a brute-force joint grid over the
-    targets the views called sphere or cone): margin above 0.02 m for 39 of 48 cone
-    mines (8 of the 10 whose views called them sphere) and 5 of 46 spheres;
-    below -0.02 m for 30 of 46 spheres and 2 of 48 cones; hence the ramp.
+    The ramp 0.02-0.06 m separates the margins of cone mines from those of spheres
+    on the calibration surveys (``docs/calibration.md``).
 
     Returns the mass and the margin, as :func:`joint_cylinder_mass`.
     """
@@ -923,7 +920,7 @@ def joint_round_mass(
     if not np.isfinite(margin):
         return evidence.vacuous(), margin
     lo, hi = ramp_m
-    support = weight * float(_ramp(np.float64(abs(margin)), lo, hi))
+    support = weight * float(evidence.ramp(np.float64(abs(margin)), lo, hi))
     against = "sphere" if margin > 0 else "cone"
     piece = {evidence.THETA - evidence.bit(against): support, "Theta": 1.0 - support}
     return evidence.mass_from_dict(piece), margin
@@ -964,20 +961,6 @@ def _joint_result(
     return info, (None if mass[evidence.THETA] >= 1.0 else mass), params
 
 
-class _Combined(NamedTuple):
-    """One target after its views are combined (pass 1 of :func:`fuse_targets`)."""
-
-    group: list[Contact]
-    views: np.ndarray
-    mass: np.ndarray
-    conflict: float
-    decision: str
-    height: float
-    view_decisions: list[str]
-    joint: dict[str, Any]  # Target.info["joint_fit"] so far
-    to_fit: list[Contact]  # views of a joint fit; empty: none
-
-
 def _guarded_joint_fits(views: list[Contact]) -> dict[str, Any] | str:
     """:func:`mlo.joint.joint_fits`, or the error's text: one target's failed fit never
     stops the fusion of the others (it is recorded in that target's info)."""
@@ -994,238 +977,519 @@ def _serial_map(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
     return [fn(x) for x in items]
 
 
-# ---------------------------------------------------------------------- fusion
+# --------------------------------------------------------------------- evidence sources
 
 
-def validate_fuse_options(
-    *,
-    rule: str = "dempster",
-    discounting: str | Callable[[Contact], float] | None = "grazing",
-    alpha_min: float = 0.5,
-    p_detect: float = 0.5,
-    false_alarm_weight: float = 0.7,
-    min_height_m: float | None = 0.3,
-    height_ramp_m: float = 0.05,
-    height_weight: float = 0.999,
-    truncation_ramp: tuple[float, float] | None = (0.4, 0.7),
-    truncation_floor: float = 0.2,
-    nadir_cot: float | None = 1.0,
-    joint_weight: float | None = 0.9,
-    joint_ramp_m: tuple[float, float] = JOINT_RAMP_M,
-    joint_min_span_deg: float = 30.0,
-    joint_round_weight: float | None = 0.9,
-) -> None:
-    """Check the options of :func:`fuse_targets` (which calls this before any work).
+@dataclass(frozen=True)
+class TargetViews:
+    """One target's views as fusion holds them before combining them.
 
-    Same keywords and defaults as :func:`fuse_targets`.
+    What :meth:`EvidenceSource.target_mass` and :meth:`EvidenceSource.request` are given.
+
+    Attributes
+    ----------
+    contacts : list of Contact
+        The views.
+    masses : ndarray, shape (k, 16)
+        Their masses after the per-view and mine-class discounts.
+    view_decisions : list of str
+        Each view's own decision (:func:`mlo.evidence.decide` of its row of ``masses``).
+    class_reliability : ndarray, shape (k,)
+        Each view's mine-class reliability (:meth:`EvidenceSource.class_reliability`).
+    visible_height_m : float
+        :func:`target_visible_height` of the views.
+    missed_legs : list of str
+        Legs whose swath covered the target without a view of it (``covering_legs`` of
+        :func:`fuse_targets`; empty without it).
+    """
+
+    contacts: list[Contact]
+    masses: np.ndarray
+    view_decisions: list[str]
+    class_reliability: np.ndarray
+    visible_height_m: float
+    missed_legs: list[str]
+
+
+@dataclass(frozen=True)
+class EvidenceSource:
+    """One kind of evidence of :func:`fuse_targets` (this base class contributes none).
+
+    A source is a small frozen dataclass that checks its parameters in
+    ``__post_init__`` and overrides the hooks it needs; :func:`fuse_targets` calls
+    them in the order of its sources (products of reliabilities, rows of evidence
+    combined in that order):
+
+    - :meth:`view_mass`: the evidence of a view that has no mass of its own;
+    - :meth:`view_reliability`: Shafer reliability of each view (:func:`mlo.evidence.discount`);
+    - :meth:`class_reliability`: reliability of what each view of one target says about
+      which mine (:func:`discount_mine_class`);
+    - :meth:`target_mass`: evidence about one target, combined with its views;
+    - :meth:`request`, :meth:`work`, :meth:`result`: costly evidence computed for all
+      targets at once after their views are combined (the joint fits), then combined too.
+
+    Attributes
+    ----------
+    name : str (class attribute)
+        The source's name: key of :data:`EVIDENCE_SOURCES`, of the target's
+        ``info`` for :meth:`request`'s record and of ``info["evidence"]`` for
+        :meth:`report` (column ``evidence_<name>`` of targets.csv).
+    options : mapping of str to str (class attribute)
+        Option name (the ``[fuse]`` key of :class:`pipeline.config.FuseConfig`, the
+        keyword of :func:`evidence_sources`) -> field of the dataclass.
+    """
+
+    name: ClassVar[str] = ""
+    options: ClassVar[Mapping[str, str]] = MappingProxyType({})
+
+    def record(self) -> dict[str, Any]:
+        """The source's parameters by option name (JSON-able), for the targets' provenance."""
+        return {key: getattr(self, attr) for key, attr in self.options.items()}
+
+    def view_mass(self, contact: Contact) -> np.ndarray | None:
+        """Mass, shape (16,), of a view without one (``contact.mass`` None), or None."""
+        return None
+
+    def view_reliability(self, contacts: Sequence[Contact]) -> np.ndarray | None:
+        """Reliability in [0, 1] of each view, shape (n,), or None (all 1)."""
+        return None
+
+    def class_reliability(self, contacts: Sequence[Contact]) -> np.ndarray | None:
+        """Mine-class reliability in [0, 1] of each view of one target, or None (all 1)."""
+        return None
+
+    def target_mass(self, target: TargetViews) -> np.ndarray | None:
+        """Evidence about one target, shape (16,) or (m, 16), or None for none."""
+        return None
+
+    def report(self, mass: np.ndarray) -> str | float | None:
+        """What targets.csv shows of :meth:`target_mass`'s evidence (None: nothing)."""
+        return None
+
+    def request(self, target: TargetViews, decision: str) -> tuple[dict[str, Any] | None, Any]:
+        """``(record, item)``: the work wanted for one target after its first combination.
+
+        ``record`` (None for none) becomes ``target.info[name]``; ``item`` (None for no
+        work) is given to :meth:`work`, for all targets at once through ``joint_map``.
+        """
+        return None, None
+
+    def work(self, item: Any) -> Any:
+        """The costly part of one target's evidence (a picklable callable)."""
+        msg = f"evidence source {self.name!r} requested work it does not do"
+        raise NotImplementedError(msg)
+
+    def result(self, outcome: Any) -> tuple[dict[str, Any], np.ndarray | None, dict[str, Any]]:
+        """``(record, mass or None, parameters by class)`` from :meth:`work`'s outcome."""
+        msg = f"evidence source {self.name!r} requested work it does not do"
+        raise NotImplementedError(msg)
+
+
+@dataclass(frozen=True)
+class ViewDiscount(EvidenceSource):
+    """Per-view reliability discounting (:func:`view_reliability`).
+
+    Attributes
+    ----------
+    discounting : {"range", "grazing", "fit"}, callable or None, default "grazing"
+        Reliability of each view; None for none. Grazing with ``nadir_cot`` 1.0 beat
+        no discounting on the calibration surveys (see ``docs/calibration.md``).
+    alpha_min : float, default 0.5
+        Floor of the named reliabilities, in [0, 1].
+    """
+
+    name: ClassVar[str] = "discounting"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType(
+        {"discounting": "discounting", "alpha_min": "alpha_min"}
+    )
+    discounting: str | Callable[[Contact], float] | None = "grazing"
+    alpha_min: float = 0.5
+
+    def __post_init__(self) -> None:
+        d = self.discounting
+        if d is not None and not callable(d) and d not in DISCOUNTING:
+            msg = f"unknown discounting {d!r}; valid: None, {sorted(DISCOUNTING)} or a callable"
+            raise FusionError(msg)
+        if not 0.0 <= self.alpha_min <= 1.0:
+            msg = f"alpha_min must be in [0, 1], got {self.alpha_min!r}"
+            raise FusionError(msg)
+
+    def record(self) -> dict[str, Any]:
+        d = self.discounting
+        named = d is None or isinstance(d, str)
+        return {"discounting": d if named else repr(d), "alpha_min": self.alpha_min}
+
+    def view_reliability(self, contacts: Sequence[Contact]) -> np.ndarray:
+        d, floor = self.discounting, self.alpha_min
+        return np.array([view_reliability(c, d, alpha_min=floor) for c in contacts])
+
+
+@dataclass(frozen=True)
+class FalseAlarmViews(EvidenceSource):
+    """Views that extraction flagged and that were not classified: clutter evidence.
+
+    Attributes
+    ----------
+    weight : float, default 0.7
+        Option ``false_alarm_weight``: mass on {clutter} of such a view
+        (:func:`false_alarm_view_mass`), in [0, 1). 0.5-0.7 raised the fused clutter
+        rejection without costing mines on the demo survey (``docs/calibration.md``).
+    """
+
+    name: ClassVar[str] = "false_alarms"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType({"false_alarm_weight": "weight"})
+    weight: float = 0.7
+
+    def __post_init__(self) -> None:
+        false_alarm_view_mass(self.weight)
+
+    def view_mass(self, contact: Contact) -> np.ndarray | None:
+        return None if contact.false_alarm is None else false_alarm_view_mass(self.weight)
+
+
+@dataclass(frozen=True)
+class GeometryAccuracy(EvidenceSource):
+    """Discounting of every classified view by the accuracy of views at its geometry.
+
+    Attributes
+    ----------
+    table : (knots, accuracies) or None, default None
+        Option ``view_accuracy``: the table of :func:`geometry_reliability` (e.g.
+        :data:`VIEW_ACCURACY_BY_COT`), on top of ``discounting``; None for none (its
+        gain on the calibration surveys was below what they resolve).
+    """
+
+    name: ClassVar[str] = "view_accuracy"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType({"view_accuracy": "table"})
+    table: tuple[Sequence[float], Sequence[float]] | None = None
+
+    def __post_init__(self) -> None:
+        if self.table is not None:
+            _check_accuracy(self.table, 3)
+
+    def record(self) -> dict[str, Any]:
+        return {"view_accuracy": None if self.table is None else [list(v) for v in self.table]}
+
+    def view_reliability(self, contacts: Sequence[Contact]) -> np.ndarray | None:
+        if self.table is None:
+            return None
+        return np.array(
+            [1.0 if c.mass is None else geometry_reliability(c, self.table) for c in contacts]
+        )
+
+
+@dataclass(frozen=True)
+class Truncation(EvidenceSource):
+    """Mine-class discount of views that saw a truncated shadow (:func:`truncation_reliability`).
+
+    Attributes
+    ----------
+    ramp : (float, float) or None, default (0.4, 0.7)
+        Option ``truncation_ramp``: height ratios of the ramp; None for no discount.
+    floor : float, default 0.2
+        Option ``truncation_floor``: reliability at or below the ramp's start.
+    """
+
+    name: ClassVar[str] = "truncation"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType(
+        {"truncation_ramp": "ramp", "truncation_floor": "floor"}
+    )
+    ramp: tuple[float, float] | None = (0.4, 0.7)
+    floor: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.ramp is not None:
+            truncation_reliability([], ramp=self.ramp, floor=self.floor)
+
+    def record(self) -> dict[str, Any]:
+        ramp = None if self.ramp is None else list(self.ramp)
+        return {"truncation_ramp": ramp, "truncation_floor": self.floor}
+
+    def class_reliability(self, contacts: Sequence[Contact]) -> np.ndarray | None:
+        if self.ramp is None:
+            return None
+        return truncation_reliability(contacts, ramp=self.ramp, floor=self.floor)
+
+
+@dataclass(frozen=True)
+class Nadir(EvidenceSource):
+    """Views nearer nadir than ``cot`` say mine or clutter, not which mine.
+
+    Attributes
+    ----------
+    cot : float or None, default 1.0
+        Option ``nadir_cot``: a classified view with ``ground_range / altitude < cot``
+        (grazing steeper than 45 degrees at 1.0) gets mine-class reliability 0
+        (:func:`discount_mine_class`): there a mine's shadow is a few pixels that most
+        shapes fit. None for no such discount.
+    """
+
+    name: ClassVar[str] = "nadir"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType({"nadir_cot": "cot"})
+    cot: float | None = 1.0
+
+    def __post_init__(self) -> None:
+        if self.cot is not None and not self.cot > 0:
+            msg = f"nadir_cot must be positive or None, got {self.cot!r}"
+            raise FusionError(msg)
+
+    def class_reliability(self, contacts: Sequence[Contact]) -> np.ndarray | None:
+        if self.cot is None:
+            return None
+        cot = np.array([np.inf if c.mass is None else _cot_grazing(c) for c in contacts])
+        return np.where(cot < self.cot, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class MissedViews(EvidenceSource):
+    """Legs that covered a target without a view of it (:func:`missed_view_mass`).
+
+    Used when :func:`fuse_targets` is given ``covering_legs``. Off by default in the
+    pipeline (``[fuse] missed_views``): it trades mines for false alarms until the
+    per-view detection rate is higher (``docs/calibration.md``).
+
+    Attributes
+    ----------
+    p_detect : float, default 0.5
+        Probability that a leg covering a mine yields a classified contact of it, in [0, 1).
+    """
+
+    name: ClassVar[str] = "missed_views"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType({"p_detect": "p_detect"})
+    p_detect: float = 0.5
+
+    def __post_init__(self) -> None:
+        missed_view_mass(self.p_detect)
+
+    def target_mass(self, target: TargetViews) -> np.ndarray | None:
+        if not target.missed_legs:
+            return None
+        return np.tile(missed_view_mass(self.p_detect), (len(target.missed_legs), 1))
+
+
+@dataclass(frozen=True)
+class LowHeight(EvidenceSource):
+    """A target lower than any plausible ground mine is clutter (:func:`low_height_mass`).
+
+    Attributes
+    ----------
+    min_height_m : float or None, default 0.3
+        Option ``min_height_m``; None for no such evidence.
+    ramp_m : float, default 0.05
+        Option ``height_ramp_m``.
+    weight : float, default 0.999
+        Option ``height_weight``.
+    """
+
+    name: ClassVar[str] = "low_height"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType(
+        {"min_height_m": "min_height_m", "height_ramp_m": "ramp_m", "height_weight": "weight"}
+    )
+    min_height_m: float | None = 0.3
+    ramp_m: float = 0.05
+    weight: float = 0.999
+
+    def __post_init__(self) -> None:
+        if self.min_height_m is not None:
+            self._mass(np.nan)
+
+    def _mass(self, height_m: float) -> np.ndarray:
+        return low_height_mass(
+            height_m, min_height_m=self.min_height_m, ramp_m=self.ramp_m, weight=self.weight
+        )
+
+    def target_mass(self, target: TargetViews) -> np.ndarray | None:
+        if self.min_height_m is None:
+            return None
+        mass = self._mass(target.visible_height_m)
+        # vacuous evidence would only add rounding
+        return mass if mass[evidence.THETA] < 1.0 else None
+
+
+@dataclass(frozen=True)
+class Consistency(EvidenceSource):
+    """Agreement of a target's per-view parameters (:func:`consistency_mass`).
+
+    Attributes
+    ----------
+    checks : sequence of {"cylinder", "sphere"}, default ()
+        Option ``consistency``; empty for none (its gain on the calibration surveys was
+        below what they resolve).
+    sigma : mapping or None, default None
+        Option ``consistency_sigma``: the spreads (default :data:`CONSISTENCY_SIGMA`).
+    """
+
+    name: ClassVar[str] = "consistency"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType(
+        {"consistency": "checks", "consistency_sigma": "sigma"}
+    )
+    checks: Sequence[str] = ()
+    sigma: Mapping[str, tuple[float, float]] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "checks", tuple(self.checks))
+        _check_consistency_options(self.checks, self.sigma)
+
+    def record(self) -> dict[str, Any]:
+        table = CONSISTENCY_SIGMA if self.sigma is None else self.sigma
+        return {
+            "consistency": list(self.checks),
+            "consistency_sigma": {k: [float(v) for v in pair] for k, pair in table.items()},
+        }
+
+    def target_mass(self, target: TargetViews) -> np.ndarray | None:
+        if not self.checks:
+            return None
+        mass = consistency_mass(
+            target.contacts, target.view_decisions, checks=self.checks, sigma=self.sigma
+        )
+        return mass if mass[evidence.THETA] < 1.0 else None
+
+
+@dataclass(frozen=True)
+class JointFits(EvidenceSource):
+    """One shape, one set of dimensions and one axis for all of a target's views.
+
+    Each target whose views' fused decision is sphere or cone and that has two or more
+    views to fit (:func:`mlo.joint.joint_views`) among those whose say on which mine is
+    trusted fully (mine-class reliability 1), from headings at least ``min_span_deg``
+    apart as axes, is fitted once more (:func:`mlo.joint.joint_fits`): evidence for the
+    cylinder (:func:`joint_cylinder_mass`) and, with ``round_weight``, between sphere and
+    cone (:func:`joint_round_mass`). Targets decided cylinder or clutter are not fitted
+    (``info["joint_fit"]`` says why, the run summary counts them). When the decision is
+    then cylinder, the target's parameters are the joint fit's. Both on by default: they
+    set right more mines than they set wrong on the calibration and benchmark surveys
+    (``docs/calibration.md``).
+
+    Attributes
+    ----------
+    weight : float or None, default 0.9
+        Option ``joint_weight``: weight of the cylinder evidence; None for no joint fits.
+    ramp_m : (float, float), default :data:`JOINT_RAMP_M`
+        Option ``joint_ramp_m``: its margin ramp.
+    min_span_deg : float, default 30.0
+        Option ``joint_min_span_deg``, in [0, 90].
+    round_weight : float or None, default 0.9
+        Option ``joint_round_weight``: weight of the sphere-against-cone evidence; None
+        for none (the cylinder evidence alone).
+    """
+
+    name: ClassVar[str] = "joint_fit"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType(
+        {
+            "joint_weight": "weight",
+            "joint_ramp_m": "ramp_m",
+            "joint_min_span_deg": "min_span_deg",
+            "joint_round_weight": "round_weight",
+        }
+    )
+    weight: float | None = 0.9
+    ramp_m: tuple[float, float] = JOINT_RAMP_M
+    min_span_deg: float = 30.0
+    round_weight: float | None = 0.9
+
+    def __post_init__(self) -> None:
+        if self.weight is not None:
+            _check_joint_options(self.weight, self.ramp_m, self.min_span_deg)
+            if self.round_weight is not None:
+                _check_joint_options(self.round_weight, JOINT_ROUND_RAMP_M)
+
+    def record(self) -> dict[str, Any]:
+        return {**super().record(), "joint_ramp_m": list(self.ramp_m)}
+
+    def request(self, target: TargetViews, decision: str) -> tuple[dict[str, Any] | None, Any]:
+        if self.weight is None:
+            return {"skipped": "off"}, None
+        why, text, to_fit = _joint_request(
+            target.contacts, decision, target.class_reliability, min_span_deg=self.min_span_deg
+        )
+        return ({"skipped": text, "why": why}, None) if why else ({}, to_fit)
+
+    work = staticmethod(_guarded_joint_fits)
+
+    def result(self, outcome: Any) -> tuple[dict[str, Any], np.ndarray | None, dict[str, Any]]:
+        if isinstance(outcome, str):  # the fit failed: no evidence
+            return {"error": outcome, "why": "failed"}, None, {}
+        info, mass, params = _joint_result(
+            outcome, weight=float(self.weight), ramp_m=self.ramp_m, round_weight=self.round_weight
+        )
+        return info, mass, {"cylinder": params}
+
+
+#: The evidence sources of fusion, name -> class, in the order :func:`fuse_targets`
+#: applies them. A new source is one class here plus its options as ``[fuse]`` keys
+#: (:class:`pipeline.config.FuseConfig`).
+EVIDENCE_SOURCES: Mapping[str, type[EvidenceSource]] = MappingProxyType(
+    {
+        cls.name: cls
+        for cls in (
+            ViewDiscount,
+            FalseAlarmViews,
+            GeometryAccuracy,
+            Truncation,
+            Nadir,
+            MissedViews,
+            LowHeight,
+            Consistency,
+            JointFits,
+        )
+    }
+)
+
+
+def evidence_sources(**options: Any) -> tuple[EvidenceSource, ...]:
+    """One source of each class of :data:`EVIDENCE_SOURCES`, from option values.
+
+    Parameters
+    ----------
+    **options
+        Option name -> value (the ``options`` of the source classes, e.g.
+        ``nadir_cot=None``); an absent option keeps the source's default.
+
+    Returns
+    -------
+    tuple of EvidenceSource
+        In the order of :data:`EVIDENCE_SOURCES`.
 
     Raises
     ------
     FusionError
-        On the first bad option: an unknown rule or discounting (the valid ones
-        listed) or a value out of its documented range.
+        On an unknown option (the valid ones listed) or a bad value (from the source
+        that checks it).
+    """
+    valid = [key for cls in EVIDENCE_SOURCES.values() for key in cls.options]
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        msg = f"unknown fusion option(s) {unknown}; valid: {valid}"
+        raise FusionError(msg)
+    return tuple(
+        cls(**{attr: options[key] for key, attr in cls.options.items() if key in options})
+        for cls in EVIDENCE_SOURCES.values()
+    )
+
+
+# ---------------------------------------------------------------------- fusion
+
+
+def validate_fuse_options(*, rule: str = "dempster", **options: Any) -> None:
+    """Check a combination rule and evidence-source options (:func:`evidence_sources`).
+
+    Raises
+    ------
+    FusionError
+        On the first bad option: an unknown rule, option or discounting (the valid
+        ones listed) or a value out of its documented range.
     """
     if rule not in evidence.RULES:
         msg = f"unknown combination rule {rule!r}; valid: {list(evidence.RULES)}"
         raise FusionError(msg)
-    if discounting is not None and not callable(discounting) and discounting not in DISCOUNTING:
-        msg = (
-            f"unknown discounting {discounting!r}; valid: None, {sorted(DISCOUNTING)} or a callable"
-        )
-        raise FusionError(msg)
-    if not 0.0 <= alpha_min <= 1.0:
-        msg = f"alpha_min must be in [0, 1], got {alpha_min!r}"
-        raise FusionError(msg)
-    missed_view_mass(p_detect)
-    false_alarm_view_mass(false_alarm_weight)
-    if min_height_m is not None:
-        low_height_mass(
-            np.nan, min_height_m=min_height_m, ramp_m=height_ramp_m, weight=height_weight
-        )
-    if truncation_ramp is not None:
-        truncation_reliability([], ramp=truncation_ramp, floor=truncation_floor)
-    if joint_weight is not None:
-        _check_joint_options(joint_weight, joint_ramp_m, joint_min_span_deg)
-        if joint_round_weight is not None:
-            _check_joint_options(joint_round_weight, JOINT_ROUND_RAMP_M)
-    if nadir_cot is not None and not nadir_cot > 0:
-        msg = f"nadir_cot must be positive or None, got {nadir_cot!r}"
-        raise FusionError(msg)
+    evidence_sources(**options)
 
 
-def fuse_targets(
-    contacts: Sequence[Contact],
-    labels: Any,
-    x: Any,
-    y: Any,
-    *,
-    rule: str = "dempster",
-    discounting: str | Callable[[Contact], float] | None = "grazing",
-    alpha_min: float = 0.5,
-    view_sigma_m: float = 1.6,
-    covering_legs: Callable[[np.ndarray, np.ndarray], list[set[str]]] | None = None,
-    p_detect: float = 0.5,
-    false_alarm_weight: float = 0.7,
-    min_height_m: float | None = 0.3,
-    height_ramp_m: float = 0.05,
-    height_weight: float = 0.999,
-    view_accuracy: tuple[Sequence[float], Sequence[float]] | None = None,
-    truncation_ramp: tuple[float, float] | None = (0.4, 0.7),
-    truncation_floor: float = 0.2,
-    consistency: Sequence[str] = (),
-    consistency_sigma: Mapping[str, tuple[float, float]] | None = None,
-    nadir_cot: float | None = 1.0,
-    joint_weight: float | None = 0.9,
-    joint_ramp_m: tuple[float, float] = JOINT_RAMP_M,
-    joint_min_span_deg: float = 30.0,
-    joint_round_weight: float | None = 0.9,
-    joint_map: Callable[[Callable[[Any], Any], list[Any]], list[Any]] | None = None,
-) -> list[Target]:
-    """Fuse each labelled group of views into a :class:`Target`.
-
-    Parameters
-    ----------
-    contacts : sequence of Contact, length n
-        Georeferenced views (``lat``/``lon`` finite), classified (``mass`` set)
-        or flagged as false alarms by extraction (see ``false_alarm_weight``).
-    labels : array_like of int, shape (n,)
-        Target label of each view (from :func:`pipeline.associate.associate`).
-    x, y : array_like, shape (n,)
-        Projected positions of the views, metres.
-    rule : {"dempster", "yager", "dubois_prade"}, default "dempster"
-        Combination rule (:func:`mlo.evidence.combine_many`).
-    discounting : {"range", "grazing", "fit"}, callable or None, default "grazing"
-        Per-view reliability discounting (see :func:`view_reliability`). The
-        default, with ``nadir_cot`` 1.0, was measured against no discounting and
-        ``nadir_cot`` 0.5 (the former defaults) on simulated surveys, each object's
-        fused decision paired across the two: on calibration surveys 101-112 mines
-        of the correct class 130 -> 137 of 156 (7 right that were wrong, none
-        wrong that was right), clutter rejection 68 -> 68 of 132, false mine calls
-        36.7 -> 27.0 per km2; on the 5 surveys of ``python -m benchmarks pipeline``,
-        which the choice did not see, 52 -> 53 of 65 (2 right, 1 wrong), clutter
-        25 -> 24 of 55. Pooled: 9 against 1 (sign test p = 0.02). Each alone on
-        the calibration surveys: 5 against 1 (grazing), 3 against 0 (nadir_cot
-        1.0); ``nadir_cot`` 1.5 with grazing gave the same decisions as 1.0.
-    alpha_min : float, default 0.5
-        Floor of the named reliabilities.
-    view_sigma_m : float, default 1.6
-        Prior per-axis position error of one view (see :func:`fuse_position`).
-    covering_legs : callable or None, default None
-        ``covering_legs(x, y) -> list of set of leg ids`` (e.g. from
-        :func:`swath_coverage`): the legs whose swath covered each fused
-        position. Every covering leg with no view in the target adds the
-        missed-view evidence :func:`missed_view_mass` (``p_detect``) before the
-        combination. None: no missed-view evidence.
-    p_detect : float, default 0.5
-        Probability that a leg covering a mine yields a classified contact of it.
-        Measured trade-off on the outputs of the built-in ``mlo demo`` survey
-        (re-fused from its contacts.nc, legs covering 8-46 m): without missed
-        views 1787 false mine calls per km2, clutter rejection 0.00, mines of
-        the correct class 0.909; with p_detect 0.5: 836, 0.36, 0.727; with 0.8:
-        116, 0.45, 0.636. Off by default: it trades mines for false alarms
-        until the per-view detection rate is higher.
-
-    false_alarm_weight : float, default 0.7
-        Views that extraction flagged as false alarms and that were not
-        classified (``false_alarm`` set, ``mass`` None) count as the evidence
-        :func:`false_alarm_view_mass` with this weight on {clutter}. Measured on
-        the outputs of the built-in ``mlo demo`` survey (re-associated and
-        re-fused from its contacts.nc): fusing the 81 flagged views with weight
-        0.5-0.7 raises the fused clutter rejection from 0.00 to 0.385 and
-        mine/not-mine from 0.50 to 0.67, mines of the correct class unchanged
-        at 0.909 (0.9 costs one mine: 0.818).
-    min_height_m, height_ramp_m, height_weight
-        Visible-height evidence (:func:`low_height_mass`); ``min_height_m``
-        None for none.
-    view_accuracy : (knots, accuracies) or None, default None
-        Discount every classified view by :func:`geometry_reliability` of this
-        table (e.g. :data:`VIEW_ACCURACY_BY_COT`), on top of ``discounting``;
-        None for none.
-    truncation_ramp : (float, float) or None, default (0.4, 0.7)
-        Discount what every classified view says about the mine class
-        (:func:`discount_mine_class`) by :func:`truncation_reliability` (its
-        shadow height against its target's) with this ramp; None for none.
-    truncation_floor : float, default 0.2
-        Reliability of a view whose height ratio is at or below the ramp's start.
-    consistency : sequence of {"cylinder", "sphere"}, default ()
-        Cross-view parameter agreement checks (:func:`consistency_mass`) for
-        each target; empty for none.
-    consistency_sigma : mapping or None, default None
-        Their spreads (default :data:`CONSISTENCY_SIGMA`).
-
-        Measured on calibration surveys 101-108 (re-fused from their views;
-        mean over the 8 surveys of mines of the correct class / mine-not-mine /
-        clutter rejection): none of the three 0.788 / 0.781 / 0.591;
-        ``truncation_ramp`` 0.808 / 0.781 / 0.591 (the default);
-        ``view_accuracy=VIEW_ACCURACY_BY_COT`` 0.798 / 0.771 / 0.591;
-        ``consistency=("sphere",)`` with either discounting 0.817, mine-not-mine
-        unchanged by it; ``("sphere", "cylinder")`` with the truncation discount
-        0.808 / 0.781. Of these only the truncation discount is on by default (the
-        grazing discount and ``nadir_cot`` 1.0, measured later, are too): the other
-        gains are one target in 104 mines, below what these surveys can resolve.
-    nadir_cot : float or None, default 1.0
-        A classified view nearer nadir than this, ``ground_range / altitude <
-        nadir_cot`` (grazing steeper than 45 degrees at 1.0), says nothing about which
-        mine it saw (:func:`discount_mine_class` with reliability 0), only mine or
-        clutter: there a 0.5 m object's shadow is at most about half a metre, a few pixels
-        that most shapes fit (views at ground ranges under 8 m, about the altitude,
-        chose the right class for 40 % of the mines of calibration surveys 101-112,
-        against 75 % at 8-15 m and 85 % at 15-35 m). The former default 0.5 was
-        the nadir gap of ``benchmarks.detect``; on calibration surveys 101-106 it
-        raised mines of the correct class from 0.769 to 0.795 over no such discount,
-        false mine calls 34.6 -> 27.0 per km2. 1.0 (ground range under the
-        altitude), with the grazing discount: see ``discounting``. None for no such
-        discount.
-    joint_weight : float or None, default 0.9
-        Joint-fit evidence (:func:`joint_cylinder_mass` with this weight and
-        ``joint_ramp_m``) for each target whose views' fused decision is sphere or
-        cone and that has two or more views to fit (:func:`mlo.joint.joint_views`)
-        among those whose say on which mine is trusted fully (truncation and nadir
-        reliabilities 1) from headings at least ``joint_min_span_deg`` apart as
-        axes (views from opposite headings see the same aspect). Targets decided
-        cylinder or clutter are not fitted (``info["joint_fit"]`` says why, the run
-        summary counts them). When the decision is then cylinder, the target's
-        parameters are the joint fit's. None for no joint fits.
-    joint_round_weight : float or None, default 0.9
-        Weight of the same fits' sphere-against-cone evidence
-        (:func:`joint_round_mass`); None for none (the cylinder evidence alone).
-        See the module docstring for what each changed.
-    joint_map : callable or None, default None
-        ``joint_map(fn, items) -> list``, how the joint fits of all targets are
-        computed (the pipeline passes one that runs them as tasks of its dask
-        cluster); None: one after the other.
-
-    Returns
-    -------
-    list of Target
-        One per label, in label order.
-
-    Notes
-    -----
-    Fused parameters are those of the decided class, each view weighted by its
-    own belief in that class (a view that thinks the object is something else
-    says little about its dimensions as that class); when no view has positive
-    belief in it (possible after fusion of views that each only plausibly
-    support it), the views' plausibilities of that class are the weights.
-    Cost O(n) masses combined, O(n_views) per target.
-    """
-    validate_fuse_options(
-        rule=rule,
-        discounting=discounting,
-        alpha_min=alpha_min,
-        p_detect=p_detect,
-        false_alarm_weight=false_alarm_weight,
-        min_height_m=min_height_m,
-        height_ramp_m=height_ramp_m,
-        height_weight=height_weight,
-        truncation_ramp=truncation_ramp,
-        truncation_floor=truncation_floor,
-        nadir_cot=nadir_cot,
-        joint_weight=joint_weight,
-        joint_ramp_m=joint_ramp_m,
-        joint_min_span_deg=joint_min_span_deg,
-        joint_round_weight=joint_round_weight,
-    )
+def _check_views(
+    contacts: Sequence[Contact], labels: Any, x: Any, y: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``labels``, ``x`` and ``y`` as arrays, after checking them and the contacts."""
     labels = np.asarray(labels)
     xa = np.asarray(x, dtype=np.float64)
     ya = np.asarray(y, dtype=np.float64)
@@ -1252,182 +1516,296 @@ def fuse_targets(
     if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(ya))):
         msg = "x and y must be finite"
         raise FusionError(msg)
-    named = discounting is None or isinstance(discounting, str)
-    params_record = {
-        "rule": rule,
-        "discounting": discounting if named else repr(discounting),
-        "alpha_min": alpha_min,
-        "view_sigma_m": view_sigma_m,
-        "missed_views": covering_legs is not None,
-        "p_detect": p_detect,
-        "false_alarm_weight": false_alarm_weight,
-        "min_height_m": min_height_m,
-        "height_ramp_m": height_ramp_m,
-        "height_weight": height_weight,
-        "view_accuracy": None if view_accuracy is None else [list(v) for v in view_accuracy],
-        "truncation_ramp": None if truncation_ramp is None else list(truncation_ramp),
-        "nadir_cot": nadir_cot,
-        "truncation_floor": truncation_floor,
-        "joint_weight": joint_weight,
-        "joint_ramp_m": list(joint_ramp_m),
-        "joint_min_span_deg": joint_min_span_deg,
-        "joint_round_weight": joint_round_weight,
-        "consistency": list(consistency),
-        "consistency_sigma": {
-            k: [float(v) for v in pair]
-            for k, pair in (
-                CONSISTENCY_SIGMA if consistency_sigma is None else consistency_sigma
-            ).items()
-        },
-    }
-    consistency = tuple(consistency)
-    _check_consistency_options(consistency, consistency_sigma)
-    if view_accuracy is not None and n:
-        geometry_reliability(contacts[0], view_accuracy)  # validates the table before any work
-    if n == 0:
-        return []
-    fa_mass = false_alarm_view_mass(false_alarm_weight)
-    masses = np.stack(
-        [
-            fa_mass
-            if c.mass is None
-            else evidence.validate_mass(c.mass, name=f"mass of {c.contact_id}")
-            for c in contacts
-        ]
+    return labels, xa, ya
+
+
+def _view_masses(contacts: Sequence[Contact], sources: Sequence[EvidenceSource]) -> np.ndarray:
+    """Each view's mass: its own (validated), else the first :meth:`EvidenceSource.view_mass`."""
+    rows = []
+    for c in contacts:
+        if c.mass is not None:
+            rows.append(evidence.validate_mass(c.mass, name=f"mass of {c.contact_id}"))
+            continue
+        given = (m for m in (s.view_mass(c) for s in sources) if m is not None)
+        mass = next(given, None)
+        if mass is None:
+            msg = f"contact {c.contact_id} has no mass function and no evidence source gives one"
+            raise FusionError(msg)
+        rows.append(mass)
+    return np.stack(rows)
+
+
+def _product(n: int, factors: Iterable[np.ndarray | None]) -> np.ndarray:
+    """The product of ``n`` ones and every factor that is not None, in order."""
+    out = np.ones(n)
+    for f in factors:
+        if f is not None:
+            out = out * f
+    return out
+
+
+def _missed_legs(
+    covering_legs: Callable[[np.ndarray, np.ndarray], list[set[str]]] | None,
+    positions: Sequence[tuple[float, ...]],
+    groups: Sequence[Sequence[Contact]],
+) -> list[list[str]]:
+    """Per target, the covering legs without a view of it (sorted; empty without coverage)."""
+    if covering_legs is None:
+        return [[] for _ in groups]
+    covered = covering_legs(
+        np.array([p[0] for p in positions]), np.array([p[1] for p in positions])
     )
-    reliab = np.array([view_reliability(c, discounting, alpha_min=alpha_min) for c in contacts])
-    if view_accuracy is not None:
-        reliab = reliab * np.array(
-            [1.0 if c.mass is None else geometry_reliability(c, view_accuracy) for c in contacts]
-        )
+    return [
+        sorted(set(legs) - {c.leg_id for c in g}) for legs, g in zip(covered, groups, strict=True)
+    ]
+
+
+def _positions(
+    contacts: Sequence[Contact],
+    x: np.ndarray,
+    y: np.ndarray,
+    members: Sequence[np.ndarray],
+    view_sigma_m: float,
+) -> list[tuple[float, float, float, float, float]]:
+    """:func:`fuse_position` of each target (``members``: its views' indices)."""
+    lat = np.array([c.lat for c in contacts], dtype=np.float64)
+    lon = np.array([c.lon for c in contacts], dtype=np.float64)
+    return [
+        fuse_position(x[idx], y[idx], lat[idx], lon[idx], view_sigma_m=view_sigma_m)
+        for idx in members
+    ]
+
+
+class _Combined(NamedTuple):
+    """One target's evidence combined: rows, mass, conflict, decision, what sources report."""
+
+    rows: np.ndarray
+    mass: np.ndarray
+    conflict: float
+    decision: str
+    reports: dict[str, Any]
+
+
+def _combine(target: TargetViews, sources: Sequence[EvidenceSource], rule: str) -> _Combined:
+    """The target's views and the sources' evidence about it, combined (pass 1)."""
+    rows = [target.masses]
+    reports: dict[str, Any] = {}
+    for s in sources:
+        mass = s.target_mass(target)
+        if mass is not None:
+            rows.append(np.atleast_2d(mass))
+            report = s.report(mass)
+            if report is not None:
+                reports[s.name] = report
+    rows = np.concatenate(rows)
+    mass, conflict = evidence.combine_many(rows, rule=rule)
+    return _Combined(rows, mass, float(conflict), str(evidence.decide(mass)), reports)
+
+
+def _deferred(
+    targets: Sequence[TargetViews],
+    combined: Sequence[_Combined],
+    sources: Sequence[EvidenceSource],
+    joint_map: Callable[[Callable[[Any], Any], list[Any]], list[Any]] | None,
+) -> list[tuple[dict[str, Any], list[np.ndarray], dict[str, Any]]]:
+    """Per target, the sources' costly evidence: ``(records, masses, parameters by class)``.
+
+    Every source's work for all targets at once (``joint_map`` may run it in parallel).
+    """
+    out: list[tuple[dict[str, Any], list[np.ndarray], dict[str, Any]]] = [
+        ({}, [], {}) for _ in targets
+    ]
+    for s in sources:
+        todo = []
+        for t, (target, comb) in enumerate(zip(targets, combined, strict=True)):
+            record, item = s.request(target, comb.decision)
+            if record is not None:
+                out[t][0][s.name] = record
+            if item is not None:
+                todo.append((t, item))
+        if not todo:
+            continue
+        outcomes = (joint_map or _serial_map)(s.work, [item for _, item in todo])
+        for (t, _), outcome in zip(todo, outcomes, strict=True):
+            record, mass, params = s.result(outcome)
+            out[t][0][s.name] = record
+            if mass is not None:
+                out[t][1].append(mass)
+            out[t][2].update(params)
+    return out
+
+
+def fuse_targets(
+    contacts: Sequence[Contact],
+    labels: Any,
+    x: Any,
+    y: Any,
+    *,
+    sources: Sequence[EvidenceSource] | None = None,
+    rule: str = "dempster",
+    view_sigma_m: float = 1.6,
+    covering_legs: Callable[[np.ndarray, np.ndarray], list[set[str]]] | None = None,
+    joint_map: Callable[[Callable[[Any], Any], list[Any]], list[Any]] | None = None,
+) -> list[Target]:
+    """Fuse each labelled group of views into a :class:`Target`.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact, length n
+        Georeferenced views (``lat``/``lon`` finite), classified (``mass`` set)
+        or flagged as false alarms by extraction (see :class:`FalseAlarmViews`).
+    labels : array_like of int, shape (n,)
+        Target label of each view (from :func:`pipeline.associate.associate`).
+    x, y : array_like, shape (n,)
+        Projected positions of the views, metres.
+    sources : sequence of EvidenceSource or None, default None
+        The evidence besides the views' masses, applied in order (see
+        :class:`EvidenceSource`); None: :func:`evidence_sources` with its defaults
+        (:class:`pipeline.config.FuseConfig` makes them from ``[fuse]``).
+    rule : {"dempster", "yager", "dubois_prade"}, default "dempster"
+        Combination rule (:func:`mlo.evidence.combine_many`).
+    view_sigma_m : float, default 1.6
+        Prior per-axis position error of one view (see :func:`fuse_position`).
+    covering_legs : callable or None, default None
+        ``covering_legs(x, y) -> list of set of leg ids`` (e.g. from
+        :func:`swath_coverage`): the legs whose swath covered each fused position;
+        each one without a view of the target is a missed leg
+        (:attr:`TargetViews.missed_legs`, evidence of :class:`MissedViews`). None:
+        no missed legs.
+    joint_map : callable or None, default None
+        ``joint_map(fn, items) -> list``, how the deferred work of all targets (the
+        joint fits, :meth:`EvidenceSource.work`) is computed (the pipeline passes one
+        that runs them as tasks of its dask cluster); None: one after the other.
+
+    Returns
+    -------
+    list of Target
+        One per label, in label order.
+
+    Notes
+    -----
+    Fused parameters are those of the decided class (or a source's, see
+    :class:`JointFits`), each view weighted by its own belief in that class (a view
+    that thinks the object is something else says little about its dimensions as
+    that class); when no view has positive belief in it (possible after fusion of
+    views that each only plausibly support it), the views' plausibilities of that
+    class are the weights. Cost O(n) masses combined, O(n_views) per target.
+    """
+    sources = evidence_sources() if sources is None else tuple(sources)
+    if not all(isinstance(s, EvidenceSource) for s in sources):
+        msg = f"sources must be EvidenceSource objects, got {[type(s).__name__ for s in sources]}"
+        raise FusionError(msg)
+    validate_fuse_options(rule=rule)
+    labels, xa, ya = _check_views(contacts, labels, x, y)
+    if not contacts:
+        return []
+    params_record = {"rule": rule, "view_sigma_m": view_sigma_m}
+    params_record["missed_views"] = covering_legs is not None
+    params_record.update({k: v for s in sources for k, v in s.record().items()})
+    masses = _view_masses(contacts, sources)
+    reliab = _product(len(contacts), (s.view_reliability(contacts) for s in sources))
+    masses = evidence.discount(masses, reliab)
     order = np.argsort(labels, kind="stable")
     uniq, starts = np.unique(labels[order], return_index=True)
     members = np.split(order, starts[1:])
-    masses = evidence.discount(masses, reliab)
-    class_reliab = np.ones(n)
-    if truncation_ramp is not None:
-        for idx in members:
-            class_reliab[idx] = truncation_reliability(
-                [contacts[i] for i in idx], ramp=truncation_ramp, floor=truncation_floor
-            )
-    if nadir_cot is not None:
-        cot = np.array([np.inf if c.mass is None else _cot_grazing(c) for c in contacts])
-        class_reliab = np.where(cot < nadir_cot, 0.0, class_reliab)
+    groups = [[contacts[i] for i in idx] for idx in members]
+    class_reliab = np.ones(len(contacts))
+    for idx, group in zip(members, groups, strict=True):
+        class_reliab[idx] = _product(len(idx), (s.class_reliability(group) for s in sources))
     masses = discount_mine_class(masses, class_reliab)  # the identity where reliability is 1
     view_bel = evidence.singleton_beliefs(masses)
     view_pl = evidence.singleton_plausibilities(masses)
-    lat = np.array([c.lat for c in contacts], dtype=np.float64)
-    lon = np.array([c.lon for c in contacts], dtype=np.float64)
-    positions = [
-        fuse_position(xa[idx], ya[idx], lat[idx], lon[idx], view_sigma_m=view_sigma_m)
-        for idx in members
+    positions = _positions(contacts, xa, ya, members, view_sigma_m)
+    views = [
+        TargetViews(
+            contacts=group,
+            masses=masses[idx],
+            view_decisions=[str(evidence.decide(m)) for m in masses[idx]],
+            class_reliability=class_reliab[idx],
+            visible_height_m=target_visible_height(group),
+            missed_legs=missed,
+        )
+        for idx, group, missed in zip(
+            members, groups, _missed_legs(covering_legs, positions, groups), strict=True
+        )
     ]
-    missed: list[list[str]] = [[] for _ in members]
-    if covering_legs is not None:
-        missed_mass = missed_view_mass(p_detect)
-        covered = covering_legs(
-            np.array([p[0] for p in positions]), np.array([p[1] for p in positions])
-        )
-        for j, idx in enumerate(members):
-            seen = {contacts[i].leg_id for i in idx}
-            missed[j] = sorted(set(covered[j]) - seen)
-
-    # Pass 1: each target's views combined; which targets get a joint fit.
-    combined: list[_Combined] = []
-    for idx, missed_legs in zip(members, missed, strict=True):
-        group = [contacts[i] for i in idx]
-        views = masses[idx]
-        if missed_legs:
-            views = np.concatenate([views, np.tile(missed_mass, (len(missed_legs), 1))])
-        height = target_visible_height(group)
-        if min_height_m is not None:
-            height_mass = low_height_mass(
-                height, min_height_m=min_height_m, ramp_m=height_ramp_m, weight=height_weight
-            )
-            if height_mass[evidence.THETA] < 1.0:  # vacuous evidence would only add rounding
-                views = np.concatenate([views, height_mass[None]])
-        view_decisions = [str(evidence.decide(m)) for m in masses[idx]]
-        if consistency:
-            agreement = consistency_mass(
-                group, view_decisions, checks=consistency, sigma=consistency_sigma
-            )
-            if agreement[evidence.THETA] < 1.0:
-                views = np.concatenate([views, agreement[None]])
-        mass, conflict = evidence.combine_many(views, rule=rule)
-        decision = str(evidence.decide(mass))
-        joint: dict[str, Any] = {"skipped": "off"}
-        to_fit: list[Contact] = []
-        if joint_weight is not None:
-            why, text, to_fit = _joint_request(
-                group, decision, class_reliab[idx], min_span_deg=joint_min_span_deg
-            )
-            joint = {"skipped": text, "why": why} if why else {}
-        combined.append(
-            _Combined(group, views, mass, conflict, decision, height, view_decisions, joint, to_fit)
-        )
-    # The joint fits, the costly part, all at once (``joint_map`` may run them in parallel).
-    todo = [t for t, item in enumerate(combined) if item.to_fit]
-    fits = (joint_map or _serial_map)(_guarded_joint_fits, [combined[t].to_fit for t in todo])
-    fitted = dict(zip(todo, fits, strict=True))
-
-    # Pass 2: the targets.
+    combined = [_combine(v, sources, rule) for v in views]
+    deferred = _deferred(views, combined, sources, joint_map)
     targets = []
-    for t, (label, idx, position) in enumerate(zip(uniq, members, positions, strict=True)):
-        group, views, mass, conflict, decision, height, view_decisions, joint_info, _ = combined[t]
-        missed_legs = missed[t]
-        joint_params: dict[str, float] | None = None
-        if isinstance(fitted.get(t), str):  # the fit failed: no evidence
-            joint_info = {"error": fitted[t], "why": "failed"}
-        elif t in fitted:
-            joint_info, joint_mass, joint_params = _joint_result(
-                fitted[t],
-                weight=float(joint_weight),
-                ramp_m=joint_ramp_m,
-                round_weight=joint_round_weight,
-            )
-            if joint_mass is not None:
-                views = np.concatenate([views, joint_mass[None]])
-                mass, conflict = evidence.combine_many(views, rule=rule)
-                decision = str(evidence.decide(mass))
-        bel = evidence.singleton_beliefs(mass)
-        pl = evidence.singleton_plausibilities(mass)
-        fx, fy, flat, flon, sigma = position
-        params: dict[str, float] = {}
-        weights = np.zeros(len(idx))
-        if decision == "cylinder" and joint_params is not None:
-            params = joint_params
-        elif decision in CLASSES:
-            k = evidence.FRAME.index(decision)
-            w = view_bel[idx, k]
-            if not np.any(w > 0):
-                w = view_pl[idx, k]
-            params, weights = fuse_parameters(group, decision, w)
-        target = Target(
-            target_id=f"T{int(label) + 1:04d}",
-            contact_ids=[c.contact_id for c in group],
-            legs=[c.leg_id for c in group],
-            mass=mass,
-            beliefs=dict(zip(evidence.FRAME, map(float, bel), strict=True)),
-            plausibilities=dict(zip(evidence.FRAME, map(float, pl), strict=True)),
-            decision=decision,
-            conflict=float(conflict),
-            x=fx,
-            y=fy,
-            lat=flat,
-            lon=flon,
-            position_sigma_m=sigma,
-            params=params,
-            rule=rule,
-            info={
-                "reliability": reliab[idx].tolist(),
-                "class_reliability": class_reliab[idx].tolist(),
-                "param_weights": weights.tolist(),
-                "view_decisions": view_decisions,
-                "missed_legs": missed_legs,
-                "visible_height_m": height,
-                "joint_fit": joint_info,
-            },
-        )
+    for label, idx, position, view, comb, (records, extra, by_class) in zip(
+        uniq, members, positions, views, combined, deferred, strict=True
+    ):
+        if extra:
+            rows = np.concatenate([comb.rows, *(m[None] for m in extra)])
+            mass, conflict = evidence.combine_many(rows, rule=rule)
+            comb = comb._replace(mass=mass, conflict=conflict, decision=str(evidence.decide(mass)))
+        belief_and_pl = (view_bel[idx], view_pl[idx])
+        params, weights = _target_parameters(view, comb.decision, by_class, belief_and_pl)
+        info = {
+            "reliability": reliab[idx].tolist(),
+            "class_reliability": view.class_reliability.tolist(),
+            "param_weights": weights.tolist(),
+            "view_decisions": view.view_decisions,
+            "missed_legs": view.missed_legs,
+            "visible_height_m": view.visible_height_m,
+            **records,
+        }
+        if comb.reports:
+            info["evidence"] = comb.reports
+        target = _make_target(f"T{int(label) + 1:04d}", view, comb, position, params, rule, info)
         target.provenance.append(provenance_record("fuse", params_record))
         targets.append(target)
     return targets
+
+
+def _target_parameters(
+    target: TargetViews,
+    decision: str,
+    by_class: Mapping[str, dict[str, float]],
+    belief_and_pl: tuple[np.ndarray, np.ndarray],
+) -> tuple[dict[str, float], np.ndarray]:
+    """The decided class's parameters (a source's, else the views' fused) and view weights.
+
+    ``belief_and_pl``: the views' singleton beliefs and plausibilities, shape (k, 4).
+    """
+    if decision in by_class:
+        return by_class[decision], np.zeros(len(target.contacts))
+    if decision not in CLASSES:
+        return {}, np.zeros(len(target.contacts))
+    k = evidence.FRAME.index(decision)
+    w = belief_and_pl[0][:, k]
+    if not np.any(w > 0):
+        w = belief_and_pl[1][:, k]
+    return fuse_parameters(target.contacts, decision, w)
+
+
+def _make_target(
+    target_id: str,
+    view: TargetViews,
+    comb: _Combined,
+    position: tuple[float, float, float, float, float],
+    params: dict[str, float],
+    rule: str,
+    info: dict[str, Any],
+) -> Target:
+    bel = evidence.singleton_beliefs(comb.mass)
+    pl = evidence.singleton_plausibilities(comb.mass)
+    fx, fy, flat, flon, sigma = position
+    return Target(
+        target_id=target_id,
+        contact_ids=[c.contact_id for c in view.contacts],
+        legs=[c.leg_id for c in view.contacts],
+        mass=comb.mass,
+        beliefs=dict(zip(evidence.FRAME, map(float, bel), strict=True)),
+        plausibilities=dict(zip(evidence.FRAME, map(float, pl), strict=True)),
+        decision=comb.decision,
+        conflict=float(comb.conflict),
+        x=fx,
+        y=fy,
+        lat=flat,
+        lon=flon,
+        position_sigma_m=sigma,
+        params=params,
+        rule=rule,
+        info=info,
+    )

@@ -10,7 +10,9 @@
     :func:`pipeline.fuse.fuse_targets`), ``joint_cylinder_margin_m`` and
     ``joint_round_margin_m`` (the joint fits' margins, :func:`pipeline.fuse.joint_cylinder_mass`
     and :func:`pipeline.fuse.joint_round_mass`; empty when not fitted), ``legs`` and
-    ``contact_ids`` (``;``-separated).
+    ``contact_ids`` (``;``-separated), then ``evidence_<name>`` for each evidence source
+    that reports something of some target (:meth:`pipeline.fuse.EvidenceSource.report`;
+    none by default).
 ``contacts.csv``
     One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
     then ``pl_*``, ``side, ping, ground_range_m, object_ground_range_m, false_alarm``,
@@ -70,6 +72,7 @@ import xarray as xr
 from mlo.atomic import move_into_place
 from mlo.contact import CLASSES, FACTORS, Contact
 from mlo.errors import MLOError
+from mlo.evidence import FRAME, decide, singleton_beliefs, singleton_plausibilities
 from mlo.provenance import jsonable
 
 __all__ = [
@@ -87,10 +90,6 @@ __all__ = [
     "targets_table",
     "write_outputs",
 ]
-
-#: The frame of discernment, in bitmask order (bit i = FRAME[i]); see mlo.evidence.
-FRAME: tuple[str, ...] = (*CLASSES, "clutter")
-_SINGLETONS = {name: 1 << i for i, name in enumerate(FRAME)}
 
 #: Colour of each decision on the survey picture.
 DECISION_COLOURS: dict[str, str] = {
@@ -259,12 +258,7 @@ class RunSummary:
 
 def _evidence(mass: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
     """Beliefs and plausibilities of the singletons, and the decision, of one mass."""
-    from mlo.evidence import belief, decide, plausibility
-
-    bel = belief(mass)
-    pl = plausibility(mass)
-    idx = [_SINGLETONS[c] for c in FRAME]
-    return bel[idx], pl[idx], decide(mass)
+    return singleton_beliefs(mass), singleton_plausibilities(mass), decide(mass)
 
 
 def _target_of(targets: Iterable[Any]) -> dict[str, str]:
@@ -301,6 +295,8 @@ def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
         row["joint_round_margin_m"] = float(joint.get("round_margin_m", np.nan))
         row["legs"] = ";".join(t.legs)
         row["contact_ids"] = ";".join(t.contact_ids)
+        reported = (getattr(t, "info", None) or {}).get("evidence", {})
+        row.update({f"evidence_{name}": value for name, value in reported.items()})
         rows.append(row)
     columns = [
         "target_id",
@@ -322,6 +318,8 @@ def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
         "legs",
         "contact_ids",
     ]
+    # what evidence sources report of a target (pipeline.fuse.EvidenceSource.report)
+    columns.extend(dict.fromkeys(k for row in rows for k in row if k.startswith("evidence_")))
     return pd.DataFrame(rows, columns=columns)
 
 

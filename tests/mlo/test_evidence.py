@@ -373,3 +373,16 @@ def test_memberships_give_valid_masses(wc, ws, wn, t, kappa):
     bel, pl = ev.belief(m), ev.plausibility(m)
     assert np.all(bel <= pl + TOL)
     assert abs(ev.pignistic(m).sum() - 1) < TOL
+
+
+def test_ramp_rises_falls_and_clips():
+    np.testing.assert_array_equal(ev.ramp([-1.0, 0.0, 0.25, 0.5, 2.0], 0.0, 0.5), [0, 0, 0.5, 1, 1])
+    np.testing.assert_array_equal(ev.ramp([20.0, 45.0, 70.0], 60.0, 30.0), [1.0, 0.5, 0.0])
+    assert ev.ramp(0.1, 0.0, 0.2).ndim == 0
+
+
+def test_module_examples_run():
+    import doctest
+
+    result = doctest.testmod(ev)
+    assert result.attempted >= 8 and result.failed == 0

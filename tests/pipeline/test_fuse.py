@@ -13,6 +13,7 @@ from pipeline.fuse import (
     FusionError,
     consistency_mass,
     discount_mine_class,
+    evidence_sources,
     false_alarm_view_mass,
     fuse_position,
     fuse_targets,
@@ -24,6 +25,22 @@ from pipeline.fuse import (
     truncation_reliability,
     view_reliability,
 )
+
+
+def fuse(
+    contacts, labels, x, y, *, rule="dempster", view_sigma_m=1.6, covering_legs=None, **options
+):
+    """:func:`fuse_targets` with the evidence sources of ``options`` (:func:`evidence_sources`)."""
+    return fuse_targets(
+        contacts,
+        labels,
+        x,
+        y,
+        sources=evidence_sources(**options),
+        rule=rule,
+        view_sigma_m=view_sigma_m,
+        covering_legs=covering_legs,
+    )
 
 
 def make_contact(
@@ -78,7 +95,7 @@ def make_contact(
 
 def test_single_view_target_keeps_its_mass():
     c = make_contact("a-1", "a", (0.9, 0.0, 0.0))
-    (t,) = fuse_targets([c], [0], [10.0], [20.0])
+    (t,) = fuse([c], [0], [10.0], [20.0])
     np.testing.assert_array_equal(t.mass, c.mass)
     assert t.conflict == 0.0
     assert t.decision == "cylinder"
@@ -95,7 +112,7 @@ def test_fused_mass_is_combination_of_views():
     omegas = [(0.0, 0.9, 0.0), (0.0, 0.7, 0.2), (0.3, 0.8, 0.0)]
     cs = [make_contact(f"{leg}-1", leg, w) for leg, w in zip("abc", omegas, strict=True)]
     for rule in ev.RULES:
-        (t,) = fuse_targets(cs, [0, 0, 0], [0.0, 1.0, 2.0], [0.0, 0.0, 0.0], rule=rule)
+        (t,) = fuse(cs, [0, 0, 0], [0.0, 1.0, 2.0], [0.0, 0.0, 0.0], rule=rule)
         mass, conflict = ev.combine_many([c.mass for c in cs], rule=rule)
         np.testing.assert_allclose(t.mass, mass, atol=1e-12)
         assert t.conflict == pytest.approx(conflict, abs=1e-12)
@@ -103,7 +120,7 @@ def test_fused_mass_is_combination_of_views():
         assert set(t.beliefs) == set(ev.FRAME)
         assert t.beliefs["sphere"] == pytest.approx(ev.belief(mass)[2])
         assert t.plausibilities["sphere"] == pytest.approx(ev.plausibility(mass)[2])
-    (t,) = fuse_targets(cs, [0, 0, 0], [0.0, 1.0, 2.0], [0.0, 0.0, 0.0])
+    (t,) = fuse(cs, [0, 0, 0], [0.0, 1.0, 2.0], [0.0, 0.0, 0.0])
     assert t.decision == "sphere"
     # Agreeing views: fused belief higher than any single view's.
     assert t.beliefs["sphere"] > max(ev.singleton_beliefs(c.mass)[1] for c in cs)
@@ -112,14 +129,14 @@ def test_fused_mass_is_combination_of_views():
 
 def test_second_view_resolves_sphere_cone():
     cs = [make_contact("a-1", "a", (0, 1, 1)), make_contact("b-1", "b", (0, 0.4, 0.9))]
-    (t,) = fuse_targets(cs, [0, 0], [0.0, 0.5], [0.0, 0.0])
+    (t,) = fuse(cs, [0, 0], [0.0, 0.5], [0.0, 0.0])
     assert t.decision == "cone"
     assert t.beliefs["cone"] > ev.singleton_beliefs(cs[0].mass)[2]
 
 
 def test_groups_and_ids_follow_labels():
     cs = [make_contact(f"c{i}", leg, (0.9, 0, 0)) for i, leg in enumerate("abab")]
-    targets = fuse_targets(cs, [1, 0, 0, 1], [0.0, 50.0, 51.0, 1.0], [0.0, 0.0, 0.0, 0.0])
+    targets = fuse(cs, [1, 0, 0, 1], [0.0, 50.0, 51.0, 1.0], [0.0, 0.0, 0.0, 0.0])
     assert [t.target_id for t in targets] == ["T0001", "T0002"]
     assert targets[0].contact_ids == ["c1", "c2"]
     assert targets[1].contact_ids == ["c0", "c3"]
@@ -146,7 +163,7 @@ def test_position_and_uncertainty():
 def test_parameters_weighted_by_belief_in_decided_class():
     strong = make_contact("a-1", "a", (0.95, 0, 0), params={"cylinder": {"radius_m": 0.5}})
     weak = make_contact("b-1", "b", (0.5, 0, 0), params={"cylinder": {"radius_m": 1.0}})
-    (t,) = fuse_targets([strong, weak], [0, 0], [0.0, 0.5], [0.0, 0.0])
+    (t,) = fuse([strong, weak], [0, 0], [0.0, 0.5], [0.0, 0.0])
     assert t.decision == "cylinder"
     w = np.array([ev.singleton_beliefs(strong.mass)[0], ev.singleton_beliefs(weak.mass)[0]])
     assert t.params["radius_m"] == pytest.approx(np.average([0.5, 1.0], weights=w))
@@ -161,14 +178,14 @@ def test_orientation_is_a_circular_mean_of_true_bearings():
     p2 = {"cylinder": {"radius_m": 0.3, "orientation_deg": 170.0, "length_m": 2.2}}
     a = make_contact("a-1", "a", (0.9, 0, 0), params=p1, side="starboard", heading=0.0)
     b = make_contact("b-1", "b", (0.9, 0, 0), params=p2, side="port", heading=180.0)
-    (t,) = fuse_targets([a, b], [0, 0], [0.0, 0.5], [0.0, 0.0])
+    (t,) = fuse([a, b], [0, 0], [0.0, 0.5], [0.0, 0.0])
     assert min(t.params["orientation_deg"], 180 - t.params["orientation_deg"]) < 1e-9
     assert t.params["length_m"] == pytest.approx(2.1)
 
 
 def test_clutter_target_has_no_parameters():
     cs = [make_contact("a-1", "a", (0.1, 0, 0)), make_contact("b-1", "b", (0.0, 0.05, 0))]
-    (t,) = fuse_targets(cs, [0, 0], [0.0, 0.5], [0.0, 0.0])
+    (t,) = fuse(cs, [0, 0], [0.0, 0.5], [0.0, 0.0])
     assert t.decision == "clutter"
     assert t.params == {}
 
@@ -179,7 +196,7 @@ def test_discounting_by_range():
     assert view_reliability(near, "range") == 1.0
     assert view_reliability(far, "range") == 0.5
     assert view_reliability(far, "range", alpha_min=0.2) == pytest.approx(0.2)
-    (t,) = fuse_targets(
+    (t,) = fuse(
         [near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting="range", view_accuracy=None
     )
     expected, k = ev.combine(near.mass, ev.discount(far.mass, 0.5))
@@ -195,7 +212,7 @@ def test_discounting_by_grazing_fit_and_callable():
     assert view_reliability(steep, "grazing") == pytest.approx(0.5)
     assert view_reliability(shallow, "grazing") == 1.0
     assert view_reliability(shallow, "fit") == pytest.approx(0.5 + 0.5 * 0.9)
-    (t,) = fuse_targets(
+    (t,) = fuse(
         [steep, shallow],
         [0, 0],
         [0.0, 0.5],
@@ -207,35 +224,35 @@ def test_discounting_by_grazing_fit_and_callable():
     expected, _ = ev.combine(ev.discount(steep.mass, 0.3), ev.discount(shallow.mass, 0.3))
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     with pytest.raises(FusionError, match="not in"):
-        fuse_targets([steep], [0], [0.0], [0.0], discounting=lambda c: 1.5)
+        fuse([steep], [0], [0.0], [0.0], discounting=lambda c: 1.5)
 
 
 def test_total_conflict_never_nan():
     a = make_contact("a-1", "a", mass=ev.mass_from_dict({"cylinder": 1.0}))
     b = make_contact("b-1", "b", mass=ev.mass_from_dict({"clutter": 1.0}))
-    (t,) = fuse_targets([a, b], [0, 0], [0.0, 0.5], [0.0, 0.0])
+    (t,) = fuse([a, b], [0, 0], [0.0, 0.5], [0.0, 0.0])
     assert t.conflict == 1.0
     assert np.all(np.isfinite(t.mass))
     assert abs(t.mass.sum() - 1) < 1e-12
-    (t,) = fuse_targets([a, b], [0, 0], [0.0, 0.5], [0.0, 0.0], rule="yager")
+    (t,) = fuse([a, b], [0, 0], [0.0, 0.5], [0.0, 0.0], rule="yager")
     np.testing.assert_array_equal(t.mass, ev.vacuous())
 
 
 def test_bad_input():
     c = make_contact("a-1", "a", (0.9, 0, 0))
     with pytest.raises(FusionError, match="valid"):
-        fuse_targets([c], [0], [0.0], [0.0], rule="mean")
+        fuse([c], [0], [0.0], [0.0], rule="mean")
     with pytest.raises(FusionError, match="grazing"):
-        fuse_targets([c], [0], [0.0], [0.0], discounting="angle")
+        fuse([c], [0], [0.0], [0.0], discounting="angle")
     with pytest.raises(FusionError, match="one entry per contact"):
-        fuse_targets([c], [0, 1], [0.0], [0.0])
+        fuse([c], [0, 1], [0.0], [0.0])
     c.mass = None
     with pytest.raises(FusionError, match="no mass"):
-        fuse_targets([c], [0], [0.0], [0.0])
+        fuse([c], [0], [0.0], [0.0])
     d = make_contact("b-1", "b", (0.9, 0, 0), lat=np.nan)
     with pytest.raises(FusionError, match="georeferenced"):
-        fuse_targets([d], [0], [0.0], [0.0])
-    assert fuse_targets([], [], [], []) == []
+        fuse([d], [0], [0.0], [0.0])
+    assert fuse([], [], [], []) == []
 
 
 def test_swath_coverage():
@@ -257,8 +274,8 @@ def test_missed_views_add_clutter_evidence():
     def covering(x, y):
         return [{"a", "b", "c"} for _ in np.atleast_1d(x)]
 
-    (plain,) = fuse_targets([c], [0], [0.0], [0.0])
-    (t,) = fuse_targets([c], [0], [0.0], [0.0], covering_legs=covering, p_detect=0.7)
+    (plain,) = fuse([c], [0], [0.0], [0.0])
+    (t,) = fuse([c], [0], [0.0], [0.0], covering_legs=covering, p_detect=0.7)
     assert plain.decision == "cone"
     assert t.info["missed_legs"] == ["b", "c"]
     expected, _ = ev.combine_many([c.mass, missed_view_mass(0.7), missed_view_mass(0.7)])
@@ -267,12 +284,12 @@ def test_missed_views_add_clutter_evidence():
     # Seen by every covering leg: nothing added.
     d = make_contact("b-1", "b", (0.0, 0.0, 0.8))
     e = make_contact("c-1", "c", (0.0, 0.0, 0.8))
-    (t,) = fuse_targets([c, d, e], [0, 0, 0], [0.0] * 3, [0.0] * 3, covering_legs=covering)
+    (t,) = fuse([c, d, e], [0, 0, 0], [0.0] * 3, [0.0] * 3, covering_legs=covering)
     assert t.info["missed_legs"] == []
     assert t.decision == "cone"
     np.testing.assert_allclose(missed_view_mass(0.7)[[8, 15]], [0.7, 0.3])
     with pytest.raises(FusionError, match="p_detect"):
-        fuse_targets([c], [0], [0.0], [0.0], covering_legs=covering, p_detect=1.0)
+        fuse([c], [0], [0.0], [0.0], covering_legs=covering, p_detect=1.0)
 
 
 def test_false_alarm_views_are_clutter_evidence():
@@ -281,19 +298,17 @@ def test_false_alarm_views_are_clutter_evidence():
     rejected.mass = None
     rejected.false_alarm = "shadow larger than a mine"
     rejected.fits = {}
-    (t,) = fuse_targets([mine_like, rejected], [0, 0], [0.0, 0.5], [0.0, 0.0])
+    (t,) = fuse([mine_like, rejected], [0, 0], [0.0, 0.5], [0.0, 0.0])
     expected, _ = ev.combine(mine_like.mass, false_alarm_view_mass(0.7))
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     assert t.decision == "clutter"
     assert t.info["view_decisions"] == ["cone", "clutter"]
-    (t,) = fuse_targets(
-        [mine_like, rejected], [0, 0], [0.0, 0.5], [0.0, 0.0], false_alarm_weight=0.2
-    )
+    (t,) = fuse([mine_like, rejected], [0, 0], [0.0, 0.5], [0.0, 0.0], false_alarm_weight=0.2)
     assert t.decision == "cone"
     assert t.params["radius_m"] == 0.5  # parameters from the classified view only
     assert view_reliability(rejected, "fit") == 0.5
     with pytest.raises(FusionError, match="false_alarm_weight"):
-        fuse_targets([rejected], [0], [0.0], [0.0], false_alarm_weight=1.0)
+        fuse([rejected], [0], [0.0], [0.0], false_alarm_weight=1.0)
 
 
 def _with_height(c: Contact, height_m: float) -> Contact:
@@ -330,13 +345,13 @@ def test_low_target_becomes_clutter_and_tall_one_keeps_its_class():
     low = [_with_height(make_contact(f"a{i}", f"l{i}", cone), 0.15) for i in range(3)]
     tall = [_with_height(make_contact(f"b{i}", f"l{i}", cone), 0.6) for i in range(3)]
     x = np.zeros(6)
-    t_low, t_tall = fuse_targets([*low, *tall], [0, 0, 0, 1, 1, 1], x, x)
+    t_low, t_tall = fuse([*low, *tall], [0, 0, 0, 1, 1, 1], x, x)
     assert t_low.decision == "clutter" and t_low.info["visible_height_m"] == 0.15
     assert t_tall.decision == "cone"
-    (paper,) = fuse_targets(low, [0, 0, 0], x[:3], x[:3], min_height_m=None)
+    (paper,) = fuse(low, [0, 0, 0], x[:3], x[:3], min_height_m=None)
     assert paper.decision == "cone"
     with pytest.raises(FusionError, match="height_weight"):
-        fuse_targets(low, [0, 0, 0], x[:3], x[:3], height_weight=1.5)
+        fuse(low, [0, 0, 0], x[:3], x[:3], height_weight=1.5)
 
 
 # ------------------------------------------------ geometry reliability and consistency
@@ -367,24 +382,22 @@ def test_views_are_discounted_by_their_geometry():
     far = make_contact("b-1", "b", (0, 0.9, 0), ground_range=70.0)
     alpha = geometry_reliability(far)
     table = VIEW_ACCURACY_BY_COT
-    (t,) = fuse_targets(
-        [near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting=None, view_accuracy=table
-    )
+    (t,) = fuse([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting=None, view_accuracy=table)
     expected, _ = ev.combine(near.mass, ev.discount(far.mass, alpha))
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     assert t.info["reliability"] == pytest.approx([1.0, alpha])
     # on top of a named discounting; a flagged view keeps its own evidence
     flagged = make_contact("c-1", "c", ground_range=70.0)
     flagged.mass, flagged.false_alarm = None, "shadow too long"
-    (t,) = fuse_targets(
+    (t,) = fuse(
         [far, flagged], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting="range", view_accuracy=table
     )
     assert t.info["reliability"] == pytest.approx([0.5 * alpha, 0.5])
     # off by default (the default grazing discount trusts both views fully)
-    (t,) = fuse_targets([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting=None)
+    (t,) = fuse([near, far], [0, 0], [0.0, 0.5], [0.0, 0.0], discounting=None)
     np.testing.assert_allclose(t.mass, ev.combine(near.mass, far.mass)[0], atol=1e-12)
     with pytest.raises(FusionError, match="accuracy must be"):
-        fuse_targets([near], [0], [0.0], [0.0], view_accuracy=((1.0, 0.0), (0.9, 0.9)))
+        fuse([near], [0], [0.0], [0.0], view_accuracy=((1.0, 0.0), (0.9, 0.9)))
 
 
 def _sphere_radius(contact, radius):
@@ -441,11 +454,11 @@ def test_inconsistent_sphere_fits_make_a_round_target_a_cone():
     ]
     x = np.zeros(3)
     check = ("sphere",)
-    (sphere,) = fuse_targets(agreeing, [0, 0, 0], x, x, consistency=check)
+    (sphere,) = fuse(agreeing, [0, 0, 0], x, x, consistency=check)
     assert sphere.decision == "sphere"
     assert all(ev.decide(v.mass) == "sphere" for v in views)
-    (plain,) = fuse_targets(views, [0, 0, 0], x, x)  # off by default
-    (checked,) = fuse_targets(views, [0, 0, 0], x, x, consistency=check)
+    (plain,) = fuse(views, [0, 0, 0], x, x)  # off by default
+    (checked,) = fuse(views, [0, 0, 0], x, x, consistency=check)
     assert plain.decision == "sphere"
     assert checked.decision == "cone"
     agreement = consistency_mass(views, ["sphere"] * 3)
@@ -469,7 +482,7 @@ def test_truncation_reliability_from_height_ratio():
     with pytest.raises(FusionError, match="ramp"):
         truncation_reliability(views, ramp=(0.7, 0.4))
     with pytest.raises(FusionError, match="floor"):
-        fuse_targets(views, [0] * 4, np.zeros(4), np.zeros(4), truncation_floor=1.5)
+        fuse(views, [0] * 4, np.zeros(4), np.zeros(4), truncation_floor=1.5)
 
 
 def test_truncated_far_view_no_longer_outvotes_full_ones():
@@ -480,8 +493,8 @@ def test_truncated_far_view_no_longer_outvotes_full_ones():
     cut = _with_height(make_contact("c", "lc", (0.95, 0.0, 0.0), ground_range=45.0), 0.15)
     views = [*full, cut]
     x = np.zeros(3)
-    (plain,) = fuse_targets(views, [0, 0, 0], x, x, truncation_ramp=None)
-    (t,) = fuse_targets(views, [0, 0, 0], x, x)
+    (plain,) = fuse(views, [0, 0, 0], x, x, truncation_ramp=None)
+    (t,) = fuse(views, [0, 0, 0], x, x)
     assert plain.decision == "clutter"
     assert t.decision == "sphere"
     assert t.info["class_reliability"] == pytest.approx([1.0, 1.0, 0.2])
@@ -531,8 +544,8 @@ def test_view_near_nadir_tells_mine_from_clutter_not_which_mine():
     far = make_contact("f", "lf", (0.0, 0.0, 0.6))
     steep = make_contact("n", "ln", (0.0, 0.95, 0.0), ground_range=3.0)
     x = np.zeros(2)
-    (plain,) = fuse_targets([far, steep], [0, 0], x, x, discounting=None, nadir_cot=None)
-    (t,) = fuse_targets([far, steep], [0, 0], x, x, discounting=None)
+    (plain,) = fuse([far, steep], [0, 0], x, x, discounting=None, nadir_cot=None)
+    (t,) = fuse([far, steep], [0, 0], x, x, discounting=None)
     assert plain.decision != "cone"
     assert t.decision == "cone"
     assert t.info["class_reliability"] == pytest.approx([1.0, 0.0])
@@ -540,19 +553,19 @@ def test_view_near_nadir_tells_mine_from_clutter_not_which_mine():
     np.testing.assert_allclose(t.mass, expected, atol=1e-12)
     assert t.provenance[0]["params"]["nadir_cot"] == 1.0
     with pytest.raises(FusionError, match="nadir_cot"):
-        fuse_targets([far], [0], x[:1], x[:1], nadir_cot=0.0)
+        fuse([far], [0], x[:1], x[:1], nadir_cot=0.0)
     # what the steep view says against clutter is kept
     clutter = ev.mass_from_dict({"clutter": 0.8, "Theta": 0.2})
     steep_clutter = make_contact("n2", "ln", mass=clutter, ground_range=3.0)
-    (c,) = fuse_targets([steep_clutter], [0], x[:1], x[:1], discounting=None)
+    (c,) = fuse([steep_clutter], [0], x[:1], x[:1], discounting=None)
     assert c.decision == "clutter"
     np.testing.assert_allclose(c.mass, clutter, atol=1e-12)
     # with the default grazing discount too, the steep view is half trusted
-    (d,) = fuse_targets([steep_clutter], [0], x[:1], x[:1])
+    (d,) = fuse([steep_clutter], [0], x[:1], x[:1])
     np.testing.assert_allclose(d.mass, ev.discount(clutter, 0.5), atol=1e-12)
     # a view nearer nadir than its altitude but beyond 0.5 of it, by default
     mid = make_contact("m", "lm", (0.0, 0.95, 0.0), ground_range=7.0)
-    assert fuse_targets([mid], [0], x[:1], x[:1])[0].info["class_reliability"] == [0.0]
+    assert fuse([mid], [0], x[:1], x[:1])[0].info["class_reliability"] == [0.0]
 
 
 # ----------------------------------------------------------------- joint fits
@@ -618,9 +631,9 @@ def test_joint_fit_turns_a_round_looking_target_into_a_cylinder(monkeypatch):
         _shaped(make_contact("a-1", "a", (0.5, 0.8, 0.6), heading=0.0)),
         _shaped(make_contact("b-1", "b", (0.5, 0.8, 0.6), heading=90.0)),
     ]
-    (before,) = fuse_targets(views, [0, 0], [0.0, 0.0], [0.0, 0.0], joint_weight=None)
+    (before,) = fuse(views, [0, 0], [0.0, 0.0], [0.0, 0.0], joint_weight=None)
     assert before.decision == "sphere" and before.info["joint_fit"] == {"skipped": "off"}
-    (t,) = fuse_targets(views, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    (t,) = fuse(views, [0, 0], [0.0, 0.0], [0.0, 0.0])
     assert calls == [["a-1", "b-1"]]
     assert t.decision == "cylinder"
     info = t.info["joint_fit"]
@@ -638,22 +651,22 @@ def test_joint_fit_is_skipped_where_it_cannot_tell(monkeypatch):
         _shaped(make_contact("a-1", "a", (0.5, 0.8, 0.6), heading=0.0)),
         _shaped(make_contact("b-1", "b", (0.5, 0.8, 0.6), heading=180.0)),
     ]
-    (t,) = fuse_targets(same_aspect, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    (t,) = fuse(same_aspect, [0, 0], [0.0, 0.0], [0.0, 0.0])
     assert t.decision == "sphere" and "headings span 0 deg" in t.info["joint_fit"]["skipped"]
     cylinders = [
         _shaped(make_contact("a-1", "a", (0.9, 0.3, 0.3), heading=0.0)),
         _shaped(make_contact("b-1", "b", (0.9, 0.3, 0.3), heading=90.0)),
     ]
-    (t,) = fuse_targets(cylinders, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    (t,) = fuse(cylinders, [0, 0], [0.0, 0.0], [0.0, 0.0])
     assert t.decision == "cylinder" and "decision cylinder" in t.info["joint_fit"]["skipped"]
     near = [
         _shaped(make_contact("a-1", "a", (0.5, 0.8, 0.6), heading=0.0, ground_range=5.0)),
         _shaped(make_contact("b-1", "b", (0.5, 0.8, 0.6), heading=90.0)),
     ]
-    (t,) = fuse_targets(near, [0, 0], [0.0, 0.0], [0.0, 0.0])
+    (t,) = fuse(near, [0, 0], [0.0, 0.0], [0.0, 0.0])
     assert "1 view(s) to fit" in t.info["joint_fit"]["skipped"]
     with pytest.raises(FusionError, match="heading span"):
-        fuse_targets(near, [0, 0], [0.0, 0.0], [0.0, 0.0], joint_min_span_deg=120.0)
+        fuse(near, [0, 0], [0.0, 0.0], [0.0, 0.0], joint_min_span_deg=120.0)
 
 
 def test_joint_round_mass_known_answers():
@@ -701,7 +714,7 @@ def test_a_failed_joint_fit_is_recorded_and_the_others_are_fused(monkeypatch):
     spec = [("a-1", "a", 0.0, 56.0), ("b-1", "b", 90.0, 56.0)]
     spec += [("a-2", "a", 0.0, 56.1), ("b-2", "b", 90.0, 56.1)]
     views = _flaky_joint_fits(monkeypatch, spec)
-    failed, fitted = fuse_targets(views, [0, 0, 1, 1], [0.0] * 4, [0.0] * 4)
+    failed, fitted = fuse(views, [0, 0, 1, 1], [0.0] * 4, [0.0] * 4)
     assert failed.decision == "sphere"
     assert "a-1, b-1" in failed.info["joint_fit"]["error"]
     assert "degenerate shadow" in failed.info["joint_fit"]["error"]
@@ -714,7 +727,7 @@ def test_targets_csv_says_what_the_joint_fit_did(monkeypatch):
     spec = [("a-1", "a", 0.0, 56.0), ("b-1", "b", 90.0, 56.0)]
     spec += [("a-2", "a", 0.0, 56.1), ("b-2", "b", 90.0, 56.1), ("a-3", "a", 0.0, 56.2)]
     views = _flaky_joint_fits(monkeypatch, spec)
-    table = targets_table(fuse_targets(views, [0, 0, 1, 1, 2], [0.0] * 5, [0.0] * 5))
+    table = targets_table(fuse(views, [0, 0, 1, 1, 2], [0.0] * 5, [0.0] * 5))
     assert table.joint_fit[0].startswith("error: joint fit of views a-1, b-1 failed")
     assert table.joint_fit[1] == "fitted"
     assert table.joint_cylinder_margin_m[1] == pytest.approx(0.2)
