@@ -206,6 +206,28 @@ def test_expand_inputs(tmp_path):
         expand_inputs([empty])
 
 
+def test_legs_are_found_and_opened_by_the_reader_table(tmp_path, monkeypatch):
+    import mlo.io.registry as registry
+
+    calls = []
+
+    def open_jsf(path, **kw):
+        calls.append((path, kw))
+        return "a leg"
+
+    jsf = registry.Reader(name="jsf", suffixes=(".jsf",), open=open_jsf, description="test")
+    monkeypatch.setattr(registry, "READERS", {**registry.READERS, "jsf": jsf})
+    a = fk.write_leg(tmp_path / "a.xtf", [])
+    b = tmp_path / "b.JSF"
+    b.write_bytes(b"")
+    (tmp_path / "c.txt").write_text("not a leg")
+    assert expand_inputs([tmp_path]) == [a.resolve(), b.resolve()]
+    assert STAGES["open"](b, leg_id="b", block_pings=5) == "a leg"
+    assert calls == [(b, {"leg_id": "b", "block_pings": 5})]
+    with pytest.raises(registry.UnknownFormatError, match=r"known formats: xtf \(\.xtf\), jsf"):
+        STAGES["open"](tmp_path / "c.txt", leg_id="c")
+
+
 def test_same_stem_in_two_folders_gives_two_legs(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
