@@ -705,11 +705,6 @@ class _Search:
                 self.best_shift = shift
 
 
-def _size_cap(cls: str, name: str, dimensions: Table) -> float:
-    """Largest size searched, metres: :func:`mlo.shapes.size_cap` of ``dimensions[cls]``."""
-    return size_cap(dimensions[cls], name)
-
-
 def _grids(
     shape: ShapeModel,
     est: InitialEstimates,
