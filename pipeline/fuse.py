@@ -48,6 +48,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any, ClassVar, NamedTuple
 
@@ -62,13 +63,26 @@ from mlo.provenance import provenance_record
 __all__ = [
     "CONSISTENCY_SIGMA",
     "DISCOUNTING",
+    "EVIDENCE_SOURCES",
     "JOINT_RAMP_M",
     "JOINT_ROUND_RAMP_M",
     "VIEW_ACCURACY_BY_COT",
+    "Consistency",
+    "EvidenceSource",
+    "FalseAlarmViews",
     "FusionError",
+    "GeometryAccuracy",
+    "JointFits",
+    "LowHeight",
+    "MissedViews",
+    "Nadir",
     "Target",
+    "TargetViews",
+    "Truncation",
+    "ViewDiscount",
     "consistency_mass",
     "discount_mine_class",
+    "evidence_sources",
     "false_alarm_view_mass",
     "fuse_parameters",
     "fuse_position",
@@ -1143,8 +1157,12 @@ class FalseAlarmViews(EvidenceSource):
     def __post_init__(self) -> None:
         false_alarm_view_mass(self.weight)
 
+    @cached_property
+    def _mass(self) -> np.ndarray:
+        return false_alarm_view_mass(self.weight)
+
     def view_mass(self, contact: Contact) -> np.ndarray | None:
-        return None if contact.false_alarm is None else false_alarm_view_mass(self.weight)
+        return None if contact.false_alarm is None else self._mass
 
 
 @dataclass(frozen=True)
