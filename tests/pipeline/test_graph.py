@@ -422,7 +422,7 @@ def test_missed_view_evidence_gets_the_swath_coverage(tmp_path):
     to_xy = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
     x, y = to_xy.transform(-4.5 + 10 / (111_320 * 0.669), 48.0 + 9.5e-5)
     assert covering(np.array([x]), np.array([y])) == [{"leg_00", "leg_01"}]
-    assert seen["p_detect"] == 0.5
+    assert next(s for s in seen["sources"] if s.name == "missed_views").p_detect == 0.5
 
 
 @pytest.mark.slow
