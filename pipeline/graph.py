@@ -68,7 +68,7 @@ import dask
 import numpy as np
 
 from mlo import __version__
-from mlo.contact import Contact
+from mlo.contact import SKIP_REASONS, Contact
 from mlo.errors import MLOError
 from pipeline.cache import StageCache, file_key
 from pipeline.config import PipelineConfig
@@ -460,8 +460,9 @@ def _task_classify_batch(
             continue
         for fit in result.fits.values():
             if fit.skipped:
-                reason = f"class searches skipped ({fit.skipped.split(' (')[0]})"
-                skipped = _add(skipped, {reason: 1})
+                # by the fit's code; a stand-in stage that records none, by its message's head
+                label = SKIP_REASONS[fit.skip_code] if fit.skip_code else fit.skipped.split(" (")[0]
+                skipped = _add(skipped, {f"class searches skipped ({label})": 1})
         # A classifier that records no abandonment counts (a stand-in stage) abandons nothing.
         n_abandoned = sum(result.info.get("classify", {}).get("n_abandoned", {}).values())
         if n_abandoned:
