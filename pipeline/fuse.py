@@ -519,7 +519,7 @@ def target_visible_height(contacts: Sequence[Contact]) -> float:
     Each classified view estimates the height from its shadow length ``L`` behind
     the object at ground range ``r`` seen from altitude ``H``:
     ``h = L H / (r + L)`` (:func:`mlo.classify.initial_estimates`, recorded as
-    ``contact.info["classify"]["initial"]["height_m"]``). The height is the same
+    ``contact.estimates.height_m``). The height is the same
     from every leg, but a view's estimate is mostly *too low* (an extracted shadow
     is truncated by speckle and by the seabed brightening behind it, and a view at
     steep grazing casts a shadow of a few pixels), rarely too high. So the target's
@@ -545,10 +545,9 @@ def target_visible_height(contacts: Sequence[Contact]) -> float:
 
 
 def _view_height(contact: Contact) -> float:
-    initial = contact.info.get("classify", {}).get("initial") if contact.mass is not None else None
-    if initial:
-        return float(initial.get("height_m", np.nan))
-    return float("nan")
+    if contact.mass is None or contact.estimates is None:
+        return float("nan")
+    return float(contact.estimates.height_m)
 
 
 def truncation_reliability(

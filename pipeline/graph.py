@@ -1266,6 +1266,24 @@ def run_survey(
         running does not raise: it is in ``summary.failures``.
     ValueError
         On both ``workers`` and ``scheduler`` given, or an unknown scheduler.
+
+    Examples
+    --------
+    A small simulated survey of two legs, run in this thread:
+
+    >>> import dataclasses, tempfile
+    >>> from pathlib import Path
+    >>> from mlo.sim.simulate import simulate_survey, survey_spec
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> spec = dataclasses.replace(
+    ...     survey_spec(seed=5, legs=2, objects=3), line_length_m=36.0, line_spacing_m=20.0,
+    ...     object_area_m=(12.0, 10.0), min_separation_m=6.0)
+    >>> legs = simulate_survey(spec, folder / "legs").paths
+    >>> summary = run_survey(legs, folder / "out", scheduler="synchronous")
+    >>> summary.n_legs, summary.n_failed
+    (2, 0)
+    >>> sorted(summary.outputs)
+    ['contacts.csv', 'contacts.nc', 'survey.png', 'targets.csv', 'targets.geojson']
     """
     check_scheduler(workers, scheduler)
     check_output_backends()

@@ -312,7 +312,10 @@ def test_false_alarm_views_are_clutter_evidence():
 
 
 def _with_height(c: Contact, height_m: float) -> Contact:
-    c.info = {"classify": {"initial": {"height_m": height_m}}}
+    from mlo.classify import InitialEstimates
+
+    nan = float("nan")
+    c.estimates = InitialEstimates(nan, nan, nan, nan, nan, nan, nan, height_m, nan, nan)
     return c
 
 
