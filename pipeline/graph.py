@@ -52,6 +52,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
+import functools
 import os
 import platform
 import time
@@ -605,7 +606,24 @@ def _cluster_map(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
     except (ImportError, ValueError):
         return [fn(x) for x in items]
     with worker_client() as client:
-        return client.gather(client.map(fn, items, pure=False))
+        return _client_map(client, fn, items)
+
+
+def _client_map(client: Any, fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
+    """``[fn(x) for x in items]`` as tasks of ``client``'s cluster, in order.
+
+    An item whose task is lost with its worker (``KilledWorker``) is computed
+    here instead: the result is the same, only slower.
+    """
+    from distributed import wait
+
+    if len(items) < 2:
+        return [fn(x) for x in items]
+    futures = client.map(fn, items, pure=False)
+    wait(futures)
+    return [
+        f.result() if f.status == "finished" else fn(x) for f, x in zip(futures, items, strict=True)
+    ]
 
 
 def _distinct_contacts(states: list[LegState]) -> list[LegState]:
@@ -630,7 +648,10 @@ def _distinct_contacts(states: list[LegState]) -> list[LegState]:
 
 
 def _task_survey(
-    states: list[LegState], config: PipelineConfig, stages: Mapping[str, Any]
+    states: list[LegState],
+    config: PipelineConfig,
+    stages: Mapping[str, Any],
+    joint_map: Callable[[Callable[[Any], Any], list[Any]], list[Any]] = _cluster_map,
 ) -> SurveyOutcome:
     states = _distinct_contacts(states)
     contacts = [c for s in states if s.ok for c in (s.contacts or [])]
@@ -669,7 +690,7 @@ def _task_survey(
     start = time.perf_counter()
     fuse_kw = config.fuse.kwargs()
     if config.fuse.joint_weight is not None:
-        fuse_kw["joint_map"] = _cluster_map
+        fuse_kw["joint_map"] = joint_map
     if config.fuse.missed_views:
         fuse_kw["covering_legs"] = _coverage(states, transformer, config)
     targets = list(stages["fuse"](fusable, labels, x, y, **fuse_kw))
@@ -790,6 +811,9 @@ class SurveyGraph:
         The stage table the tasks use.
     token : str
         Makes the task keys of this build unique.
+    again : list of callables
+        Per leg, builds its tasks afresh under other keys (for a retry):
+        ``(final task, first state)``.
     """
 
     legs: list[Any]
@@ -798,6 +822,7 @@ class SurveyGraph:
     config: PipelineConfig
     stages: dict[str, Any]
     token: str
+    again: list[Callable[[], tuple[Any, LegState]]] = field(default_factory=list)
 
 
 def build_graph(
@@ -843,77 +868,83 @@ def build_survey_graph(
     cache = StageCache(os.devnull, enabled=False) if cache is None else cache
     paths = [Path(p) for p in paths]
     token = uuid.uuid4().hex[:8]  # task keys unique per build, so a shared cluster never mixes runs
-    finals = []
-    initial = []
-    for i, plan in enumerate(_plans(paths, config, cache)):
-        # the position makes the task keys unique whatever the leg ids are
-        name = f"{plan.leg_id}-{i}-{token}"
-        state = LegState(plan.leg_id, str(plan.path), file_hash=plan.file_hash)
-        initial.append(state)
-        # a leg whose file could not be hashed (cache off, unreadable) is not cached
-        leg_cache = cache if plan.file_hash is not None else StageCache(os.devnull, enabled=False)
-        keys = {
-            stage: (
-                cache.key(plan.leg_id, plan.file_hash, config.stage_hash(stage))
-                if plan.file_hash is not None
-                else ""
-            )
-            for stage in ("contacts", "classify", "georef")
-        }
-        opened = None
-        if plan.reuse == "classify":
-            classified = delayed(_task_load, pure=False)(
-                state, config, leg_cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
-            )
-        else:
-            if plan.reuse == "contacts":
-                found = delayed(_task_load, pure=False)(
-                    state,
-                    config,
-                    leg_cache,
-                    "contacts",
-                    keys["contacts"],
-                    dask_key_name=f"load-{name}",
-                )
-            else:
-                opened = delayed(_task_open, pure=False)(
-                    state, config, table, dask_key_name=f"open-{name}"
-                )
-                gr = delayed(_task_preprocess, pure=False)(
-                    opened, config, table, dask_key_name=f"preprocess-{name}"
-                )
-                found = delayed(_task_find_contacts, pure=False)(
-                    gr, config, table, leg_cache, keys["contacts"], dask_key_name=f"contacts-{name}"
-                )
-            n = config.classify.batches_per_leg
-            batches = [
-                delayed(_task_classify_batch, pure=False)(
-                    found, i, n, config, table, dask_key_name=f"classify-{name}-{i}"
-                )
-                for i in range(n)
-            ]
-            classified = delayed(_task_merge_classified, pure=False)(
-                found, batches, config, leg_cache, keys["classify"], dask_key_name=f"merge-{name}"
-            )
-        if opened is None and not leg_cache.has("georef", keys["georef"]):
-            opened = delayed(_task_open, pure=False)(
-                state, config, table, dask_key_name=f"open-{name}"
-            )
-        finals.append(
-            delayed(_task_georeference, pure=False)(
-                classified,
-                opened,
-                config,
-                table,
-                leg_cache,
-                keys["georef"],
-                dask_key_name=f"georef-{name}",
-            )
+    plans = _plans(paths, config, cache)
+    # the position makes the task keys unique whatever the leg ids are
+    legs = [
+        _leg_graph(plan, f"{plan.leg_id}-{i}-{token}", config, table, cache)
+        for i, plan in enumerate(plans)
+    ]
+    finals = [final for final, _ in legs]
+    initial = [state for _, state in legs]
+    again = [
+        functools.partial(
+            _leg_graph, plan, f"{plan.leg_id}-{i}-{token}-again", config, table, cache
         )
+        for i, plan in enumerate(plans)
+    ]
     survey = delayed(_task_survey, pure=False)(
         finals, config, table, dask_key_name=f"survey-{token}"
     )
-    return SurveyGraph(finals, initial, survey, config, table, token)
+    return SurveyGraph(finals, initial, survey, config, table, token, again)
+
+
+def _leg_graph(
+    plan: _Plan,
+    name: str,
+    config: PipelineConfig,
+    table: Mapping[str, Any],
+    cache: StageCache,
+) -> tuple[Any, LegState]:
+    """One leg's chain of tasks, keys ending in ``name``: (its final task, its first state)."""
+    from dask import delayed
+
+    state = LegState(plan.leg_id, str(plan.path), file_hash=plan.file_hash)
+    # a leg whose file could not be hashed (cache off, unreadable) is not cached
+    leg_cache = cache if plan.file_hash is not None else StageCache(os.devnull, enabled=False)
+    keys = {
+        stage: (
+            cache.key(plan.leg_id, plan.file_hash, config.stage_hash(stage))
+            if plan.file_hash is not None
+            else ""
+        )
+        for stage in ("contacts", "classify", "georef")
+    }
+    opened = None
+    if plan.reuse == "classify":
+        classified = delayed(_task_load, pure=False)(
+            state, config, leg_cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
+        )
+    else:
+        if plan.reuse == "contacts":
+            found = delayed(_task_load, pure=False)(
+                state, config, leg_cache, "contacts", keys["contacts"], dask_key_name=f"load-{name}"
+            )
+        else:
+            opened = delayed(_task_open, pure=False)(
+                state, config, table, dask_key_name=f"open-{name}"
+            )
+            gr = delayed(_task_preprocess, pure=False)(
+                opened, config, table, dask_key_name=f"preprocess-{name}"
+            )
+            found = delayed(_task_find_contacts, pure=False)(
+                gr, config, table, leg_cache, keys["contacts"], dask_key_name=f"contacts-{name}"
+            )
+        n = config.classify.batches_per_leg
+        batches = [
+            delayed(_task_classify_batch, pure=False)(
+                found, b, n, config, table, dask_key_name=f"classify-{name}-{b}"
+            )
+            for b in range(n)
+        ]
+        classified = delayed(_task_merge_classified, pure=False)(
+            found, batches, config, leg_cache, keys["classify"], dask_key_name=f"merge-{name}"
+        )
+    if opened is None and not leg_cache.has("georef", keys["georef"]):
+        opened = delayed(_task_open, pure=False)(state, config, table, dask_key_name=f"open-{name}")
+    final = delayed(_task_georeference, pure=False)(
+        classified, opened, config, table, leg_cache, keys["georef"], dask_key_name=f"georef-{name}"
+    )
+    return final, state
 
 
 def _plans(paths: Sequence[Path], config: PipelineConfig, cache: StageCache) -> list[_Plan]:
@@ -979,10 +1010,14 @@ _EXPORTED_ENVIRON: dict[str, str | None] = {k: os.environ.get(k) for k in UNSET_
 
 
 #: Worker deaths a task of :func:`local_cluster` may be part of before it is given up
-#: (``distributed.scheduler.allowed-failures``; distributed's default is 3): a leg
-#: that kills its worker, e.g. by exhausting its memory, is retried once on another
-#: worker, then reported failed (:func:`run_survey`) without taking more workers down.
-ALLOWED_FAILURES = 1
+#: (``distributed.scheduler.allowed-failures``; distributed's default is 3). None: a
+#: task running, or waiting, on a worker that dies fails at once, and
+#: :func:`run_survey` itself retries each leg so lost, once and alone on the cluster
+#: (:func:`_compute_distributed`): a leg that kills its worker, e.g. by exhausting its
+#: memory, then dies alone and is reported failed, while a leg that only shared the
+#: worker completes. With the scheduler's own retries a leg waiting beside the culprit
+#: on both workers it killed was given up too.
+ALLOWED_FAILURES = 0
 
 
 def local_cluster(
@@ -1027,9 +1062,9 @@ def local_cluster(
     }
     options.update(kwargs)
     # The scheduler (in this process) reads this when LocalCluster() creates it.
-    retry_once = dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES})
+    no_retry = dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES})
     if trim_memory:
-        with retry_once:
+        with no_retry:
             return LocalCluster(**options)
     # The nanny reads its pre-spawn variables when it is created and the workers
     # inherit os.environ when spawned, both inside LocalCluster(): None drops a
@@ -1039,7 +1074,7 @@ def local_cluster(
     unset = {f"distributed.nanny.pre-spawn-environ.{k}": None for k in UNSET_WORKER_ENVIRON}
     try:
         _set_environ(_EXPORTED_ENVIRON)
-        with dask.config.set(unset), retry_once:
+        with dask.config.set(unset), no_retry:
             return LocalCluster(**options)
     finally:
         _set_environ(saved)
@@ -1109,9 +1144,9 @@ def _lost_leg(state: LegState, exc: BaseException | None) -> LegState:
 
     if isinstance(exc, KilledWorker):
         msg = (
-            "the worker process running this leg died, and again when the leg was "
-            "retried on another (killed, or over its memory limit: is the leg too "
-            "large for one worker's share of memory?); the other legs are not affected"
+            "the worker process running this leg died, and again when the leg was run "
+            "once more, alone (killed, or over its memory limit: is the leg too large "
+            "for one worker's share of memory?); the other legs are not affected"
         )
     elif exc is None:
         msg = "the cluster cancelled this leg's tasks"
@@ -1122,12 +1157,16 @@ def _lost_leg(state: LegState, exc: BaseException | None) -> LegState:
 
 
 def _compute_distributed(client: Any, graph: SurveyGraph, progress: bool) -> SurveyOutcome:
-    """The legs' tasks, then the survey task over those that completed.
+    """The legs' tasks on the cluster, then the survey step here, over those that completed.
 
-    The legs are computed as futures of their own, so that a leg whose tasks the
-    cluster gives up on (``KilledWorker``: its worker died each time it ran, e.g.
-    over its memory limit) is reported failed while the others complete, instead
-    of failing the one survey task and so the whole run.
+    The legs are computed as futures of their own and each leg's result is brought
+    here as soon as all are done, so that a leg whose tasks the cluster gives up on
+    (``KilledWorker``: its worker died, e.g. over its memory limit) is reported
+    failed while the others complete, and so that a later worker death cannot take
+    a finished leg's result with it. Each leg lost so is computed once more, alone
+    (the others are done by then), under new task keys: only the leg that kills its
+    worker fails. The survey step (association, fusion) runs in this process; its
+    joint fits go to the cluster (:func:`_client_map`).
     """
     from distributed import wait
 
@@ -1138,16 +1177,19 @@ def _compute_distributed(client: Any, graph: SurveyGraph, progress: bool) -> Sur
         show_progress(futures)
         print(flush=True)
     wait(futures)
-    legs = []
-    for state, future in zip(graph.states, futures, strict=True):
+    states: list[LegState] = []
+    for i, future in enumerate(futures):
+        if future.status != "finished" and graph.again:  # once more, alone, under new keys
+            (future,) = client.compute([graph.again[i]()[0]])
+            wait([future])
         if future.status == "finished":
-            legs.append(future)  # resolved on the worker that runs the survey task
+            states.append(future.result())
         else:
-            legs.append(_lost_leg(state, future.exception() if future.status == "error" else None))
-    survey = client.submit(
-        _task_survey, legs, graph.config, graph.stages, key=f"survey-{graph.token}", pure=False
-    )
-    return survey.result()
+            exc = future.exception() if future.status == "error" else None
+            states.append(_lost_leg(graph.states[i], exc))
+        future.release()
+    joint_map = functools.partial(_client_map, client)
+    return _task_survey(states, graph.config, graph.stages, joint_map=joint_map)
 
 
 #: Run-summary wording of the codes of ``Target.info["joint_fit"]["why"]``

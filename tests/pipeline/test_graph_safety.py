@@ -161,7 +161,7 @@ def test_a_leg_that_kills_its_worker_fails_alone(tmp_path):
     assert summary.n_failed == 1
     (failure,) = summary.failures
     assert failure["leg_id"] == "leg_zz" and failure["type"] == "KilledWorker"
-    assert "retried" in failure["message"]
+    assert "once more, alone" in failure["message"]
     # tried twice: once, and once more on another worker
     assert len(log.read_text().splitlines()) == 2
     assert summary.n_targets == 4
