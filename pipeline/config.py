@@ -781,11 +781,13 @@ SECTIONS: dict[str, type[Section]] = {
 }
 
 #: Cached per-leg stage -> the configuration sections its result depends on.
-STAGE_DEPENDS: dict[str, tuple[str, ...]] = {
-    "contacts": ("io", "preprocess", "detect", "extract"),
-    "classify": ("io", "preprocess", "detect", "extract", "classify", "evidence"),
-    "georef": ("io", "preprocess", "detect", "extract", "geo"),
-}
+STAGE_DEPENDS: typing.Mapping[str, tuple[str, ...]] = types.MappingProxyType(
+    {
+        "contacts": ("io", "preprocess", "detect", "extract"),
+        "classify": ("io", "preprocess", "detect", "extract", "classify", "evidence"),
+        "georef": ("io", "preprocess", "detect", "extract", "geo"),
+    }
+)
 
 
 @dataclass(frozen=True)

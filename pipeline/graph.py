@@ -63,6 +63,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import dask
@@ -178,16 +179,18 @@ def _fuse(contacts: list[Contact], labels: np.ndarray, x: np.ndarray, y: np.ndar
 #: ``survey_crs(lon, lat) -> CRS``;
 #: ``associate(x, y, legs, *, max_range_m, **associate) -> labels``;
 #: ``fuse(contacts, labels, x, y, **fuse) -> targets``.
-STAGES: dict[str, Callable[..., Any]] = {
-    "open": _open,
-    "preprocess": _preprocess,
-    "find_contacts": _find_contacts,
-    "classify": _classify,
-    "georeference": _georeference,
-    "survey_crs": _survey_crs,
-    "associate": _associate,
-    "fuse": _fuse,
-}
+STAGES: Mapping[str, Callable[..., Any]] = MappingProxyType(
+    {
+        "open": _open,
+        "preprocess": _preprocess,
+        "find_contacts": _find_contacts,
+        "classify": _classify,
+        "georeference": _georeference,
+        "survey_crs": _survey_crs,
+        "associate": _associate,
+        "fuse": _fuse,
+    }
+)
 
 
 def stage_functions(overrides: Mapping[str, Callable[..., Any]] | None = None) -> dict[str, Any]:

@@ -60,9 +60,10 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -92,12 +93,9 @@ __all__ = [
 ]
 
 #: Colour of each decision on the survey picture.
-DECISION_COLOURS: dict[str, str] = {
-    "cylinder": "#d62728",
-    "sphere": "#ff7f0e",
-    "cone": "#9467bd",
-    "clutter": "#7f7f7f",
-}
+DECISION_COLOURS: Mapping[str, str] = MappingProxyType(
+    {"cylinder": "#d62728", "sphere": "#ff7f0e", "cone": "#9467bd", "clutter": "#7f7f7f"}
+)
 
 #: Every output file, in the order they are written; summary.json is always last.
 OUTPUT_FILES: tuple[str, ...] = (
