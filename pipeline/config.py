@@ -873,8 +873,11 @@ class PipelineConfig:
     def to_toml(self) -> str:
         """The configuration as TOML text.
 
-        A key whose value is None is left out when None is its default, and written
-        as ``"none"`` when it is not (so that reading the text back gives None).
+        Every key of every section is written. A key whose value is None is written
+        as a comment when None is its default (``# key = "none"  (none: the stage's
+        own default)``: reading the text back leaves it at its default, None), and as
+        ``"none"`` when it is not (so that reading the text back gives None). The text
+        reads back through :meth:`from_toml` to an equal configuration.
         """
         lines: list[str] = []
         for name, values in self.to_dict().items():
@@ -885,6 +888,8 @@ class PipelineConfig:
                     lines.append(f"{key} = {_toml_value(value)}")
                 elif defaults[key] is not None:
                     lines.append(f'{key} = "none"')
+                else:
+                    lines.append(f'# {key} = "none"  (none: the stage\'s own default)')
             lines.append("")
         return "\n".join(lines)
 

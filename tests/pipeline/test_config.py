@@ -99,6 +99,18 @@ def test_to_toml_round_trips():
     assert again == config
 
 
+def test_to_toml_prints_every_key_nulls_as_comments():
+    text = PipelineConfig().to_toml()
+    for name, values in PipelineConfig().to_dict().items():
+        section = text.split(f"[{name}]\n", 1)[1].split("\n\n", 1)[0]
+        for key, value in values.items():
+            if value is None:
+                assert f'# {key} = "none"  (none: the stage\'s own default)' in section
+            else:
+                assert f"\n{key} = " in f"\n{section}"
+    assert PipelineConfig.from_dict(tomllib.loads(text)) == PipelineConfig()
+
+
 def test_none_turns_off_a_key_with_a_default(tmp_path):
     # TOML has no null: "none" is None for a key that admits None, and to_toml writes it.
     path = tmp_path / "c.toml"
@@ -110,8 +122,10 @@ def test_none_turns_off_a_key_with_a_default(tmp_path):
     text = config.to_toml()
     assert 'discounting = "none"' in text and 'nadir_cot = "none"' in text
     assert PipelineConfig.from_dict(tomllib.loads(text)) == config
-    # a key whose default is None stays out of the text; "none" is refused where None is not valid
-    assert "coverage_max_range_m" not in PipelineConfig().to_toml()
+    # a key whose default is None is a comment in the text; "none" is refused where not valid
+    default_text = PipelineConfig().to_toml()
+    assert "coverage_max_range_m" not in tomllib.loads(default_text)["fuse"]
+    assert '# coverage_max_range_m = "none"  (none: ' in default_text
     path.write_text('[fuse]\nrule = "none"\n')
     with pytest.raises(ConfigError, match="unknown combination rule 'none'"):
         PipelineConfig.from_toml(path)
