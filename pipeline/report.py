@@ -27,8 +27,17 @@
     ``target_id``); when they were not classified their beliefs are empty and
     their decision is ``clutter`` (the extractor already called them not-mine).
 ``targets.geojson``
-    RFC 7946 FeatureCollection of Points (``[lon, lat]``, WGS84), properties as in
-    ``targets.csv``.
+    RFC 7946 FeatureCollection of Points (``[lon, lat]``, WGS84, no ``crs``), each
+    feature's ``id`` its target id, properties as in ``targets.csv`` (NaN as null);
+    written by GDAL (:func:`pipeline.gis.write_geojson`).
+``targets.gpkg``
+    GeoPackage with the layers ``targets`` and ``contacts`` (WGS84 points, one feature
+    per CSV row, ``fid`` 1..n in the CSV's order, a typed schema with text ids;
+    contacts without a position have an empty geometry): :func:`pipeline.gis.write_geopackage`.
+``targets.kml``
+    KML 2.2 for Google Earth: a placemark per target, named by its id, coloured by
+    decision (:data:`DECISION_COLOURS`), decision, beliefs, views and legs in its
+    balloon (:func:`pipeline.gis.write_kml`).
 ``contacts.nc``
     NetCDF4 (h5netcdf engine): per contact the snippet, highlight and shadow masks
     (padded to the largest snippet, ``n_rows``/``n_cols`` give each one's size),
@@ -75,6 +84,7 @@ from mlo.contact import CLASSES, FACTORS, Contact
 from mlo.errors import MLOError
 from mlo.evidence import FRAME, decide, singleton_beliefs, singleton_plausibilities
 from mlo.provenance import jsonable
+from pipeline import gis
 
 __all__ = [
     "DECISION_COLOURS",
@@ -102,6 +112,8 @@ OUTPUT_FILES: tuple[str, ...] = (
     "targets.csv",
     "contacts.csv",
     "targets.geojson",
+    "targets.gpkg",
+    "targets.kml",
     "contacts.nc",
     "survey.png",
     "summary.json",
@@ -499,18 +511,18 @@ def _write_contacts_csv(run: _Run, path: Path) -> None:
 
 
 def _write_geojson(run: _Run, path: Path) -> None:
-    features = []
-    for row in run.targets_df.to_dict(orient="records"):
-        props = jsonable(row)
-        lon, lat = row["lon"], row["lat"]
-        geometry = (
-            {"type": "Point", "coordinates": [round(float(lon), 8), round(float(lat), 8)]}
-            if math.isfinite(lon) and math.isfinite(lat)
-            else None
-        )
-        features.append({"type": "Feature", "geometry": geometry, "properties": props})
-    collection = {"type": "FeatureCollection", "features": features}
-    path.write_text(json.dumps(collection, indent=1, allow_nan=False))
+    """``targets.geojson``: RFC 7946 through GDAL (:func:`pipeline.gis.write_geojson`)."""
+    gis.write_geojson(run.targets_df, path)
+
+
+def _write_gpkg(run: _Run, path: Path) -> None:
+    """``targets.gpkg``: targets and contacts layers (:func:`pipeline.gis.write_geopackage`)."""
+    gis.write_geopackage(run.targets_df, run.contacts_df, path)
+
+
+def _write_kml(run: _Run, path: Path) -> None:
+    """``targets.kml``: placemarks coloured by decision (:func:`pipeline.gis.write_kml`)."""
+    gis.write_kml(run.targets_df, path, colours=DECISION_COLOURS)
 
 
 def _contacts_dataset(run: _Run) -> xr.Dataset:
@@ -700,6 +712,8 @@ WRITERS: dict[str, Callable[[_Run, Path], None]] = {
     "targets.csv": _write_targets_csv,
     "contacts.csv": _write_contacts_csv,
     "targets.geojson": _write_geojson,
+    "targets.gpkg": _write_gpkg,
+    "targets.kml": _write_kml,
     "contacts.nc": _write_contacts_nc,
     "survey.png": _write_png,
     "summary.json": _write_summary,
