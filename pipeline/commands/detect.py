@@ -14,8 +14,15 @@ writes into DIR:
   (snippet frame of :mod:`mlo.contact`);
 - ``detect.json``: detection statistics (tiles, tiles skipped by the prescreen, timing),
   the parameters and the software version;
-- ``contacts.png``: both sides with every contact's contours (red highlight, cyan
-  shadow; labels yellow for contacts, magenta for flagged false alarms).
+- ``contacts.png``: both sides as one sidescan waterfall, in the picture convention of
+  ``mlo quicklook``: ping 0 at the top and time running down, port on the left with
+  ground range increasing to the left from the centre line (nadir), starboard on the
+  right, axes in metres; every contact's contours (red highlight, cyan shadow; labels
+  yellow for kept contacts, magenta for flagged false alarms), with a legend.
+
+The summary line and the picture's title count every contact the files hold:
+``17 contacts (9 kept, 8 flagged as false alarms)``. ``--altitude`` defaults to
+``recorded``, as ``[preprocess] altitude``, ``mlo quicklook`` and ``mlo run``.
 
 Every file is written to a temporary name and renamed into place, so an interrupted
 run leaves either the previous file or none.
@@ -151,51 +158,79 @@ def contacts_table(contacts: list[Contact]) -> Any:
 
 
 def contacts_figure(gr_leg: xr.Dataset, contacts: list[Contact], *, title: str = "") -> Figure:
-    """Both sides of a computed GR leg (pings down, range away from nadir) with contours."""
+    """Both sides of a computed GR leg as one sidescan waterfall, with every contact's contours.
+
+    The picture convention of ``mlo quicklook``
+    (:func:`pipeline.commands.quicklook.waterfall_extent`): ping 0 at the top and time
+    running down, port on the left with ground range increasing to the left from the
+    centre line, starboard on the right; axes in metres. Highlight outlines red,
+    shadow outlines cyan, labels yellow (kept) or magenta (flagged false alarm), as
+    the legend says.
+    """
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    from mlo.leg import SIDES
+    from pipeline.commands.quicklook import _waterfall, waterfall_extent
 
     along = float(gr_leg.attrs["pixel_along_m"])
     across = float(gr_leg.attrs["pixel_across_m"])
-    gr0 = float(gr_leg["ground_range"].values[0])
     n_ping = gr_leg.sizes["ping"]
     n_gr = gr_leg.sizes["ground_range"]
-    height = min(max(6.0, 12.0 * n_ping * along / max(n_gr * across, 1.0) / 2), 30.0)
+    height = min(max(6.0, 12.0 * n_ping * along / max(2 * n_gr * across, 1.0)), 30.0)
     fig = Figure(figsize=(12.0, height), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
+    ax = fig.subplots()
     cmap = matplotlib.colormaps["gray"].with_extremes(bad="midnightblue")
-    for ax, side in zip(axes, SIDES, strict=True):
-        img = np.asarray(gr_leg["intensity"].sel(side=side).values, dtype=np.float32)
-        finite = img[np.isfinite(img)]
-        vmax = float(np.percentile(finite, 99.0)) if finite.size else 1.0
-        ax.imshow(
-            img, cmap=cmap, vmin=0.0, vmax=vmax, aspect=along / across, interpolation="nearest"
+    img = np.asarray(_waterfall(gr_leg), dtype=np.float32)
+    finite = img[np.isfinite(img)]
+    vmax = float(np.percentile(finite, 99.0)) if finite.size else 1.0
+    ax.imshow(
+        img,
+        cmap=cmap,
+        vmin=0.0,
+        vmax=vmax,
+        origin="upper",
+        extent=waterfall_extent(gr_leg),
+        aspect="equal",
+        interpolation="nearest",
+    )
+    ax.axvline(0.0, color="tab:orange", lw=0.6, alpha=0.6)
+    for c in contacts:
+        sign = -1.0 if c.side == "port" else 1.0
+        for contour, colour in ((c.highlight_contour, "red"), (c.shadow_contour, "cyan")):
+            if len(contour):
+                x = sign * (c.geometry.range0_m + contour[:, 1] * across)
+                ax.plot(x, (contour[:, 0] + c.row0) * along, color=colour, lw=0.8)
+        ax.annotate(
+            c.contact_id.rsplit("-", 1)[-1],
+            (sign * c.ground_range_m, c.ping * along),
+            xytext=(6, -6),
+            textcoords="offset points",
+            color="magenta" if c.false_alarm else "yellow",
+            fontsize=7,
         )
-        for c in contacts:
-            if c.side != side:
-                continue
-            col0 = (c.geometry.range0_m - gr0) / across
-            for contour, colour in ((c.highlight_contour, "red"), (c.shadow_contour, "cyan")):
-                if len(contour):
-                    ax.plot(contour[:, 1] + col0, contour[:, 0] + c.row0, color=colour, lw=0.8)
-            ax.annotate(
-                c.contact_id.rsplit("-", 1)[-1],
-                ((c.ground_range_m - gr0) / across, c.ping),
-                xytext=(6, -6),
-                textcoords="offset points",
-                color="magenta" if c.false_alarm else "yellow",
-                fontsize=7,
-            )
-        ax.set_title(side)
-        ax.set_xlabel(f"ground range bin ({across:.3f} m)")
-        ax.set_ylabel(f"ping ({along:.3f} m)")
+    ax.set_xlabel("ground range (m): port  <-  nadir  ->  starboard")
+    ax.set_ylabel(f"along track from ping 0 (m, {along:.3f} m per ping)")
+    ax.text(0.02, 0.99, "PORT", transform=ax.transAxes, va="top", color="w")
+    ax.text(0.98, 0.99, "STARBOARD", transform=ax.transAxes, va="top", ha="right", color="w")
+    handles = [
+        Line2D([], [], color="red", lw=1.5, label="highlight outline"),
+        Line2D([], [], color="cyan", lw=1.5, label="shadow outline"),
+        Line2D([], [], ls="", marker="$1$", color="yellow", label="contact kept"),
+        Line2D([], [], ls="", marker="$1$", color="magenta", label="flagged false alarm"),
+    ]
+    ax.legend(handles=handles, loc="lower right", fontsize="small", facecolor="0.3")
     n_ok = sum(c.false_alarm is None for c in contacts)
-    fig.suptitle(f"{title}: {n_ok} contacts, {len(contacts) - n_ok} flagged false alarms")
+    fig.suptitle(f"{title}: {_count_line(len(contacts), n_ok)}")
     return fig
+
+
+def _count_line(n: int, n_kept: int) -> str:
+    """'17 contacts (9 kept, 8 flagged as false alarms)'."""
+    word = "contact" if n == 1 else "contacts"
+    return f"{n} {word} ({n_kept} kept, {n - n_kept} flagged as false alarms)"
 
 
 def load_config(path: Path | None) -> PipelineConfig:
@@ -296,7 +331,7 @@ def run(args: argparse.Namespace) -> int:
     n_ok = summary["contacts"] - summary["false_alarms"]
     st = detections.stats
     print(
-        f"{args.file}: {n_ok} contacts, {summary['false_alarms']} flagged false alarms; "
+        f"{args.file}: {_count_line(summary['contacts'], n_ok)}; "
         f"{st['tiles_skipped']} of {st['tiles']} tiles skipped by the prescreen; "
         f"wrote {out}/contacts.csv, contacts.npz, detect.json, contacts.png"
     )

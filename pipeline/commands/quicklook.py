@@ -1,11 +1,16 @@
 """``mlo quicklook FILE --out PNG``: ground-range waterfall of both sides with the nav track.
 
-The left panel is the waterfall as a sidescan display shows it: port mirrored on
-the left, starboard on the right, nadir in the middle, pings upwards, at the
-true aspect of the ground-range pixels; intensity is the normalised ground-range
-image (:func:`mlo.preprocess.preprocess`, by default with the altitude from the
-sonar's own first bottom return, ``--altitude bottom_track``) in dB with a
-percentile contrast stretch (no-data pixels in dark blue). The right panel is the towfish track in
+The left panel is the waterfall in the sidescan convention that ``mlo detect``'s
+picture shares (:func:`waterfall_extent`): ping 0 at the top and time running down,
+port on the left with ground range increasing to the left from the centre line
+(nadir), starboard on the right with range increasing to the right; both axes in
+metres (across track: ground range, port negative; along track: distance from
+ping 0, ``ping * pixel_along_m``), so the ground-range pixels show at their true
+aspect. Intensity is the normalised ground-range image
+(:func:`mlo.preprocess.preprocess`, by default with the file's recorded altitude,
+``--altitude recorded``, the default of ``[preprocess] altitude`` and of ``mlo
+detect`` and ``mlo run``) in dB with a percentile contrast stretch (no-data pixels
+in dark blue). The right panel is the towfish track in
 the survey's UTM CRS (:class:`mlo.geo.Georeferencer`) with both swath edges.
 Drawn with :class:`matplotlib.figure.Figure` and the Agg canvas: no pyplot, no
 global rcParams changes.
@@ -23,7 +28,7 @@ if TYPE_CHECKING:
     import xarray as xr
     from matplotlib.figure import Figure
 
-__all__ = ["add_arguments", "quicklook_figure", "run"]
+__all__ = ["add_arguments", "quicklook_figure", "run", "waterfall_extent"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -48,9 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--altitude",
         choices=("recorded", "bottom_track"),
-        default="bottom_track",
-        help="altitude for the water column and ground range: the file's, or the sonar's "
-        "own first bottom return (default bottom_track)",
+        default="recorded",
+        help="altitude for the water column and ground range, as [preprocess] altitude: "
+        "the file's (default, as in 'mlo detect' and 'mlo run'), or the sonar's own first "
+        "bottom return",
     )
     parser.add_argument(
         "--layback", type=float, default=0.0, metavar="M", help="towfish layback in metres"
@@ -62,6 +68,22 @@ def _waterfall(gr_leg: xr.Dataset) -> np.ndarray:
     """(ping, 2 x n_ground) image: port mirrored (far range first), then starboard."""
     values = np.asarray(gr_leg["intensity"].transpose("side", "ping", "ground_range").values)
     return np.concatenate([values[0][:, ::-1], values[1]], axis=1)
+
+
+def waterfall_extent(gr_leg: xr.Dataset) -> tuple[float, float, float, float]:
+    """The ``imshow`` extent (left, right, bottom, top) in metres of :func:`_waterfall`.
+
+    Across track: -edge (port, far range) to +edge (starboard, far range), nadir at 0;
+    along track: ping 0 at the top (``top = -pixel_along_m / 2``), the last ping at the
+    bottom, so that time runs down the picture. Used by ``mlo quicklook`` and
+    ``mlo detect`` alike.
+    """
+    ground = np.asarray(gr_leg["ground_range"].values)
+    pixel = float(gr_leg.attrs["pixel_across_m"])
+    along = float(gr_leg.attrs["pixel_along_m"])
+    edge = float(ground[-1] + 0.5 * pixel)
+    n_ping = gr_leg.sizes["ping"]
+    return (-edge, edge, (n_ping - 0.5) * along, -0.5 * along)
 
 
 def quicklook_figure(
@@ -124,14 +146,14 @@ def quicklook_figure(
         cmap=cmap,
         vmin=vmin,
         vmax=vmax,
-        origin="lower",
+        origin="upper",
         interpolation="antialiased",
-        extent=(-edge, edge, -0.5, n_ping - 0.5),
-        aspect=along,
+        extent=waterfall_extent(gr_leg),
+        aspect="equal",
     )
     ax_img.axvline(0.0, color="tab:orange", lw=0.6, alpha=0.6)
     ax_img.set_xlabel("ground range (m): port  <-  nadir  ->  starboard")
-    ax_img.set_ylabel(f"ping (along track, {along:.3f} m per ping)")
+    ax_img.set_ylabel(f"along track from ping 0 (m, {along:.3f} m per ping)")
     ax_img.text(0.02, 0.98, "PORT", transform=ax_img.transAxes, va="top", color="w")
     ax_img.text(
         0.98, 0.98, "STARBOARD", transform=ax_img.transAxes, va="top", ha="right", color="w"

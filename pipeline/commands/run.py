@@ -9,6 +9,11 @@ the configuration, the scheduler (a ``tcp://`` address must answer), the output
 and cache folders (they must be folders this process can write into), and no
 other run may be writing into the output folder (:class:`pipeline.outdir.RunLock`).
 ``--workers`` is lowered to what the machine and the survey can use (:func:`cap_workers`).
+
+The legs' own warnings (:class:`mlo.errors.MLOWarning`: navigation repaired, ...)
+are recorded in ``summary.json`` and printed once, by the summary
+(``warning LEG: MESSAGE``): while the survey runs they are not shown again, neither
+here nor by the workers of the local cluster (:func:`dask_setup`, a worker preload).
 """
 
 from __future__ import annotations
@@ -18,11 +23,12 @@ import os
 import socket
 import struct
 import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
-from mlo.errors import ConfigError, MLOError
+from mlo.errors import ConfigError, MLOError, MLOWarning
 from pipeline.outdir import RunLock, check_out_dir
 
 if TYPE_CHECKING:  # imported lazily at run time, so that 'mlo --help' stays fast
@@ -39,6 +45,7 @@ __all__ = [
     "check_execution_options",
     "check_scheduler_reachable",
     "config_from_args",
+    "dask_setup",
     "execute",
     "run",
 ]
@@ -316,6 +323,37 @@ def check_execution_options(args: argparse.Namespace, out: Path) -> PipelineConf
     return config
 
 
+def _drop_mlo_warnings(fallback):
+    """A :func:`warnings.showwarning` that drops MLOWarnings and passes the rest on."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if not issubclass(category, MLOWarning):
+            fallback(message, category, filename, lineno, file, line)
+
+    return show
+
+
+def _preloads() -> list[str]:
+    """The worker preloads already configured (a string or a list in dask's config)."""
+    import dask
+
+    worker = dask.config.config.get("distributed", {}).get("worker", {})
+    value = worker.get("preload", []) if isinstance(worker, dict) else []
+    value = value or []
+    return [value] if isinstance(value, str) else [p for p in value if p != __name__]
+
+
+def dask_setup(worker: object) -> None:
+    """Worker preload of ``mlo run``'s local cluster: the legs' MLOWarnings are not printed.
+
+    A leg's warnings are recorded in its result and printed by the run's summary;
+    printed by the worker process as well, each would reach the terminal twice.
+    Only :func:`warnings.showwarning` of the worker process is replaced (filters
+    are untouched); other warnings are shown as before.
+    """
+    warnings.showwarning = _drop_mlo_warnings(warnings.showwarning)
+
+
 def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummary:
     """Run the survey as the options say; print and return the RunSummary.
 
@@ -341,15 +379,22 @@ def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummar
     with RunLock(out):
         how = f"{workers} local worker(s)" if scheduler is None else f"scheduler {scheduler}"
         print(f"mlo: {len(legs)} leg(s) -> {out} on {how}", flush=True)
-        summary = run_survey(
-            legs,
-            out,
-            config,
-            workers=workers,
-            scheduler=scheduler,
-            cache_dir=args.cache_dir,
-            progress=not args.no_progress and sys.stdout.isatty(),
-        )
+        import dask
+        import distributed  # noqa: F401  (its config defaults, before the set below)
+
+        preload = {"distributed.worker.preload": [*_preloads(), __name__]}
+        with warnings.catch_warnings(), dask.config.set(preload):
+            # the legs' warnings are in the summary, printed below
+            warnings.filterwarnings("ignore", category=MLOWarning)
+            summary = run_survey(
+                legs,
+                out,
+                config,
+                workers=workers,
+                scheduler=scheduler,
+                cache_dir=args.cache_dir,
+                progress=not args.no_progress and sys.stdout.isatty(),
+            )
     print(summary.format())
     print(f"outputs in {out}: " + ", ".join(sorted(summary.outputs)) + ", summary.json")
     return summary

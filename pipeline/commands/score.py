@@ -1,12 +1,26 @@
-"""``mlo score TRUTH RUN_DIR``: score a run against a simulated survey's truth."""
+"""``mlo score TRUTH RUN_DIR``: score a run against a simulated survey's truth.
+
+When the run's targets and the truth do not overlap (no target within
+:data:`OVERLAP_M` metres, or within the gate if it is larger, of any truth object)
+the scores are meaningless, and a one-line :class:`~mlo.errors.MLOWarning` says so
+(:func:`overlap_warning`): most likely the truth of another survey.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import warnings
 from pathlib import Path
 
-__all__ = ["add_arguments", "run"]
+import numpy as np
+
+from mlo.errors import MLOWarning
+
+__all__ = ["OVERLAP_M", "add_arguments", "overlap_warning", "run"]
+
+#: Distance in metres beyond which a target cannot be a detection of any truth object.
+OVERLAP_M = 300.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,11 +40,64 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def overlap_warning(
+    truth_lonlat: np.ndarray, target_lonlat: np.ndarray, *, gate_m: float
+) -> str | None:
+    """Why the targets and the truth do not overlap, or None when they do (or one is empty).
+
+    Parameters
+    ----------
+    truth_lonlat, target_lonlat : ndarray, shape (n, 2) and (m, 2)
+        Longitude and latitude in degrees (WGS 84).
+    gate_m : float
+        The matching gate of the score, metres.
+
+    Returns
+    -------
+    str or None
+        A one-line message when no target lies within ``max(gate_m, OVERLAP_M)`` metres
+        of any truth object. Distances on a sphere of radius 6 371 km, O(n m).
+    """
+    a = np.radians(np.asarray(truth_lonlat, dtype=np.float64).reshape(-1, 2))
+    b = np.radians(np.asarray(target_lonlat, dtype=np.float64).reshape(-1, 2))
+    b = b[np.all(np.isfinite(b), axis=1)]
+    if not len(a) or not len(b):
+        return None
+    dlon = a[:, None, 0] - b[None, :, 0]
+    dlat = a[:, None, 1] - b[None, :, 1]
+    cos_lat = np.cos(a[:, None, 1]) * np.cos(b[None, :, 1])
+    h = np.sin(dlat / 2) ** 2 + cos_lat * np.sin(dlon / 2) ** 2
+    nearest = float(2.0 * 6_371_000.0 * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0))).min())
+    limit = max(float(gate_m), OVERLAP_M)
+    if nearest <= limit:
+        return None
+    far = f"{nearest / 1000:.1f} km" if nearest >= 1000 else f"{nearest:.0f} m"
+    return (
+        f"the targets and the truth do not overlap: the nearest target is {far} from any "
+        f"truth object (more than {limit:g} m); is the truth that of this survey?"
+    )
+
+
+def _check_overlap(truth_path: Path, run_dir: Path, gate_m: float) -> None:
+    import pandas as pd
+
+    from pipeline.evaluate import load_truth
+
+    objects = load_truth(truth_path)["objects"]
+    truth = np.array([[o["lon"], o["lat"]] for o in objects], dtype=np.float64)
+    targets = pd.read_csv(run_dir / "targets.csv")
+    found = targets[["lon", "lat"]].apply(pd.to_numeric, errors="coerce").to_numpy()
+    message = overlap_warning(truth, found, gate_m=gate_m)
+    if message is not None:
+        warnings.warn(message, MLOWarning, stacklevel=2)
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the score table (fused against single view); optionally write it as JSON."""
     from pipeline.evaluate import format_score, score_run
 
     score = score_run(args.truth, args.run_dir, gate_m=args.gate_m)
+    _check_overlap(Path(args.truth), Path(args.run_dir), args.gate_m)
     print(format_score(score))
     if args.json is not None:
         tmp = args.json.with_name(args.json.name + ".tmp")

@@ -206,17 +206,17 @@ def test_demo_simulates_runs_and_scores(tmp_path, capsys):
 # ping 0 of the real file has all-zero navigation: the reader drops it and says so
 @pytest.mark.filterwarnings("default::mlo.io.NavigationRepairWarning")
 def test_run_on_the_real_scotsman_leg_reports_the_wreck_as_not_a_mine(
-    scotsman_xtf, shared_data, tmp_path
+    scotsman_xtf, shared_data, tmp_path, capsys
 ):
     """The starboard wreck: a non-mine target within 30 m of the CARIS reference points."""
     import numpy as np
 
     out = tmp_path / "out"
-    from mlo.errors import NavigationRepairWarning
-
-    with pytest.warns(NavigationRepairWarning, match="1 dropped at the ends"):
-        code = main(["run", str(scotsman_xtf), "--out", str(out), "--scheduler", "synchronous"])
+    code = main(["run", str(scotsman_xtf), "--out", str(out), "--scheduler", "synchronous"])
     assert code == 0
+    captured = capsys.readouterr()
+    # printed once, by the summary
+    assert (captured.out + captured.err).count("1 dropped at the ends") == 1
     summary = _summary(out)
     assert summary["n_failed"] == 0
     # the first ping has no navigation: said on the terminal and kept in the summary
