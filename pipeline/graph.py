@@ -1328,7 +1328,8 @@ def run_survey(
     >>> summary.n_legs, summary.n_failed
     (2, 0)
     >>> sorted(summary.outputs)
-    ['contacts.csv', 'contacts.nc', 'survey.png', 'targets.csv', 'targets.geojson']
+    ['contacts.csv', 'contacts.nc', 'survey.png', 'targets.csv', 'targets.geojson', 'targets.gpkg',
+     'targets.kml']
     """
     check_scheduler(workers, scheduler)
     check_output_backends()
