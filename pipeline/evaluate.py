@@ -70,9 +70,11 @@ from pipeline.report import csv_restore
 __all__ = [
     "PARAMS",
     "ScoreError",
+    "format_review_score",
     "format_score",
     "load_truth",
     "match_positions",
+    "score_review",
     "score_run",
     "score_table",
 ]
@@ -567,4 +569,98 @@ def format_score(score: Mapping[str, Any]) -> str:
         fused_cell = f"{f_sub['correct']:3d}/{f_sub['n']:<3d}"
         single_cell = f"{s_sub['correct']:3d}/{s_sub['n']:<3d}"
         lines.append(f"  {key:24s} {fused_cell} | {single_cell}")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------- analyst review
+
+
+def score_review(review: str | Path | pd.DataFrame, run_dir: str | Path) -> dict[str, Any]:
+    """Score a run's targets against the analyst's review (``mlo score --review``).
+
+    The analyst's class of a reviewed target (:func:`pipeline.review.analyst_truth`:
+    ``accepted`` -> the decision accepted, ``rejected`` -> ``clutter``,
+    ``reclassed`` -> ``analyst_class``) is its truth; rows of the review whose
+    ``target_id`` is not in the run's ``targets.csv`` (unmatched) are counted,
+    not scored.
+
+    Parameters
+    ----------
+    review : path-like or DataFrame
+        ``review.csv`` (:mod:`pipeline.review`) or a validated review table.
+    run_dir : path-like
+        Output folder of ``mlo run`` (``targets.csv``).
+
+    Returns
+    -------
+    dict
+        ``n_review_rows``, ``n_reviewed`` (scored targets), ``n_not_scored``,
+        ``labels`` (counts per label of the scored rows), ``n_analyst_mines``,
+        ``n_analyst_clutter``, ``mine_call_rate`` (analyst mines decided as any
+        mine class / analyst mines), ``mine_correct_class_rate`` (analyst mines
+        decided as their class / analyst mines), ``clutter_rejection`` (analyst
+        clutter decided ``clutter`` / analyst clutter), ``correct_class_rate``
+        (decision = analyst class / reviewed), and ``confusion``: counts per
+        analyst class (rows) and tool decision (columns). Rates are NaN without
+        a denominator.
+    """
+    from pipeline.review import analyst_truth, read_review, validate_review
+
+    table = (
+        validate_review(review) if isinstance(review, pd.DataFrame) else read_review(Path(review))
+    )
+    targets = _read_table(Path(run_dir) / "targets.csv", _TARGET_COLUMNS)
+    decisions = dict(zip(targets["target_id"].astype(str), targets["decision"], strict=True))
+    truth = analyst_truth(table, decisions)
+    decided = np.array([decisions[t] for t in truth.index], dtype=object)
+    analyst = truth.to_numpy(dtype=object)
+    mines = analyst != "clutter"
+    called = decided != "clutter"
+    confusion = {a: {d: int(np.sum((analyst == a) & (decided == d))) for d in FRAME} for a in FRAME}
+    last = table[table["target_id"].isin(truth.index)].drop_duplicates("target_id", keep="last")
+    n_mines, n_clutter = int(mines.sum()), int((~mines).sum())
+    return {
+        "review": None if isinstance(review, pd.DataFrame) else str(review),
+        "n_review_rows": len(table),
+        "n_reviewed": len(truth),
+        "n_not_scored": int((~table["target_id"].isin(truth.index)).sum()),
+        "labels": {
+            lab: int((last["label"] == lab).sum()) for lab in ("accepted", "rejected", "reclassed")
+        },
+        "n_analyst_mines": n_mines,
+        "n_analyst_clutter": n_clutter,
+        "mine_call_rate": _ratio(float(np.sum(mines & called)), n_mines),
+        "mine_correct_class_rate": _ratio(float(np.sum(mines & (decided == analyst))), n_mines),
+        "clutter_rejection": _ratio(float(np.sum(~mines & ~called)), n_clutter),
+        "correct_class_rate": _ratio(float(np.sum(decided == analyst)), len(truth)),
+        "confusion": confusion,
+    }
+
+
+_REVIEW_ROWS = (
+    ("mine_call_rate", "mines called a mine (any class)"),
+    ("mine_correct_class_rate", "mines of the right class"),
+    ("clutter_rejection", "clutter called clutter"),
+    ("correct_class_rate", "correct class (all reviewed)"),
+)
+
+
+def format_review_score(score: Mapping[str, Any]) -> str:
+    """Plain-text table of a :func:`score_review` result."""
+    labels = score["labels"]
+    lines = [
+        f"review: {score['n_reviewed']} reviewed targets scored "
+        f"({labels['accepted']} accepted, {labels['rejected']} rejected, "
+        f"{labels['reclassed']} reclassed), {score['n_not_scored']} review row(s) "
+        "matching no target not scored",
+        f"analyst: {score['n_analyst_mines']} mines, {score['n_analyst_clutter']} clutter",
+        f"{'metric':34s} {'tool':>9s}",
+    ]
+    for key, label in _REVIEW_ROWS:
+        lines.append(f"{label:34s} {_fmt('{:.3f}', score[key]):>9s}")
+    lines.append("confusion (rows analyst, columns tool decision):")
+    lines.append(f"{'':10s}" + "".join(f"{c:>10s}" for c in FRAME))
+    for cls in FRAME:
+        row = score["confusion"][cls]
+        lines.append(f"{cls:10s}" + "".join(f"{row[c]:>10d}" for c in FRAME))
     return "\n".join(lines)

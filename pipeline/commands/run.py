@@ -14,6 +14,11 @@ The legs' own warnings (:class:`mlo.errors.MLOWarning`: navigation repaired, ...
 are recorded in ``summary.json`` and printed once, by the summary
 (``warning LEG: MESSAGE``): while the survey runs they are not shown again, neither
 here nor by the workers of the local cluster (:func:`dask_setup`, a worker preload).
+
+The analyst's review (:mod:`pipeline.review`) is carried over to the new targets
+after the run (:func:`carry_over_review`): from ``--review FILE``, else from
+``OUT/review.csv`` of an earlier run in the folder; the result replaces
+``OUT/review.csv`` and the summary says ``review: N labels carried over, M unmatched``.
 """
 
 from __future__ import annotations
@@ -42,11 +47,13 @@ __all__ = [
     "add_arguments",
     "add_execution_arguments",
     "cap_workers",
+    "carry_over_review",
     "check_execution_options",
     "check_scheduler_reachable",
     "config_from_args",
     "dask_setup",
     "execute",
+    "load_review",
     "run",
 ]
 
@@ -112,6 +119,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "inputs", nargs="+", type=Path, metavar="INPUT", help="XTF files or folders of them"
     )
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument(
+        "--review",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="an analyst's review.csv to carry over to the new targets (matched by position) "
+        "into OUT/review.csv (default: OUT/review.csv of an earlier run, if there is one)",
+    )
     add_execution_arguments(parser)
 
 
@@ -354,16 +369,77 @@ def dask_setup(worker: object) -> None:
     warnings.showwarning = _drop_mlo_warnings(warnings.showwarning)
 
 
-def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummary:
+def _read_targets(path: Path):
+    """``targets.csv`` as written by the run (ids unescaped), or None when absent or unreadable."""
+    import pandas as pd
+
+    from pipeline.report import csv_restore
+
+    try:
+        return csv_restore(pd.read_csv(path, dtype={"target_id": str}))
+    except pd.errors.EmptyDataError:
+        return pd.DataFrame(columns=["target_id", "lat", "lon", "decision"])
+    except (OSError, ValueError):
+        return None
+
+
+def load_review(out: Path, review: Path | None = None):
+    """The review to carry over into ``out``, read and checked before the run; or None.
+
+    ``review`` (``--review FILE``), else ``out/review.csv`` when it exists. Accepted
+    rows are pinned to the decision they accepted (:func:`pipeline.review.pin_accepted`)
+    from the ``targets.csv`` next to the review file, the targets it was made on.
+
+    Raises
+    ------
+    pipeline.review.ReviewError
+        An unreadable or invalid review file (the row named).
+    """
+    from pipeline.review import REVIEW_FILE, pin_accepted, read_review
+
+    path = out / REVIEW_FILE if review is None else review
+    if review is None and not path.is_file():
+        return None
+    table = read_review(path)
+    reviewed = _read_targets(path.parent / "targets.csv")
+    return table if reviewed is None else pin_accepted(table, reviewed)
+
+
+def carry_over_review(review, out: Path, *, gate_m: float | None = None) -> str:
+    """Carry ``review`` over to ``out/targets.csv``, write ``out/review.csv``; the summary line.
+
+    Matching: :func:`pipeline.review.carry_over` within ``gate_m`` metres (default
+    :data:`pipeline.review.GATE_M`). Without a ``targets.csv`` nothing is written.
+    """
+    from pipeline.review import GATE_M, REVIEW_FILE, carry_over, write_review
+
+    targets = _read_targets(out / "targets.csv")
+    if targets is None:
+        return "review: not carried over (no readable targets.csv)"
+    carried = carry_over(review, targets, gate_m=GATE_M if gate_m is None else gate_m)
+    write_review(carried, out / REVIEW_FILE)
+    n_matched = int((carried["status"] == "matched").sum())
+    return (
+        f"review: {n_matched} labels carried over, {len(carried) - n_matched} unmatched "
+        f"(gate {GATE_M if gate_m is None else gate_m:g} m) -> {out / REVIEW_FILE}"
+    )
+
+
+def execute(
+    args: argparse.Namespace, paths: list[Path], out: Path, *, review: Path | None = None
+) -> RunSummary:
     """Run the survey as the options say; print and return the RunSummary.
 
     The inputs and options are checked first (:func:`check_execution_options`),
-    then ``out`` is locked (:class:`pipeline.outdir.RunLock`) for the whole run.
+    and the review to carry over (``review``, else ``out/review.csv``: :func:`load_review`),
+    then ``out`` is locked (:class:`pipeline.outdir.RunLock`) for the whole run,
+    the carry-over (:func:`carry_over_review`) included.
     """
     from pipeline.graph import expand_inputs, run_survey
 
     legs = expand_inputs(paths)
     config = check_execution_options(args, out)
+    previous_review = load_review(out, review)
     workers, scheduler = args.workers, args.scheduler
     if workers is None and scheduler is None:
         workers = max(1, min(os.cpu_count() or 1, len(legs)))
@@ -395,7 +471,12 @@ def execute(args: argparse.Namespace, paths: list[Path], out: Path) -> RunSummar
                 cache_dir=args.cache_dir,
                 progress=not args.no_progress and sys.stdout.isatty(),
             )
+        review_line = None
+        if previous_review is not None:
+            review_line = carry_over_review(previous_review, out)
     print(summary.format())
+    if review_line is not None:
+        print(review_line)
     print(f"outputs in {out}: " + ", ".join(sorted(summary.outputs)) + ", summary.json")
     return summary
 
@@ -405,5 +486,5 @@ def run(args: argparse.Namespace) -> int:
     if args.print_config:
         print(config_from_args(args).to_toml(), end="")
         return 0
-    summary = execute(args, list(args.inputs), args.out)
+    summary = execute(args, list(args.inputs), args.out, review=args.review)
     return 0 if summary.n_failed == 0 else 1

@@ -1,5 +1,9 @@
 """``mlo score TRUTH RUN_DIR``: score a run against a simulated survey's truth.
 
+``mlo score --review review.csv RUN_DIR`` (no truth): score the run's targets
+against the analyst's review instead (:func:`pipeline.evaluate.score_review`),
+printed and written as ``RUN_DIR/score_review.json`` (or ``--json FILE``).
+
 When the run's targets and the truth do not overlap (no target within
 :data:`OVERLAP_M` metres, or within the gate if it is larger, of any truth object)
 the scores are meaningless, and a one-line :class:`~mlo.errors.MLOWarning` says so
@@ -15,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mlo.errors import MLOWarning
+from mlo.errors import ConfigError, MLOWarning
 
 __all__ = ["OVERLAP_M", "add_arguments", "overlap_warning", "run"]
 
@@ -25,9 +29,25 @@ OVERLAP_M = 300.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``mlo score``."""
-    parser.add_argument("truth", type=Path, help="truth.json written by 'mlo simulate'")
     parser.add_argument(
-        "run_dir", type=Path, help="output folder of 'mlo run' or 'mlo demo' (targets.csv, ...)"
+        "truth",
+        type=Path,
+        nargs="?",
+        help="truth.json written by 'mlo simulate' (not with --review)",
+    )
+    parser.add_argument(
+        "run_dir",
+        type=Path,
+        nargs="?",
+        help="output folder of 'mlo run' or 'mlo demo' (targets.csv, ...)",
+    )
+    parser.add_argument(
+        "--review",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="score against the analyst's review.csv instead of a truth "
+        "('mlo score --review review.csv RUN_DIR'); writes RUN_DIR/score_review.json",
     )
     parser.add_argument(
         "--gate-m",
@@ -92,15 +112,41 @@ def _check_overlap(truth_path: Path, run_dir: Path, gate_m: float) -> None:
         warnings.warn(message, MLOWarning, stacklevel=2)
 
 
+def _write_json(path: Path, payload: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2, allow_nan=True))
+    tmp.replace(path)
+
+
+def _run_review(args: argparse.Namespace) -> int:
+    """``mlo score --review FILE RUN_DIR``: the tool against the analyst."""
+    from pipeline.evaluate import format_review_score, score_review
+
+    given = [p for p in (args.truth, args.run_dir) if p is not None]
+    if len(given) != 1:
+        msg = "with --review, give only the run folder: 'mlo score --review FILE RUN_DIR'"
+        raise ConfigError(msg)
+    run_dir = given[0]
+    score = score_review(args.review, run_dir)
+    print(format_review_score(score))
+    out = run_dir / "score_review.json" if args.json is None else args.json
+    _write_json(out, score)
+    print(f"score written to {out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the score table (fused against single view); optionally write it as JSON."""
     from pipeline.evaluate import format_score, score_run
 
+    if args.review is not None:
+        return _run_review(args)
+    if args.truth is None or args.run_dir is None:
+        msg = "give a truth and a run folder: 'mlo score TRUTH RUN_DIR' (or --review FILE RUN_DIR)"
+        raise ConfigError(msg)
     score = score_run(args.truth, args.run_dir, gate_m=args.gate_m)
     _check_overlap(Path(args.truth), Path(args.run_dir), args.gate_m)
     print(format_score(score))
     if args.json is not None:
-        tmp = args.json.with_name(args.json.name + ".tmp")
-        tmp.write_text(json.dumps(score, indent=2, allow_nan=True))
-        tmp.replace(args.json)
+        _write_json(args.json, score)
     return 0
