@@ -737,10 +737,18 @@ class ReportConfig(Section):
     ----------
     dpi : int, default 120
         Resolution of ``survey.png``.
+    mosaic : bool, default True
+        Write the georeferenced mosaics of the imagery, ``mosaic.tif`` and
+        ``mosaic/<leg>.tif`` (:func:`pipeline.mosaic.write_mosaics`).
+    mosaic_pixel_m : float, default 0.2
+        Their pixel size, metres, in [0.01, 50] (about twice the ground-range pixel:
+        finer leaves holes across track).
     """
 
     name: ClassVar[str] = "report"
     dpi: int = _kw(120, ge=20, le=600)
+    mosaic: bool = _kw(True)
+    mosaic_pixel_m: float = _kw(0.2, ge=0.01, le=50.0)
 
 
 @dataclass(frozen=True)
