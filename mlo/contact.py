@@ -221,6 +221,13 @@ class Contact:
     mine_log_lr : float
         Extraction's mine-against-seabed evidence (:func:`mlo.extract.contacts.mine_log_lr`),
         NaN when extraction did not judge the contact.
+    time : numpy.datetime64
+        UTC time of the contact's ping, interpolated at :attr:`ping` along the leg
+        (``datetime64[ns]``, NaT until georeferenced or when the leg has no times).
+    file_ping : float
+        The file's own ping index (the leg's ``file_ping`` coordinate: index among the
+        file's sonar pings, as OpenSidescan and SonarWiz count) interpolated at
+        :attr:`ping`; NaN until georeferenced or when the leg has no such coordinate.
     """
 
     contact_id: str
@@ -245,6 +252,8 @@ class Contact:
     provenance: list[dict[str, Any]] = field(default_factory=list)
     estimates: InitialEstimates | None = None
     mine_log_lr: float = float("nan")
+    time: np.datetime64 = field(default_factory=lambda: np.datetime64("NaT", "ns"))
+    file_ping: float = float("nan")
 
     @property
     def position_ground_range_m(self) -> float:

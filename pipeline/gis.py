@@ -56,13 +56,13 @@ __all__ = [
 
 #: Text columns of the targets table (written as strings whatever their values look like).
 TARGET_STRINGS: frozenset[str] = frozenset(
-    {"target_id", "decision", "joint_fit", "legs", "contact_ids"}
+    {"target_id", "decision", "joint_fit", "legs", "contact_ids", "first_seen", "last_seen"}
 )
 #: Integer columns of the targets table.
 TARGET_INTEGERS: frozenset[str] = frozenset({"n_views"})
 #: Text columns of the contacts table; ``<class>_skipped`` columns are text too.
 CONTACT_STRINGS: frozenset[str] = frozenset(
-    {"contact_id", "target_id", "leg", "decision", "side", "false_alarm", "error"}
+    {"contact_id", "target_id", "leg", "decision", "side", "false_alarm", "error", "time"}
 )
 #: Integer columns of the contacts table (none: ``ping`` is fractional).
 CONTACT_INTEGERS: frozenset[str] = frozenset()

@@ -144,6 +144,49 @@ def _georeference(
     return np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)
 
 
+def _ping_times(leg: Any, pings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """UTC time and the file's own ping index of a leg at fractional ping indices.
+
+    Both are interpolated linearly between the leg's pings (its ``time`` and
+    ``file_ping`` coordinates, the latter the index among the file's sonar pings that
+    :func:`mlo.io.open_xtf` records). O(n_pings + n).
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        The opened Leg.
+    pings : ndarray of float, shape (n,)
+        Ping indices in the leg (``Contact.ping``).
+
+    Returns
+    -------
+    time : ndarray of datetime64[ns], shape (n,)
+        NaT outside the leg, for a non-finite ping, or when the leg has no ``time``.
+    file_ping : ndarray of float, shape (n,)
+        NaN likewise, or when the leg has no ``file_ping`` coordinate.
+    """
+    pings = np.asarray(pings, dtype=np.float64).reshape(-1)
+    n = int(leg.sizes["ping"])
+    index = np.arange(n, dtype=np.float64)
+    inside = np.isfinite(pings) & (pings >= 0) & (pings <= n - 1)
+    times = np.full(pings.shape, np.datetime64("NaT", "ns"))
+    file_ping = np.full(pings.shape, np.nan)
+    if not inside.any():
+        return times, file_ping
+    if "time" in leg.variables:
+        t = np.asarray(leg["time"].values).astype("datetime64[ns]")
+        good = ~np.isnat(t)
+        if good.any():
+            t0 = t[good][0]
+            offset_ns = (t[good] - t0).astype(np.int64).astype(np.float64)
+            at = np.interp(pings[inside], index[good], offset_ns)
+            times[inside] = t0 + np.round(at).astype(np.int64).astype("timedelta64[ns]")
+    if "file_ping" in leg.variables:
+        numbers = np.asarray(leg["file_ping"].values, dtype=np.float64)
+        file_ping[inside] = np.interp(pings[inside], index, numbers)
+    return times, file_ping
+
+
 def _survey_crs(lon: float, lat: float) -> Any:
     from mlo.geo import survey_crs
 
@@ -519,6 +562,9 @@ def _task_georeference(
     ids = [c.contact_id for c in state.contacts]
     if cached is not None and list(cached["contact_ids"]) == ids:
         lon, lat = cached["lon"], cached["lat"]
+        nat = np.full(len(ids), np.datetime64("NaT", "ns"))
+        times = np.asarray(cached.get("time", nat)).astype("datetime64[ns]")
+        file_ping = np.asarray(cached.get("file_ping", np.full(len(ids), np.nan)))
         state = state.evolve(reused=[*state.reused, "georef"])
     else:
         if opened is None:
@@ -529,15 +575,22 @@ def _task_georeference(
         value, state = _timed(
             state,
             "georeference",
-            lambda: stages["georeference"](opened.leg, state.contacts, **config.geo.kwargs()),
+            lambda: (
+                stages["georeference"](opened.leg, state.contacts, **config.geo.kwargs()),
+                _ping_times(opened.leg, np.array([c.ping for c in state.contacts], dtype=float)),
+            ),
         )
         if not state.ok:
             return state
-        lon, lat = value
-        cache.store("georef", key, {"contact_ids": ids, "lon": lon, "lat": lat})
+        (lon, lat), (times, file_ping) = value
+        cache.store(
+            "georef",
+            key,
+            {"contact_ids": ids, "lon": lon, "lat": lat, "time": times, "file_ping": file_ping},
+        )
     contacts = [
-        dataclasses.replace(c, lat=float(la), lon=float(lo))
-        for c, lo, la in zip(state.contacts, lon, lat, strict=True)
+        dataclasses.replace(c, lat=float(la), lon=float(lo), time=t, file_ping=float(fp))
+        for c, lo, la, t, fp in zip(state.contacts, lon, lat, times, file_ping, strict=True)
     ]
     n_lost = int(np.count_nonzero(~(np.isfinite(lon) & np.isfinite(lat))))
     if n_lost == len(contacts):

@@ -12,7 +12,8 @@
     and :func:`pipeline.fuse.joint_round_mass`; empty when not fitted), ``legs`` and
     ``contact_ids`` (``;``-separated), then ``evidence_<name>`` for each evidence source
     that reports something of some target (:meth:`pipeline.fuse.EvidenceSource.report`;
-    none by default).
+    none by default), and last ``first_seen`` and ``last_seen``: the UTC times of the
+    target's first and last views (ISO 8601 to the millisecond, like ``time`` below).
 ``contacts.csv``
     One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
     then ``pl_*``, ``side, ping, ground_range_m, object_ground_range_m, false_alarm``,
@@ -22,7 +23,13 @@
     target), and per class
     ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``<class>_omega_par``,
     ``<class>_omega_high``, ``<class>_omega_final``, ``<class>_skipped`` and the
-    fitted parameters ``<class>_<param>`` (e.g. ``cylinder_length_m``).
+    fitted parameters ``<class>_<param>`` (e.g. ``cylinder_length_m``), and last
+    ``time`` (UTC time of the contact's ping, ISO 8601 to the millisecond,
+    ``2013-09-10T15:21:03.250Z``; empty when the leg has no times) and ``file_ping``
+    (the file's own ping index, as OpenSidescan ``.hits`` and SonarWiz count, at the
+    contact's fractional ``ping``; ``ping`` counts the leg's pings, which start after
+    any pings the reader dropped, so ``file_ping`` is usually ``ping + 1`` or more).
+    Both are interpolated along the leg at ``ping`` when georeferencing.
     Contacts flagged as false alarms by extraction have no target (empty
     ``target_id``); when they were not classified their beliefs are empty and
     their decision is ``clutter`` (the extractor already called them not-mine).
@@ -39,13 +46,27 @@
     decision (:data:`DECISION_COLOURS`), decision, beliefs, views and legs in its
     balloon (:func:`pipeline.gis.write_kml`).
 ``contacts.nc``
-    NetCDF4 (h5netcdf engine): per contact the snippet, highlight and shadow masks
-    (padded to the largest snippet, ``n_rows``/``n_cols`` give each one's size),
-    the mass function and geometry; per target its fused mass.
+    NetCDF4 (h5netcdf engine), a CF-1.8 discrete-sampling-geometry point dataset
+    (``featureType = "point"``, ``Conventions = "CF-1.8, ACDD-1.3"``): dimension
+    ``contact`` with coordinates ``time`` (``seconds since 1970-01-01T00:00:00Z``, float64,
+    NaN for unknown), ``lat`` (``degrees_north``) and ``lon`` (``degrees_east``); per
+    contact the snippet, highlight and shadow masks (padded to the largest snippet,
+    ``n_rows``/``n_cols`` give each one's size), the mass function, geometry, ``ping`` and
+    ``file_ping``; per target its fused mass. Every variable has a ``long_name`` (and
+    ``units``, ``standard_name`` where they apply); global ACDD attributes ``title``,
+    ``summary``, ``history`` (time and command), ``source``, ``software_version``,
+    ``date_created``, ``geospatial_*`` and ``time_coverage_*``, and ``config`` (the run's
+    configuration as JSON).
 ``survey.png``
     Tracks, swaths and targets coloured by decision.
 ``summary.json``
     The run summary (:class:`RunSummary`) with the SHA-256 of every other output.
+
+Precision: the numbers of every table output (the CSV files and the GIS layers,
+:func:`csv_rounded`, :data:`CSV_DECIMALS`) are rounded to a fixed number of decimals:
+``lat``/``lon`` 8 (about 1 mm), ``ping``/``file_ping`` 2, metres (``*_m``) and degrees
+(``*_deg``) 3, everything else (beliefs, plausibilities, memberships, conflict,
+``mine_log_lr``) 6; times to the millisecond.
 
 In both CSV files a text cell starting with ``=``, ``+``, ``-``, ``@``, tab,
 carriage return or ``'`` is prefixed with ``'`` against formula injection
@@ -96,6 +117,7 @@ __all__ = [
     "check_output_backends",
     "contacts_table",
     "csv_escape",
+    "csv_rounded",
     "csv_safe",
     "csv_unescape",
     "targets_table",
@@ -266,6 +288,55 @@ class RunSummary:
 # ----------------------------------------------------------------------------- tables
 
 
+def _iso_utc(t: Any) -> str | None:
+    """A time as UTC ISO 8601 to the millisecond (``2013-09-10T15:21:03.250Z``); None for NaT."""
+    t = np.datetime64(t, "ns")
+    if np.isnat(t):
+        return None
+    ms = (int(t.astype(np.int64)) + 500_000) // 1_000_000  # rounded, not truncated
+    return str(np.datetime_as_string(np.datetime64(ms, "ms"), unit="ms")) + "Z"
+
+
+def _contact_times(contacts: Sequence[Contact]) -> np.ndarray:
+    """``Contact.time`` of each contact as ``datetime64[ns]`` (NaT when unknown)."""
+    nat = np.datetime64("NaT", "ns")
+    return np.array(
+        [nat if c.time is None else np.datetime64(c.time, "ns") for c in contacts],
+        dtype="datetime64[ns]",
+    ).reshape(len(contacts))
+
+
+#: Decimals of the numbers written to ``targets.csv`` and ``contacts.csv``, by column
+#: name (exact) or name ending (``_m``, ``_deg``); every other float column gets
+#: :data:`CSV_DEFAULT_DECIMALS`. See the module docstring.
+CSV_DECIMALS: Mapping[str, int] = MappingProxyType(
+    {"lat": 8, "lon": 8, "ping": 2, "file_ping": 2, "_m": 3, "_deg": 3}
+)
+#: Decimals of the other float columns of the CSV files (beliefs, memberships, ...).
+CSV_DEFAULT_DECIMALS = 6
+
+
+def _decimals(name: str) -> int:
+    if name in CSV_DECIMALS:
+        return CSV_DECIMALS[name]
+    for ending in ("_m", "_deg"):
+        if name.endswith(ending):
+            return CSV_DECIMALS[ending]
+    return CSV_DEFAULT_DECIMALS
+
+
+def csv_rounded(table: pd.DataFrame) -> pd.DataFrame:
+    """A copy of ``table`` whose float columns are rounded as :data:`CSV_DECIMALS` says.
+
+    Text, integer and NaN cells are unchanged; ``-0.0`` becomes ``0.0``. O(cells).
+    """
+    out = table.copy()
+    for name in out.columns:
+        if pd.api.types.is_float_dtype(out[name].dtype):
+            out[name] = out[name].round(_decimals(str(name))) + 0.0
+    return out
+
+
 def _evidence(mass: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
     """Beliefs and plausibilities of the singletons, and the decision, of one mass."""
     return singleton_beliefs(mass), singleton_plausibilities(mass), decide(mass)
@@ -275,13 +346,18 @@ def _target_of(targets: Iterable[Any]) -> dict[str, str]:
     return {cid: t.target_id for t in targets for cid in t.contact_ids}
 
 
-def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
+def targets_table(targets: Sequence[Any], contacts: Sequence[Contact] = ()) -> pd.DataFrame:
     """One row per target (see the module docstring for the columns).
 
     Parameters
     ----------
     targets : sequence of pipeline.fuse.Target
+    contacts : sequence of Contact, optional
+        The contacts of the run: the first and last times a target was seen
+        (``first_seen``, ``last_seen``) are over its views' :attr:`Contact.time`
+        (empty without them).
     """
+    time_of = dict(zip([c.contact_id for c in contacts], _contact_times(contacts), strict=True))
     rows = []
     for t in targets:
         bel, pl, decision = _evidence(np.asarray(t.mass, dtype=np.float64))
@@ -307,6 +383,10 @@ def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
         row["contact_ids"] = ";".join(t.contact_ids)
         reported = (getattr(t, "info", None) or {}).get("evidence", {})
         row.update({f"evidence_{name}": value for name, value in reported.items()})
+        seen = np.array([time_of.get(cid, np.datetime64("NaT", "ns")) for cid in t.contact_ids])
+        seen = seen[~np.isnat(seen)] if seen.size else seen
+        row["first_seen"] = _iso_utc(seen.min()) if seen.size else None
+        row["last_seen"] = _iso_utc(seen.max()) if seen.size else None
         rows.append(row)
     columns = [
         "target_id",
@@ -330,6 +410,7 @@ def targets_table(targets: Sequence[Any]) -> pd.DataFrame:
     ]
     # what evidence sources report of a target (pipeline.fuse.EvidenceSource.report)
     columns.extend(dict.fromkeys(k for row in rows for k in row if k.startswith("evidence_")))
+    columns += ["first_seen", "last_seen"]
     return pd.DataFrame(rows, columns=columns)
 
 
@@ -406,6 +487,8 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
             for key in param_names[cls]:
                 value = np.nan if fit is None else fit.params.get(key, np.nan)
                 row[f"{cls}_{key}"] = float(value)
+        row["time"] = _iso_utc(c.time if c.time is not None else np.datetime64("NaT"))
+        row["file_ping"] = float(c.file_ping)
         rows.append(row)
     if rows:
         return pd.DataFrame(rows)
@@ -525,7 +608,82 @@ def _write_kml(run: _Run, path: Path) -> None:
     gis.write_kml(run.targets_df, path, colours=DECISION_COLOURS)
 
 
+#: CF units of ``time`` in ``contacts.nc`` (float64 seconds: millisecond precision and more).
+NC_TIME_UNITS = "seconds since 1970-01-01T00:00:00Z"
+
+
+def _command_line() -> str:
+    """The command that runs this process, as a shell would show it."""
+    import sys
+
+    if not sys.argv:
+        return ""
+    return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])
+
+
+def _nc_global_attrs(run: _Run, lat: np.ndarray, lon: np.ndarray, times: np.ndarray) -> dict:
+    """CF-1.8 and ACDD-1.3 global attributes of ``contacts.nc``."""
+    import datetime
+
+    from mlo import __version__
+
+    created = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    command = str(run.summary.provenance.get("command") or _command_line())
+    legs = [str(leg.get("leg_id", "")) for leg in run.summary.legs]
+    attrs: dict[str, Any] = {
+        "Conventions": "CF-1.8, ACDD-1.3",
+        "featureType": "point",
+        "title": "mlo contacts: snippets, masks and masses",
+        "summary": (
+            "Sidescan-sonar contacts (one per view of an object in one leg) detected and "
+            "classified by mlo: per contact its WGS84 position, UTC time, ping, ground-range "
+            "snippet, highlight and shadow masks and Dempster-Shafer mass function over "
+            "subsets of {" + ",".join(FRAME) + "}; per fused target its mass and conflict."
+        ),
+        "history": f"{created} {command} (mlo {__version__})".replace("  ", " "),
+        "source": "sidescan sonar legs" + (f": {', '.join(legs)}" if legs else ""),
+        "software": "mlo",
+        "software_version": __version__,
+        "date_created": created,
+        "cdm_data_type": "Point",
+        "frame": ",".join(FRAME),
+        "mask_convention": "1 inside the region, 0 outside or padding",
+        "config": json.dumps(jsonable(run.summary.provenance.get("config", {})), sort_keys=True),
+    }
+    good = np.isfinite(lat) & np.isfinite(lon)
+    if good.any():
+        attrs.update(
+            geospatial_lat_min=float(lat[good].min()),
+            geospatial_lat_max=float(lat[good].max()),
+            geospatial_lon_min=float(lon[good].min()),
+            geospatial_lon_max=float(lon[good].max()),
+            geospatial_lat_units="degrees_north",
+            geospatial_lon_units="degrees_east",
+        )
+    known = times[~np.isnat(times)]
+    if known.size:
+        attrs.update(
+            time_coverage_start=_iso_utc(known.min()), time_coverage_end=_iso_utc(known.max())
+        )
+    return attrs
+
+
+def _seconds_since_epoch(times: np.ndarray) -> np.ndarray:
+    """``datetime64`` times as float64 seconds since 1970-01-01 UTC (NaN for NaT)."""
+    times = np.asarray(times, dtype="datetime64[ns]")
+    out = times.astype(np.int64).astype(np.float64) / 1e9
+    out[np.isnat(times)] = np.nan
+    return out
+
+
 def _contacts_dataset(run: _Run) -> xr.Dataset:
+    """``contacts.nc`` as a CF-1.8 discrete-sampling-geometry point dataset (ACDD-1.3).
+
+    Dimension ``contact`` is the point (observation) dimension, with coordinates
+    ``time``, ``lat`` and ``lon``; every variable has a ``long_name`` (``units`` and
+    ``standard_name`` where they apply). The target variables share no dimension
+    with the contacts (``target``).
+    """
     contacts = run.contacts
     n = len(contacts)
     n_rows = np.array([c.snippet.shape[0] for c in contacts], dtype=np.int32)
@@ -548,51 +706,137 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
     def per_contact(values: list[Any], dtype: Any) -> np.ndarray:
         return np.asarray(values, dtype=dtype).reshape(n)
 
+    lat = per_contact([c.lat for c in contacts], np.float64)
+    lon = per_contact([c.lon for c in contacts], np.float64)
+    times = _contact_times(contacts)
+    mask_attrs = {"flag_values": np.array([0, 1], dtype=np.int8), "flag_meanings": "outside inside"}
+    geometry_attrs = {
+        "altitude_m": {"long_name": "sonar altitude above the seabed at the contact", "units": "m"},
+        "range0_m": {"long_name": "ground range of snippet column 0", "units": "m"},
+        "pixel_along_m": {"long_name": "snippet pixel size along track", "units": "m"},
+        "pixel_across_m": {"long_name": "snippet pixel size across track", "units": "m"},
+        "heading_deg": {
+            "long_name": "vehicle heading at the contact",
+            "standard_name": "platform_orientation",
+            "units": "degree",
+        },
+    }
     geometry = {
-        key: per_contact([getattr(c.geometry, key) for c in contacts], np.float64)
-        for key in ("altitude_m", "range0_m", "pixel_along_m", "pixel_across_m", "heading_deg")
+        key: (
+            ("contact",),
+            per_contact([getattr(c.geometry, key) for c in contacts], np.float64),
+            attrs,
+        )
+        for key, attrs in geometry_attrs.items()
     }
     ds = xr.Dataset(
         {
             "snippet": (
                 ("contact", "row", "col"),
                 snippet,
-                {"long_name": "ground-range intensity"},
+                {
+                    "long_name": "normalised ground-range intensity around the contact "
+                    "(NaN padding beyond n_rows, n_cols)",
+                    "units": "1",
+                },
             ),
-            "highlight_mask": (("contact", "row", "col"), highlight),
-            "shadow_mask": (("contact", "row", "col"), shadow),
+            "highlight_mask": (
+                ("contact", "row", "col"),
+                highlight,
+                {"long_name": "highlight region of the snippet", **mask_attrs},
+            ),
+            "shadow_mask": (
+                ("contact", "row", "col"),
+                shadow,
+                {"long_name": "shadow region of the snippet", **mask_attrs},
+            ),
             "mass": (
                 ("contact", "subset"),
                 mass,
-                {"long_name": "mass function over bitmask subsets of " + ",".join(FRAME)},
+                {
+                    "long_name": "mass function over bitmask subsets of " + ",".join(FRAME),
+                    "units": "1",
+                },
             ),
-            "n_rows": (("contact",), n_rows),
-            "n_cols": (("contact",), n_cols),
-            "row0": (("contact",), per_contact([c.row0 for c in contacts], np.int64)),
-            **{
-                k: (("contact",), v, {"units": "m" if k.endswith("_m") else "degrees"})
-                for k, v in geometry.items()
-            },
+            "n_rows": (("contact",), n_rows, {"long_name": "snippet rows (pings) used"}),
+            "n_cols": (("contact",), n_cols, {"long_name": "snippet columns (ground ranges) used"}),
+            "row0": (
+                ("contact",),
+                per_contact([c.row0 for c in contacts], np.int64),
+                {"long_name": "ping index in the leg of snippet row 0"},
+            ),
+            **geometry,
             "target_mass": (
                 ("target", "subset"),
                 np.asarray([t.mass for t in run.targets], dtype=np.float64).reshape(-1, 16),
+                {"long_name": "fused mass function of the target", "units": "1"},
             ),
             "target_conflict": (
                 ("target",),
                 np.asarray([t.conflict for t in run.targets], dtype=np.float64),
+                {"long_name": "conflict of the target's fusion (mass of the empty set)"},
             ),
         },
         coords={
-            "contact_id": (("contact",), per_contact([c.contact_id for c in contacts], object)),
-            "leg": (("contact",), per_contact([c.leg_id for c in contacts], object)),
+            "time": (
+                ("contact",),
+                _seconds_since_epoch(times),
+                {
+                    "long_name": "UTC time of the contact's ping",
+                    "standard_name": "time",
+                    "units": NC_TIME_UNITS,
+                    "calendar": "standard",
+                    "axis": "T",
+                },
+            ),
+            "lat": (
+                ("contact",),
+                lat,
+                {
+                    "long_name": "latitude of the contact (WGS84)",
+                    "standard_name": "latitude",
+                    "units": "degrees_north",
+                },
+            ),
+            "lon": (
+                ("contact",),
+                lon,
+                {
+                    "long_name": "longitude of the contact (WGS84)",
+                    "standard_name": "longitude",
+                    "units": "degrees_east",
+                },
+            ),
+            "contact_id": (
+                ("contact",),
+                per_contact([c.contact_id for c in contacts], object),
+                {"long_name": "contact id", "cf_role": "point_id"},
+            ),
+            "leg": (
+                ("contact",),
+                per_contact([c.leg_id for c in contacts], object),
+                {"long_name": "leg id"},
+            ),
             "target_id": (
                 ("contact",),
                 per_contact([target_of.get(c.contact_id, "") for c in contacts], object),
+                {"long_name": "id of the target the contact is a view of (empty: none)"},
             ),
-            "side": (("contact",), per_contact([c.side for c in contacts], object)),
-            "lat": (("contact",), per_contact([c.lat for c in contacts], np.float64)),
-            "lon": (("contact",), per_contact([c.lon for c in contacts], np.float64)),
-            "ping": (("contact",), per_contact([c.ping for c in contacts], np.float64)),
+            "side": (
+                ("contact",),
+                per_contact([c.side for c in contacts], object),
+                {"long_name": "sonar side (port or starboard)"},
+            ),
+            "ping": (
+                ("contact",),
+                per_contact([c.ping for c in contacts], np.float64),
+                {"long_name": "fractional ping index in the leg of the highlight centroid"},
+            ),
+            "file_ping": (
+                ("contact",),
+                per_contact([c.file_ping for c in contacts], np.float64),
+                {"long_name": "fractional ping index in the file (the file's own numbering)"},
+            ),
             "ground_range_m": (
                 ("contact",),
                 per_contact([c.ground_range_m for c in contacts], np.float64),
@@ -603,30 +847,36 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
                 per_contact([c.object_ground_range_m for c in contacts], np.float64),
                 {"units": "m", "long_name": "ground range of the highlight-shadow boundary"},
             ),
-            "subset": (("subset",), np.arange(16, dtype=np.int8)),
+            "subset": (
+                ("subset",),
+                np.arange(16, dtype=np.int8),
+                {
+                    "long_name": "subset of the frame as a bitmask (bit i: "
+                    + ", ".join(f"{i} {c}" for i, c in enumerate(FRAME))
+                    + ")",
+                    "flag_masks": np.array([1 << i for i in range(len(FRAME))], dtype=np.int8),
+                    "flag_meanings": " ".join(FRAME),
+                },
+            ),
             "target": (
                 ("target",),
                 np.asarray([t.target_id for t in run.targets], dtype=object).reshape(-1),
+                {"long_name": "target id"},
             ),
         },
-        attrs={
-            "title": "mlo contacts: snippets, masks and masses",
-            "frame": ",".join(FRAME),
-            "mask_convention": "1 inside the region, 0 outside or padding",
-            "config": json.dumps(run.summary.provenance.get("config", {}), sort_keys=True),
-            "software_version": str(run.summary.provenance.get("version", "")),
-        },
+        attrs=_nc_global_attrs(run, lat, lon, times),
     )
     return ds
 
 
 def _write_contacts_nc(run: _Run, path: Path) -> None:
     ds = _contacts_dataset(run)
-    encoding = {
+    encoding: dict[str, dict[str, Any]] = {
         name: {"compression": "gzip", "compression_opts": 4}
         for name in ("snippet", "highlight_mask", "shadow_mask")
         if ds[name].size
     }
+    encoding["time"] = {"_FillValue": np.nan}
     ds.to_netcdf(path, engine="h5netcdf", encoding=encoding, invalid_netcdf=False)
 
 
@@ -805,7 +1055,13 @@ def write_outputs(
     out_dir.mkdir(parents=True, exist_ok=True)
     _remove_stale_temporaries(out_dir)
     run = _Run(
-        targets, contacts, summary, targets_table(targets), contacts_table(contacts, targets), dpi
+        targets,
+        contacts,
+        summary,
+        # rounded once, so that every output holds the same numbers as the CSV files
+        csv_rounded(targets_table(targets, contacts)),
+        csv_rounded(contacts_table(contacts, targets)),
+        dpi,
     )
     tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-", dir=out_dir))
     try:
