@@ -179,12 +179,15 @@ class MosaicResult:
     seconds : dict of str to float
         Leg id -> seconds spent rasterising it; ``"merge"`` for the merged mosaic.
     crs : str or None
+    reused : list of str
+        Legs whose mosaic of an earlier run was up to date (same file, settings, CRS).
     """
 
     outputs: dict[str, Path] = field(default_factory=dict)
     warnings: dict[str, str] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
     crs: str | None = None
+    reused: list[str] = field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -327,8 +330,51 @@ def _overview_factors(grid: Grid) -> list[int]:
     return factors
 
 
-def _finish(tmp: Path, grid: Grid, final: Path) -> Path:
-    """Overviews into the temporary raster, then a compressed COG copy moved into place."""
+#: Metadata item of a leg's mosaic holding what it was made from (:func:`_leg_key`).
+KEY_TAG = "MLO_MOSAIC_KEY"
+
+
+def _leg_key(path: str, leg_id: str, config: Any, crs: Any) -> str | None:
+    """What a leg's mosaic depends on: the file's content, the leg id, the reading,
+    preprocessing, georeferencing and mosaic settings, the survey CRS (None: not cached)."""
+    if not config.cache.enabled:
+        return None
+    import hashlib
+
+    from pipeline.cache import file_key
+
+    parts = [
+        file_key(path, mode=config.cache.file_hash),
+        leg_id,
+        *(config.section_hash(s) for s in ("io", "preprocess", "geo")),
+        repr(float(config.report.mosaic_pixel_m)),
+        crs.to_wkt(),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _up_to_date(final: Path, key: str | None) -> Grid | None:
+    """The grid of ``final`` when it was written under ``key`` (else None: make it again)."""
+    import rasterio
+
+    if key is None or not final.is_file():
+        return None
+    try:
+        with rasterio.open(final) as src:
+            if src.tags().get(KEY_TAG) != key:
+                return None
+            t = src.transform
+            return Grid(t.c, t.f, t.a, src.width, src.height)
+    except rasterio.errors.RasterioError:
+        return None
+
+
+def _finish(tmp: Path, grid: Grid, final: Path, *, key: str | None = None) -> Path:
+    """Overviews into the temporary raster, then a compressed COG copy moved into place.
+
+    ``key`` (what the raster depends on, :func:`_leg_key`) is kept as its
+    :data:`KEY_TAG` metadata item, so that a re-run with the same inputs reuses the file.
+    """
     import rasterio
     from rasterio.enums import Resampling
     from rasterio.shutil import copy
@@ -336,6 +382,8 @@ def _finish(tmp: Path, grid: Grid, final: Path) -> Path:
     with rasterio.open(tmp, "r+") as dst:
         dst.build_overviews(_overview_factors(grid), Resampling.average)
         dst.update_tags(ns="rio_overview", resampling="average")
+        if key is not None:
+            dst.update_tags(**{KEY_TAG: key})
     final.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(final) as out:
         if _has_cog():
@@ -429,18 +477,24 @@ def write_mosaics(
             for leg_id, path in legs:
                 start = time.perf_counter()
                 name = leg_file_name(leg_id)
+                final = out_dir / MOSAIC_DIR / name
                 try:
-                    gr_leg = _open_gr(path, leg_id, config, stages)
-                    grid, tmp = _leg_raster(gr_leg, rio_crs, pixel_m, config, tmp_dir / name)
-                    del gr_leg
-                    final = _finish(tmp, grid, out_dir / MOSAIC_DIR / name)
+                    key = _leg_key(path, leg_id, config, crs)
+                    grid = _up_to_date(final, key)
+                    if grid is None:
+                        gr_leg = _open_gr(path, leg_id, config, stages)
+                        grid, tmp = _leg_raster(gr_leg, rio_crs, pixel_m, config, tmp_dir / name)
+                        del gr_leg
+                        _finish(tmp, grid, final, key=key)
+                    else:
+                        result.reused.append(leg_id)
                 except Exception as exc:  # one leg's failure is a warning, never a failed run
                     result.warnings[leg_id] = f"not in the mosaic: {type(exc).__name__}: {exc}"
                     continue
                 finally:
                     result.seconds[leg_id] = time.perf_counter() - start
                 result.outputs[f"{MOSAIC_DIR}/{name}"] = final
-                done.append((leg_id, grid, tmp))
+                done.append((leg_id, grid, final))
             if done:
                 start = time.perf_counter()
                 merged = done[0][1]
@@ -531,6 +585,8 @@ def write_survey_mosaics(
     start = time.perf_counter()
     result = write_mosaics(out_dir, legs, config, crs, stages=stages)
     summary.stage_seconds["mosaic"] = time.perf_counter() - start
+    if result.reused:
+        summary.skipped = {**summary.skipped, "leg mosaics reused": len(result.reused)}
     for leg in summary.legs:
         if leg["leg_id"] in result.seconds:
             leg["seconds"] = {**leg["seconds"], "mosaic": result.seconds[leg["leg_id"]]}

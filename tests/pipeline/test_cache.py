@@ -139,7 +139,10 @@ def test_a_disabled_cache_stores_nothing(tmp_path):
 
 
 def _run(paths, out, config=None, **kw):
+    """A run with the stand-in stages, counting their calls (the imagery mosaic, which
+    reads the legs again when it is not up to date, is off: tests/pipeline/test_mosaic.py)."""
     fk.CALLS.clear()
+    config = (PipelineConfig() if config is None else config).replace(report={"mosaic": False})
     summary = run_survey(paths, out, config, stages=fk.FAKE_LEG_STAGES, **kw)
     return summary, dict(fk.CALLS)
 

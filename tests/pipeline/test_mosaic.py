@@ -153,3 +153,20 @@ def test_scotsman_wreck_points_on_the_wreck(tmp_path):
             x, y = tr.transform(float(p["longitude"]), float(p["latitude"]))
             peak = _value_near(ds, a, x, y, 10.0)
             assert peak >= top5, (p["name"], peak, top5)
+
+
+def test_a_rerun_reuses_the_leg_mosaics_that_are_up_to_date(tmp_path):
+    """A cached re-run reads no leg again for the mosaic; a changed pixel size does."""
+    from tests.pipeline import _fake_stages as fk
+
+    paths = fk.survey(tmp_path, n_legs=2)
+    out = tmp_path / "out"
+    run_survey(paths, out, stages=fk.FAKE_LEG_STAGES)
+    fk.CALLS.clear()
+    summary = run_survey(paths, out, stages=fk.FAKE_LEG_STAGES)
+    assert fk.CALLS["open"] == 0 and fk.CALLS["preprocess"] == 0
+    assert summary.skipped["leg mosaics reused"] == 2
+    fk.CALLS.clear()
+    config = PipelineConfig().replace(report={"mosaic_pixel_m": 0.4})
+    summary = run_survey(paths, out, config, stages=fk.FAKE_LEG_STAGES)
+    assert fk.CALLS["open"] == 2 and "leg mosaics reused" not in summary.skipped
