@@ -1089,13 +1089,13 @@ class EvidenceSource:
 
     def work(self, item: Any) -> Any:
         """The costly part of one target's evidence (a picklable callable)."""
-        msg = f"evidence source {self.name!r} requested work it does not do"
-        raise NotImplementedError(msg)
+        msg = f"evidence source {self.name!r} requested work but defines no work()"
+        raise TypeError(msg)
 
     def result(self, outcome: Any) -> tuple[dict[str, Any], np.ndarray | None, dict[str, Any]]:
         """``(record, mass or None, parameters by class)`` from :meth:`work`'s outcome."""
-        msg = f"evidence source {self.name!r} requested work it does not do"
-        raise NotImplementedError(msg)
+        msg = f"evidence source {self.name!r} requested work but defines no result()"
+        raise TypeError(msg)
 
 
 @dataclass(frozen=True)
