@@ -676,15 +676,8 @@ def _seconds_since_epoch(times: np.ndarray) -> np.ndarray:
     return out
 
 
-def _contacts_dataset(run: _Run) -> xr.Dataset:
-    """``contacts.nc`` as a CF-1.8 discrete-sampling-geometry point dataset (ACDD-1.3).
-
-    Dimension ``contact`` is the point (observation) dimension, with coordinates
-    ``time``, ``lat`` and ``lon``; every variable has a ``long_name`` (``units`` and
-    ``standard_name`` where they apply). The target variables share no dimension
-    with the contacts (``target``).
-    """
-    contacts = run.contacts
+def _snippet_arrays(contacts: Sequence[Contact]) -> tuple[np.ndarray, ...]:
+    """Snippets, masks and masses of the contacts, padded to one shape (NaN / 0 / NaN)."""
     n = len(contacts)
     n_rows = np.array([c.snippet.shape[0] for c in contacts], dtype=np.int32)
     n_cols = np.array([c.snippet.shape[1] for c in contacts], dtype=np.int32)
@@ -701,7 +694,119 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
         shadow[i, :r, :k] = c.shadow_mask
         if c.mass is not None:
             mass[i] = c.mass
+    return n_rows, n_cols, snippet, highlight, shadow, mass
+
+
+def _nc_coords(
+    run: _Run,
+    times: np.ndarray,
+    lat: np.ndarray,
+    lon: np.ndarray,
+    per_contact: Callable[[list[Any], Any], np.ndarray],
+) -> dict[str, Any]:
+    """The coordinates of ``contacts.nc``: time, position, ids and indices, subsets, targets."""
+    contacts = run.contacts
     target_of = _target_of(run.targets)
+    return {
+        "time": (
+            ("contact",),
+            _seconds_since_epoch(times),
+            {
+                "long_name": "UTC time of the contact's ping",
+                "standard_name": "time",
+                "units": NC_TIME_UNITS,
+                "calendar": "standard",
+                "axis": "T",
+            },
+        ),
+        "lat": (
+            ("contact",),
+            lat,
+            {
+                "long_name": "latitude of the contact (WGS84)",
+                "standard_name": "latitude",
+                "units": "degrees_north",
+            },
+        ),
+        "lon": (
+            ("contact",),
+            lon,
+            {
+                "long_name": "longitude of the contact (WGS84)",
+                "standard_name": "longitude",
+                "units": "degrees_east",
+            },
+        ),
+        "contact_id": (
+            ("contact",),
+            per_contact([c.contact_id for c in contacts], object),
+            {"long_name": "contact id", "cf_role": "point_id"},
+        ),
+        "leg": (
+            ("contact",),
+            per_contact([c.leg_id for c in contacts], object),
+            {"long_name": "leg id"},
+        ),
+        "target_id": (
+            ("contact",),
+            per_contact([target_of.get(c.contact_id, "") for c in contacts], object),
+            {"long_name": "id of the target the contact is a view of (empty: none)"},
+        ),
+        "side": (
+            ("contact",),
+            per_contact([c.side for c in contacts], object),
+            {"long_name": "sonar side (port or starboard)"},
+        ),
+        "ping": (
+            ("contact",),
+            per_contact([c.ping for c in contacts], np.float64),
+            {"long_name": "fractional ping index in the leg of the highlight centroid"},
+        ),
+        "file_ping": (
+            ("contact",),
+            per_contact([c.file_ping for c in contacts], np.float64),
+            {"long_name": "fractional ping index in the file (the file's own numbering)"},
+        ),
+        "ground_range_m": (
+            ("contact",),
+            per_contact([c.ground_range_m for c in contacts], np.float64),
+            {"units": "m", "long_name": "ground range of the highlight centroid"},
+        ),
+        "object_ground_range_m": (
+            ("contact",),
+            per_contact([c.object_ground_range_m for c in contacts], np.float64),
+            {"units": "m", "long_name": "ground range of the highlight-shadow boundary"},
+        ),
+        "subset": (
+            ("subset",),
+            np.arange(16, dtype=np.int8),
+            {
+                "long_name": "subset of the frame as a bitmask (bit i: "
+                + ", ".join(f"{i} {c}" for i, c in enumerate(FRAME))
+                + ")",
+                "flag_masks": np.array([1 << i for i in range(len(FRAME))], dtype=np.int8),
+                "flag_meanings": " ".join(FRAME),
+            },
+        ),
+        "target": (
+            ("target",),
+            np.asarray([t.target_id for t in run.targets], dtype=object).reshape(-1),
+            {"long_name": "target id"},
+        ),
+    }
+
+
+def _contacts_dataset(run: _Run) -> xr.Dataset:
+    """``contacts.nc`` as a CF-1.8 discrete-sampling-geometry point dataset (ACDD-1.3).
+
+    Dimension ``contact`` is the point (observation) dimension, with coordinates
+    ``time``, ``lat`` and ``lon``; every variable has a ``long_name`` (``units`` and
+    ``standard_name`` where they apply). The target variables share no dimension
+    with the contacts (``target``).
+    """
+    contacts = run.contacts
+    n = len(contacts)
+    n_rows, n_cols, snippet, highlight, shadow, mass = _snippet_arrays(contacts)
 
     def per_contact(values: list[Any], dtype: Any) -> np.ndarray:
         return np.asarray(values, dtype=dtype).reshape(n)
@@ -777,93 +882,7 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
                 {"long_name": "conflict of the target's fusion (mass of the empty set)"},
             ),
         },
-        coords={
-            "time": (
-                ("contact",),
-                _seconds_since_epoch(times),
-                {
-                    "long_name": "UTC time of the contact's ping",
-                    "standard_name": "time",
-                    "units": NC_TIME_UNITS,
-                    "calendar": "standard",
-                    "axis": "T",
-                },
-            ),
-            "lat": (
-                ("contact",),
-                lat,
-                {
-                    "long_name": "latitude of the contact (WGS84)",
-                    "standard_name": "latitude",
-                    "units": "degrees_north",
-                },
-            ),
-            "lon": (
-                ("contact",),
-                lon,
-                {
-                    "long_name": "longitude of the contact (WGS84)",
-                    "standard_name": "longitude",
-                    "units": "degrees_east",
-                },
-            ),
-            "contact_id": (
-                ("contact",),
-                per_contact([c.contact_id for c in contacts], object),
-                {"long_name": "contact id", "cf_role": "point_id"},
-            ),
-            "leg": (
-                ("contact",),
-                per_contact([c.leg_id for c in contacts], object),
-                {"long_name": "leg id"},
-            ),
-            "target_id": (
-                ("contact",),
-                per_contact([target_of.get(c.contact_id, "") for c in contacts], object),
-                {"long_name": "id of the target the contact is a view of (empty: none)"},
-            ),
-            "side": (
-                ("contact",),
-                per_contact([c.side for c in contacts], object),
-                {"long_name": "sonar side (port or starboard)"},
-            ),
-            "ping": (
-                ("contact",),
-                per_contact([c.ping for c in contacts], np.float64),
-                {"long_name": "fractional ping index in the leg of the highlight centroid"},
-            ),
-            "file_ping": (
-                ("contact",),
-                per_contact([c.file_ping for c in contacts], np.float64),
-                {"long_name": "fractional ping index in the file (the file's own numbering)"},
-            ),
-            "ground_range_m": (
-                ("contact",),
-                per_contact([c.ground_range_m for c in contacts], np.float64),
-                {"units": "m", "long_name": "ground range of the highlight centroid"},
-            ),
-            "object_ground_range_m": (
-                ("contact",),
-                per_contact([c.object_ground_range_m for c in contacts], np.float64),
-                {"units": "m", "long_name": "ground range of the highlight-shadow boundary"},
-            ),
-            "subset": (
-                ("subset",),
-                np.arange(16, dtype=np.int8),
-                {
-                    "long_name": "subset of the frame as a bitmask (bit i: "
-                    + ", ".join(f"{i} {c}" for i, c in enumerate(FRAME))
-                    + ")",
-                    "flag_masks": np.array([1 << i for i in range(len(FRAME))], dtype=np.int8),
-                    "flag_meanings": " ".join(FRAME),
-                },
-            ),
-            "target": (
-                ("target",),
-                np.asarray([t.target_id for t in run.targets], dtype=object).reshape(-1),
-                {"long_name": "target id"},
-            ),
-        },
+        coords=_nc_coords(run, times, lat, lon, per_contact),
         attrs=_nc_global_attrs(run, lat, lon, times),
     )
     return ds
