@@ -315,39 +315,39 @@ class StageCache:
         with contextlib.suppress(OSError):
             path.unlink()
 
+    _MISSING = object()
+
+    def _read(self, stage: str, key: str, *, value: bool) -> Any:
+        """The entry's value (``value=True``) or True (its header only), or ``_MISSING``.
+
+        An entry that cannot be read (truncated, foreign, stale or planted) is
+        removed: it is a miss, replaced when the stage's result is stored again.
+        """
+        if not self.enabled:
+            return self._MISSING
+        path = self.path(stage, key)
+        try:
+            with path.open("rb") as fh, np.load(fh, allow_pickle=False) as archive:
+                self._header(archive, stage, key)
+                return decode(_read_json_member(archive, "tree"), archive) if value else True
+        except FileNotFoundError:
+            return self._MISSING
+        except Exception:
+            self._discard(path)
+            return self._MISSING
+
     def has(self, stage: str, key: str) -> bool:
         """Whether a readable entry of this format exists (one that is not is removed).
 
         Reads the entry's header only. The entry may still vanish or change before
         it is loaded; see :meth:`load`.
         """
-        if not self.enabled:
-            return False
-        path = self.path(stage, key)
-        try:
-            with path.open("rb") as fh, np.load(fh, allow_pickle=False) as archive:
-                self._header(archive, stage, key)
-        except FileNotFoundError:
-            return False
-        except Exception:  # truncated, foreign or stale entry: a miss, replaced when stored
-            self._discard(path)
-            return False
-        return True
+        return self._read(stage, key, value=False) is not self._MISSING
 
     def load(self, stage: str, key: str) -> Any | None:
         """The cached value, or None when absent or unreadable (an unreadable entry is removed)."""
-        if not self.enabled:
-            return None
-        path = self.path(stage, key)
-        try:
-            with path.open("rb") as fh, np.load(fh, allow_pickle=False) as archive:
-                self._header(archive, stage, key)
-                return decode(_read_json_member(archive, "tree"), archive)
-        except FileNotFoundError:
-            return None
-        except Exception:  # truncated, foreign, stale or planted entry: recompute and overwrite
-            self._discard(path)
-            return None
+        found = self._read(stage, key, value=True)
+        return None if found is self._MISSING else found
 
     def store(self, stage: str, key: str, value: Any) -> Path | None:
         """Store ``value`` atomically; return its path.
