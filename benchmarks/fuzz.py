@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import re
-import resource
 import shutil
 import struct
 import tempfile
@@ -49,6 +48,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from benchmarks._rss import peak_rss_mb
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SCOTSMAN = DATA / "scotsman" / "scotsman-iver2.xtf"
@@ -351,16 +352,12 @@ def open_and_read(path: str, *, downstream: bool = False) -> tuple[str, str, str
         return "crash", type(exc).__name__, f"{exc} | " + " | ".join(tb[-3:])
 
 
-def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-
-
 def _worker(conn: Any) -> None:
     while True:
         job = conn.recv()
         if job is None:
             return
-        conn.send((*open_and_read(job[0], downstream=job[1]), _peak_rss_mb()))
+        conn.send((*open_and_read(job[0], downstream=job[1]), peak_rss_mb()))
 
 
 class Runner:

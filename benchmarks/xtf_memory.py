@@ -2,7 +2,7 @@
 
 Writes a synthetic two-channel sidescan XTF (>= 2 GiB; ``--quick``: ~100 MB) with
 :func:`mlo.io.write_xtf` (pyxtf's packet structures) into a temporary folder, then,
-each in its own subprocess so that its peak RSS (``ru_maxrss``) is its own:
+each in its own subprocess so that its peak RSS (``VmHWM``, see :mod:`benchmarks._rss`) is its own:
 
 1. ``write``: the writer, from a dask-backed synthetic leg (block by block);
 2. ``mlo``: ``open_xtf`` + :func:`mlo.preprocess.to_ground_range`, the ground-range
@@ -20,7 +20,6 @@ folder is deleted at the end.
 from __future__ import annotations
 
 import json
-import resource
 import shutil
 import subprocess
 import sys
@@ -30,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks._rss import peak_rss_mb
+
 ROOT = Path(__file__).resolve().parents[1]
 N_SAMPLES = 1024
 PING_RATE_HZ = 10.0
@@ -37,11 +38,6 @@ SPEED_M_S = 1.5
 SLANT_RANGE_M = 30.0
 GIB = 1024**3
 RSS_TARGET_MB = 1024.0
-
-
-def _rss_mb() -> float:
-    # Linux reports ru_maxrss in KiB.
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def synthetic_leg(n_pings: int, *, seed: int = 0, block_pings: int = 2000):
@@ -104,10 +100,10 @@ def synthetic_leg(n_pings: int, *, seed: int = 0, block_pings: int = 2000):
 def child_write(path: str, n_pings: str) -> dict:
     from mlo.io import write_xtf
 
-    base = _rss_mb()
+    base = peak_rss_mb()
     start = time.perf_counter()
     write_xtf(synthetic_leg(int(n_pings)), path, block_pings=2000)
-    return {"seconds": time.perf_counter() - start, "baseline_mb": base, "maxrss_mb": _rss_mb()}
+    return {"seconds": time.perf_counter() - start, "baseline_mb": base, "maxrss_mb": peak_rss_mb()}
 
 
 def child_mlo(path: str, block_pings: str) -> dict:
@@ -116,7 +112,7 @@ def child_mlo(path: str, block_pings: str) -> dict:
     from mlo.io import open_xtf
     from mlo.preprocess import to_ground_range
 
-    base = _rss_mb()
+    base = peak_rss_mb()
     start = time.perf_counter()
     leg = open_xtf(path, block_pings=int(block_pings))
     opened = time.perf_counter()
@@ -146,7 +142,7 @@ def child_mlo(path: str, block_pings: str) -> dict:
         "waterfall_rows": int(sum(w.shape[1] for w in waterfall)),
         "profile_mean": float(np.nanmean(profile)),
         "baseline_mb": base,
-        "maxrss_mb": _rss_mb(),
+        "maxrss_mb": peak_rss_mb(),
     }
 
 
@@ -155,7 +151,7 @@ def child_mlo_read(path: str, block_pings: str) -> dict:
 
     from mlo.io import open_xtf
 
-    base = _rss_mb()
+    base = peak_rss_mb()
     start = time.perf_counter()
     leg = open_xtf(path, block_pings=int(block_pings))
     blocks = leg["intensity"].data.to_delayed().ravel()
@@ -168,14 +164,14 @@ def child_mlo_read(path: str, block_pings: str) -> dict:
         "pings": int(leg.sizes["ping"]),
         "checksum": total,
         "baseline_mb": base,
-        "maxrss_mb": _rss_mb(),
+        "maxrss_mb": peak_rss_mb(),
     }
 
 
 def child_pyxtf_gen(path: str) -> dict:
     import pyxtf
 
-    base = _rss_mb()
+    base = peak_rss_mb()
     start = time.perf_counter()
     gen = pyxtf.xtf_read_gen(path)
     next(gen)
@@ -192,14 +188,14 @@ def child_pyxtf_gen(path: str) -> dict:
         "pings": pings,
         "checksum": total,
         "baseline_mb": base,
-        "maxrss_mb": _rss_mb(),
+        "maxrss_mb": peak_rss_mb(),
     }
 
 
 def child_pyxtf(path: str) -> dict:
     import pyxtf
 
-    base = _rss_mb()
+    base = peak_rss_mb()
     start = time.perf_counter()
     _, packets = pyxtf.xtf_read(path)
     pings = len(packets[pyxtf.XTFHeaderType.sonar])
@@ -207,7 +203,7 @@ def child_pyxtf(path: str) -> dict:
         "seconds": time.perf_counter() - start,
         "pings": pings,
         "baseline_mb": base,
-        "maxrss_mb": _rss_mb(),
+        "maxrss_mb": peak_rss_mb(),
     }
 
 
