@@ -315,26 +315,24 @@ class StageCache:
         with contextlib.suppress(OSError):
             path.unlink()
 
-    _MISSING = object()
-
-    def _read(self, stage: str, key: str, *, value: bool) -> Any:
-        """The entry's value (``value=True``) or True (its header only), or ``_MISSING``.
+    def _read(self, stage: str, key: str, *, value: bool) -> tuple[bool, Any]:
+        """``(True, the value or True for the header only)``, or ``(False, why not)``.
 
         An entry that cannot be read (truncated, foreign, stale or planted) is
         removed: it is a miss, replaced when the stage's result is stored again.
         """
         if not self.enabled:
-            return self._MISSING
+            return False, "the cache is off"
         path = self.path(stage, key)
         try:
             with path.open("rb") as fh, np.load(fh, allow_pickle=False) as archive:
                 self._header(archive, stage, key)
-                return decode(_read_json_member(archive, "tree"), archive) if value else True
+                return True, decode(_read_json_member(archive, "tree"), archive) if value else True
         except FileNotFoundError:
-            return self._MISSING
-        except Exception:
+            return False, "no such entry"
+        except Exception as exc:  # whatever the file holds, reading it is only ever a miss
             self._discard(path)
-            return self._MISSING
+            return False, f"unreadable, removed ({type(exc).__name__}: {exc})"
 
     def has(self, stage: str, key: str) -> bool:
         """Whether a readable entry of this format exists (one that is not is removed).
@@ -342,12 +340,20 @@ class StageCache:
         Reads the entry's header only. The entry may still vanish or change before
         it is loaded; see :meth:`load`.
         """
-        return self._read(stage, key, value=False) is not self._MISSING
+        return self._read(stage, key, value=False)[0]
 
     def load(self, stage: str, key: str) -> Any | None:
         """The cached value, or None when absent or unreadable (an unreadable entry is removed)."""
-        found = self._read(stage, key, value=True)
-        return None if found is self._MISSING else found
+        return self.read(stage, key)[0]
+
+    def read(self, stage: str, key: str) -> tuple[Any | None, str]:
+        """``(value, "")``, or ``(None, why)`` when absent or unreadable (then removed).
+
+        ``why`` names the problem ("no such entry", or the error an unreadable
+        entry gave), for a caller that reports the miss.
+        """
+        found, value = self._read(stage, key, value=True)
+        return (value, "") if found else (None, value)
 
     def store(self, stage: str, key: str, value: Any) -> Path | None:
         """Store ``value`` atomically; return its path.

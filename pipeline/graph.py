@@ -448,17 +448,44 @@ def _cacheable(state: LegState) -> dict[str, Any]:
 
 
 def _task_load(
-    state: LegState, config: PipelineConfig, cache: StageCache, stage: str, key: str
+    state: LegState,
+    config: PipelineConfig,
+    stages: Mapping[str, Any],
+    cache: StageCache,
+    stage: str,
+    keys: Mapping[str, str],
 ) -> LegState:
-    """Load a cached stage result into the state (the graph only holds this when it exists)."""
+    """Load a cached stage result into the state; recompute it if the entry cannot be read.
+
+    The graph holds this task only where the entry was readable when the run was
+    planned. It may still vanish or be spoiled before it is read (``--clear-cache``
+    of another run, a disk error, a planted file): the leg is then computed from
+    its file as if the entry had never existed, and a warning names the entry and
+    the problem.
+    """
     start = time.perf_counter()
     changed = _file_changed(state, config)  # the entry is the planned file's: is the file?
     if changed is not None:
         return changed
-    value = cache.load(stage, key)
-    if value is None:
-        msg = f"cache entry {cache.path(stage, key)} could not be read; run again to recompute it"
-        return state.evolve(error=_error_record(f"load {stage}", MLOError(msg)))
+    value, why = cache.read(stage, keys[stage])
+    if value is not None:
+        return _loaded(state, stage, value, start)
+    # the note is added after the result is stored again: the new entry must not carry it
+    note = f"cache entry {cache.path(stage, keys[stage])} could not be loaded ({why}); recomputed"
+    found = None
+    if stage == "classify":
+        contacts, _ = cache.read("contacts", keys["contacts"])
+        found = None if contacts is None else _loaded(state, "contacts", contacts, start)
+    if found is None:
+        opened = _task_preprocess(_task_open(state, config, stages), config, stages)
+        found = _task_find_contacts(opened, config, stages, cache, keys["contacts"])
+    if stage == "classify":
+        batch = _task_classify_batch(found, 0, 1, config, stages)
+        found = _task_merge_classified(found, [batch], config, cache, keys["classify"])
+    return found.evolve(warnings=[note])
+
+
+def _loaded(state: LegState, stage: str, value: Mapping[str, Any], start: float) -> LegState:
     return state.evolve(
         contacts=value["contacts"],
         track=value["track"],
@@ -567,9 +594,8 @@ def _task_georeference(
         file_ping = np.asarray(cached.get("file_ping", np.full(len(ids), np.nan)))
         state = state.evolve(reused=[*state.reused, "georef"])
     else:
-        if opened is None:
-            msg = f"cache entry {cache.path('georef', key)} vanished during the run; run again"
-            return state.evolve(error=_error_record("georeference", MLOError(msg)))
+        if opened is None:  # the entry was there at planning: the leg was not opened
+            opened = state if state.leg is not None else _task_open(state, config, stages)
         if not opened.ok:
             return state.evolve(error=opened.error, seconds=opened.seconds)
         value, state = _timed(
@@ -968,12 +994,12 @@ def _leg_graph(
     opened = None
     if plan.reuse == "classify":
         classified = delayed(_task_load, pure=False)(
-            state, config, leg_cache, "classify", keys["classify"], dask_key_name=f"load-{name}"
+            state, config, table, leg_cache, "classify", keys, dask_key_name=f"load-{name}"
         )
     else:
         if plan.reuse == "contacts":
             found = delayed(_task_load, pure=False)(
-                state, config, leg_cache, "contacts", keys["contacts"], dask_key_name=f"load-{name}"
+                state, config, table, leg_cache, "contacts", keys, dask_key_name=f"load-{name}"
             )
         else:
             opened = delayed(_task_open, pure=False)(

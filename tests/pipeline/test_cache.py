@@ -250,24 +250,50 @@ def test_disabled_cache_and_explicit_cache_dir(tmp_path):
     assert not (tmp_path / "b" / ".cache").exists()
 
 
-def test_a_cache_entry_removed_after_planning_is_reported(first_run, monkeypatch):
-    """The plan said 'cached'; if the entry vanishes before the task reads it, the leg says so."""
+def test_a_cache_entry_removed_after_planning_is_recomputed(first_run, monkeypatch):
+    """The plan said 'cached'; if the entry vanishes before the task reads it, the leg
+    is computed again from what is left (here the detections) and says so."""
     paths, out = first_run
     from pipeline import graph
 
     real_load = graph._task_load
 
-    def load_after_removal(state, config, cache, stage, key):
-        cache.path(stage, key).unlink()
-        return real_load(state, config, cache, stage, key)
+    def load_after_removal(state, config, stages, cache, stage, keys):
+        cache.path(stage, keys[stage]).unlink()
+        return real_load(state, config, stages, cache, stage, keys)
 
     monkeypatch.setattr(graph, "_task_load", load_after_removal)
-    summary, _ = _run(paths, out)
-    assert summary.n_failed == 3
-    assert "run again to recompute it" in summary.failures[0]["message"]
-    monkeypatch.undo()
-    summary, calls = _run(paths, out)  # the next run recomputes it from the detections
+    summary, calls = _run(paths, out)
     assert summary.n_failed == 0 and calls == {"classify": 9}
+    for leg in summary.legs:
+        (note,) = [w for w in leg["warnings"] if "could not be loaded" in w]
+        assert "classify-" in note and "no such entry" in note and "recomputed" in note
+    monkeypatch.undo()
+    summary, calls = _run(paths, out)  # stored again: the next run reuses it, with no note
+    assert summary.n_failed == 0 and calls == {}
+    assert not any("could not be loaded" in w for leg in summary.legs for w in leg["warnings"])
+
+
+def test_an_unreadable_entry_after_planning_is_recomputed_from_the_file(first_run, monkeypatch):
+    """Both entries of a leg spoiled between planning and loading: the leg is read again."""
+    paths, out = first_run
+    from pipeline import graph
+
+    real_load = graph._task_load
+
+    def load_after_spoiling(state, config, stages, cache, stage, keys):
+        for name in ("classify", "contacts"):
+            cache.path(name, keys[name]).write_bytes(b"not an entry")
+        return real_load(state, config, stages, cache, stage, keys)
+
+    monkeypatch.setattr(graph, "_task_load", load_after_spoiling)
+    before = pd.read_csv(out / "targets.csv")
+    summary, calls = _run(paths, out)
+    assert summary.n_failed == 0
+    assert calls["find_contacts"] == 3 and calls["classify"] == 9
+    for leg in summary.legs:
+        assert any("unreadable, removed" in w for w in leg["warnings"])
+    pd.testing.assert_frame_equal(pd.read_csv(out / "targets.csv"), before)
 
 
 # ----------------------------------------------------------------------------- data, never code

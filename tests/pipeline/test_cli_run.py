@@ -111,9 +111,11 @@ def test_a_classification_change_reuses_the_detections(first_run, small_survey, 
     code = main(
         ["run", str(folder), "--out", str(out), "--config", str(config), "--scheduler", "threads"]
     )
-    assert code == 0
-    assert "leg_00 (contacts, georef)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
     summary = _summary(out)
+    assert code == 0, printed
+    notes = [w for leg in summary["legs"] for w in leg["warnings"]]
+    assert "leg_00 (contacts, georef)" in printed, notes  # a cache miss says why in a note
     assert summary["provenance"]["config"]["evidence"]["clutter_threshold"] == 0.3
     assert "find_contacts" not in summary["stage_seconds"]
     assert summary["stage_seconds"]["classify"] > 0
