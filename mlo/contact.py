@@ -228,6 +228,12 @@ class Contact:
         The file's own ping index (the leg's ``file_ping`` coordinate: index among the
         file's sonar pings, as OpenSidescan and SonarWiz count) interpolated at
         :attr:`ping`; NaN until georeferenced or when the leg has no such coordinate.
+    seabed : str
+        The seabed class of the tile the contact lies in (:mod:`mlo.seabed`), or ``""``
+        when the leg was not characterised.
+    seabed_complexity : float
+        That tile's seabed complexity in [0, 1] (0 plain, 1 the most complex seabed:
+        rock, boulders), NaN when not characterised.
     """
 
     contact_id: str
@@ -254,6 +260,8 @@ class Contact:
     mine_log_lr: float = float("nan")
     time: np.datetime64 = field(default_factory=lambda: np.datetime64("NaT", "ns"))
     file_ping: float = float("nan")
+    seabed: str = ""
+    seabed_complexity: float = float("nan")
 
     @property
     def position_ground_range_m(self) -> float:

@@ -61,6 +61,7 @@ __all__ = [
     "normalise",
     "ping_spacing_m",
     "preprocess",
+    "seabed_level",
     "slant_to_ground_range",
     "to_ground_range",
     "track_bottom",
@@ -596,6 +597,136 @@ def normalise(
     return stamp(out, "normalise", params)
 
 
+#: Pings (evenly spaced) over which :func:`seabed_level` takes its medians.
+LEVEL_PINGS = 500
+
+
+def _level_kernel(values: np.ndarray, slant: np.ndarray, altitude: np.ndarray) -> np.ndarray:
+    """(2, 2 + n_sample): per side the seabed median, the water-column median, the profile.
+
+    ``values`` (side, ping, sample) raw intensity of the subsampled pings; seabed is
+    slant range at least 1.05 x the ping's altitude, water column at most 0.8 x
+    (clear of the first return).
+    """
+    out = np.full((values.shape[0], 2 + values.shape[2]), np.nan)
+    seabed = slant[None, :] >= 1.05 * altitude[:, None]
+    water = (slant[None, :] <= 0.8 * altitude[:, None]) & (slant[None, :] > 0)
+    for k in range(values.shape[0]):
+        x = values[k].astype(np.float64)
+        x[~np.isfinite(x)] = np.nan
+        sea = np.where(seabed, x, np.nan)
+        counts = np.count_nonzero(np.isfinite(sea), axis=0)
+        prof = _nanmedian_pings(sea[None], counts[None])[0]
+        prof[counts < 3] = np.nan
+        good = np.isfinite(prof) & (prof > 0)
+        if good.any():
+            out[k, 0] = np.median(prof[good])
+            out[k, 2:] = prof
+        w = x[water & np.isfinite(x)]
+        if w.size >= 50:
+            out[k, 1] = np.median(w)
+    return out
+
+
+def seabed_level(leg: xr.Dataset, *, n_pings: int = LEVEL_PINGS) -> xr.Dataset:
+    """How strong the seabed's echo is across track, and the noise level, in dB.
+
+    The normalised image has a mean of ~1 at every range by construction, so the
+    fading of the echo at far range (spreading, absorption, the beam pattern's edge)
+    and the noise floor it fades into can only be seen in the recorded levels.
+    Medians over ``n_pings`` evenly spaced pings of the raw intensity:
+
+    - ``level_db(side, sample)``: each range bin's seabed median (slant range at
+      least 1.05 x the altitude), in dB relative to the median over the side's
+      bins;
+    - ``noise_db(side)``: the median of the water column (slant range at most
+      0.8 x the altitude, clear of the first return) on the same scale: what the
+      receiver records with no seabed in the beam. NaN when the file records no
+      water column (a time delay, an altitude near zero) or under 50 samples of it.
+
+    A time-varied gain raises far-range noise above the water column's, so
+    ``level_db - noise_db`` overstates the far-range signal-to-noise ratio of a
+    TVG-corrected file; ``level_db`` alone (the echo's fade relative to the
+    swath's typical level) holds either way.
+
+    Parameters
+    ----------
+    leg : xarray.Dataset
+        A slant-range Leg (raw intensity), numpy- or dask-backed (kept lazy).
+    n_pings : int, default :data:`LEVEL_PINGS`
+        Pings used, evenly spaced over the leg (all of a shorter leg).
+
+    Returns
+    -------
+    xarray.Dataset
+        ``level_db`` (side, sample) and ``noise_db`` (side), float64.
+    """
+    _require_slant_leg(leg, "seabed_level")
+    if n_pings < 1:
+        msg = f"seabed_level: n_pings must be >= 1, got {n_pings}"
+        raise ValueError(msg)
+    n = leg.sizes["ping"]
+    idx = np.unique(np.linspace(0, n - 1, min(n, int(n_pings))).round().astype(int))
+    values = leg["intensity"].transpose("side", "ping", "sample").data[:, idx, :]
+    slant = np.asarray(leg["slant_range"].values, dtype=np.float64)
+    altitude = np.asarray(leg["altitude"].values, dtype=np.float64)[idx]
+    if isinstance(values, da.Array):
+        values = values.rechunk({0: -1, 1: -1, 2: -1})
+        stats = da.map_blocks(
+            _level_kernel,
+            values,
+            slant,
+            altitude,
+            drop_axis=1,
+            chunks=((values.shape[0],), (values.shape[2] + 2,)),
+            dtype=np.float64,
+            meta=np.empty((0, 0)),
+        )
+    else:
+        stats = _level_kernel(np.asarray(values), slant, altitude)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ref = stats[:, :1]
+        level = 10.0 * np.log10(stats[:, 2:] / ref)
+        noise = 10.0 * np.log10(stats[:, 1] / stats[:, 0])
+    return xr.Dataset(
+        {
+            "level_db": (("side", "sample"), level, {"units": "dB"}),
+            "noise_db": (("side",), noise, {"units": "dB"}),
+        },
+        coords={"side": ("side", list(SIDES)), "slant_range": leg["slant_range"]},
+        attrs={"n_level_pings": int(idx.size)},
+    )
+
+
+def _level_on_ground(level: xr.Dataset, altitude: np.ndarray, ground: np.ndarray) -> xr.DataArray:
+    """``level_db`` on the ground-range grid at the leg's median altitude (side, ground_range)."""
+    slant = np.asarray(level["slant_range"].values, dtype=np.float64)
+    alt = float(np.nanmedian(altitude)) if altitude.size else 0.0
+    at = np.sqrt(ground**2 + max(alt, 0.0) ** 2)
+
+    def interp(row: np.ndarray) -> np.ndarray:
+        return np.interp(at, slant, row, left=np.nan, right=np.nan)
+
+    data = level["level_db"].data
+    if isinstance(data, da.Array):
+        on_ground = da.map_blocks(
+            lambda b: np.stack([interp(r) for r in b]),
+            data,
+            chunks=((data.shape[0],), (ground.size,)),
+            dtype=np.float64,
+        )
+    else:
+        on_ground = np.stack([interp(r) for r in np.asarray(data)])
+    return xr.DataArray(
+        on_ground,
+        dims=("side", "ground_range"),
+        attrs={
+            "units": "dB",
+            "long_name": "seabed echo level relative to the side's median (raw data)",
+        },
+    )
+
+
 def _ground_kernel(
     intensity: np.ndarray, altitude: np.ndarray, *, slant: np.ndarray, ground: np.ndarray
 ) -> np.ndarray:
@@ -970,13 +1101,23 @@ def preprocess(
     Returns
     -------
     xarray.Dataset
-        The GR leg (see :func:`to_ground_range`), seabed background mean ~1.
+        The GR leg (see :func:`to_ground_range`), seabed background mean ~1, with
+        :func:`seabed_level` of the raw leg: ``seabed_level_db`` (side,
+        ground_range; at the leg's median altitude) and ``noise_level_db`` (side),
+        which :func:`mlo.detect.coverage` reads to exclude where the echo has faded.
     """
     validate_preprocess_params(
         pixel_size_m=pixel_size_m, max_ground_range_m=max_ground_range_m, altitude=altitude, **kw
     )
     if altitude == "bottom_track":
         leg = with_bottom_track(leg)
-    return to_ground_range(
+    gr = to_ground_range(
         normalise(leg, **kw), pixel_size_m=pixel_size_m, max_ground_range_m=max_ground_range_m
     )
+    level = seabed_level(leg)
+    ground = np.asarray(gr["ground_range"].values, dtype=np.float64)
+    gr["seabed_level_db"] = _level_on_ground(
+        level, np.asarray(leg["altitude"].values, dtype=np.float64), ground
+    )
+    gr["noise_level_db"] = level["noise_db"].drop_vars("slant_range", errors="ignore")
+    return gr

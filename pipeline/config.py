@@ -377,6 +377,25 @@ class DetectConfig(Section):
     thin_pass : bool, default True
         Segment a second time with a data window one pixel deep in range, for
         highlights and shadows too thin for the first pass (:func:`mlo.detect.detect`).
+    use_coverage : bool, default True
+        Exclude the steep near-nadir zone and far ranges whose echo has faded
+        (:func:`mlo.detect.coverage.coverage_mask`); the run summary gives the area
+        excluded per leg and reason.
+    coverage_params : table, optional
+        Keywords of :func:`mlo.detect.coverage.coverage_mask` (``max_grazing_deg``,
+        ``min_range_m``, ``max_fade_db``, ``min_snr_db``), checked by
+        :func:`mlo.detect.coverage.validate_coverage_params`.
+    false_alarms_per_km2 : float or None, default 300
+        The false-alarm rate control (:func:`mlo.extract.cfar.apply_cfar`): at most
+        this many seabed-texture contacts per km2 of each seabed class are let
+        through to classification, by a threshold set from the leg's own candidates
+        on that seabed (in (0, 1e6]; None: off, the fixed ``min_log_lr`` alone).
+    false_alarms_by_seabed : table, optional
+        The same rate for particular seabed classes (:mod:`mlo.seabed`), e.g.
+        ``{rough = 100}``.
+    cfar_min_population : int, default 30
+        Fewest texture candidates of a seabed class in a leg for its own threshold,
+        in [3, 1e6].
     """
 
     name: ClassVar[str] = "detect"
@@ -393,10 +412,16 @@ class DetectConfig(Section):
     strong_highlight_ratio: float = _kw(3.0, gt=0.0)
     split_necks: bool = _kw(True)
     thin_pass: bool = _kw(True)
+    use_coverage: bool = _kw(True)
+    coverage_params: dict[str, Any] | None = field(default=None)
+    false_alarms_per_km2: float | None = _kw(300.0, gt=0.0, le=1e6)
+    false_alarms_by_seabed: dict[str, Any] | None = field(default=None)
+    cfar_min_population: int = _kw(30, ge=3, le=1_000_000)
 
     def check_stage(self) -> None:
         """The nested tables: their keys, then the detection stage's own checks."""
         from mlo.detect import SizeLimits, prescreen, validate_prescreen_params
+        from mlo.detect.coverage import coverage_mask, validate_coverage_params
         from mlo.detect.mrf import DATA_WINDOW, segment_passes, validate_segment_params
 
         pre = self._table_check("prescreen_params", _keywords(prescreen))
@@ -406,6 +431,15 @@ class DetectConfig(Section):
         self._stage_check("segment_params", validate_segment_params, (window,), **seg)
         limits = self._table_check("limits", [f.name for f in dataclasses.fields(SizeLimits)])
         self._stage_check("limits", SizeLimits, **limits)
+        cov = self._table_check("coverage_params", _keywords(coverage_mask))
+        self._stage_check("coverage_params", validate_coverage_params, **cov)
+        from mlo.extract.cfar import validate_cfar_params
+
+        self._stage_check(
+            "false_alarms_by_seabed",
+            validate_cfar_params,
+            false_alarms_by_seabed=dict(self.false_alarms_by_seabed or {}),
+        )
 
 
 @dataclass(frozen=True)

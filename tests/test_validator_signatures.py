@@ -18,6 +18,7 @@ PAIRS = [
     ("mlo.classify", "validate_classify_parameters", "classify_contact"),
     ("mlo.detect.mrf", "validate_segment_params", "segment_passes"),
     ("mlo.detect.tiles", "validate_prescreen_params", "prescreen"),
+    ("mlo.detect.coverage", "validate_coverage_params", "coverage_mask"),
     ("mlo.evidence", "validate_mass_parameters", "mass_from_memberships"),
     ("mlo.preprocess", "validate_preprocess_params", "preprocess"),
 ]

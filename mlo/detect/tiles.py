@@ -27,6 +27,7 @@ import xarray as xr
 from scipy import ndimage
 
 from mlo.detect.candidates import Candidate, SizeLimits, find_pairs
+from mlo.detect.coverage import COVERAGE_DEFAULTS, coverage_mask, validate_coverage_params
 from mlo.detect.mrf import (
     BACKGROUND,
     DATA_WINDOW,
@@ -263,6 +264,8 @@ def detect(
     split_necks: bool = True,
     thin_pass: bool = True,
     thin_window: tuple[int, int] = (3, 1),
+    use_coverage: bool = True,
+    coverage_params: Mapping[str, Any] | None = None,
 ) -> Detections:
     """MRF labels and highlight-shadow candidates for both sides of a ground-range leg.
 
@@ -311,6 +314,13 @@ def detect(
         rocky seabed for a few per cent more false alarms. It runs the MRF twice.
     thin_window : (int, int)
         The second pass's ``data_window`` (rows, columns). Default (3, 1).
+    use_coverage : bool
+        Mask, before segmenting, the seabed that cannot hold a contact: the steep
+        near-nadir zone and far ranges whose echo has faded to the noise (see
+        :func:`mlo.detect.coverage.coverage_mask`; the area excluded per reason goes
+        into ``stats["coverage"]``). Default True.
+    coverage_params : mapping, optional
+        Keyword arguments of :func:`mlo.detect.coverage.coverage_mask`.
 
     Returns
     -------
@@ -335,6 +345,15 @@ def detect(
     pre = dict(prescreen_params or {})
     validate_prescreen_params(**pre)
     seg = dict(segment_params or {})
+    cov = dict(coverage_params or {})
+    validate_coverage_params(**cov)
+    coverage_stats: dict[str, Any] | None = None
+    if use_coverage:
+        # The leg itself is not changed; a masked copy shares its coordinates.
+        usable, coverage_stats = coverage_mask(gr_leg, **cov)
+        if not usable.all():
+            keep = xr.DataArray(usable, dims=("side", "ping", "ground_range"))
+            gr_leg = gr_leg.assign(intensity=gr_leg["intensity"].where(keep))
     thin_window = window_shape(thin_window, name="detect: thin_window", pair_only=True)
     lim = SizeLimits() if limits is None else limits
     pix_al = float(gr_leg.attrs["pixel_along_m"])
@@ -386,6 +405,8 @@ def detect(
             "flagged": sum(c.flag is not None for c in cands),
         }
     _leg_totals(stats, candidates, n_pix=int(tiles.labels.size), seconds=seconds)
+    if coverage_stats is not None:
+        stats["coverage"] = {k: v for k, v in coverage_stats.items() if k != "params"}
     params = {
         "tile_pings": tile_pings,
         "tile_cols": tile_cols,
@@ -398,6 +419,8 @@ def detect(
         "split_necks": split_necks,
         "thin_pass": thin_pass,
         "thin_window": list(thin_window),
+        "use_coverage": use_coverage,
+        "coverage_params": {**COVERAGE_DEFAULTS, **cov},
         "prescreen_params": pre,
         "segment_params": seg,
         "limits": lim.__dict__,

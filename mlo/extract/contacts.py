@@ -39,6 +39,7 @@ from mlo.contact import Contact, ContactGeometry
 from mlo.detect.candidates import Candidate, SizeLimits, find_pairs, max_shadow_length_m
 from mlo.detect.mrf import segment
 from mlo.detect.tiles import Detections, detect
+from mlo.extract.cfar import CFAR_KEYS, apply_cfar, validate_cfar_params
 from mlo.extract.snakes import (
     SnakeState,
     cooperating_snakes,
@@ -781,7 +782,10 @@ def find_contacts(
     detect_params : mapping, optional
         Keyword arguments of :func:`mlo.detect.detect` (the ``[detect]`` section of
         the pipeline's configuration); ``limits`` may be a
-        :class:`~mlo.detect.SizeLimits` or a mapping of its fields.
+        :class:`~mlo.detect.SizeLimits` or a mapping of its fields. The keys of
+        :data:`mlo.extract.cfar.CFAR_KEYS` (``false_alarms_per_km2``, ...) set the
+        false-alarm control applied after extraction (:func:`mlo.extract.cfar.apply_cfar`,
+        per seabed class; its record goes into the detections' ``stats["cfar"]``).
     return_detections : bool, default False
         Also return the :class:`~mlo.detect.Detections` (their ``stats`` and
         ``params``).
@@ -817,10 +821,23 @@ def find_contacts(
     True
     """
     detect_params = dict(detect_params or {})
+    cfar = {key: detect_params.pop(key) for key in CFAR_KEYS if key in detect_params}
+    validate_cfar_params(**cfar)
     if isinstance(detect_params.get("limits"), Mapping):
         detect_params["limits"] = SizeLimits(**detect_params["limits"])
     detections = detect(gr_leg, **detect_params)
     contacts = extract(gr_leg, detections, **kw)
+    floor = SnakeParams(**dict(kw.get("snake_params") or {}))["min_log_lr"]
+    coverage = detections.stats.get("coverage")
+    usable = (
+        coverage["data_km2"] - coverage["excluded_km2"]["total"]
+        if coverage is not None
+        else float(np.isfinite(gr_leg["intensity"].values).sum())
+        * float(gr_leg.attrs["pixel_along_m"])
+        * float(gr_leg.attrs["pixel_across_m"])
+        / 1e6
+    )
+    detections.stats["cfar"] = apply_cfar(contacts, {"": usable}, floor=floor, **cfar)
     return (contacts, detections) if return_detections else contacts
 
 

@@ -186,6 +186,7 @@ def _stage_functions():
     from mlo.classify import classify_contact
     from mlo.detect import detect
     from mlo.extract import extract
+    from mlo.extract.cfar import apply_cfar
     from mlo.geo import Georeferencer
     from mlo.io import open_xtf
     from mlo.preprocess import preprocess
@@ -195,7 +196,7 @@ def _stage_functions():
     return {
         "io": [open_xtf],
         "preprocess": [preprocess],
-        "detect": [detect],
+        "detect": [detect, apply_cfar],  # find_contacts passes the CFAR keys to apply_cfar
         "extract": [extract],
         "classify": [classify_contact],
         "evidence": [classify_contact],
