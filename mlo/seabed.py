@@ -707,7 +707,7 @@ def seabed_map(
         "smooth_m": smooth_m,
         "lacunarity_m": lacunarity_m,
         "gradient_m": gradient_m,
-        "wavelength_band_m": tuple(wavelength_band_m),
+        "wavelength_band_m": wavelength_band_m,
         "min_shadow_px": min_shadow_px,
     }
     class_kw = {
@@ -718,6 +718,7 @@ def seabed_map(
         "ripple_anisotropy": ripple_anisotropy,
     }
     validate_seabed_params(**stat_kw, **class_kw)
+    stat_kw["wavelength_band_m"] = tuple(float(v) for v in wavelength_band_m)
     pixel = _check_gr_leg(gr_leg)
     intensity = gr_leg["intensity"].transpose("side", "ping", "ground_range")
     inputs = [intensity.drop_vars(list(intensity.coords))]
