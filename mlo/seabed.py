@@ -133,7 +133,7 @@ STATISTICS_DEFAULTS: dict[str, Any] = {
 
 #: Defaults of the keywords of :func:`classify_tiles` (reasons in its docstring).
 CLASSIFY_DEFAULTS: dict[str, float] = {
-    "min_valid_fraction": 0.25,
+    "min_valid_fraction": 0.2,
     "rough_texture": 0.25,
     "rough_shadow_density": 5.0,
     "ripple_periodicity": 0.4,
@@ -158,7 +158,7 @@ def validate_seabed_params(
     gradient_m: float = 0.1,
     wavelength_band_m: tuple[float, float] = (0.4, 2.5),
     min_shadow_px: int = 3,
-    min_valid_fraction: float = 0.25,
+    min_valid_fraction: float = 0.2,
     rough_texture: float = 0.25,
     rough_shadow_density: float = 5.0,
     ripple_periodicity: float = 0.4,
@@ -545,7 +545,7 @@ def tile_statistics(
 def classify_tiles(
     stats: dict[str, np.ndarray],
     *,
-    min_valid_fraction: float = 0.25,
+    min_valid_fraction: float = 0.2,
     rough_texture: float = 0.25,
     rough_shadow_density: float = 5.0,
     ripple_periodicity: float = 0.4,
@@ -557,10 +557,12 @@ def classify_tiles(
     ----------
     stats : dict of str to ndarray
         Output of :func:`tile_statistics` (any common shape).
-    min_valid_fraction : float, default 0.25
-        Tiles with less valid data are ``"none"``: under a quarter of a 10 m tile the
-        moments rest on too few independent speckle cells and the tile is mostly
-        water column or beyond the swath.
+    min_valid_fraction : float, default 0.2
+        Tiles whose valid pixels are fewer than this fraction of a full tile's are
+        ``"none"``: under a fifth of a 10 m tile (~1500 pixels of 0.11 m, a few hundred
+        independent speckle cells) the Gamma shape is only known to ~10 % and the
+        autocorrelation is noisy, and the tile is mostly water column or beyond the
+        swath. A partial tile at the end of the leg or swath counts by its pixels.
     rough_texture : float, default 0.25
         ``texture`` (``1 / nu`` of the K distribution) at and above which a tile is
         rough: ``nu <= 4``, the spiky regime of K-distributed clutter, a texture whose
@@ -661,7 +663,7 @@ def seabed_map(
     gradient_m: float = 0.1,
     wavelength_band_m: tuple[float, float] = (0.4, 2.5),
     min_shadow_px: int = 3,
-    min_valid_fraction: float = 0.25,
+    min_valid_fraction: float = 0.2,
     rough_texture: float = 0.25,
     rough_shadow_density: float = 5.0,
     ripple_periodicity: float = 0.4,
