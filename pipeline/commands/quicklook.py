@@ -12,6 +12,10 @@ aspect. Intensity is the normalised ground-range image
 detect`` and ``mlo run``) in dB with a percentile contrast stretch (no-data pixels
 in dark blue). The right panel is the towfish track in
 the survey's UTM CRS (:class:`mlo.geo.Georeferencer`) with both swath edges.
+With ``--seabed`` the waterfall is overlaid with the seabed class of every tile
+(:func:`mlo.seabed.seabed_map`, texture statistics only, without MRF labels, so that
+the quicklook stays quick): semi-transparent colours per class, no colour where there
+is too little data, and a legend with each class's share of the imaged area.
 Drawn with :class:`matplotlib.figure.Figure` and the Agg canvas: no pyplot, no
 global rcParams changes.
 """
@@ -28,7 +32,15 @@ if TYPE_CHECKING:
     import xarray as xr
     from matplotlib.figure import Figure
 
-__all__ = ["add_arguments", "quicklook_figure", "run", "waterfall_extent"]
+__all__ = ["SEABED_COLOURS", "add_arguments", "quicklook_figure", "run", "waterfall_extent"]
+
+#: Overlay colour of each seabed class (:data:`mlo.seabed.SEABED_CLASSES`); None: not drawn.
+SEABED_COLOURS: dict[str, str | None] = {
+    "none": None,
+    "smooth": "tab:green",
+    "rippled": "tab:cyan",
+    "rough": "tab:red",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,6 +74,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--layback", type=float, default=0.0, metavar="M", help="towfish layback in metres"
     )
     parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNG (default 120)")
+    parser.add_argument(
+        "--seabed",
+        action="store_true",
+        help="overlay the seabed class of every tile (mlo.seabed.seabed_map: smooth, "
+        "rippled, rough; texture only, no MRF labels)",
+    )
+    parser.add_argument(
+        "--seabed-tile",
+        type=float,
+        default=10.0,
+        metavar="M",
+        help="seabed tile size in metres, with --seabed (default 10)",
+    )
 
 
 def _waterfall(gr_leg: xr.Dataset) -> np.ndarray:
@@ -92,6 +117,8 @@ def quicklook_figure(
     percentiles: tuple[float, float] = (1.0, 99.5),
     layback_m: float = 0.0,
     title: str | None = None,
+    seabed: xr.Dataset | None = None,
+    seabed_alpha: float = 0.3,
 ) -> Figure:
     """The quicklook figure of a computed (numpy-backed) GR leg.
 
@@ -105,6 +132,11 @@ def quicklook_figure(
         Passed to :class:`mlo.geo.Georeferencer` for the track panel.
     title : str, optional
         Figure title; default the leg id with its size.
+    seabed : xarray.Dataset, optional
+        A seabed map of this leg (:func:`mlo.seabed.seabed_map`), drawn over the
+        waterfall in :data:`SEABED_COLOURS` with a legend.
+    seabed_alpha : float, default 0.3
+        Opacity of the seabed overlay, in (0, 1].
 
     Returns
     -------
@@ -119,6 +151,9 @@ def quicklook_figure(
 
     from mlo.geo import Georeferencer
 
+    if not 0.0 < seabed_alpha <= 1.0:
+        msg = f"seabed_alpha must be in (0, 1], got {seabed_alpha}"
+        raise ValueError(msg)
     lo_pct, hi_pct = (float(p) for p in percentiles)
     if not 0.0 <= lo_pct < hi_pct <= 100.0:
         msg = f"percentiles must satisfy 0 <= lo < hi <= 100, got {percentiles}"
@@ -159,6 +194,8 @@ def quicklook_figure(
         0.98, 0.98, "STARBOARD", transform=ax_img.transAxes, va="top", ha="right", color="w"
     )
     fig.colorbar(shown, ax=ax_img, shrink=0.6, label="normalised intensity (dB)")
+    if seabed is not None:
+        _draw_seabed(ax_img, seabed, along_m=along, alpha=seabed_alpha)
 
     geo = Georeferencer(gr_leg, layback_m=layback_m)
     x0, y0 = geo.x[0], geo.y[0]
@@ -185,6 +222,52 @@ def quicklook_figure(
     return fig
 
 
+def _draw_seabed(ax: Any, smap: xr.Dataset, *, along_m: float, alpha: float) -> None:
+    """Seabed classes per tile over the waterfall (port mirrored), with a legend."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    from mlo.seabed import SEABED_CLASSES, class_area_km2
+
+    colours = [SEABED_COLOURS[c] or (0.0, 0.0, 0.0, 0.0) for c in SEABED_CLASSES]
+    cmap = ListedColormap(colours)
+    y_edges = np.append(smap["ping_start"].values, smap["ping_stop"].values[-1]) * along_m
+    y_edges = y_edges - 0.5 * along_m
+    g_edges = np.append(smap["ground_range_start"].values, smap["ground_range_stop"].values[-1])
+    for side, sign in (("port", -1.0), ("starboard", 1.0)):
+        codes = np.asarray(smap["seabed"].sel(side=side).transpose("tile_ping", "tile_col"))
+        ax.pcolormesh(
+            sign * g_edges,
+            y_edges,
+            codes,
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=len(SEABED_CLASSES) - 0.5,
+            alpha=alpha,
+            edgecolors="face",
+            linewidth=0,
+        )
+    area = class_area_km2(smap).sel(side="total")
+    total = float(area.sum())
+    handles = [
+        Patch(
+            facecolor=SEABED_COLOURS[c],
+            alpha=min(1.0, 2 * alpha),
+            label=f"{c} {100 * float(area.sel(seabed=c)) / total:.0f} %" if total else c,
+        )
+        for c in SEABED_CLASSES
+        if SEABED_COLOURS[c] is not None
+    ]
+    ax.legend(
+        handles=handles,
+        title=f"seabed ({smap.attrs['tile_m']:g} m tiles)",
+        loc="lower left",
+        fontsize="small",
+        title_fontsize="small",
+        framealpha=0.8,
+    )
+
+
 def _altitude_source(gr_leg: xr.Dataset) -> str:
     """'bottom track' when the leg's altitude came from mlo.preprocess.track_bottom."""
     return "bottom track" if "altitude_recorded" in gr_leg.coords else "recorded"
@@ -197,7 +280,14 @@ def run(args: argparse.Namespace) -> int:
 
     leg = open_leg(args.file)
     gr_leg = preprocess(leg, pixel_size_m=args.pixel_size, altitude=args.altitude).load()
-    fig = quicklook_figure(gr_leg, percentiles=tuple(args.percentiles), layback_m=args.layback)
+    smap = None
+    if args.seabed:
+        from mlo.seabed import seabed_map
+
+        smap = seabed_map(gr_leg, tile_m=args.seabed_tile)
+    fig = quicklook_figure(
+        gr_leg, percentiles=tuple(args.percentiles), layback_m=args.layback, seabed=smap
+    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, format="png", dpi=args.dpi)
@@ -208,6 +298,14 @@ def run(args: argparse.Namespace) -> int:
         "pixel_across_m": round(float(gr_leg.attrs["pixel_across_m"]), 4),
         "altitude": args.altitude,
     }
+    if smap is not None:
+        from mlo.seabed import class_area_km2
+
+        area = class_area_km2(smap).sel(side="total")
+        total = float(area.sum()) or 1.0
+        summary["seabed"] = " ".join(
+            f"{c}={100 * float(area.sel(seabed=c)) / total:.0f}%" for c in area["seabed"].values
+        )
     details = ", ".join(f"{k} {v}" for k, v in summary.items())
     print(f"wrote {out} ({details})")
     return 0

@@ -65,3 +65,50 @@ def test_cli_quicklook_reports_a_file_that_is_not_xtf(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "mlo quicklook: error:" in err and str(bogus) in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_quicklook_seabed_overlay_writes_a_png_and_reports_classes(tmp_path, capsys):
+    leg = synthetic_leg(0, n_ping=120)
+    xtf = write_xtf(leg, tmp_path / "leg.xtf")
+    out = tmp_path / "seabed.png"
+    assert _run([xtf, "--out", out, "--dpi", 50, "--seabed", "--seabed-tile", 5]) == 0
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    assert imread(out).shape == (400, 650, 4)
+    printed = capsys.readouterr().out
+    assert "seabed none=" in printed and "smooth=" in printed and "rough=" in printed
+
+
+def test_seabed_overlay_draws_every_tile_with_a_legend():
+    from matplotlib.collections import QuadMesh
+
+    from mlo.seabed import seabed_map
+
+    gr = to_ground_range(synthetic_leg(3, n_ping=200), pixel_size_m=0.2)
+    smap = seabed_map(gr, tile_m=5.0)
+    fig = quicklook.quicklook_figure(gr, seabed=smap)
+    ax = fig.axes[0]
+    meshes = [c for c in ax.collections if isinstance(c, QuadMesh)]
+    assert len(meshes) == 2  # port and starboard
+    n_tiles = smap.sizes["tile_ping"] * smap.sizes["tile_col"]
+    assert all(m.get_array().size == n_tiles for m in meshes)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert [label.split()[0] for label in labels] == ["smooth", "rippled", "rough"]
+    assert all(label.endswith("%") for label in labels)
+    # port is mirrored: its mesh spans negative ground range, starboard's positive
+    xs = [m.get_coordinates()[..., 0] for m in meshes]
+    assert xs[0].max() <= 0 < xs[1].max()
+
+
+def test_bad_seabed_alpha():
+    gr = to_ground_range(synthetic_leg(2, n_ping=10))
+    with pytest.raises(ValueError, match=r"seabed_alpha must be in \(0, 1\]"):
+        quicklook.quicklook_figure(gr, seabed_alpha=0.0)
+
+
+@pytest.mark.realdata
+def test_quicklook_seabed_of_the_real_leg(scotsman_xtf, tmp_path, capsys):
+    out = tmp_path / "scotsman-seabed.png"
+    with pytest.warns(NavigationRepairWarning):
+        assert _run([scotsman_xtf, "--out", out, "--dpi", 40, "--seabed"]) == 0
+    assert imread(out).shape == (320, 520, 4)
+    assert "rough=" in capsys.readouterr().out
