@@ -282,10 +282,14 @@ def _normalised(x: np.ndarray, grid: _Grid, smooth_px: float) -> tuple[np.ndarra
     return y, ok.astype(np.float32)
 
 
-def _moments(y: np.ndarray, w: np.ndarray, grid: _Grid) -> dict[str, np.ndarray]:
-    """Gamma shape, speckle shape, texture variance and lacunarity per tile."""
+def _moments(
+    y: np.ndarray, w: np.ndarray, grid: _Grid, n: np.ndarray, mean: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Gamma shape, speckle shape, texture variance and lacunarity per tile.
+
+    ``n`` and ``mean`` are the tiles' valid pixel counts and mean of ``y``.
+    """
     tile = grid.tile
-    n = _block_sum(w, tile)
     pair = w[1:] * w[:-1]
     d2 = np.zeros_like(y)
     prod = np.zeros_like(y)
@@ -296,7 +300,6 @@ def _moments(y: np.ndarray, w: np.ndarray, grid: _Grid) -> dict[str, np.ndarray]
     b = np.where(box_full, box_sum / (grid.box[0] * grid.box[1]), 0.0)
     box_tile = (tile[0] // grid.box[0], tile[1] // grid.box[1])
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = _block_sum(y, tile) / n
         var = _block_sum(y * y, tile) / n - mean**2
         shape = mean**2 / var
         inv_looks = _block_sum(d2, tile) / (2.0 * _block_sum(prod, tile))
@@ -316,6 +319,7 @@ def _spectral(
     w: np.ndarray,
     grid: _Grid,
     pixel: tuple[float, float],
+    mean: np.ndarray,
     *,
     gradient_m: float,
     band: tuple[float, float],
@@ -331,9 +335,7 @@ def _spectral(
     """
     pa, pc = pixel
     (n_tp, n_tc), (tr, tc) = grid.n_tiles, grid.tile
-    n = _block_sum(w, grid.tile)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.nan_to_num(_block_sum(y, grid.tile) / n).astype(np.float32)
+    mean = np.nan_to_num(mean).astype(np.float32)
     y4 = y.reshape(n_tp, tr, n_tc, tc)
     w4 = w.reshape(n_tp, tr, n_tc, tc)
     hann_r = np.hanning(tr + 2)[1:-1].astype(np.float32)[None, :, None, None]
@@ -414,12 +416,17 @@ def _periodicity(
 
 
 def _label_stats(
-    labels: np.ndarray, w: np.ndarray, grid: _Grid, *, pixel_m2: float, min_shadow_px: int
+    labels: np.ndarray,
+    w: np.ndarray,
+    grid: _Grid,
+    n: np.ndarray,
+    *,
+    pixel_m2: float,
+    min_shadow_px: int,
 ) -> dict[str, np.ndarray]:
     """Shadow and highlight fractions and shadow-component density per tile."""
     valid = w > 0
     shadow = valid & (labels == _SHADOW)
-    n = _block_sum(w, grid.tile)
     comp, n_comp = ndimage.label(shadow, structure=np.ones((3, 3), dtype=bool))
     flat = comp.ravel()
     sizes = np.bincount(flat, minlength=n_comp + 1)
@@ -526,15 +533,19 @@ def tile_statistics(
         "valid_fraction": n / (grid.tile[0] * grid.tile[1]),
         "valid_pixels": n,
     }
-    out.update(_moments(y, w, grid))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = _block_sum(y, grid.tile) / n
+    out.update(_moments(y, w, grid, n, mean))
     band = (float(wavelength_band_m[0]), float(wavelength_band_m[1]))
-    out.update(_spectral(y, w, grid, (pa, pc), gradient_m=gradient_m, band=band))
+    out.update(_spectral(y, w, grid, (pa, pc), mean, gradient_m=gradient_m, band=band))
     if labels is None:
         for name in ("shadow_fraction", "highlight_fraction", "shadow_density"):
             out[name] = np.full(n.shape, np.nan)
     else:
         lab = _pad(np.asarray(labels), grid, 1, np.uint8)
-        out.update(_label_stats(lab, w, grid, pixel_m2=pa * pc, min_shadow_px=int(min_shadow_px)))
+        out.update(
+            _label_stats(lab, w, grid, n, pixel_m2=pa * pc, min_shadow_px=int(min_shadow_px))
+        )
     few = n < 2
     return {
         k: out[k] if k in ("valid_fraction", "valid_pixels") else np.where(few, np.nan, out[k])
