@@ -77,8 +77,9 @@ __all__ = [
 #: Bumped whenever the layout of cached values changes.
 #: 2: per-leg warnings in the cached state; 3: Contact.object_ground_range_m;
 #: 4: .npz entries of data only (no pickles), leg ids hashed in the file name;
-#: 5: Contact.estimates, mine_log_lr, time, file_ping; ClassFit.factors, skip_code.
-CACHE_FORMAT = 5
+#: 5: Contact.estimates, mine_log_lr, time, file_ping; ClassFit.factors, skip_code;
+#: 6: Contact.seabed, seabed_complexity; the leg's detection record.
+CACHE_FORMAT = 6
 
 #: Bytes read at each sampled offset by ``file_key(..., mode="sampled")``.
 SAMPLE_BYTES = 1 << 20

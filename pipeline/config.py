@@ -385,6 +385,13 @@ class DetectConfig(Section):
         Keywords of :func:`mlo.detect.coverage.coverage_mask` (``max_grazing_deg``,
         ``min_range_m``, ``max_fade_db``, ``min_snr_db``), checked by
         :func:`mlo.detect.coverage.validate_coverage_params`.
+    use_seabed : bool, default True
+        Characterise each leg's seabed per tile (:func:`mlo.seabed.seabed_map`): each
+        contact's ``seabed`` class and complexity, the classes of the false-alarm
+        control, and the ``[fuse] seabed_weight`` evidence.
+    seabed_params : table, optional
+        Keywords of :func:`mlo.seabed.seabed_map`, checked by
+        :func:`mlo.seabed.validate_seabed_params`.
     false_alarms_per_km2 : float or None, default 300
         The false-alarm rate control (:func:`mlo.extract.cfar.apply_cfar`): at most
         this many seabed-texture contacts per km2 of each seabed class are let
@@ -414,6 +421,8 @@ class DetectConfig(Section):
     thin_pass: bool = _kw(True)
     use_coverage: bool = _kw(True)
     coverage_params: dict[str, Any] | None = field(default=None)
+    use_seabed: bool = _kw(True)
+    seabed_params: dict[str, Any] | None = field(default=None)
     false_alarms_per_km2: float | None = _kw(300.0, gt=0.0, le=1e6)
     false_alarms_by_seabed: dict[str, Any] | None = field(default=None)
     cfar_min_population: int = _kw(30, ge=3, le=1_000_000)
@@ -434,6 +443,10 @@ class DetectConfig(Section):
         cov = self._table_check("coverage_params", _keywords(coverage_mask))
         self._stage_check("coverage_params", validate_coverage_params, **cov)
         from mlo.extract.cfar import validate_cfar_params
+        from mlo.seabed import seabed_map, validate_seabed_params
+
+        sea = self._table_check("seabed_params", _keywords(seabed_map))
+        self._stage_check("seabed_params", validate_seabed_params, **sea)
 
         self._stage_check(
             "false_alarms_by_seabed",
@@ -699,6 +712,11 @@ class FuseConfig(Section):
         Ramp of that height plausibility, metres.
     height_weight : float, default 0.999
         Mass on clutter of a target far below ``min_height_m``, in [0, 1).
+    seabed_weight : float or None, default 0.5
+        Seabed context (:class:`pipeline.fuse.SeabedContext`): views on complex
+        seabed (rock, boulders) are discounted to ``1 - seabed_weight x complexity``
+        and their target gets that much support for clutter, in [0, 1); ``"none"``
+        for none.
     truncation_floor : float, default 0.2
         Mine-class reliability of a view whose shadow height is at most 0.4 x its
         target's (:func:`pipeline.fuse.truncation_reliability`): such a view still
@@ -731,6 +749,7 @@ class FuseConfig(Section):
     min_height_m: float | None = _pipeline(0.3)
     height_ramp_m: float = _pipeline(0.05)
     height_weight: float = _pipeline(0.999)
+    seabed_weight: float | None = _pipeline(0.5)
     truncation_floor: float = _pipeline(0.2)
     nadir_cot: float | None = _pipeline(1.0)
     joint_weight: float | None = _pipeline(0.9)

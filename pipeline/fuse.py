@@ -1323,6 +1323,69 @@ class LowHeight(EvidenceSource):
         return mass if mass[evidence.THETA] < 1.0 else None
 
 
+def seabed_context_mass(complexity: float, *, weight: float) -> np.ndarray:
+    """Evidence of the seabed a target lies on: complex seabed supports {clutter}.
+
+    An operator discounts contacts in a rock field or a boulder field: there the
+    seabed itself makes mine-sized highlights and shadows, so a mine-like view is
+    weaker evidence of a mine. ``weight * complexity`` supports {clutter} (the rest
+    on Theta); plain seabed (complexity 0) and an uncharacterised one (NaN) give no
+    evidence. See :class:`SeabedContext` for the views' discount that goes with it.
+    """
+    if not 0.0 <= weight < 1.0:
+        msg = f"seabed_weight must be in [0, 1), got {weight!r}"
+        raise FusionError(msg)
+    if not np.isfinite(complexity):
+        return evidence.vacuous()
+    support = weight * float(np.clip(complexity, 0.0, 1.0))
+    return evidence.mass_from_dict({"clutter": support, "Theta": 1.0 - support})
+
+
+@dataclass(frozen=True)
+class SeabedContext(EvidenceSource):
+    """Seabed context: views on complex seabed count for less, and support clutter.
+
+    Each view is discounted (:func:`mlo.evidence.discount`) to reliability
+    ``1 - weight * c`` for its seabed tile's complexity ``c`` (:attr:`Contact.seabed_complexity`,
+    from :mod:`mlo.seabed`), so three legs that each see a rock as a mine agree less
+    strongly than three that see a mine on sand; and the target gets
+    :func:`seabed_context_mass` of its views' median complexity. Plain seabed
+    (complexity 0) and uncharacterised legs (NaN) are left as they were.
+
+    Attributes
+    ----------
+    weight : float or None, default 0.5
+        Option ``seabed_weight``, in [0, 1); None (or 0) for no seabed evidence.
+    """
+
+    name: ClassVar[str] = "seabed"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType({"seabed_weight": "weight"})
+    weight: float | None = 0.5
+
+    def __post_init__(self) -> None:
+        if self.weight is not None:
+            seabed_context_mass(0.0, weight=self.weight)
+
+    def view_reliability(self, contacts: Sequence[Contact]) -> np.ndarray | None:
+        if not self.weight:
+            return None
+        c = np.array([c.seabed_complexity for c in contacts], dtype=np.float64)
+        return np.where(np.isfinite(c), 1.0 - self.weight * np.clip(c, 0.0, 1.0), 1.0)
+
+    def target_mass(self, target: TargetViews) -> np.ndarray | None:
+        if not self.weight:
+            return None
+        c = np.array([c.seabed_complexity for c in target.contacts], dtype=np.float64)
+        c = c[np.isfinite(c)]
+        if not c.size or np.median(c) <= 0.0:
+            return None
+        return seabed_context_mass(float(np.median(c)), weight=self.weight)
+
+    def report(self, mass: np.ndarray) -> float | None:
+        support = float(mass[1 << evidence.FRAME.index("clutter")])  # m({clutter})
+        return support if support > 0 else None
+
+
 @dataclass(frozen=True)
 class Consistency(EvidenceSource):
     """Agreement of a target's per-view parameters (:func:`consistency_mass`).
@@ -1447,6 +1510,7 @@ EVIDENCE_SOURCES: Mapping[str, type[EvidenceSource]] = MappingProxyType(
             Nadir,
             MissedViews,
             LowHeight,
+            SeabedContext,
             Consistency,
             JointFits,
         )

@@ -122,7 +122,30 @@ def _find_contacts(
     )
     stats = detections.stats
     skipped = {"empty tiles (prescreen)": int(stats.get("tiles_skipped", 0))}
-    return contacts, skipped
+    for name, n in stats.get("cfar", {}).get("flagged", {}).items():
+        where = f"{name} seabed" if name else "the leg's seabed"
+        skipped[f"contacts under the false-alarm threshold of {where}"] = int(n)
+    return contacts, skipped, detection_record(stats)
+
+
+def detection_record(stats: Mapping[str, Any]) -> dict[str, Any]:
+    """What a leg's detection decided about its seabed, for the run summary.
+
+    ``coverage`` (area of data and area excluded per reason, km2: see
+    :func:`mlo.detect.coverage.coverage_mask`) and ``false_alarm_thresholds`` (per
+    seabed class: candidates, area, allowed rate, the log-LR threshold and whether
+    the leg's own candidates set it: :func:`mlo.extract.cfar.apply_cfar`).
+    """
+    record: dict[str, Any] = {}
+    if "coverage" in stats:
+        record["coverage"] = stats["coverage"]
+    if "cfar" in stats:
+        keys = ("n", "n_texture", "area_km2", "rate_per_km2", "threshold", "adaptive")
+        record["false_alarm_thresholds"] = {
+            name or "all": {k: th.get(k) for k in keys}
+            for name, th in stats["cfar"]["thresholds"].items()
+        }
+    return record
 
 
 def _classify(contacts: list[Contact], **kw: Any) -> list[Contact]:
@@ -283,6 +306,9 @@ class LegState:
         leg whose file no longer has it when it is read gives no result, so that a
         file replaced during the run never has the other file's results cached
         under its key.
+    detection : dict
+        What detection decided about the leg's seabed (:func:`detection_record`):
+        the area excluded and the false-alarm thresholds.
     """
 
     leg_id: str
@@ -298,6 +324,7 @@ class LegState:
     error: dict[str, str] | None = None
     warnings: list[str] = field(default_factory=list)
     file_hash: str | None = None
+    detection: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -415,22 +442,28 @@ def _task_find_contacts(
     if changed is not None:
         return changed.evolve(gr_leg=None)
 
-    def work() -> tuple[list[Contact], dict[str, int], Track]:
-        contacts, skipped = stages["find_contacts"](
+    def work() -> tuple[list[Contact], dict[str, int], Track, dict[str, Any]]:
+        # A stage gives (contacts, skipped) or (contacts, skipped, detection record).
+        found = stages["find_contacts"](
             gr_leg, detect=config.detect.kwargs(), extract=config.extract.kwargs()
         )
-        return list(contacts), dict(skipped), _track(gr_leg)
+        contacts, skipped, *rest = found
+        return list(contacts), dict(skipped), _track(gr_leg), dict(rest[0] if rest else {})
 
     value, state = _timed(state, "find_contacts", work)
     if not state.ok:
         return state
-    contacts, skipped, track = value
+    contacts, skipped, track, detection = value
     ids = [c.contact_id for c in contacts]
     if len(set(ids)) != len(ids):
         msg = f"leg {state.leg_id}: contact ids are not unique"
         return state.evolve(error=_error_record("find_contacts", MLOError(msg)), gr_leg=None)
     state = state.evolve(
-        contacts=contacts, skipped=_add(state.skipped, skipped), track=track, gr_leg=None
+        contacts=contacts,
+        skipped=_add(state.skipped, skipped),
+        track=track,
+        gr_leg=None,
+        detection=detection,
     )
     cache.store("contacts", key, _cacheable(state))
     return state
@@ -444,6 +477,7 @@ def _cacheable(state: LegState) -> dict[str, Any]:
         "skipped": state.skipped,
         "seconds": state.seconds,
         "warnings": state.warnings,
+        "detection": state.detection,
     }
 
 
@@ -492,6 +526,7 @@ def _loaded(state: LegState, stage: str, value: Mapping[str, Any], start: float)
         n_pings=value["n_pings"],
         skipped=value["skipped"],
         warnings=[w for w in value["warnings"] if w not in state.warnings],
+        detection=value.get("detection", {}),
         reused=[*state.reused, stage],
         seconds={f"load {stage}": time.perf_counter() - start},
     )
@@ -1302,6 +1337,7 @@ def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
                 "reused": list(s.reused),
                 "seconds": dict(s.seconds),
                 "skipped": dict(s.skipped),
+                "detection": dict(s.detection),
                 "error": s.error,
                 "warnings": list(s.warnings),
             }

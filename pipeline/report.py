@@ -18,7 +18,9 @@
     One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
     then ``pl_*``, ``side, ping, ground_range_m, object_ground_range_m, false_alarm``,
     ``mine_log_lr`` (extraction's mine-against-seabed evidence,
-    :func:`mlo.extract.contacts.mine_log_lr`; flagged below its threshold), ``error`` (why the
+    :func:`mlo.extract.contacts.mine_log_lr`; flagged below its threshold), ``seabed`` and
+    ``seabed_complexity`` (the class and complexity of the seabed tile the contact lies
+    in, :mod:`mlo.seabed`; empty when not characterised), ``error`` (why the
     classifier refused the contact, if it did: such a contact has no mass and no
     target), and per class
     ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``<class>_omega_par``,
@@ -184,8 +186,10 @@ class RunSummary:
         Per leg: ``leg_id``, ``path``, ``status`` (``"ok"`` or ``"failed"``),
         ``n_contacts``, ``n_false_alarms``, ``reused`` (cached stages), ``seconds``
         (per stage), ``skipped`` (reason -> count), ``error`` (None or a dict
-        with ``stage``, ``type``, ``message``) and ``warnings`` (messages of the
-        warnings its stages issued, e.g. navigation repaired).
+        with ``stage``, ``type``, ``message``), ``warnings`` (messages of the
+        warnings its stages issued, e.g. navigation repaired) and ``detection``
+        (the area excluded per reason and the false-alarm thresholds per seabed
+        class: :func:`pipeline.graph.detection_record`).
     n_contacts, n_targets : int
     stage_seconds : dict of str to float
         Seconds per stage, summed over legs for per-leg stages (so they can exceed
@@ -228,6 +232,19 @@ class RunSummary:
         return len(self.failures)
 
     @property
+    def coverage(self) -> dict[str, float]:
+        """Seabed area over all legs, km2: ``data`` and each exclusion reason."""
+        total: dict[str, float] = {}
+        for leg in self.legs:
+            cov = leg.get("detection", {}).get("coverage")
+            if not cov:
+                continue
+            total["data"] = total.get("data", 0.0) + float(cov["data_km2"])
+            for reason, km2 in cov["excluded_km2"].items():
+                total[reason] = total.get(reason, 0.0) + float(km2)
+        return total
+
+    @property
     def warnings(self) -> list[dict[str, str]]:
         """The legs' warnings, each as ``{"leg_id": ..., "message": ...}``."""
         return [
@@ -247,6 +264,7 @@ class RunSummary:
                 "wall_seconds": self.wall_seconds,
                 "stage_seconds": self.stage_seconds,
                 "skipped": self.skipped,
+                "coverage_km2": self.coverage,
                 "failures": self.failures,
                 "warnings": self.warnings,
                 "legs": self.legs,
@@ -270,6 +288,14 @@ class RunSummary:
         if self.skipped:
             lines.append(
                 "work skipped: " + ", ".join(f"{k}: {v}" for k, v in sorted(self.skipped.items()))
+            )
+        cov = self.coverage
+        if cov.get("total"):
+            reasons = ", ".join(
+                f"{k} {v:.4f}" for k, v in cov.items() if k not in ("data", "total") and v > 0
+            )
+            lines.append(
+                f"seabed excluded: {cov['total']:.4f} of {cov['data']:.4f} km2 ({reasons})"
             )
         lines.extend(f"warning {w['leg_id']}: {w['message']}" for w in self.warnings)
         for failure in self.failures:
@@ -473,6 +499,8 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
                 "object_ground_range_m": float(c.object_ground_range_m),
                 "false_alarm": c.false_alarm or "",
                 "mine_log_lr": float(c.mine_log_lr),
+                "seabed": c.seabed,
+                "seabed_complexity": float(c.seabed_complexity),
                 "error": _error_text(c.info.get("classify_error")),
             }
         )

@@ -38,6 +38,7 @@ from mlo.detect.mrf import (
 )
 from mlo.errors import SonarDataError
 from mlo.leg import SIDES
+from mlo.seabed import class_area_km2, seabed_map, validate_seabed_params
 
 __all__ = ["Detections", "detect", "prescreen", "validate_prescreen_params"]
 
@@ -58,12 +59,16 @@ class Detections:
         ``megapixels_per_s``, ``candidates``, ``flagged``, per side and in total.
     params : dict
         The parameters used (for provenance).
+    seabed : xarray.Dataset or None
+        The seabed map of the leg's usable seabed (:func:`mlo.seabed.seabed_map`, with
+        the MRF labels), or None when not asked for.
     """
 
     labels: xr.DataArray
     candidates: list[Candidate]
     stats: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
+    seabed: xr.Dataset | None = None
 
 
 def prescreen(
@@ -266,6 +271,8 @@ def detect(
     thin_window: tuple[int, int] = (3, 1),
     use_coverage: bool = True,
     coverage_params: Mapping[str, Any] | None = None,
+    use_seabed: bool = True,
+    seabed_params: Mapping[str, Any] | None = None,
 ) -> Detections:
     """MRF labels and highlight-shadow candidates for both sides of a ground-range leg.
 
@@ -321,6 +328,12 @@ def detect(
         into ``stats["coverage"]``). Default True.
     coverage_params : mapping, optional
         Keyword arguments of :func:`mlo.detect.coverage.coverage_mask`.
+    use_seabed : bool
+        Characterise the usable seabed per tile (:func:`mlo.seabed.seabed_map`, with
+        the MRF labels): ``Detections.seabed``, and the area of each class in
+        ``stats["seabed_km2"]``. Default True.
+    seabed_params : mapping, optional
+        Keyword arguments of :func:`mlo.seabed.seabed_map`.
 
     Returns
     -------
@@ -347,6 +360,8 @@ def detect(
     seg = dict(segment_params or {})
     cov = dict(coverage_params or {})
     validate_coverage_params(**cov)
+    sea = dict(seabed_params or {})
+    validate_seabed_params(**sea)
     coverage_stats: dict[str, Any] | None = None
     if use_coverage:
         # The leg itself is not changed; a masked copy shares its coordinates.
@@ -405,6 +420,15 @@ def detect(
             "flagged": sum(c.flag is not None for c in cands),
         }
     _leg_totals(stats, candidates, n_pix=int(tiles.labels.size), seconds=seconds)
+    labels = _labels_array(gr_leg, tiles.labels)
+    smap = None
+    if use_seabed:
+        start = time.perf_counter()
+        smap = seabed_map(gr_leg, labels=labels, **sea).load()
+        area = class_area_km2(smap).sel(side="total")
+        names = [str(k) for k in area["seabed"].values]
+        stats["seabed_km2"] = dict(zip(names, map(float, area.values), strict=True))
+        stats["seabed_seconds"] = time.perf_counter() - start
     if coverage_stats is not None:
         stats["coverage"] = {k: v for k, v in coverage_stats.items() if k != "params"}
     params = {
@@ -421,16 +445,13 @@ def detect(
         "thin_window": list(thin_window),
         "use_coverage": use_coverage,
         "coverage_params": {**COVERAGE_DEFAULTS, **cov},
+        "use_seabed": use_seabed,
+        "seabed_params": sea,
         "prescreen_params": pre,
         "segment_params": seg,
         "limits": lim.__dict__,
     }
-    return Detections(
-        labels=_labels_array(gr_leg, tiles.labels),
-        candidates=candidates,
-        stats=stats,
-        params=params,
-    )
+    return Detections(labels=labels, candidates=candidates, stats=stats, params=params, seabed=smap)
 
 
 def _check_leg(gr_leg: xr.Dataset) -> None:

@@ -50,6 +50,7 @@ from mlo.extract.snakes import (
 )
 from mlo.leg import SIDES
 from mlo.provenance import provenance_record
+from mlo.seabed import seabed_at
 
 __all__ = [
     "EVIDENCE_FEATURES",
@@ -828,17 +829,33 @@ def find_contacts(
     detections = detect(gr_leg, **detect_params)
     contacts = extract(gr_leg, detections, **kw)
     floor = SnakeParams(**dict(kw.get("snake_params") or {}))["min_log_lr"]
-    coverage = detections.stats.get("coverage")
-    usable = (
-        coverage["data_km2"] - coverage["excluded_km2"]["total"]
-        if coverage is not None
-        else float(np.isfinite(gr_leg["intensity"].values).sum())
-        * float(gr_leg.attrs["pixel_along_m"])
-        * float(gr_leg.attrs["pixel_across_m"])
-        / 1e6
+    detections.stats["cfar"] = apply_cfar(
+        contacts, _seabed_areas(contacts, detections, gr_leg), floor=floor, **cfar
     )
-    detections.stats["cfar"] = apply_cfar(contacts, {"": usable}, floor=floor, **cfar)
     return (contacts, detections) if return_detections else contacts
+
+
+def _seabed_areas(
+    contacts: list[Contact], detections: Detections, gr_leg: xr.Dataset
+) -> dict[str, float]:
+    """Each contact's seabed class and complexity set from the leg's seabed map (in
+    place); the usable area of each class, km2 (one class ``""`` without a map)."""
+    if detections.seabed is not None:
+        if contacts:
+            names, complexity = seabed_at(
+                detections.seabed,
+                [c.side for c in contacts],
+                [c.ping for c in contacts],
+                [c.position_ground_range_m for c in contacts],
+            )
+            for c, name, value in zip(contacts, names, complexity, strict=True):
+                c.seabed, c.seabed_complexity = str(name), float(value)
+        return dict(detections.stats["seabed_km2"])
+    coverage = detections.stats.get("coverage")
+    if coverage is not None:
+        return {"": coverage["data_km2"] - coverage["excluded_km2"]["total"]}
+    pixel_km2 = float(gr_leg.attrs["pixel_along_m"]) * float(gr_leg.attrs["pixel_across_m"]) / 1e6
+    return {"": float(np.isfinite(gr_leg["intensity"].values).sum()) * pixel_km2}
 
 
 def extract_view(

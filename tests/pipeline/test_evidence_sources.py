@@ -132,6 +132,7 @@ def test_sources_record_what_fusion_recorded_before_they_existed():
         "min_height_m": 0.3,
         "height_ramp_m": 0.05,
         "height_weight": 0.999,
+        "seabed_weight": 0.5,
         "view_accuracy": None,
         "truncation_ramp": [0.4, 0.7],
         "nadir_cot": 1.0,
@@ -158,6 +159,7 @@ def test_sources_record_what_fusion_recorded_before_they_existed():
         (fuse.ViewDiscount, {"discounting": "angle"}, "valid: None, \\['fit', 'grazing'"),
         (fuse.ViewDiscount, {"alpha_min": 1.5}, "alpha_min must be in"),
         (fuse.FalseAlarmViews, {"weight": 1.0}, "false_alarm_weight must be in"),
+        (fuse.SeabedContext, {"weight": 1.0}, "seabed_weight must be in"),
         (fuse.GeometryAccuracy, {"table": ((1.0, 0.0), (0.9, 0.9))}, "increasing knots"),
         (fuse.Truncation, {"floor": 1.5}, "floor in"),
         (fuse.Nadir, {"cot": 0.0}, "nadir_cot must be positive"),
@@ -222,3 +224,31 @@ def test_public_tables_are_read_only():
         fuse.EVIDENCE_SOURCES["toy"] = OneViewClutter  # type: ignore[index]
     with pytest.raises(dataclasses.FrozenInstanceError):
         fuse.Nadir().cot = 2.0  # type: ignore[misc]
+
+
+def _seabed_target(complexity):
+    views = [make_contact(f"{leg}-1", leg, (0.8, 0.1, 0.1)) for leg in ("a", "b", "c")]
+    for v in views:
+        v.seabed = "rough" if complexity > 0 else "smooth"
+        v.seabed_complexity = complexity
+    (t,) = fuse_targets(views, [0, 0, 0], [0.0] * 3, [0.0] * 3)
+    return t
+
+
+def test_seabed_context_weakens_mine_calls_on_complex_seabed_only():
+    """Three legs that see a cylinder on a rock field agree less than three on sand."""
+    plain = _seabed_target(0.0)
+    rough = _seabed_target(0.9)
+    unknown = _seabed_target(float("nan"))
+    b = {name: ev.singleton_beliefs(t.mass) for name, t in [("p", plain), ("r", rough)]}
+    cyl, clutter = ev.FRAME.index("cylinder"), ev.FRAME.index("clutter")
+    assert b["r"][cyl] < b["p"][cyl] and b["r"][clutter] > b["p"][clutter]
+    np.testing.assert_allclose(unknown.mass, plain.mass, atol=1e-12)
+    mass = fuse.seabed_context_mass(0.9, weight=0.5)
+    assert mass[1 << clutter] == pytest.approx(0.45) and mass[ev.THETA] == pytest.approx(0.55)
+    off = evidence_sources(seabed_weight=None)
+    views = [make_contact("a-1", "a", (0.8, 0.1, 0.1))]
+    views[0].seabed_complexity = 1.0
+    (t,) = fuse_targets(views, [0], [0.0], [0.0], sources=off)
+    (u,) = fuse_targets([make_contact("a-1", "a", (0.8, 0.1, 0.1))], [0], [0.0], [0.0])
+    np.testing.assert_allclose(t.mass, u.mass, atol=1e-12)

@@ -1,0 +1,275 @@
+"""Detection and false-alarm control on seabed families: calibrated on some, reported on others.
+
+Surveys of :func:`mlo.sim.simulate.survey_spec` with a seabed ``family``
+(:data:`mlo.sim.families.SEABED_FAMILIES`: rock outcrops with ledges and mounds,
+boulder fields, sand waves, mud, ...), each with glass-fibre (faint) and deeply
+buried mines, run through :func:`pipeline.graph.run_survey` on a 2-worker cluster and
+scored by :func:`pipeline.evaluate.score_run`.
+
+The families are split in two. The seabed-adaptive settings (``[detect]
+false_alarms_per_km2``, the coverage mask, ``[fuse] seabed_weight``) were chosen on
+the **calibration** families only; the **held-out** families chose nothing, and
+their figures are the ones that say how the tool does on a seabed it has not seen.
+Each survey runs twice, side by side in one run: with the defaults, and with those
+settings off (the 0.5 detector: fixed threshold, no coverage mask, no seabed
+evidence).
+
+Printed per survey, then pooled per group with the issue's targets beside:
+fused and single-view false mine calls per km2 (targets or views on no object
+decided a mine class), mines called a mine, mines of the right class, clutter
+rejected, faint mines found (mines whose median echo over their views,
+``echo_ratio`` of the truth, is at most 1.5x the seabed around them: found when a
+fused target decided a mine lies within the 5 m gate), contacts per km2 and run
+time per km2; then the real Scotsman leg (every mine call there is false).
+
+``python -m benchmarks seabed [--quick]``: about 40 minutes on 2 cores (12 surveys,
+two runs each); quick: one short survey per group.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.pipeline import _cluster
+
+#: Families whose surveys chose the seabed-adaptive defaults.
+CALIBRATION_FAMILIES: tuple[str, ...] = ("flat_sand", "rippled", "mud")
+#: Families that chose nothing: the figures that count.
+HELD_OUT_FAMILIES: tuple[str, ...] = ("rock_outcrop", "boulder_field", "mixed")
+#: Seeds per family (the survey's scene, objects and seabed draw).
+SEEDS: tuple[int, ...] = (301, 302)
+#: The settings off: the detector and fusion of 0.5.0.
+OFF: dict[str, dict[str, Any]] = {
+    "detect": {"use_coverage": False, "false_alarms_per_km2": None},
+    "fuse": {"seabed_weight": None},
+}
+FAINT_ECHO = 1.5
+SCOTSMAN = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scotsman"
+
+
+def _faint_mines(truth: dict[str, Any]) -> list[int]:
+    """Indices of the mines whose median echo over their in-swath views is at most 1.5x."""
+    out = []
+    for i, o in enumerate(truth["objects"]):
+        if o["class"] == "clutter":
+            continue
+        ratios = [
+            v["echo_ratio"]
+            for v in o.get("views", [])
+            if v.get("in_swath") and v.get("echo_ratio") is not None
+        ]
+        if ratios and np.median(ratios) <= FAINT_ECHO:
+            out.append(i)
+    return out
+
+
+def _faint_found(truth: dict[str, Any], score: dict[str, Any], out: Path) -> tuple[int, int]:
+    import pandas as pd
+
+    faint = _faint_mines(truth)
+    ids = {truth["objects"][i].get("id", str(i)) for i in faint}
+    targets = pd.read_csv(out / "targets.csv", dtype={"target_id": str}).set_index("target_id")
+    found = {
+        m["object"]
+        for m in score["fused"]["matches"]
+        if m["object"] in ids and targets.loc[m["target"], "decision"] != "clutter"
+    }
+    return len(found), len(faint)
+
+
+def _row(family, seed, variant, result, summary, score, out, run_s) -> dict[str, Any]:
+    f, s = score["fused"], score["single_view"]
+    area = float(score["area_km2"])
+    faint_found, n_faint = _faint_found(result.truth, score, out)
+    return {
+        "family": family,
+        "seed": seed,
+        "variant": variant,
+        "area_km2": area,
+        "n_mines": f["n_truth_mines"],
+        "n_clutter": f["n_truth_clutter"],
+        "fused_false_mine_km2": f["false_mine_targets_per_km2"],
+        "single_false_mine_km2": s["false_mine_targets_per_km2"],
+        "mine_call": f["mine_call_rate"],
+        "single_mine_call": s["mine_call_rate"],
+        "right_class": f["mine_correct_class_rate_all"],
+        "clutter_rejected": f["clutter_rejection"],
+        "faint_found": faint_found,
+        "n_faint": n_faint,
+        "contacts_km2": summary.n_contacts / area if area else float("nan"),
+        "run_s": run_s,
+        "excluded_km2": summary.coverage.get("total", 0.0),
+    }
+
+
+def _config(variant: str):
+    from pipeline.config import PipelineConfig
+
+    config = PipelineConfig().replace(cache={"enabled": False})
+    return config if variant == "defaults" else config.replace(**OFF)
+
+
+def _print_row(r: dict[str, Any]) -> None:
+    print(
+        f"  {r['family']:14s} {r['seed']:4d} {r['variant']:8s} "
+        f"false mine/km2 fused {r['fused_false_mine_km2']:6.0f} single "
+        f"{r['single_false_mine_km2']:6.0f}; mines called {r['mine_call']:.3f} (single "
+        f"{r['single_mine_call']:.3f}), right class {r['right_class']:.3f}, clutter "
+        f"rejected {r['clutter_rejected']:.3f}; faint found {r['faint_found']}/{r['n_faint']}; "
+        f"contacts/km2 {r['contacts_km2']:6.0f}; run {r['run_s']:5.1f} s",
+        flush=True,
+    )
+
+
+def _pooled(rows: list[dict[str, Any]]) -> dict[str, float]:
+    area = sum(r["area_km2"] for r in rows)
+    mines = sum(r["n_mines"] for r in rows)
+    clutter = sum(r["n_clutter"] for r in rows)
+
+    def per_km2(key: str) -> float:
+        return sum(r[key] * r["area_km2"] for r in rows) / area
+
+    def per_mine(key: str, n: str = "n_mines") -> float:
+        total = sum(r[n] for r in rows)
+        return sum(r[key] * r[n] for r in rows) / total if total else float("nan")
+
+    n_faint = sum(r["n_faint"] for r in rows)
+    return {
+        "surveys": len(rows),
+        "mines": mines,
+        "clutter": clutter,
+        "fused_false_mine_km2": per_km2("fused_false_mine_km2"),
+        "single_false_mine_km2": per_km2("single_false_mine_km2"),
+        "mine_call": per_mine("mine_call"),
+        "single_mine_call": per_mine("single_mine_call"),
+        "right_class": per_mine("right_class"),
+        "clutter_rejected": per_mine("clutter_rejected", "n_clutter"),
+        "faint_found": sum(r["faint_found"] for r in rows) / n_faint if n_faint else float("nan"),
+        "n_faint": n_faint,
+        "contacts_km2": per_km2("contacts_km2"),
+        "run_s_per_km2": sum(r["run_s"] for r in rows) / area,
+    }
+
+
+def _print_pooled(label: str, p: dict[str, float]) -> None:
+    print(
+        f"  {label:28s} {p['surveys']:2d} surveys, {p['mines']} mines, {p['clutter']} clutter: "
+        f"false mine calls/km2 fused {p['fused_false_mine_km2']:.0f} (target <= 20) single "
+        f"{p['single_false_mine_km2']:.0f}; mines called {p['mine_call']:.3f} (>= 0.97; single "
+        f"{p['single_mine_call']:.3f}); right class {p['right_class']:.3f}; clutter rejected "
+        f"{p['clutter_rejected']:.3f}; faint mines found {p['faint_found']:.3f} of "
+        f"{p['n_faint']} (>= 0.90); contacts/km2 {p['contacts_km2']:.0f}; "
+        f"run {p['run_s_per_km2']:.0f} s/km2",
+        flush=True,
+    )
+
+
+def _spec(seed: int, family: str, quick: bool):
+    from mlo.sim.simulate import survey_spec
+
+    spec = survey_spec(seed=seed, family=family)
+    if quick:
+        spec = dataclasses.replace(
+            survey_spec(seed=seed, legs=2, objects=8, family=family),
+            line_length_m=60.0,
+            line_spacing_m=25.0,
+            object_area_m=(20.0, 20.0),
+            min_separation_m=6.0,
+        )
+    return spec
+
+
+def run_surveys(work: Path, families, seeds, variants, *, quick: bool, client) -> list[dict]:
+    """Simulate and run every (family, seed) under every variant; a row each."""
+    from mlo.sim.simulate import simulate_survey
+    from pipeline.evaluate import score_run
+    from pipeline.graph import run_survey
+
+    rows = []
+    for family in families:
+        for seed in seeds:
+            folder = work / f"{family}-{seed}"
+            result = simulate_survey(_spec(seed, family, quick), folder / "legs")
+            for variant in variants:
+                out = folder / variant
+                start = time.perf_counter()
+                summary = run_survey(result.paths, out, _config(variant), scheduler=client)
+                run_s = time.perf_counter() - start
+                score = score_run(result.truth, out)
+                row = _row(family, seed, variant, result, summary, score, out, run_s)
+                rows.append(row)
+                _print_row(row)
+    return rows
+
+
+def scotsman(work: Path, variants, client) -> None:
+    """Every mine call on the real Scotsman leg is false: per km2, fused and single view."""
+    import pandas as pd
+
+    from pipeline.graph import run_survey
+
+    path = SCOTSMAN / "scotsman-iver2.xtf"
+    if not path.exists():
+        print(f"  Scotsman leg not found at {path}: skipped")
+        return
+    for variant in variants:
+        out = work / f"scotsman-{variant}"
+        summary = run_survey([path], out, _config(variant), scheduler=client)
+        area = summary.coverage.get("data", float("nan"))
+        targets = pd.read_csv(out / "targets.csv")
+        contacts = pd.read_csv(out / "contacts.csv")
+        n_fused = int((targets["decision"] != "clutter").sum())
+        n_single = int((contacts["decision"] != "clutter").sum())
+        print(
+            f"  scotsman {variant:8s}: {summary.n_contacts} contacts, {len(targets)} targets on "
+            f"{area:.4f} km2; mine calls fused {n_fused} ({n_fused / area:.0f} per km2), single "
+            f"view {n_single} ({n_single / area:.0f} per km2)",
+            flush=True,
+        )
+
+
+def main(quick: bool = False) -> None:
+    variants = ("defaults", "off")
+    seeds = SEEDS[:1] if quick else SEEDS
+    groups = {
+        "calibration": CALIBRATION_FAMILIES[:1] if quick else CALIBRATION_FAMILIES,
+        "held out": HELD_OUT_FAMILIES[:1] if quick else HELD_OUT_FAMILIES,
+    }
+    cluster, client = _cluster(2)
+    try:
+        with tempfile.TemporaryDirectory(prefix="mlo-bench-seabed-") as tmp:
+            work = Path(tmp)
+            rows = {}
+            for group, families in groups.items():
+                print(f"{group} families: {', '.join(families)}")
+                rows[group] = run_surveys(
+                    work, families, seeds, variants, quick=quick, client=client
+                )
+            print("pooled (per group and variant; rates pooled over mines / clutter / area)")
+            for group, group_rows in rows.items():
+                for variant in variants:
+                    chosen = [r for r in group_rows if r["variant"] == variant]
+                    _print_pooled(f"{group}, {variant}", _pooled(chosen))
+                for family in groups[group]:
+                    for variant in variants:
+                        chosen = [
+                            r
+                            for r in group_rows
+                            if (r["family"], r["variant"]) == (family, variant)
+                        ]
+                        _print_pooled(f"  {family}, {variant}", _pooled(chosen))
+            print("real data")
+            scotsman(work, variants, client)
+    finally:
+        client.close()
+        cluster.close()
+
+
+if __name__ == "__main__":
+    main()
