@@ -260,11 +260,13 @@ def _draw_seabed(ax: Any, smap: xr.Dataset, *, along_m: float, alpha: float) -> 
     ]
     ax.legend(
         handles=handles,
-        title=f"seabed ({smap.attrs['tile_m']:g} m tiles)",
-        loc="lower left",
+        title=f"seabed ({smap.attrs['tile_m']:g} m tiles, share of the imaged area)",
+        # below the axis label, off the image: the legend must hide no tile
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.09),
+        ncols=len(handles),
         fontsize="small",
         title_fontsize="small",
-        framealpha=0.8,
     )
 
 
