@@ -26,8 +26,20 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import fft as sfft
 
+from mlo.sim.relief import (
+    MAX_IRREGULARITY,
+    BoulderField,
+    Outcrop,
+    add_boulders,
+    add_ledges,
+    add_mounds,
+    gaussian_field,
+    region_box,
+    region_window,
+    sand_wave_relief,
+    smooth_disc,
+)
 from mlo.sim.solids import (
     Box,
     Compound,
@@ -43,6 +55,8 @@ __all__ = [
     "MATERIALS",
     "SEABED_PRESETS",
     "SEDIMENTS",
+    "BoulderField",
+    "Outcrop",
     "RippleField",
     "Scene",
     "Seabed",
@@ -69,6 +83,8 @@ MATERIALS: dict[str, Material] = {
     "stone": Material(lambert=0.015, specular=0.03, specular_width_deg=15.0),
     "rubber": Material(lambert=0.006, specular=0.05, specular_width_deg=8.0),
     "wood": Material(lambert=0.006, specular=0.04, specular_width_deg=10.0),
+    # glass-fibre reinforced plastic mine cases: a faint echo, near the seabed's own
+    "glass_fibre": Material(lambert=0.0015, specular=0.01, specular_width_deg=6.0),
 }
 
 #: Clutter subtypes drawn by :func:`random_object`.
@@ -110,12 +126,26 @@ class RippleField:
 
 @dataclass(frozen=True)
 class SedimentPatch:
-    """A soft-edged disc of another sediment kind (see :data:`SEDIMENTS`)."""
+    """A soft-edged disc of another sediment kind (see :data:`SEDIMENTS`).
+
+    Attributes
+    ----------
+    center_m : (float, float)
+        Centre (x, y), metres.
+    radius_m : float
+        Radius, metres; the patch fades out over ``edge_m`` inside it.
+    kind : str
+    edge_m : float
+    irregularity : float
+        Relative rms wander of the radius with position (0 = a disc, the default; at
+        most 0.45; see :func:`mlo.sim.relief.region_window`).
+    """
 
     center_m: tuple[float, float]
     radius_m: float
     kind: str = "gravel"
     edge_m: float = 3.0
+    irregularity: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -135,11 +165,25 @@ class SeabedSpec:
     roughness_rms_m, roughness_corr_m : float
         Rms height and correlation length (Gaussian kernel sigma) of the roughness.
     ripples : tuple of RippleField
+        Small ripples, evaluated analytically at every ray (exact at any scale).
     patches : tuple of SedimentPatch
     texture_corr_m : float
         Correlation length of the K-distribution texture.
     reflectivity_variation_db, reflectivity_corr_m : float
         Rms and correlation length of slow reflectivity variation.
+    outcrops : tuple of mlo.sim.relief.Outcrop
+        Rock outcrops (ledges and mounds in soft-edged regions of rock).
+    boulder_fields : tuple of mlo.sim.relief.BoulderField
+        Regions strewn with boulders (relief only: not truth objects).
+    sand_waves : tuple of RippleField
+        Larger bedforms baked into the height grid (wavelength at least 4 ``grid_m``);
+        superposed on ``ripples``.
+    family : str or None
+        Name of the :data:`mlo.sim.families.SEABED_FAMILIES` entry that drew this
+        seabed (None: written by hand, e.g. the default survey's).
+
+    The last four fields default to nothing, and a seabed without them is drawn
+    exactly as before they existed (same random draws).
     """
 
     extent_m: tuple[float, float, float, float] = (-20.0, 20.0, -20.0, 20.0)
@@ -153,12 +197,30 @@ class SeabedSpec:
     texture_corr_m: float = 0.12
     reflectivity_variation_db: float = 1.0
     reflectivity_corr_m: float = 6.0
+    outcrops: tuple[Outcrop, ...] = ()
+    boulder_fields: tuple[BoulderField, ...] = ()
+    sand_waves: tuple[RippleField, ...] = ()
+    family: str | None = None
 
     def __post_init__(self) -> None:
-        kinds = [self.base, *(p.kind for p in self.patches)]
+        regions = (*self.patches, *self.outcrops, *self.boulder_fields)
+        kinds = [self.base, *(p.kind for p in regions)]
         bad = [k for k in kinds if k not in SEDIMENTS]
         if bad:
             msg = f"unknown sediment kind(s) {bad}; valid: {sorted(SEDIMENTS)}"
+            raise ValueError(msg)
+        bad_irr = [
+            p.irregularity for p in self.patches if not 0 <= p.irregularity <= MAX_IRREGULARITY
+        ]
+        if bad_irr:
+            msg = f"patch irregularity {bad_irr} outside [0, {MAX_IRREGULARITY}]"
+            raise ValueError(msg)
+        short = [w.wavelength_m for w in self.sand_waves if w.wavelength_m < 4 * self.grid_m]
+        if short:
+            msg = (
+                f"sand wave wavelength(s) {short} m under 4 grid cells ({4 * self.grid_m} m); "
+                "put them in ripples (analytic) instead"
+            )
             raise ValueError(msg)
         xmin, xmax, ymin, ymax = self.extent_m
         if not (xmax > xmin and ymax > ymin and self.grid_m > 0):
@@ -208,28 +270,6 @@ def seabed_preset(name: str, extent_m: tuple[float, float, float, float]) -> Sea
     return SeabedSpec(extent_m=extent_m, **SEABED_PRESETS[name])
 
 
-def _smooth_disc(x: np.ndarray, y: np.ndarray, center, radius: float, edge: float) -> np.ndarray:
-    dist = np.hypot(x - center[0], y - center[1])
-    s = np.clip((radius - dist) / max(edge, 1e-6), 0.0, 1.0)
-    return s * s * (3.0 - 2.0 * s)
-
-
-def _gaussian_field(rng: np.random.Generator, shape, sigma_cells: float) -> np.ndarray:
-    """Zero-mean, unit-variance Gaussian random field with a Gaussian correlation.
-
-    White noise low-passed in the Fourier domain (periodic, like a wrapped Gaussian
-    filter, but its cost does not grow with the correlation length).
-    """
-    white = rng.standard_normal(shape)
-    if sigma_cells <= 0.3:
-        return white
-    ky = np.fft.fftfreq(shape[0])[:, None]
-    kx = np.fft.rfftfreq(shape[1])[None, :]
-    spectrum = sfft.rfft2(white) * np.exp(-2.0 * (np.pi * sigma_cells) ** 2 * (kx**2 + ky**2))
-    f = sfft.irfft2(spectrum, s=shape)
-    return f / (f.std() + 1e-12)
-
-
 @dataclass
 class Seabed:
     """A drawn seabed: call :meth:`sample` for heights, slopes and reflectivity.
@@ -247,6 +287,8 @@ class Seabed:
     coarse_m: float = 1.0
     specular: float = 0.02
     specular_width_deg: float = 10.0
+    #: Ledges, mounds and boulders drawn (empty when the spec has none).
+    relief_counts: dict[str, int] = field(default_factory=dict)
 
     def _bilinear(
         self, x: np.ndarray, y: np.ndarray, grid: np.ndarray, spacing: float, gradient: bool
@@ -353,43 +395,83 @@ def build_seabed(spec: SeabedSpec, rng: np.random.Generator) -> Seabed:
     xs = xmin + g * np.arange(nx)
     ys = ymin + g * np.arange(ny)
     xx, yy = np.meshgrid(xs, ys)
-    relief = spec.roughness_rms_m * _gaussian_field(rng, (ny, nx), spec.roughness_corr_m / g)
+    relief = spec.roughness_rms_m * gaussian_field(rng, (ny, nx), spec.roughness_corr_m / g)
     lambert_db = np.full((ny, nx), SEDIMENTS[spec.base]["lambert_db"])
     nu = np.full((ny, nx), SEDIMENTS[spec.base]["nu"])
     base_relief = SEDIMENTS[spec.base]
     if base_relief["relief_rms_m"] > 0:
-        relief += base_relief["relief_rms_m"] * _gaussian_field(
+        relief += base_relief["relief_rms_m"] * gaussian_field(
             rng, (ny, nx), base_relief["relief_corr_m"] / g
         )
     for patch in spec.patches:
-        w = _smooth_disc(xx, yy, patch.center_m, patch.radius_m, patch.edge_m)
+        w = region_window(patch, xx, yy, rng, g)
         sed = SEDIMENTS[patch.kind]
         lambert_db = lambert_db * (1 - w) + sed["lambert_db"] * w
         nu = nu * (1 - w) + sed["nu"] * w
         if sed["relief_rms_m"] > 0:
             relief += (
-                w * sed["relief_rms_m"] * _gaussian_field(rng, (ny, nx), sed["relief_corr_m"] / g)
+                w * sed["relief_rms_m"] * gaussian_field(rng, (ny, nx), sed["relief_corr_m"] / g)
             )
+    counts = _add_regions(spec, xs, ys, relief, lambert_db, nu, rng)
+    if spec.sand_waves:
+        relief += sand_wave_relief(spec.sand_waves, xx, yy, rng, g)
     if spec.reflectivity_variation_db > 0:
-        lambert_db = lambert_db + spec.reflectivity_variation_db * _gaussian_field(
+        lambert_db = lambert_db + spec.reflectivity_variation_db * gaussian_field(
             rng, (ny, nx), spec.reflectivity_corr_m / g
         )
     # gamma texture with shape nu and mean 1 from a correlated Gaussian field by the
     # Wilson-Hilferty transform (the exact quantile transform, gammaincinv, is ~50x
     # slower on a survey-sized grid and differs little for nu >= 1), so the product
     # with Rayleigh speckle is K-distributed
-    gauss = _gaussian_field(rng, (ny, nx), spec.texture_corr_m / g)
+    gauss = gaussian_field(rng, (ny, nx), spec.texture_corr_m / g)
     texture = np.clip(1.0 - 1.0 / (9.0 * nu) + gauss / (3.0 * np.sqrt(nu)), 0.0, None) ** 3
     fine = np.stack([relief, texture]).astype(np.float32)
     # slowly varying fields on a coarse grid (small enough to stay in cache)
     coarse_m = 1.0
     step = max(round(coarse_m / g), 1)
     cx, cy = xx[::step, ::step], yy[::step, ::step]
-    wander = _gaussian_field(rng, cx.shape, 4.0 / (g * step))
-    windows = [_smooth_disc(cx, cy, rf.center_m, rf.radius_m, rf.edge_m) for rf in spec.ripples]
+    wander = gaussian_field(rng, cx.shape, 4.0 / (g * step))
+    windows = [smooth_disc(cx, cy, rf.center_m, rf.radius_m, rf.edge_m) for rf in spec.ripples]
     lambert = 10.0 ** (lambert_db[::step, ::step] / 10.0)
     coarse = np.stack([lambert, wander, *windows]).astype(np.float32)
-    return Seabed(spec=spec, fine=fine, coarse=coarse, coarse_m=g * step)
+    return Seabed(spec=spec, fine=fine, coarse=coarse, coarse_m=g * step, relief_counts=counts)
+
+
+def _add_regions(
+    spec: SeabedSpec,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    relief: np.ndarray,
+    lambert_db: np.ndarray,
+    nu: np.ndarray,
+    rng: np.random.Generator,
+) -> dict[str, int]:
+    """Blend each outcrop's and boulder field's sediment and add its relief (arrays in place).
+
+    Returns the number of ledges, mounds and boulders added (keys ``"ledges"``,
+    ``"mounds"``, ``"boulders"``; empty without regions).
+    """
+    g = spec.grid_m
+    counts: dict[str, int] = {}
+    for region in (*spec.outcrops, *spec.boulder_fields):
+        rows, cols, sx, sy = region_box(region, xs, ys)
+        w = region_window(region, sx, sy, rng, g)
+        sed = SEDIMENTS[region.kind]
+        lambert_db[rows, cols] = lambert_db[rows, cols] * (1 - w) + sed["lambert_db"] * w
+        nu[rows, cols] = nu[rows, cols] * (1 - w) + sed["nu"] * w
+        local = relief[rows, cols]  # a view: the kernels below add into relief
+        if sed["relief_rms_m"] > 0 and w.size:
+            local += (
+                w * sed["relief_rms_m"] * gaussian_field(rng, w.shape, sed["relief_corr_m"] / g)
+            )
+        if isinstance(region, Outcrop):
+            add_ledges(local, w, sx, sy, region, rng, g)
+            counts["ledges"] = counts.get("ledges", 0) + (region.n_ledges if w.size else 0)
+            counts["mounds"] = counts.get("mounds", 0) + add_mounds(local, w, sx, sy, region, rng)
+        else:
+            n = add_boulders(local, w, sx, sy, region, rng)
+            counts["boulders"] = counts.get("boulders", 0) + n
+    return counts
 
 
 # ----------------------------------------------------------------------------- objects
