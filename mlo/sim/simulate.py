@@ -7,15 +7,18 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
 
 from mlo.leg import make_leg, validate_leg
-from mlo.provenance import provenance_record, stamp
+from mlo.provenance import jsonable, provenance_record, stamp
+from mlo.sim.families import SEABED_FAMILIES, seabed_family
 from mlo.sim.io import write_leg, write_truth
 from mlo.sim.render import mean_seabed_level, quantise, render_pings
 from mlo.sim.render import object_masks as render_object_masks
@@ -28,9 +31,17 @@ from mlo.sim.scene import (
     top_height,
 )
 from mlo.sim.survey import LegPlan, LocalGrid, SurveySpec, Track, lawnmower_plan, simulate_track
-from mlo.sim.truth import object_views
+from mlo.sim.truth import echo_ratios, object_views
 
-__all__ = ["SurveyResult", "default_survey", "place_objects", "simulate_survey", "survey_spec"]
+__all__ = [
+    "FAMILY_SURVEY_DEFAULTS",
+    "SurveyResult",
+    "default_survey",
+    "place_objects",
+    "simulate_survey",
+    "survey_spec",
+    "vary_mines",
+]
 
 _MINES = ("cylinder", "sphere", "cone")
 #: Every class and clutter kind, placed first so that any survey with >= 9 objects has all.
@@ -38,6 +49,12 @@ _EVERY_KIND: tuple[tuple[str, str], ...] = (
     *((c, "mine") for c in _MINES),
     *(("clutter", s) for s in CLUTTER_SUBTYPES),
 )
+#: What :func:`survey_spec` sets with a seabed ``family`` unless told otherwise.
+FAMILY_SURVEY_DEFAULTS: Mapping[str, float] = MappingProxyType(
+    {"faint_mine_fraction": 0.3, "deep_burial_fraction": 0.3}
+)
+#: Extra entropy of the stream that draws a family's seabed from the survey seed.
+_FAMILY_STREAM = 0x5EABED
 
 
 @dataclass
@@ -93,8 +110,11 @@ def survey_spec(
     legs: int | None = None,
     objects: int | None = None,
     base: SurveySpec | None = None,
+    family: str | None = None,
+    faint_mine_fraction: float | None = None,
+    deep_burial_fraction: float | None = None,
 ) -> SurveySpec:
-    """The default survey with another seed, number of legs or number of objects.
+    """The default survey with another seed, number of legs, objects or seabed family.
 
     ``legs`` legs are split into ``legs - legs // 3`` parallel lines and ``legs // 3``
     cross lines.
@@ -102,13 +122,21 @@ def survey_spec(
     Parameters
     ----------
     seed : int, optional
-        Random seed of the scene, objects and legs.
+        Random seed of the scene, objects and legs (and of the family's seabed).
     legs : int, optional
         Number of legs (at least 1).
     objects : int, optional
         Number of objects.
     base : SurveySpec, optional
         The survey to change (default :func:`default_survey`).
+    family : str, optional
+        None keeps the base survey's seabed; a name of
+        :data:`mlo.sim.families.SEABED_FAMILIES` draws a seabed of that family over
+        the base seabed's extent from the seed; ``"random"`` first picks the family
+        from the seed. A family also sets :data:`FAMILY_SURVEY_DEFAULTS`.
+    faint_mine_fraction, deep_burial_fraction : float, optional
+        Override the base's (or the family's) fractions of glass-fibre and deeply
+        buried mines (:class:`mlo.sim.survey.SurveySpec`).
 
     Returns
     -------
@@ -117,8 +145,11 @@ def survey_spec(
     Raises
     ------
     ValueError
-        If ``legs`` is under 1.
+        If ``legs`` is under 1 or ``family`` is unknown (the message lists the families).
     """
+    if family is not None and family != "random" and family not in SEABED_FAMILIES:
+        msg = f"unknown seabed family {family!r}; valid: {['random', *sorted(SEABED_FAMILIES)]}"
+        raise ValueError(msg)
     spec = default_survey() if base is None else base
     changes: dict[str, Any] = {}
     if seed is not None:
@@ -131,6 +162,17 @@ def survey_spec(
         changes["n_lines"] = legs - legs // 3
     if objects is not None:
         changes["n_objects"] = int(objects)
+    if family is not None:
+        rng = np.random.default_rng([int(changes.get("seed", spec.seed)), _FAMILY_STREAM])
+        if family == "random":
+            names = sorted(SEABED_FAMILIES)
+            family = names[int(rng.integers(len(names)))]
+        changes["seabed"] = seabed_family(family, rng, spec.seabed.extent_m)
+        changes.update(FAMILY_SURVEY_DEFAULTS)
+    if faint_mine_fraction is not None:
+        changes["faint_mine_fraction"] = float(faint_mine_fraction)
+    if deep_burial_fraction is not None:
+        changes["deep_burial_fraction"] = float(deep_burial_fraction)
     return replace(spec, **changes)
 
 
@@ -194,6 +236,54 @@ def place_objects(spec: SurveySpec, rng: np.random.Generator) -> list[dict[str, 
     return objects
 
 
+def vary_mines(
+    objects: list[dict[str, Any]],
+    *,
+    faint_mine_fraction: float,
+    deep_burial_fraction: float,
+    rng: np.random.Generator,
+) -> None:
+    """Make some mines glass fibre and some deeply buried (``objects`` changed in place).
+
+    Each mine in turn is glass fibre (``params["material"] = "glass_fibre"``, see
+    :data:`mlo.sim.scene.MATERIALS`) with chance ``faint_mine_fraction``, then deeply
+    buried with chance ``deep_burial_fraction``: ``burial_m`` becomes 0.4-0.7 of the
+    radius (of the height for a cone). A fraction of 0 draws nothing.
+
+    Parameters
+    ----------
+    objects : list of dict
+        Truth dicts from :func:`place_objects`.
+    faint_mine_fraction, deep_burial_fraction : float
+        Chances in [0, 1].
+    rng : numpy.random.Generator
+    """
+    for obj in objects:
+        if obj["subtype"] != "mine":
+            continue
+        p = obj["params"]
+        if faint_mine_fraction > 0 and rng.uniform() < faint_mine_fraction:
+            p["material"] = "glass_fibre"
+        if deep_burial_fraction > 0 and rng.uniform() < deep_burial_fraction:
+            ref = (
+                p.get("height_m", 0.8 * p["radius_m"]) if obj["class"] == "cone" else p["radius_m"]
+            )
+            p["burial_m"] = float(ref * rng.uniform(0.4, 0.7))
+
+
+def _burial(obj: dict[str, Any]) -> tuple[float, float | None]:
+    """Burial depth (m) and its fraction of the radius (height for cones, boxes, tyres)."""
+    p = obj["params"]
+    burial = float(p.get("burial_m", 0.0))
+    if obj["class"] in ("sphere", "cylinder") or obj["subtype"] in ("pipe", "log"):
+        return burial, burial / float(p["radius_m"])
+    if "height_m" in p:
+        return burial, burial / float(p["height_m"])
+    if obj["class"] == "cone":
+        return burial, burial / (0.8 * float(p["radius_m"]))
+    return burial, None
+
+
 def _axis_bearing(obj: dict[str, Any]) -> float:
     p = obj["params"]
     if "orientation_deg" in p and obj["class"] != "sphere":
@@ -249,9 +339,16 @@ def simulate_survey(
         msg = "out_dir is required when write=True"
         raise ValueError(msg)
     seeds = np.random.SeedSequence(spec.seed)
-    s_scene, s_objects, s_legs = seeds.spawn(3)
+    # a fourth stream for the mines' materials and burial: the first three are as before
+    s_scene, s_objects, s_legs, s_mines = seeds.spawn(4)
     seabed = build_seabed(spec.seabed, np.random.default_rng(s_scene))
     objects = place_objects(spec, np.random.default_rng(s_objects))
+    vary_mines(
+        objects,
+        faint_mine_fraction=spec.faint_mine_fraction,
+        deep_burial_fraction=spec.deep_burial_fraction,
+        rng=np.random.default_rng(s_mines),
+    )
     scene = Scene.from_objects(seabed, objects)
     grid = LocalGrid(spec.origin_lat, spec.origin_lon)
     plans = lawnmower_plan(spec)
@@ -272,6 +369,7 @@ def simulate_survey(
         ground_z=ground_z,
         tops=tops,
         bearings=bearings,
+        reach=np.array([s.bound_radius for s in scene.solids]),
         object_masks=object_masks,
     )
     legs, paths, tracks, leg_entries, masks = [], [], [], [], []
@@ -303,6 +401,11 @@ def simulate_survey(
         },
         "sonar": dataclasses.asdict(sonar),
         "provenance": [provenance_record("mlo.sim.simulate_survey", survey.params)],
+        "seabed": {
+            "family": spec.seabed.family,
+            "params": jsonable(dataclasses.asdict(spec.seabed)),
+            "relief_counts": dict(seabed.relief_counts),
+        },
         "legs": leg_entries,
         "objects": [
             _truth_object(o, grid, float(z), float(top), v)
@@ -336,6 +439,8 @@ class _Survey:
     ground_z: np.ndarray
     tops: np.ndarray
     bearings: np.ndarray
+    #: Objects' bounding radii, metres.
+    reach: np.ndarray
     #: Whether to return the legs' true object masks.
     object_masks: bool
 
@@ -372,14 +477,15 @@ def _simulate_leg(
         roll_deg=track.roll_deg,
         spec=sonar,
         rng=rng,
-        components=survey.object_masks,
+        components=True,  # for the masks and echo ratios; the amplitudes do not change
     )
-    mask = None
-    if survey.object_masks:
-        bin_m = sonar.slant_range_max_m / sonar.n_samples
-        level = mean_seabed_level(res.components["seabed_unoccluded"], smooth_px=1.0 / bin_m)
-        hl, sh = render_object_masks(res.components, seabed_mean=level)
-        mask = np.where(hl, 1, np.where(sh, 2, 0)).astype(np.int8)
+    bin_m = sonar.slant_range_max_m / sonar.n_samples
+    level = mean_seabed_level(res.components["seabed_unoccluded"], smooth_px=1.0 / bin_m)
+    hl, sh = render_object_masks(res.components, seabed_mean=level)
+    # 3: the object returns, fainter than the seabed level (echo_ratios' fallback)
+    faint = res.components["objects"] > 0
+    codes = np.where(hl, 1, np.where(sh, 2, np.where(faint, 3, 0))).astype(np.int8)
+    mask = np.where(codes == 3, 0, codes).astype(np.int8) if survey.object_masks else None
     intensity = quantise(res.amplitude)
     lon, lat = grid.to_lonlat(track.nav_xy[:, 0], track.nav_xy[:, 1])
     north = grid.grid_north_bearing(track.nav_xy[:, 0], track.nav_xy[:, 1])
@@ -429,6 +535,20 @@ def _simulate_leg(
                 heading_true_offset_deg=true_north,
             )
         )
+        echoes = echo_ratios(
+            intensity,
+            codes,
+            views,
+            objects_xy=survey.obj_xy,
+            ground_z=survey.ground_z,
+            reach_m=survey.reach,
+            track=track,
+            sonar_z=z_sonar,
+            slant_range=res.slant_range,
+        )
+        for v, (ratio, n_hl) in zip(views, echoes, strict=True):
+            v["echo_ratio"] = ratio
+            v["highlight_px"] = n_hl
     plan_heading_true = float(
         np.mod(plan.heading_deg + grid.grid_north_bearing(*plan.start_xy)[0], 360.0)
     )
@@ -454,10 +574,14 @@ def _truth_object(
         north = float(grid.grid_north_bearing(obj["x"], obj["y"])[0])
         params["orientation_deg"] = float(np.mod(params["orientation_deg"] + north, 180.0))
         params["orientation_grid_deg"] = float(obj["params"]["orientation_deg"])
+    burial, burial_fraction = _burial(obj)
     return {
         "id": obj["id"],
         "class": obj["class"],
         "subtype": obj["subtype"],
+        "material": params.get("material", "metal"),
+        "burial_m": burial,
+        "burial_fraction": burial_fraction,
         "lat": float(lat),
         "lon": float(lon),
         "easting": float(obj["x"] + grid.e0),

@@ -163,6 +163,12 @@ class SurveySpec:
         ISO time of the first ping of the first leg.
     leg_gap_s : float
         Time between the end of one leg and the start of the next.
+    faint_mine_fraction : float
+        Chance that a mine is of glass fibre (a faint echo) instead of metal; default 0.
+    deep_burial_fraction : float
+        Chance that a mine is deeply buried (0.4-0.7 of its radius, of its height for a
+        cone) instead of the usual 0-0.4 of the radius; default 0. Both are drawn from
+        their own stream, so a survey with them has the same objects at the same places.
     """
 
     seed: int = 20260614
@@ -184,8 +190,17 @@ class SurveySpec:
     water_depth_m: float = 22.0
     start_time: str = "2026-06-14T09:00:00"
     leg_gap_s: float = 60.0
+    faint_mine_fraction: float = 0.0
+    deep_burial_fraction: float = 0.0
 
     def __post_init__(self) -> None:
+        for name, value in (
+            ("faint_mine_fraction", self.faint_mine_fraction),
+            ("deep_burial_fraction", self.deep_burial_fraction),
+        ):
+            if not 0.0 <= value <= 1.0:
+                msg = f"{name} must be in [0, 1], got {value}"
+                raise ValueError(msg)
         if self.n_lines + self.n_cross_lines < 1:
             msg = "a survey needs at least one leg (n_lines + n_cross_lines >= 1)"
             raise ValueError(msg)
