@@ -32,7 +32,10 @@ can be calibrated on some families and reported on the others. The ranges:
     1-2 sand waves, one rock outcrop and one boulder field of radius 15-35 m;
     slope 0-4 %.
 
-Region centres lie in the central 60 % of the extent (where a survey looks).
+Every family draws roughness 1-3 cm rms (0.6 of it on ``rippled``, 0.5 on ``mud``)
+with correlation 0.6-1.5 m, K-texture correlation 0.08-0.16 m and reflectivity
+variation 0.5-1.5 dB, and a plane of random direction. Region centres lie in the
+central 60 % of the extent (where a survey looks).
 """
 
 from __future__ import annotations

@@ -84,7 +84,7 @@ MATERIALS: dict[str, Material] = {
     "rubber": Material(lambert=0.006, specular=0.05, specular_width_deg=8.0),
     "wood": Material(lambert=0.006, specular=0.04, specular_width_deg=10.0),
     # glass-fibre reinforced plastic mine cases: a faint echo, near the seabed's own
-    "glass_fibre": Material(lambert=0.0015, specular=0.01, specular_width_deg=6.0),
+    "glass_fibre": Material(lambert=0.0008, specular=0.005, specular_width_deg=6.0),
 }
 
 #: Clutter subtypes drawn by :func:`random_object`.
