@@ -306,9 +306,10 @@ def _moments(
         texture = (1.0 + 1.0 / shape) / (1.0 + inv_looks) - 1.0
         nb = _block_sum(box_full.astype(np.float64), box_tile)
         lac = (_block_sum(b * b, box_tile) / nb) / (_block_sum(b, box_tile) / nb) ** 2
+        speckle_shape = 1.0 / inv_looks  # inf on a constant image (no speckle)
     return {
         "gamma_shape": shape,
-        "speckle_shape": 1.0 / inv_looks,
+        "speckle_shape": speckle_shape,
         "texture": np.maximum(texture, 0.0),
         "lacunarity": lac,
     }
