@@ -96,6 +96,7 @@ __all__ = [
     "class_area_km2",
     "classify_tiles",
     "seabed_at",
+    "seabed_context",
     "seabed_map",
     "tile_statistics",
     "validate_seabed_params",
@@ -887,6 +888,74 @@ def seabed_at(smap: xr.Dataset, side: Any, ping: Any, ground_range_m: Any) -> tu
     if np.ndim(code) == 0:
         return str(names), float(values)
     return names, values
+
+
+def seabed_context(
+    smap: xr.Dataset, side: Any, ping: Any, ground_range_m: Any, *, radius_tiles: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """The seabed *around* positions of the leg: class and complexity of the neighbouring tiles.
+
+    A mine-sized object makes its own tile look rough (a bright highlight and a dark
+    shadow are exactly the heavy tail and the shadow components the rough class
+    reads), so the seabed a contact lies on is judged from the tiles around its own:
+    the ``(2 radius_tiles + 1)**2 - 1`` neighbours of the same side that are not
+    ``"none"``. The class is the most frequent among them (a tie goes to the more
+    complex class, later in :data:`SEABED_CLASSES`), the complexity their median. A
+    position with no such neighbour falls back on its own tile (:func:`seabed_at`).
+
+    Parameters
+    ----------
+    smap : xarray.Dataset
+        Output of :func:`seabed_map`.
+    side, ping, ground_range_m : array_like
+        As :func:`seabed_at`, one per position (or broadcast).
+    radius_tiles : int, default 1
+        Neighbourhood half-width in tiles (1: the 8 tiles around).
+
+    Returns
+    -------
+    names : ndarray of str
+    complexity : ndarray of float
+        NaN where neither the neighbours nor the own tile are characterised.
+    """
+    if isinstance(radius_tiles, bool) or not isinstance(radius_tiles, int | np.integer):
+        msg = f"seabed_context: radius_tiles must be an integer in [1, 10], got {radius_tiles!r}"
+        raise ValueError(msg)
+    if not 1 <= radius_tiles <= 10:
+        msg = f"seabed_context: radius_tiles must be an integer in [1, 10], got {radius_tiles!r}"
+        raise ValueError(msg)
+    own_names, own_cplx = seabed_at(smap, side, ping, ground_range_m)
+    own_names = np.atleast_1d(own_names)
+    own_cplx = np.atleast_1d(np.asarray(own_cplx, dtype=np.float64))
+    side_arr, ping_arr, gr_arr = np.broadcast_arrays(
+        np.asarray(side),
+        np.asarray(ping, dtype=np.float64),
+        np.asarray(ground_range_m, dtype=np.float64),
+    )
+    side_arr, ping_arr, gr_arr = (np.atleast_1d(a) for a in (side_arr, ping_arr, gr_arr))
+    codes = np.asarray(smap["seabed"].transpose("side", "tile_ping", "tile_col").values)
+    cplx = np.asarray(smap["complexity"].transpose("side", "tile_ping", "tile_col").values)
+    n_i, n_j = codes.shape[1:]
+    tile_w = smap.attrs["tile_cols"] * smap.attrs["pixel_across_m"]
+    i0 = np.floor(ping_arr / smap.attrs["tile_pings"]).astype(np.int64)
+    j0 = np.floor((gr_arr - smap.attrs["ground_range_start_m"]) / tile_w).astype(np.int64)
+    none = SEABED_CLASSES.index("none")
+    names = own_names.astype(object).copy()
+    values = own_cplx.copy()
+    for n, (k, i, j) in enumerate(zip(np.where(side_arr == SIDES[0], 0, 1), i0, j0, strict=True)):
+        rows = slice(max(i - radius_tiles, 0), max(min(i + radius_tiles + 1, n_i), 0))
+        cols = slice(max(j - radius_tiles, 0), max(min(j + radius_tiles + 1, n_j), 0))
+        near_codes = codes[k, rows, cols].astype(np.int64)
+        near_cplx = cplx[k, rows, cols]
+        keep = near_codes != none
+        if 0 <= i < n_i and 0 <= j < n_j:  # the own tile is not its own context
+            keep[i - rows.start, j - cols.start] = False
+        if not keep.any():
+            continue
+        counts = np.bincount(near_codes[keep], minlength=len(SEABED_CLASSES))
+        names[n] = SEABED_CLASSES[int(np.flatnonzero(counts == counts.max())[-1])]
+        values[n] = float(np.median(near_cplx[keep]))
+    return names.astype(str), values
 
 
 def class_area_km2(smap: xr.Dataset) -> xr.DataArray:
