@@ -328,3 +328,24 @@ def test_sdvd_tiles_get_a_class(sdvd_dir):
         counts += np.bincount(codes.ravel(), minlength=len(SEABED_CLASSES))
     smooth, rough = counts[SMOOTH], counts[ROUGH]
     assert smooth > 0.6 * counts.sum() and rough > 0  # river sand, with debris and edges
+
+
+def test_the_context_of_a_contact_is_the_seabed_around_its_own_tile():
+    """A mine's own tile looks rough; the tiles around it say what it lies on."""
+    from mlo.seabed import seabed_context
+
+    rng = np.random.default_rng(21)
+    img = _speckle(rng, (400, 400), 6.0)
+    img[195:205, 195:215] = 30.0  # a bright highlight ...
+    img[195:205, 215:245] = 0.02  # ... and its shadow, in one tile
+    gr = _gr_leg(img.astype(np.float32), img.astype(np.float32))
+    smap = seabed_map(gr, tile_m=8.0)
+    own_name, own_cplx = seabed_at(smap, "port", 200.0, 21.0)
+    names, cplx = seabed_context(smap, ["port"], [200.0], [21.0])
+    assert own_name == "rough" and names[0] == "smooth" and cplx[0] < own_cplx
+    rough = _boulders(rng, shape=(400, 400), n=700)[0].astype(np.float32)
+    smap = seabed_map(_gr_leg(rough, rough), tile_m=8.0)
+    names, _ = seabed_context(smap, ["starboard"] * 2, [200.0, 10.0], [21.0, 39.0])
+    assert list(names) == ["rough", "rough"]
+    with pytest.raises(ValueError, match="radius_tiles"):
+        seabed_context(smap, ["port"], [0.0], [0.0], radius_tiles=0)
