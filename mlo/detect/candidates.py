@@ -16,6 +16,13 @@ candidate when the seabed just behind it is darker than around it (a faint shado
 when it is very bright (far out a mine's shadow can vanish in noise): see
 :func:`find_pairs`.
 
+Shadow first: a mine-sized MRF shadow that is in no other candidate (no highlight the
+detector accepts in front of it) is a candidate of its own. Glass-fibre casings, far
+range and partial burial dim a mine's echo far more than its shadow, and classification
+is shadow-based. Its "highlight" is the seabed strip just before the shadow (at most
+``gap_m`` nearer the sonar), where the snakes look for a faint echo. Each candidate's
+:attr:`Candidate.kind` says which of the three it is.
+
 Sizes are judged in metres from the pixel sizes:
 
 - the highlight and the shadow must share their along-track extent (overlap of their
@@ -41,7 +48,7 @@ from scipy.sparse.csgraph import connected_components
 
 from mlo.detect.mrf import HIGHLIGHT, SHADOW
 
-__all__ = ["Candidate", "SizeLimits", "find_pairs", "max_shadow_length_m"]
+__all__ = ["CANDIDATE_KINDS", "Candidate", "SizeLimits", "find_pairs", "max_shadow_length_m"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 #: Largest value of a SizeLimits length, metres.
@@ -75,6 +82,16 @@ class SizeLimits:
     min_overlap : float
         Least along-track overlap of highlight and shadow, as a fraction of the shorter
         of the two row spans (default 0.5).
+    min_height_m : float
+        Least height of the object casting a shadow-only candidate's shadow: that
+        shadow must be at least ``h R / (A - h)`` long (default 0.15: a mine half
+        buried still stands taller; sand ripples, 5-10 cm, cast shorter shadows). A
+        pair's shadow has its echo to vouch for it and needs only
+        ``min_shadow_length_m``.
+    min_shadow_area_m2 : float
+        Least shadow area of a shadow-only candidate (default 0.1: the smallest mine,
+        0.3 m across, casts at least 0.3 x 0.3 m even at short range). 50, the largest
+        allowed, in effect turns shadow-only candidates off.
     """
 
     min_along_m: float = 0.2
@@ -86,6 +103,8 @@ class SizeLimits:
     shadow_margin_m: float = 1.0
     gap_m: float = 1.0
     min_overlap: float = 0.5
+    min_height_m: float = 0.15
+    min_shadow_area_m2: float = 0.1
 
     def __post_init__(self) -> None:
         """Every limit a number of metres in [0, 50]; ``min_overlap`` in [0, 1].
@@ -108,9 +127,13 @@ class SizeLimits:
                 raise ValueError(msg)
 
 
+#: Values of :attr:`Candidate.kind`.
+CANDIDATE_KINDS = ("pair", "highlight_only", "shadow_only")
+
+
 @dataclass
 class Candidate:
-    """One highlight-shadow pair in one side's label image.
+    """One candidate object (a highlight-shadow pair, or one of the two) in one side's image.
 
     Attributes
     ----------
@@ -118,15 +141,26 @@ class Candidate:
     bbox : tuple of 4 ints
         ``(row0, row1, col0, col1)``, half-open, in the side image (rows = pings).
     highlight_mask, shadow_mask : ndarray of bool, shape (row1 - row0, col1 - col0)
+        For a ``"highlight_only"`` candidate the shadow mask is the zone just behind
+        the highlight; for a ``"shadow_only"`` one the highlight mask is the seabed
+        strip just before the shadow (where the snakes start the highlight), not an
+        MRF highlight.
     centroid_rc : tuple of float
-        Highlight centroid (row, col) in the side image.
+        Centroid (row, col) of the highlight mask in the side image.
     sizes : dict of str to float
         ``highlight_along_m``, ``highlight_across_m``, ``shadow_along_m``,
         ``shadow_length_m``, ``max_shadow_length_m``, ``highlight_area_m2``,
-        ``shadow_area_m2``.
+        ``shadow_area_m2`` (the highlight's 0 for a shadow-only candidate, which also
+        has ``min_shadow_length_m`` and ``shadow_height_m``, the height in metres of
+        an object casting that shadow).
     flag : str or None
         Why it is not a mine-like candidate although it is a highlight-shadow pair (too
         large for a mine; shadow running into no data), or None.
+    kind : {"pair", "highlight_only", "shadow_only"}
+        ``"pair"``: an MRF highlight and the MRF shadow behind it (the default);
+        ``"highlight_only"``: a mine-sized MRF highlight with a faint shadow or a
+        strong echo but no MRF shadow; ``"shadow_only"``: a mine-sized MRF shadow with
+        no accepted highlight in front of it.
     """
 
     side: str
@@ -136,6 +170,19 @@ class Candidate:
     centroid_rc: tuple[float, float]
     sizes: dict[str, float]
     flag: str | None = None
+    kind: str = "pair"
+
+    def __post_init__(self) -> None:
+        """Refuse an unknown ``kind``.
+
+        Raises
+        ------
+        ValueError
+            Listing the valid kinds.
+        """
+        if self.kind not in CANDIDATE_KINDS:
+            msg = f"Candidate.kind must be one of {list(CANDIDATE_KINDS)}, got {self.kind!r}"
+            raise ValueError(msg)
 
 
 def max_shadow_length_m(
@@ -230,13 +277,15 @@ def find_pairs(
     -------
     list of Candidate
         Sorted by (row, col) of the highlight centroid. Cost O(pixels) plus
-        O(components log components).
+        O(components log components). Besides the pairs (``kind="pair"``) and the
+        highlights above (``"highlight_only"``), every MRF shadow in none of those,
+        mine-sized and cast by an object between ``limits.min_height_m`` and
+        ``limits.max_height_m`` tall (:func:`_shadow_only`), is a ``"shadow_only"``
+        candidate, whether or not ``image`` is given.
     """
     lim = SizeLimits() if limits is None else limits
     lab_h, n_h = ndimage.label(labels == HIGHLIGHT, structure=_EIGHT)
     lab_s, n_s = ndimage.label(labels == SHADOW, structure=_EIGHT)
-    if n_h == 0:
-        return []
     n_cols = labels.shape[1]
     gap_px = max(1, round(lim.gap_m / pixel_across_m))
     # Links: a highlight pixel and a shadow pixel up to gap_px further on its row.
@@ -273,7 +322,7 @@ def find_pairs(
                 split_necks=split_necks,
             )
         )
-    if image is not None:
+    if image is not None and n_h:
         # Highlights already in a candidate are done; one linked only to a speck of
         # MRF shadow too small for a pair may still have a faint shadow behind it.
         linked = np.zeros(n_h + 1, dtype=bool)
@@ -296,6 +345,20 @@ def find_pairs(
                 ratio=weak_shadow_ratio,
                 zone_m=weak_zone_m,
                 strong=strong_highlight_ratio,
+            )
+        )
+    if n_s:
+        out.extend(
+            _shadow_only(
+                lab_s,
+                out,
+                side=side,
+                pixel_along_m=pixel_along_m,
+                pixel_across_m=pixel_across_m,
+                ground_range_m=ground_range_m,
+                altitude_m=altitude_m,
+                valid=valid,
+                lim=lim,
             )
         )
     _flag_parts(out)
@@ -594,6 +657,101 @@ def _weak(
                 centroid_rc=(float(rr.mean()) + r0, float(cc2.mean()) + c0),
                 sizes=sizes,
                 flag=None,
+                kind="highlight_only",
+            )
+        )
+    return out
+
+
+def _shadow_only(
+    lab_s: np.ndarray,
+    found: list[Candidate],
+    *,
+    side: str,
+    pixel_along_m: float,
+    pixel_across_m: float,
+    ground_range_m: np.ndarray,
+    altitude_m: np.ndarray,
+    valid: np.ndarray | None,
+    lim: SizeLimits,
+) -> list[Candidate]:
+    """Candidates from mine-sized MRF shadows that are in no candidate of ``found``.
+
+    A shadow component is kept when its along-track extent is in
+    ``[min_along_m, max_along_m]``, its area at least ``min_shadow_area_m2``, and its
+    longest row between the shadows of objects ``min_height_m`` and ``max_height_m``
+    tall at its near edge's range (``L = h R / (A - h)``; the longer with
+    ``shadow_margin_m``, and at least ``min_shadow_length_m``), when it has seabed
+    before it and does not run into no data (its length would be unknown). Too
+    large a shadow with no echo is not a candidate at all (a rock's or a sand
+    wave's). Its highlight mask is the strip of ``gap_m`` just before it on each of
+    its rows, where the snakes start the highlight. Cost O(pixels) for the
+    component sizes plus O(box pixels) per component passing them.
+    """
+    px_area = pixel_along_m * pixel_across_m
+    covered = np.zeros(lab_s.shape, dtype=bool)
+    for cand in found:
+        r0, r1, c0, c1 = cand.bbox
+        covered[r0:r1, c0:c1] |= cand.shadow_mask
+    taken = np.zeros(int(lab_s.max()) + 1, dtype=bool)
+    taken[np.unique(lab_s[covered])] = True
+    area = np.bincount(lab_s.ravel(), minlength=taken.size) * px_area
+    gap_px = max(1, round(lim.gap_m / pixel_across_m))
+    out: list[Candidate] = []
+    for k, sl in enumerate(ndimage.find_objects(lab_s), start=1):
+        along = (sl[0].stop - sl[0].start) * pixel_along_m if sl is not None else 0.0
+        if (
+            sl is None
+            or taken[k]
+            or area[k] < lim.min_shadow_area_m2
+            or not lim.min_along_m <= along <= lim.max_along_m
+            or sl[1].start < gap_px
+        ):
+            continue
+        sm = lab_s[sl] == k
+        rows = np.flatnonzero(sm.any(axis=1))
+        near = sl[1].start + np.argmax(sm[rows], axis=1)
+        length = float(sm.sum(axis=1).max()) * pixel_across_m
+        r_near = float(ground_range_m[int(np.median(near))])
+        alt = float(np.median(altitude_m[sl[0]]))
+        lmin = float(max_shadow_length_m(r_near, alt, lim.min_height_m))
+        lmax = float(max_shadow_length_m(r_near, alt, lim.max_height_m)) + lim.shadow_margin_m
+        if not max(lim.min_shadow_length_m, lmin) <= length <= lmax:
+            continue
+        if _touches_no_data(sm, sl, valid, lab_s.shape):
+            continue
+        r0, r1 = sl[0].start, sl[0].stop
+        c0 = int(near.min()) - gap_px
+        c1 = sl[1].stop
+        cols = np.arange(c0, c1)[None, :]
+        strip = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+        strip[rows] = (cols >= near[:, None] - gap_px) & (cols < near[:, None])
+        smask = np.zeros_like(strip)
+        smask[:, sl[1].start - c0 :] = sm
+        strip &= ~smask
+        if valid is not None and valid[r0:r1, c0:c1][strip].mean() < 0.8:
+            continue  # no seabed before the shadow (nadir gap, missing pings)
+        rr, cc = np.nonzero(strip)
+        sizes = {
+            "highlight_along_m": 0.0,
+            "highlight_across_m": 0.0,
+            "shadow_along_m": along,
+            "shadow_length_m": length,
+            "highlight_area_m2": 0.0,
+            "shadow_area_m2": float(area[k]),
+            "max_shadow_length_m": lmax,
+            "min_shadow_length_m": max(lim.min_shadow_length_m, lmin),
+            "shadow_height_m": alt * length / max(r_near + length, 1e-6),
+        }
+        out.append(
+            Candidate(
+                side=side,
+                bbox=(r0, r1, c0, c1),
+                highlight_mask=strip,
+                shadow_mask=smask,
+                centroid_rc=(float(rr.mean()) + r0, float(cc.mean()) + c0),
+                sizes=sizes,
+                kind="shadow_only",
             )
         )
     return out
