@@ -12,14 +12,21 @@ cooperating snakes (:mod:`mlo.extract.snakes`) from the MRF masks, and builds a
 - its shadow snake grows past mine-like size: the along-track extent of the rows on
   which the snake holds a highlight over ``SizeLimits.max_along_m`` (an object's shadow
   spans its highlight's rows; a shadow snake that runs on along a rock's shadow past a
-  mine-sized highlight is not judged by that run), or a shadow longer than an object of
+  mine-sized highlight is not judged by that run; with no highlight at all, the
+  shadow's own rows are), or a shadow longer than an object of
   ``SizeLimits.max_height_m`` can cast from that altitude and range, or it runs into
   the snippet's edge (uncontrolled growth);
 - detection already found it too large for a mine (``Candidate.flag``);
 - the evidence that it is a mine and not seabed texture is too weak: one likelihood-
   ratio test (:func:`mine_log_lr`) over its contrast against the seabed in a ring
   around it (so rock texture is the reference) and its sizes, replacing separate
-  highlight and shadow contrast thresholds.
+  highlight and shadow contrast thresholds. An echo strengthens the evidence, its
+  absence does not erase it: a clear mine-sized shadow passes on its own (a glass-fibre
+  casing, far range or burial dims the echo, not the shadow);
+- before the snakes, the same evidence measured on the MRF masks alone is already so
+  weak (``pre_snake_margin`` under the threshold) that the snakes would not rescue it:
+  the snakes are skipped and the contact is flagged "evidence too weak before the
+  snakes" with the MRF masks as its masks (:func:`pre_snake_evidence`).
 
 Snippet rows and columns follow mlo/contact.py: rows pings, columns ground range away
 from the sonar; pixels outside the leg are NaN.
@@ -50,10 +57,13 @@ from mlo.extract.snakes import (
 )
 from mlo.leg import SIDES
 from mlo.provenance import provenance_record
-from mlo.seabed import seabed_at
+from mlo.seabed import seabed_context
 
 __all__ = [
     "EVIDENCE_FEATURES",
+    "PRE_SNAKE_REASON",
+    "SHADOW_EVIDENCE_FEATURES",
+    "SKIPPED_BEFORE_SNAKES",
     "SnakeParams",
     "extract",
     "extract_view",
@@ -62,7 +72,10 @@ __all__ = [
     "local_statistics",
     "mine_log_lr",
     "object_column",
+    "pre_snake_evidence",
     "shadow_height",
+    "skipped_before_snakes",
+    "validate_pre_snake_margin",
     "validate_snake_params",
 ]
 
@@ -111,9 +124,28 @@ class SnakeParams(dict):
         end and the highlight's near edge). Default 0.8 (the simulator's sonar; common
         sidescans have 0.2 to 1 degree).
     evidence_weights : mapping of str to float
-        Weights of the log features in :func:`mine_log_lr` (keys: ``EVIDENCE_FEATURES``).
+        Weights of the log features of the echo model of :func:`mine_log_lr` (keys:
+        ``EVIDENCE_FEATURES``).
     evidence_offset : float
         Its constant term.
+    shadow_evidence_weights : mapping of str to float
+        Weights of the log features of its shadow model, a mine judged on its shadow
+        alone (keys: ``SHADOW_EVIDENCE_FEATURES``; empty: no shadow model).
+    shadow_evidence_offset : float
+        Its constant term. The weights: the same Gaussian model as the echo model's
+        (Fisher's discriminant of the log features, shared covariance), for the shadow
+        features alone, on the same calibration recipe (``benchmarks.detect`` legs,
+        survey seeds 10-15, flat, rippled and rocky seabeds; 245 mine contacts, 5,918
+        texture contacts, every candidate kind). A mine's shadow is line-of-sight
+        geometry, the same for a metal or a glass-fibre casing, so metal mines' shadows
+        teach it. The ring's Gamma shape is left out: it describes the seabed, not the
+        object, and where the snakes leave a mine's echo out of the highlight, the
+        echo falls in the ring. The offset puts the shadow model on the echo model's
+        scale by false-alarm rate: at ``min_log_lr`` it passes 1 % of those texture
+        contacts on the shadow alone (the echo model passes 16 %). On those legs the
+        larger of the two ranks mines over texture with an area under the ROC curve
+        of 0.949, against 0.915 for the echo model alone; at ``min_log_lr`` 89.8 %
+        of the mine contacts pass (88.6 %) and 16.9 % of the texture ones (16.3 %).
     min_log_lr : float
         A contact whose mine log-likelihood ratio is under this is flagged (default
         -5.5: the highest that loses under 2 % of the mines found on every calibration
@@ -138,13 +170,55 @@ class SnakeParams(dict):
             "along_m": -0.996,
         },
         "evidence_offset": -21.994,
+        "shadow_evidence_weights": {
+            "shadow_ratio_ring": -0.634,
+            "shadow_length_m": 2.837,
+            "along_m": -0.605,
+            "shadow_height_m": 0.94,
+        },
+        "shadow_evidence_offset": -7.596,
         "min_log_lr": -5.5,
     }
 
     def __init__(self, **kw: Any) -> None:
         validate_snake_params(**kw)
-        weights = dict(kw.get("evidence_weights", self.DEFAULTS["evidence_weights"]))
-        super().__init__({**self.DEFAULTS, **kw, "evidence_weights": weights})
+        tables = {
+            key: dict(kw.get(key, self.DEFAULTS[key]))
+            for key in ("evidence_weights", "shadow_evidence_weights")
+        }
+        super().__init__({**self.DEFAULTS, **kw, **tables})
+
+
+#: Start of the false-alarm reason of a contact whose snakes :func:`extract` skipped.
+PRE_SNAKE_REASON = "evidence too weak before the snakes"
+#: Key of :func:`find_contacts`'s ``stats["skipped"]`` counting those contacts.
+SKIPPED_BEFORE_SNAKES = "candidates rejected before the snakes"
+
+#: Default of :func:`extract`'s ``pre_snake_margin`` (log-LR units).
+PRE_SNAKE_MARGIN = 4.0
+
+
+def validate_pre_snake_margin(pre_snake_margin: float = PRE_SNAKE_MARGIN) -> None:
+    """Check :func:`extract`'s ``pre_snake_margin``: a number >= 0 (``inf``: no test).
+
+    Parameters
+    ----------
+    pre_snake_margin : float
+
+    Raises
+    ------
+    ValueError
+        If it is not a number, is NaN or is negative.
+    """
+    number = isinstance(pre_snake_margin, (int, float, np.integer, np.floating)) and not (
+        isinstance(pre_snake_margin, (bool, np.bool_))
+    )
+    if not (number and pre_snake_margin >= 0):
+        msg = (
+            "pre_snake_margin must be a number >= 0 (log-likelihood-ratio units; inf "
+            f"turns the test off), got {pre_snake_margin!r}"
+        )
+        raise ValueError(msg)
 
 
 #: Most descent steps :func:`validate_snake_params` accepts (``max_iter``).
@@ -158,7 +232,8 @@ def validate_snake_params(**kw: Any) -> None:
     integer in [1, 1000] (the descents' loop), ``highlight_support`` and
     ``shadow_own_rows`` booleans, the other keys finite numbers (``beamwidth_deg``
     in [0, 90) degrees), ``evidence_weights`` a table of numbers keyed by
-    :data:`EVIDENCE_FEATURES`.
+    :data:`EVIDENCE_FEATURES`, ``shadow_evidence_weights`` one keyed by
+    :data:`SHADOW_EVIDENCE_FEATURES`.
 
     Parameters
     ----------
@@ -182,18 +257,22 @@ def validate_snake_params(**kw: Any) -> None:
             and bool(np.isfinite(value))
         )
 
+    tables = {
+        "evidence_weights": EVIDENCE_FEATURES,
+        "shadow_evidence_weights": SHADOW_EVIDENCE_FEATURES,
+    }
     for key, value in kw.items():
         default = SnakeParams.DEFAULTS[key]
-        if key == "evidence_weights":
+        if key in tables:
             if not isinstance(value, Mapping):
-                msg = f"evidence_weights must be a table {{feature: weight}}, got {value!r}"
+                msg = f"{key} must be a table {{feature: weight}}, got {value!r}"
                 raise ValueError(msg)
-            bad = sorted(set(value) - set(EVIDENCE_FEATURES))
+            bad = sorted(set(value) - set(tables[key]))
             if bad:
-                msg = f"unknown evidence feature(s) {bad}; valid: {list(EVIDENCE_FEATURES)}"
+                msg = f"unknown evidence feature(s) {bad} in {key}; valid: {list(tables[key])}"
                 raise ValueError(msg)
             if not all(number(w) for w in value.values()):
-                msg = f"evidence_weights must be finite numbers, got {dict(value)!r}"
+                msg = f"{key} must be finite numbers, got {dict(value)!r}"
                 raise ValueError(msg)
         elif isinstance(default, bool):
             if not isinstance(value, (bool, np.bool_)):
@@ -222,43 +301,89 @@ EVIDENCE_FEATURES = (
     "highlight_area_m2",
     "along_m",
 )
+#: Features of the shadow model of :func:`mine_log_lr` (a mine judged on its shadow).
+SHADOW_EVIDENCE_FEATURES = (
+    "shadow_ratio_ring",
+    "shadow_length_m",
+    "along_m",
+    "shadow_height_m",
+)
+#: Echo features: they enter as ``log(max(x, 1))`` (an echo no brighter than the seabed,
+#: or none, NaN, is no evidence either way).
+_ECHO_FEATURES = ("highlight_ratio_ring",)
 #: Floor of the features before their log (an all-zero shadow has ratio 0).
 _FEATURE_FLOOR = 1e-3
 
 
+def _linear_log_lr(
+    sizes: Mapping[str, float], weights: Mapping[str, float], offset: float
+) -> float:
+    """``offset + sum_k weights[k] * log(feature k)`` (see :func:`mine_log_lr`)."""
+    total = float(offset)
+    for key, w in weights.items():
+        v = float(sizes.get(key, np.nan))
+        if key in _ECHO_FEATURES:
+            v = max(v, 1.0) if np.isfinite(v) else 1.0
+        if not np.isfinite(v):
+            return float("nan")
+        total += float(w) * float(np.log(max(v, _FEATURE_FLOOR)))
+    return total
+
+
 def mine_log_lr(
-    sizes: Mapping[str, float], *, weights: Mapping[str, float], offset: float
+    sizes: Mapping[str, float],
+    *,
+    weights: Mapping[str, float],
+    offset: float,
+    shadow_weights: Mapping[str, float] | None = None,
+    shadow_offset: float = 0.0,
 ) -> float:
     """Log-likelihood ratio "mine" against "seabed texture" of a contact's measurements.
 
-    ``offset + sum_k weights[k] * log(max(sizes[k], 1e-3))``: Fisher's linear
-    discriminant, the log-likelihood ratio of two Gaussian laws with a shared covariance
-    for the log features. The features (keys of :func:`judge`'s sizes): the highlight's
-    and the shadow's mean over the seabed ring's (:func:`local_statistics`), the ring's
-    Gamma shape (smooth seabed: a contrast means more), the shadow's longest row (m),
-    the highlight area (m2) and the along-track extent (m). NaN if a weighted feature is
-    NaN (no ring: the contrast is undefined).
+    The echo model: ``offset + sum_k weights[k] * log(max(sizes[k], 1e-3))``, Fisher's
+    linear discriminant, the log-likelihood ratio of two Gaussian laws with a shared
+    covariance for the log features. Its features (keys of :func:`judge`'s sizes): the
+    highlight's and the shadow's mean over the seabed ring's (:func:`local_statistics`),
+    the ring's Gamma shape (smooth seabed: a contrast means more), the shadow's longest
+    row (m), the highlight area (m2) and the along-track extent (m). The highlight's
+    ratio enters as ``log(max(ratio, 1))``, and an empty highlight (ratio NaN) as 0: an
+    echo above the seabed strengthens the evidence, a missing one (a glass-fibre
+    casing, far range, burial) is no evidence of seabed, so it adds nothing rather
+    than a penalty. NaN if another weighted feature is NaN (no ring: the contrast is
+    undefined).
+
+    With ``shadow_weights``, the shadow model too, the same linear form over the
+    shadow's features alone (:data:`SHADOW_EVIDENCE_FEATURES`: its darkness against
+    the ring, its length, along-track extent and the height of the object casting it,
+    :func:`shadow_height`; too tall an object is the range rule's of :func:`judge`),
+    and the larger of the two is returned.
+    "Mine" is a composite hypothesis, a mine with an echo or one whose echo is lost;
+    the generalised likelihood-ratio test takes the likelier of the two. A clear
+    mine-sized shadow then passes without its echo, and an echo only ever adds.
 
     Parameters
     ----------
     sizes : mapping of str to float
         A contact's measurements (keys of :data:`EVIDENCE_FEATURES` among them).
     weights : mapping of str to float
-        Weight of each feature's log.
+        Weight of each feature's log (echo model).
     offset : float
-        Constant term.
+        Constant term (echo model).
+    shadow_weights : mapping of str to float, optional
+        Weights of the shadow model; None or empty: the echo model alone.
+    shadow_offset : float
+        Constant term of the shadow model. Default 0.
 
     Returns
     -------
     float
+        NaN only when every model is NaN.
     """
-    total = float(offset)
-    for key, w in weights.items():
-        v = float(sizes.get(key, np.nan))
-        if not np.isfinite(v):
-            return float("nan")
-        total += float(w) * float(np.log(max(v, _FEATURE_FLOOR)))
-    return total
+    echo = _linear_log_lr(sizes, weights, offset)
+    if not shadow_weights:
+        return echo
+    shadow = _linear_log_lr(sizes, shadow_weights, shadow_offset)
+    return float(np.fmax(echo, shadow))
 
 
 def _window(
@@ -304,6 +429,8 @@ def judge(
     evidence_weights: Mapping[str, float] | None = None,
     evidence_offset: float | None = None,
     min_log_lr: float | None = None,
+    shadow_evidence_weights: Mapping[str, float] | None = None,
+    shadow_evidence_offset: float | None = None,
 ) -> tuple[str | None, dict[str, float]]:
     """False-alarm reason (or None) and the measurements of a snake result.
 
@@ -319,19 +446,26 @@ def judge(
     limits : SizeLimits
     evidence_weights, evidence_offset, min_log_lr
         Of :func:`mine_log_lr`; defaults those of :class:`SnakeParams`.
+    shadow_evidence_weights, shadow_evidence_offset
+        Its shadow model (``shadow_weights``, ``shadow_offset``); defaults those of
+        :class:`SnakeParams`.
 
     Returns
     -------
     reason : str or None
         The fired rules' messages, ``"; "``-joined.
     sizes : dict
-        Sizes (m, m2), contrasts, ``log_lr`` and ``reasons`` (list of the rules that
-        fired: ``"along"``, ``"range"``, ``"edge"``, ``"evidence"``).
+        Sizes (m, m2), contrasts, ``log_lr`` (the larger of ``log_lr_echo`` and
+        ``log_lr_shadow``, the two models of :func:`mine_log_lr`) and ``reasons`` (list
+        of the rules that fired: ``"along"``, ``"range"``, ``"edge"``, ``"evidence"``).
     """
-    d = SnakeParams.DEFAULTS
-    weights = d["evidence_weights"] if evidence_weights is None else evidence_weights
-    offset = d["evidence_offset"] if evidence_offset is None else evidence_offset
-    thr = d["min_log_lr"] if min_log_lr is None else min_log_lr
+    ev = _evidence_params(
+        evidence_weights,
+        evidence_offset,
+        shadow_evidence_weights,
+        shadow_evidence_offset,
+    )
+    thr = SnakeParams.DEFAULTS["min_log_lr"] if min_log_lr is None else min_log_lr
     shape = image.shape
     hm, sm = state_masks(state, shape)
     rows = state.r1 - state.r0
@@ -369,6 +503,13 @@ def judge(
             f"shadow snake grew to {sizes['along_m']:.1f} m along track, its highlight to "
             f"{sizes['highlight_along_m']:.1f} m (> {limits.max_along_m:.1f} m)"
         )
+    elif not hrows.size and sizes["along_m"] > limits.max_along_m:
+        # No echo to span: the shadow's own rows are judged.
+        kinds.append("along")
+        reasons.append(
+            f"shadow snake without a highlight grew to {sizes['along_m']:.1f} m along "
+            f"track (> {limits.max_along_m:.1f} m)"
+        )
     if sizes["shadow_length_m"] > sizes["max_shadow_length_m"]:
         kinds.append("range")
         reasons.append(
@@ -378,8 +519,7 @@ def judge(
     if rows and (state.r0 == 0 or state.r1 == shape[0] or state.s1[r].max() >= shape[1]):
         kinds.append("edge")
         reasons.append("shadow snake ran into the snippet edge")
-    llr = mine_log_lr(sizes, weights=weights, offset=offset)
-    sizes["log_lr"] = llr
+    llr = _record_evidence(sizes, ev)
     if not llr >= thr:
         kinds.append("evidence")
         reasons.append(
@@ -389,6 +529,102 @@ def judge(
         )
     sizes["reasons"] = kinds
     return ("; ".join(reasons) or None), sizes
+
+
+def _evidence_params(
+    weights: Mapping[str, float] | None,
+    offset: float | None,
+    shadow_weights: Mapping[str, float] | None,
+    shadow_offset: float | None,
+) -> dict[str, Any]:
+    """The keywords of :func:`mine_log_lr`, None filled from :class:`SnakeParams`."""
+    d = SnakeParams.DEFAULTS
+    return {
+        "weights": d["evidence_weights"] if weights is None else weights,
+        "offset": d["evidence_offset"] if offset is None else offset,
+        "shadow_weights": d["shadow_evidence_weights"]
+        if shadow_weights is None
+        else shadow_weights,
+        "shadow_offset": d["shadow_evidence_offset"] if shadow_offset is None else shadow_offset,
+    }
+
+
+def _record_evidence(sizes: dict[str, Any], ev: Mapping[str, Any]) -> float:
+    """Put ``log_lr``, ``log_lr_echo`` and ``log_lr_shadow`` into ``sizes``; the first."""
+    sizes["log_lr_echo"] = _linear_log_lr(sizes, ev["weights"], ev["offset"])
+    sizes["log_lr_shadow"] = (
+        _linear_log_lr(sizes, ev["shadow_weights"], ev["shadow_offset"])
+        if ev["shadow_weights"]
+        else float("nan")
+    )
+    llr = mine_log_lr(sizes, **ev)
+    sizes["log_lr"] = llr
+    return llr
+
+
+def _params_evidence(params: Mapping[str, Any]) -> dict[str, Any]:
+    """The keywords of :func:`mine_log_lr` from :class:`SnakeParams`."""
+    return _evidence_params(
+        params["evidence_weights"],
+        params["evidence_offset"],
+        params["shadow_evidence_weights"],
+        params["shadow_evidence_offset"],
+    )
+
+
+def pre_snake_evidence(
+    snippet: np.ndarray,
+    highlight: np.ndarray,
+    shadow: np.ndarray,
+    geometry: ContactGeometry,
+    *,
+    params: Mapping[str, Any] | None = None,
+) -> dict[str, float]:
+    """The evidence of :func:`mine_log_lr` measured on a candidate's MRF masks alone.
+
+    The features :func:`judge` measures on the snakes' contours, here on the masks the
+    snakes would start from: the contrasts against the seabed ring
+    (:func:`local_statistics`), the shared along-track extent (rows holding both
+    masks, as :func:`mlo.extract.snakes.init_from_masks` takes them), the shadow's
+    longest row, the highlight area and the height of the object casting the shadow
+    (:func:`shadow_height` of the rows' first shadow pixel and length). Costs one
+    distance transform of the snippet, against the snakes' tens of region sweeps.
+
+    Parameters
+    ----------
+    snippet : ndarray, shape (n_rows, n_cols)
+        Intensity, NaN = no data.
+    highlight, shadow : ndarray of bool, shape (n_rows, n_cols)
+        The candidate's masks in the snippet frame.
+    geometry : ContactGeometry
+    params : mapping, optional
+        Keys of :class:`SnakeParams` (the evidence weights); default its defaults.
+
+    Returns
+    -------
+    dict of str to float
+        The features, with ``log_lr``, ``log_lr_echo`` and ``log_lr_shadow``.
+    """
+    p = SnakeParams(**dict(params or {})) if not isinstance(params, SnakeParams) else params
+    pa, pc = geometry.pixel_along_m, geometry.pixel_across_m
+    both = np.flatnonzero(highlight.any(axis=1) & shadow.any(axis=1))
+    rows = np.flatnonzero(shadow.any(axis=1))
+    sizes: dict[str, Any] = {
+        "along_m": float(both[-1] - both[0] + 1) * pa if both.size else 0.0,
+        "shadow_length_m": float(shadow.sum(axis=1).max()) * pc if rows.size else 0.0,
+        "highlight_area_m2": float(highlight.sum()) * pa * pc,
+        "shadow_area_m2": float(shadow.sum()) * pa * pc,
+    }
+    if rows.size:
+        length = shadow[rows].sum(axis=1) * pc
+        start = geometry.range0_m + np.argmax(shadow[rows], axis=1) * pc
+        h = geometry.altitude_m * length / np.maximum(start + length, 1e-6)
+        sizes["shadow_height_m"] = float(np.median(h))
+    else:
+        sizes["shadow_height_m"] = 0.0
+    sizes.update(local_statistics(snippet, highlight, shadow, geometry))
+    _record_evidence(sizes, _params_evidence(p))
+    return sizes
 
 
 def local_statistics(
@@ -494,9 +730,11 @@ def object_column(highlight: np.ndarray, shadow: np.ndarray) -> float:
     starts there; its highlight is the near face, shifted nearer still by layover.
     On each row holding both, the boundary is midway between the highlight's last
     pixel and the first shadow pixel beyond it; the median over those rows is
-    returned (NaN when no row has both). On simulated legs (survey seeds 10-15, 216
-    mine views) the highlight centroid lies 0.39-0.52 m nearer the sonar than the
-    object's centre (median per seabed), this boundary 0.03-0.10 m.
+    returned. On simulated legs (survey seeds 10-15, 216 mine views) the highlight
+    centroid lies 0.39-0.52 m nearer the sonar than the object's centre (median per
+    seabed), this boundary 0.03-0.10 m. Without a highlight (a shadow whose echo is
+    lost), the shadow's near edge (the median of its rows' first pixel, less half a
+    pixel) is that boundary; NaN without a shadow, or when no row holds both.
 
     Parameters
     ----------
@@ -513,7 +751,10 @@ def object_column(highlight: np.ndarray, shadow: np.ndarray) -> float:
     first_s = np.where(behind, cols, highlight.shape[1]).min(axis=1)
     rows = (far_h >= 0) & (first_s < highlight.shape[1])
     if not rows.any():
-        return float("nan")
+        on = shadow.any(axis=1)
+        if highlight.any() or not on.any():
+            return float("nan")
+        return float(np.median(np.argmax(shadow[on], axis=1)) - 0.5)
     return float(np.median((far_h[rows] + first_s[rows]) / 2.0))
 
 
@@ -539,18 +780,36 @@ def _snake_contact(
     gr_of_col0: float,
     prior_reason: str | None,
     info: dict[str, Any],
+    pre_snake_floor: float | None = None,
 ) -> Contact:
     shape = snippet.shape
     gap_px = max(1, round(limits.gap_m / geometry.pixel_across_m))
     state = init_from_masks(hmask0, smask0, gap_px=gap_px)
     initial = state
     reason = prior_reason
+    pre = (
+        pre_snake_evidence(snippet, hmask0, smask0, geometry, params=params)
+        if pre_snake_floor is not None and state is not None and prior_reason is None
+        else None
+    )
     if state is None:
         hm = np.zeros(shape, dtype=bool)
         sm = np.zeros(shape, dtype=bool)
         reason = reason or "no highlight-shadow pair found"
         snake_info: dict[str, Any] = {}
         sizes: dict[str, float] = {}
+    elif pre is not None and pre["log_lr"] < pre_snake_floor:
+        # So far under the threshold that the snakes would not rescue it: flagged with
+        # its MRF masks, its snakes not run (NaN evidence, no seabed ring, is not this).
+        hm, sm = hmask0, smask0
+        # Its fate rests on the evidence test ("evidence": the leg's false-alarm
+        # control counts it in the seabed's population, where it belongs).
+        sizes = {**pre, "reasons": ["evidence"], "skipped_snakes": 1.0}
+        reason = (
+            f"{PRE_SNAKE_REASON}: log likelihood ratio {pre['log_lr']:.2f} < "
+            f"{pre_snake_floor:.2f} on the MRF masks"
+        )
+        snake_info = {}
     else:
 
         def descend(start: SnakeState, pressure: float, rows: int | None):
@@ -579,6 +838,8 @@ def _snake_contact(
             evidence_weights=params["evidence_weights"],
             evidence_offset=params["evidence_offset"],
             min_log_lr=params["min_log_lr"],
+            shadow_evidence_weights=params["shadow_evidence_weights"],
+            shadow_evidence_offset=params["shadow_evidence_offset"],
         )
         reason = "; ".join(r for r in (prior_reason, fa) if r) or None
         if params["shape_pressure"] != params["shadow_pressure"]:
@@ -608,6 +869,8 @@ def _snake_contact(
             float(h0rows[-1] - h0rows[0] + 1) * geometry.pixel_along_m if h0rows.size else 0.0
         )
         sizes["iterations"] = float(snake_info["iterations"])
+        if pre is not None:
+            sizes["pre_snake_log_lr"] = pre["log_lr"]
     if hm.any():
         rr, cc = np.nonzero(hm)
         cen = (float(rr.mean()), float(cc.mean()))
@@ -647,6 +910,7 @@ def extract(
     snippet_after_m: float = 9.0,
     limits: SizeLimits | None = None,
     snake_params: Mapping[str, Any] | None = None,
+    pre_snake_margin: float = PRE_SNAKE_MARGIN,
 ) -> list[Contact]:
     """Cooperating snakes on every candidate; one Contact each (false alarms flagged).
 
@@ -663,13 +927,34 @@ def extract(
         Mine-like size limits; default those of the detection run.
     snake_params : mapping, optional
         Keys of :class:`SnakeParams`.
+    pre_snake_margin : float
+        A candidate (not flagged by detection) whose evidence on its MRF masks
+        (:func:`pre_snake_evidence`) is under ``min_log_lr - pre_snake_margin`` does
+        not get the snakes: it becomes a contact flagged :data:`PRE_SNAKE_REASON`,
+        with the MRF masks, so that counts, pictures and the flags' tally stay whole
+        (a user counting contacts, or looking at one, sees every candidate as before;
+        only the snakes' cost is saved). Non-negative; ``inf`` turns the test off.
+        Default 4.0: on 27 simulated legs (``benchmarks.detect`` legs of seeds 0-4 on
+        flat, rippled and rocky seabeds, and the default survey of seeds 0 and 1),
+        6,078 candidates with the snakes run on all of them, no candidate that passed
+        after the snakes (1,177, 272 of them on mines) had its evidence before them
+        more than 3.2 under the threshold (a mine's, 0.9 over it); 4.0 skips 12 % of
+        the candidates (3.5: 19 %, 3.0: 26 % and one that would have passed).
 
     Returns
     -------
     list of Contact
         In the order of ``detections.candidates``; ``contact_id`` is
-        ``"<leg_id>-<p|s><index>"``; lat/lon NaN.
+        ``"<leg_id>-<p|s><index>"``; lat/lon NaN. ``info["detect"]["kind"]`` is the
+        candidate's :attr:`~mlo.detect.Candidate.kind`.
+
+    Raises
+    ------
+    ValueError
+        If ``pre_snake_margin`` is not a non-negative number, or a snake parameter is
+        invalid.
     """
+    validate_pre_snake_margin(pre_snake_margin)
     params = SnakeParams(**dict(snake_params or {}))
     lim = SizeLimits(**detections.params["limits"]) if limits is None else limits
     leg_id = str(gr_leg.attrs.get("leg_id", "leg"))
@@ -685,9 +970,11 @@ def extract(
             "snippet_before_m": snippet_before_m,
             "snippet_after_m": snippet_after_m,
             "limits": lim.__dict__,
+            "pre_snake_margin": pre_snake_margin,
             **params,
         },
     )
+    floor = params["min_log_lr"] - pre_snake_margin if math.isfinite(pre_snake_margin) else None
     det_record = provenance_record("detect", detections.params)
     contacts: list[Contact] = []
     by_side: dict[str, list[Candidate]] = {s: [] for s in SIDES}
@@ -755,12 +1042,31 @@ def extract(
                         "bbox": list(cand.bbox),
                         "sizes": cand.sizes,
                         "flag": cand.flag,
+                        "kind": cand.kind,
                     }
                 },
+                pre_snake_floor=floor,
             )
             contact.provenance.extend([det_record, record])
             contacts.append(contact)
     return contacts
+
+
+def skipped_before_snakes(contacts: list[Contact]) -> dict[str, int]:
+    """``{SKIPPED_BEFORE_SNAKES: n}``: contacts whose snakes :func:`extract` skipped.
+
+    Parameters
+    ----------
+    contacts : list of Contact
+
+    Returns
+    -------
+    dict of str to int
+    """
+    n = sum(
+        bool((c.info.get("extract", {}).get("sizes") or {}).get("skipped_snakes")) for c in contacts
+    )
+    return {SKIPPED_BEFORE_SNAKES: int(n)}
 
 
 def find_contacts(
@@ -789,7 +1095,8 @@ def find_contacts(
         per seabed class; its record goes into the detections' ``stats["cfar"]``).
     return_detections : bool, default False
         Also return the :class:`~mlo.detect.Detections` (their ``stats`` and
-        ``params``).
+        ``params``; ``stats["skipped"]`` counts the candidates rejected before the
+        snakes, :func:`skipped_before_snakes`).
     **kw
         Keyword arguments of :func:`extract` (the ``[extract]`` section).
 
@@ -828,6 +1135,7 @@ def find_contacts(
         detect_params["limits"] = SizeLimits(**detect_params["limits"])
     detections = detect(gr_leg, **detect_params)
     contacts = extract(gr_leg, detections, **kw)
+    detections.stats["skipped"] = skipped_before_snakes(contacts)
     floor = SnakeParams(**dict(kw.get("snake_params") or {}))["min_log_lr"]
     detections.stats["cfar"] = apply_cfar(
         contacts, _seabed_areas(contacts, detections, gr_leg), floor=floor, **cfar
@@ -839,10 +1147,11 @@ def _seabed_areas(
     contacts: list[Contact], detections: Detections, gr_leg: xr.Dataset
 ) -> dict[str, float]:
     """Each contact's seabed class and complexity set from the leg's seabed map (in
-    place); the usable area of each class, km2 (one class ``""`` without a map)."""
+    place: the tiles around the contact's own, :func:`mlo.seabed.seabed_context`); the
+    usable area of each class, km2 (one class ``""`` without a map)."""
     if detections.seabed is not None:
         if contacts:
-            names, complexity = seabed_at(
+            names, complexity = seabed_context(
                 detections.seabed,
                 [c.side for c in contacts],
                 [c.ping for c in contacts],
@@ -893,7 +1202,9 @@ def extract_view(
     Contact
         With ``row0 = 0`` and ``ping``/``ground_range_m`` in the snippet's own frame;
         ``false_alarm = "no highlight-shadow pair found"`` (empty masks) when the MRF
-        finds none.
+        finds no candidate (a pair, a highlight with a faint shadow or a mine-sized
+        shadow without its echo, :func:`mlo.detect.find_pairs`). Every candidate gets
+        the snakes (no test before them).
 
     Raises
     ------
@@ -951,6 +1262,7 @@ def extract_view(
         info={
             "detect": {
                 "n_candidates": len(cands),
+                "kind": None if chosen is None else chosen.kind,
                 "sizes": None if chosen is None else chosen.sizes,
                 "oversize": oversize,
             }

@@ -142,7 +142,11 @@ def init_from_masks(highlight: np.ndarray, shadow: np.ndarray, *, gap_px: int) -
     """Initial intervals from (MRF) masks; None if they share no row.
 
     Rows of the shared extent lacking either region get intervals interpolated from
-    their neighbours.
+    their neighbours. For a shadow whose echo is lost, ``highlight`` may be the strip
+    of seabed just before it (a ``"shadow_only"`` candidate of
+    :func:`mlo.detect.find_pairs`): the descent then shrinks the highlight to what is
+    brighter than the seabed there, possibly to nothing (``h0 == h1`` on every row is
+    a valid state), while the shadow snake converges on its own statistics.
 
     Parameters
     ----------
@@ -353,7 +357,10 @@ def cooperating_snakes(
         under the highlight's Gamma law than under the background's (their mean above
         ``log(m_h / m_b) / (1 / m_b - 1 / m_h)``, for the current region means): an
         object's shadow spans its highlight's rows, so the shadow snake may not run on
-        along track past the highlight (following a rock's shadow). Default False.
+        along track past the highlight (following a rock's shadow). Not applied while
+        the highlight is empty or no brighter than the background (an echo lost: the
+        shadow's own statistics then decide the rows, within ``max_rows``). Default
+        False.
 
     Returns
     -------
@@ -519,11 +526,13 @@ def _grow_trials(
     m_back = (en.total_s - sh - ss) / n_back if n_back > 0 else 0.0
     m_high = sh / nh if nh > 0 else 0.0
     # Mean above which pixels are likelier under the highlight's Gamma law than
-    # under the seabed's (same shape): log(m_h / m_b) / (1 / m_b - 1 / m_h).
+    # under the seabed's (same shape): log(m_h / m_b) / (1 / m_b - 1 / m_h). A
+    # highlight that is empty or no brighter than the seabed (an echo lost: a
+    # glass-fibre casing, far range, burial) supports nothing and bounds nothing:
+    # the shadow's own statistics decide its rows (within cap_rows).
+    support = opts.highlight_support and m_high > m_back > 0
     support_level = (
-        math.log(m_high / m_back) / (1.0 / m_back - 1.0 / m_high)
-        if m_high > m_back > 0
-        else math.inf
+        math.log(m_high / m_back) / (1.0 / m_back - 1.0 / m_high) if support else math.inf
     )
     shifts = np.arange(-opts.grow_shift, opts.grow_shift + 1)
     for k in (1, 3, 5):
@@ -550,7 +559,7 @@ def _grow_trials(
             # Each of the 4 boundaries steps by the offset differences.
             moved_px = np.abs(np.diff(offs_all, prepend=0, axis=1)).sum(axis=1)
             for i in np.flatnonzero(inside):
-                if opts.highlight_support and not (an[i] > 0 and ah[i] > support_level * an[i]):
+                if support and not (an[i] > 0 and ah[i] > support_level * an[i]):
                     # The new rows' highlight is better explained by the seabed:
                     # a shadow with nothing to cast it (a rock's shadow running on).
                     continue
