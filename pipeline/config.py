@@ -468,6 +468,10 @@ class ExtractConfig(Section):
     snake_params : table, optional
         Keys of :class:`mlo.extract.SnakeParams`, checked by
         :func:`mlo.extract.validate_snake_params` (``max_iter`` at most 1,000).
+    pre_snake_margin : float, default 4.0
+        A candidate whose mine evidence on its MRF masks is this far (log-likelihood
+        ratio) under ``min_log_lr`` skips the snakes and is flagged (``inf``: every
+        candidate gets the snakes); see :func:`mlo.extract.extract`.
 
     The mine-like size limits are those of ``[detect] limits``.
     """
@@ -477,12 +481,15 @@ class ExtractConfig(Section):
     snippet_before_m: float = _kw(3.0, gt=0.0, le=20.0)
     snippet_after_m: float = _kw(9.0, gt=0.0, le=20.0)
     snake_params: dict[str, Any] | None = field(default=None)
+    pre_snake_margin: float = _kw(4.0, ge=0.0)
 
     def check_stage(self) -> None:
         """:func:`mlo.extract.validate_snake_params` (which lists the valid keys)."""
         from mlo.extract import validate_snake_params
+        from mlo.extract.contacts import validate_pre_snake_margin
 
         self._stage_check("snake_params", validate_snake_params, **dict(self.snake_params or {}))
+        self._stage_check("pre_snake_margin", validate_pre_snake_margin, self.pre_snake_margin)
 
 
 @dataclass(frozen=True)
