@@ -24,6 +24,11 @@ time per km2; then the real Scotsman leg (every mine call there is false).
 
 ``python -m benchmarks seabed [--quick]``: about 40 minutes on 2 cores (12 surveys,
 two runs each); quick: one short survey per group.
+
+``python -m benchmarks.seabed --calibrate [--quick]`` prints the sweep that chose the
+defaults, on the calibration families only: each ``false_alarms_per_km2`` of
+:data:`RATES` with each ``seabed_weight`` of :data:`WEIGHTS` (detection run once per
+rate, fusion once per weight from the cached classification), pooled.
 """
 
 from __future__ import annotations
@@ -50,6 +55,9 @@ OFF: dict[str, dict[str, Any]] = {
     "fuse": {"seabed_weight": None},
 }
 FAINT_ECHO = 1.5
+#: The calibration sweep's ``[detect] false_alarms_per_km2`` and ``[fuse] seabed_weight``.
+RATES: tuple[float | None, ...] = (None, 100.0, 300.0, 1000.0)
+WEIGHTS: tuple[float | None, ...] = (None, 0.3, 0.5, 0.7)
 SCOTSMAN = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scotsman"
 
 
@@ -234,6 +242,48 @@ def scotsman(work: Path, variants, client) -> None:
         )
 
 
+def calibrate(quick: bool = False) -> None:
+    """The sweep of :data:`RATES` x :data:`WEIGHTS` on the calibration families, pooled."""
+    from mlo.sim.simulate import simulate_survey
+    from pipeline.config import PipelineConfig
+    from pipeline.evaluate import score_run
+    from pipeline.graph import run_survey
+
+    families = CALIBRATION_FAMILIES[:1] if quick else CALIBRATION_FAMILIES
+    seeds = SEEDS[:1] if quick else SEEDS
+    cluster, client = _cluster(2)
+    rows: dict[tuple[Any, Any], list[dict[str, Any]]] = {}
+    try:
+        with tempfile.TemporaryDirectory(prefix="mlo-bench-seabed-cal-") as tmp:
+            work = Path(tmp)
+            for family in families:
+                for seed in seeds:
+                    folder = work / f"{family}-{seed}"
+                    result = simulate_survey(_spec(seed, family, quick), folder / "legs")
+                    for rate in RATES:
+                        for weight in WEIGHTS:
+                            config = PipelineConfig().replace(
+                                detect={"false_alarms_per_km2": rate},
+                                fuse={"seabed_weight": weight},
+                            )
+                            out = folder / f"rate{rate}"  # one cache per rate: fusion reruns
+                            start = time.perf_counter()
+                            summary = run_survey(result.paths, out, config, scheduler=client)
+                            run_s = time.perf_counter() - start
+                            score = score_run(result.truth, out)
+                            row = _row(
+                                family, seed, f"{rate}/{weight}", result, summary, score, out, run_s
+                            )
+                            rows.setdefault((rate, weight), []).append(row)
+                    print(f"  {family} {seed} done", flush=True)
+    finally:
+        client.close()
+        cluster.close()
+    print("calibration families, pooled: false_alarms_per_km2 / seabed_weight")
+    for (rate, weight), chosen in rows.items():
+        _print_pooled(f"{rate} / {weight}", _pooled(chosen))
+
+
 def main(quick: bool = False) -> None:
     variants = ("defaults", "off")
     seeds = SEEDS[:1] if quick else SEEDS
@@ -272,4 +322,12 @@ def main(quick: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.seabed", description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="one short survey per group")
+    parser.add_argument(
+        "--calibrate", action="store_true", help="the sweep that chose the defaults"
+    )
+    args = parser.parse_args()
+    (calibrate if args.calibrate else main)(quick=args.quick)

@@ -122,6 +122,7 @@ def _find_contacts(
     )
     stats = detections.stats
     skipped = {"empty tiles (prescreen)": int(stats.get("tiles_skipped", 0))}
+    skipped.update({k: int(v) for k, v in stats.get("skipped", {}).items()})
     for name, n in stats.get("cfar", {}).get("flagged", {}).items():
         where = f"{name} seabed" if name else "the leg's seabed"
         skipped[f"contacts under the false-alarm threshold of {where}"] = int(n)

@@ -230,7 +230,8 @@ def test_extract_pads_snippets_at_the_leg_edge():
     rng = np.random.default_rng(21)
     port, _, _ = make_scene(rng, shape=(300, 400), objects=((2, 10),))
     leg = make_gr_leg(np.stack([port, port]))
-    contacts = find_contacts(leg)
+    # the window's geometry at nadir, not the near-nadir exclusion (tests/mlo/test_coverage.py)
+    contacts = find_contacts(leg, detect_params={"use_coverage": False})
     assert len(contacts) == 2
     c = contacts[0]
     # Along track the window runs past the leg's first ping (NaN rows); in range it
@@ -461,7 +462,8 @@ def test_snippets_never_cross_nadir(seed):
         rng, shape=(400, 300), objects=tuple(zip((50, 180, 310), cols, strict=True))
     )
     leg = make_gr_leg(np.stack([port, port[::-1]]))
-    contacts = find_contacts(leg)
+    # the window's geometry at nadir, not the near-nadir exclusion (tests/mlo/test_coverage.py)
+    contacts = find_contacts(leg, detect_params={"use_coverage": False})
     assert len(contacts) >= 4
     for c in contacts:
         assert c.geometry.range0_m >= 0.0
