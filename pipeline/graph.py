@@ -126,20 +126,25 @@ def _find_contacts(
     for name, n in stats.get("cfar", {}).get("flagged", {}).items():
         where = f"{name} seabed" if name else "the leg's seabed"
         skipped[f"contacts under the false-alarm threshold of {where}"] = int(n)
-    return contacts, skipped, detection_record(stats)
+    record = detection_record(stats)
+    record["contacts_by_seabed"] = dict(Counter(c.seabed or "unknown" for c in contacts))
+    return contacts, skipped, record
 
 
 def detection_record(stats: Mapping[str, Any]) -> dict[str, Any]:
     """What a leg's detection decided about its seabed, for the run summary.
 
     ``coverage`` (area of data and area excluded per reason, km2: see
-    :func:`mlo.detect.coverage.coverage_mask`) and ``false_alarm_thresholds`` (per
+    :func:`mlo.detect.coverage.coverage_mask`), ``seabed_km2`` (usable area of each
+    seabed class, :mod:`mlo.seabed`) and ``false_alarm_thresholds`` (per
     seabed class: candidates, area, allowed rate, the log-LR threshold and whether
     the leg's own candidates set it: :func:`mlo.extract.cfar.apply_cfar`).
     """
     record: dict[str, Any] = {}
     if "coverage" in stats:
         record["coverage"] = stats["coverage"]
+    if "seabed_km2" in stats:
+        record["seabed_km2"] = stats["seabed_km2"]
     if "cfar" in stats:
         keys = ("n", "n_texture", "area_km2", "rate_per_km2", "threshold", "adaptive")
         record["false_alarm_thresholds"] = {

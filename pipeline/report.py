@@ -297,6 +297,18 @@ class RunSummary:
             lines.append(
                 f"seabed excluded: {cov['total']:.4f} of {cov['data']:.4f} km2 ({reasons})"
             )
+        raised = sorted(
+            {
+                name
+                for leg in self.legs
+                for name, th in leg.get("detection", {}).get("false_alarm_thresholds", {}).items()
+                if th.get("adaptive")
+            }
+        )
+        if raised:
+            lines.append(
+                "false-alarm threshold set by the leg's own candidates on: " + ", ".join(raised)
+            )
         lines.extend(f"warning {w['leg_id']}: {w['message']}" for w in self.warnings)
         for failure in self.failures:
             lines.append(
