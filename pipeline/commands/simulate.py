@@ -12,6 +12,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from mlo.sim.families import SEABED_FAMILIES
 from mlo.sim.simulate import simulate_survey, survey_spec
 
 __all__ = ["add_arguments", "run"]
@@ -25,6 +26,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--legs", type=int, default=None, help="number of legs (default 6: 4 lines + 2 cross)"
     )
     parser.add_argument("--objects", type=int, default=None, help="number of objects (default 24)")
+    parser.add_argument(
+        "--family",
+        choices=["random", *sorted(SEABED_FAMILIES)],
+        default=None,
+        help="seabed family (mlo.sim.families; default: the built-in seabed; 'random': "
+        "one drawn from the seed), with glass-fibre and deeply buried mines",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and value < (1 if name == "legs" else 0):
             print(f"mlo simulate: error: --{name} must be >= {1 if name == 'legs' else 0}")
             return 2
-    spec = survey_spec(seed=args.seed, legs=args.legs, objects=args.objects)
+    spec = survey_spec(seed=args.seed, legs=args.legs, objects=args.objects, family=args.family)
     start = time.perf_counter()
     result = simulate_survey(spec, args.out)
     elapsed = time.perf_counter() - start
@@ -50,4 +58,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {path.name}: {leg.sizes['ping']} pings x {leg.sizes['sample']} samples x 2 sides")
     print(f"  truth.json: {', '.join(f'{k} {n}' for k, n in sorted(kinds.items()))}")
     print(f"  crs {result.truth['crs']}, swath area {result.truth['area_km2']:.4f} km2")
+    family = result.truth.get("seabed", {}).get("family")
+    if family:
+        print(f"  seabed family {family}")
     return 0

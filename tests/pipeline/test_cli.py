@@ -27,3 +27,18 @@ def test_version(capsys):
     with pytest.raises(SystemExit):
         main(["--version"])
     assert capsys.readouterr().out.startswith("mlo ")
+
+
+def test_simulate_a_seabed_family(tmp_path, capsys):
+    import json
+
+    code = main(
+        ["simulate", "--out", str(tmp_path), "--seed", "5", "--legs", "1", "--objects", "2"]
+        + ["--family", "boulder_field"]
+    )
+    assert code == 0 and "seabed family boulder_field" in capsys.readouterr().out
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    assert truth["seabed"]["family"] == "boulder_field"
+    with pytest.raises(SystemExit):
+        main(["simulate", "--out", str(tmp_path / "x"), "--family", "lava"])
+    assert "invalid choice: 'lava'" in capsys.readouterr().err
