@@ -32,10 +32,8 @@ def test_version(capsys):
 def test_simulate_a_seabed_family(tmp_path, capsys):
     import json
 
-    code = main(
-        ["simulate", "--out", str(tmp_path), "--seed", "5", "--legs", "1", "--objects", "2"]
-        + ["--family", "boulder_field"]
-    )
+    args = ["--out", str(tmp_path), "--seed", "5", "--legs", "1", "--objects", "2"]
+    code = main(["simulate", *args, "--family", "boulder_field"])
     assert code == 0 and "seabed family boulder_field" in capsys.readouterr().out
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert truth["seabed"]["family"] == "boulder_field"
