@@ -719,11 +719,11 @@ class FuseConfig(Section):
         Ramp of that height plausibility, metres.
     height_weight : float, default 0.999
         Mass on clutter of a target far below ``min_height_m``, in [0, 1).
-    seabed_weight : float or None, default 0.5
+    seabed_weight : float or None, default None
         Seabed context (:class:`pipeline.fuse.SeabedContext`): views on complex
         seabed (rock, boulders) are discounted to ``1 - seabed_weight x complexity``
         and their target gets that much support for clutter, in [0, 1); ``"none"``
-        for none.
+        for none (the default: it cost mines on the calibration families).
     truncation_floor : float, default 0.2
         Mine-class reliability of a view whose shadow height is at most 0.4 x its
         target's (:func:`pipeline.fuse.truncation_reliability`): such a view still
@@ -756,7 +756,7 @@ class FuseConfig(Section):
     min_height_m: float | None = _pipeline(0.3)
     height_ramp_m: float = _pipeline(0.05)
     height_weight: float = _pipeline(0.999)
-    seabed_weight: float | None = _pipeline(0.5)
+    seabed_weight: float | None = _pipeline(None)
     truncation_floor: float = _pipeline(0.2)
     nadir_cot: float | None = _pipeline(1.0)
     joint_weight: float | None = _pipeline(0.9)

@@ -1354,13 +1354,18 @@ class SeabedContext(EvidenceSource):
 
     Attributes
     ----------
-    weight : float or None, default 0.5
-        Option ``seabed_weight``, in [0, 1); None (or 0) for no seabed evidence.
+    weight : float or None, default None
+        Option ``seabed_weight``, in [0, 1); None (or 0) for no seabed evidence. Off
+        by default: on the calibration families (flat sand, rippled, mud; ``python -m
+        benchmarks.seabed --calibrate``) 0.3 cut the fused false mine calls by a third
+        but cost 8 % of the mines called a mine, 0.5 and 0.7 more (see
+        ``docs/calibration.md``); an operator who would rather lose mines on rock than
+        review its false calls can set it.
     """
 
     name: ClassVar[str] = "seabed"
     options: ClassVar[Mapping[str, str]] = MappingProxyType({"seabed_weight": "weight"})
-    weight: float | None = 0.5
+    weight: float | None = None
 
     def __post_init__(self) -> None:
         if self.weight is not None:

@@ -132,7 +132,7 @@ def test_sources_record_what_fusion_recorded_before_they_existed():
         "min_height_m": 0.3,
         "height_ramp_m": 0.05,
         "height_weight": 0.999,
-        "seabed_weight": 0.5,
+        "seabed_weight": None,
         "view_accuracy": None,
         "truncation_ramp": [0.4, 0.7],
         "nadir_cot": 1.0,
@@ -231,8 +231,11 @@ def _seabed_target(complexity):
     for v in views:
         v.seabed = "rough" if complexity > 0 else "smooth"
         v.seabed_complexity = complexity
-    (t,) = fuse_targets(views, [0, 0, 0], [0.0] * 3, [0.0] * 3)
+    (t,) = fuse_targets(views, [0, 0, 0], [0.0] * 3, [0.0] * 3, sources=_WITH_SEABED)
     return t
+
+
+_WITH_SEABED = evidence_sources(seabed_weight=0.5)
 
 
 def test_seabed_context_weakens_mine_calls_on_complex_seabed_only():
@@ -252,3 +255,4 @@ def test_seabed_context_weakens_mine_calls_on_complex_seabed_only():
     (t,) = fuse_targets(views, [0], [0.0], [0.0], sources=off)
     (u,) = fuse_targets([make_contact("a-1", "a", (0.8, 0.1, 0.1))], [0], [0.0], [0.0])
     np.testing.assert_allclose(t.mass, u.mass, atol=1e-12)
+    assert evidence_sources() == off  # off by default
