@@ -17,16 +17,17 @@ evidence).
 Printed per survey, then pooled per group with the issue's targets beside:
 fused and single-view false mine calls per km2 (targets or views on no object
 decided a mine class), mines called a mine, mines of the right class, clutter
-rejected, faint mines found (mines whose median echo over their views,
-``echo_ratio`` of the truth, is at most 1.5x the seabed around them: found when a
-fused target decided a mine lies within the 5 m gate), contacts per km2 and run
-time per km2; then the real Scotsman leg (every mine call there is false).
+rejected, faint mines found (:func:`_faint_mines`: echo at most 1.5x the seabed
+around, or none, in most views; found when a fused target decided a mine lies within
+the 5 m gate) and glass-fibre mines found, contacts per km2 and run time per km2; then
+the real Scotsman leg (every mine call there is false).
 
 ``python -m benchmarks seabed [--quick]``: about 40 minutes on 2 cores (12 surveys,
 two runs each); quick: one short survey per group.
 
 ``python -m benchmarks.seabed --calibrate [--quick]`` prints the sweep that chose the
-defaults, on the calibration families only: each ``false_alarms_per_km2`` of
+defaults, on the calibration families only (one survey each, seeds
+:data:`CALIBRATION_SEEDS`): each ``false_alarms_per_km2`` of
 :data:`RATES` with each ``seabed_weight`` of :data:`WEIGHTS` (detection run once per
 rate, fusion once per weight from the cached classification), pooled.
 """
@@ -55,6 +56,8 @@ OFF: dict[str, dict[str, Any]] = {
     "fuse": {"seabed_weight": None},
 }
 FAINT_ECHO = 1.5
+#: The calibration sweep's seed of each calibration family (none is a reported seed).
+CALIBRATION_SEEDS: tuple[int, ...] = (311, 312, 313)
 #: The calibration sweep's ``[detect] false_alarms_per_km2`` and ``[fuse] seabed_weight``.
 RATES: tuple[float | None, ...] = (None, 100.0, 300.0, 1000.0)
 WEIGHTS: tuple[float | None, ...] = (None, 0.3, 0.5, 0.7)
@@ -62,39 +65,54 @@ SCOTSMAN = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sco
 
 
 def _faint_mines(truth: dict[str, Any]) -> list[int]:
-    """Indices of the mines whose median echo over their in-swath views is at most 1.5x."""
+    """Indices of the mines whose echo is faint in most of their in-swath views.
+
+    A view is faint when its echo is at most :data:`FAINT_ECHO` x the seabed around
+    (the truth's ``echo_ratio``) or when the renderer gave the object no highlight
+    pixel at all (``highlight_px`` 0): the truth's ratio is taken over highlight
+    pixels, which are at least the seabed's level by definition, so a mine that
+    returns almost nothing still reads about 1.5-2 there.
+    """
     out = []
     for i, o in enumerate(truth["objects"]):
         if o["class"] == "clutter":
             continue
-        ratios = [
-            v["echo_ratio"]
-            for v in o.get("views", [])
-            if v.get("in_swath") and v.get("echo_ratio") is not None
+        views = [v for v in o.get("views", []) if v.get("in_swath") and "echo_ratio" in v]
+        faint = [
+            v.get("highlight_px") == 0 or (v["echo_ratio"] or np.inf) <= FAINT_ECHO for v in views
         ]
-        if ratios and np.median(ratios) <= FAINT_ECHO:
+        if faint and np.mean(faint) > 0.5:
             out.append(i)
     return out
 
 
-def _faint_found(truth: dict[str, Any], score: dict[str, Any], out: Path) -> tuple[int, int]:
+def _glass_fibre(truth: dict[str, Any]) -> list[int]:
+    return [
+        i
+        for i, o in enumerate(truth["objects"])
+        if o["class"] != "clutter" and o.get("material") == "glass_fibre"
+    ]
+
+
+def _found(truth: dict[str, Any], score: dict[str, Any], out: Path, chosen: list[int]) -> int:
+    """How many of the ``chosen`` objects a fused target decided a mine lies on."""
     import pandas as pd
 
-    faint = _faint_mines(truth)
-    ids = {truth["objects"][i].get("id", str(i)) for i in faint}
+    ids = {truth["objects"][i].get("id", str(i)) for i in chosen}
     targets = pd.read_csv(out / "targets.csv", dtype={"target_id": str}).set_index("target_id")
-    found = {
-        m["object"]
-        for m in score["fused"]["matches"]
-        if m["object"] in ids and targets.loc[m["target"], "decision"] != "clutter"
-    }
-    return len(found), len(faint)
+    return len(
+        {
+            m["object"]
+            for m in score["fused"]["matches"]
+            if m["object"] in ids and targets.loc[m["target"], "decision"] != "clutter"
+        }
+    )
 
 
 def _row(family, seed, variant, result, summary, score, out, run_s) -> dict[str, Any]:
     f, s = score["fused"], score["single_view"]
     area = float(score["area_km2"])
-    faint_found, n_faint = _faint_found(result.truth, score, out)
+    faint, glass = _faint_mines(result.truth), _glass_fibre(result.truth)
     return {
         "family": family,
         "seed": seed,
@@ -108,8 +126,10 @@ def _row(family, seed, variant, result, summary, score, out, run_s) -> dict[str,
         "single_mine_call": s["mine_call_rate"],
         "right_class": f["mine_correct_class_rate_all"],
         "clutter_rejected": f["clutter_rejection"],
-        "faint_found": faint_found,
-        "n_faint": n_faint,
+        "faint_found": _found(result.truth, score, out, faint),
+        "n_faint": len(faint),
+        "glass_found": _found(result.truth, score, out, glass),
+        "n_glass": len(glass),
         "contacts_km2": summary.n_contacts / area if area else float("nan"),
         "run_s": run_s,
         "excluded_km2": summary.coverage.get("total", 0.0),
@@ -129,7 +149,8 @@ def _print_row(r: dict[str, Any]) -> None:
         f"false mine/km2 fused {r['fused_false_mine_km2']:6.0f} single "
         f"{r['single_false_mine_km2']:6.0f}; mines called {r['mine_call']:.3f} (single "
         f"{r['single_mine_call']:.3f}), right class {r['right_class']:.3f}, clutter "
-        f"rejected {r['clutter_rejected']:.3f}; faint found {r['faint_found']}/{r['n_faint']}; "
+        f"rejected {r['clutter_rejected']:.3f}; faint found {r['faint_found']}/{r['n_faint']}, "
+        f"glass-fibre {r['glass_found']}/{r['n_glass']}; "
         f"contacts/km2 {r['contacts_km2']:6.0f}; run {r['run_s']:5.1f} s",
         flush=True,
     )
@@ -148,6 +169,7 @@ def _pooled(rows: list[dict[str, Any]]) -> dict[str, float]:
         return sum(r[key] * r[n] for r in rows) / total if total else float("nan")
 
     n_faint = sum(r["n_faint"] for r in rows)
+    n_glass = sum(r["n_glass"] for r in rows)
     return {
         "surveys": len(rows),
         "mines": mines,
@@ -160,6 +182,8 @@ def _pooled(rows: list[dict[str, Any]]) -> dict[str, float]:
         "clutter_rejected": per_mine("clutter_rejected", "n_clutter"),
         "faint_found": sum(r["faint_found"] for r in rows) / n_faint if n_faint else float("nan"),
         "n_faint": n_faint,
+        "glass_found": sum(r["glass_found"] for r in rows) / n_glass if n_glass else float("nan"),
+        "n_glass": n_glass,
         "contacts_km2": per_km2("contacts_km2"),
         "run_s_per_km2": sum(r["run_s"] for r in rows) / area,
     }
@@ -172,7 +196,8 @@ def _print_pooled(label: str, p: dict[str, float]) -> None:
         f"{p['single_false_mine_km2']:.0f}; mines called {p['mine_call']:.3f} (>= 0.97; single "
         f"{p['single_mine_call']:.3f}); right class {p['right_class']:.3f}; clutter rejected "
         f"{p['clutter_rejected']:.3f}; faint mines found {p['faint_found']:.3f} of "
-        f"{p['n_faint']} (>= 0.90); contacts/km2 {p['contacts_km2']:.0f}; "
+        f"{p['n_faint']} (>= 0.90), glass-fibre {p['glass_found']:.3f} of {p['n_glass']}; "
+        f"contacts/km2 {p['contacts_km2']:.0f}; "
         f"run {p['run_s_per_km2']:.0f} s/km2",
         flush=True,
     )
@@ -250,14 +275,13 @@ def calibrate(quick: bool = False) -> None:
     from pipeline.graph import run_survey
 
     families = CALIBRATION_FAMILIES[:1] if quick else CALIBRATION_FAMILIES
-    seeds = SEEDS[:1] if quick else SEEDS
     cluster, client = _cluster(2)
     rows: dict[tuple[Any, Any], list[dict[str, Any]]] = {}
     try:
         with tempfile.TemporaryDirectory(prefix="mlo-bench-seabed-cal-") as tmp:
             work = Path(tmp)
-            for family in families:
-                for seed in seeds:
+            for k, family in enumerate(families):
+                for seed in (CALIBRATION_SEEDS[k],):
                     folder = work / f"{family}-{seed}"
                     result = simulate_survey(_spec(seed, family, quick), folder / "legs")
                     for rate in RATES:
