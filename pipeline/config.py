@@ -378,7 +378,8 @@ class DetectConfig(Section):
         Segment a second time with a data window one pixel deep in range, for
         highlights and shadows too thin for the first pass (:func:`mlo.detect.detect`).
     use_coverage : bool, default True
-        Exclude the steep near-nadir zone and far ranges whose echo has faded
+        Exclude the first-return line (and, with ``coverage_params.max_grazing_deg``
+        below 90, the steep near-nadir zone) and far ranges whose echo has faded
         (:func:`mlo.detect.coverage.coverage_mask`); the run summary gives the area
         excluded per leg and reason.
     coverage_params : table, optional

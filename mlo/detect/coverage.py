@@ -8,8 +8,10 @@ classifier (which reads an object's shape from its shadow) could not judge them 
   and an object casts almost no shadow. An object of height ``h`` seen from altitude
   ``A`` at ground range ``g`` casts ``L = h g / (A - h)``: at a grazing angle of 60
   degrees (``g = 0.58 A``) a 0.5 m mine seen from 8 m casts 0.3 m, three pixels. The
-  zone is ``g < A / tan(max_grazing_deg)`` per ping (at least ``min_range_m``). In a
-  lawn-mower survey the neighbouring lines see that seabed at a low grazing angle.
+  zone is ``g < A / tan(max_grazing_deg)`` per ping (at least ``min_range_m``: the
+  first-return line itself). By default only that line is excluded (``max_grazing_deg``
+  90): fusion already discounts near-nadir views to "mine or not" (``[fuse]
+  nadir_cot``), and excluding them cost mines on the calibration surveys.
 - **Far range where the echo has faded.** The normalised image has a mean of ~1 at every
   range by construction, so noise amplified there looks like seabed. The recorded
   seabed level across track (:func:`mlo.preprocess.seabed_level`, carried by the
@@ -32,7 +34,7 @@ __all__ = ["COVERAGE_DEFAULTS", "coverage_mask", "validate_coverage_params"]
 
 #: Defaults of :func:`coverage_mask` (and the ``[detect] coverage`` table).
 COVERAGE_DEFAULTS: dict[str, Any] = {
-    "max_grazing_deg": 60.0,
+    "max_grazing_deg": 90.0,
     "min_range_m": 1.0,
     "max_fade_db": 15.0,
     "min_snr_db": 3.0,
@@ -41,7 +43,7 @@ COVERAGE_DEFAULTS: dict[str, Any] = {
 
 def validate_coverage_params(
     *,
-    max_grazing_deg: float = 60.0,
+    max_grazing_deg: float = 90.0,
     min_range_m: float = 1.0,
     max_fade_db: float | None = 15.0,
     min_snr_db: float | None = 3.0,
@@ -74,7 +76,7 @@ def validate_coverage_params(
 def coverage_mask(
     gr_leg: xr.Dataset,
     *,
-    max_grazing_deg: float = 60.0,
+    max_grazing_deg: float = 90.0,
     min_range_m: float = 1.0,
     max_fade_db: float | None = 15.0,
     min_snr_db: float | None = 3.0,
@@ -89,9 +91,13 @@ def coverage_mask(
         ground_range) and ``noise_level_db`` (side), as :func:`mlo.preprocess.preprocess`
         adds them, enable the far-range tests; without them only the near-nadir zone
         is excluded.
-    max_grazing_deg : float, default 60
-        Pixels seen at a steeper grazing angle (``atan(A / g)``) are excluded (90
-        excludes none).
+    max_grazing_deg : float, default 90
+        Pixels seen at a steeper grazing angle (``atan(A / g)``) are excluded (90, the
+        default, excludes none beyond ``min_range_m``). 60 is the geometric case for a
+        shadow classifier (see the module docstring), but on the calibration surveys
+        it cost mines and added fused false calls: fusion uses those views (mine or
+        not, not which mine; a flagged view is clutter evidence), and a mine under one
+        leg's track and at the edge of the next is seen well by neither.
     min_range_m : float, default 1.0
         Pixels nearer than this ground range are excluded whatever the altitude.
     max_fade_db : float or None, default 15

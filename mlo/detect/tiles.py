@@ -322,8 +322,9 @@ def detect(
     thin_window : (int, int)
         The second pass's ``data_window`` (rows, columns). Default (3, 1).
     use_coverage : bool
-        Mask, before segmenting, the seabed that cannot hold a contact: the steep
-        near-nadir zone and far ranges whose echo has faded to the noise (see
+        Mask, before segmenting, the seabed that cannot hold a contact: the
+        first-return line (by default; the steep near-nadir zone with
+        ``max_grazing_deg`` below 90) and far ranges whose echo has faded to the noise (see
         :func:`mlo.detect.coverage.coverage_mask`; the area excluded per reason goes
         into ``stats["coverage"]``). Default True.
     coverage_params : mapping, optional
