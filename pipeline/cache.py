@@ -325,15 +325,28 @@ class StageCache:
         if not self.enabled:
             return False, "the cache is off"
         path = self.path(stage, key)
-        try:
-            with path.open("rb") as fh, np.load(fh, allow_pickle=False) as archive:
-                self._header(archive, stage, key)
-                return True, decode(_read_json_member(archive, "tree"), archive) if value else True
-        except FileNotFoundError:
-            return False, "no such entry"
-        except Exception as exc:  # whatever the file holds, reading it is only ever a miss
-            self._discard(path)
-            return False, f"unreadable, removed ({type(exc).__name__}: {exc})"
+        for attempt in range(2):
+            try:
+                with path.open("rb") as fh, np.load(fh, allow_pickle=False) as archive:
+                    self._header(archive, stage, key)
+                    tree = _read_json_member(archive, "tree") if value else None
+                    return True, decode(tree, archive) if value else True
+            except FileNotFoundError:
+                return False, "no such entry"
+            except OSError as exc:  # the file system's trouble, not the entry's: kept
+                if attempt:
+                    return False, f"not readable now, kept ({type(exc).__name__}: {exc})"
+            except Exception as exc:  # whatever the file holds, reading it is only ever a miss
+                if attempt:
+                    self._discard(path)
+                    return False, f"unreadable, removed ({type(exc).__name__}: {exc})"
+            # once more: a file replaced while it was opened reads whole the second time
+        return False, "unreachable"  # pragma: no cover
+
+    def probe(self, stage: str, key: str) -> tuple[bool, str]:
+        """``(readable, why not)`` of an entry's header (an unreadable one is removed)."""
+        found, why = self._read(stage, key, value=False)
+        return found, "" if found else why
 
     def has(self, stage: str, key: str) -> bool:
         """Whether a readable entry of this format exists (one that is not is removed).

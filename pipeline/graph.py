@@ -315,6 +315,9 @@ class LegState:
     detection : dict
         What detection decided about the leg's seabed (:func:`detection_record`):
         the area excluded and the false-alarm thresholds.
+    notes : tuple of str
+        What planning found (cache entries there but not readable): reported with
+        the warnings, never cached with the leg's results.
     """
 
     leg_id: str
@@ -331,6 +334,7 @@ class LegState:
     warnings: list[str] = field(default_factory=list)
     file_hash: str | None = None
     detection: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -914,6 +918,7 @@ class _Plan:
     path: Path
     file_hash: str | None
     reuse: str | None  # "classify", "contacts" or None
+    notes: tuple[str, ...] = ()  # cache entries found but not readable
 
 
 @dataclass
@@ -1021,7 +1026,7 @@ def _leg_graph(
     """One leg's chain of tasks, keys ending in ``name``: (its final task, its first state)."""
     from dask import delayed
 
-    state = LegState(plan.leg_id, str(plan.path), file_hash=plan.file_hash)
+    state = LegState(plan.leg_id, str(plan.path), file_hash=plan.file_hash, notes=plan.notes)
     # a leg whose file could not be hashed (cache off, unreadable) is not cached
     leg_cache = cache if plan.file_hash is not None else StageCache(os.devnull, enabled=False)
     keys = {
@@ -1080,12 +1085,17 @@ def _plans(paths: Sequence[Path], config: PipelineConfig, cache: StageCache) -> 
                 file_hash = file_key(path, mode=config.cache.file_hash)
             except OSError:
                 file_hash = None  # unreadable: the open stage will report why
+        notes = []
         if file_hash is not None:
             for stage in ("classify", "contacts"):
-                if cache.has(stage, cache.key(leg_id, file_hash, config.stage_hash(stage))):
+                key = cache.key(leg_id, file_hash, config.stage_hash(stage))
+                found, why = cache.probe(stage, key)
+                if found:
                     reuse = stage
                     break
-        plans.append(_Plan(leg_id, path, file_hash, reuse))
+                if why != "no such entry":  # there, but not readable: say so
+                    notes.append(f"cache entry {cache.path(stage, key)} {why}; recomputed")
+        plans.append(_Plan(leg_id, path, file_hash, reuse, tuple(notes)))
     return plans
 
 
@@ -1345,7 +1355,7 @@ def _summarise(outcome: SurveyOutcome, config: PipelineConfig) -> RunSummary:
                 "skipped": dict(s.skipped),
                 "detection": dict(s.detection),
                 "error": s.error,
-                "warnings": list(s.warnings),
+                "warnings": [*s.notes, *s.warnings],
             }
         )
         if not s.ok:

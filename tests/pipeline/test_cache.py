@@ -165,7 +165,7 @@ def test_the_same_run_again_reuses_everything(first_run):
     paths, out = first_run
     before = pd.read_csv(out / "contacts.csv")
     summary, calls = _run(paths, out)
-    assert calls == {}  # not even opened
+    assert calls == {}, [leg["warnings"] for leg in summary.legs]  # not even opened
     assert set(map(tuple, _reused(summary).values())) == {("classify", "georef")}
     assert summary.skipped["leg stages reused from cache (classify)"] == 3
     assert "reused from cache: leg_00 (classify, georef)" in summary.format()
@@ -362,3 +362,15 @@ def test_the_codec_keeps_types_and_values():
         assert type(a) is type(b) and a == b
     for a, b in zip(back["arrays"], value["arrays"], strict=True):
         assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_an_unreadable_entry_at_planning_is_reported_once(first_run):
+    paths, out = first_run
+    spoiled = sorted((out / ".cache").glob("classify-*.npz"))[0]
+    spoiled.write_bytes(b"not an entry")
+    summary, calls = _run(paths, out)
+    assert calls == {"classify": 3}  # that leg only, from its detections
+    notes = [w for leg in summary.legs for w in leg["warnings"]]
+    assert len(notes) == 1 and spoiled.name in notes[0] and "unreadable, removed" in notes[0]
+    summary, calls = _run(paths, out)
+    assert calls == {} and not [w for leg in summary.legs for w in leg["warnings"]]
