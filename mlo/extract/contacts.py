@@ -1124,7 +1124,7 @@ def find_contacts(
     ...     gr, detect_params={"limits": {"max_along_m": 4.0}}, return_detections=True
     ... )
     >>> [(c.contact_id, c.false_alarm is None) for c in contacts][:2]
-    [('leg_00-p0000', True), ('leg_00-s0000', False)]
+    [('leg_00-p0000', False), ('leg_00-p0001', True)]
     >>> detections.stats["tiles"] > 0
     True
     """
