@@ -8,7 +8,14 @@
   tiles with halos over dask, with a prescreen.
 """
 
-from mlo.detect.candidates import Candidate, SizeLimits, find_pairs, max_shadow_length_m
+from mlo.detect.candidates import (
+    CANDIDATE_KINDS,
+    Candidate,
+    SizeLimits,
+    find_pairs,
+    max_shadow_length_m,
+)
+from mlo.detect.coverage import coverage_mask
 from mlo.detect.mrf import (
     BACKGROUND,
     HIGHLIGHT,
@@ -23,6 +30,7 @@ from mlo.detect.tiles import Detections, detect, prescreen, validate_prescreen_p
 
 __all__ = [
     "BACKGROUND",
+    "CANDIDATE_KINDS",
     "HIGHLIGHT",
     "SHADOW",
     "Candidate",
@@ -30,6 +38,7 @@ __all__ = [
     "Detections",
     "SegmentResult",
     "SizeLimits",
+    "coverage_mask",
     "detect",
     "find_pairs",
     "max_shadow_length_m",

@@ -4,10 +4,14 @@
   criterion of Chesnaud-Réfrégier-Boulet, greedy vectorised descent).
 - :mod:`mlo.extract.contacts`: :func:`extract` (detections of a leg -> contacts),
   :func:`find_contacts` (detect + extract), :func:`extract_view` (one snippet).
+- :mod:`mlo.extract.cfar`: the false-alarm threshold of each leg's seabed classes from
+  its own candidates (:func:`apply_cfar`).
 """
 
+from mlo.extract.cfar import apply_cfar, evidence_thresholds
 from mlo.extract.contacts import (
     EVIDENCE_FEATURES,
+    SHADOW_EVIDENCE_FEATURES,
     SnakeParams,
     extract,
     extract_view,
@@ -16,6 +20,7 @@ from mlo.extract.contacts import (
     local_statistics,
     mine_log_lr,
     object_column,
+    pre_snake_evidence,
     shadow_height,
     validate_snake_params,
 )
@@ -30,9 +35,12 @@ from mlo.extract.snakes import (
 
 __all__ = [
     "EVIDENCE_FEATURES",
+    "SHADOW_EVIDENCE_FEATURES",
     "SnakeParams",
     "SnakeState",
+    "apply_cfar",
     "cooperating_snakes",
+    "evidence_thresholds",
     "extract",
     "extract_view",
     "find_contacts",
@@ -42,6 +50,7 @@ __all__ = [
     "mask_contour",
     "mine_log_lr",
     "object_column",
+    "pre_snake_evidence",
     "shadow_height",
     "shadow_rows",
     "state_masks",
