@@ -47,12 +47,14 @@ CFAR_DEFAULTS: Mapping[str, Any] = {
     "false_alarms_per_km2": 300.0,
     "false_alarms_by_seabed": {},
     "cfar_min_population": 30,
+    "cfar_max_objects_per_km2": None,
 }
 #: The keywords of :func:`apply_cfar`, which are also ``[detect]`` configuration keys.
 CFAR_KEYS: tuple[str, ...] = (
     "false_alarms_per_km2",
     "false_alarms_by_seabed",
     "cfar_min_population",
+    "cfar_max_objects_per_km2",
 )
 _Z75 = 0.6744897501960817  # the standard normal's 75th percentile
 
@@ -62,6 +64,7 @@ def validate_cfar_params(
     false_alarms_per_km2: float | None = 300.0,
     false_alarms_by_seabed: Mapping[str, float] | None = None,
     cfar_min_population: int = 30,
+    cfar_max_objects_per_km2: float | None = None,
 ) -> None:
     """Check :func:`apply_cfar`'s parameters before any data is read.
 
@@ -70,14 +73,17 @@ def validate_cfar_params(
     ValueError
         Naming the bad value and the valid range.
     """
-    rates = {"false_alarms_per_km2": false_alarms_per_km2}
+    rates = {
+        "false_alarms_per_km2": false_alarms_per_km2,
+        "cfar_max_objects_per_km2": cfar_max_objects_per_km2,
+    }
     for name, value in dict(false_alarms_by_seabed or {}).items():
         if not isinstance(name, str):
             msg = f"false_alarms_by_seabed: keys must be seabed class names, got {name!r}"
             raise ValueError(msg)
         rates[f"false_alarms_by_seabed[{name!r}]"] = value
     for name, value in rates.items():
-        if value is None and name == "false_alarms_per_km2":
+        if value is None and name in ("false_alarms_per_km2", "cfar_max_objects_per_km2"):
             continue
         number = isinstance(value, int | float) and not isinstance(value, bool)
         if not (number and np.isfinite(value) and 0.0 < float(value) <= 1e6):
@@ -98,6 +104,7 @@ def evidence_thresholds(
     floor: float,
     rate_per_km2: Mapping[str, float | None],
     min_population: int = 30,
+    max_objects_per_km2: float | None = None,
 ) -> dict[str, dict[str, Any]]:
     """The log-LR threshold of each group (seabed class) from its own population.
 
@@ -116,6 +123,13 @@ def evidence_thresholds(
         adaptive threshold there.
     min_population : int, default 30
         Fewest contacts for a fit.
+    max_objects_per_km2 : float or None, default None
+        A bound on the density of real objects (mines and clutter). The clipping of
+        :func:`_texture_law` sets aside as objects however much of the upper tail
+        does not fit the texture's core; on rock that tail is the texture's own (heavy
+        tailed), and the normal law underestimates it. With a bound ``D``, at most
+        ``D A`` candidates are taken for objects: the threshold is raised, if need
+        be, to let only the top ``r A + D A`` through. None: no bound.
 
     Returns
     -------
@@ -150,6 +164,10 @@ def evidence_thresholds(
             p = min(allowed / n_texture, 0.5)
             law = record["median"] + record["scale"] * float(ndtri(1.0 - p))
             record["p_pass"] = float(p)
+            if max_objects_per_km2 is not None:
+                keep = int(np.ceil(allowed + float(max_objects_per_km2) * area))
+                if keep < x.size:
+                    law = max(law, float(np.sort(x)[::-1][keep]))
             if law > floor:
                 record["threshold"] = float(law)
                 record["adaptive"] = True
@@ -201,6 +219,7 @@ def apply_cfar(
     false_alarms_per_km2: float | None = 300.0,
     false_alarms_by_seabed: Mapping[str, float] | None = None,
     cfar_min_population: int = 30,
+    cfar_max_objects_per_km2: float | None = None,
 ) -> dict[str, Any]:
     """Flag, in place, the contacts under their seabed class's adaptive threshold.
 
@@ -220,6 +239,9 @@ def apply_cfar(
         The rate for particular seabed classes (e.g. ``{"rough": 30}``).
     cfar_min_population : int, default 30
         Fewest texture contacts of a class for its own threshold.
+    cfar_max_objects_per_km2 : float or None, default None
+        A bound on the density of real objects (``max_objects_per_km2`` of
+        :func:`evidence_thresholds`); None: none.
 
     Returns
     -------
@@ -231,6 +253,7 @@ def apply_cfar(
         "false_alarms_per_km2": false_alarms_per_km2,
         "false_alarms_by_seabed": dict(false_alarms_by_seabed or {}),
         "cfar_min_population": cfar_min_population,
+        "cfar_max_objects_per_km2": cfar_max_objects_per_km2,
     }
     validate_cfar_params(**params)
     decided = [c for c in contacts if _decided(c)]
@@ -243,6 +266,7 @@ def apply_cfar(
         floor=floor,
         rate_per_km2=rates,
         min_population=cfar_min_population,
+        max_objects_per_km2=cfar_max_objects_per_km2,
     )
     flagged: dict[str, int] = {}
     for c in decided:

@@ -118,3 +118,16 @@ def test_off_keeps_everything():
 def test_bad_parameters_are_named(kw, match):
     with pytest.raises(ValueError, match=match):
         validate_cfar_params(**kw)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_bound_on_objects_holds_a_heavy_tailed_texture_to_its_rate(seed):
+    """Rock texture's log-LRs are heavy tailed: the normal law lets far more through."""
+    rng = np.random.default_rng(seed)
+    x = -8.0 + 1.5 * rng.standard_t(2.0, 600)  # 600 texture candidates on 0.01 km2
+    kw = {"floor": -5.5, "rate_per_km2": {"": 300.0}}
+    loose = evidence_thresholds(x, [""] * 600, {"": 0.01}, **kw)[""]
+    bound = evidence_thresholds(x, [""] * 600, {"": 0.01}, max_objects_per_km2=500.0, **kw)[""]
+    n_loose = np.count_nonzero(x >= loose["threshold"])
+    n_bound = np.count_nonzero(x >= bound["threshold"])
+    assert n_bound <= 300 * 0.01 + 500 * 0.01 + 1 < n_loose
