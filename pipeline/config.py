@@ -404,7 +404,7 @@ class DetectConfig(Section):
     cfar_min_population : int, default 30
         Fewest texture candidates of a seabed class in a leg for its own threshold,
         in [3, 1e6].
-    cfar_max_objects_per_km2 : float or None, default None
+    cfar_max_objects_per_km2 : float or None, default 2000
         A bound on the density of real objects, for seabed whose texture is heavy
         tailed (rock): at most this many candidates per km2 of a class are taken for
         objects when the texture law is fitted (:func:`mlo.extract.cfar.evidence_thresholds`);
@@ -432,7 +432,7 @@ class DetectConfig(Section):
     false_alarms_per_km2: float | None = _kw(300.0, gt=0.0, le=1e6)
     false_alarms_by_seabed: dict[str, Any] | None = field(default=None)
     cfar_min_population: int = _kw(30, ge=3, le=1_000_000)
-    cfar_max_objects_per_km2: float | None = _added_kw(None, gt=0.0, le=1e6)
+    cfar_max_objects_per_km2: float | None = _kw(2000.0, gt=0.0, le=1e6)
 
     def check_stage(self) -> None:
         """The nested tables: their keys, then the detection stage's own checks."""

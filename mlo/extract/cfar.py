@@ -47,7 +47,7 @@ CFAR_DEFAULTS: Mapping[str, Any] = {
     "false_alarms_per_km2": 300.0,
     "false_alarms_by_seabed": {},
     "cfar_min_population": 30,
-    "cfar_max_objects_per_km2": None,
+    "cfar_max_objects_per_km2": 2000.0,
 }
 #: The keywords of :func:`apply_cfar`, which are also ``[detect]`` configuration keys.
 CFAR_KEYS: tuple[str, ...] = (
@@ -64,7 +64,7 @@ def validate_cfar_params(
     false_alarms_per_km2: float | None = 300.0,
     false_alarms_by_seabed: Mapping[str, float] | None = None,
     cfar_min_population: int = 30,
-    cfar_max_objects_per_km2: float | None = None,
+    cfar_max_objects_per_km2: float | None = 2000.0,
 ) -> None:
     """Check :func:`apply_cfar`'s parameters before any data is read.
 
@@ -219,7 +219,7 @@ def apply_cfar(
     false_alarms_per_km2: float | None = 300.0,
     false_alarms_by_seabed: Mapping[str, float] | None = None,
     cfar_min_population: int = 30,
-    cfar_max_objects_per_km2: float | None = None,
+    cfar_max_objects_per_km2: float | None = 2000.0,
 ) -> dict[str, Any]:
     """Flag, in place, the contacts under their seabed class's adaptive threshold.
 
@@ -239,9 +239,12 @@ def apply_cfar(
         The rate for particular seabed classes (e.g. ``{"rough": 30}``).
     cfar_min_population : int, default 30
         Fewest texture contacts of a class for its own threshold.
-    cfar_max_objects_per_km2 : float or None, default None
+    cfar_max_objects_per_km2 : float or None, default 2000
         A bound on the density of real objects (``max_objects_per_km2`` of
-        :func:`evidence_thresholds`); None: none.
+        :func:`evidence_thresholds`); None: none. 2000 is above the densest survey
+        the project simulates (the built-in survey puts about 1,450 objects per km2
+        of one leg's swath); on the calibration families it cut fused false mine calls
+        from 135 to 89 per km2 with the same mines called (``docs/calibration.md``).
 
     Returns
     -------
