@@ -838,6 +838,25 @@ def _map_dataset(
     return stamp(ds, "seabed_map", params)
 
 
+def _tile_index(
+    smap: xr.Dataset, side: Any, ping: Any, ground_range_m: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Side index and tile row / column (unbounded) of positions, broadcast together."""
+    side_arr, ping_arr, gr_arr = np.broadcast_arrays(
+        np.asarray(side),
+        np.asarray(ping, dtype=np.float64),
+        np.asarray(ground_range_m, dtype=np.float64),
+    )
+    bad = sorted(set(np.unique(side_arr).tolist()) - set(SIDES))
+    if bad:
+        msg = f"seabed_at: side must be one of {list(SIDES)}, got {bad}"
+        raise ValueError(msg)
+    tile_w = smap.attrs["tile_cols"] * smap.attrs["pixel_across_m"]
+    i = np.floor(ping_arr / smap.attrs["tile_pings"]).astype(np.intp)
+    j = np.floor((gr_arr - smap.attrs["ground_range_start_m"]) / tile_w).astype(np.intp)
+    return np.where(side_arr == SIDES[0], 0, 1), i, j
+
+
 def seabed_at(smap: xr.Dataset, side: Any, ping: Any, ground_range_m: Any) -> tuple[Any, Any]:
     """Seabed class name and complexity at positions of the leg.
 
@@ -864,22 +883,10 @@ def seabed_at(smap: xr.Dataset, side: Any, ping: Any, ground_range_m: Any) -> tu
     ValueError
         If a side is not one of :data:`mlo.leg.SIDES`.
     """
-    side_arr, ping_arr, gr_arr = np.broadcast_arrays(
-        np.asarray(side),
-        np.asarray(ping, dtype=np.float64),
-        np.asarray(ground_range_m, dtype=np.float64),
-    )
-    bad = sorted(set(np.unique(side_arr).tolist()) - set(SIDES))
-    if bad:
-        msg = f"seabed_at: side must be one of {list(SIDES)}, got {bad}"
-        raise ValueError(msg)
-    k = np.where(side_arr == SIDES[0], 0, 1)
-    tile_w = smap.attrs["tile_cols"] * smap.attrs["pixel_across_m"]
-    i = np.floor(ping_arr / smap.attrs["tile_pings"])
-    j = np.floor((gr_arr - smap.attrs["ground_range_start_m"]) / tile_w)
+    k, i, j = _tile_index(smap, side, ping, ground_range_m)
     inside = (i >= 0) & (i < smap.sizes["tile_ping"]) & (j >= 0) & (j < smap.sizes["tile_col"])
-    ii = np.where(inside, i, 0).astype(np.intp)
-    jj = np.where(inside, j, 0).astype(np.intp)
+    ii = np.where(inside, i, 0)
+    jj = np.where(inside, j, 0)
     codes = np.asarray(smap["seabed"].transpose("side", "tile_ping", "tile_col").values)
     cplx = np.asarray(smap["complexity"].transpose("side", "tile_ping", "tile_col").values)
     code = np.where(inside, codes[k, ii, jj], SEABED_CLASSES.index("none"))
@@ -927,22 +934,14 @@ def seabed_context(
     own_names, own_cplx = seabed_at(smap, side, ping, ground_range_m)
     own_names = np.atleast_1d(own_names)
     own_cplx = np.atleast_1d(np.asarray(own_cplx, dtype=np.float64))
-    side_arr, ping_arr, gr_arr = np.broadcast_arrays(
-        np.asarray(side),
-        np.asarray(ping, dtype=np.float64),
-        np.asarray(ground_range_m, dtype=np.float64),
-    )
-    side_arr, ping_arr, gr_arr = (np.atleast_1d(a) for a in (side_arr, ping_arr, gr_arr))
+    sides, i0, j0 = (np.atleast_1d(a) for a in _tile_index(smap, side, ping, ground_range_m))
     codes = np.asarray(smap["seabed"].transpose("side", "tile_ping", "tile_col").values)
     cplx = np.asarray(smap["complexity"].transpose("side", "tile_ping", "tile_col").values)
     n_i, n_j = codes.shape[1:]
-    tile_w = smap.attrs["tile_cols"] * smap.attrs["pixel_across_m"]
-    i0 = np.floor(ping_arr / smap.attrs["tile_pings"]).astype(np.int64)
-    j0 = np.floor((gr_arr - smap.attrs["ground_range_start_m"]) / tile_w).astype(np.int64)
     none = SEABED_CLASSES.index("none")
     names = own_names.astype(object).copy()
     values = own_cplx.copy()
-    for n, (k, i, j) in enumerate(zip(np.where(side_arr == SIDES[0], 0, 1), i0, j0, strict=True)):
+    for n, (k, i, j) in enumerate(zip(sides, i0, j0, strict=True)):
         rows = slice(max(i - radius_tiles, 0), max(min(i + radius_tiles + 1, n_i), 0))
         cols = slice(max(j - radius_tiles, 0), max(min(j + radius_tiles + 1, n_j), 0))
         near_codes = codes[k, rows, cols].astype(np.int64)
