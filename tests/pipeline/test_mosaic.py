@@ -18,9 +18,11 @@ rasterio = pytest.importorskip("rasterio")
 from pipeline.config import PipelineConfig  # noqa: E402
 from pipeline.graph import run_survey  # noqa: E402
 from pipeline.mosaic import MOSAIC_FILE, Grid, leg_file_name, write_mosaics  # noqa: E402
+from tests.conftest import SHARED_DATA  # noqa: E402
 
-SCOTSMAN = Path("/work/shared/data/scotsman/scotsman-iver2.xtf")
-CARIS = Path("/work/shared/data/scotsman/wreck_reference_points_caris.csv")
+# ../shared/data beside the checkout, wherever the checkout is (CI clones elsewhere)
+SCOTSMAN = SHARED_DATA / "scotsman" / "scotsman-iver2.xtf"
+CARIS = SHARED_DATA / "scotsman" / "wreck_reference_points_caris.csv"
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +130,10 @@ def test_a_leg_that_fails_is_a_warning(tmp_path, simulated_run):
     assert sorted(result.outputs) == ["mosaic.tif", "mosaic/leg_00.tif"]
 
 
-@pytest.mark.skipif(not SCOTSMAN.is_file(), reason="Scotsman leg not available")
+@pytest.mark.skipif(
+    not SCOTSMAN.is_file(),
+    reason=f"real data not available: {SCOTSMAN} is absent (see ../shared/data/README.md)",
+)
 def test_scotsman_wreck_points_on_the_wreck(tmp_path):
     from mlo.geo import survey_crs
     from mlo.io import open_leg
