@@ -810,12 +810,20 @@ class ReportConfig(Section):
     mosaic_pixel_m : float, default 0.2
         Their pixel size, metres, in [0.01, 50] (about twice the ground-range pixel:
         finer leaves holes across track).
+    review : bool, default True
+        Write the analyst's review page ``review.html`` and the per-view snippet
+        pictures ``snippets/<target>_<contact>.png`` (:mod:`pipeline.review_page`).
+    review_max_targets : int, default 500
+        Most targets given a section (and snippets) on the review page, those of
+        highest mine belief first, in [0, 100000]; the page says how many were left out.
     """
 
     name: ClassVar[str] = "report"
     dpi: int = _kw(120, ge=20, le=600)
     mosaic: bool = _kw(True)
     mosaic_pixel_m: float = _kw(0.2, ge=0.01, le=50.0)
+    review: bool = _kw(True)
+    review_max_targets: int = _kw(500, ge=0, le=100_000)
 
 
 @dataclass(frozen=True)
