@@ -80,6 +80,7 @@ from pipeline.report import RunSummary, Track, check_output_backends, write_outp
 __all__ = [
     "LOCAL_SCHEDULERS",
     "STAGES",
+    "TASK_STAGES",
     "LegState",
     "SurveyGraph",
     "SurveyOutcome",
@@ -91,6 +92,7 @@ __all__ = [
     "local_cluster",
     "run_survey",
     "stage_functions",
+    "task_stages",
 ]
 
 #: dask's local schedulers accepted by ``run_survey(scheduler=...)``.
@@ -1075,6 +1077,46 @@ def _leg_graph(
     return final, state
 
 
+#: The stage of each per-leg task, by the prefix of its key (``PREFIX-LEG-I-TOKEN``,
+#: classification batches ``classify-LEG-I-TOKEN-B``: :func:`_leg_graph`).
+TASK_STAGES: Mapping[str, str] = MappingProxyType(
+    {
+        "open": "open",
+        "preprocess": "preprocess",
+        "contacts": "find_contacts",
+        "classify": "classify",
+        "merge": "merge",
+        "georef": "georeference",
+        "load": "load",
+    }
+)
+
+
+def task_stages(legs: Sequence[Any], *, index: int | None = None) -> dict[str, tuple[int, str]]:
+    """The leg and stage of every task of the legs' graphs (for progress displays).
+
+    Parameters
+    ----------
+    legs : sequence of dask.delayed.Delayed
+        Per leg, its final task (``SurveyGraph.legs``, or one retry's).
+    index : int, optional
+        The leg's index when ``legs`` holds one leg's task only.
+
+    Returns
+    -------
+    dict
+        Task key -> (index of its leg in ``legs``, or ``index``; stage name, a value
+        of :data:`TASK_STAGES`). O(number of tasks).
+    """
+    out: dict[str, tuple[int, str]] = {}
+    for i, final in enumerate(legs):
+        for key in final.__dask_graph__():
+            stage = TASK_STAGES.get(str(key).split("-", 1)[0])
+            if stage is not None:
+                out[key] = (i if index is None else index, stage)
+    return out
+
+
 def _plans(paths: Sequence[Path], config: PipelineConfig, cache: StageCache) -> list[_Plan]:
     plans = []
     for leg_id, path in zip(leg_ids(paths), paths, strict=True):
@@ -1263,10 +1305,10 @@ def _compute(
             # task computes inside (the lazily read leg, detection tiles) would still
             # go to the default, threaded scheduler. "synchronous" is one thread for all.
             stack.enter_context(dask.config.set(scheduler=name))
-        if progress:
-            from dask.diagnostics import ProgressBar
+        if progress:  # legs and stages by name, time left (pipeline.progress)
+            from pipeline.progress import local_progress
 
-            stack.enter_context(ProgressBar(minimum=2.0))
+            stack.enter_context(local_progress(graph))
         (result,) = dask.compute(graph.survey, scheduler=name)
     return result, f"local {name}"
 
@@ -1304,25 +1346,38 @@ def _compute_distributed(client: Any, graph: SurveyGraph, progress: bool) -> Sur
     from distributed import wait
 
     futures = client.compute(graph.legs)
-    if progress:
-        from distributed import progress as show_progress
+    with contextlib.ExitStack() as stack:
+        tracker = None
+        if progress:  # legs and stages by name, time left (pipeline.progress)
+            from pipeline.progress import cluster_progress
 
-        show_progress(futures)
-        print(flush=True)
-    wait(futures)
-    states: list[LegState] = []
-    for i, future in enumerate(futures):
-        if future.status != "finished" and graph.again:  # once more, alone, under new keys
-            (future,) = client.compute([graph.again[i]()[0]])
-            wait([future])
-        if future.status == "finished":
-            states.append(future.result())
-        else:
-            exc = future.exception() if future.status == "error" else None
-            states.append(_lost_leg(graph.states[i], exc))
-        future.release()
-    joint_map = functools.partial(_client_map, client)
-    return _task_survey(states, graph.config, graph.stages, joint_map=joint_map)
+            tracker, poll = stack.enter_context(cluster_progress(graph, client, futures))
+        wait(futures)
+        if tracker is not None:
+            poll.watch_futures = False  # the legs are reported below, retries included
+        states: list[LegState] = []
+        for i, future in enumerate(futures):
+            if future.status != "finished" and graph.again:  # once more, alone, under new keys
+                final = graph.again[i]()[0]
+                if tracker is not None:
+                    tracker.retry(i, task_stages([final], index=i))
+                (future,) = client.compute([final])
+                wait([future])
+            if future.status == "finished":
+                states.append(future.result())
+            else:
+                exc = future.exception() if future.status == "error" else None
+                states.append(_lost_leg(graph.states[i], exc))
+            future.release()
+            if tracker is not None:
+                tracker.leg_finished(i, failed=not states[-1].ok)
+        joint_map = functools.partial(_client_map, client)
+        if tracker is not None:
+            tracker.survey_started()
+        outcome = _task_survey(states, graph.config, graph.stages, joint_map=joint_map)
+        if tracker is not None:
+            tracker.survey_finished()
+        return outcome
 
 
 #: Run-summary wording of the codes of ``Target.info["joint_fit"]["why"]``
@@ -1424,7 +1479,8 @@ def run_survey(
     cache_dir : path-like, optional
         Cache folder (default ``out_dir/.cache``; disabled by ``config.cache.enabled``).
     progress : bool, default False
-        Show a progress bar (dask's ProgressBar locally, ``distributed.progress`` on a cluster).
+        Show the legs' progress on standard output: legs done, each running leg's
+        stage, time elapsed and left (:mod:`pipeline.progress`; any scheduler).
     stages : mapping, optional
         Replacements for entries of :data:`STAGES`.
 

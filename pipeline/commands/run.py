@@ -103,8 +103,8 @@ def add_execution_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-progress",
         action="store_true",
-        help="no progress bar (there is none anyway when the output is not a terminal: "
-        "a redrawn bar would flood a log file)",
+        help="no progress display (legs done, each running leg's stage, time left; there is "
+        "none anyway when the output is not a terminal: a redrawn display would flood a log file)",
     )
     parser.add_argument(
         "--print-config",
