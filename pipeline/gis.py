@@ -23,7 +23,9 @@ Written from the tables of ``targets.csv`` and ``contacts.csv``
     GeoPackage is the typed layer.
 ``targets.kml`` (:func:`write_kml`)
     KML 2.2 for Google Earth: one placemark per target, named by its id, coloured by
-    its decision, with the decision, beliefs, number of views and legs in its balloon.
+    its decision, with the decision, beliefs, number of views, legs and the reasons of
+    the decision in its balloon, and its best snippet picture when it has one (an
+    ``<img>`` whose ``src`` is relative to the KML file, ``snippets/<name>.png``).
 """
 
 from __future__ import annotations
@@ -56,7 +58,16 @@ __all__ = [
 
 #: Text columns of the targets table (written as strings whatever their values look like).
 TARGET_STRINGS: frozenset[str] = frozenset(
-    {"target_id", "decision", "joint_fit", "legs", "contact_ids", "first_seen", "last_seen"}
+    {
+        "target_id",
+        "decision",
+        "joint_fit",
+        "legs",
+        "contact_ids",
+        "reasons",
+        "first_seen",
+        "last_seen",
+    }
 )
 #: Integer columns of the targets table.
 TARGET_INTEGERS: frozenset[str] = frozenset({"n_views"})
@@ -255,27 +266,43 @@ def _text(value: Any, *, digits: int | None = None) -> str:
     return str(value)
 
 
-def _balloon(row: Mapping[str, Any], beliefs: list[str]) -> str:
-    """The HTML of a placemark's balloon: decision, beliefs, views and legs."""
+def _balloon(row: Mapping[str, Any], beliefs: list[str], snippet: str | None = None) -> str:
+    """The HTML of a placemark's balloon: its snippet, decision, beliefs, views, legs, reasons."""
     cells = [("decision", _text(row["decision"]))]
     cells += [(name, _text(row[name], digits=3)) for name in beliefs]
     cells += [("n_views", _text(row["n_views"])), ("legs", _text(row["legs"]))]
-    table = ET.Element("table")
+    if _text(row.get("reasons")):
+        cells.append(("reasons", _text(row["reasons"]).replace(";", "; ")))
+    div = ET.Element("div")
+    if snippet:
+        img = ET.SubElement(div, "img")
+        img.set("src", snippet)
+        img.set("alt", f"snippet of {_text(row['target_id'])}")
+        img.set("width", "300")
+    table = ET.SubElement(div, "table")
     for key, value in cells:
         tr = ET.SubElement(table, "tr")
         ET.SubElement(tr, "td").text = key
         ET.SubElement(tr, "td").text = value
-    return ET.tostring(table, encoding="unicode")
+    return ET.tostring(div, encoding="unicode", method="html")
 
 
-def write_kml(targets: pd.DataFrame, path: str | Path, *, colours: Mapping[str, str]) -> None:
+def write_kml(
+    targets: pd.DataFrame,
+    path: str | Path,
+    *,
+    colours: Mapping[str, str],
+    snippets: Mapping[str, str] | None = None,
+) -> None:
     """Write the targets as KML 2.2 placemarks coloured by decision.
 
     One shared ``<Style>`` per decision (icon and label in its colour), one
     ``<Placemark>`` per row in row order: ``<name>`` the target id, ``<description>``
-    an HTML table of the decision, the beliefs (``bel_*``), ``n_views`` and ``legs``,
-    the same values in ``<ExtendedData>``, and a ``<Point>`` at ``lon,lat`` (left out
-    when the position is not finite). O(rows).
+    the target's snippet (``<img src=...>``, when ``snippets`` has one) over an HTML
+    table of the decision, the beliefs (``bel_*``), ``n_views``, ``legs`` and
+    ``reasons`` (when the table has them), the same values in ``<ExtendedData>``
+    (with ``snippet``, the picture's path), and a ``<Point>`` at ``lon,lat`` (left
+    out when the position is not finite). O(rows).
 
     Written with xml.etree, not GDAL: GDAL's KML driver writes no styles (a
     feature's ``OGR_STYLE`` becomes plain data) and its LIBKML driver, which would,
@@ -288,6 +315,10 @@ def write_kml(targets: pd.DataFrame, path: str | Path, *, colours: Mapping[str, 
     path : str or Path
     colours : mapping of str to str, keyword-only
         Decision -> ``#rrggbb`` (:data:`pipeline.report.DECISION_COLOURS`).
+    snippets : mapping of str to str, optional, keyword-only
+        Target id -> its picture's path relative to the KML file (Google Earth
+        resolves a relative ``src`` against the KML file's folder), e.g.
+        ``snippets/T0001_leg-p0001.png`` (:attr:`pipeline.review_page.ReviewPlan.best`).
 
     Raises
     ------
@@ -321,16 +352,24 @@ def write_kml(targets: pd.DataFrame, path: str | Path, *, colours: Mapping[str, 
         )
         el(el(style, "LabelStyle"), "color", _kml_colour(hex_rgb))
     beliefs = [name for name in targets.columns if name.startswith("bel_")]
+    extra = [name for name in ("reasons",) if name in targets.columns]
+    snippets = snippets or {}
     for row in targets.to_dict(orient="records"):
+        snippet = snippets.get(str(row["target_id"]))
         placemark = el(doc, "Placemark")
         el(placemark, "name", _text(row["target_id"]))
-        el(placemark, "description", _balloon(row, beliefs))
+        el(placemark, "description", _balloon(row, beliefs, snippet))
         el(placemark, "styleUrl", f"#decision-{row['decision']}")
         data = el(placemark, "ExtendedData")
-        for name in ("target_id", "decision", *beliefs, "n_views", "legs"):
+        values = {name: row[name] for name in ("target_id", "decision", *beliefs)}
+        values.update({"n_views": row["n_views"], "legs": row["legs"]})
+        values.update({name: row[name] for name in extra})
+        if snippet:
+            values["snippet"] = snippet
+        for name, value in values.items():
             item = el(data, "Data")
             item.set("name", name)
-            el(item, "value", _text(row[name]))
+            el(item, "value", _text(value))
         lon, lat = float(row["lon"]), float(row["lat"])
         if math.isfinite(lon) and math.isfinite(lat):
             el(el(placemark, "Point"), "coordinates", f"{lon!r},{lat!r}")

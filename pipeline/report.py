@@ -6,19 +6,26 @@
     One row per fused target: ``target_id, lat, lon, decision, bel_cylinder,
     bel_sphere, bel_cone, bel_clutter, n_views``, then ``pl_*`` (plausibilities),
     ``conflict``, ``radius_m, length_m, orientation_deg, burial_m``, ``position_sigma_m``,
-    ``joint_fit`` (``fitted``, ``skipped: <why>`` or ``error: <what>``, see
+    ``visible_height_m`` (the object's height above the seabed from its views' shadows,
+    :func:`pipeline.fuse.target_visible_height`: what the ``[fuse] min_height_m``
+    evidence weighs), ``joint_fit`` (``fitted``, ``skipped: <why>`` or ``error: <what>``, see
     :func:`pipeline.fuse.fuse_targets`), ``joint_cylinder_margin_m`` and
     ``joint_round_margin_m`` (the joint fits' margins, :func:`pipeline.fuse.joint_cylinder_mass`
     and :func:`pipeline.fuse.joint_round_mass`; empty when not fitted), ``legs`` and
     ``contact_ids`` (``;``-separated), then ``evidence_<name>`` for each evidence source
     that reports something of some target (:meth:`pipeline.fuse.EvidenceSource.report`;
-    none by default), and last ``first_seen`` and ``last_seen``: the UTC times of the
-    target's first and last views (ISO 8601 to the millisecond, like ``time`` below).
+    none by default), ``reasons`` (why the target was decided so, in short sentences
+    joined by ``;``: :func:`pipeline.review_page.decision_reasons`, e.g. the low-height
+    evidence that made clutter of views called mines), and last ``first_seen`` and
+    ``last_seen``: the UTC times of the target's first and last views (ISO 8601 to the
+    millisecond, like ``time`` below).
 ``contacts.csv``
     One row per view: ``contact_id, target_id, leg, lat, lon, decision, bel_*``,
     then ``pl_*``, ``side, ping, ground_range_m, object_ground_range_m, false_alarm``,
     ``mine_log_lr`` (extraction's mine-against-seabed evidence,
-    :func:`mlo.extract.contacts.mine_log_lr`; flagged below its threshold), ``seabed`` and
+    :func:`mlo.extract.contacts.mine_log_lr`; flagged below its threshold),
+    ``shadow_height_m`` (the view's own height estimate from its shadow length,
+    :attr:`mlo.classify.InitialEstimates.height_m`; empty for views not classified), ``seabed`` and
     ``seabed_complexity`` (the class and complexity of the seabed tile the contact lies
     in, :mod:`mlo.seabed`; empty when not characterised), ``error`` (why the
     classifier refused the contact, if it did: such a contact has no mass and no
@@ -46,7 +53,8 @@
 ``targets.kml``
     KML 2.2 for Google Earth: a placemark per target, named by its id, coloured by
     decision (:data:`DECISION_COLOURS`), decision, beliefs, views and legs in its
-    balloon (:func:`pipeline.gis.write_kml`).
+    balloon, with its best snippet (``<img src="snippets/...">``, relative to the KML
+    file) when it is on the review page (:func:`pipeline.gis.write_kml`).
 ``contacts.nc``
     NetCDF4 (h5netcdf engine), a CF-1.8 discrete-sampling-geometry point dataset
     (``featureType = "point"``, ``Conventions = "CF-1.8, ACDD-1.3"``): dimension
@@ -61,6 +69,19 @@
     configuration as JSON).
 ``survey.png``
     Tracks, swaths and targets coloured by decision.
+``review.html``
+    The analyst's review page (:mod:`pipeline.review_page`), one self-contained HTML
+    file (pictures inline, no external address): the run's facts, the survey overview
+    (the mosaic ``mosaic.tif`` when there is one, else the tracks) with the targets,
+    and a section per target by mine belief (at most ``[report] review_max_targets``)
+    with its beliefs, dimensions, the reasons of its decision and a picture of each
+    view with its highlight, shadow and synthetic-shadow outlines. Not written when
+    ``[report] review`` is false (an older page and its snippets are then removed).
+``snippets/<target>_<contact>.png``
+    The pictures of the page's views as PNG files
+    (:func:`pipeline.review_page.snippet_file_name`), each listed in ``summary.json``'s
+    ``outputs``; the placemarks of ``targets.kml`` show their target's best one.
+    Snippets of an earlier run that this run did not write are removed.
 ``summary.json``
     The run summary (:class:`RunSummary`) with the SHA-256 of every other output.
 
@@ -140,6 +161,7 @@ OUTPUT_FILES: tuple[str, ...] = (
     "targets.kml",
     "contacts.nc",
     "survey.png",
+    "review.html",
     "summary.json",
 )
 
@@ -384,7 +406,31 @@ def _target_of(targets: Iterable[Any]) -> dict[str, str]:
     return {cid: t.target_id for t in targets for cid in t.contact_ids}
 
 
-def targets_table(targets: Sequence[Any], contacts: Sequence[Contact] = ()) -> pd.DataFrame:
+def _fuse_options(target: Any) -> dict[str, Any]:
+    """The ``[fuse]`` options of a target's fusion (its ``fuse`` provenance record) that
+    :func:`pipeline.review_page.decision_reasons` needs; the defaults of
+    :class:`pipeline.fuse.LowHeight` and :class:`pipeline.fuse.Truncation` when unrecorded."""
+    from pipeline.fuse import LowHeight, Truncation
+
+    recorded: dict[str, Any] = {}
+    for record in getattr(target, "provenance", None) or ():
+        if isinstance(record, Mapping) and record.get("stage") == "fuse":
+            recorded = dict(record.get("params") or {})
+    low, trunc = LowHeight(), Truncation()
+    ramp = recorded.get("truncation_ramp", trunc.ramp)
+    return {
+        "min_height_m": recorded.get("min_height_m", low.min_height_m),
+        "height_ramp_m": float(recorded.get("height_ramp_m", low.ramp_m)),
+        "truncation_ramp": None if ramp is None else tuple(float(v) for v in ramp),
+    }
+
+
+def targets_table(
+    targets: Sequence[Any],
+    contacts: Sequence[Contact] = (),
+    *,
+    contact_rows: pd.DataFrame | None = None,
+) -> pd.DataFrame:
     """One row per target (see the module docstring for the columns).
 
     Parameters
@@ -393,9 +439,24 @@ def targets_table(targets: Sequence[Any], contacts: Sequence[Contact] = ()) -> p
     contacts : sequence of Contact, optional
         The contacts of the run: the first and last times a target was seen
         (``first_seen``, ``last_seen``) are over its views' :attr:`Contact.time`
-        (empty without them).
+        (empty without them), and the ``reasons`` read their rows.
+    contact_rows : DataFrame, optional, keyword-only
+        :func:`contacts_table` of ``contacts`` and ``targets`` when already made
+        (made here otherwise).
+
+    Notes
+    -----
+    O(targets + contacts): ``reasons`` are :func:`pipeline.review_page.decision_reasons`
+    of each target's row and its views' rows, with the options of its fusion.
     """
+    from pipeline.review_page import decision_reasons
+
     time_of = dict(zip([c.contact_id for c in contacts], _contact_times(contacts), strict=True))
+    if contact_rows is None:
+        contact_rows = contacts_table(contacts, targets) if len(contacts) else pd.DataFrame()
+    rows_of: dict[str, dict[str, Any]] = {}
+    if len(contact_rows):
+        rows_of = {str(r["contact_id"]): r for r in contact_rows.to_dict(orient="records")}
     rows = []
     for t in targets:
         bel, pl, decision = _evidence(np.asarray(t.mass, dtype=np.float64))
@@ -413,7 +474,9 @@ def targets_table(targets: Sequence[Any], contacts: Sequence[Contact] = ()) -> p
         for key in ("radius_m", "length_m", "orientation_deg", "burial_m"):
             row[key] = float(params.get(key, np.nan))
         row["position_sigma_m"] = float(t.position_sigma_m)
-        joint = (getattr(t, "info", None) or {}).get("joint_fit", {})
+        info = getattr(t, "info", None) or {}
+        row["visible_height_m"] = float(info.get("visible_height_m", np.nan))
+        joint = info.get("joint_fit", {})
         row["joint_fit"] = _joint_status(joint)
         row["joint_cylinder_margin_m"] = float(joint.get("margin_m", np.nan))
         row["joint_round_margin_m"] = float(joint.get("round_margin_m", np.nan))
@@ -421,6 +484,8 @@ def targets_table(targets: Sequence[Any], contacts: Sequence[Contact] = ()) -> p
         row["contact_ids"] = ";".join(t.contact_ids)
         reported = (getattr(t, "info", None) or {}).get("evidence", {})
         row.update({f"evidence_{name}": value for name, value in reported.items()})
+        views = [rows_of[cid] for cid in t.contact_ids if cid in rows_of]
+        row["reasons"] = ";".join(decision_reasons(row, views, **_fuse_options(t)))
         seen = np.array([time_of.get(cid, np.datetime64("NaT", "ns")) for cid in t.contact_ids])
         seen = seen[~np.isnat(seen)] if seen.size else seen
         row["first_seen"] = _iso_utc(seen.min()) if seen.size else None
@@ -440,6 +505,7 @@ def targets_table(targets: Sequence[Any], contacts: Sequence[Contact] = ()) -> p
         "orientation_deg",
         "burial_m",
         "position_sigma_m",
+        "visible_height_m",
         "joint_fit",
         "joint_cylinder_margin_m",
         "joint_round_margin_m",
@@ -448,7 +514,7 @@ def targets_table(targets: Sequence[Any], contacts: Sequence[Contact] = ()) -> p
     ]
     # what evidence sources report of a target (pipeline.fuse.EvidenceSource.report)
     columns.extend(dict.fromkeys(k for row in rows for k in row if k.startswith("evidence_")))
-    columns += ["first_seen", "last_seen"]
+    columns += ["reasons", "first_seen", "last_seen"]
     return pd.DataFrame(rows, columns=columns)
 
 
@@ -459,6 +525,13 @@ def _joint_status(joint: dict[str, Any]) -> str:
     if "skipped" in joint:
         return f"skipped: {joint['skipped']}"
     return "fitted" if "margin_m" in joint else ""
+
+
+def _shadow_height(contact: Contact) -> float:
+    """A classified view's own height estimate from its shadow (NaN when not classified)."""
+    if contact.mass is None or contact.estimates is None:
+        return float("nan")
+    return float(contact.estimates.height_m)
 
 
 def _error_text(record: dict[str, str] | None) -> str:
@@ -511,6 +584,7 @@ def contacts_table(contacts: Sequence[Contact], targets: Sequence[Any] = ()) -> 
                 "object_ground_range_m": float(c.object_ground_range_m),
                 "false_alarm": c.false_alarm or "",
                 "mine_log_lr": float(c.mine_log_lr),
+                "shadow_height_m": _shadow_height(c),
                 "seabed": c.seabed,
                 "seabed_complexity": float(c.seabed_complexity),
                 "error": _error_text(c.info.get("classify_error")),
@@ -550,6 +624,11 @@ class _Run:
     targets_df: pd.DataFrame
     contacts_df: pd.DataFrame
     dpi: int
+    #: The review page's targets and snippet files (None: no page, ``[report] review`` off).
+    review: Any = None
+    #: ``mosaic.tif`` for the page's overview (None: none, draw the tracks).
+    mosaic: Path | None = None
+    review_max_targets: int = 500
 
 
 #: First characters that make a spreadsheet read a cell as a formula (OWASP, CSV
@@ -644,8 +723,28 @@ def _write_gpkg(run: _Run, path: Path) -> None:
 
 
 def _write_kml(run: _Run, path: Path) -> None:
-    """``targets.kml``: placemarks coloured by decision (:func:`pipeline.gis.write_kml`)."""
-    gis.write_kml(run.targets_df, path, colours=DECISION_COLOURS)
+    """``targets.kml``: placemarks coloured by decision (:func:`pipeline.gis.write_kml`),
+    with the best snippet of each target on the review page."""
+    snippets = run.review.best if run.review is not None else None
+    gis.write_kml(run.targets_df, path, colours=DECISION_COLOURS, snippets=snippets)
+
+
+def _write_review(run: _Run, path: Path) -> None:
+    """``review.html`` and its ``snippets/*.png`` (:func:`pipeline.review_page.write_review`)."""
+    from pipeline.review_page import decision_reasons_of, write_review
+
+    write_review(
+        path.parent,
+        run.targets_df,
+        run.contacts_df,
+        run.contacts,
+        summary=run.summary,
+        colours=DECISION_COLOURS,
+        reasons=decision_reasons_of(run.targets_df),
+        plan=run.review,
+        mosaic=run.mosaic,
+        max_targets=run.review_max_targets,
+    )
 
 
 #: CF units of ``time`` in ``contacts.nc`` (float64 seconds: millisecond precision and more).
@@ -1025,6 +1124,7 @@ WRITERS: dict[str, Callable[[_Run, Path], None]] = {
     "targets.kml": _write_kml,
     "contacts.nc": _write_contacts_nc,
     "survey.png": _write_png,
+    "review.html": _write_review,
     "summary.json": _write_summary,
 }
 
@@ -1075,6 +1175,44 @@ def check_output_backends() -> None:
         raise MLOError(msg)
 
 
+def _report_options(
+    summary: RunSummary, review: bool | None, review_max_targets: int | None
+) -> tuple[bool, int, bool]:
+    """``review``, ``review_max_targets`` and ``mosaic`` of the run: the arguments when
+    given, else the run's ``[report]`` configuration recorded in ``summary.provenance``
+    (validated by :class:`pipeline.config.ReportConfig`), else its defaults."""
+    import dataclasses
+
+    from pipeline.config import ReportConfig
+
+    recorded = (summary.provenance.get("config") or {}).get("report") or {}
+    known = {f.name for f in dataclasses.fields(ReportConfig)}
+    options = ReportConfig(**{k: v for k, v in recorded.items() if k in known})
+    return (
+        options.review if review is None else bool(review),
+        options.review_max_targets if review_max_targets is None else int(review_max_targets),
+        options.mosaic,
+    )
+
+
+def _remove_stale_review(out_dir: Path, keep: set[str]) -> None:
+    """Snippets of earlier runs not written by this one (and the page when ``keep`` lacks it)."""
+    from pipeline.review_page import REVIEW_FILE, SNIPPET_DIR
+
+    if REVIEW_FILE not in keep:
+        with contextlib.suppress(FileNotFoundError):
+            (out_dir / REVIEW_FILE).unlink()
+    folder = out_dir / SNIPPET_DIR
+    if not folder.is_dir():
+        return
+    for old in folder.glob("*.png"):
+        if f"{SNIPPET_DIR}/{old.name}" not in keep:
+            with contextlib.suppress(OSError):
+                old.unlink()
+    with contextlib.suppress(OSError):
+        folder.rmdir()  # only when empty
+
+
 def write_outputs(
     out_dir: str | Path,
     targets: Sequence[Any],
@@ -1082,6 +1220,8 @@ def write_outputs(
     summary: RunSummary,
     *,
     dpi: int = 120,
+    review: bool | None = None,
+    review_max_targets: int | None = None,
 ) -> dict[str, Path]:
     """Write every output of a run into ``out_dir``, atomically.
 
@@ -1096,7 +1236,8 @@ def write_outputs(
     Parameters
     ----------
     out_dir : str or Path
-        Created if needed. Other files in it (cache, legs) are left alone.
+        Created if needed. Other files in it (cache, legs, the mosaics) are left
+        alone; ``mosaic.tif``, written before, is the review page's overview.
     targets : sequence of pipeline.fuse.Target
     contacts : sequence of Contact
         Every contact of every leg that completed, georeferenced.
@@ -1104,32 +1245,54 @@ def write_outputs(
         Its ``outputs`` is filled in with each file's SHA-256.
     dpi : int, default 120
         Resolution of ``survey.png``.
+    review : bool, optional
+        Write ``review.html`` and ``snippets/``; None: as the run's ``[report] review``
+        recorded in ``summary.provenance["config"]`` says (default true).
+    review_max_targets : int, optional
+        Most targets on the review page; None: the recorded ``[report]
+        review_max_targets`` (default 500).
 
     Returns
     -------
     dict of str to Path
-        Output name -> final path, for every file of :data:`OUTPUT_FILES`.
+        Output name -> final path, for every file of :data:`OUTPUT_FILES` written
+        (``review.html`` only with ``review``) and every snippet
+        (``snippets/<name>.png``).
     """
+    from pipeline.review_page import REVIEW_FILE, SNIPPET_DIR, plan_review
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _remove_stale_temporaries(out_dir)
+    review, max_targets, mosaic_on = _report_options(summary, review, review_max_targets)
+    contacts_df = contacts_table(contacts, targets)
+    # rounded once, so that every output holds the same numbers as the CSV files
+    targets_df = csv_rounded(targets_table(targets, contacts, contact_rows=contacts_df))
+    contacts_df = csv_rounded(contacts_df)
+    plan = plan_review(targets_df, contacts_df, max_targets=max_targets) if review else None
+    mosaic = out_dir / "mosaic.tif"
     run = _Run(
         targets,
         contacts,
         summary,
-        # rounded once, so that every output holds the same numbers as the CSV files
-        csv_rounded(targets_table(targets, contacts)),
-        csv_rounded(contacts_table(contacts, targets)),
+        targets_df,
+        contacts_df,
         dpi,
+        review=plan,
+        mosaic=mosaic if mosaic_on and mosaic.is_file() else None,
+        review_max_targets=max_targets,
     )
     tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-", dir=out_dir))
     try:
         staged: dict[str, Path] = {}
         for name, writer in WRITERS.items():
-            if name == "summary.json":
+            if name == "summary.json" or (name == REVIEW_FILE and not review):
                 continue
             writer(run, tmp / name)
             staged[name] = tmp / name
+        # the review page's snippets, written beside it
+        for png in sorted((tmp / SNIPPET_DIR).glob("*.png")):
+            staged[f"{SNIPPET_DIR}/{png.name}"] = png
         summary.outputs = {name: _sha256(p) for name, p in staged.items()}
         WRITERS["summary.json"](run, tmp / "summary.json")
         staged["summary.json"] = tmp / "summary.json"
@@ -1137,7 +1300,12 @@ def write_outputs(
         with contextlib.suppress(FileNotFoundError):
             (out_dir / "summary.json").unlink()
         final = {}
-        for name in OUTPUT_FILES:
+        snippets = [name for name in staged if name.startswith(f"{SNIPPET_DIR}/")]
+        if snippets:
+            (out_dir / SNIPPET_DIR).mkdir(exist_ok=True)
+        for name in [*snippets, *(n for n in OUTPUT_FILES if n in staged)]:
+            if name == "summary.json":  # last: the page and snippets of before go first
+                _remove_stale_review(out_dir, set(staged))
             move_into_place(staged[name], out_dir / name)
             final[name] = out_dir / name
         return final

@@ -74,19 +74,24 @@ def run_data(tmp_path):
 
 
 def _digests(folder: Path) -> dict[str, str]:
+    """SHA-256 of every output file, by path relative to ``folder`` (snippets/ included)."""
     return {
-        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.iterdir())
-        if p.is_file()
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and not any(part.startswith(".") for part in p.relative_to(folder).parts)
     }
+
+
+#: What write_outputs leaves in the output folder: its files and the snippets' folder.
+TOP_LEVEL = sorted([*OUTPUT_FILES, "snippets"])
 
 
 def test_every_output_is_written_with_its_content(tmp_path, run_data):
     targets, contacts, summary = run_data
     out = tmp_path / "out"
     paths = write_outputs(out, targets, contacts, summary)
-    assert sorted(paths) == sorted(OUTPUT_FILES)
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)  # no temporaries
+    assert sorted(n for n in paths if not n.startswith("snippets/")) == sorted(OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == TOP_LEVEL  # no temporaries
 
     t = pd.read_csv(out / "targets.csv")
     assert list(t.columns[:9]) == [
@@ -191,7 +196,8 @@ def test_summary_json_lists_hashes_of_the_other_outputs(tmp_path, run_data):
     assert data["n_contacts"] == 12 and data["n_targets"] == 3 and data["n_legs"] == 3
     assert data["provenance"]["config"]["fuse"]["rule"] == "dempster"
     digests = _digests(tmp_path)
-    assert set(data["outputs"]) == set(OUTPUT_FILES) - {"summary.json"}
+    snippets = {n for n in data["outputs"] if n.startswith("snippets/")}
+    assert snippets and set(data["outputs"]) - snippets == set(OUTPUT_FILES) - {"summary.json"}
     for name, digest in data["outputs"].items():
         assert digests[name] == digest
 
@@ -233,7 +239,7 @@ def test_a_writer_failing_midway_leaves_the_previous_outputs(
     with pytest.raises(type(error)):
         write_outputs(out, targets[:1], contacts[:2], summary)
     assert _digests(out) == before
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == TOP_LEVEL
 
 
 def test_first_run_failing_leaves_no_outputs(tmp_path, run_data, monkeypatch):
@@ -288,11 +294,11 @@ def test_a_run_killed_while_writing_leaves_the_previous_outputs(tmp_path, run_da
         proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
     assert _digests(out) == before  # previous outputs untouched, no half file in place
-    leftovers = [p for p in out.iterdir() if p.is_dir()]
+    leftovers = [p for p in out.iterdir() if p.is_dir() and p.name != "snippets"]
     assert len(leftovers) == 1 and leftovers[0].name.startswith(".mlo-tmp-")
     # the next run removes the dead run's temporary folder
     write_outputs(out, targets, contacts, summary)
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == TOP_LEVEL
 
 
 def test_run_summary_format_mentions_reuse_skips_and_failures():
