@@ -14,7 +14,12 @@ Dempster's rule on bitmasks is the outer product of two mass vectors (256
 products) scattered onto the index table ``A & B`` (a precomputed 16 x 16
 ``np.bitwise_and`` grid); no dicts of frozensets. The scatter-add is one
 ``np.bincount`` over the batch (or, for a few rows, a product with the 256 x 16
-one-hot incidence matrix of that table).
+one-hot incidence matrix of that table). One pair of (16,) masses, the usual
+case, goes through a kernel compiled with numba that checks both masses and
+combines them in one pass (~1.3 us, against ~6 us for the fewest numpy calls);
+a target's few views are chained through it. The private ``_*_unchecked``
+kernels skip the checks, for loops over masses already validated (the fusion
+loop of :mod:`pipeline.fuse`); the public functions always validate.
 
 :func:`combine_many` combines the views one after the other in float64,
 renormalising the non-conflicting mass after each view (Dempster's rule is
@@ -53,6 +58,8 @@ with the paper's Table 1.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -115,6 +122,15 @@ for _a in range(1, N_SUBSETS):
         if _a >> _x & 1:
             _PIGNISTIC[_a, _x] = 1.0 / _POPCOUNT[_a]
 _SINGLETONS = np.array([1 << i for i in range(len(FRAME))])
+#: The same tables in float64, so that ``np.dot`` of one mass is a single BLAS call
+#: (a bool right-hand side is converted on every call).
+_BELIEF_TABLE = _SUBSET_OF.astype(np.float64)
+_PLAUSIBILITY_TABLE = _MEETS.astype(np.float64)
+_SINGLETON_BELIEF = np.ascontiguousarray(_BELIEF_TABLE[:, _SINGLETONS])
+_SINGLETON_PLAUSIBILITY = np.ascontiguousarray(_PLAUSIBILITY_TABLE[:, _SINGLETONS])
+#: Singleton beliefs (columns 0-3) and pignistic probabilities (4-7): :func:`decide`.
+_DECIDE_TABLE = np.hstack([_SINGLETON_BELIEF, _PIGNISTIC])
+_ONE_MASS = (N_SUBSETS,)
 
 #: Exponent used for an exact zero in the extended-exponent arithmetic.
 _NEG = -(2**40)
@@ -224,6 +240,8 @@ def validate_mass(m: Any, *, name: str = "mass", atol: float = 1e-9) -> np.ndarr
         sum further than ``atol`` from 1. Nothing is silently renormalised.
     """
     arr = np.asarray(m, dtype=np.float64)
+    if arr.shape == _ONE_MASS and _is_mass(arr.tolist(), atol):
+        return arr
     if arr.ndim == 0 or arr.shape[-1] != N_SUBSETS:
         msg = f"{name} must have last axis of length {N_SUBSETS}, got shape {arr.shape}"
         raise MassError(msg)
@@ -248,6 +266,14 @@ def validate_mass(m: Any, *, name: str = "mass", atol: float = 1e-9) -> np.ndarr
     worst = total.flat[np.argmax(np.abs(total - 1.0))]
     msg = f"{name} must sum to 1 (within {atol}), got a sum of {worst!r}"
     raise MassError(msg)
+
+
+def _is_mass(values: list[float], atol: float) -> bool:
+    """Whether 16 Python floats are a normalised mass (one mass: cheaper than numpy).
+
+    A NaN or inf makes the sum fail, so ``min`` only ever sees finite values.
+    """
+    return abs(sum(values) - 1.0) <= atol and min(values) >= 0.0 and values[0] == 0.0
 
 
 # ------------------------------------------------------ extended-exponent arithmetic
@@ -414,10 +440,24 @@ def combine(m1: Any, m2: Any, *, rule: str = "dempster") -> tuple[np.ndarray, fl
         K, the mass the conjunctive combination puts on the empty set.
     """
     _check_rule(rule)
-    a = validate_mass(m1, name="m1")
-    b = validate_mass(m2, name="m2")
+    a = np.asarray(m1, dtype=np.float64)
+    b = np.asarray(m2, dtype=np.float64)
+    if a.shape == _ONE_MASS and b.shape == _ONE_MASS:
+        # The usual case: one compiled pass checks both masses and combines them.
+        out, log_s, status = _pair_kernel()(a, b, _RULE_CODE[rule], _ATOL)
+        if status == _PAIR_OK:
+            return out, -math.expm1(log_s)
+        if status == _PAIR_EXTREME:
+            return _combine_pair_general(a, b, rule)
+    a = validate_mass(a, name="m1")
+    b = validate_mass(b, name="m2")
+    if a.ndim == 1 and b.ndim == 1:
+        return _combine_pair_unchecked(a, b, rule)
     shape = np.broadcast_shapes(a.shape, b.shape)
-    return combine_many(np.stack([np.broadcast_to(a, shape), np.broadcast_to(b, shape)]), rule=rule)
+    views = np.empty((2, *shape))
+    views[0] = a
+    views[1] = b
+    return _combine_many_unchecked(views, rule)
 
 
 #: Flattened target tables of the 256 pair products (and 4096 joint-state products).
@@ -432,6 +472,167 @@ _CHUNK = 2048
 #: A step whose non-conflicting mass is below this is redone in extended arithmetic
 #: (products smaller than 1e-308 that plain float64 flushes could then matter).
 _SAFE_NONCONFLICT = 1e-200
+
+
+#: Rule codes of the compiled pair kernel.
+_RULE_CODE = {rule: i for i, rule in enumerate(RULES)}
+_YAGER, _DUBOIS_PRADE = _RULE_CODE["yager"], _RULE_CODE["dubois_prade"]
+#: Status of the compiled pair kernel: done, an input is not a valid mass, or the
+#: non-conflicting mass is below :data:`_SAFE_NONCONFLICT` (the general path decides).
+_PAIR_OK, _PAIR_INVALID, _PAIR_EXTREME = 0, 1, 2
+#: Default tolerance of :func:`validate_mass` on the sum of a mass.
+_ATOL = 1e-9
+
+
+def _pair_source(a, b, rule, atol):  # pragma: no cover - runs compiled (numba)
+    """Check and combine two (16,) masses in one pass (compiled by :func:`_pair_kernel`).
+
+    Returns ``(mass, log_nonconflict, status)``. ``status`` is
+    :data:`_PAIR_INVALID` when ``a`` or ``b`` is not a normalised mass within
+    ``atol`` (NaN, inf, a negative entry, mass on the empty set, a sum off 1),
+    :data:`_PAIR_EXTREME` when the non-conflicting mass ``1 - K`` (summed from its
+    own products) is below 1e-200; the mass is then meaningless. Otherwise the
+    rule's combination of the 256 products ``a[A] * b[B]`` scattered on the
+    bitmask ``A & B``: Dempster's renormalised by ``1 - K``; Yager's the same
+    times ``1 - K`` plus ``K`` on Theta; Dubois-Prade's with the conflicting
+    products on the unions ``A | B``. ``log_nonconflict`` is ``log(1 - K)`` from
+    whichever of ``K`` and ``1 - K`` is the accurate one, as in
+    :func:`_conjunctive_linear`.
+    """
+    out = np.zeros(16)
+    sum_a = 0.0
+    sum_b = 0.0
+    low = 0.0
+    for i in range(16):
+        sum_a += a[i]
+        sum_b += b[i]
+        low = min(low, a[i], b[i])
+    # A NaN or inf fails the sums, so ``low`` is only compared when finite.
+    valid = abs(sum_a - 1.0) <= atol and abs(sum_b - 1.0) <= atol
+    if not (valid and low >= 0.0 and a[0] == 0.0 and b[0] == 0.0):
+        return out, 0.0, _PAIR_INVALID
+    k = 0.0
+    s = 0.0
+    for i in range(1, 16):
+        ai = a[i]
+        if ai == 0.0:
+            continue
+        for j in range(1, 16):
+            p = ai * b[j]
+            c = i & j
+            if c:
+                out[c] += p
+                s += p
+            else:
+                k += p
+                if rule == _DUBOIS_PRADE:
+                    out[i | j] += p
+    if not s >= _SAFE_NONCONFLICT:
+        return out, 0.0, _PAIR_EXTREME
+    log_s = math.log1p(-k) if k < 0.5 else math.log(s)
+    if rule == _DUBOIS_PRADE:
+        return out, log_s, _PAIR_OK
+    for c in range(1, 16):
+        out[c] /= s
+    if rule == _YAGER:
+        kept = math.exp(log_s)
+        for c in range(1, 16):
+            out[c] *= kept
+        out[15] -= math.expm1(log_s)
+    return out, log_s, _PAIR_OK
+
+
+@functools.cache
+def _pair_kernel() -> Any:
+    """:func:`_pair_source` compiled by numba, on first use (importing numba takes ~1 s).
+
+    numba because one pair in numpy is a dozen calls of about 0.5 us each
+    (validation, two matrix products, renormalisation: 6-7 us), against 1.3 us
+    compiled, checks included. ``cache=True`` keeps the machine code beside the
+    module, so a later process loads it instead of compiling.
+    """
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(_pair_source)
+
+
+def _combine_pair_unchecked(a: np.ndarray, b: np.ndarray, rule: str) -> tuple[np.ndarray, float]:
+    """:func:`combine` of two validated (16,) float64 masses, without checks.
+
+    The kernel for loops over masses that are already valid. When less than
+    1e-200 of the mass is non-conflicting (total or extreme conflict), the pair
+    goes through the general path (:func:`_combine_rows`), which is exact there.
+
+    Returns
+    -------
+    mass : ndarray, shape (16,)
+    conflict : float
+    """
+    out, log_s, status = _pair_kernel()(a, b, _RULE_CODE[rule], math.inf)
+    if status == _PAIR_OK:
+        return out, -math.expm1(log_s)
+    return _combine_pair_general(a, b, rule)
+
+
+def _combine_pair_general(a: np.ndarray, b: np.ndarray, rule: str) -> tuple[np.ndarray, float]:
+    """Two validated (16,) masses through the general path (:func:`_combine_rows`)."""
+    out, conflict = _combine_rows(np.stack([a, b])[:, None], rule)
+    return out[0], float(conflict[0])
+
+
+def _chain_unchecked(views: np.ndarray, rule: str) -> tuple[np.ndarray, float] | None:
+    """Dempster or Yager combination of validated views (n, 16), one pair kernel per view.
+
+    Dempster's rule view after view, renormalised each time as in
+    :func:`_conjunctive_linear` (Yager's conflict goes to Theta at the end); None
+    as soon as a step keeps less than 1e-200 of non-conflicting mass (the caller
+    then takes the general path).
+    """
+    kernel = _pair_kernel()
+    state = views[0]
+    log_s = 0.0
+    for m in views[1:]:
+        state, step, status = kernel(state, m, 0, math.inf)
+        if status != _PAIR_OK:
+            return None
+        log_s += step
+    conflict = -math.expm1(log_s)
+    if rule == "yager":
+        state *= math.exp(log_s)
+        state[THETA] += conflict
+    return state, conflict
+
+
+def _combine_many_unchecked(arr: np.ndarray, rule: str) -> tuple[np.ndarray, float | np.ndarray]:
+    """:func:`combine_many` of validated float64 masses (n_views, ..., 16), without checks.
+
+    One target's views (shape (n, 16)) are chained through the pair kernel
+    (:func:`_combine_pair_unchecked`); batches, the n-ary Dubois-Prade rule of
+    more than two views and steps of extreme conflict take the general path.
+    """
+    if arr.shape[0] == 1:
+        out = arr[0].copy()
+        return (out, 0.0) if out.ndim == 1 else (out, np.zeros(arr.shape[1:-1]))
+    if arr.ndim == 2:
+        if arr.shape[0] == 2:
+            return _combine_pair_unchecked(arr[0], arr[1], rule)
+        if rule != "dubois_prade":
+            chained = _chain_unchecked(arr, rule)
+            if chained is not None:
+                return chained
+    batch = arr.shape[1:-1]
+    views = arr.reshape(arr.shape[0], -1, N_SUBSETS)
+    rows = views.shape[1]
+    out = np.empty((rows, N_SUBSETS))
+    conflict = np.empty(rows)
+    for start in range(0, rows, _CHUNK):
+        sl = slice(start, start + _CHUNK)
+        out[sl], conflict[sl] = _combine_rows(views[:, sl], rule)
+    out = out.reshape(*batch, N_SUBSETS)
+    conflict = conflict.reshape(batch)
+    if conflict.ndim == 0:
+        return out, float(conflict)
+    return out, conflict
 
 
 #: One-hot incidence matrices of the 256 pair products onto their 16 targets:
@@ -604,22 +805,7 @@ def combine_many(masses: Any, *, rule: str = "dempster") -> tuple[np.ndarray, fl
     if arr.ndim < 2 or arr.shape[0] < 1:
         msg = f"masses must have shape (n_views, ..., 16) with n_views >= 1, got {arr.shape}"
         raise MassError(msg)
-    batch = arr.shape[1:-1]
-    if arr.shape[0] == 1:
-        out, conflict = arr[0].copy(), np.zeros(batch)
-    else:
-        views = arr.reshape(arr.shape[0], -1, N_SUBSETS)
-        rows = views.shape[1]
-        out = np.empty((rows, N_SUBSETS))
-        conflict = np.empty(rows)
-        for start in range(0, rows, _CHUNK):
-            sl = slice(start, start + _CHUNK)
-            out[sl], conflict[sl] = _combine_rows(views[:, sl], rule)
-        out = out.reshape(*batch, N_SUBSETS)
-        conflict = conflict.reshape(batch)
-    if conflict.ndim == 0:
-        return out, float(conflict)
-    return out, conflict
+    return _combine_many_unchecked(arr, rule)
 
 
 def discount(m: Any, reliability: Any) -> np.ndarray:
@@ -636,6 +822,14 @@ def discount(m: Any, reliability: Any) -> np.ndarray:
     ndarray, shape (..., 16)
     """
     arr = validate_mass(m)
+    if arr.ndim == 1 and isinstance(reliability, (float, int, np.floating, np.integer)):
+        alpha = float(reliability)  # one mass, one reliability: no array checks
+        if not 0.0 <= alpha <= 1.0:
+            msg = f"reliability must be in [0, 1], got {reliability!r}"
+            raise MassError(msg)
+        out = arr * alpha
+        out[THETA] += 1.0 - alpha
+        return out
     alpha = np.asarray(reliability, dtype=np.float64)
     if not np.all(np.isfinite(alpha)) or np.any((alpha < 0) | (alpha > 1)):
         msg = f"reliability must be in [0, 1], got {reliability!r}"
@@ -650,17 +844,17 @@ def discount(m: Any, reliability: Any) -> np.ndarray:
 
 def belief(m: Any) -> np.ndarray:
     """Bel(A) = sum of m(B) over non-empty B subset of A, for all 16 A; shape (..., 16)."""
-    return validate_mass(m) @ _SUBSET_OF
+    return np.dot(validate_mass(m), _BELIEF_TABLE)
 
 
 def plausibility(m: Any) -> np.ndarray:
     """Pl(A) = sum of m(B) over B meeting A, for all 16 A; shape (..., 16)."""
-    return validate_mass(m) @ _MEETS
+    return np.dot(validate_mass(m), _PLAUSIBILITY_TABLE)
 
 
 def pignistic(m: Any) -> np.ndarray:
     """Smets' pignistic probability over :data:`FRAME`; shape (..., 4), sums to 1."""
-    return validate_mass(m) @ _PIGNISTIC
+    return np.dot(validate_mass(m), _PIGNISTIC)
 
 
 def decide(m: Any) -> str | np.ndarray:
@@ -673,15 +867,24 @@ def decide(m: Any) -> str | np.ndarray:
     -------
     str for a single mass, else an ndarray of str with shape ``m.shape[:-1]``.
     """
-    arr = validate_mass(m)
-    bel = arr @ _SUBSET_OF[:, _SINGLETONS]
-    bet = arr @ _PIGNISTIC
+    return _decide_unchecked(validate_mass(m))
+
+
+def _decide_unchecked(arr: np.ndarray) -> str | np.ndarray:
+    """:func:`decide` of validated float64 masses (..., 16), without checks."""
+    table = np.dot(arr, _DECIDE_TABLE)
     # Lexicographic (belief, then pignistic): beliefs within 1e-12 of the
     # largest count as tied.
+    if table.ndim == 1:  # one mass: the same rule on Python floats
+        values = table.tolist()
+        bel, bet = values[:4], values[4:]
+        top = max(bel) - 1e-12
+        key = [p if b >= top else -1.0 for b, p in zip(bel, bet, strict=True)]
+        return FRAME[key.index(max(key))]
+    bel, bet = table[..., :4], table[..., 4:]
     tied = bel >= bel.max(axis=-1, keepdims=True) - 1e-12
     key = np.where(tied, bet, -1.0)
-    names = np.asarray(FRAME)[np.argmax(key, axis=-1)]
-    return str(names) if names.ndim == 0 else names
+    return np.asarray(FRAME)[np.argmax(key, axis=-1)]
 
 
 # ---------------------------------------------------------------- mass assignment
@@ -864,9 +1067,9 @@ def table1_rows() -> list[tuple[str, tuple[float, float, float], tuple[float, ..
 
 def singleton_beliefs(m: Any) -> np.ndarray:
     """Belief of each class of :data:`FRAME`; shape (..., 4)."""
-    return belief(m)[..., _SINGLETONS]
+    return np.dot(validate_mass(m), _SINGLETON_BELIEF)
 
 
 def singleton_plausibilities(m: Any) -> np.ndarray:
     """Plausibility of each class of :data:`FRAME`; shape (..., 4)."""
-    return plausibility(m)[..., _SINGLETONS]
+    return np.dot(validate_mass(m), _SINGLETON_PLAUSIBILITY)

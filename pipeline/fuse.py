@@ -1684,8 +1684,9 @@ def _combine(target: TargetViews, sources: Sequence[EvidenceSource], rule: str) 
             if report is not None:
                 reports[s.name] = report
     rows = np.concatenate(rows)
-    mass, conflict = evidence.combine_many(rows, rule=rule)
-    return _Combined(rows, mass, float(conflict), str(evidence.decide(mass)), reports)
+    # Masses already validated (views, sources): the kernels without their checks.
+    mass, conflict = evidence._combine_many_unchecked(rows, rule)
+    return _Combined(rows, mass, float(conflict), evidence._decide_unchecked(mass), reports)
 
 
 def _deferred(
@@ -1806,7 +1807,7 @@ def fuse_targets(
         TargetViews(
             contacts=group,
             masses=masses[idx],
-            view_decisions=[str(evidence.decide(m)) for m in masses[idx]],
+            view_decisions=evidence._decide_unchecked(masses[idx]).tolist(),
             class_reliability=class_reliab[idx],
             visible_height_m=target_visible_height(group),
             missed_legs=missed,
@@ -1823,8 +1824,9 @@ def fuse_targets(
     ):
         if extra:
             rows = np.concatenate([comb.rows, *(m[None] for m in extra)])
-            mass, conflict = evidence.combine_many(rows, rule=rule)
-            comb = comb._replace(mass=mass, conflict=conflict, decision=str(evidence.decide(mass)))
+            mass, conflict = evidence._combine_many_unchecked(rows, rule)
+            decision = evidence._decide_unchecked(mass)
+            comb = comb._replace(mass=mass, conflict=conflict, decision=decision)
         belief_and_pl = (view_bel[idx], view_pl[idx])
         params, weights = _target_parameters(view, comb.decision, by_class, belief_and_pl)
         info = {
