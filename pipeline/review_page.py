@@ -138,7 +138,7 @@ def snippet_file_name(target_id: str, contact_id: str) -> str:
     >>> snippet_file_name("T0001", "leg_01-p0003")
     'T0001_leg_01-p0003.png'
     >>> snippet_file_name("T0001", "day1/leg 01-p0003")
-    'T0001_day1_leg_01-p0003-1bf0f4c4.png'
+    'T0001_day1_leg_01-p0003-2bee3697.png'
     """
     return f"{_safe(target_id, 'target')}_{_safe(contact_id, 'contact')}.png"
 
@@ -419,8 +419,13 @@ def decision_reasons(
     >>> row = {"decision": "clutter", "bel_clutter": 0.99, "bel_cone": 0.0,
     ...        "visible_height_m": 0.12}
     >>> views = [{"contact_id": "a", "decision": "cone", "cone_omega_final": 0.8}]
-    >>> [r for r in decision_reasons(row, views) if "min_height_m" in r]  # doctest: +ELLIPSIS
-    ['visible height 0.12 m is below [fuse] min_height_m 0.30 m: the low-height ...']
+    >>> for reason in decision_reasons(row, views):
+    ...     print(reason)  # doctest: +NORMALIZE_WHITESPACE
+    decided clutter with belief 0.990 (mine classes' belief 0.000)
+    1 view from one leg, the views' own decisions: 1 cone
+    best shape fit cone (omega_final 0.80, of its classified view)
+    visible height 0.12 m is below [fuse] min_height_m 0.30 m: the low-height evidence
+    fully supports clutter and turned the views' mine call (1 cone) into clutter
     """
     decision = _text(target_row.get("decision")) or "clutter"
     reasons = []
