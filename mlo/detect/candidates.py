@@ -51,6 +51,9 @@ from mlo.detect.mrf import HIGHLIGHT, SHADOW
 __all__ = ["CANDIDATE_KINDS", "Candidate", "SizeLimits", "find_pairs", "max_shadow_length_m"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+#: How far beyond a too-large object's outline a candidate is still a piece of it (m):
+#: debris and structure around a wreck, within a mine's size of its hull.
+_PART_MARGIN_M = 1.0
 #: Largest value of a SizeLimits length, metres.
 _MAX_LIMIT_M = 50.0
 
@@ -361,7 +364,7 @@ def find_pairs(
                 lim=lim,
             )
         )
-    _flag_parts(out)
+    _flag_parts(out, margin_px=(_PART_MARGIN_M / pixel_along_m, _PART_MARGIN_M / pixel_across_m))
     out.sort(key=lambda c: c.centroid_rc)
     return out
 
@@ -757,26 +760,53 @@ def _shadow_only(
     return out
 
 
-def _flag_parts(cands: list[Candidate]) -> None:
-    """Flag candidates whose highlight centroid lies inside a too-large candidate's box.
+def _flag_parts(cands: list[Candidate], *, margin_px: tuple[float, float] = (0.0, 0.0)) -> None:
+    """Flag candidates whose highlight centroid lies on a too-large candidate's outline.
 
     A pair inside a wreck's outline is a piece of the wreck (debris, structure), not a
-    separate object. Cost O(n_candidates x n_large).
+    separate object. The outline is the large candidate's highlight and shadow masks
+    with their holes filled (a wreck's hull encloses dark and bright parts alike) and
+    grown by ``margin_px`` (rows, columns), not its bounding box: a sprawling rock
+    outcrop's box covers tens of metres of open seabed around it, and an object on that
+    seabed is not a piece of the rock. Cost O(n_candidates x n_large) lookups after one
+    hole filling and one maximum filter per large candidate.
     """
     large = [
         c
         for c in cands
         if c.flag and c.flag.startswith("too large") and "split_from_group" not in c.sizes
     ]
+    outlines = [_outline(big, margin_px) for big in large]
     for c in cands:
         if c.flag:
             continue
         r, col = c.centroid_rc
-        for big in large:
-            r0, r1, c0, c1 = big.bbox
-            if r0 <= r < r1 and c0 <= col < c1:
+        for big, (outline, top, left) in zip(large, outlines, strict=True):
+            i, j = int(r) - top, int(col) - left
+            if 0 <= i < outline.shape[0] and 0 <= j < outline.shape[1] and outline[i, j]:
+                r0, r1, c0, c1 = big.bbox
                 c.flag = f"part of a larger object (rows {r0}-{r1}, columns {c0}-{c1})"
                 break
+
+
+def _outline(cand: Candidate, margin_px: tuple[float, float]) -> tuple[np.ndarray, int, int]:
+    """A candidate's filled highlight-and-shadow outline grown by ``margin_px`` pixels.
+
+    Returns the mask and the side-image row and column of its first pixel (the box
+    grown by the margin).
+    """
+    r0, r1, c0, c1 = cand.bbox
+    half_r, half_c = (max(round(m), 0) for m in margin_px)
+    mask = np.zeros((r1 - r0 + 2 * half_r, c1 - c0 + 2 * half_c), dtype=bool)
+    inner = mask[half_r : half_r + r1 - r0, half_c : half_c + c1 - c0]
+    for part in (cand.highlight_mask, cand.shadow_mask):
+        if part is not None and part.shape == inner.shape:
+            inner |= part
+    mask = ndimage.binary_fill_holes(mask)
+    if half_r or half_c:
+        # a rectangle of the margin in metres: the pixels are not square
+        mask = ndimage.maximum_filter(mask, size=(2 * half_r + 1, 2 * half_c + 1))
+    return mask, r0 - half_r, c0 - half_c
 
 
 def _touches_no_data(
