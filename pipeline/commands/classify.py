@@ -9,7 +9,9 @@ them with ``--include-false-alarms``) and writes into DIR:
   ground_range_m, decision, bel_cylinder, bel_sphere, bel_cone, bel_clutter, pl_*``,
   then per class ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``_omega_par``,
   ``_omega_high``, ``_omega_final``, ``_skipped``, the fitted parameters
-  (``<class>_radius_m``, ...), and ``time_ms``;
+  (``<class>_radius_m``, ...), and ``time_ms``; numbers with the fixed precision of
+  ``mlo run``'s tables (:func:`pipeline.report.csv_rounded`), so that a contact
+  carries the same text in both;
 - ``classify.json``: parameters, software version, counts per decision, skipped
   classes, evaluations and timing.
 
@@ -37,7 +39,7 @@ import numpy as np
 
 from mlo.atomic import atomic_write
 from mlo.errors import MLOError
-from pipeline.commands.detect import CONTACT_COLUMNS, load_config
+from pipeline.commands.detect import CONTACT_COLUMNS, GEOMETRY_FIELDS, load_config
 
 __all__ = ["add_arguments", "classified_table", "read_detect_dir", "run"]
 
@@ -88,6 +90,10 @@ _OPTION_KEYS: dict[str, str] = {
 def read_detect_dir(folder: Path) -> list[Any]:
     """The contacts written by ``mlo detect`` into ``folder``.
 
+    Positions and geometry come from each contact's ``<id>__geometry`` in
+    ``contacts.npz`` (unrounded, :data:`~pipeline.commands.detect.GEOMETRY_FIELDS`),
+    or, in the folder of an earlier ``mlo detect`` that wrote none, from the table.
+
     Raises
     ------
     MLOError
@@ -127,12 +133,13 @@ def read_detect_dir(folder: Path) -> list[Any]:
                 if absent:
                     msg = f"arrays {absent} missing"
                     raise MLOError(msg, path=arrays_path)
+                numbers = _geometry(row, arrays.get(f"{cid}__geometry"))
                 geometry = ContactGeometry(
-                    altitude_m=float(row.altitude_m),
-                    range0_m=float(row.range0_m),
-                    pixel_along_m=float(row.pixel_along_m),
-                    pixel_across_m=float(row.pixel_across_m),
-                    heading_deg=float(row.heading_deg),
+                    altitude_m=numbers["altitude_m"],
+                    range0_m=numbers["range0_m"],
+                    pixel_along_m=numbers["pixel_along_m"],
+                    pixel_across_m=numbers["pixel_across_m"],
+                    heading_deg=numbers["heading_deg"],
                     side=str(row.side),
                 )
                 contacts.append(
@@ -140,11 +147,9 @@ def read_detect_dir(folder: Path) -> list[Any]:
                         contact_id=cid,
                         leg_id=str(row.leg),
                         side=str(row.side),
-                        ping=float(row.ping),
-                        ground_range_m=float(row.ground_range_m),
-                        object_ground_range_m=float(
-                            getattr(row, "object_ground_range_m", "") or "nan"
-                        ),
+                        ping=numbers["ping"],
+                        ground_range_m=numbers["ground_range_m"],
+                        object_ground_range_m=numbers["object_ground_range_m"],
                         geometry=geometry,
                         snippet=arrays[keys[0]],
                         highlight_mask=arrays[keys[1]].astype(bool),
@@ -159,6 +164,26 @@ def read_detect_dir(folder: Path) -> list[Any]:
         msg = f"cannot read the contact arrays: {exc}"
         raise MLOError(msg, path=arrays_path) from exc
     return contacts
+
+
+def _geometry(row: Any, saved: np.ndarray | None) -> dict[str, float]:
+    """A contact's :data:`GEOMETRY_FIELDS`: from ``contacts.npz`` when saved, else the table.
+
+    Raises
+    ------
+    ValueError
+        A saved array of the wrong shape.
+    """
+    if saved is not None:
+        values = np.asarray(saved, dtype=np.float64)
+        if values.shape != (len(GEOMETRY_FIELDS),):
+            msg = f"geometry of shape {values.shape}, expected ({len(GEOMETRY_FIELDS)},)"
+            raise ValueError(msg)
+        return {name: float(v) for name, v in zip(GEOMETRY_FIELDS, values, strict=True)}
+    later = "object_ground_range_m"  # a table of an earlier `mlo detect` has none
+    numbers = {name: float(getattr(row, name)) for name in GEOMETRY_FIELDS if name != later}
+    numbers[later] = float(getattr(row, later, "") or "nan")
+    return numbers
 
 
 def classified_table(contacts: list[Any]) -> Any:
@@ -197,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
     """Classify the contacts of a detect folder; write ``classified.csv`` and ``classify.json``."""
     from mlo import __version__
     from mlo.classify import classify_contacts
-    from pipeline.report import csv_safe
+    from pipeline.report import csv_rounded, csv_safe
 
     folder = Path(args.dir)
     config = load_config(args.config)
@@ -212,7 +237,8 @@ def run(args: argparse.Namespace) -> int:
     done = classify_contacts(todo, **kwargs)
     elapsed = time.perf_counter() - start
     table = classified_table(done)
-    csv = csv_safe(table).to_csv(index=False)  # text cells escaped against formula injection
+    # mlo run's fixed precision; text cells escaped against formula injection
+    csv = csv_safe(csv_rounded(table)).to_csv(index=False)
     with atomic_write(folder / "classified.csv") as f:
         f.write(csv.encode())
     decisions = table["decision"].value_counts().to_dict() if len(table) else {}

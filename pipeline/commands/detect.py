@@ -8,10 +8,15 @@ writes into DIR:
 - ``contacts.csv``: one row per contact (flagged false alarms included, with the reason):
   ``contact_id, leg, side, ping, ground_range_m, object_ground_range_m, row0, range0_m,
   altitude_m, heading_deg, pixel_along_m, pixel_across_m, false_alarm, along_m, shadow_length_m,
-  highlight_area_m2, shadow_area_m2, shadow_ratio, highlight_ratio``;
+  highlight_area_m2, shadow_area_m2, shadow_ratio, highlight_ratio``.
+  Numbers have the fixed precision of ``mlo run``'s tables
+  (:func:`pipeline.report.csv_rounded`: ``ping`` 2 decimals, metres and degrees 3,
+  ratios and areas 6), so that a contact carries the same text in both;
 - ``contacts.npz``: per contact ``<id>__snippet``, ``<id>__highlight_mask``,
   ``<id>__shadow_mask``, ``<id>__highlight_contour``, ``<id>__shadow_contour``
-  (snippet frame of :mod:`mlo.contact`);
+  (snippet frame of :mod:`mlo.contact`) and ``<id>__geometry``, the numbers of
+  :data:`GEOMETRY_FIELDS` unrounded (``mlo classify`` rebuilds the contact from them,
+  as ``mlo run`` classifies it, not from the table's rounded ones);
 - ``detect.json``: detection statistics (tiles, tiles skipped by the prescreen, timing),
   the parameters and the software version;
 - ``contacts.png``: both sides as one sidescan waterfall, in the picture convention of
@@ -57,10 +62,12 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CONTACT_COLUMNS",
+    "GEOMETRY_FIELDS",
     "SIZE_COLUMNS",
     "add_arguments",
     "contacts_figure",
     "contacts_table",
+    "geometry_numbers",
     "load_config",
     "run",
     "stage_kwargs",
@@ -81,6 +88,18 @@ CONTACT_COLUMNS: tuple[str, ...] = (
     "pixel_along_m",
     "pixel_across_m",
     "false_alarm",
+)
+#: The numbers of ``<id>__geometry`` in ``contacts.npz``, in order: a contact's
+#: position and geometry at full precision (float64).
+GEOMETRY_FIELDS: tuple[str, ...] = (
+    "ping",
+    "ground_range_m",
+    "object_ground_range_m",
+    "range0_m",
+    "altitude_m",
+    "heading_deg",
+    "pixel_along_m",
+    "pixel_across_m",
 )
 #: Size measurements of each contact, for review.
 SIZE_COLUMNS: tuple[str, ...] = (
@@ -130,7 +149,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def contacts_table(contacts: list[Contact]) -> Any:
-    """A :class:`pandas.DataFrame` with one row per contact (columns as in the module doc)."""
+    """A :class:`pandas.DataFrame` with one row per contact (columns as in the module doc).
+
+    Numbers at full precision: ``contacts.csv`` rounds them (:func:`pipeline.report.csv_rounded`).
+    """
     import pandas as pd
 
     rows = []
@@ -141,13 +163,13 @@ def contacts_table(contacts: list[Contact]) -> Any:
                 "contact_id": c.contact_id,
                 "leg": c.leg_id,
                 "side": c.side,
-                "ping": round(c.ping, 2),
-                "ground_range_m": round(c.ground_range_m, 3),
-                "object_ground_range_m": round(c.object_ground_range_m, 3),
+                "ping": float(c.ping),
+                "ground_range_m": float(c.ground_range_m),
+                "object_ground_range_m": float(c.object_ground_range_m),
                 "row0": c.row0,
-                "range0_m": round(c.geometry.range0_m, 3),
-                "altitude_m": round(c.geometry.altitude_m, 3),
-                "heading_deg": round(c.geometry.heading_deg, 2),
+                "range0_m": float(c.geometry.range0_m),
+                "altitude_m": float(c.geometry.altitude_m),
+                "heading_deg": float(c.geometry.heading_deg),
                 "pixel_along_m": c.geometry.pixel_along_m,
                 "pixel_across_m": c.geometry.pixel_across_m,
                 "false_alarm": c.false_alarm or "",
@@ -155,6 +177,24 @@ def contacts_table(contacts: list[Contact]) -> Any:
             }
         )
     return pd.DataFrame(rows, columns=[*CONTACT_COLUMNS, *SIZE_COLUMNS])
+
+
+def geometry_numbers(contact: Contact) -> np.ndarray:
+    """The contact's :data:`GEOMETRY_FIELDS`, unrounded: float64 array, shape (8,)."""
+    g = contact.geometry
+    return np.array(
+        [
+            contact.ping,
+            contact.ground_range_m,
+            contact.object_ground_range_m,
+            g.range0_m,
+            g.altitude_m,
+            g.heading_deg,
+            g.pixel_along_m,
+            g.pixel_across_m,
+        ],
+        dtype=np.float64,
+    )
 
 
 def contacts_figure(gr_leg: xr.Dataset, contacts: list[Contact], *, title: str = "") -> Figure:
@@ -294,9 +334,10 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     table = contacts_table(contacts)
-    from pipeline.report import csv_safe  # text cells escaped against formula injection
+    from pipeline.report import csv_rounded, csv_safe
 
-    csv = csv_safe(table).to_csv(index=False)
+    # mlo run's fixed precision; text cells escaped against formula injection
+    csv = csv_safe(csv_rounded(table)).to_csv(index=False)
     with atomic_write(out / "contacts.csv") as f:
         f.write(csv.encode())
     arrays: dict[str, np.ndarray] = {}
@@ -309,6 +350,7 @@ def run(args: argparse.Namespace) -> int:
             "shadow_contour",
         ):
             arrays[f"{c.contact_id}__{name}"] = np.asarray(getattr(c, name))
+        arrays[f"{c.contact_id}__geometry"] = geometry_numbers(c)
     with atomic_write(out / "contacts.npz") as f:
         np.savez_compressed(f, **arrays)
     summary = {

@@ -11,12 +11,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import warnings
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from mlo.errors import ConfigError
+from mlo.errors import ConfigError, NavigationRepairWarning
 from pipeline.cli import main
 from pipeline.commands import classify as classify_command
 from pipeline.commands import detect as detect_command
@@ -142,3 +143,99 @@ def test_a_bad_config_is_refused_before_any_work(tmp_path):
     with pytest.raises(ConfigError, match=r"\[detect\] tile_pings"):
         detect_command.stage_kwargs(_detect_args(config=config))
     assert classify_command.load_config(None).evidence.clutter_threshold == 0.18
+
+
+def _decimals_of(text: str) -> int:
+    """Decimals of a number as written (``243.16`` -> 2, ``1e-07`` -> 7, ``12`` -> 0)."""
+    mantissa, _, exponent = text.lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    return max(decimals - int(exponent or 0), 0)
+
+
+def _allowed_decimals(column: str) -> int:
+    from pipeline.report import CSV_DECIMALS, CSV_DEFAULT_DECIMALS
+
+    if column in CSV_DECIMALS:
+        return CSV_DECIMALS[column]
+    ending = next((e for e in ("_m", "_deg") if column.endswith(e)), None)
+    return CSV_DECIMALS[ending] if ending else CSV_DEFAULT_DECIMALS
+
+
+def _check_precision(table: pd.DataFrame, where: str) -> None:
+    """No number of the table has more decimals than pipeline.report documents."""
+    for column in table.columns:
+        numeric = pd.to_numeric(table[column], errors="coerce")
+        if numeric.isna().all():
+            continue  # a text column
+        cells = table[column][numeric.notna()]
+        worst = max(_decimals_of(v) for v in cells)
+        assert worst <= _allowed_decimals(column), (where, column, worst, list(cells[:3]))
+
+
+def _same_text(run_dir, detect_dir):
+    """The shared columns of mlo run's contacts.csv and mlo detect's / classify's tables."""
+    read = {"dtype": str, "keep_default_na": False}
+    run = pd.read_csv(run_dir / "contacts.csv", **read).set_index("contact_id")
+    det = pd.read_csv(detect_dir / "contacts.csv", **read).set_index("contact_id")
+    done = pd.read_csv(detect_dir / "classified.csv", **read).set_index("contact_id")
+    assert len(det) > 0 and len(done) > 0 and set(done.index) <= set(det.index)
+    for name, table in (("contacts.csv", det), ("classified.csv", done)):
+        shared = [c for c in table.columns if c in run.columns]
+        assert {"ping", "ground_range_m"} <= set(shared)
+        if name == "classified.csv":
+            assert {"bel_cylinder", "pl_clutter", "cone_hausdorff_m", "decision"} <= set(shared)
+        pd.testing.assert_frame_equal(table[shared], run.loc[table.index, shared], obj=name)
+        _check_precision(table.reset_index(), name)
+    _check_precision(run.reset_index(), "run contacts.csv")
+
+
+def test_detect_classify_and_run_write_a_contact_s_numbers_alike(both_ways):
+    """Same text in every shared column (ping 243.16 in all three, not 243.16010165184244)."""
+    out_run, out_detect = both_ways
+    _same_text(out_run, out_detect)
+    # mlo classify rebuilt the contacts from the unrounded geometry mlo detect saved
+    with np.load(out_detect / "contacts.npz") as arrays:
+        names = [n for n in arrays.files if n.endswith("__geometry")]
+        assert names and all(arrays[n].shape == (8,) for n in names)
+
+
+def test_an_earlier_detect_folder_without_saved_geometry_still_classifies(
+    one_leg, both_ways, tmp_path
+):
+    """Contacts from the table's numbers: the same decisions, beliefs within 1e-4.
+
+    An earlier ``mlo detect`` wrote the pixel sizes unrounded (rounded to 1 mm they
+    change decisions: the reason the geometry is now saved unrounded in the npz).
+    """
+    _, config = one_leg
+    _, out_detect = both_ways
+    folder = tmp_path / "old"
+    folder.mkdir()
+    table = pd.read_csv(out_detect / "contacts.csv", keep_default_na=False)
+    with np.load(out_detect / "contacts.npz") as arrays:
+        kept = {n: arrays[n] for n in arrays.files if not n.endswith("__geometry")}
+        geometry = np.stack([arrays[f"{cid}__geometry"] for cid in table["contact_id"]])
+    table["pixel_along_m"] = geometry[:, 6]
+    table["pixel_across_m"] = geometry[:, 7]
+    table.to_csv(folder / "contacts.csv", index=False)
+    np.savez_compressed(folder / "contacts.npz", **kept)
+    assert main(["classify", str(folder), "--config", str(config)]) == 0
+    old = pd.read_csv(folder / "classified.csv").set_index("contact_id")
+    new = pd.read_csv(out_detect / "classified.csv").set_index("contact_id").loc[old.index]
+    assert list(old["decision"]) == list(new["decision"])
+    for name in ("bel_cylinder", "bel_sphere", "bel_cone", "bel_clutter"):
+        np.testing.assert_allclose(old[name], new[name], atol=1e-4)
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+def test_scotsman_detect_classify_and_run_write_the_same_numbers(scotsman_xtf, tmp_path, capsys):
+    out_run, out_detect = tmp_path / "run", tmp_path / "detect"
+    argv = ["run", str(scotsman_xtf), "--out", str(out_run), "--scheduler", "synchronous"]
+    assert main([*argv, "--no-progress", "--no-cache"]) == 0
+    with warnings.catch_warnings():  # its first ping has no navigation: printed by mlo detect
+        warnings.simplefilter("always", NavigationRepairWarning)
+        assert main(["detect", str(scotsman_xtf), "--out", str(out_detect)]) == 0
+    assert "mlo detect: warning: " in capsys.readouterr().err
+    assert main(["classify", str(out_detect)]) == 0
+    _same_text(out_run, out_detect)
