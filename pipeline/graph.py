@@ -1514,9 +1514,13 @@ def run_survey(
     >>> summary = run_survey(legs, folder / "out", scheduler="synchronous")
     >>> summary.n_legs, summary.n_failed
     (2, 0)
-    >>> sorted(summary.outputs)  # doctest: +NORMALIZE_WHITESPACE
+    >>> sorted(n for n in summary.outputs if not n.startswith("snippets/"))
+    ... # doctest: +NORMALIZE_WHITESPACE
     ['contacts.csv', 'contacts.nc', 'mosaic.tif', 'mosaic/leg_00.tif', 'mosaic/leg_01.tif',
-     'survey.png', 'targets.csv', 'targets.geojson', 'targets.gpkg', 'targets.kml']
+     'review.html', 'survey.png', 'targets.csv', 'targets.geojson', 'targets.gpkg',
+     'targets.kml']
+    >>> all(n.endswith(".png") for n in summary.outputs if n.startswith("snippets/"))
+    True
     """
     check_scheduler(workers, scheduler)
     check_output_backends()
