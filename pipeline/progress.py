@@ -17,9 +17,10 @@ starts or finishes moves its leg on. Two sources feed it:
 standard output, where dask's ``ProgressBar`` drew before, at most
 ``refresh_per_second`` times a second, only once the run has taken ``delay_s``::
 
-    ━━━━━━━━━━━━━━━━━━━━━━━━━━ 41%  legs 3/8 done · 2 running · 41 s elapsed, ~58 s left
-      leg_04  read, find_contacts   12 s
-      leg_05  classify 1/4           3 s
+    ━━━━━━╸━━━━━━━━━  41% legs 3/8 done · 2 running, 1 queued · 41 s elapsed, ~58 s left
+      leg_04  read, find_contacts            12 s
+      leg_05  classify 1/4                    3 s
+      leg_06  queued (preprocess done)        2 s
 
 and, when the run ends, one line in its place (``legs 8/8 done (1 failed) · associate,
 fuse done · 1 min 32 s``; ``stopped (KeyboardInterrupt) ...`` when it fails).
@@ -112,7 +113,10 @@ class _Leg:
 
 @dataclass(frozen=True)
 class LegSnapshot:
-    """One leg at a moment: ``status`` "waiting", "running" or "done".
+    """One leg at a moment: ``status`` "waiting", "running", "queued" or "done".
+
+    "queued": started, but none of its tasks runs now (its next one waits for a
+    worker, or is between two polls of a cluster).
 
     ``stages`` are the display names of its running stages (classification
     batches as ``classify DONE/ALL``; between two tasks, ``STAGE done`` of the
@@ -170,6 +174,11 @@ class ProgressSnapshot:
     def running(self) -> tuple[LegSnapshot, ...]:
         """Legs with a task running."""
         return tuple(leg for leg in self.legs if leg.status == "running")
+
+    @property
+    def queued(self) -> tuple[LegSnapshot, ...]:
+        """Legs started, not done, with no task running now."""
+        return tuple(leg for leg in self.legs if leg.status == "queued")
 
 
 class SurveyProgress:
@@ -341,7 +350,7 @@ class SurveyProgress:
                     seconds = leg.finished - (leg.started if leg.started is not None else now)
                     done_work += 1.0
                 elif leg.started is not None:
-                    status = "running"
+                    status = "running" if leg.running else "queued"
                     seconds = now - leg.started if leg.started is not None else 0.0
                     work = sum(weights[leg.tasks[k]] for k in leg.done)
                     if in_seconds:  # a running task counts for its time so far, up to 90 %
@@ -412,9 +421,10 @@ def render(snap: ProgressSnapshot, *, final: bool = False, error: str | None = N
             line = f"stopped ({error}) after {format_seconds(snap.elapsed)}: {head}"
         return Text(line, style="red" if error is not None else "")
     parts = [head]
-    running = snap.running
-    if running:
-        parts.append(f"{len(running)} running")
+    running, queued = snap.running, snap.queued
+    counts = [f"{len(legs)} {word}" for legs, word in ((running, "running"), (queued, "queued"))]
+    if running or queued:
+        parts.append(", ".join(c for c in counts if not c.startswith("0 ")))
     if snap.n_done == snap.n_legs and snap.survey == "running":
         parts.append("associate, fuse")
     time_part = f"{format_seconds(snap.elapsed)} elapsed"
@@ -422,23 +432,27 @@ def render(snap: ProgressSnapshot, *, final: bool = False, error: str | None = N
         time_part += f", ~{format_seconds(snap.seconds_left)} left"
     parts.append(time_part)
     grid = Table.grid(padding=(0, 1))
-    grid.add_column(width=24)
+    grid.add_column(width=16)
     grid.add_column(justify="right", width=4)
-    grid.add_column()
-    bar = ProgressBar(total=1.0, completed=snap.fraction, width=24, complete_style="cyan")
+    grid.add_column(no_wrap=True, overflow="ellipsis")
+    bar = ProgressBar(total=1.0, completed=snap.fraction, width=16, complete_style="cyan")
     grid.add_row(bar, f"{snap.fraction:.0%}", " · ".join(parts))
     lines: list[Any] = [grid]
-    if running:
+    shown = (*running, *queued)
+    if shown:
         table = Table.grid(padding=(0, 2))
         table.add_column()  # indent
-        table.add_column(style="bold")
-        table.add_column()
-        table.add_column(justify="right")
-        for leg in running[:MAX_LEG_LINES]:
+        table.add_column(style="bold", no_wrap=True)
+        table.add_column(no_wrap=True, overflow="ellipsis")
+        table.add_column(justify="right", no_wrap=True)
+        for leg in shown[:MAX_LEG_LINES]:
             seconds = "" if leg.seconds is None else format_seconds(leg.seconds)
-            table.add_row("", leg.leg_id, ", ".join(leg.stages) or "waiting", seconds)
-        if len(running) > MAX_LEG_LINES:
-            table.add_row("", f"+{len(running) - MAX_LEG_LINES} more running", "", "")
+            what = ", ".join(leg.stages)
+            if leg.status == "queued":
+                what = f"queued ({what})" if what else "queued"
+            table.add_row("", leg.leg_id, what, seconds)
+        if len(shown) > MAX_LEG_LINES:
+            table.add_row("", f"+{len(shown) - MAX_LEG_LINES} more", "", "")
         lines.append(table)
     return Group(*lines)
 

@@ -87,6 +87,7 @@ def test_tracker_follows_legs_through_their_stages():
     tr.task_finished("contacts-leg_0")
     snap = tr.snapshot()
     assert snap.legs[0].stages == ("read, find_contacts done",)  # between two tasks
+    assert snap.legs[0].status == "queued" and snap.queued == (snap.legs[0],)
     tr.task_started("classify-leg_0-0")
     tr.task_started("classify-leg_0-1")
     clock.t += 1
@@ -143,7 +144,7 @@ def test_retry_and_cluster_style_events():
     assert tr.snapshot().n_failed == 1
     tr.retry(0, {"open-x-again": (0, "open"), "contacts-x-again": (0, "find_contacts")})
     snap = tr.snapshot()
-    assert snap.n_done == 0 and snap.n_failed == 0 and snap.legs[0].status == "running"
+    assert snap.n_done == 0 and snap.n_failed == 0 and snap.legs[0].status == "queued"
     tr.leg_finished(0)
     assert tr.snapshot().n_done == 1
     with pytest.raises(ValueError, match="names leg 3; there are 1 legs"):
@@ -228,6 +229,22 @@ def test_render_names_legs_stages_and_time_left():
     console = _console()
     console.print(render(tr.snapshot(), final=True, error="KeyboardInterrupt"))
     assert _text(console).strip() == "stopped (KeyboardInterrupt) after 11 s: legs 1/2 done"
+
+
+def test_render_shows_a_leg_waiting_for_a_worker_as_queued():
+    clock = _Clock()
+    tr = _two_legs(clock)
+    for i in range(2):
+        tr.task_started(f"open-leg_{i}")
+        clock.t += 1
+        tr.task_finished(f"open-leg_{i}")
+    tr.task_started("contacts-leg_0")
+    console = _console()
+    console.print(render(tr.snapshot()))
+    text = _text(console)
+    assert "legs 0/2 done · 1 running, 1 queued · 2 s elapsed" in text
+    assert re.search(r"leg_0\s+read, find_contacts\s+2 s", text)
+    assert re.search(r"leg_1\s+queued \(open done\)\s+1 s", text)
 
 
 @pytest.mark.parametrize(
