@@ -20,7 +20,10 @@ decided a mine class), mines called a mine, mines of the right class, clutter
 rejected, faint mines found (:func:`_faint_mines`: echo at most 1.5x the seabed
 around, or none, in most views; found when a fused target decided a mine lies within
 the 5 m gate) and glass-fibre mines found, contacts per km2 and run time per km2; then
-the real Scotsman leg (every mine call there is false).
+the real Scotsman leg (every mine call there is false). Under each pooled line, where
+its mines were lost (:func:`benchmarks._losses.mine_losses`: the furthest stage any view
+of each mine reached, from no contact to a mine call within the gate; the scoring's
+one-to-one matching can give a mine called there to a nearer clutter-decided target).
 
 ``python -m benchmarks seabed [--quick]``: about 40 minutes on 2 cores (12 surveys,
 two runs each); quick: one short survey per group.
@@ -37,11 +40,13 @@ from __future__ import annotations
 import dataclasses
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from benchmarks._losses import format_losses, mine_losses
 from benchmarks.pipeline import _cluster
 
 #: Families whose surveys chose the seabed-adaptive defaults.
@@ -133,6 +138,7 @@ def _row(family, seed, variant, result, summary, score, out, run_s) -> dict[str,
         "contacts_km2": summary.n_contacts / area if area else float("nan"),
         "run_s": run_s,
         "excluded_km2": summary.coverage.get("total", 0.0),
+        "losses": mine_losses(result.truth, out),
     }
 
 
@@ -186,6 +192,7 @@ def _pooled(rows: list[dict[str, Any]]) -> dict[str, float]:
         "n_glass": n_glass,
         "contacts_km2": per_km2("contacts_km2"),
         "run_s_per_km2": sum(r["run_s"] for r in rows) / area,
+        "losses": sum((r["losses"] for r in rows), Counter()),
     }
 
 
@@ -201,6 +208,7 @@ def _print_pooled(label: str, p: dict[str, float]) -> None:
         f"run {p['run_s_per_km2']:.0f} s/km2",
         flush=True,
     )
+    print(f"  {'':28s} where the mines were lost: {format_losses(p['losses'])}", flush=True)
 
 
 def _spec(seed: int, family: str, quick: bool):
