@@ -16,7 +16,8 @@ fuse stage's seconds (the joint fits are nearly all of it) and the whole run's. 
 -> wrong, clutter objects newly rejected and newly called mines, with the exact sign
 test's p. Nothing else differs between the runs (same legs, same detections).
 
-``python -m benchmarks joint [--quick]``; quick mode: one seed of a short 3-leg survey.
+``python -m benchmarks joint [--quick]``; quick mode: one seed of a short 3-leg survey,
+the legs' stages computed once for the three configurations (a shared cache).
 """
 
 from __future__ import annotations
@@ -63,8 +64,14 @@ def _paired(base: dict, other: dict) -> dict[str, int]:
     return counts
 
 
-def compare(surveys, work: Path) -> None:
-    """Run every survey with every configuration; print metrics, cost and paired changes."""
+def compare(surveys, work: Path, *, quick: bool = False) -> None:
+    """Run every survey with every configuration; print metrics, cost and paired changes.
+
+    ``quick`` (the smoke test): the three runs of a survey share one cache, so that the
+    second and third reuse the legs' detections and classifications (which the
+    configurations do not change), and no mosaics nor review page are written; the
+    fuse stage's seconds are still measured, the whole runs' are not comparable.
+    """
     import pandas as pd
     from scipy.stats import binomtest
 
@@ -79,10 +86,13 @@ def compare(surveys, work: Path) -> None:
     try:
         for seed, result, _ in surveys:
             for name, fuse in CONFIGS:
-                config = PipelineConfig().replace(cache={"enabled": False}, fuse=fuse)
+                config = PipelineConfig().replace(cache={"enabled": quick}, fuse=fuse)
+                if quick:
+                    config = config.replace(report={"mosaic": False, "review": False})
                 out = work / f"run-{seed}-{name.replace(' ', '_')}"
+                cache = work / f"cache-{seed}" if quick else None
                 start = time.perf_counter()
-                summary = run_survey(result.paths, out, config, scheduler=client)
+                summary = run_survey(result.paths, out, config, scheduler=client, cache_dir=cache)
                 cost[name]["run"] += time.perf_counter() - start
                 cost[name]["fuse"] += summary.stage_seconds.get("fuse", 0.0)
                 score = score_run(result.truth, out)
@@ -95,6 +105,8 @@ def compare(surveys, work: Path) -> None:
         client.close()
         cluster.close()
     print(f"\n{len(surveys)} survey(s), 2 workers; fused metrics, mean over the surveys")
+    if quick:
+        print("  (quick: the legs' stages computed by the first run only, reused by the others)")
     header = f"  {'metric':32s}" + "".join(f"{name:>14s}" for name, _ in CONFIGS)
     print(header)
     for key, label in METRICS:
@@ -124,7 +136,7 @@ def main(quick: bool = False) -> None:
         work = Path(tmp)
         if quick:
             result, sim_s = _simulate(_quick_spec(1, 3), work / "quick")  # 2 lines, 1 cross
-            compare([(1, result, sim_s)], work)
+            compare([(1, result, sim_s)], work, quick=True)
             return
         compare(simulate_seeds(work), work)
 

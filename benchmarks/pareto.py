@@ -467,7 +467,7 @@ def skips_pipeline(quick: bool) -> list[str]:
     lines = []
     spec = dataclasses.replace(
         survey_spec(seed=8, legs=2, objects=4 if quick else 6),
-        line_length_m=40.0 if quick else 60.0,
+        line_length_m=30.0 if quick else 60.0,
         line_spacing_m=20.0,
         object_area_m=(12.0, 12.0 if quick else 20.0),
         min_separation_m=6.0,
@@ -477,6 +477,8 @@ def skips_pipeline(quick: bool) -> list[str]:
         res = simulate_survey(spec, tmp_p / "legs")
         paths = [str(p) for p in res.paths]
         runs = {}
+        # quick: no mosaics nor review page (a few seconds a run, and not what is measured)
+        report = {"mosaic": False, "review": False} if quick else {}
         for name, cfg, cache in (
             ("no cache", PipelineConfig(cache=CacheConfig(enabled=False)), None),
             ("cache, first run", PipelineConfig(), tmp_p / "cache"),
@@ -491,6 +493,7 @@ def skips_pipeline(quick: bool) -> list[str]:
             ),
         ):
             out = tmp_p / name.replace(" ", "_").replace(",", "")
+            cfg = cfg.replace(report=report)
             t0 = time.perf_counter()
             summary = run_survey(paths, out, cfg, scheduler="synchronous", cache_dir=cache)
             wall = time.perf_counter() - t0
