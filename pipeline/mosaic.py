@@ -537,6 +537,15 @@ def _remove_stale(out_dir: Path, result: MosaicResult) -> None:
                 old.unlink()
 
 
+def _remove_all(out_dir: Path) -> None:
+    """Every mosaic of an earlier run (the survey's and the legs')."""
+    for old in [out_dir / MOSAIC_FILE, *(out_dir / MOSAIC_DIR).glob("*.tif")]:
+        with contextlib.suppress(OSError):
+            old.unlink()
+    with contextlib.suppress(OSError):
+        (out_dir / MOSAIC_DIR).rmdir()  # only if empty: other files are not ours
+
+
 # ----------------------------------------------------------------------------- run hooks
 
 
@@ -549,8 +558,9 @@ def write_survey_mosaics(
 ) -> dict[str, str]:
     """The mosaics of a run's completed legs, before :func:`pipeline.report.write_outputs`.
 
-    Does nothing (returns ``{}``) when ``config.report.mosaic`` is false or no leg
-    completed. Otherwise records the time in ``summary.stage_seconds["mosaic"]``
+    When ``config.report.mosaic`` is false, removes the mosaics an earlier run left in
+    ``out_dir`` (an output folder holds only this run's outputs) and returns ``{}``; so
+    it does when no leg completed. Otherwise records the time in ``summary.stage_seconds["mosaic"]``
     (and per leg in its ``seconds``) and a leg that could not be mosaicked as a
     warning of that leg; never raises for one leg.
 
@@ -570,6 +580,7 @@ def write_survey_mosaics(
         Output name -> SHA-256, for :func:`record_mosaics`.
     """
     if not config.report.mosaic:
+        _remove_all(Path(out_dir))
         return {}
     legs = [(leg["leg_id"], leg["path"]) for leg in summary.legs if leg["status"] == "ok"]
     crs = summary.crs

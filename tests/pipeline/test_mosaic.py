@@ -175,3 +175,19 @@ def test_a_rerun_reuses_the_leg_mosaics_that_are_up_to_date(tmp_path):
     config = PipelineConfig().replace(report={"mosaic_pixel_m": 0.4})
     summary = run_survey(paths, out, config, stages=fk.FAKE_LEG_STAGES)
     assert fk.CALLS["open"] == 2 and "leg mosaics reused" not in summary.skipped
+
+
+def test_mosaics_of_an_earlier_run_go_when_the_mosaic_is_switched_off(tmp_path):
+    """An output folder holds only its run's outputs: no stale mosaic under new targets."""
+    from tests.pipeline import _fake_stages as fk
+
+    paths = fk.survey(tmp_path, n_legs=2)
+    out = tmp_path / "out"
+    run_survey(paths, out, stages=fk.FAKE_LEG_STAGES)
+    assert (out / MOSAIC_FILE).is_file() and len(list((out / "mosaic").glob("*.tif"))) == 2
+    (out / "mosaic" / "notes.txt").write_text("the analyst's own file")
+    config = PipelineConfig().replace(report={"mosaic": False})
+    summary = run_survey(paths, out, config, stages=fk.FAKE_LEG_STAGES)
+    assert not any(n.startswith("mosaic") for n in summary.outputs)
+    assert not (out / MOSAIC_FILE).exists() and not list((out / "mosaic").glob("*.tif"))
+    assert (out / "mosaic" / "notes.txt").read_text() == "the analyst's own file"
