@@ -472,7 +472,8 @@ class ProgressDisplay:
     tracker : SurveyProgress
     console : rich.console.Console, optional
         Default: a console on standard output.
-    refresh_per_second : float, default 4
+    refresh_per_second : float, default 2
+        Redraws a second at most (a frame of 50 legs costs some 5 ms of CPU).
     delay_s : float, default 1
     poll : callable, optional
         Called before each redraw (to update the tracker from a cluster); an
@@ -484,7 +485,7 @@ class ProgressDisplay:
         tracker: SurveyProgress,
         *,
         console: Any = None,
-        refresh_per_second: float = 4.0,
+        refresh_per_second: float = 2.0,
         delay_s: float = 1.0,
         poll: Callable[[], None] | None = None,
     ) -> None:
@@ -577,7 +578,7 @@ def tracker_for(graph: Any, *, clock: Callable[[], float] = time.monotonic) -> S
 
 @contextlib.contextmanager
 def local_progress(
-    graph: Any, *, console: Any = None, delay_s: float = 1.0, refresh_per_second: float = 4.0
+    graph: Any, *, console: Any = None, delay_s: float = 1.0, refresh_per_second: float = 2.0
 ) -> Iterator[SurveyProgress]:
     """Progress of ``dask.compute(graph.survey)`` on a local scheduler, drawn meanwhile.
 
@@ -646,7 +647,7 @@ def cluster_progress(
     *,
     console: Any = None,
     delay_s: float = 1.0,
-    refresh_per_second: float = 4.0,
+    refresh_per_second: float = 2.0,
     interval_s: float = 0.5,
 ) -> Iterator[tuple[SurveyProgress, _ClusterPoll]]:
     """Progress of the legs' ``futures`` on ``client``'s cluster, drawn meanwhile.
