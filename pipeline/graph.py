@@ -1569,11 +1569,21 @@ def _run_survey(
     # the imagery mosaics ([report] mosaic) first, so that summary.json has their time
     from pipeline.mosaic import record_mosaics, write_survey_mosaics
 
+    if progress:  # the display ended with the legs; say what the wait is now
+        print(f"writing the outputs into {out_dir} (mosaics, tables, GIS layers, review page)")
     mosaics = write_survey_mosaics(out_dir, summary, config, stages=stage_functions(stages))
     # summary.json covers the run up to writing the outputs; the returned summary adds the writing
     summary.wall_seconds = time.perf_counter() - wall
     start = time.perf_counter()
-    write_outputs(out_dir, outcome.targets, outcome.contacts, summary, dpi=config.report.dpi)
+    write_outputs(
+        out_dir,
+        outcome.targets,
+        outcome.contacts,
+        summary,
+        dpi=config.report.dpi,
+        review=config.report.review,
+        review_max_targets=config.report.review_max_targets,
+    )
     record_mosaics(out_dir, summary, mosaics)
     summary.stage_seconds["report"] = time.perf_counter() - start
     summary.wall_seconds = time.perf_counter() - wall

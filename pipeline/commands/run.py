@@ -29,6 +29,8 @@ import socket
 import struct
 import sys
 import warnings
+from collections import Counter
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
@@ -477,8 +479,25 @@ def execute(
     print(summary.format())
     if review_line is not None:
         print(review_line)
-    print(f"outputs in {out}: " + ", ".join(sorted(summary.outputs)) + ", summary.json")
+    print(f"outputs in {out}: {outputs_line(summary.outputs)}")
     return summary
+
+
+def outputs_line(outputs: Iterable[str]) -> str:
+    """The run's output files, a folder of many files (``snippets/``) as its count."""
+    files, folders = [], Counter()
+    for name in sorted(outputs):
+        folder, _, rest = name.partition("/")
+        if rest and folder in _COUNTED_FOLDERS:
+            folders[folder] += 1
+        else:
+            files.append(name)
+    counted = [f"{folder}/ ({n} files)" for folder, n in sorted(folders.items())]
+    return ", ".join([*files, *counted, "summary.json"])
+
+
+#: Output folders listed by their number of files (one picture per view).
+_COUNTED_FOLDERS = frozenset({"snippets"})
 
 
 def run(args: argparse.Namespace) -> int:

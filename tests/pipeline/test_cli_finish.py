@@ -165,3 +165,13 @@ def test_score_warns_once_when_the_truth_is_elsewhere(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("do not overlap") == 1
     assert err.startswith("mlo score: warning: the targets and the truth do not overlap")
+
+
+def test_the_outputs_line_counts_the_snippets():
+    from pipeline.commands.run import outputs_line
+
+    names = ["targets.csv", "snippets/T0002_a.png", "mosaic/leg_00.tif", "snippets/T0001_b.png"]
+    assert outputs_line(names) == (
+        "mosaic/leg_00.tif, targets.csv, snippets/ (2 files), summary.json"
+    )
+    assert outputs_line([]) == "summary.json"
