@@ -101,3 +101,32 @@ def test_contacts_nc_is_cf_with_units(scotsman_run):
         assert ds["lon"].attrs["units"] == "degrees_east"
         assert ds["time"].attrs["units"].startswith("seconds since 1970-01-01")
         assert ds.sizes["contact"] == len(pd.read_csv(out / "contacts.csv"))
+
+
+def test_the_review_page_has_a_section_and_a_picture_per_target(scotsman_run):
+    from html.parser import HTMLParser
+
+    out, _ = scotsman_run
+    table = pd.read_csv(out / "targets.csv", dtype={"target_id": str})
+
+    class Page(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.sections: list[str] = []
+            self.images = 0
+
+        def handle_starttag(self, tag, attrs):
+            attrs = dict(attrs)
+            if tag == "section" and attrs.get("id"):
+                self.sections.append(attrs["id"])
+            if tag == "img":
+                assert (attrs.get("src") or "").startswith("data:image/png;base64,")
+                self.images += 1
+
+    page = Page()
+    page.feed((out / "review.html").read_text(encoding="utf-8"))
+    assert len(page.sections) == len(table)
+    assert page.images >= table["n_views"].sum()
+    assert len(list((out / "snippets").glob("*.png"))) == table["n_views"].sum()
+    # every target says in words why it was decided as it was
+    assert table["reasons"].fillna("").str.len().gt(0).all()
