@@ -17,8 +17,12 @@
 3. a sweep of the clutter threshold (like the paper's Figure 7), printed and
    plotted to ``$MLO_BENCH_OUT/classify_threshold_sweep.png`` (default: the system
    temporary folder);
-4. the median time to classify one contact (all classes, default search, one
-   core), side by side with a straightforward reference over the same search:
+4. the median and 90th-percentile time to classify one contact (all classes,
+   default search, one core) against the previous implementation (numpy shadows
+   and a k-d tree per candidate, :func:`previous_implementation`), timed
+   interleaved per contact in the same run, with the number of contacts whose
+   decision, masses, fitted parameters and distances agree; then side by side
+   with a straightforward reference over the same search:
    per-pixel ray casting in a Python loop and
    :func:`scipy.spatial.distance.directed_hausdorff` on
    :func:`skimage.segmentation.find_boundaries` perimeters, no early abandonment,
@@ -39,21 +43,24 @@ default and with the flat-cap table.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist, directed_hausdorff
 from skimage.segmentation import find_boundaries
 
 from mlo import classify as mc
 from mlo.contact import CLASSES, Contact
 from mlo.evidence import decide, mass_from_memberships
-from mlo.match import MatchResult
+from mlo.match import MatchResult, ShadowMatcher, perimeter
 from mlo.sim import simulate_view
 from mlo.sim.scene import random_object
 
@@ -284,6 +291,7 @@ class _ReferenceProblem(mc._Problem):
     def __init__(self, *args: Any, **kw: Any):
         super().__init__(*args, **kw)
         self.matcher = _ReferenceMatcher(self.real, self.pa, self.pc)
+        self.compiled = False  # the numpy path, through _simulate below
 
     def _simulate(self, cls: str, p: np.ndarray, move_c: np.ndarray):
         n_pr, n_pc = self.dy.size, self.dx.size
@@ -294,6 +302,167 @@ class _ReferenceProblem(mc._Problem):
             heights = mc._heights(dy, dx, cls, p[k : k + 1])[:, 0, :].T  # (rows, cols)
             out[:, k, :] = _ray_cast_loop(heights, self.ground, self.altitude).T
         return out, 0, n_pr
+
+
+# ---------------------------------------------------------------------------
+# The previous implementation (before issue #21 item 2), kept for side-by-side timing:
+# numpy shadows of every batch (mlo.classify._Problem._shadows_numpy), the matcher's
+# visit in Python with a k-d tree per candidate, the tie key of every new best.
+
+
+def _previous_match(
+    matcher: ShadowMatcher,
+    synthetic_masks: np.ndarray,
+    *,
+    best_m: float = np.inf,
+    early_abandon: bool = True,
+    tolerance_m: float = 1e-9,
+) -> MatchResult:
+    """:meth:`mlo.match.ShadowMatcher.match` as it was (the visit in Python)."""
+    masks = np.asarray(synthetic_masks, dtype=bool)
+    n = masks.shape[0]
+    dist = np.full(n, np.inf)
+    abandoned = np.zeros(n, dtype=bool)
+    if matcher.empty or n == 0:
+        return MatchResult(dist, np.full(n, np.inf), abandoned, float(best_m))
+    kk, rr, cc = np.nonzero(perimeter(masks))
+    pts = np.column_stack([rr * matcher.sampling[0], cc * matcher.sampling[1]])
+    starts = np.searchsorted(kk, np.arange(n + 1))
+    lower = np.full(n, np.inf)
+    filled = starts[1:] > starts[:-1]
+    if kk.size:
+        per_pixel = matcher.distance_map_m[rr, cc]
+        lower[filled] = np.maximum.reduceat(per_pixel, starts[:-1][filled])
+    best = float(best_m)
+    completed = 0
+    order = np.argsort(lower, kind="stable")
+    for pos, k in enumerate(order):
+        if not np.isfinite(lower[k]):
+            break
+        if early_abandon and lower[k] > best + tolerance_m:
+            rest = order[pos:]
+            abandoned[rest] = np.isfinite(lower[rest])
+            break
+        synth_pts = pts[starts[k] : starts[k + 1]]
+        bound = best + tolerance_m if early_abandon and np.isfinite(best) else np.inf
+        if np.isfinite(bound):
+            diff = matcher.key_points_m[:, None, :] - synth_pts[None, :, :]
+            key_d = np.sqrt((diff * diff).sum(axis=2).min(axis=1).max())
+            if key_d > bound:
+                abandoned[k] = True
+                continue
+        d, _ = cKDTree(synth_pts).query(matcher.points_m, distance_upper_bound=bound)
+        completed += 1
+        if not np.all(np.isfinite(d)):
+            abandoned[k] = True
+            continue
+        dist[k] = max(lower[k], float(d.max()))
+        best = min(best, dist[k])
+    return MatchResult(dist, lower, abandoned, best, completed)
+
+
+class _PreviousProblem(mc._Problem):
+    """The prepared problem with the previous (numpy) shadows and matcher visit."""
+
+    def __init__(self, *args: Any, **kw: Any):
+        super().__init__(*args, **kw)
+        self.compiled = False
+
+    def distances(
+        self,
+        shape: Any,
+        p: np.ndarray,
+        *,
+        best_m: float = np.inf,
+        early_abandon: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
+        shape = mc._model(shape)
+        dist = np.full(len(p), np.inf)
+        shifts = np.zeros((len(p), 2))
+        valid = p[:, shape.burial_column] < shape.full_height(p) - 1e-6
+        idx = np.nonzero(valid)[0]
+        idx = idx[np.argsort(shape.size(p[idx]), kind="stable")]
+        best, n_abandoned = best_m, 0
+        for start in range(0, idx.size, mc._BATCH):
+            sel = idx[start : start + mc._BATCH]
+            masks, shifts[sel] = self._shadows_numpy(shape, p[sel])
+            res = _previous_match(self.matcher, masks, best_m=best, early_abandon=early_abandon)
+            n_abandoned += int(res.abandoned.sum())
+            dist[sel] = res.distance_m
+            best = min(best, res.best_m)
+        return dist, shifts, idx, n_abandoned, best
+
+
+class _PreviousSearch(mc._Search):
+    """The search with the tie key of every new best computed at once (as before)."""
+
+    def _offer(self, h: float, p: np.ndarray, shift: np.ndarray) -> None:
+        if h < self.best_h - mc._TIE_M:
+            self.best_h, self.best_p, self.best_key = h, p.copy(), self._tie_key(p)
+            self.best_shift = shift
+        elif h <= self.best_h + mc._TIE_M:
+            key = self._tie_key(p)
+            if key > self.best_key:
+                self.best_h, self.best_p, self.best_key = h, p.copy(), key
+                self.best_shift = shift
+
+
+@contextlib.contextmanager
+def previous_implementation() -> Iterator[None]:
+    """Within the block, :func:`mlo.classify.classify_contact` runs the previous implementation.
+
+    Swaps the classifier's private problem and search classes (restored on exit);
+    for this benchmark and the equivalence tests only.
+    """
+    saved = mc._Problem, mc._Search
+    mc._Problem, mc._Search = _PreviousProblem, _PreviousSearch
+    try:
+        yield
+    finally:
+        mc._Problem, mc._Search = saved
+
+
+def _same_result(a: Contact, b: Contact) -> tuple[bool, bool, float]:
+    """Whether two classifications agree: (decision, fits and records, max |mass diff|)."""
+    fits = all(
+        (fa.hausdorff_m, fa.params, fa.factors, fa.n_evaluated, fa.skip_code)
+        == (fb.hausdorff_m, fb.params, fb.factors, fb.n_evaluated, fb.skip_code)
+        for fa, fb in ((a.fits[k], b.fits[k]) for k in a.fits)
+    )
+    ra, rb = a.info["classify"], b.info["classify"]
+    keys = ("n_abandoned", "center_rc", "mean_distance_m", "best_hausdorff_m")
+    fits = fits and all(ra[k] == rb[k] for k in keys)
+    return decide(a.mass) == decide(b.mass), fits, float(np.abs(a.mass - b.mass).max())
+
+
+def _speed_against_previous(contacts: list[Contact]) -> None:
+    """Median and p90 CPU time per contact, new and previous, interleaved per contact."""
+    new_t, old_t, n_dec, n_fit, worst = [], [], 0, 0, 0.0
+    for i, c in enumerate(contacts):
+        # Alternate which goes first, so neither always finds the caches warm.
+        for which in (0, 1) if i % 2 else (1, 0):
+            t = time.process_time()
+            if which:
+                new = mc.classify_contact(c)
+                new_t.append(time.process_time() - t)
+            else:
+                with previous_implementation():
+                    old = mc.classify_contact(c)
+                old_t.append(time.process_time() - t)
+        same_dec, same_fit, diff = _same_result(new, old)
+        n_dec, n_fit, worst = n_dec + same_dec, n_fit + same_fit, max(worst, diff)
+    med_new, med_old = np.median(new_t), np.median(old_t)
+    print("\nSpeed against the previous implementation (CPU time, one core, interleaved)")
+    print(
+        f"  per contact, {len(contacts)} contacts: this version median {1e3 * med_new:.1f} ms, "
+        f"p90 {1e3 * np.percentile(new_t, 90):.1f} ms; previous median {1e3 * med_old:.1f} ms, "
+        f"p90 {1e3 * np.percentile(old_t, 90):.1f} ms; speed-up {med_old / med_new:.1f}x "
+        "(median)"
+    )
+    print(
+        f"  same decision {n_dec}/{len(contacts)}, same fits, distances, parameters and "
+        f"records {n_fit}/{len(contacts)}, largest mass difference {worst:.1e}"
+    )
 
 
 def _reference_fit(contact: Contact) -> tuple[float, dict[str, float]]:
@@ -364,7 +533,8 @@ def main(quick: bool = False) -> None:
         _confusion(ext_truth, _decisions(ext_done, 0.18), "Confusion, extracted masks, 0.18")
         _print_options(ext_contacts, ext_truth)
 
-    # Speed: ours vs the naive reference over the same search, one core.
+    # Speed: this version against the previous one, then the naive reference.
+    _speed_against_previous(contacts)
     n_ref = 1 if quick else 5
     ref_idx = np.linspace(0, len(contacts) - 1, n_ref).round().astype(int)
     ref_t, fast_t, worst = [], [], 0.0

@@ -44,6 +44,12 @@ the swath's far end is cut there in the image, and the synthetic shadows are cut
 at the same place (``contact.info["classify"]["shadow_censored"]`` records when
 the real shadow reaches it; its length is then a lower bound; calibration effect:
 docs/calibration.md).
+For the built-in shapes the simulation, registration, perimeter and lower bound of
+each candidate are one loop compiled by numba (``_batch_source``), over the
+candidate's own footprint and the cells its shadow covers, with the numpy path's
+arithmetic in the same precision: the same shadows bit for bit, without the
+whole-window arrays of the numpy path (other shape models take that path; timing
+side by side: ``python -m benchmarks classify``).
 The modified (mean) Hausdorff distance of each class's best fit is recorded in
 ``contact.info["classify"]["mean_distance_m"]`` for review; it is not used.
 
@@ -77,6 +83,8 @@ the mass function takes the ``omega_final`` of each model's ``evidence`` class
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import time
 import types
 from collections.abc import Iterable, Mapping
@@ -476,6 +484,29 @@ class _Problem:
         rows = np.nonzero(real.any(axis=1))[0]
         self.target_row = 0.5 * (rows[0] + rows[-1]) + self.pad
         self.target_col = float(np.median(np.argmax(real[rows], axis=1))) + self.pad_c0
+        # The compiled path (_batch_source) needs the tangent form of the elevation
+        # everywhere (no nadir in the grid) and a flat seabed whose elevation grows
+        # strictly with range (a flat cell beyond the object is lit once one is).
+        ground64 = self.ground.astype(np.float64)
+        near = ground64 > 0  # (nadir cells, if any, disable the compiled path below)
+        self.flat = np.where(near, -np.float64(self.altitude) / np.where(near, ground64, 1.0), 0.0)
+        self.compiled = bool(
+            ground64[0] > 0 and np.all(np.diff(self.flat) > 0) and not self.matcher.empty
+        )
+        # The compiled kernel's arguments that do not change within the contact.
+        self._kernel_args = (
+            self.dy,
+            self.dx,
+            ground64,
+            self.flat,
+            float(self.altitude),
+            (float(self.pa), float(self.pc)),
+            (round(self.center_rc[0]), round(self.center_rc[1])),
+            (self.pad, self.pad_c0),
+            (float(self.target_row), float(self.target_col)),
+            _MOVE_PX,
+            self.matcher.distance_map_m,
+        )
 
     def _simulate(
         self, shape: ShapeModel, p: np.ndarray, move_c: np.ndarray
@@ -553,6 +584,21 @@ class _Problem:
                 out[k, s0 + r_off : s1 + r_off, t0 + c_off : t1 + c_off] = sh[t0:t1, i, s0:s1].T
 
     def shadows(self, shape: ShapeModel | str, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Registered synthetic shadows on the crop (n, rows, cols), and the object shifts (n, 2).
+
+        See :meth:`_shadows_numpy`; a built-in shape takes the compiled path
+        (:meth:`_compiled_batch`), which gives the same shadows bit for bit.
+        """
+        shape = _model(shape)
+        code = _CELL_CODES.get(shape.kernel) if self.compiled else None
+        if code is None:
+            return self._shadows_numpy(shape, p)
+        *_, shifts, masks = self._compiled_batch(code, shape, p, masks=True)
+        return masks, shifts
+
+    def _shadows_numpy(
+        self, shape: ShapeModel | str, p: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Registered synthetic shadows on the crop, and the (row, col) object shifts.
 
         Pass 1 simulates every candidate at the nominal centre and measures the
@@ -583,6 +629,35 @@ class _Problem:
             shift_r[big] = dr2
             shift_c[big] = move[big] + dc2
         return out, np.stack([shift_r, shift_c], axis=1)
+
+    def _compiled_batch(
+        self, code: int, shape: ShapeModel, p: np.ndarray, *, masks: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_shadows_numpy` and the matcher's perimeters and lower bounds, compiled.
+
+        The same shadows, bit for bit, as :meth:`_shadows_numpy` followed by
+        :func:`mlo.match.perimeter` and the distance-map lower bound of
+        :meth:`mlo.match.ShadowMatcher.match` (see :func:`_batch_source`), for a
+        built-in shape (``code``, :data:`_CELL_CODES`). Returns the lower bounds
+        (n,), the perimeter offsets (n + 1,), the perimeter points (m, 2) in metres
+        (row-major per candidate), the registration shifts (n, 2) and, with
+        ``masks``, the shadows (n, rows, cols) (else an empty array).
+        """
+        ext_r, ext_c = shape.extent(p)
+        cols = np.zeros((len(p), 4), dtype=np.float32)
+        cols[:, : p.shape[1]] = p
+        # As cylinder_heights on the float32 column of _heights (elementwise, same bits).
+        theta = np.deg2rad(p[:, 2].astype(np.float32)) if code == 0 else np.zeros(0, np.float32)
+        return _batch_kernel()(
+            code,
+            cols,
+            np.cos(theta),
+            np.sin(theta),
+            (np.ceil(ext_r / self.pa) + 1).astype(np.int64),
+            (np.ceil(ext_c / self.pc) + 1).astype(np.int64),
+            masks,
+            *self._kernel_args,
+        )
 
     def distances(
         self,
@@ -621,14 +696,261 @@ class _Problem:
         # Batches of similar size share a tight simulation window.
         idx = idx[np.argsort(shape.size(p[idx]), kind="stable")]
         best, n_abandoned = best_m, 0
+        code = _CELL_CODES.get(shape.kernel) if self.compiled else None
         for start in range(0, idx.size, _BATCH):
             sel = idx[start : start + _BATCH]
-            masks, shifts[sel] = self.shadows(shape, p[sel])
-            res = self.matcher.match(masks, best_m=best, early_abandon=early_abandon)
+            if code is None:
+                masks, shifts[sel] = self._shadows_numpy(shape, p[sel])
+                res = self.matcher.match(masks, best_m=best, early_abandon=early_abandon)
+            else:
+                lower, starts, points, shifts[sel], _ = self._compiled_batch(code, shape, p[sel])
+                res = self.matcher.match_points(
+                    lower, starts, points, best_m=best, early_abandon=early_abandon
+                )
             n_abandoned += int(res.abandoned.sum())
             dist[sel] = res.distance_m
             best = min(best, res.best_m)
         return dist, shifts, idx, n_abandoned, best
+
+
+#: The built-in shapes' height kernels (by identity) -> their per-cell formula in
+#: :func:`_batch_source`. A model with another kernel takes the numpy path.
+_CELL_CODES: Mapping[Any, int] = types.MappingProxyType(
+    {SHAPES["cylinder"].kernel: 0, SHAPES["sphere"].kernel: 1, SHAPES["cone"].kernel: 2}
+)
+
+
+def _batch_source(
+    code,
+    cols,
+    cos_t,
+    sin_t,
+    half_r,
+    half_c,
+    want_masks,
+    dy,
+    dx,
+    ground,
+    flat,
+    altitude,
+    sampling,
+    center,
+    pads,
+    target,
+    move_px,
+    distance_map,
+):  # pragma: no cover - runs compiled (numba)
+    """Registered shadows, perimeters and lower bounds of a batch (see :func:`_batch_kernel`).
+
+    Per candidate ``k`` (row ``cols[k]``, float32, of a shape's columns): its height
+    map over its own footprint (``half_r``, ``half_c``: half-extents in pixels plus
+    one, as :meth:`_Problem._simulate`'s window), the line of sight along each ping
+    line (the running maximum of ``(h - altitude) / ground``; beyond the footprint
+    the seabed is flat, its elevation ``flat`` grows strictly, so the shadow there
+    is the run of cells below the running maximum), the registration of
+    :meth:`_Problem._register` (rows: centre of the row extent; columns: lower
+    median of the near edges), the second simulation at the shifted range when the
+    column shift exceeds ``move_px``, the paste into the crop, its perimeter (4-
+    neighbours, the border outside) and the distance map's maximum over it.
+
+    Every float operation is the numpy path's, in the same precision (float32
+    offsets and parameters, float64 heights and angles), so the shadows are the
+    same bit for bit. Returns ``(lower, starts, points, shifts, masks)`` (``masks``
+    (n, rows, cols) with ``want_masks``, else empty).
+    """
+    n = cols.shape[0]
+    n_pr, n_pc = dy.size, dx.size
+    n_r, n_c = distance_map.shape
+    pa, pc = sampling
+    cr, cc = center
+    pad, pad_c0 = pads
+    target_row, target_col = target
+    half = np.float32(0.5)
+    # Scratch: footprint shadow cells (padded grid), per padded row the first shadow
+    # column and the end of the flat-seabed run, per crop row the pasted columns.
+    sh = np.zeros((n_pr, n_pc), np.bool_)
+    first = np.zeros(n_pr, np.int64)
+    run_end = np.zeros(n_pr, np.int64)
+    firsts = np.zeros(n_pr, np.float64)
+    crop = np.zeros((n_r, n_c), np.bool_)
+    crop_lo = np.full(n_r, n_c, np.int64)  # empty: lo > hi
+    crop_hi = np.full(n_r, -1, np.int64)
+    crop_end = np.zeros(n_r, np.int64)  # end of each crop row's run (0: none)
+    lower = np.full(n, np.inf)
+    shifts = np.zeros((n, 2))
+    starts = np.zeros(n + 1, np.int64)
+    points = np.empty((4096, 2))
+    masks = np.zeros((n if want_masks else 0, n_r, n_c), np.bool_)
+    m = 0
+    for k in range(n):
+        c0, c1, c2, c3 = cols[k, 0], cols[k, 1], cols[k, 2], cols[k, 3]
+        r64 = np.float64(c0)
+        ct = st = l_half = np.float32(0.0)
+        rt = height = 0.0
+        if code == 0:
+            ct, st = cos_t[k], sin_t[k]
+            l_half = half * c1
+        elif code == 2:
+            rt = np.float64(c0 * c2)
+            height = np.float64(c0 * c3)
+        move = 0
+        dr = 0
+        dc = 0
+        r_lo = r_hi = c_lo = c_hi = 0
+        for attempt in range(2):
+            r_lo = max(cr - half_r[k], 0)
+            r_hi = min(cr + half_r[k] + 1, n_pr)
+            c_lo = max(cc + move - half_c[k], 0)
+            c_hi = max(min(cc + move + half_c[k] + 1, n_pc), c_lo)
+            shift_x = np.float32(move * pc)
+            top = -1
+            bottom = -1
+            count = 0
+            for i in range(r_lo, r_hi):
+                dyi = dy[i]
+                running = flat[c_lo - 1] if c_lo > 0 else -math.inf
+                f = -1
+                for j in range(c_lo, c_hi):
+                    dxj = dx[j] - shift_x
+                    h = 0.0
+                    if code == 0:  # cylinder_heights
+                        along = dyi * ct + dxj * st
+                        off = dxj * ct - dyi * st
+                        under = r64 * r64 - np.float64(off * off)
+                        if under >= 0 and abs(along) <= l_half:
+                            h = max((r64 - np.float64(c3)) + math.sqrt(max(under, 0.0)), 0.0)
+                    elif code == 1:  # sphere_heights
+                        under = r64 * r64 - np.float64(dyi * dyi + dxj * dxj)
+                        if under >= 0:
+                            h = max((r64 - np.float64(c1)) + math.sqrt(max(under, 0.0)), 0.0)
+                    else:  # cone_heights (rho in float32: the sqrt of a float32 sum)
+                        rho = np.float32(math.sqrt(np.float64(dyi * dyi + dxj * dxj)))
+                        frac = min(max((r64 - np.float64(rho)) / (r64 - rt), 0.0), 1.0)
+                        h = max(height * frac - np.float64(c1), 0.0)
+                    # (0 - altitude) / ground is flat[j] exactly: no division off the object.
+                    angle = flat[j] if h == 0.0 else (h - altitude) / ground[j]
+                    if angle < running:
+                        sh[i, j] = True
+                        if f < 0:
+                            f = j
+                    elif angle > running:
+                        running = angle
+                end = c_hi
+                while end < n_pc and flat[end] < running:
+                    end += 1
+                run_end[i] = end
+                if f < 0 and end > c_hi:
+                    f = c_hi
+                first[i] = f
+                if f >= 0:
+                    firsts[count] = f
+                    count += 1
+                    if top < 0:
+                        top = i
+                    bottom = i
+            if count:
+                near = np.sort(firsts[:count])[(count - 1) // 2]
+                dr = int(np.rint(target_row - 0.5 * (top + bottom)))
+                dc = int(np.rint(target_col - near))
+            else:
+                dr = 0
+                dc = 0
+            if attempt == 0 and abs(dc) <= move_px:
+                dr = min(max(dr, -pad), pad)
+                shifts[k, 0] = dr
+                shifts[k, 1] = dc
+                break
+            if attempt == 1:
+                dr = min(max(dr, -pad), pad)
+                dc = min(max(dc, -pad_c0), pad)
+                shifts[k, 0] = dr
+                shifts[k, 1] = move + dc
+                break
+            for i in range(r_lo, r_hi):  # simulate again at the shifted range
+                for j in range(c_lo, c_hi):
+                    sh[i, j] = False
+            move = dc
+        # Paste into the crop: padded cell (i, j) -> (i - pad + dr, j - pad_c0 + dc).
+        b_r0, b_r1 = n_r, -1
+        c_off = dc - pad_c0
+        run0 = min(max(c_hi + c_off, 0), n_c)  # the flat-seabed runs start here (crop)
+        for i in range(r_lo, r_hi):
+            ri = i - pad + dr
+            if first[i] >= 0 and 0 <= ri < n_r:
+                lo, hi = n_c, -1
+                for j in range(max(first[i], c_lo), c_hi):
+                    cj = j + c_off
+                    if sh[i, j] and 0 <= cj < n_c:
+                        crop[ri, cj] = True
+                        lo, hi = min(lo, cj), max(hi, cj)
+                end = min(max(run_end[i] + c_off, run0), n_c)
+                for cj in range(run0, end):
+                    crop[ri, cj] = True
+                if end > run0:
+                    lo, hi = min(lo, run0), end - 1
+                crop_lo[ri], crop_hi[ri], crop_end[ri] = lo, hi, end
+                b_r0, b_r1 = min(b_r0, ri), max(b_r1, ri)
+            for j in range(c_lo, c_hi):
+                sh[i, j] = False
+        # Perimeter (mlo.match.perimeter) and h(V, Y), the distance map's maximum on it,
+        # row by row over the pasted columns, in row-major order. Inside a row's run,
+        # a cell whose neighbours above and below are in their rows' runs (which
+        # start at the same column) is interior: those cells are skipped unvisited.
+        low = -math.inf
+        for r in range(b_r0, b_r1 + 1):
+            inner = run0 + 1  # cells [inner, stop) are interior
+            stop = inner
+            if 0 < r < n_r - 1:
+                stop = min(crop_end[r - 1], crop_end[r + 1], crop_end[r] - 1)
+            c = crop_lo[r]
+            while c <= crop_hi[r]:
+                if inner <= c < stop:
+                    c = stop
+                    continue
+                if crop[r, c] and (
+                    r == 0
+                    or c == 0
+                    or r == n_r - 1
+                    or c == n_c - 1
+                    or not crop[r - 1, c]
+                    or not crop[r + 1, c]
+                    or not crop[r, c - 1]
+                    or not crop[r, c + 1]
+                ):
+                    if m == points.shape[0]:
+                        grown = np.empty((2 * m, 2))
+                        grown[:m] = points
+                        points = grown
+                    points[m, 0] = r * pa
+                    points[m, 1] = c * pc
+                    m += 1
+                    low = max(low, distance_map[r, c])
+                c += 1
+        for r in range(b_r0, b_r1 + 1):
+            for c in range(crop_lo[r], crop_hi[r] + 1):
+                if want_masks:
+                    masks[k, r, c] = crop[r, c]
+                crop[r, c] = False
+            crop_lo[r], crop_hi[r], crop_end[r] = n_c, -1, 0
+        if b_r1 >= 0:
+            lower[k] = low
+        starts[k + 1] = m
+    return lower, starts, points[:m], shifts, masks
+
+
+@functools.cache
+def _batch_kernel() -> Any:
+    """:func:`_batch_source` compiled by numba, on first use (importing numba takes ~1 s).
+
+    numba because a candidate's shadow is a loop over its own footprint and the
+    cells its shadow covers (a few hundred), where the numpy path builds whole
+    windows for the batch and spends most of its time in dozens of small calls per
+    step (heights, running maximum, registration, paste, perimeter): ~250 us per
+    candidate against ~10 us. ``cache=True`` keeps the machine code beside the module.
+    """
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(_batch_source)
 
 
 # ---------------------------------------------------------------------------
@@ -666,7 +988,7 @@ class _Search:
         self.n_abandoned = 0
         self.best_h = np.inf
         self.best_p: np.ndarray | None = None
-        self.best_key = (-np.inf, -np.inf)
+        self.best_key: tuple[float, float] | None = (-np.inf, -np.inf)
         self.best_shift = np.zeros(2)
         self.dimensions = {self.cls: _row(dimensions, self.cls, shapes, "dimensions")}
         self.shapes = {self.cls: self.shape}
@@ -696,10 +1018,14 @@ class _Search:
 
     def _offer(self, h: float, p: np.ndarray, shift: np.ndarray) -> None:
         if h < self.best_h - _TIE_M:
-            self.best_h, self.best_p, self.best_key = h, p.copy(), self._tie_key(p)
+            # The best's tie key is computed when a tie first needs it (most bests
+            # are never tied): the same keys, compared in the same order.
+            self.best_h, self.best_p, self.best_key = h, p.copy(), None
             self.best_shift = shift
         elif h <= self.best_h + _TIE_M:
             key = self._tie_key(p)
+            if self.best_key is None:
+                self.best_key = self._tie_key(self.best_p)
             if key > self.best_key:
                 self.best_h, self.best_p, self.best_key = h, p.copy(), key
                 self.best_shift = shift

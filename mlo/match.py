@@ -19,8 +19,8 @@ whole batch of masks is handled in one vectorised call.
 
 Speed
 -----
-:class:`ShadowMatcher` holds the real shadow: its perimeter points, a k-d tree of
-them and the Euclidean distance transform of its perimeter
+:class:`ShadowMatcher` holds the real shadow: its perimeter points and the
+Euclidean distance transform of its perimeter
 (:func:`scipy.ndimage.distance_transform_edt` with ``sampling=(pixel_along_m,
 pixel_across_m)``). For a batch of candidates, ``h(V, Y)`` is then a lookup of the
 distance map at every synthetic perimeter pixel: O(points), vectorised over the
@@ -29,14 +29,27 @@ increasing order of it and the visit stops as soon as it exceeds the best ``H``
 so far (*early abandonment*: every remaining candidate is worse). For the
 survivors a second bound, the distance from the real perimeter's 8 extreme points
 (in the directions of the axes and diagonals) to the synthetic perimeter, abandons
-most of the rest for 8 x ``|V|`` distances; ``h(Y, V)`` then comes from a k-d
-tree of the synthetic perimeter queried with ``distance_upper_bound`` = best so
-far (a real point with no synthetic point that near also abandons the candidate).
+most of the rest for 8 x ``|V|`` distances; ``h(Y, V)`` is then computed with the
+best so far as an upper bound (a real point with no synthetic point that near
+abandons the candidate).
+
+The visit (order, bounds, ``h(Y, V)``) is one loop compiled by numba
+(:func:`_visit_source`): per candidate it is a few hundred point pairs, where a k-d
+tree of the synthetic perimeter (as before) and the numpy calls around it cost ten
+times the arithmetic. ``h(Y, V)`` is the exact maximum over real points of the
+minimum over synthetic points of the squared distance (the k-d tree's sums, so the
+same distances), with the early break of Taha and Hanbury (2015): a real point stops
+as soon as a synthetic point is nearer than the running maximum. Callers that have
+the perimeters already (the classifier's compiled shadows) use
+:meth:`ShadowMatcher.match_points`.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt
@@ -273,10 +286,8 @@ class ShadowMatcher:
             )
             raise ValueError(msg)
         n = masks.shape[0]
-        dist = np.full(n, np.inf)
-        abandoned = np.zeros(n, dtype=bool)
         if self.empty or n == 0:
-            return MatchResult(dist, np.full(n, np.inf), abandoned, float(best_m))
+            return _nothing(n, best_m)
         kk, rr, cc = np.nonzero(perimeter(masks))  # every candidate's perimeter, grouped by k
         pts = np.column_stack([rr * self.sampling[0], cc * self.sampling[1]])
         starts = np.searchsorted(kk, np.arange(n + 1))
@@ -286,30 +297,134 @@ class ShadowMatcher:
         if kk.size:
             per_pixel = self.distance_map_m[rr, cc]
             lower[filled] = np.maximum.reduceat(per_pixel, starts[:-1][filled])
-        best = float(best_m)
-        completed = 0
-        order = np.argsort(lower, kind="stable")
-        for pos, k in enumerate(order):
-            if not np.isfinite(lower[k]):
-                break
-            if early_abandon and lower[k] > best + tolerance_m:
-                # Sorted by the lower bound: every remaining candidate is worse too.
-                rest = order[pos:]
-                abandoned[rest] = np.isfinite(lower[rest])
-                break
-            synth_pts = pts[starts[k] : starts[k + 1]]
-            bound = best + tolerance_m if early_abandon and np.isfinite(best) else np.inf
-            if np.isfinite(bound):
-                diff = self.key_points_m[:, None, :] - synth_pts[None, :, :]
-                key_d = np.sqrt((diff * diff).sum(axis=2).min(axis=1).max())
-                if key_d > bound:
-                    abandoned[k] = True
-                    continue
-            d, _ = cKDTree(synth_pts).query(self.points_m, distance_upper_bound=bound)
-            completed += 1
-            if not np.all(np.isfinite(d)):
+        return self.match_points(
+            lower, starts, pts, best_m=best_m, early_abandon=early_abandon, tolerance_m=tolerance_m
+        )
+
+    def match_points(
+        self,
+        lower_m: np.ndarray,
+        starts: np.ndarray,
+        points_m: np.ndarray,
+        *,
+        best_m: float = np.inf,
+        early_abandon: bool = True,
+        tolerance_m: float = 1e-9,
+    ) -> MatchResult:
+        """:meth:`match` of candidates whose perimeters and lower bounds are already known.
+
+        Parameters
+        ----------
+        lower_m : ndarray, shape (n,)
+            ``h(V, Y)`` of each candidate (the distance map's maximum over its
+            perimeter), inf for an empty synthetic shadow.
+        starts : ndarray of int, shape (n + 1,)
+            Candidate ``k``'s perimeter points are ``points_m[starts[k]:starts[k + 1]]``.
+        points_m : ndarray, shape (m, 2)
+            Synthetic perimeter points, metres (pixel index times the sampling).
+        best_m, early_abandon, tolerance_m
+            As :meth:`match`.
+
+        Returns
+        -------
+        MatchResult
+        """
+        n = len(lower_m)
+        if self.empty or n == 0:
+            return _nothing(n, best_m)
+        lower = np.ascontiguousarray(lower_m, dtype=np.float64)
+        dist, abandoned, best, completed = _visit_kernel()(
+            lower,
+            np.ascontiguousarray(starts, dtype=np.int64),
+            np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 2),
+            self.points_m,
+            self.key_points_m,
+            float(best_m),
+            bool(early_abandon),
+            float(tolerance_m),
+        )
+        return MatchResult(dist, lower, abandoned, float(best), int(completed))
+
+
+def _nothing(n: int, best_m: float) -> MatchResult:
+    """The result when nothing can be compared (no real perimeter, or no candidate)."""
+    return MatchResult(np.full(n, np.inf), np.full(n, np.inf), np.zeros(n, bool), float(best_m))
+
+
+def _visit_source(lower, starts, pts, real, keys, best, early_abandon, tol):  # pragma: no cover
+    """Visit candidates by increasing lower bound (compiled by :func:`_visit_kernel`).
+
+    The loop of :meth:`ShadowMatcher.match`: stop when the lower bound exceeds the
+    best so far plus ``tol`` (every later candidate is abandoned), abandon a
+    candidate whose key-point bound exceeds it, then ``h(Y, V)`` with that bound (a
+    real point with no synthetic point nearer than the bound abandons it). Returns
+    ``(distances, abandoned, best, completed)``.
+    """
+    n = lower.size
+    dist = np.full(n, np.inf)
+    abandoned = np.zeros(n, np.bool_)
+    order = np.argsort(lower, kind="mergesort")  # stable, as numpy's "stable"
+    completed = 0
+    for pos in range(n):
+        k = order[pos]
+        low = lower[k]
+        if not math.isfinite(low):
+            break
+        if early_abandon and low > best + tol:
+            # Sorted by the lower bound: every remaining candidate is worse too.
+            for q in range(pos, n):
+                abandoned[order[q]] = math.isfinite(lower[order[q]])
+            break
+        s0, s1 = starts[k], starts[k + 1]
+        bound = best + tol if early_abandon and math.isfinite(best) else math.inf
+        if math.isfinite(bound):
+            key_sq = 0.0
+            for a in range(keys.shape[0]):
+                near = math.inf
+                for v in range(s0, s1):
+                    d0 = keys[a, 0] - pts[v, 0]
+                    d1 = keys[a, 1] - pts[v, 1]
+                    s = d0 * d0 + d1 * d1
+                    near = min(near, s)
+                key_sq = max(key_sq, near)
+            if math.sqrt(key_sq) > bound:
                 abandoned[k] = True
                 continue
-            dist[k] = max(lower[k], float(d.max()))
-            best = min(best, dist[k])
-        return MatchResult(dist, lower, abandoned, best, completed)
+        completed += 1
+        bound_sq = bound * bound
+        worst = 0.0  # running max over real points of the squared nearest distance
+        lost = False
+        for a in range(real.shape[0]):
+            near = math.inf
+            for v in range(s0, s1):
+                d0 = real[a, 0] - pts[v, 0]
+                d1 = real[a, 1] - pts[v, 1]
+                s = d0 * d0 + d1 * d1
+                if s < near:
+                    near = s
+                    if near <= worst:
+                        break  # this real point cannot raise the maximum
+            if near > worst:
+                if near >= bound_sq:  # no synthetic point within the bound
+                    lost = True
+                    break
+                worst = near
+        if lost:
+            abandoned[k] = True
+            continue
+        dist[k] = max(low, math.sqrt(worst))
+        best = min(best, dist[k])
+    return dist, abandoned, best, completed
+
+
+@functools.cache
+def _visit_kernel() -> Any:
+    """:func:`_visit_source` compiled by numba, on first use (importing numba takes ~1 s).
+
+    numba because the visit is a loop over candidates with a few hundred point pairs
+    each: a k-d tree per candidate and the numpy calls around it cost ~50 us, the
+    compiled loop a few. ``cache=True`` keeps the machine code beside the module.
+    """
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(_visit_source)
