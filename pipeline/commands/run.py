@@ -54,6 +54,7 @@ __all__ = [
     "check_scheduler_reachable",
     "config_from_args",
     "dask_setup",
+    "default_scheduler",
     "execute",
     "load_review",
     "run",
@@ -427,6 +428,28 @@ def carry_over_review(review, out: Path, *, gate_m: float | None = None) -> str:
     )
 
 
+def default_scheduler(n_legs: int) -> tuple[int | None, str | None, str]:
+    """Workers and scheduler of a run given neither ``--workers`` nor ``--scheduler``.
+
+    One leg runs on dask's local threads: a cluster's start-up (a scheduler and worker
+    processes, each importing the stack: several seconds) costs more than one leg's
+    work on a small survey, and one worker would run the leg's tasks one after another
+    anyway, while the threads let the leg's own dask arrays use every core. More legs
+    run on a local cluster of one single-threaded worker process per leg, at most one
+    per CPU core (each worker holds one leg: the memory bound of the pipeline).
+
+    Returns
+    -------
+    workers : int or None
+    scheduler : str or None
+    why : str
+        Said after the scheduler on the start line.
+    """
+    if n_legs <= 1:
+        return None, "threads", " (one leg: no cluster to start; --workers N for one)"
+    return max(1, min(_cpu_cores(), n_legs)), None, ""
+
+
 def execute(
     args: argparse.Namespace, paths: list[Path], out: Path, *, review: Path | None = None
 ) -> RunSummary:
@@ -443,8 +466,9 @@ def execute(
     config = check_execution_options(args, out)
     previous_review = load_review(out, review)
     workers, scheduler = args.workers, args.scheduler
+    chosen = ""
     if workers is None and scheduler is None:
-        workers = max(1, min(os.cpu_count() or 1, len(legs)))
+        workers, scheduler, chosen = default_scheduler(len(legs))
     elif workers is not None:
         capped, reason = cap_workers(workers, len(legs))
         if reason is not None:
@@ -456,7 +480,7 @@ def execute(
         workers = capped
     with RunLock(out):
         how = f"{workers} local worker(s)" if scheduler is None else f"scheduler {scheduler}"
-        print(f"mlo: {len(legs)} leg(s) -> {out} on {how}", flush=True)
+        print(f"mlo: {len(legs)} leg(s) -> {out} on {how}{chosen}", flush=True)
         import dask
         import distributed  # noqa: F401  (its config defaults, before the set below)
 

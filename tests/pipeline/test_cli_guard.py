@@ -155,11 +155,26 @@ def test_a_request_the_machine_can_take_stands_silently(legs, tmp_path, capsys, 
     assert capsys.readouterr().err == ""
 
 
-def test_without_workers_the_default_is_unchanged(legs, tmp_path, capsys, no_work):
+def test_without_workers_the_default_is_a_worker_per_leg_and_core(legs, tmp_path, capsys, no_work):
+    from pipeline.commands.run import _cpu_cores
+
     with pytest.raises(_Reached) as info:
         main(["run", str(legs), "--out", str(tmp_path / "o")])
-    assert info.value.kwargs["workers"] == max(1, min(os.cpu_count() or 1, 2))
+    assert info.value.kwargs["workers"] == max(1, min(_cpu_cores(), 2))
+    assert info.value.kwargs["scheduler"] is None
     assert capsys.readouterr().err == ""
+
+
+def test_one_leg_runs_on_local_threads_and_says_so(legs, tmp_path, capsys, no_work):
+    """No cluster start-up for one leg unless asked (--workers or --scheduler)."""
+    one = sorted(legs.glob("*.xtf"))[0]
+    with pytest.raises(_Reached) as info:
+        main(["run", str(one), "--out", str(tmp_path / "o")])
+    assert info.value.kwargs["workers"] is None and info.value.kwargs["scheduler"] == "threads"
+    assert "on scheduler threads (one leg: no cluster to start" in capsys.readouterr().out
+    with pytest.raises(_Reached) as info:
+        main(["run", str(one), "--out", str(tmp_path / "o"), "--workers", "1"])
+    assert info.value.kwargs["workers"] == 1 and info.value.kwargs["scheduler"] is None
 
 
 @pytest.mark.parametrize(
@@ -219,7 +234,9 @@ def test_an_unreachable_scheduler_exits_2_within_seconds_without_a_traceback(leg
         env={**os.environ, "PYTHONPATH": str(ROOT)},
         timeout=60,
     )
-    assert time.perf_counter() - start < 10
+    # dask's own connect timeout is 30 s; the probe refuses at once. The bound leaves room
+    # for the interpreter's start-up on a loaded machine (19 s measured at load 6 on 2 cores).
+    assert time.perf_counter() - start < 25
     assert done.returncode == 2, done.stderr
     line = _one_error_line(done.stderr)
     assert (
