@@ -501,7 +501,7 @@ class _Problem:
             self.flat,
             float(self.altitude),
             (float(self.pa), float(self.pc)),
-            (round(self.center_rc[0]), round(self.center_rc[1])),
+            (float(self.center_rc[0]), float(self.center_rc[1])),
             (self.pad, self.pad_c0),
             (float(self.target_row), float(self.target_col)),
             _MOVE_PX,
@@ -593,7 +593,7 @@ class _Problem:
         code = _CELL_CODES.get(shape.kernel) if self.compiled else None
         if code is None:
             return self._shadows_numpy(shape, p)
-        *_, shifts, masks = self._compiled_batch(code, shape, p, masks=True)
+        *_, shifts, masks = self._compiled_batch(code, p, masks=True)
         return masks, shifts
 
     def _shadows_numpy(
@@ -631,7 +631,7 @@ class _Problem:
         return out, np.stack([shift_r, shift_c], axis=1)
 
     def _compiled_batch(
-        self, code: int, shape: ShapeModel, p: np.ndarray, *, masks: bool = False
+        self, code: int, p: np.ndarray, *, masks: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`_shadows_numpy` and the matcher's perimeters and lower bounds, compiled.
 
@@ -643,7 +643,6 @@ class _Problem:
         (row-major per candidate), the registration shifts (n, 2) and, with
         ``masks``, the shadows (n, rows, cols) (else an empty array).
         """
-        ext_r, ext_c = shape.extent(p)
         cols = np.zeros((len(p), 4), dtype=np.float32)
         cols[:, : p.shape[1]] = p
         # As cylinder_heights on the float32 column of _heights (elementwise, same bits).
@@ -653,8 +652,6 @@ class _Problem:
             cols,
             np.cos(theta),
             np.sin(theta),
-            (np.ceil(ext_r / self.pa) + 1).astype(np.int64),
-            (np.ceil(ext_c / self.pc) + 1).astype(np.int64),
             masks,
             *self._kernel_args,
         )
@@ -703,7 +700,7 @@ class _Problem:
                 masks, shifts[sel] = self._shadows_numpy(shape, p[sel])
                 res = self.matcher.match(masks, best_m=best, early_abandon=early_abandon)
             else:
-                lower, starts, points, shifts[sel], _ = self._compiled_batch(code, shape, p[sel])
+                lower, starts, points, shifts[sel], _ = self._compiled_batch(code, p[sel])
                 res = self.matcher.match_points(
                     lower, starts, points, best_m=best, early_abandon=early_abandon
                 )
@@ -725,8 +722,6 @@ def _batch_source(
     cols,
     cos_t,
     sin_t,
-    half_r,
-    half_c,
     want_masks,
     dy,
     dx,
@@ -742,40 +737,56 @@ def _batch_source(
 ):  # pragma: no cover - runs compiled (numba)
     """Registered shadows, perimeters and lower bounds of a batch (see :func:`_batch_kernel`).
 
-    Per candidate ``k`` (row ``cols[k]``, float32, of a shape's columns): its height
-    map over its own footprint (``half_r``, ``half_c``: half-extents in pixels plus
-    one, as :meth:`_Problem._simulate`'s window), the line of sight along each ping
-    line (the running maximum of ``(h - altitude) / ground``; beyond the footprint
-    the seabed is flat, its elevation ``flat`` grows strictly, so the shadow there
-    is the run of cells below the running maximum), the registration of
-    :meth:`_Problem._register` (rows: centre of the row extent; columns: lower
-    median of the near edges), the second simulation at the shifted range when the
-    column shift exceeds ``move_px``, the paste into the crop, its perimeter (4-
-    neighbours, the border outside) and the distance map's maximum over it.
+    Per candidate ``k`` (row ``cols[k]``, float32, of a shape's columns), as
+    :meth:`_Problem._shadows_numpy` then :meth:`mlo.match.ShadowMatcher.match`:
 
-    Every float operation is the numpy path's, in the same precision (float32
-    offsets and parameters, float64 heights and angles), so the shadows are the
-    same bit for bit. Returns ``(lower, starts, points, shifts, masks)`` (``masks``
-    (n, rows, cols) with ``want_masks``, else empty).
+    - heights only on the cells of each ping line within a quarter pixel of the
+      shape's outline (every other cell has height 0 exactly on both paths, and the
+      numpy path's window is wider only by such cells);
+    - the line of sight along each ping line, the running maximum of
+      ``(h - altitude) / ground``; beyond the footprint the seabed is flat and its
+      elevation ``flat`` grows strictly, so the shadow there is the run of cells
+      below the running maximum (found by bisection);
+    - the registration of :meth:`_Problem._register` (rows: centre of the row
+      extent; columns: lower median of the near edges). It needs each ping line
+      only up to its first shadow cell, so the first simulation stops there and
+      resumes only if the column shift is at most ``move_px``; otherwise the object
+      is simulated again at the shifted range and registered again;
+    - the paste into the crop, its perimeter (4-neighbours, the border outside;
+      the interior of the flat-seabed runs is skipped) and the distance map's
+      maximum over it.
+
+    Every float operation that decides a cell is the numpy path's, in the same
+    precision (float32 offsets and parameters, float64 heights and angles), so the
+    shadows are the same bit for bit. Returns ``(lower, starts, points, shifts,
+    masks)``: perimeter points row-major per candidate, ``masks`` (n, rows, cols)
+    with ``want_masks``, else empty.
     """
     n = cols.shape[0]
     n_pr, n_pc = dy.size, dx.size
     n_r, n_c = distance_map.shape
     pa, pc = sampling
-    cr, cc = center
+    cen_r, cen_c = center
     pad, pad_c0 = pads
     target_row, target_col = target
     half = np.float32(0.5)
-    # Scratch: footprint shadow cells (padded grid), per padded row the first shadow
-    # column and the end of the flat-seabed run, per crop row the pasted columns.
+    margin = 0.25 * min(pa, pc)  # of the footprint spans, metres (float32 error ~1e-6 m)
+    # Scratch: footprint shadow cells (padded grid); per padded row its footprint
+    # span [a, b), first shadow column, end of the flat-seabed run and where the
+    # first simulation stopped; per crop row the pasted columns and the run.
     sh = np.zeros((n_pr, n_pc), np.bool_)
+    span_lo = np.zeros(n_pr, np.int64)
+    span_hi = np.zeros(n_pr, np.int64)
     first = np.zeros(n_pr, np.int64)
     run_end = np.zeros(n_pr, np.int64)
+    stop_j = np.zeros(n_pr, np.int64)
+    stop_run = np.zeros(n_pr, np.float64)
     firsts = np.zeros(n_pr, np.float64)
     crop = np.zeros((n_r, n_c), np.bool_)
-    crop_lo = np.full(n_r, n_c, np.int64)  # empty: lo > hi
+    crop_lo = np.full(n_r, n_c, np.int64)  # pasted columns [lo, hi]: empty when lo > hi
     crop_hi = np.full(n_r, -1, np.int64)
-    crop_end = np.zeros(n_r, np.int64)  # end of each crop row's run (0: none)
+    crop_run0 = np.full(n_r, n_c, np.int64)  # the run [run0, end) of each crop row
+    crop_end = np.zeros(n_r, np.int64)
     lower = np.full(n, np.inf)
     shifts = np.zeros((n, 2))
     starts = np.zeros(n + 1, np.int64)
@@ -787,30 +798,69 @@ def _batch_source(
         r64 = np.float64(c0)
         ct = st = l_half = np.float32(0.0)
         rt = height = 0.0
+        c64 = s64 = lh = 0.0
         if code == 0:
             ct, st = cos_t[k], sin_t[k]
             l_half = half * c1
-        elif code == 2:
-            rt = np.float64(c0 * c2)
-            height = np.float64(c0 * c3)
+            c64, s64, lh = np.float64(ct), np.float64(st), np.float64(l_half)
+            ext_r = lh * abs(c64) + r64 * abs(s64)
+        else:
+            ext_r = r64
+            if code == 2:
+                rt = np.float64(c0 * c2)
+                height = np.float64(c0 * c3)
+        r_lo = min(max(math.floor(cen_r - (ext_r + margin) / pa), 0), n_pr)
+        r_hi = max(min(math.ceil(cen_r + (ext_r + margin) / pa) + 1, n_pr), r_lo)
         move = 0
         dr = 0
         dc = 0
-        r_lo = r_hi = c_lo = c_hi = 0
-        for attempt in range(2):
-            r_lo = max(cr - half_r[k], 0)
-            r_hi = min(cr + half_r[k] + 1, n_pr)
-            c_lo = max(cc + move - half_c[k], 0)
-            c_hi = max(min(cc + move + half_c[k] + 1, n_pc), c_lo)
+        # phase 0: first simulation up to each line's first shadow cell; 1: the rest
+        # of it (no move); 2: the second simulation at the shifted range.
+        phase = 0
+        while True:
             shift_x = np.float32(move * pc)
-            top = -1
-            bottom = -1
-            count = 0
             for i in range(r_lo, r_hi):
                 dyi = dy[i]
-                running = flat[c_lo - 1] if c_lo > 0 else -math.inf
-                f = -1
-                for j in range(c_lo, c_hi):
+                if phase == 1:
+                    if stop_j[i] < 0:
+                        continue  # done in phase 0
+                    a, b = span_lo[i], span_hi[i]
+                    j = stop_j[i]
+                    running = stop_run[i]
+                    f = first[i]
+                else:
+                    # Columns within `margin` of the outline on this line (offsets x).
+                    y = np.float64(dyi)
+                    x_lo, x_hi = -math.inf, math.inf
+                    if code == 0:  # |y cos + x sin| <= L / 2 and |x cos - y sin| <= r
+                        if abs(s64) > 1e-2:
+                            u, v = (-lh - y * c64) / s64, (lh - y * c64) / s64
+                            x_lo, x_hi = max(x_lo, min(u, v)), min(x_hi, max(u, v))
+                        elif abs(y * c64) > lh + margin:
+                            x_lo = math.inf
+                        if abs(c64) > 1e-2:
+                            u, v = (y * s64 - r64) / c64, (y * s64 + r64) / c64
+                            x_lo, x_hi = max(x_lo, min(u, v)), min(x_hi, max(u, v))
+                        elif abs(y * s64) > r64 + margin:
+                            x_lo = math.inf
+                    else:  # a disc of radius r
+                        reach = (r64 + margin) ** 2 - y * y
+                        if reach < 0:
+                            x_lo = math.inf
+                        else:
+                            x_hi = math.sqrt(reach)
+                            x_lo = -x_hi
+                    a = b = 0
+                    if x_lo <= x_hi:
+                        base = cen_c + move
+                        a = min(max(math.floor(base + (x_lo - margin) / pc), 0), n_pc)
+                        b = min(max(math.floor(base + (x_hi + margin) / pc) + 1, a), n_pc)
+                    span_lo[i], span_hi[i] = a, b
+                    j = a
+                    running = flat[a - 1] if a > 0 else -math.inf
+                    f = -1
+                stopped = False
+                while j < b:
                     dxj = dx[j] - shift_x
                     h = 0.0
                     if code == 0:  # cylinder_heights
@@ -829,21 +879,36 @@ def _batch_source(
                         h = max(height * frac - np.float64(c1), 0.0)
                     # (0 - altitude) / ground is flat[j] exactly: no division off the object.
                     angle = flat[j] if h == 0.0 else (h - altitude) / ground[j]
+                    j += 1
                     if angle < running:
-                        sh[i, j] = True
+                        sh[i, j - 1] = True
                         if f < 0:
-                            f = j
+                            f = j - 1
+                            if phase == 0:
+                                stopped = True
+                                break
                     elif angle > running:
                         running = angle
-                end = c_hi
-                while end < n_pc and flat[end] < running:
-                    end += 1
-                run_end[i] = end
-                if f < 0 and end > c_hi:
-                    f = c_hi
                 first[i] = f
-                if f >= 0:
-                    firsts[count] = f
+                if stopped:
+                    stop_j[i], stop_run[i] = j, running
+                    continue
+                stop_j[i] = -1
+                # Flat seabed from b on: in shadow while below the running maximum.
+                end = b
+                if b < n_pc and flat[b] < running:
+                    end = max(np.searchsorted(flat, running), b)
+                run_end[i] = end
+                if f < 0 and end > b:
+                    first[i] = b
+            if phase == 1:
+                break
+            count = 0
+            top = -1
+            bottom = -1
+            for i in range(r_lo, r_hi):
+                if first[i] >= 0:
+                    firsts[count] = first[i]
                     count += 1
                     if top < 0:
                         top = i
@@ -855,52 +920,57 @@ def _batch_source(
             else:
                 dr = 0
                 dc = 0
-            if attempt == 0 and abs(dc) <= move_px:
+            if phase == 0 and abs(dc) <= move_px:
                 dr = min(max(dr, -pad), pad)
                 shifts[k, 0] = dr
                 shifts[k, 1] = dc
-                break
-            if attempt == 1:
+                phase = 1
+                continue
+            if phase == 2:
                 dr = min(max(dr, -pad), pad)
                 dc = min(max(dc, -pad_c0), pad)
                 shifts[k, 0] = dr
                 shifts[k, 1] = move + dc
                 break
             for i in range(r_lo, r_hi):  # simulate again at the shifted range
-                for j in range(c_lo, c_hi):
+                for j in range(span_lo[i], span_hi[i]):
                     sh[i, j] = False
             move = dc
+            phase = 2
         # Paste into the crop: padded cell (i, j) -> (i - pad + dr, j - pad_c0 + dc).
         b_r0, b_r1 = n_r, -1
         c_off = dc - pad_c0
-        run0 = min(max(c_hi + c_off, 0), n_c)  # the flat-seabed runs start here (crop)
         for i in range(r_lo, r_hi):
             ri = i - pad + dr
+            a, b = span_lo[i], span_hi[i]
             if first[i] >= 0 and 0 <= ri < n_r:
                 lo, hi = n_c, -1
-                for j in range(max(first[i], c_lo), c_hi):
+                for j in range(max(first[i], a), b):
                     cj = j + c_off
                     if sh[i, j] and 0 <= cj < n_c:
                         crop[ri, cj] = True
                         lo, hi = min(lo, cj), max(hi, cj)
+                run0 = min(max(b + c_off, 0), n_c)
                 end = min(max(run_end[i] + c_off, run0), n_c)
                 for cj in range(run0, end):
                     crop[ri, cj] = True
                 if end > run0:
                     lo, hi = min(lo, run0), end - 1
-                crop_lo[ri], crop_hi[ri], crop_end[ri] = lo, hi, end
+                crop_lo[ri], crop_hi[ri] = lo, hi
+                crop_run0[ri], crop_end[ri] = run0, end
                 b_r0, b_r1 = min(b_r0, ri), max(b_r1, ri)
-            for j in range(c_lo, c_hi):
+            for j in range(a, b):
                 sh[i, j] = False
         # Perimeter (mlo.match.perimeter) and h(V, Y), the distance map's maximum on it,
-        # row by row over the pasted columns, in row-major order. Inside a row's run,
-        # a cell whose neighbours above and below are in their rows' runs (which
-        # start at the same column) is interior: those cells are skipped unvisited.
+        # row by row over the pasted columns, in row-major order. A cell of a row's run
+        # whose neighbours above and below are in their rows' runs is interior: those
+        # cells are skipped unvisited.
         low = -math.inf
         for r in range(b_r0, b_r1 + 1):
-            inner = run0 + 1  # cells [inner, stop) are interior
-            stop = inner
+            inner = n_c
+            stop = 0
             if 0 < r < n_r - 1:
+                inner = max(crop_run0[r] + 1, crop_run0[r - 1], crop_run0[r + 1])
                 stop = min(crop_end[r - 1], crop_end[r + 1], crop_end[r] - 1)
             c = crop_lo[r]
             while c <= crop_hi[r]:
@@ -931,7 +1001,7 @@ def _batch_source(
                 if want_masks:
                     masks[k, r, c] = crop[r, c]
                 crop[r, c] = False
-            crop_lo[r], crop_hi[r], crop_end[r] = n_c, -1, 0
+            crop_lo[r], crop_hi[r], crop_run0[r], crop_end[r] = n_c, -1, n_c, 0
         if b_r1 >= 0:
             lower[k] = low
         starts[k + 1] = m
