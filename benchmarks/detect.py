@@ -37,6 +37,12 @@
    1.1 x the two-way travel time to the last bin), measured side by side.
 4. Real data when ``../shared/data`` is present: the Scotsman leg (wreck flagged, port
    contacts) and the SDVD tiles' median highlight IoU against the hand-drawn masks.
+5. Per-phase seconds of :func:`mlo.extract.find_contacts` on one leg of a flat-sand and
+   of a rock-outcrop survey (``benchmarks.seabed``'s surveys, seed 301, leg 2; quick:
+   its small survey, leg 0), the chain as it was (the snakes' numpy kernel, the
+   pre-snake margin of 4) beside the chain as it is, in the same run, with the
+   contacts of both compared (issue 21). Measured once against the code before the
+   speed-up (commit fba6b97) on that rock leg: 23.8 s, 19.4 s of them extraction.
 """
 
 from __future__ import annotations
@@ -569,6 +575,83 @@ def _real() -> None:
         print(f"  SDVD: {sdvd} absent, skipped")
 
 
+#: Variants of :func:`_phases`: (name, keywords of find_contacts' extraction).
+PHASE_VARIANTS = (
+    ("before", {"snake_kernel": "numpy", "pre_snake_margin": 4.0}),
+    ("after", {}),
+)
+
+
+def _phase_row(stats: dict, total: float) -> dict[str, float]:
+    """Seconds per phase from :func:`mlo.extract.find_contacts`'s detection stats."""
+    row = {
+        "coverage mask": stats["coverage_seconds"],
+        "MRF": stats["seconds"],
+        "candidates": stats["candidates_seconds"],
+        "seabed map": stats.get("seabed_seconds", 0.0),
+        **stats["extract_seconds"],
+    }
+    row["other"] = total - sum(row.values())
+    row["total"] = total
+    return row
+
+
+def _phases(quick: bool) -> None:
+    from benchmarks.seabed import _spec
+    from mlo.extract import EXTRACT_PHASES, cooperating_snakes, init_from_masks, shadow_rows
+    from mlo.preprocess import preprocess
+    from mlo.sim.simulate import simulate_survey
+    from pipeline.config import PipelineConfig
+
+    print("\n5. per-phase seconds of find_contacts, before and after (issue 21)")
+    # The compiled kernel loads (or, the first time, compiles) once per process.
+    start = time.perf_counter()
+    img = np.ones((12, 12))
+    highlight = np.zeros((12, 12), dtype=bool)
+    shadow = highlight.copy()
+    highlight[3:8, 3:5] = True
+    shadow[3:8, 5:9] = True
+    state, _ = cooperating_snakes(img, init_from_masks(highlight, shadow, gap_px=1), gap_px=1)
+    shadow_rows(img, state, max_rows=6)
+    print(f"  snake kernel loaded in {time.perf_counter() - start:.1f} s (once per process)")
+    config = PipelineConfig()
+    leg_index = 0 if quick else 2
+    table: dict[tuple[str, str], dict[str, float]] = {}
+    for family in ("flat_sand", "rock_outcrop"):
+        with tempfile.TemporaryDirectory() as tmp:
+            survey = simulate_survey(_spec(301, family, quick), Path(tmp), write=False)
+        gr = preprocess(survey.legs[leg_index]).load()
+        found = {}
+        for name, extra in PHASE_VARIANTS:
+            kw = {**config.extract.kwargs(), **extra}
+            t0 = time.perf_counter()
+            contacts, det = find_contacts(
+                gr, detect_params=config.detect.kwargs(), return_detections=True, **kw
+            )
+            table[family, name] = _phase_row(det.stats, time.perf_counter() - t0)
+            found[name] = contacts
+        _print_changes(family, found["before"], found["after"])
+    phases = ["coverage mask", "MRF", "candidates", "seabed map", *EXTRACT_PHASES, "other", "total"]
+    cols = [(f, n) for f in ("flat_sand", "rock_outcrop") for n, _ in PHASE_VARIANTS]
+    print("  " + f"{'seconds':38s}" + "".join(f"{f[:10] + ' ' + n:>20s}" for f, n in cols))
+    for phase in phases:
+        print("  " + f"{phase:38s}" + "".join(f"{table[c][phase]:20.2f}" for c in cols))
+
+
+def _print_changes(family: str, before: list, after: list) -> None:
+    """Which contacts changed between the variants (position, flag, log-LR)."""
+
+    def key(c):
+        return (c.contact_id, c.ping, c.ground_range_m, c.false_alarm, repr(c.mine_log_lr))
+
+    changed = [b for a, b in zip(before, after, strict=True) if key(a) != key(b)]
+    print(
+        f"  {family}: {len(after)} contacts ({sum(c.false_alarm is None for c in after)} "
+        f"unflagged), {len(changed)} changed from before"
+        + ("".join(f"\n    {c.contact_id}: {c.false_alarm}" for c in changed[:10]))
+    )
+
+
 def main(quick: bool = False) -> None:
     """Print the detection and extraction figures (``quick``: small sizes, < 60 s)."""
     if quick:
@@ -580,3 +663,4 @@ def main(quick: bool = False) -> None:
         _views([0, 1, 2, 3, 4], 3)
         _speed(3000, 2000, 40)
     _real()
+    _phases(quick)

@@ -55,8 +55,11 @@ class Detections:
         Highlight-shadow pairs, both sides, those too large for a mine included
         (``Candidate.flag`` set).
     stats : dict
-        ``tiles``, ``tiles_skipped``, ``pixels``, ``pixels_segmented``, ``seconds``,
-        ``megapixels_per_s``, ``candidates``, ``flagged``, per side and in total.
+        ``tiles``, ``tiles_skipped``, ``pixels``, ``pixels_segmented``, ``seconds``
+        (the MRF's wall time), ``megapixels_per_s``, ``candidates``, ``flagged``, per
+        side and in total; ``coverage_seconds``, ``candidates_seconds`` and
+        ``seabed_seconds``: the wall time of the coverage mask, of the candidates
+        (:func:`mlo.detect.find_pairs`, both passes) and of the seabed map.
     params : dict
         The parameters used (for provenance).
     seabed : xarray.Dataset or None
@@ -364,12 +367,14 @@ def detect(
     sea = dict(seabed_params or {})
     validate_seabed_params(**sea)
     coverage_stats: dict[str, Any] | None = None
+    start = time.perf_counter()
     if use_coverage:
         # The leg itself is not changed; a masked copy shares its coordinates.
         usable, coverage_stats = coverage_mask(gr_leg, **cov)
         if not usable.all():
             keep = xr.DataArray(usable, dims=("side", "ping", "ground_range"))
             gr_leg = gr_leg.assign(intensity=gr_leg["intensity"].where(keep))
+    coverage_seconds = time.perf_counter() - start
     thin_window = window_shape(thin_window, name="detect: thin_window", pair_only=True)
     lim = SizeLimits() if limits is None else limits
     pix_al = float(gr_leg.attrs["pixel_along_m"])
@@ -390,8 +395,9 @@ def detect(
         thin_window=thin_window if thin_pass else None,
     )
     seconds = time.perf_counter() - start
+    start = time.perf_counter()
     candidates: list[Candidate] = []
-    stats: dict[str, Any] = {"per_side": {}}
+    stats: dict[str, Any] = {"per_side": {}, "coverage_seconds": coverage_seconds}
     for k, side in enumerate(SIDES):
         pair_kw = {
             "side": side,
@@ -420,6 +426,7 @@ def detect(
             "thin_pass_candidates": n_thin,
             "flagged": sum(c.flag is not None for c in cands),
         }
+    stats["candidates_seconds"] = time.perf_counter() - start
     _leg_totals(stats, candidates, n_pix=int(tiles.labels.size), seconds=seconds)
     labels = _labels_array(gr_leg, tiles.labels)
     smap = None

@@ -11,6 +11,7 @@
 from mlo.extract.cfar import apply_cfar, evidence_thresholds
 from mlo.extract.contacts import (
     EVIDENCE_FEATURES,
+    EXTRACT_PHASES,
     SHADOW_EVIDENCE_FEATURES,
     SnakeParams,
     extract,
@@ -35,6 +36,7 @@ from mlo.extract.snakes import (
 
 __all__ = [
     "EVIDENCE_FEATURES",
+    "EXTRACT_PHASES",
     "SHADOW_EVIDENCE_FEATURES",
     "SnakeParams",
     "SnakeState",

@@ -35,6 +35,7 @@ from the sonar; pixels outside the leg are NaN.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -48,6 +49,7 @@ from mlo.detect.mrf import segment
 from mlo.detect.tiles import Detections, detect
 from mlo.extract.cfar import CFAR_KEYS, apply_cfar, validate_cfar_params
 from mlo.extract.snakes import (
+    KERNELS,
     SnakeState,
     cooperating_snakes,
     init_from_masks,
@@ -61,6 +63,7 @@ from mlo.seabed import seabed_context
 
 __all__ = [
     "EVIDENCE_FEATURES",
+    "EXTRACT_PHASES",
     "PRE_SNAKE_REASON",
     "SHADOW_EVIDENCE_FEATURES",
     "SKIPPED_BEFORE_SNAKES",
@@ -193,6 +196,15 @@ class SnakeParams(dict):
 PRE_SNAKE_REASON = "evidence too weak before the snakes"
 #: Key of :func:`find_contacts`'s ``stats["skipped"]`` counting those contacts.
 SKIPPED_BEFORE_SNAKES = "candidates rejected before the snakes"
+
+#: Phases of :func:`extract` and :func:`find_contacts` timed in ``phase_seconds`` and
+#: ``Detections.stats["extract_seconds"]``.
+PHASE_CONTACT = "snippets, masks, contours"
+PHASE_PRE_SNAKE = "pre-snake evidence"
+PHASE_SNAKES = "snakes"
+PHASE_POST_SNAKE = "post-snake evidence"
+PHASE_CFAR = "seabed context, false-alarm control"
+EXTRACT_PHASES = (PHASE_CONTACT, PHASE_PRE_SNAKE, PHASE_SNAKES, PHASE_POST_SNAKE, PHASE_CFAR)
 
 #: Default of :func:`extract`'s ``pre_snake_margin`` (log-LR units).
 PRE_SNAKE_MARGIN = 4.0
@@ -671,14 +683,18 @@ def local_statistics(
     }
     if not obj.any():
         return out
+    # Every ring pixel lies within ring_m of the object: the distance transform of the
+    # object's bounding box grown by the ring (and a pixel) has the same distances
+    # there, and its ring pixels come in the same order, for a fraction of the cost.
+    sub = _grown_box(obj, ring_m / geometry.pixel_along_m, ring_m / geometry.pixel_across_m)
     dist = ndimage.distance_transform_edt(
-        ~obj, sampling=(geometry.pixel_along_m, geometry.pixel_across_m)
+        ~obj[sub], sampling=(geometry.pixel_along_m, geometry.pixel_across_m)
     )
-    ring = (dist <= ring_m) & ~obj & valid
+    ring = (dist <= ring_m) & ~obj[sub] & valid[sub]
     out["ring_px"] = float(ring.sum())
     if ring.sum() < 10:
         return out
-    x = snippet[ring].astype(np.float64)
+    x = snippet[sub][ring].astype(np.float64)
     mr = float(x.mean())
     var = float(x.var())
     out["ring_mean"] = mr
@@ -692,6 +708,18 @@ def local_statistics(
     out["highlight_ratio_ring"] = mh / mr
     out["shadow_ratio_ring"] = ms / mr
     return out
+
+
+def _grown_box(mask: np.ndarray, grow_rows: float, grow_cols: float) -> tuple[slice, slice]:
+    """Slices of ``mask``'s bounding box grown by ``ceil(grow) + 1`` pixels (clipped)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    dr = math.ceil(grow_rows) + 1
+    dc = math.ceil(grow_cols) + 1
+    return (
+        slice(max(int(rows[0]) - dr, 0), int(rows[-1]) + dr + 1),
+        slice(max(int(cols[0]) - dc, 0), int(cols[-1]) + dc + 1),
+    )
 
 
 def shadow_height(state: SnakeState, geometry: ContactGeometry) -> dict[str, float]:
@@ -745,16 +773,24 @@ def object_column(highlight: np.ndarray, shadow: np.ndarray) -> float:
     float
         Column (pixels, may be fractional).
     """
-    cols = np.arange(highlight.shape[1])
+    n_cols = highlight.shape[1]
+    # Only the columns holding either mask matter; their own numbers are kept, so the
+    # result is the whole snippet's.
+    used = np.flatnonzero(highlight.any(axis=0) | shadow.any(axis=0))
+    if not used.size:
+        return float("nan")
+    lo, hi = int(used[0]), int(used[-1]) + 1
+    highlight, shadow = highlight[:, lo:hi], shadow[:, lo:hi]
+    cols = np.arange(lo, hi)
     far_h = np.where(highlight, cols, -1).max(axis=1)
     behind = shadow & (cols[None, :] > far_h[:, None])
-    first_s = np.where(behind, cols, highlight.shape[1]).min(axis=1)
-    rows = (far_h >= 0) & (first_s < highlight.shape[1])
+    first_s = np.where(behind, cols, n_cols).min(axis=1)
+    rows = (far_h >= 0) & (first_s < n_cols)
     if not rows.any():
         on = shadow.any(axis=1)
         if highlight.any() or not on.any():
             return float("nan")
-        return float(np.median(np.argmax(shadow[on], axis=1)) - 0.5)
+        return float(np.median(np.argmax(shadow[on], axis=1) + lo) - 0.5)
     return float(np.median((far_h[rows] + first_s[rows]) / 2.0))
 
 
@@ -781,17 +817,23 @@ def _snake_contact(
     prior_reason: str | None,
     info: dict[str, Any],
     pre_snake_floor: float | None = None,
+    kernel: str = "compiled",
+    clock: _Clock | None = None,
 ) -> Contact:
+    # ``clock``: adds each phase's wall time up (``extract``'s ``phase_seconds``).
+    clock = _Clock(None) if clock is None else clock
     shape = snippet.shape
     gap_px = max(1, round(limits.gap_m / geometry.pixel_across_m))
     state = init_from_masks(hmask0, smask0, gap_px=gap_px)
     initial = state
     reason = prior_reason
+    clock.lap(PHASE_CONTACT)
     pre = (
         pre_snake_evidence(snippet, hmask0, smask0, geometry, params=params)
         if pre_snake_floor is not None and state is not None and prior_reason is None
         else None
     )
+    clock.lap(PHASE_PRE_SNAKE)
     if state is None:
         hm = np.zeros(shape, dtype=bool)
         sm = np.zeros(shape, dtype=bool)
@@ -822,6 +864,7 @@ def _snake_contact(
                 shadow_pressure=pressure,
                 highlight_support=params["highlight_support"],
                 max_rows=rows,
+                kernel=kernel,
             )
 
         max_rows = round(limits.max_along_m / geometry.pixel_along_m) + 2
@@ -829,6 +872,7 @@ def _snake_contact(
             state, params["shadow_pressure"], None if prior_reason else max_rows
         )
         decided = state
+        clock.lap(PHASE_SNAKES)
         fa, sizes = judge(
             state,
             snake_info,
@@ -842,6 +886,7 @@ def _snake_contact(
             shadow_evidence_offset=params["shadow_evidence_offset"],
         )
         reason = "; ".join(r for r in (prior_reason, fa) if r) or None
+        clock.lap(PHASE_POST_SNAKE)
         if params["shape_pressure"] != params["shadow_pressure"]:
             # The shape of the decided contact: boundaries pushed into the soft far end
             # of the shadow; the along-track length decided may not grow.
@@ -861,8 +906,10 @@ def _snake_contact(
                     max_rows=decided.r1 - decided.r0 + round(margin / geometry.pixel_along_m),
                     smooth=params["smooth"],
                     shadow_pressure=params["shape_pressure"],
+                    kernel=kernel,
                 )
                 snake_info = {**snake_info, "shadow_rows_moved": rows_info["rows_moved"]}
+        clock.lap(PHASE_SNAKES)
         hm, sm = state_masks(state, shape)
         h0rows = np.flatnonzero(hmask0.any(axis=1))
         sizes["mrf_highlight_along_m"] = (
@@ -881,7 +928,7 @@ def _snake_contact(
         cen = ((shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0)
     info = {**info, "extract": {"sizes": sizes, **snake_info}}
     obj_col = object_column(hm, sm)
-    return Contact(
+    contact = Contact(
         contact_id=contact_id,
         leg_id=leg_id,
         side=geometry.side,
@@ -899,6 +946,23 @@ def _snake_contact(
         info=info,
         mine_log_lr=float(sizes.get("log_lr", np.nan)),
     )
+    clock.lap(PHASE_CONTACT)
+    return contact
+
+
+class _Clock:
+    """Adds the wall time since the last lap to ``seconds[phase]`` (nothing if None)."""
+
+    def __init__(self, seconds: dict[str, float] | None) -> None:
+        self.seconds = seconds
+        self.last = time.perf_counter()
+
+    def lap(self, phase: str) -> None:
+        if self.seconds is None:
+            return
+        now = time.perf_counter()
+        self.seconds[phase] = self.seconds.get(phase, 0.0) + now - self.last
+        self.last = now
 
 
 def extract(
@@ -911,6 +975,8 @@ def extract(
     limits: SizeLimits | None = None,
     snake_params: Mapping[str, Any] | None = None,
     pre_snake_margin: float = PRE_SNAKE_MARGIN,
+    snake_kernel: str = "compiled",
+    phase_seconds: dict[str, float] | None = None,
 ) -> list[Contact]:
     """Cooperating snakes on every candidate; one Contact each (false alarms flagged).
 
@@ -940,6 +1006,15 @@ def extract(
         after the snakes (1,177, 272 of them on mines) had its evidence before them
         more than 3.2 under the threshold (a mine's, 0.9 over it); 4.0 skips 12 % of
         the candidates (3.5: 19 %, 3.0: 26 % and one that would have passed).
+    snake_kernel : {"compiled", "numpy"}
+        ``kernel`` of :func:`mlo.extract.cooperating_snakes` and
+        :func:`mlo.extract.shadow_rows`: the compiled descent (default) or the numpy
+        one, the same contacts bit for bit (kept for the comparison,
+        ``tests/mlo/test_snake_kernel.py`` and ``python -m benchmarks detect``).
+    phase_seconds : dict, optional
+        If given, the wall time of each phase is added to it, seconds: the keys of
+        :data:`EXTRACT_PHASES` (``"snippets, masks, contours"``: cutting the snippets,
+        the MRF masks, the snakes' initial state, contours and the Contact itself).
 
     Returns
     -------
@@ -951,10 +1026,13 @@ def extract(
     Raises
     ------
     ValueError
-        If ``pre_snake_margin`` is not a non-negative number, or a snake parameter is
-        invalid.
+        If ``pre_snake_margin`` is not a non-negative number, ``snake_kernel`` is not
+        one of :data:`mlo.extract.snakes.KERNELS`, or a snake parameter is invalid.
     """
     validate_pre_snake_margin(pre_snake_margin)
+    if snake_kernel not in KERNELS:
+        msg = f"snake_kernel must be one of {list(KERNELS)}, got {snake_kernel!r}"
+        raise ValueError(msg)
     params = SnakeParams(**dict(snake_params or {}))
     lim = SizeLimits(**detections.params["limits"]) if limits is None else limits
     leg_id = str(gr_leg.attrs.get("leg_id", "leg"))
@@ -985,6 +1063,8 @@ def extract(
             continue
         image = np.asarray(gr_leg["intensity"].sel(side=side).values, dtype=np.float32)
         for k, cand in enumerate(cands):
+            # Started here: cutting the snippet and its masks counts as contact building.
+            clock = _Clock(phase_seconds)
             win = _window(
                 cand.centroid_rc,
                 cand.bbox if cand.flag else None,
@@ -1046,6 +1126,8 @@ def extract(
                     }
                 },
                 pre_snake_floor=floor,
+                kernel=snake_kernel,
+                clock=clock,
             )
             contact.provenance.extend([det_record, record])
             contacts.append(contact)
@@ -1096,7 +1178,9 @@ def find_contacts(
     return_detections : bool, default False
         Also return the :class:`~mlo.detect.Detections` (their ``stats`` and
         ``params``; ``stats["skipped"]`` counts the candidates rejected before the
-        snakes, :func:`skipped_before_snakes`).
+        snakes, :func:`skipped_before_snakes`; ``stats["extract_seconds"]`` the wall
+        time of each phase of :data:`EXTRACT_PHASES`, seconds, beside detection's own
+        ``seconds``, ``candidates_seconds``, ``coverage_seconds`` and ``seabed_seconds``).
     **kw
         Keyword arguments of :func:`extract` (the ``[extract]`` section).
 
@@ -1134,12 +1218,16 @@ def find_contacts(
     if isinstance(detect_params.get("limits"), Mapping):
         detect_params["limits"] = SizeLimits(**detect_params["limits"])
     detections = detect(gr_leg, **detect_params)
-    contacts = extract(gr_leg, detections, **kw)
+    seconds = dict.fromkeys(EXTRACT_PHASES, 0.0)
+    contacts = extract(gr_leg, detections, phase_seconds=seconds, **kw)
     detections.stats["skipped"] = skipped_before_snakes(contacts)
     floor = SnakeParams(**dict(kw.get("snake_params") or {}))["min_log_lr"]
+    clock = _Clock(seconds)
     detections.stats["cfar"] = apply_cfar(
         contacts, _seabed_areas(contacts, detections, gr_leg), floor=floor, **cfar
     )
+    clock.lap(PHASE_CFAR)
+    detections.stats["extract_seconds"] = seconds
     return (contacts, detections) if return_detections else contacts
 
 

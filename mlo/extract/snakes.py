@@ -37,8 +37,10 @@ combined moves do not lower the exact J is replaced by its single best move.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
+from types import ModuleType
 from typing import NamedTuple
 
 import numpy as np
@@ -132,10 +134,15 @@ def mask_contour(mask: np.ndarray) -> np.ndarray:
     """
     if not mask.any():
         return np.empty((0, 2))
-    padded = np.pad(mask.astype(np.float32), 1)
+    # The mask's bounding box, padded: the same contours, shifted (marching squares
+    # scans it in the same order), without the empty rest of the snippet.
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    box = mask[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+    padded = np.pad(box.astype(np.float32), 1)
     contours = measure.find_contours(padded, 0.5)
     best = max(contours, key=len)
-    return best - 1.0
+    return best + np.array([rows[0] - 1.0, cols[0] - 1.0])
 
 
 def init_from_masks(highlight: np.ndarray, shadow: np.ndarray, *, gap_px: int) -> SnakeState | None:
@@ -167,7 +174,11 @@ def init_from_masks(highlight: np.ndarray, shadow: np.ndarray, *, gap_px: int) -
         return None
     r0 = int(both[0])
     r1 = int(both[-1]) + 1
-    cols = np.arange(n_cols)
+    # Only the columns holding either mask matter; their own numbers are kept.
+    used = np.flatnonzero(highlight.any(axis=0) | shadow.any(axis=0))
+    lo, hi = int(used[0]), int(used[-1]) + 1
+    highlight, shadow = highlight[:, lo:hi], shadow[:, lo:hi]
+    cols = np.arange(lo, hi)
     big = n_cols + 1
     h0 = np.where(highlight, cols, big).min(axis=1)
     h1 = np.where(highlight, cols + 1, -1).max(axis=1)
@@ -283,6 +294,31 @@ def _move_steps() -> np.ndarray:
 
 
 _MOVE_STEPS = _move_steps()
+#: The same table, (move, boundary), for the compiled kernel.
+_STEPS_2D = np.ascontiguousarray(_MOVE_STEPS[:, :, 0])
+
+#: Kernels of :func:`cooperating_snakes` and :func:`shadow_rows` (``kernel``): the same
+#: descent, compiled (:mod:`mlo.extract._snake_kernel`, numba) or in numpy.
+KERNELS = ("compiled", "numpy")
+
+
+def _check_kernel(kernel: str) -> None:
+    if kernel not in KERNELS:
+        msg = f"kernel must be one of {list(KERNELS)}, got {kernel!r}"
+        raise ValueError(msg)
+
+
+@functools.cache
+def _compiled() -> ModuleType:
+    """:mod:`mlo.extract._snake_kernel`, imported on first use (numba takes ~1 s)."""
+    from mlo.extract import _snake_kernel
+
+    return _snake_kernel
+
+
+def _int64(a: np.ndarray) -> np.ndarray:
+    """A writable, contiguous int64 copy of a state's boundary array."""
+    return np.array(a, dtype=np.int64, order="C", copy=True)
 
 
 class _Descent(NamedTuple):
@@ -322,6 +358,7 @@ def cooperating_snakes(
     grow_shift: int = 2,
     shadow_pressure: float = 0.0,
     highlight_support: bool = False,
+    kernel: str = "compiled",
 ) -> tuple[SnakeState, dict]:
     """Move the two contours jointly to a local minimum of the three-region energy.
 
@@ -361,6 +398,9 @@ def cooperating_snakes(
         the highlight is empty or no brighter than the background (an echo lost: the
         shadow's own statistics then decide the rows, within ``max_rows``). Default
         False.
+    kernel : {"compiled", "numpy"}
+        The descent compiled by numba (default; a few hundred microseconds where the
+        numpy one takes 10-30 ms, with the same result bit for bit), or in numpy.
 
     Returns
     -------
@@ -368,12 +408,15 @@ def cooperating_snakes(
     info : dict
         ``energy0``, ``energy``, ``iterations``, ``converged``, and the final region
         means ``mean_highlight``, ``mean_shadow``, ``mean_background``.
+
+    Raises
+    ------
+    ValueError
+        If ``kernel`` is not one of :data:`KERNELS`.
     """
+    _check_kernel(kernel)
     img = np.asarray(image, dtype=np.float64)
     n_rows, n_cols = img.shape
-    en = _Energy(img, smooth, shadow_pressure)
-    st = state.copy()
-    e_start = en.energy(st)
     opts = _Descent(
         gap_px=gap_px,
         cap_rows=n_rows if max_rows is None else max_rows,
@@ -381,6 +424,11 @@ def cooperating_snakes(
         grow_shift=grow_shift,
         highlight_support=highlight_support,
     )
+    if kernel == "compiled":
+        return _descend_compiled(img, state, opts, smooth, shadow_pressure, max_iter)
+    en = _Energy(img, smooth, shadow_pressure)
+    st = state.copy()
+    e_start = en.energy(st)
     converged = False
     iterations = 0
     for _ in range(max_iter):
@@ -392,15 +440,62 @@ def cooperating_snakes(
             break
     sh, nh, ss, ns = en.totals(st)
     nb = en.total_n - nh - ns
-    info = {
+    info = _descent_info(e_start, en.energy(st), iterations, converged, sh, nh, ss, ns)
+    info["mean_background"] = (en.total_s - sh - ss) / nb if nb else float("nan")
+    return st, info
+
+
+def _descent_info(
+    e_start: float,
+    e_end: float,
+    iterations: int,
+    converged: bool,
+    sh: float,
+    nh: float,
+    ss: float,
+    ns: float,
+) -> dict:
+    """:func:`cooperating_snakes`'s info but ``mean_background``."""
+    return {
         "energy0": e_start,
-        "energy": en.energy(st),
+        "energy": e_end,
         "iterations": iterations,
         "converged": converged,
         "mean_highlight": sh / nh if nh else float("nan"),
         "mean_shadow": ss / ns if ns else float("nan"),
-        "mean_background": (en.total_s - sh - ss) / nb if nb else float("nan"),
     }
+
+
+def _descend_compiled(
+    img: np.ndarray,
+    state: SnakeState,
+    opts: _Descent,
+    smooth: float,
+    pressure: float,
+    max_iter: int,
+) -> tuple[SnakeState, dict]:
+    """:func:`cooperating_snakes` by the compiled kernel (the same numbers)."""
+    bounds = [_int64(a) for a in (state.h0, state.h1, state.s0, state.s1)]
+    r0, r1, iterations, converged, e_start, e_end, sh, nh, ss, ns, sb, nb = _compiled().descend(
+        np.ascontiguousarray(img),
+        float(smooth),
+        float(pressure),
+        int(opts.gap_px),
+        int(opts.cap_rows),
+        int(opts.cap_sh),
+        int(opts.grow_shift),
+        bool(opts.highlight_support),
+        int(max_iter),
+        int(state.r0),
+        int(state.r1),
+        *bounds,
+        _STEPS_2D,
+    )
+    old = (state.h0, state.h1, state.s0, state.s1)
+    h0, h1, s0, s1 = (b.astype(a.dtype, copy=False) for a, b in zip(old, bounds, strict=True))
+    st = SnakeState(int(r0), int(r1), h0, h1, s0, s1, state.sr0, state.sr1)
+    info = _descent_info(e_start, e_end, int(iterations), bool(converged), sh, nh, ss, ns)
+    info["mean_background"] = sb / nb if nb else float("nan")
     return st, info
 
 
@@ -651,6 +746,7 @@ def shadow_rows(
     taper: int = 0,
     shrink: bool = True,
     max_iter: int | None = None,
+    kernel: str = "compiled",
 ) -> tuple[SnakeState, dict]:
     """Give the shadow its own along-track extent, decided by its own statistics.
 
@@ -683,6 +779,8 @@ def shadow_rows(
     max_iter : int, optional
         Most steps (default: ``4 * n_rows``, never reached in practice: each step lowers
         the energy).
+    kernel : {"compiled", "numpy"}
+        As in :func:`cooperating_snakes` (default compiled, the same result).
 
     Returns
     -------
@@ -690,16 +788,45 @@ def shadow_rows(
         With ``sr0``, ``sr1`` set.
     info : dict
         ``iterations`` and ``rows_moved`` (shadow rows gained, negative if lost).
+
+    Raises
+    ------
+    ValueError
+        If ``kernel`` is not one of :data:`KERNELS`.
     """
+    _check_kernel(kernel)
     img = np.asarray(image, dtype=np.float64)
     n_rows = img.shape[0]
-    en = _Energy(img, smooth, shadow_pressure)
     st = state.copy()
     a0, b0 = st.shadow_extent()
     st.sr0, st.sr1 = a0, b0
+    steps = 4 * n_rows if max_iter is None else max_iter
+    if kernel == "compiled":
+        s0, s1 = _int64(st.s0), _int64(st.s1)
+        st.sr0, st.sr1, iterations = _compiled().shadow_descend(
+            np.ascontiguousarray(img),
+            float(smooth),
+            float(shadow_pressure),
+            int(max_rows),
+            int(grow_shift),
+            int(taper),
+            bool(shrink),
+            int(steps),
+            int(st.r0),
+            int(st.r1),
+            int(a0),
+            int(b0),
+            _int64(st.h0),
+            _int64(st.h1),
+            s0,
+            s1,
+        )
+        st.s0, st.s1 = s0.astype(st.s0.dtype, copy=False), s1.astype(st.s1.dtype, copy=False)
+        info = {"iterations": int(iterations), "rows_moved": (st.sr1 - st.sr0) - (b0 - a0)}
+        return st, info
+    en = _Energy(img, smooth, shadow_pressure)
     sh, nh, _, _ = en.totals(state)
     run = _ShadowRun(sh, nh, max_rows, grow_shift, taper)
-    steps = 4 * n_rows if max_iter is None else max_iter
     iterations = 0
     for _ in range(steps):
         iterations += 1
