@@ -20,7 +20,8 @@
 4. the median and 90th-percentile time to classify one contact (all classes,
    default search, one core) against the previous implementation (numpy shadows
    and a k-d tree per candidate, :func:`previous_implementation`), timed
-   interleaved per contact in the same run, with the number of contacts whose
+   interleaved per contact in the same run on the true- and the extracted-mask
+   contacts, with the number of contacts whose
    decision, masses, fitted parameters and distances agree; then side by side
    with a straightforward reference over the same search:
    per-pixel ray casting in a Python loop and
@@ -435,7 +436,7 @@ def _same_result(a: Contact, b: Contact) -> tuple[bool, bool, float]:
     return decide(a.mass) == decide(b.mass), fits, float(np.abs(a.mass - b.mass).max())
 
 
-def _speed_against_previous(contacts: list[Contact]) -> None:
+def _speed_against_previous(contacts: list[Contact], label: str) -> None:
     """Median and p90 CPU time per contact, new and previous, interleaved per contact."""
     new_t, old_t, n_dec, n_fit, worst = [], [], 0, 0, 0.0
     for i, c in enumerate(contacts):
@@ -452,7 +453,7 @@ def _speed_against_previous(contacts: list[Contact]) -> None:
         same_dec, same_fit, diff = _same_result(new, old)
         n_dec, n_fit, worst = n_dec + same_dec, n_fit + same_fit, max(worst, diff)
     med_new, med_old = np.median(new_t), np.median(old_t)
-    print("\nSpeed against the previous implementation (CPU time, one core, interleaved)")
+    print(f"\nSpeed against the previous implementation, {label} (CPU time, one core, interleaved)")
     print(
         f"  per contact, {len(contacts)} contacts: this version median {1e3 * med_new:.1f} ms, "
         f"p90 {1e3 * np.percentile(new_t, 90):.1f} ms; previous median {1e3 * med_old:.1f} ms, "
@@ -534,7 +535,9 @@ def main(quick: bool = False) -> None:
         _print_options(ext_contacts, ext_truth)
 
     # Speed: this version against the previous one, then the naive reference.
-    _speed_against_previous(contacts)
+    _speed_against_previous(contacts, "true masks")
+    if ext_contacts:
+        _speed_against_previous(ext_contacts, "extracted masks")
     n_ref = 1 if quick else 5
     ref_idx = np.linspace(0, len(contacts) - 1, n_ref).round().astype(int)
     ref_t, fast_t, worst = [], [], 0.0

@@ -1081,9 +1081,8 @@ class _Search:
         )
         self.n_evaluated += order.size
         self.n_abandoned += n_abandoned
-        for k in order:  # offered in evaluation order, as the tie-break expects
-            if np.isfinite(dist[k]):
-                self._offer(dist[k], p[k], shifts[k])
+        for k in order[np.isfinite(dist[order])]:  # in evaluation order, for the tie-break
+            self._offer(dist[k], p[k], shifts[k])
         return dist, best
 
     def _offer(self, h: float, p: np.ndarray, shift: np.ndarray) -> None:

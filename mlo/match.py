@@ -249,7 +249,7 @@ class ShadowMatcher:
             return float("inf")
         synth_pts = np.argwhere(per) * np.asarray(self.sampling)
         d_vy = float(self.distance_map_m[per].mean())
-        d_yv = float(cKDTree(synth_pts).query(self.points_m)[0].mean())
+        d_yv = float(_nearest_kernel()(self.points_m, synth_pts).mean())
         return max(d_vy, d_yv)
 
     def match(
@@ -415,6 +415,31 @@ def _visit_source(lower, starts, pts, real, keys, best, early_abandon, tol):  # 
         dist[k] = max(low, math.sqrt(worst))
         best = min(best, dist[k])
     return dist, abandoned, best, completed
+
+
+def _nearest_source(a, b):  # pragma: no cover - runs compiled (numba)
+    """Distance from each point of ``a`` (n, 2) to the nearest of ``b`` (m, 2), exhaustively.
+
+    The k-d tree's sums (``d0 * d0 + d1 * d1``, square root of the least), so the
+    same distances; compiled by :func:`_nearest_kernel`.
+    """
+    out = np.empty(a.shape[0])
+    for i in range(a.shape[0]):
+        near = math.inf
+        for j in range(b.shape[0]):
+            d0 = a[i, 0] - b[j, 0]
+            d1 = a[i, 1] - b[j, 1]
+            near = min(near, d0 * d0 + d1 * d1)
+        out[i] = math.sqrt(near)
+    return out
+
+
+@functools.cache
+def _nearest_kernel() -> Any:
+    """:func:`_nearest_source` compiled by numba (a few hundred points: no tree to build)."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(_nearest_source)
 
 
 @functools.cache
