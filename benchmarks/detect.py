@@ -41,8 +41,17 @@
    of a rock-outcrop survey (``benchmarks.seabed``'s surveys, seed 301, leg 2; quick:
    its small survey, leg 0), the chain as it was (the snakes' numpy kernel, the
    pre-snake margin of 4) beside the chain as it is, in the same run, with the
-   contacts of both compared (issue 21). Measured once against the code before the
-   speed-up (commit fba6b97) on that rock leg: 23.8 s, 19.4 s of them extraction.
+   contacts of both compared (issue 21). Measured against the code before the
+   speed-up (commit fba6b97) on that rock leg (649 contacts), on a loaded 2-core
+   machine: 28.7 s of which snakes 21.3 s, against 9.8 s and 0.4 s (flat sand, 23
+   contacts: 3.2 s against 2.5 s); the contacts identical.
+6. How tight the pre-snake test may be (``pre_snake_margin`` of :func:`mlo.extract.extract`):
+   on the calibration families' surveys (``benchmarks.seabed``, seeds 311-313; quick:
+   one small flat-sand survey), the snakes run on every candidate, and for each margin
+   the candidates it would reject before the snakes, the post-snake evidence survivors
+   among them and the unflagged contacts among them, mine views apart (a contact
+   within ``MATCH_GATE_M`` of a truth mine's view); then the held-out families
+   (rock outcrop, boulder field, seeds 301-302) without retuning.
 """
 
 from __future__ import annotations
@@ -652,6 +661,86 @@ def _print_changes(family: str, before: list, after: list) -> None:
     )
 
 
+#: Margins tried by :func:`_margins` (log-LR units under ``min_log_lr``).
+MARGINS = (4.0, 3.5, 3.0, 2.5, 2.0, 1.0)
+
+
+def _margin_rows(family: str, seed: int, quick: bool) -> list[dict]:
+    """Every candidate of a survey with the snakes run on all: pre and post log-LRs."""
+    from benchmarks.seabed import _spec
+    from mlo.preprocess import preprocess
+    from mlo.sim.simulate import simulate_survey
+    from pipeline.config import PipelineConfig
+
+    config = PipelineConfig()
+    with tempfile.TemporaryDirectory() as tmp:
+        survey = simulate_survey(_spec(seed, family, quick), Path(tmp), write=False)
+    rows = []
+    for leg in survey.legs:
+        gr = preprocess(leg).load()
+        pa = float(gr.attrs["pixel_along_m"])
+        views = [
+            v
+            for o in survey.truth["objects"]
+            if o["subtype"] == "mine"
+            for v in o["views"]
+            if v["leg_id"] == gr.attrs["leg_id"]
+        ]
+        # A finite margin far beyond any log-LR: every candidate's evidence before the
+        # snakes is measured and recorded, none is rejected.
+        kw = {**config.extract.kwargs(), "pre_snake_margin": 1e9}
+        for c in find_contacts(gr, detect_params=config.detect.kwargs(), **kw):
+            sizes = c.info["extract"]["sizes"]
+            if c.info["detect"]["flag"] is not None or "pre_snake_log_lr" not in sizes:
+                continue
+            rows.append(
+                {
+                    "pre": sizes["pre_snake_log_lr"],
+                    "post": c.mine_log_lr,
+                    "unflagged": c.false_alarm is None,
+                    "mine": any(contact_distance(c, v, pa) <= MATCH_GATE_M for v in views),
+                }
+            )
+    return rows
+
+
+def _margins(quick: bool) -> None:
+    from benchmarks.seabed import CALIBRATION_FAMILIES, CALIBRATION_SEEDS
+    from mlo.extract import SnakeParams
+
+    print("\n6. pre-snake margin: candidates rejected before the snakes, and what they lose")
+    floor = SnakeParams.DEFAULTS["min_log_lr"]
+    groups = {
+        "calibration": [(f, s) for f in CALIBRATION_FAMILIES for s in CALIBRATION_SEEDS],
+        "held out": [(f, s) for f in ("rock_outcrop", "boulder_field") for s in (301, 302)],
+    }
+    if quick:
+        groups = {"calibration": [("flat_sand", CALIBRATION_SEEDS[0])]}
+    for name, surveys in groups.items():
+        rows = [r for family, seed in surveys for r in _margin_rows(family, seed, quick)]
+        kept = [r for r in rows if r["post"] >= floor]
+        worst = min((r["pre"] - floor for r in kept), default=float("nan"))
+        worst_mine = min((r["pre"] - floor for r in kept if r["mine"]), default=float("nan"))
+        n_mines = sum(r["mine"] for r in kept)
+        print(
+            f"  {name} ({len(surveys)} surveys): {len(rows)} candidates judged before the "
+            f"snakes, {len(kept)} pass the evidence test after them ({n_mines} mine views); "
+            f"their evidence before the snakes at worst {worst:+.2f} from the threshold "
+            f"({worst_mine:+.2f} for a mine view)"
+        )
+        for margin in MARGINS:
+            out = [r for r in rows if r["pre"] < floor - margin]
+            lost = [r for r in out if r["post"] >= floor]
+            unflagged = [r for r in out if r["unflagged"]]
+            share = 100 * len(out) / max(len(rows), 1)
+            print(
+                f"    margin {margin:3.1f}: {len(out):5d} rejected ({share:4.1f} %), losing "
+                f"{len(lost)} evidence survivors ({sum(r['mine'] for r in lost)} mine views) "
+                f"and {len(unflagged)} unflagged contacts "
+                f"({sum(r['mine'] for r in unflagged)} mine views)"
+            )
+
+
 def main(quick: bool = False) -> None:
     """Print the detection and extraction figures (``quick``: small sizes, < 60 s)."""
     if quick:
@@ -664,3 +753,4 @@ def main(quick: bool = False) -> None:
         _speed(3000, 2000, 40)
     _real()
     _phases(quick)
+    _margins(quick)

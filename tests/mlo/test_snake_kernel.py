@@ -158,3 +158,21 @@ def test_find_contacts_same_with_either_kernel(seed, family):
 def test_snake_kernel_is_validated_before_work():
     with pytest.raises(ValueError, match=r"snake_kernel must be one of \['compiled', 'numpy'\]"):
         extract(None, None, snake_kernel="fast")
+
+
+def test_find_contacts_times_its_phases():
+    from mlo.extract import EXTRACT_PHASES
+    from tests.mlo.test_detect import make_gr_leg, make_scene
+
+    rng = np.random.default_rng(3)
+    port, _, _ = make_scene(rng, shape=(300, 300), objects=((100, 120),))
+    stbd, _, _ = make_scene(rng, shape=(300, 300), objects=())
+    leg = make_gr_leg(np.stack([port, stbd]), leg_id="T")
+    contacts, det = find_contacts(leg, return_detections=True)
+    assert contacts
+    seconds = det.stats["extract_seconds"]
+    assert tuple(seconds) == EXTRACT_PHASES
+    assert all(v >= 0.0 for v in seconds.values())
+    assert seconds["snakes"] > 0.0
+    for key in ("seconds", "coverage_seconds", "candidates_seconds", "seabed_seconds"):
+        assert det.stats[key] >= 0.0
