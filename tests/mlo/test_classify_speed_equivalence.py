@@ -78,17 +78,20 @@ def _both(contact, **kw):
     return new, old
 
 
+@pytest.mark.slow
 def test_true_masks_same_as_previous_implementation(contacts):
     assert len(contacts) == 12 * len(SEEDS)
     for c in contacts:
         _assert_same(*_both(c))
 
 
+@pytest.mark.slow
 def test_extracted_masks_same_as_previous_implementation(extracted):
     for c in extracted:
         _assert_same(*_both(c))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "kw",
     [
