@@ -84,7 +84,12 @@ def test_a_source_added_to_the_table_reaches_the_masses_and_targets_csv(monkeypa
     assert "evidence" not in pair.info
     assert single.provenance[-1]["params"]["one_view_weight"] == 0.3
     table = targets_table([single, pair])
-    assert list(table.columns[-3:]) == ["evidence_one_view_clutter", "first_seen", "last_seen"]
+    assert list(table.columns[-4:]) == [
+        "evidence_one_view_clutter",
+        "reasons",
+        "first_seen",
+        "last_seen",
+    ]
     assert table["evidence_one_view_clutter"][0] == 0.3
     assert np.isnan(table["evidence_one_view_clutter"][1])
     assert "evidence_one_view_clutter" not in targets_table(plain).columns
