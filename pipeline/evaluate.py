@@ -240,15 +240,26 @@ def _metrics(
     n_mine_opportunities: int,
     estimates: dict[str, np.ndarray],
     truth_params: dict[str, np.ndarray],
+    opportunity: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """Metrics from matched pairs (indices into the truth objects, decisions)."""
+    """Metrics from matched pairs (indices into the truth objects, decisions).
+
+    ``opportunity`` (per matched pair, default all true): whether the pair is one of the
+    ``n_mine_opportunities`` the mine rates divide by. A single view matched to an object
+    the truth puts outside that leg's swath (the nadir gap, a leg's edge moved by its
+    navigation error) is a match, not a false contact, but no opportunity: counting it
+    would lift the rates above 1.
+    """
     is_mine = np.isin(truth_cls, CLASSES)
     m_cls = truth_cls[matched_truth]
-    m_mine = is_mine[matched_truth]
+    if opportunity is None:
+        opportunity = np.ones(len(matched_truth), dtype=bool)
+    m_is_mine = is_mine[matched_truth]
+    m_mine = m_is_mine & opportunity  # the mines that count toward the mine rates
     n_mine_det = int(m_mine.sum())
     correct = m_mine & (matched_decision == m_cls)
     mine_call = matched_decision != "clutter"
-    clutter_ok = (~m_mine) & (~mine_call)
+    clutter_ok = (~m_is_mine) & (~mine_call)
     confusion: dict[str, dict[str, int]] = {}
     for cls in FRAME:
         # "missed" is added by the caller (it depends on what counts as an opportunity).
@@ -263,8 +274,8 @@ def _metrics(
         "mine_correct_class_rate": _ratio(correct.sum(), n_mine_det),
         "mine_correct_class_rate_all": _ratio(correct.sum(), n_mine_opportunities),
         "mine_call_rate": _ratio(np.sum(m_mine & mine_call), n_mine_opportunities),
-        "mine_not_mine_accuracy": _ratio(np.sum(mine_call == m_mine), len(matched_truth)),
-        "clutter_rejection": _ratio(clutter_ok.sum(), np.sum(~m_mine)),
+        "mine_not_mine_accuracy": _ratio(np.sum(mine_call == m_is_mine), len(matched_truth)),
+        "clutter_rejection": _ratio(clutter_ok.sum(), np.sum(~m_is_mine)),
         "n_false": len(unmatched_decisions),
         "false_targets_per_km2": _ratio(len(unmatched_decisions), area_km2),
         "false_mine_targets_per_km2": _ratio(np.sum(unmatched_decisions != "clutter"), area_km2),
@@ -466,6 +477,7 @@ def _score_views(
                 est["orientation_deg"][j] = np.nan
     n_mine_views = sum(1 for i, _ in in_swath if is_mine[i])
     unmatched = np.setdiff1d(np.arange(len(contacts)), ci)
+    counted = np.array([(int(i), str(legs[c])) in in_swath for i, c in zip(ti, ci, strict=True)])
     metrics = _metrics(
         truth_cls,
         ti,
@@ -477,7 +489,9 @@ def _score_views(
         n_mine_views,
         est,
         truth_params,
+        opportunity=counted.astype(bool) if len(counted) else np.zeros(0, dtype=bool),
     )
+    metrics["n_views_matched_outside_swath"] = int(np.sum(~counted)) if len(counted) else 0
     seen = {(int(i), str(legs[c])) for i, c in zip(ti, ci, strict=True)}
     for cls in FRAME:
         metrics["confusion"][cls]["missed"] = sum(

@@ -332,3 +332,19 @@ def test_empty_run_scores_zero_detection(tmp_path):
         assert score[part]["n_false"] == 0
         assert np.isnan(score[part]["mine_not_mine_accuracy"])
     assert "mine detection rate" in format_score(score)
+
+
+def test_a_view_the_truth_puts_outside_the_swath_is_a_match_but_no_opportunity(tmp_path):
+    """Rates stay within [0, 1]: a mine seen by a leg whose swath the truth says missed it
+    (nadir gap, navigation error) is neither a false contact nor a detected opportunity."""
+    truth = make_truth()
+    for obj in truth["objects"]:
+        if obj["id"] in ("O001", "O002"):
+            obj["views"][1]["in_swath"] = False  # leg_01 did not cover them
+    run = write_run(tmp_path, target_rows())
+    single = score_run(truth, run)["single_view"]
+    assert single["n_mine_views_in_swath"] == 6  # 4 mines x 2 legs, less 2
+    assert single["n_views_matched_outside_swath"] == 2
+    assert single["mine_detection_rate"] == 1.0 and single["mine_call_rate"] == 1.0
+    assert single["false_targets_per_km2"] == 0.0
+    assert single["clutter_rejection"] == 1.0
