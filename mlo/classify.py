@@ -717,6 +717,230 @@ _CELL_CODES: Mapping[Any, int] = types.MappingProxyType(
 )
 
 
+def _simulate_rows(
+    code, phase, move, r_lo, r_hi, span, rows, dy, dx, flat, ground, altitude, sh, shape
+):  # pragma: no cover - runs compiled (numba)
+    """One simulation pass over the padded rows ``r_lo <= i < r_hi`` of a candidate.
+
+    Phases 0 and 2 compute each line's footprint span (the columns within ``margin``
+    of the outline; ``span`` is ``(c64, s64, lh, margin, cen_c, pc)``) and follow
+    its line of sight from the start, marking the shadow cells in ``sh``; phase 0
+    stops each line at its first shadow cell, which phase 1 resumes. The heights are
+    ``cylinder_heights``, ``sphere_heights`` or ``cone_heights`` of one cell
+    (``shape`` is ``(ct, st, l_half, r64, c1, c3, rt, height)``). ``rows`` is
+    ``(span_lo, span_hi, first, run_end, stop_j, stop_run)``, updated in place:
+    beyond the footprint the shadow is the flat-seabed run below the running maximum.
+    """
+    span_lo, span_hi, first, run_end, stop_j, stop_run = rows
+    c64, s64, lh, margin, cen_c, pc = span
+    ct, st, l_half, r64, c1, c3, rt, height = shape
+    n_pc = dx.size
+    shift_x = np.float32(move * pc)
+    for i in range(r_lo, r_hi):
+        dyi = dy[i]
+        if phase == 1:
+            if stop_j[i] < 0:
+                continue  # done in phase 0
+            a, b = span_lo[i], span_hi[i]
+            j = stop_j[i]
+            running = stop_run[i]
+            f = first[i]
+        else:
+            # Columns within `margin` of the outline on this line (offsets x).
+            y = np.float64(dyi)
+            x_lo, x_hi = -math.inf, math.inf
+            if code == 0:  # |y cos + x sin| <= L / 2 and |x cos - y sin| <= r
+                if abs(s64) > 1e-2:
+                    u, v = (-lh - y * c64) / s64, (lh - y * c64) / s64
+                    x_lo, x_hi = max(x_lo, min(u, v)), min(x_hi, max(u, v))
+                elif abs(y * c64) > lh + margin:
+                    x_lo = math.inf
+                if abs(c64) > 1e-2:
+                    u, v = (y * s64 - r64) / c64, (y * s64 + r64) / c64
+                    x_lo, x_hi = max(x_lo, min(u, v)), min(x_hi, max(u, v))
+                elif abs(y * s64) > r64 + margin:
+                    x_lo = math.inf
+            else:  # a disc of radius r
+                reach = (r64 + margin) ** 2 - y * y
+                if reach < 0:
+                    x_lo = math.inf
+                else:
+                    x_hi = math.sqrt(reach)
+                    x_lo = -x_hi
+            a = b = 0
+            if x_lo <= x_hi:
+                base = cen_c + move
+                a = min(max(math.floor(base + (x_lo - margin) / pc), 0), n_pc)
+                b = min(max(math.floor(base + (x_hi + margin) / pc) + 1, a), n_pc)
+            span_lo[i], span_hi[i] = a, b
+            j = a
+            running = flat[a - 1] if a > 0 else -math.inf
+            f = -1
+        stopped = False
+        while j < b:
+            dxj = dx[j] - shift_x
+            h = 0.0
+            if code == 0:  # cylinder_heights
+                along = dyi * ct + dxj * st
+                off = dxj * ct - dyi * st
+                under = r64 * r64 - np.float64(off * off)
+                if under >= 0 and abs(along) <= l_half:
+                    h = max((r64 - np.float64(c3)) + math.sqrt(max(under, 0.0)), 0.0)
+            elif code == 1:  # sphere_heights
+                under = r64 * r64 - np.float64(dyi * dyi + dxj * dxj)
+                if under >= 0:
+                    h = max((r64 - np.float64(c1)) + math.sqrt(max(under, 0.0)), 0.0)
+            else:  # cone_heights (rho in float32: the sqrt of a float32 sum)
+                rho = np.float32(math.sqrt(np.float64(dyi * dyi + dxj * dxj)))
+                frac = min(max((r64 - np.float64(rho)) / (r64 - rt), 0.0), 1.0)
+                h = max(height * frac - np.float64(c1), 0.0)
+            # (0 - altitude) / ground is flat[j] exactly: no division off the object.
+            angle = flat[j] if h == 0.0 else (h - altitude) / ground[j]
+            j += 1
+            if angle < running:
+                sh[i, j - 1] = True
+                if f < 0:
+                    f = j - 1
+                    if phase == 0:
+                        stopped = True
+                        break
+            elif angle > running:
+                running = angle
+        first[i] = f
+        if stopped:
+            stop_j[i], stop_run[i] = j, running
+            continue
+        stop_j[i] = -1
+        # Flat seabed from b on: in shadow while below the running maximum.
+        end = b
+        if b < n_pc and flat[b] < running:
+            end = max(np.searchsorted(flat, running), b)
+        run_end[i] = end
+        if f < 0 and end > b:
+            first[i] = b
+
+
+def _register_rows(
+    first, firsts, r_lo, r_hi, target_row, target_col
+):  # pragma: no cover - runs compiled (numba)
+    """Registration shift ``(dr, dc)`` of :meth:`_Problem._register` (unclipped): rows
+    to the centre of the row extent, columns to the lower median of the near edges."""
+    count = 0
+    top = -1
+    bottom = -1
+    for i in range(r_lo, r_hi):
+        if first[i] >= 0:
+            firsts[count] = first[i]
+            count += 1
+            if top < 0:
+                top = i
+            bottom = i
+    if count:
+        near = np.sort(firsts[:count])[(count - 1) // 2]
+        dr = int(np.rint(target_row - 0.5 * (top + bottom)))
+        dc = int(np.rint(target_col - near))
+    else:
+        dr = 0
+        dc = 0
+    return dr, dc
+
+
+def _paste_rows(
+    rows, sh, crop, runs, r_lo, r_hi, pad, dr, c_off
+):  # pragma: no cover - runs compiled (numba)
+    """Paste the registered shadow into the crop (padded ``(i, j)`` -> ``(i - pad + dr,
+    j + c_off)``), clearing ``sh``; records each crop row's pasted columns and run in
+    ``runs`` = ``(crop_lo, crop_hi, crop_run0, crop_end)``. Returns the rows
+    ``(b_r0, b_r1)`` pasted (empty when ``b_r0 > b_r1``)."""
+    span_lo, span_hi, first, run_end = rows[0], rows[1], rows[2], rows[3]
+    crop_lo, crop_hi, crop_run0, crop_end = runs
+    n_r, n_c = crop.shape
+    b_r0, b_r1 = n_r, -1
+    for i in range(r_lo, r_hi):
+        ri = i - pad + dr
+        a, b = span_lo[i], span_hi[i]
+        if first[i] >= 0 and 0 <= ri < n_r:
+            lo, hi = n_c, -1
+            for j in range(max(first[i], a), b):
+                cj = j + c_off
+                if sh[i, j] and 0 <= cj < n_c:
+                    crop[ri, cj] = True
+                    lo, hi = min(lo, cj), max(hi, cj)
+            run0 = min(max(b + c_off, 0), n_c)
+            end = min(max(run_end[i] + c_off, run0), n_c)
+            for cj in range(run0, end):
+                crop[ri, cj] = True
+            if end > run0:
+                lo, hi = min(lo, run0), end - 1
+            crop_lo[ri], crop_hi[ri] = lo, hi
+            crop_run0[ri], crop_end[ri] = run0, end
+            b_r0, b_r1 = min(b_r0, ri), max(b_r1, ri)
+        for j in range(a, b):
+            sh[i, j] = False
+    return b_r0, b_r1
+
+
+def _perimeter_rows(
+    crop, runs, b_r0, b_r1, distance_map, pa, pc, points, m
+):  # pragma: no cover - runs compiled (numba)
+    """Perimeter of the crop (:func:`mlo.match.perimeter`) appended to ``points`` from
+    ``m`` (grown when full) in metres, row-major, and the distance map's maximum on it.
+
+    Row by row over the pasted columns; a cell of a row's run whose neighbours above
+    and below are in their rows' runs is interior: those cells are skipped unvisited.
+    Returns ``(low, points, m)``.
+    """
+    crop_lo, crop_hi, crop_run0, crop_end = runs
+    n_r, n_c = crop.shape
+    low = -math.inf
+    for r in range(b_r0, b_r1 + 1):
+        inner = n_c
+        stop = 0
+        if 0 < r < n_r - 1:
+            inner = max(crop_run0[r] + 1, crop_run0[r - 1], crop_run0[r + 1])
+            stop = min(crop_end[r - 1], crop_end[r + 1], crop_end[r] - 1)
+        c = crop_lo[r]
+        while c <= crop_hi[r]:
+            if inner <= c < stop:
+                c = stop
+                continue
+            if crop[r, c] and (
+                r == 0
+                or c == 0
+                or r == n_r - 1
+                or c == n_c - 1
+                or not crop[r - 1, c]
+                or not crop[r + 1, c]
+                or not crop[r, c - 1]
+                or not crop[r, c + 1]
+            ):
+                if m == points.shape[0]:
+                    grown = np.empty((2 * m, 2))
+                    grown[:m] = points
+                    points = grown
+                points[m, 0] = r * pa
+                points[m, 1] = c * pc
+                m += 1
+                low = max(low, distance_map[r, c])
+            c += 1
+    return low, points, m
+
+
+def _clear_crop(
+    crop, runs, b_r0, b_r1, masks, k, want_masks
+):  # pragma: no cover - runs compiled (numba)
+    """Copy the crop's pasted rows into ``masks[k]`` (with ``want_masks``) and clear
+    them, with their columns and runs, for the next candidate."""
+    crop_lo, crop_hi, crop_run0, crop_end = runs
+    n_c = crop.shape[1]
+    for r in range(b_r0, b_r1 + 1):
+        for c in range(crop_lo[r], crop_hi[r] + 1):
+            if want_masks:
+                masks[k, r, c] = crop[r, c]
+            crop[r, c] = False
+        crop_lo[r], crop_hi[r], crop_run0[r], crop_end[r] = n_c, -1, n_c, 0
+
+
 def _batch_source(
     code,
     cols,
@@ -781,12 +1005,14 @@ def _batch_source(
     run_end = np.zeros(n_pr, np.int64)
     stop_j = np.zeros(n_pr, np.int64)
     stop_run = np.zeros(n_pr, np.float64)
+    rows = (span_lo, span_hi, first, run_end, stop_j, stop_run)
     firsts = np.zeros(n_pr, np.float64)
     crop = np.zeros((n_r, n_c), np.bool_)
     crop_lo = np.full(n_r, n_c, np.int64)  # pasted columns [lo, hi]: empty when lo > hi
     crop_hi = np.full(n_r, -1, np.int64)
     crop_run0 = np.full(n_r, n_c, np.int64)  # the run [run0, end) of each crop row
     crop_end = np.zeros(n_r, np.int64)
+    runs = (crop_lo, crop_hi, crop_run0, crop_end)
     lower = np.full(n, np.inf)
     shifts = np.zeros((n, 2))
     starts = np.zeros(n + 1, np.int64)
@@ -809,6 +1035,8 @@ def _batch_source(
             if code == 2:
                 rt = np.float64(c0 * c2)
                 height = np.float64(c0 * c3)
+        shape = (ct, st, l_half, r64, c1, c3, rt, height)
+        span = (c64, s64, lh, margin, cen_c, pc)
         r_lo = min(max(math.floor(cen_r - (ext_r + margin) / pa), 0), n_pr)
         r_hi = max(min(math.ceil(cen_r + (ext_r + margin) / pa) + 1, n_pr), r_lo)
         move = 0
@@ -818,108 +1046,12 @@ def _batch_source(
         # of it (no move); 2: the second simulation at the shifted range.
         phase = 0
         while True:
-            shift_x = np.float32(move * pc)
-            for i in range(r_lo, r_hi):
-                dyi = dy[i]
-                if phase == 1:
-                    if stop_j[i] < 0:
-                        continue  # done in phase 0
-                    a, b = span_lo[i], span_hi[i]
-                    j = stop_j[i]
-                    running = stop_run[i]
-                    f = first[i]
-                else:
-                    # Columns within `margin` of the outline on this line (offsets x).
-                    y = np.float64(dyi)
-                    x_lo, x_hi = -math.inf, math.inf
-                    if code == 0:  # |y cos + x sin| <= L / 2 and |x cos - y sin| <= r
-                        if abs(s64) > 1e-2:
-                            u, v = (-lh - y * c64) / s64, (lh - y * c64) / s64
-                            x_lo, x_hi = max(x_lo, min(u, v)), min(x_hi, max(u, v))
-                        elif abs(y * c64) > lh + margin:
-                            x_lo = math.inf
-                        if abs(c64) > 1e-2:
-                            u, v = (y * s64 - r64) / c64, (y * s64 + r64) / c64
-                            x_lo, x_hi = max(x_lo, min(u, v)), min(x_hi, max(u, v))
-                        elif abs(y * s64) > r64 + margin:
-                            x_lo = math.inf
-                    else:  # a disc of radius r
-                        reach = (r64 + margin) ** 2 - y * y
-                        if reach < 0:
-                            x_lo = math.inf
-                        else:
-                            x_hi = math.sqrt(reach)
-                            x_lo = -x_hi
-                    a = b = 0
-                    if x_lo <= x_hi:
-                        base = cen_c + move
-                        a = min(max(math.floor(base + (x_lo - margin) / pc), 0), n_pc)
-                        b = min(max(math.floor(base + (x_hi + margin) / pc) + 1, a), n_pc)
-                    span_lo[i], span_hi[i] = a, b
-                    j = a
-                    running = flat[a - 1] if a > 0 else -math.inf
-                    f = -1
-                stopped = False
-                while j < b:
-                    dxj = dx[j] - shift_x
-                    h = 0.0
-                    if code == 0:  # cylinder_heights
-                        along = dyi * ct + dxj * st
-                        off = dxj * ct - dyi * st
-                        under = r64 * r64 - np.float64(off * off)
-                        if under >= 0 and abs(along) <= l_half:
-                            h = max((r64 - np.float64(c3)) + math.sqrt(max(under, 0.0)), 0.0)
-                    elif code == 1:  # sphere_heights
-                        under = r64 * r64 - np.float64(dyi * dyi + dxj * dxj)
-                        if under >= 0:
-                            h = max((r64 - np.float64(c1)) + math.sqrt(max(under, 0.0)), 0.0)
-                    else:  # cone_heights (rho in float32: the sqrt of a float32 sum)
-                        rho = np.float32(math.sqrt(np.float64(dyi * dyi + dxj * dxj)))
-                        frac = min(max((r64 - np.float64(rho)) / (r64 - rt), 0.0), 1.0)
-                        h = max(height * frac - np.float64(c1), 0.0)
-                    # (0 - altitude) / ground is flat[j] exactly: no division off the object.
-                    angle = flat[j] if h == 0.0 else (h - altitude) / ground[j]
-                    j += 1
-                    if angle < running:
-                        sh[i, j - 1] = True
-                        if f < 0:
-                            f = j - 1
-                            if phase == 0:
-                                stopped = True
-                                break
-                    elif angle > running:
-                        running = angle
-                first[i] = f
-                if stopped:
-                    stop_j[i], stop_run[i] = j, running
-                    continue
-                stop_j[i] = -1
-                # Flat seabed from b on: in shadow while below the running maximum.
-                end = b
-                if b < n_pc and flat[b] < running:
-                    end = max(np.searchsorted(flat, running), b)
-                run_end[i] = end
-                if f < 0 and end > b:
-                    first[i] = b
+            _simulate_rows(
+                code, phase, move, r_lo, r_hi, span, rows, dy, dx, flat, ground, altitude, sh, shape
+            )
             if phase == 1:
                 break
-            count = 0
-            top = -1
-            bottom = -1
-            for i in range(r_lo, r_hi):
-                if first[i] >= 0:
-                    firsts[count] = first[i]
-                    count += 1
-                    if top < 0:
-                        top = i
-                    bottom = i
-            if count:
-                near = np.sort(firsts[:count])[(count - 1) // 2]
-                dr = int(np.rint(target_row - 0.5 * (top + bottom)))
-                dc = int(np.rint(target_col - near))
-            else:
-                dr = 0
-                dc = 0
+            dr, dc = _register_rows(first, firsts, r_lo, r_hi, target_row, target_col)
             if phase == 0 and abs(dc) <= move_px:
                 dr = min(max(dr, -pad), pad)
                 shifts[k, 0] = dr
@@ -938,74 +1070,24 @@ def _batch_source(
             move = dc
             phase = 2
         # Paste into the crop: padded cell (i, j) -> (i - pad + dr, j - pad_c0 + dc).
-        b_r0, b_r1 = n_r, -1
-        c_off = dc - pad_c0
-        for i in range(r_lo, r_hi):
-            ri = i - pad + dr
-            a, b = span_lo[i], span_hi[i]
-            if first[i] >= 0 and 0 <= ri < n_r:
-                lo, hi = n_c, -1
-                for j in range(max(first[i], a), b):
-                    cj = j + c_off
-                    if sh[i, j] and 0 <= cj < n_c:
-                        crop[ri, cj] = True
-                        lo, hi = min(lo, cj), max(hi, cj)
-                run0 = min(max(b + c_off, 0), n_c)
-                end = min(max(run_end[i] + c_off, run0), n_c)
-                for cj in range(run0, end):
-                    crop[ri, cj] = True
-                if end > run0:
-                    lo, hi = min(lo, run0), end - 1
-                crop_lo[ri], crop_hi[ri] = lo, hi
-                crop_run0[ri], crop_end[ri] = run0, end
-                b_r0, b_r1 = min(b_r0, ri), max(b_r1, ri)
-            for j in range(a, b):
-                sh[i, j] = False
-        # Perimeter (mlo.match.perimeter) and h(V, Y), the distance map's maximum on it,
-        # row by row over the pasted columns, in row-major order. A cell of a row's run
-        # whose neighbours above and below are in their rows' runs is interior: those
-        # cells are skipped unvisited.
-        low = -math.inf
-        for r in range(b_r0, b_r1 + 1):
-            inner = n_c
-            stop = 0
-            if 0 < r < n_r - 1:
-                inner = max(crop_run0[r] + 1, crop_run0[r - 1], crop_run0[r + 1])
-                stop = min(crop_end[r - 1], crop_end[r + 1], crop_end[r] - 1)
-            c = crop_lo[r]
-            while c <= crop_hi[r]:
-                if inner <= c < stop:
-                    c = stop
-                    continue
-                if crop[r, c] and (
-                    r == 0
-                    or c == 0
-                    or r == n_r - 1
-                    or c == n_c - 1
-                    or not crop[r - 1, c]
-                    or not crop[r + 1, c]
-                    or not crop[r, c - 1]
-                    or not crop[r, c + 1]
-                ):
-                    if m == points.shape[0]:
-                        grown = np.empty((2 * m, 2))
-                        grown[:m] = points
-                        points = grown
-                    points[m, 0] = r * pa
-                    points[m, 1] = c * pc
-                    m += 1
-                    low = max(low, distance_map[r, c])
-                c += 1
-        for r in range(b_r0, b_r1 + 1):
-            for c in range(crop_lo[r], crop_hi[r] + 1):
-                if want_masks:
-                    masks[k, r, c] = crop[r, c]
-                crop[r, c] = False
-            crop_lo[r], crop_hi[r], crop_run0[r], crop_end[r] = n_c, -1, n_c, 0
+        b_r0, b_r1 = _paste_rows(rows, sh, crop, runs, r_lo, r_hi, pad, dr, dc - pad_c0)
+        # Perimeter (mlo.match.perimeter) and h(V, Y), the distance map's maximum on it.
+        low, points, m = _perimeter_rows(crop, runs, b_r0, b_r1, distance_map, pa, pc, points, m)
+        _clear_crop(crop, runs, b_r0, b_r1, masks, k, want_masks)
         if b_r1 >= 0:
             lower[k] = low
         starts[k + 1] = m
     return lower, starts, points[:m], shifts, masks
+
+
+#: The functions :func:`_batch_source` calls, compiled with it by :func:`_batch_kernel`.
+_BATCH_PARTS = (
+    _simulate_rows,
+    _register_rows,
+    _paste_rows,
+    _perimeter_rows,
+    _clear_crop,
+)
 
 
 @functools.cache
@@ -1020,7 +1102,10 @@ def _batch_kernel() -> Any:
     """
     import numba
 
-    return numba.njit(cache=True, nogil=True)(_batch_source)
+    jit = numba.njit(cache=True, nogil=True)
+    # The parts it calls, compiled alike, under their names (numba resolves them there).
+    globals().update({f.__name__: jit(f) for f in _BATCH_PARTS})
+    return jit(_batch_source)
 
 
 # ---------------------------------------------------------------------------

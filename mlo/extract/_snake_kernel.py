@@ -564,6 +564,177 @@ def _shadow_smooth(smooth, a, b, s0, s1):  # pragma: no cover - runs compiled
 
 
 @_jit
+def _shadow_grow_trials(
+    p,
+    q,
+    ts,
+    tn,
+    pressure,
+    sh,
+    nh,
+    ss,
+    ns,
+    j_now,
+    smooth,
+    max_rows,
+    grow_shift,
+    taper,
+    r0,
+    r1,
+    sr0,
+    sr1,
+    h1,
+    s0,
+    s1,
+    s0n,
+    s1n,
+    best_s0,
+    best_s1,
+):  # pragma: no cover - runs compiled
+    """The best growth of the shadow by 1, 3 or 5 rows at either end (``_shadow_grow_trials``).
+
+    Its rows' intervals go to ``best_s0``, ``best_s1`` (``s0n``, ``s1n``: scratch).
+    Returns ``(has_best, best_e, best_top, best_k)``: whether a trial was valid, its
+    energy change, at the top end or not, and its number of rows.
+    """
+    n_rows = p.shape[0]
+    n_cols = p.shape[1] - 1
+    has_best = False
+    best_e = 0.0
+    best_top = False
+    best_k = 0
+    n_act = sr1 - sr0
+    for ki in range(3):
+        k = 2 * ki + 1  # 1, 3, 5 rows
+        if n_act + k > max_rows:
+            break
+        for end in range(2):
+            top = end == 0
+            if (top and sr0 - k < 0) or ((not top) and sr1 + k > n_rows):
+                continue
+            ref = sr0 if top else sr1 - 1
+            step = -1 if top else 1
+            for shift in range(-grow_shift, grow_shift + 1):
+                for t in range(taper + 1):
+                    bad = False
+                    for jj in range(k):
+                        s0n[jj] = s0[ref] + shift
+                        s1n[jj] = s1[ref] + shift - t * (jj + 1)
+                        if s0n[jj] < 0 or s1n[jj] > n_cols or s1n[jj] <= s0n[jj]:
+                            bad = True
+                    if bad:
+                        continue
+                    for jj in range(k):
+                        row = ref + step * (jj + 1)
+                        if row >= r0 and row < r1 and s0n[jj] < h1[row]:
+                            bad = True
+                    if bad:
+                        continue  # back into the highlight's rows
+                    bs = 0.0
+                    bn = 0.0
+                    d0 = 0
+                    d1 = 0
+                    prev0 = s0[ref]
+                    prev1 = s1[ref]
+                    for jj in range(k):
+                        row = ref + step * (jj + 1)
+                        bs += _rv(p, row, s0n[jj], s1n[jj])
+                        bn += _rv(q, row, s0n[jj], s1n[jj])
+                        d0 += abs(s0n[jj] - prev0)
+                        d1 += abs(s1n[jj] - prev1)
+                        prev0 = s0n[jj]
+                        prev1 = s1n[jj]
+                    j_t = _j(ts, tn, pressure, sh, nh, ss + bs, ns + bn)
+                    e_t = j_t - j_now + smooth * float(d0 + d1)
+                    if not has_best or e_t < best_e:
+                        has_best = True
+                        best_e = e_t
+                        best_top = top
+                        best_k = k
+                        for jj in range(k):
+                            best_s0[jj] = s0n[jj]
+                            best_s1[jj] = s1n[jj]
+    return has_best, best_e, best_top, best_k
+
+
+@_jit
+def _shadow_interval_step(
+    p, q, ts, tn, pressure, sh, nh, smooth, r0, r1, sr0, sr1, s0, s1, buf
+):  # pragma: no cover - runs compiled
+    """Interval moves of the shadow's rows outside the highlight's (``_shadow_interval_step``).
+
+    Each such row's best move of ``s0`` or ``s1`` by -2, -1, 1 or 2, all applied in
+    place if together they lower the energy (smoothness included). Returns whether
+    they were applied.
+    """
+    n_cols = p.shape[1] - 1
+    shifted = False
+    n_own = 0
+    for r in range(sr0, sr1):
+        if r < r0 or r >= r1:
+            n_own += 1
+    if n_own:
+        ss = _sum_rows(p, sr0, sr1, s0, s1, buf)
+        ns = _sum_rows(q, sr0, sr1, s0, s1, buf)
+        j_cur = _j(ts, tn, pressure, sh, nh, ss, ns)
+        e_now = j_cur + _shadow_smooth(smooth, sr0, sr1, s0, s1)
+        own = np.empty(n_own, dtype=np.int64)
+        best_d = np.zeros(n_own)
+        best_m = np.full(n_own, -1, dtype=np.int64)
+        i = 0
+        for r in range(sr0, sr1):
+            if r < r0 or r >= r1:
+                own[i] = r
+                i += 1
+        for i in range(n_own):
+            r = own[i]
+            cur_s = _rv(p, r, s0[r], s1[r])
+            cur_n = _rv(q, r, s0[r], s1[r])
+            for m in range(8):
+                d = _shadow_step(m)
+                a = s0[r] + (d if m < 4 else 0)
+                b = s1[r] + (d if m >= 4 else 0)
+                if a >= 0 and a < b and b <= n_cols:
+                    j_new = _j(
+                        ts,
+                        tn,
+                        pressure,
+                        sh,
+                        nh,
+                        ss - cur_s + _rv(p, r, a, b),
+                        ns - cur_n + _rv(q, r, a, b),
+                    )
+                    delta = j_new - j_cur
+                    if delta < best_d[i] - 1e-9:
+                        best_d[i] = delta
+                        best_m[i] = m
+        any_move = False
+        for i in range(n_own):
+            if best_m[i] >= 0:
+                any_move = True
+        if any_move:
+            old0 = s0.copy()
+            old1 = s1.copy()
+            for i in range(n_own):
+                m = best_m[i]
+                if m >= 0:
+                    d = _shadow_step(m)
+                    if m < 4:
+                        s0[own[i]] += d
+                    else:
+                        s1[own[i]] += d
+            ts2 = _sum_rows(p, sr0, sr1, s0, s1, buf)
+            tn2 = _sum_rows(q, sr0, sr1, s0, s1, buf)
+            e_t = _j(ts, tn, pressure, sh, nh, ts2, tn2) + _shadow_smooth(smooth, sr0, sr1, s0, s1)
+            if e_t < e_now - 1e-9:
+                shifted = True
+            else:
+                s0[:] = old0
+                s1[:] = old1
+    return shifted
+
+
+@_jit
 def shadow_descend(
     img,
     smooth,
@@ -605,7 +776,6 @@ def shadow_descend(
     """
     p, q, ts, tn = _cumsums(img)
     n_rows = p.shape[0]
-    n_cols = p.shape[1] - 1
     buf = np.empty(n_rows)
     # The held highlight's sums, over the shared rows (``_Energy.totals``).
     sh = _sum_rows(p, r0, r1, h0, h1, buf)
@@ -621,61 +791,33 @@ def shadow_descend(
         ns = _sum_rows(q, sr0, sr1, s0, s1, buf)
         j_now = _j(ts, tn, pressure, sh, nh, ss, ns)
         # Growth by 1, 3 or 5 rows at either end (_shadow_grow_trials).
-        has_best = False
-        best_e = 0.0
-        best_top = False
-        best_k = 0
-        n_act = sr1 - sr0
-        for ki in range(3):
-            k = 2 * ki + 1  # 1, 3, 5 rows
-            if n_act + k > max_rows:
-                break
-            for end in range(2):
-                top = end == 0
-                if (top and sr0 - k < 0) or ((not top) and sr1 + k > n_rows):
-                    continue
-                ref = sr0 if top else sr1 - 1
-                step = -1 if top else 1
-                for shift in range(-grow_shift, grow_shift + 1):
-                    for t in range(taper + 1):
-                        bad = False
-                        for jj in range(k):
-                            s0n[jj] = s0[ref] + shift
-                            s1n[jj] = s1[ref] + shift - t * (jj + 1)
-                            if s0n[jj] < 0 or s1n[jj] > n_cols or s1n[jj] <= s0n[jj]:
-                                bad = True
-                        if bad:
-                            continue
-                        for jj in range(k):
-                            row = ref + step * (jj + 1)
-                            if row >= r0 and row < r1 and s0n[jj] < h1[row]:
-                                bad = True
-                        if bad:
-                            continue  # back into the highlight's rows
-                        bs = 0.0
-                        bn = 0.0
-                        d0 = 0
-                        d1 = 0
-                        prev0 = s0[ref]
-                        prev1 = s1[ref]
-                        for jj in range(k):
-                            row = ref + step * (jj + 1)
-                            bs += _rv(p, row, s0n[jj], s1n[jj])
-                            bn += _rv(q, row, s0n[jj], s1n[jj])
-                            d0 += abs(s0n[jj] - prev0)
-                            d1 += abs(s1n[jj] - prev1)
-                            prev0 = s0n[jj]
-                            prev1 = s1n[jj]
-                        j_t = _j(ts, tn, pressure, sh, nh, ss + bs, ns + bn)
-                        e_t = j_t - j_now + smooth * float(d0 + d1)
-                        if not has_best or e_t < best_e:
-                            has_best = True
-                            best_e = e_t
-                            best_top = top
-                            best_k = k
-                            for jj in range(k):
-                                best_s0[jj] = s0n[jj]
-                                best_s1[jj] = s1n[jj]
+        has_best, best_e, best_top, best_k = _shadow_grow_trials(
+            p,
+            q,
+            ts,
+            tn,
+            pressure,
+            sh,
+            nh,
+            ss,
+            ns,
+            j_now,
+            smooth,
+            max_rows,
+            grow_shift,
+            taper,
+            r0,
+            r1,
+            sr0,
+            sr1,
+            h1,
+            s0,
+            s1,
+            s0n,
+            s1n,
+            best_s0,
+            best_s1,
+        )
         # Loss of an end row (_shadow_shrink_trials).
         if shrink and sr1 - sr0 > 1:
             for end in range(2):
@@ -716,71 +858,9 @@ def shadow_descend(
                 else:
                     sr1 += best_k
         # Interval moves of the rows outside the highlight's (_shadow_interval_step).
-        shifted = False
-        n_own = 0
-        for r in range(sr0, sr1):
-            if r < r0 or r >= r1:
-                n_own += 1
-        if n_own:
-            ss = _sum_rows(p, sr0, sr1, s0, s1, buf)
-            ns = _sum_rows(q, sr0, sr1, s0, s1, buf)
-            j_cur = _j(ts, tn, pressure, sh, nh, ss, ns)
-            e_now = j_cur + _shadow_smooth(smooth, sr0, sr1, s0, s1)
-            own = np.empty(n_own, dtype=np.int64)
-            best_d = np.zeros(n_own)
-            best_m = np.full(n_own, -1, dtype=np.int64)
-            i = 0
-            for r in range(sr0, sr1):
-                if r < r0 or r >= r1:
-                    own[i] = r
-                    i += 1
-            for i in range(n_own):
-                r = own[i]
-                cur_s = _rv(p, r, s0[r], s1[r])
-                cur_n = _rv(q, r, s0[r], s1[r])
-                for m in range(8):
-                    d = _shadow_step(m)
-                    a = s0[r] + (d if m < 4 else 0)
-                    b = s1[r] + (d if m >= 4 else 0)
-                    if a >= 0 and a < b and b <= n_cols:
-                        j_new = _j(
-                            ts,
-                            tn,
-                            pressure,
-                            sh,
-                            nh,
-                            ss - cur_s + _rv(p, r, a, b),
-                            ns - cur_n + _rv(q, r, a, b),
-                        )
-                        delta = j_new - j_cur
-                        if delta < best_d[i] - 1e-9:
-                            best_d[i] = delta
-                            best_m[i] = m
-            any_move = False
-            for i in range(n_own):
-                if best_m[i] >= 0:
-                    any_move = True
-            if any_move:
-                old0 = s0.copy()
-                old1 = s1.copy()
-                for i in range(n_own):
-                    m = best_m[i]
-                    if m >= 0:
-                        d = _shadow_step(m)
-                        if m < 4:
-                            s0[own[i]] += d
-                        else:
-                            s1[own[i]] += d
-                ts2 = _sum_rows(p, sr0, sr1, s0, s1, buf)
-                tn2 = _sum_rows(q, sr0, sr1, s0, s1, buf)
-                e_t = _j(ts, tn, pressure, sh, nh, ts2, tn2) + _shadow_smooth(
-                    smooth, sr0, sr1, s0, s1
-                )
-                if e_t < e_now - 1e-9:
-                    shifted = True
-                else:
-                    s0[:] = old0
-                    s1[:] = old1
+        shifted = _shadow_interval_step(
+            p, q, ts, tn, pressure, sh, nh, smooth, r0, r1, sr0, sr1, s0, s1, buf
+        )
         if not (moved or shifted):
             break
     return sr0, sr1, iterations
