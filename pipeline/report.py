@@ -60,9 +60,11 @@
     (``featureType = "point"``, ``Conventions = "CF-1.8, ACDD-1.3"``): dimension
     ``contact`` with coordinates ``time`` (``seconds since 1970-01-01T00:00:00Z``, float64,
     NaN for unknown), ``lat`` (``degrees_north``) and ``lon`` (``degrees_east``); per
-    contact the snippet, highlight and shadow masks (padded to the largest snippet,
-    ``n_rows``/``n_cols`` give each one's size), the mass function, geometry, ``ping`` and
-    ``file_ping``; per target its fused mass. Every variable has a ``long_name`` (and
+    contact the snippet, highlight and shadow masks (each ``n_rows`` x ``n_cols``, row by
+    row, contact after contact along the ``pixel`` dimension: a CF contiguous ragged
+    array with ``pixel_count`` per contact; :func:`read_snippets` gives one contact's),
+    the mass function, geometry, ``ping`` and ``file_ping``; per target its fused mass.
+    Every variable has a ``long_name`` (and
     ``units``, ``standard_name`` where they apply); global ACDD attributes ``title``,
     ``summary``, ``history`` (time and command), ``source``, ``software_version``,
     ``date_created``, ``geospatial_*`` and ``time_coverage_*``, and ``config`` (the run's
@@ -143,6 +145,7 @@ __all__ = [
     "csv_rounded",
     "csv_safe",
     "csv_unescape",
+    "read_snippets",
     "targets_table",
     "write_outputs",
 ]
@@ -816,24 +819,60 @@ def _seconds_since_epoch(times: np.ndarray) -> np.ndarray:
 
 
 def _snippet_arrays(contacts: Sequence[Contact]) -> tuple[np.ndarray, ...]:
-    """Snippets, masks and masses of the contacts, padded to one shape (NaN / 0 / NaN)."""
+    """Snippets and masks of the contacts as contiguous ragged arrays, and their masses.
+
+    Each contact's snippet (and its masks) is flattened row by row and the contacts
+    follow one another along one ``pixel`` dimension (CF's contiguous ragged array:
+    ``pixel_count`` per contact). Padding every snippet to the largest would cost
+    contacts x the largest snippet: on a rock-outcrop survey 2,735 x 688 x 385 pixels,
+    2.9 GB for 2.6 % of data, and most of the report's time in compressing the padding.
+    """
     n = len(contacts)
     n_rows = np.array([c.snippet.shape[0] for c in contacts], dtype=np.int32)
     n_cols = np.array([c.snippet.shape[1] for c in contacts], dtype=np.int32)
-    rmax = int(n_rows.max()) if n else 0
-    cmax = int(n_cols.max()) if n else 0
-    snippet = np.full((n, rmax, cmax), np.nan, dtype=np.float32)
-    highlight = np.zeros((n, rmax, cmax), dtype=np.int8)
-    shadow = np.zeros((n, rmax, cmax), dtype=np.int8)
+    count = n_rows.astype(np.int64) * n_cols
+    if n:
+        snippet = np.concatenate([c.snippet.ravel() for c in contacts]).astype(np.float32)
+        highlight = np.concatenate([c.highlight_mask.ravel() for c in contacts]).astype(np.int8)
+        shadow = np.concatenate([c.shadow_mask.ravel() for c in contacts]).astype(np.int8)
+    else:
+        snippet = np.zeros(0, dtype=np.float32)
+        highlight = np.zeros(0, dtype=np.int8)
+        shadow = np.zeros(0, dtype=np.int8)
     mass = np.full((n, 16), np.nan, dtype=np.float64)
     for i, c in enumerate(contacts):
-        r, k = c.snippet.shape
-        snippet[i, :r, :k] = c.snippet
-        highlight[i, :r, :k] = c.highlight_mask
-        shadow[i, :r, :k] = c.shadow_mask
         if c.mass is not None:
             mass[i] = c.mass
-    return n_rows, n_cols, snippet, highlight, shadow, mass
+    return n_rows, n_cols, count, snippet, highlight, shadow, mass
+
+
+def read_snippets(ds: xr.Dataset, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One contact's snippet, highlight mask and shadow mask from a ``contacts.nc`` dataset.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        ``xr.open_dataset("contacts.nc")`` (lazily loaded: only this contact's pixels are
+        read).
+    index : int
+        Position of the contact along the ``contact`` dimension.
+
+    Returns
+    -------
+    snippet : ndarray of float32, shape (n_rows, n_cols)
+    highlight, shadow : ndarray of bool, shape (n_rows, n_cols)
+    """
+    count = ds["pixel_count"].values.astype(np.int64)
+    if not 0 <= index < count.size:
+        msg = f"contact index {index} out of range for {count.size} contacts"
+        raise IndexError(msg)
+    start = int(count[:index].sum())
+    shape = (int(ds["n_rows"].values[index]), int(ds["n_cols"].values[index]))
+    window = slice(start, start + int(count[index]))
+    snippet = ds["snippet"][window].values.reshape(shape)
+    highlight = ds["highlight_mask"][window].values.reshape(shape) == 1
+    shadow = ds["shadow_mask"][window].values.reshape(shape) == 1
+    return snippet, highlight, shadow
 
 
 def _nc_coords(
@@ -945,7 +984,7 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
     """
     contacts = run.contacts
     n = len(contacts)
-    n_rows, n_cols, snippet, highlight, shadow, mass = _snippet_arrays(contacts)
+    n_rows, n_cols, count, snippet, highlight, shadow, mass = _snippet_arrays(contacts)
 
     def per_contact(values: list[Any], dtype: Any) -> np.ndarray:
         return np.asarray(values, dtype=dtype).reshape(n)
@@ -976,23 +1015,32 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
     ds = xr.Dataset(
         {
             "snippet": (
-                ("contact", "row", "col"),
+                ("pixel",),
                 snippet,
                 {
-                    "long_name": "normalised ground-range intensity around the contact "
-                    "(NaN padding beyond n_rows, n_cols)",
+                    "long_name": "normalised ground-range intensity around the contact, "
+                    "each contact's n_rows x n_cols snippet row by row, contact after "
+                    "contact (contiguous ragged array, pixel_count per contact)",
                     "units": "1",
                 },
             ),
             "highlight_mask": (
-                ("contact", "row", "col"),
+                ("pixel",),
                 highlight,
-                {"long_name": "highlight region of the snippet", **mask_attrs},
+                {"long_name": "highlight region of the snippet (as snippet)", **mask_attrs},
             ),
             "shadow_mask": (
-                ("contact", "row", "col"),
+                ("pixel",),
                 shadow,
-                {"long_name": "shadow region of the snippet", **mask_attrs},
+                {"long_name": "shadow region of the snippet (as snippet)", **mask_attrs},
+            ),
+            "pixel_count": (
+                ("contact",),
+                count,
+                {
+                    "long_name": "number of snippet pixels of the contact (n_rows x n_cols)",
+                    "sample_dimension": "pixel",
+                },
             ),
             "mass": (
                 ("contact", "subset"),
@@ -1030,10 +1078,12 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
 def _write_contacts_nc(run: _Run, path: Path) -> None:
     ds = _contacts_dataset(run)
     encoding: dict[str, dict[str, Any]] = {
-        name: {"compression": "gzip", "compression_opts": 4}
+        name: {"compression": "gzip", "compression_opts": 4, "chunksizes": (1 << 18,)}
         for name in ("snippet", "highlight_mask", "shadow_mask")
         if ds[name].size
     }
+    for name, enc in encoding.items():
+        enc["chunksizes"] = (min(enc["chunksizes"][0], ds[name].size),)
     encoding["time"] = {"_FillValue": np.nan}
     ds.to_netcdf(path, engine="h5netcdf", encoding=encoding, invalid_netcdf=False)
 

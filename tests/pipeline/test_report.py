@@ -19,7 +19,7 @@ import xarray as xr
 
 from mlo.evidence import FRAME, belief, decide
 from pipeline import report
-from pipeline.report import OUTPUT_FILES, RunSummary, Track, write_outputs
+from pipeline.report import OUTPUT_FILES, RunSummary, Track, read_snippets, write_outputs
 from tests.pipeline import _fake_stages as fk
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -174,13 +174,16 @@ def test_contacts_nc_holds_snippets_masks_and_masses(tmp_path, run_data):
     assert ds.sizes["contact"] == len(contacts)
     assert ds.sizes["subset"] == 16
     assert ds.attrs["frame"] == ",".join(FRAME)
+    # contiguous ragged array: no padding, every pixel is a contact's
+    assert ds.sizes["pixel"] == sum(c.snippet.size for c in contacts)
+    assert ds["pixel_count"].attrs["sample_dimension"] == "pixel"
     for i, c in enumerate(contacts):
         r, k = int(ds["n_rows"][i]), int(ds["n_cols"][i])
         assert (r, k) == c.snippet.shape
-        np.testing.assert_array_equal(ds["snippet"][i, :r, :k].values, c.snippet)
-        np.testing.assert_array_equal(ds["highlight_mask"][i, :r, :k].values == 1, c.highlight_mask)
-        np.testing.assert_array_equal(ds["shadow_mask"][i, :r, :k].values == 1, c.shadow_mask)
-        assert np.isnan(ds["snippet"][i, r:, :].values).all()  # padding is NaN
+        snippet, highlight, shadow = read_snippets(ds, i)
+        np.testing.assert_array_equal(snippet, c.snippet.astype(np.float32))
+        np.testing.assert_array_equal(highlight, c.highlight_mask)
+        np.testing.assert_array_equal(shadow, c.shadow_mask)
         assert str(ds["contact_id"][i].values) == c.contact_id
         if c.mass is None:
             assert np.isnan(ds["mass"][i].values).all()
@@ -428,3 +431,13 @@ def test_csv_safe_changes_only_text_cells():
     assert safe["legs"].tolist() == ["a;'=b", "'-c;d"]
     assert np.isnan(safe["mixed"][0]) and safe["mixed"][1] == "'=x"
     assert df["leg"].tolist() == ["-a", "b"]  # a copy
+
+
+def test_read_snippets_refuses_an_index_beyond_the_contacts(tmp_path, run_data):
+    targets, contacts, summary = run_data
+    write_outputs(tmp_path, targets, contacts, summary)
+    with (
+        xr.open_dataset(tmp_path / "contacts.nc", engine="h5netcdf") as ds,
+        pytest.raises(IndexError, match=f"out of range for {len(contacts)} contacts"),
+    ):
+        read_snippets(ds, len(contacts))
