@@ -517,7 +517,11 @@ def decision_reasons(
             parts.append(f"round margin {rnd:+.3f} m")
         reasons.append("joint multi-view fit done" + (f" ({', '.join(parts)})" if parts else ""))
     elif joint.startswith("skipped"):
-        reasons.append("joint fit skipped (" + joint.partition(":")[2].strip() + ")")
+        why = joint.partition(":")[2].strip()
+        # "decision clutter: it only tells a cylinder from a sphere or cone" says why the
+        # fit did not apply, not what moved the decision: no reason to an analyst
+        if not why.startswith("decision "):
+            reasons.append(f"joint fit skipped ({why})")
     elif joint.startswith("error"):
         reasons.append("joint fit failed (" + joint.partition(":")[2].strip() + ")")
 

@@ -229,6 +229,14 @@ def test_joint_fit_skipped_fitted_and_failed_are_said():
         {"decision": "cone", "joint_fit": "skipped: views from one aspect"}, []
     )
     assert "joint fit skipped (views from one aspect)" in skipped
+    not_applicable = decision_reasons(
+        {
+            "decision": "clutter",
+            "joint_fit": "skipped: decision clutter: it only tells a cylinder from a cone",
+        },
+        [],
+    )
+    assert not any("joint fit" in r for r in not_applicable)
     fitted = decision_reasons(
         {"decision": "cylinder", "joint_fit": "fitted", "joint_cylinder_margin_m": 0.08}, []
     )
