@@ -22,7 +22,10 @@ WALKTHROUGHS = (
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", WALKTHROUGHS)
-def test_notebook_runs(name):
+def test_notebook_runs(name, tmp_path, monkeypatch):
+    # the notebooks make their folders with tempfile: under this test's folder, removed
+    # by pytest, not left in the system's temporary folder after every run
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     path = NOTEBOOKS / name
