@@ -32,3 +32,18 @@ def scotsman_xtf() -> Path:
 def sdvd_dir() -> Path:
     """Real sidescan tiles with hand-drawn highlight masks."""
     return _require(SHARED_DATA / "sdvd")
+
+
+def small_survey_spec(*, seed: int = 5, legs: int = 2, objects: int = 3, line_length_m=36.0):
+    """A few-second simulated survey: short lines 20 m apart, objects in a 12 x 10 m patch."""
+    import dataclasses
+
+    from mlo.sim.simulate import survey_spec
+
+    return dataclasses.replace(
+        survey_spec(seed=seed, legs=legs, objects=objects),
+        line_length_m=line_length_m,
+        line_spacing_m=20.0,
+        object_area_m=(12.0, 10.0),
+        min_separation_m=6.0,
+    )

@@ -14,7 +14,6 @@ tries many more.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import shutil
 
@@ -32,6 +31,7 @@ from benchmarks.fuzz import (
     run_header_cases,
 )
 from pipeline.cli import main
+from tests.conftest import small_survey_spec
 
 TIME_LIMIT_S = 20.0
 
@@ -39,15 +39,9 @@ TIME_LIMIT_S = 20.0
 @pytest.fixture(scope="module")
 def good_legs(tmp_path_factory):
     """Two short simulated legs over three objects, written as XTF."""
-    from mlo.sim.simulate import simulate_survey, survey_spec
+    from mlo.sim.simulate import simulate_survey
 
-    spec = dataclasses.replace(
-        survey_spec(seed=5, legs=2, objects=3),
-        line_length_m=36.0,
-        line_spacing_m=20.0,
-        object_area_m=(12.0, 10.0),
-        min_separation_m=6.0,
-    )
+    spec = small_survey_spec()
     folder = tmp_path_factory.mktemp("good")
     result = simulate_survey(spec, folder)
     return folder, result

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import sqlite3
@@ -15,6 +14,7 @@ import pytest
 
 from pipeline import gis
 from pipeline.report import DECISION_COLOURS, RunSummary, write_outputs
+from tests.conftest import small_survey_spec
 from tests.pipeline.test_report import _run_data
 
 GIS_FILES = ("targets.gpkg", "targets.geojson", "targets.kml")
@@ -225,16 +225,10 @@ def test_typed_table_refuses_a_fractional_or_missing_count(bad):
 
 
 def test_mlo_run_writes_every_gis_layer(tmp_path):
-    from mlo.sim.simulate import simulate_survey, survey_spec
+    from mlo.sim.simulate import simulate_survey
     from pipeline.cli import main
 
-    spec = dataclasses.replace(
-        survey_spec(seed=5, legs=1, objects=2),
-        line_length_m=24.0,
-        line_spacing_m=20.0,
-        object_area_m=(12.0, 10.0),
-        min_separation_m=6.0,
-    )
+    spec = small_survey_spec(legs=1, objects=2, line_length_m=24.0)
     simulate_survey(spec, tmp_path / "legs")
     out = tmp_path / "out"
     args = ["run", str(tmp_path / "legs"), "--out", str(out), "--scheduler", "synchronous"]

@@ -18,7 +18,7 @@ rasterio = pytest.importorskip("rasterio")
 from pipeline.config import PipelineConfig  # noqa: E402
 from pipeline.graph import run_survey  # noqa: E402
 from pipeline.mosaic import MOSAIC_FILE, Grid, leg_file_name, write_mosaics  # noqa: E402
-from tests.conftest import SHARED_DATA  # noqa: E402
+from tests.conftest import SHARED_DATA, small_survey_spec  # noqa: E402
 
 # ../shared/data beside the checkout, wherever the checkout is (CI clones elsewhere)
 SCOTSMAN = SHARED_DATA / "scotsman" / "scotsman-iver2.xtf"
@@ -27,16 +27,10 @@ CARIS = SHARED_DATA / "scotsman" / "wreck_reference_points_caris.csv"
 
 @pytest.fixture(scope="module")
 def simulated_run(tmp_path_factory):
-    from mlo.sim.simulate import simulate_survey, survey_spec
+    from mlo.sim.simulate import simulate_survey
 
     folder = tmp_path_factory.mktemp("mosaic")
-    spec = dataclasses.replace(
-        survey_spec(seed=5, legs=2, objects=3),
-        line_length_m=36.0,
-        line_spacing_m=20.0,
-        object_area_m=(12.0, 10.0),
-        min_separation_m=6.0,
-    )
+    spec = small_survey_spec()
     result = simulate_survey(spec, folder / "legs")
     summary = run_survey(result.paths, folder / "out", scheduler="synchronous")
     return folder / "out", summary, result.truth

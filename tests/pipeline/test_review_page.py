@@ -8,7 +8,6 @@ html.parser, its pictures decoded with Pillow, the snippets and the KML read bac
 from __future__ import annotations
 
 import base64
-import dataclasses
 import hashlib
 import io
 import json
@@ -30,6 +29,7 @@ from pipeline.review_page import (
     mine_belief,
     snippet_file_name,
 )
+from tests.conftest import small_survey_spec
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -78,16 +78,10 @@ def _png(uri: str) -> Image.Image:
 
 @pytest.fixture(scope="module")
 def survey(tmp_path_factory):
-    from mlo.sim.simulate import simulate_survey, survey_spec
+    from mlo.sim.simulate import simulate_survey
 
     folder = tmp_path_factory.mktemp("review")
-    spec = dataclasses.replace(
-        survey_spec(seed=5, legs=2, objects=3),
-        line_length_m=36.0,
-        line_spacing_m=20.0,
-        object_area_m=(12.0, 10.0),
-        min_separation_m=6.0,
-    )
+    spec = small_survey_spec()
     legs = simulate_survey(spec, folder / "legs").paths
     out = folder / "out"
     summary = run_survey(legs, out, scheduler="synchronous")
