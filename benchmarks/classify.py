@@ -362,36 +362,27 @@ def _previous_match(
     return MatchResult(dist, lower, abandoned, best, completed)
 
 
+class _PreviousMatcher:
+    """A matcher whose ``match`` is the previous visit (:func:`_previous_match`)."""
+
+    def __init__(self, matcher: Any):
+        self._matcher = matcher
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._matcher, name)
+
+    def match(self, masks: np.ndarray, *, best_m: float, early_abandon: bool) -> MatchResult:
+        return _previous_match(self._matcher, masks, best_m=best_m, early_abandon=early_abandon)
+
+
 class _PreviousProblem(mc._Problem):
-    """The prepared problem with the previous (numpy) shadows and matcher visit."""
+    """The prepared problem on its numpy path (the previous shadows), matched by the
+    previous visit: ``compiled`` off, and the matcher's ``match`` replaced."""
 
     def __init__(self, *args: Any, **kw: Any):
         super().__init__(*args, **kw)
         self.compiled = False
-
-    def distances(
-        self,
-        shape: Any,
-        p: np.ndarray,
-        *,
-        best_m: float = np.inf,
-        early_abandon: bool = False,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
-        shape = mc._model(shape)
-        dist = np.full(len(p), np.inf)
-        shifts = np.zeros((len(p), 2))
-        valid = p[:, shape.burial_column] < shape.full_height(p) - 1e-6
-        idx = np.nonzero(valid)[0]
-        idx = idx[np.argsort(shape.size(p[idx]), kind="stable")]
-        best, n_abandoned = best_m, 0
-        for start in range(0, idx.size, mc._BATCH):
-            sel = idx[start : start + mc._BATCH]
-            masks, shifts[sel] = self._shadows_numpy(shape, p[sel])
-            res = _previous_match(self.matcher, masks, best_m=best, early_abandon=early_abandon)
-            n_abandoned += int(res.abandoned.sum())
-            dist[sel] = res.distance_m
-            best = min(best, res.best_m)
-        return dist, shifts, idx, n_abandoned, best
+        self.matcher = _PreviousMatcher(self.matcher)
 
 
 class _PreviousSearch(mc._Search):
