@@ -87,7 +87,7 @@ import functools
 import math
 import time
 import types
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -95,11 +95,11 @@ from skimage.measure import regionprops
 
 from mlo.contact import CLASSES, FACTORS, SKIP_REASONS, ClassFit, Contact
 from mlo.errors import ConfigError, MLOError
-from mlo.evidence import MassError, mass_from_memberships, ramp, validate_mass_parameters
+from mlo.evidence import MassError, decide, mass_from_memberships, ramp, validate_mass_parameters
 from mlo.match import ShadowMatcher
 from mlo.provenance import provenance_record
 from mlo.shadow import object_shadow_range_first
-from mlo.shapes import SHAPES, ShapeModel, local, size_cap
+from mlo.shapes import CLUTTER_SHAPES, SHAPES, ShapeModel, local, size_cap
 
 __all__ = [
     "CONE_MODELS",
@@ -713,7 +713,12 @@ class _Problem:
 #: The built-in shapes' height kernels (by identity) -> their per-cell formula in
 #: :func:`_batch_source`. A model with another kernel takes the numpy path.
 _CELL_CODES: Mapping[Any, int] = types.MappingProxyType(
-    {SHAPES["cylinder"].kernel: 0, SHAPES["sphere"].kernel: 1, SHAPES["cone"].kernel: 2}
+    {
+        SHAPES["cylinder"].kernel: 0,
+        SHAPES["sphere"].kernel: 1,
+        SHAPES["cone"].kernel: 2,
+        CLUTTER_SHAPES["torus"].kernel: 3,
+    }
 )
 
 
@@ -726,7 +731,7 @@ def _simulate_rows(
     of the outline; ``span`` is ``(c64, s64, lh, margin, cen_c, pc)``) and follow
     its line of sight from the start, marking the shadow cells in ``sh``; phase 0
     stops each line at its first shadow cell, which phase 1 resumes. The heights are
-    ``cylinder_heights``, ``sphere_heights`` or ``cone_heights`` of one cell
+    ``cylinder_heights``, ``sphere_heights``, ``cone_heights`` or ``torus_heights`` of one cell
     (``shape`` is ``(ct, st, l_half, r64, c1, c3, rt, height)``). ``rows`` is
     ``(span_lo, span_hi, first, run_end, stop_j, stop_run)``, updated in place:
     beyond the footprint the shadow is the flat-seabed run below the running maximum.
@@ -790,10 +795,16 @@ def _simulate_rows(
                 under = r64 * r64 - np.float64(dyi * dyi + dxj * dxj)
                 if under >= 0:
                     h = max((r64 - np.float64(c1)) + math.sqrt(max(under, 0.0)), 0.0)
-            else:  # cone_heights (rho in float32: the sqrt of a float32 sum)
+            elif code == 2:  # cone_heights (rho in float32: the sqrt of a float32 sum)
                 rho = np.float32(math.sqrt(np.float64(dyi * dyi + dxj * dxj)))
                 frac = min(max((r64 - np.float64(rho)) / (r64 - rt), 0.0), 1.0)
                 h = max(height * frac - np.float64(c1), 0.0)
+            else:  # torus_heights (tube radius rt; rho in float32 as the cone's)
+                rho = np.float32(math.sqrt(np.float64(dyi * dyi + dxj * dxj)))
+                d = np.float64(rho) - (r64 - rt)
+                under = rt * rt - d * d
+                if under >= 0:
+                    h = max((rt - np.float64(c1)) + math.sqrt(max(under, 0.0)), 0.0)
             # (0 - altitude) / ground is flat[j] exactly: no division off the object.
             angle = flat[j] if h == 0.0 else (h - altitude) / ground[j]
             j += 1
@@ -1035,6 +1046,8 @@ def _batch_source(
             if code == 2:
                 rt = np.float64(c0 * c2)
                 height = np.float64(c0 * c3)
+            elif code == 3:  # the torus's tube radius
+                rt = np.float64(c0 * c2)
         shape = (ct, st, l_half, r64, c1, c3, rt, height)
         span = (c64, s64, lh, margin, cen_c, pc)
         r_lo = min(max(math.floor(cen_r - (ext_r + margin) / pa), 0), n_pr)
@@ -1457,6 +1470,8 @@ def validate_classify_parameters(
     dimensions: Table = MINE_DIMENSIONS,
     elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
     shapes: Mapping[str, ShapeModel] = SHAPES,
+    clutter_shapes: Sequence[str] = (),
+    clutter_margin_m: float = 0.0,
 ) -> None:
     """Check the keywords of :func:`classify_contact` (which calls this first).
 
@@ -1502,6 +1517,22 @@ def validate_classify_parameters(
         if not isinstance(value, (bool, np.bool_)):
             msg = f"{name} must be a boolean, got {value!r}"
             raise ConfigError(msg)
+    if isinstance(clutter_shapes, str) or not all(isinstance(n, str) for n in clutter_shapes):
+        msg = f"clutter_shapes must be a list of names, got {clutter_shapes!r}"
+        raise ConfigError(msg)
+    unknown = sorted(set(clutter_shapes) - set(CLUTTER_SHAPES))
+    if unknown:
+        msg = f"unknown clutter shape(s) {unknown}; valid: {list(CLUTTER_SHAPES)}"
+        raise ConfigError(msg)
+    taken = sorted(set(clutter_shapes) & set(shapes))
+    if taken:
+        msg = f"clutter shape(s) {taken} are already among the shapes fitted"
+        raise ConfigError(msg)
+    if not (
+        _is_number(clutter_margin_m) and np.isfinite(clutter_margin_m) and clutter_margin_m >= 0
+    ):
+        msg = f"clutter_margin_m must be a finite number >= 0, got {clutter_margin_m!r}"
+        raise ConfigError(msg)
     _check_shapes(shapes)
     _check_tables(dimensions, elongation_table, shapes)
 
@@ -1578,6 +1609,8 @@ def classify_contact(
     dimensions: Table = MINE_DIMENSIONS,
     elongation_table: Mapping[str, tuple[float, float, float]] = ELONGATION,
     shapes: Mapping[str, ShapeModel] = SHAPES,
+    clutter_shapes: Sequence[str] = (),
+    clutter_margin_m: float = 0.0,
 ) -> Contact:
     """Classify one contact: per-class shadow fits, memberships and a mass function.
 
@@ -1606,6 +1639,16 @@ def classify_contact(
         The shape models to fit, by name: add a shape with
         ``shapes={**SHAPES, name: model}`` (recorded in the provenance when not the
         default).
+    clutter_shapes : sequence of str, default ()
+        Clutter models of :data:`mlo.shapes.CLUTTER_SHAPES` to fit as well (added to
+        ``shapes``), e.g. ``("cuboid", "torus", "long_cylinder", "rock")``; fitted
+        only where the mine shapes leave doubt (their memberships decide a mine
+        class), else skipped with ``skip_code`` ``"mines_decided_clutter"``.
+    clutter_margin_m : float, default 0
+        How much better a shape with ``evidence=None`` (a clutter model) must fit
+        than the mine shapes before it lowers their ``omega_haus``: its distance
+        enters the reference distance plus this margin (metres, >= 0). With no such
+        shape it changes nothing.
 
     Returns
     -------
@@ -1659,8 +1702,13 @@ def classify_contact(
         "refine": refine,
         "dimensions": dimensions,
         "elongation_table": elongation_table,
+        "clutter_shapes": list(clutter_shapes),
+        "clutter_margin_m": clutter_margin_m,
     }
     validate_classify_parameters(**params, shapes=shapes)
+    given = shapes
+    if clutter_shapes:
+        shapes = {**shapes, **{name: CLUTTER_SHAPES[name] for name in clutter_shapes}}
     _check_contact(contact)
     t0 = time.perf_counter()
     record: dict[str, Any] = {
@@ -1694,14 +1742,26 @@ def classify_contact(
             "relative_sigma_m": haus_relative_sigma_m,
         }
         tables = {"dimensions": dimensions, "elongation_table": elongation_table}
-        fits = _fit_shapes(contact, est, record, shapes, tables, search, haus, skip_cheap_zero)
+        fits = _fit_shapes(
+            contact,
+            est,
+            record,
+            shapes,
+            tables,
+            search,
+            haus,
+            skip_cheap_zero,
+            clutter_margin_m,
+            deferred=tuple(clutter_shapes),
+            clutter_threshold=clutter_threshold,
+        )
     record["n_skipped"] = len(record["skipped"])
     record["time_s"] = time.perf_counter() - t0
     mass = _mass(fits, shapes, clutter_threshold)
     info_out = {**contact.info, "classify": record}
     recorded = {k: _plain(v) for k, v in params.items()}
-    if shapes is not SHAPES:
-        recorded["shapes"] = list(shapes)
+    if given is not SHAPES:
+        recorded["shapes"] = list(given)
     prov = [*contact.provenance, provenance_record("classify", recorded)]
     return dataclasses.replace(
         contact, fits=fits, mass=mass, info=info_out, provenance=prov, estimates=est
@@ -1731,8 +1791,16 @@ def _fit_shapes(
     search: Mapping[str, Any],
     haus: Mapping[str, float],
     skip_cheap_zero: bool,
+    clutter_margin_m: float = 0.0,
+    deferred: Sequence[str] = (),
+    clutter_threshold: float = 0.18,
 ) -> dict[str, ClassFit]:
-    """Every shape's fit and memberships (a shape whose cheap factors are zero skipped)."""
+    """Every shape's fit and memberships (a shape whose cheap factors are zero skipped).
+
+    The ``deferred`` shapes (the clutter models of ``clutter_shapes``) are fitted only
+    when the other shapes' memberships decide a mine class: where they already decide
+    clutter, a clutter model could only lower the mine memberships further.
+    """
     dimensions, elongation_table = tables["dimensions"], tables["elongation_table"]
     problem = _Problem(contact, est, crop_margin_m=search["crop_margin_m"], pad_px=search["pad_px"])
     record["shadow_censored"] = problem.censored
@@ -1740,56 +1808,86 @@ def _fit_shapes(
     fits: dict[str, ClassFit] = {}
     searched: dict[str, tuple[dict[str, float], float, dict[str, Any]]] = {}
     cheap: dict[str, tuple[float, float]] = {}
-    for cls, shape in shapes.items():
-        w_high = omega_high(cls, est.elongation, elongation_table=elongation_table, shapes=shapes)
-        row = _row(dimensions, cls, shapes, "dimensions")
-        _, grids, _ = _grids(
-            shape,
-            est,
-            step,
-            radius_margin=search["radius_margin"],
-            length_margin=search["length_margin"],
-            max_steps=search["max_steps"],
-            cone_model=search["cone_model"],
-            row=row,
-        )
-        best_par = _best_par(row, grids)
-        cheap[cls] = (w_high, best_par)
-        if skip_cheap_zero and w_high * best_par == 0.0:
-            reason = (
-                f"{SKIP_REASONS['cheap_factors_zero']} "
-                f"(omega_high={w_high:.3g}, max omega_par={best_par:.3g})"
+
+    def search_shapes(names: Iterable[str]) -> None:
+        for cls in names:
+            shape = shapes[cls]
+            w_high = omega_high(
+                cls, est.elongation, elongation_table=elongation_table, shapes=shapes
             )
-            factors = {"haus": 0.0, "par": best_par, "high": w_high}
-            fits[cls] = ClassFit(
-                np.inf, {}, factors=factors, skipped=reason, skip_code="cheap_factors_zero"
+            row = _row(dimensions, cls, shapes, "dimensions")
+            _, grids, _ = _grids(
+                shape,
+                est,
+                step,
+                radius_margin=search["radius_margin"],
+                length_margin=search["length_margin"],
+                max_steps=search["max_steps"],
+                cone_model=search["cone_model"],
+                row=row,
             )
-            record["skipped"].append(cls)
-            continue
-        searched[cls] = fit_class(
-            contact,
-            cls,
-            estimates=est,
-            **search,
-            dimensions=dimensions,
-            shapes=shapes,
-            _problem=problem,
-        )
-    # The reference fit: the best distance among the classes the cheap factors
-    # leave possible (so that skipping them changes nothing).
-    possible = [searched[c][1] for c in searched if cheap[c][0] * cheap[c][1] > 0]
-    best_h = min(possible, default=np.inf)
-    record["best_hausdorff_m"] = best_h
-    for cls, (fitted, h, info) in searched.items():
-        w_haus = float(omega_haus(h, best_m=best_h, **haus))
-        par = omega_par(cls, fitted, dimensions=dimensions, shapes=shapes) if fitted else 0.0
-        factors = {"haus": w_haus, "par": float(par), "high": cheap[cls][0]}
-        fits[cls] = ClassFit(h, fitted, factors=factors, n_evaluated=info["n_evaluated"])
-        record["n_evaluated"][cls] = info["n_evaluated"]
-        record["n_abandoned"][cls] = info["n_abandoned"]
-        if "center_rc" in info:
-            record["center_rc"][cls] = info["center_rc"]
-            record["mean_distance_m"][cls] = info["mean_distance_m"]
+            best_par = _best_par(row, grids)
+            cheap[cls] = (w_high, best_par)
+            if skip_cheap_zero and w_high * best_par == 0.0:
+                reason = (
+                    f"{SKIP_REASONS['cheap_factors_zero']} "
+                    f"(omega_high={w_high:.3g}, max omega_par={best_par:.3g})"
+                )
+                factors = {"haus": 0.0, "par": best_par, "high": w_high}
+                fits[cls] = ClassFit(
+                    np.inf, {}, factors=factors, skipped=reason, skip_code="cheap_factors_zero"
+                )
+                record["skipped"].append(cls)
+                continue
+            searched[cls] = fit_class(
+                contact,
+                cls,
+                estimates=est,
+                **search,
+                dimensions=dimensions,
+                shapes=shapes,
+                _problem=problem,
+            )
+
+    def memberships() -> None:
+        # The reference fit: the best distance among the classes the cheap factors
+        # leave possible (so that skipping them changes nothing); a clutter model's
+        # plus the margin by which it must fit better.
+        possible = [
+            searched[c][1] + (clutter_margin_m if shapes[c].evidence is None else 0.0)
+            for c in searched
+            if cheap[c][0] * cheap[c][1] > 0
+        ]
+        best_h = min(possible, default=np.inf)
+        record["best_hausdorff_m"] = best_h
+        for cls, (fitted, h, info) in searched.items():
+            w_haus = float(omega_haus(h, best_m=best_h, **haus))
+            par = omega_par(cls, fitted, dimensions=dimensions, shapes=shapes) if fitted else 0.0
+            factors = {"haus": w_haus, "par": float(par), "high": cheap[cls][0]}
+            fits[cls] = ClassFit(h, fitted, factors=factors, n_evaluated=info["n_evaluated"])
+            record["n_evaluated"][cls] = info["n_evaluated"]
+            record["n_abandoned"][cls] = info["n_abandoned"]
+            if "center_rc" in info:
+                record["center_rc"][cls] = info["center_rc"]
+                record["mean_distance_m"][cls] = info["mean_distance_m"]
+
+    search_shapes(c for c in shapes if c not in deferred)
+    if deferred:
+        memberships()
+        provisional = _mass(fits, shapes, clutter_threshold)
+        if decide(provisional) == "clutter":
+            for cls in deferred:
+                fits[cls] = ClassFit(
+                    np.inf,
+                    {},
+                    factors=dict.fromkeys(FACTORS, 0.0),
+                    skipped=SKIP_REASONS["mines_decided_clutter"],
+                    skip_code="mines_decided_clutter",
+                )
+                record["skipped"].append(cls)
+        else:
+            search_shapes(deferred)
+    memberships()
     return {cls: fits[cls] for cls in shapes}
 
 

@@ -52,7 +52,11 @@ FACTORS: tuple[str, ...] = ("haus", "par", "high")
 #: Why a class search was skipped: :attr:`ClassFit.skip_code` -> short label (the
 #: human-readable :attr:`ClassFit.skipped` message starts with it).
 SKIP_REASONS: Mapping[str, str] = types.MappingProxyType(
-    {"empty_shadow": "empty shadow", "cheap_factors_zero": "cheap factors zero"}
+    {
+        "empty_shadow": "empty shadow",
+        "cheap_factors_zero": "cheap factors zero",
+        "mines_decided_clutter": "not needed: the mine shapes decided clutter",
+    }
 )
 
 

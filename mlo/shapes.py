@@ -36,6 +36,7 @@ clutter mass), but its own membership feeds no mass.
 
 from __future__ import annotations
 
+import dataclasses
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ import numpy as np
 from mlo.contact import axis_difference_deg, bearing_to_orientation, orientation_to_bearing
 
 __all__ = [
+    "CLUTTER_SHAPES",
     "CONE_HEIGHT_RATIO",
     "CONE_TOP_RATIO",
     "SEARCH_KINDS",
@@ -54,11 +56,17 @@ __all__ = [
     "ShapeModel",
     "cone_height",
     "cone_heights",
+    "cuboid_height",
+    "cuboid_heights",
     "cylinder_height",
     "cylinder_heights",
+    "ellipsoid_height",
+    "ellipsoid_heights",
     "grid_m",
     "sphere_height",
     "sphere_heights",
+    "torus_height",
+    "torus_heights",
 ]
 
 #: Paper's generic truncated cone: top radius = 0.5 x base radius ...
@@ -200,6 +208,80 @@ def cone_heights(
     return np.maximum(np.asarray(height_m) * frac - burial_m, 0.0)
 
 
+def cuboid_heights(
+    dy: np.ndarray,
+    dx: np.ndarray,
+    half_width_m: np.ndarray | float,
+    length_m: np.ndarray | float,
+    orientation_deg: np.ndarray | float,
+    burial_m: np.ndarray | float,
+    height_m: np.ndarray | float,
+) -> np.ndarray:
+    """Vectorised cuboid kernel: a box lying flat (boxes, crates, blocks).
+
+    ``height_m - burial_m`` (clipped at 0) within ``length_m / 2`` of the centre along
+    its long axis and ``half_width_m`` across it; the axis angle ``orientation_deg`` as
+    the cylinder's. Parameters and return as :func:`cylinder_heights`.
+    """
+    theta = np.deg2rad(orientation_deg)
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    along_axis = dy * cos_t + dx * sin_t
+    off_axis = dx * cos_t - dy * sin_t
+    inside = (np.abs(along_axis) <= 0.5 * np.asarray(length_m)) & (
+        np.abs(off_axis) <= np.asarray(half_width_m)
+    )
+    return np.where(inside, np.maximum(np.asarray(height_m) - burial_m, 0.0), 0.0)
+
+
+def torus_heights(
+    dy: np.ndarray,
+    dx: np.ndarray,
+    radius_m: np.ndarray | float,
+    tube_radius_m: np.ndarray | float,
+    burial_m: np.ndarray | float,
+) -> np.ndarray:
+    """Vectorised kernel of a torus lying flat (a tyre): outer radius ``radius_m``.
+
+    The tube of radius ``a = tube_radius_m`` runs round a circle of radius
+    ``radius_m - a``; at horizontal distance ``d <= a`` from that circle the top
+    surface is ``a - burial_m + sqrt(a**2 - d**2)`` (clipped at 0); the hole inside
+    ``radius_m - 2 a`` is seabed. Parameters and return as :func:`cylinder_heights`;
+    ``tube_radius_m`` at most half of ``radius_m``.
+    """
+    a = np.asarray(tube_radius_m, dtype=np.float64)
+    rho = np.sqrt(dy * dy + dx * dx)
+    d = rho - (np.asarray(radius_m, dtype=np.float64) - a)
+    under = a * a - d * d
+    top = (a - burial_m) + np.sqrt(np.maximum(under, 0.0))
+    return np.where(under >= 0, np.maximum(top, 0.0), 0.0)
+
+
+def ellipsoid_heights(
+    dy: np.ndarray,
+    dx: np.ndarray,
+    radius_m: np.ndarray | float,
+    aspect: np.ndarray | float,
+    flatness: np.ndarray | float,
+    orientation_deg: np.ndarray | float,
+    burial_m: np.ndarray | float,
+) -> np.ndarray:
+    """Vectorised kernel of a lying ellipsoid (a rounded rock).
+
+    Semi-axes ``a = radius_m`` along the axis at ``orientation_deg``, ``aspect x a``
+    across it and ``flatness x a`` vertically; its lowest point ``burial_m`` below the
+    seabed. Parameters and return as :func:`cylinder_heights`.
+    """
+    theta = np.deg2rad(orientation_deg)
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    a = np.asarray(radius_m, dtype=np.float64)
+    u = (dy * cos_t + dx * sin_t) / a
+    v = (dx * cos_t - dy * sin_t) / (a * np.asarray(aspect))
+    under = 1.0 - u * u - v * v
+    c = np.asarray(flatness) * a
+    top = (c - burial_m) + c * np.sqrt(np.maximum(under, 0.0))
+    return np.where(under >= 0, np.maximum(top, 0.0), 0.0)
+
+
 def cylinder_height(
     shape: tuple[int, int],
     pixel_along_m: float,
@@ -299,6 +381,82 @@ def cone_height(
     center = _default_center(shape) if center_rc is None else center_rc
     dy, dx = grid_m(shape, pixel_along_m, pixel_across_m, center)
     return cone_heights(dy, dx, radius_m, top, height, burial_m)
+
+
+def cuboid_height(
+    shape: tuple[int, int],
+    pixel_along_m: float,
+    pixel_across_m: float,
+    *,
+    width_m: float,
+    length_m: float,
+    height_m: float,
+    orientation_deg: float,
+    burial_m: float = 0.0,
+    center_rc: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Height map of a box lying flat (:func:`cuboid_heights`).
+
+    Parameters as :func:`cylinder_height`; ``width_m``, ``length_m`` and ``height_m``
+    are the box's full dimensions, metres (> 0).
+    """
+    _check_params(
+        width_m=width_m,
+        length_m=length_m,
+        height_m=height_m,
+        orientation_deg=orientation_deg,
+        burial_m=burial_m,
+    )
+    center = _default_center(shape) if center_rc is None else center_rc
+    dy, dx = grid_m(shape, pixel_along_m, pixel_across_m, center)
+    return cuboid_heights(dy, dx, 0.5 * width_m, length_m, orientation_deg, burial_m, height_m)
+
+
+def torus_height(
+    shape: tuple[int, int],
+    pixel_along_m: float,
+    pixel_across_m: float,
+    *,
+    radius_m: float,
+    tube_radius_m: float,
+    burial_m: float = 0.0,
+    center_rc: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Height map of a torus lying flat (:func:`torus_heights`), e.g. a tyre.
+
+    Parameters as :func:`cylinder_height`; ``radius_m`` is the outer radius and
+    ``tube_radius_m`` (at most ``radius_m / 2``) the tube's, metres.
+    """
+    _check_params(radius_m=radius_m, tube_radius_m=tube_radius_m, burial_m=burial_m)
+    if tube_radius_m > 0.5 * radius_m:
+        msg = f"tube_radius_m ({tube_radius_m}) must be at most half of radius_m ({radius_m})"
+        raise ValueError(msg)
+    center = _default_center(shape) if center_rc is None else center_rc
+    dy, dx = grid_m(shape, pixel_along_m, pixel_across_m, center)
+    return torus_heights(dy, dx, radius_m, tube_radius_m, burial_m)
+
+
+def ellipsoid_height(
+    shape: tuple[int, int],
+    pixel_along_m: float,
+    pixel_across_m: float,
+    *,
+    radius_m: float,
+    aspect: float,
+    flatness: float,
+    orientation_deg: float,
+    burial_m: float = 0.0,
+    center_rc: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Height map of a lying ellipsoid (:func:`ellipsoid_heights`), e.g. a rounded rock.
+
+    Parameters as :func:`cylinder_height`; ``radius_m`` is the longest horizontal
+    semi-axis, ``aspect`` and ``flatness`` the other two over it (> 0).
+    """
+    _check_params(radius_m=radius_m, aspect=aspect, flatness=flatness, burial_m=burial_m)
+    center = _default_center(shape) if center_rc is None else center_rc
+    dy, dx = grid_m(shape, pixel_along_m, pixel_across_m, center)
+    return ellipsoid_heights(dy, dx, radius_m, aspect, flatness, orientation_deg, burial_m)
 
 
 def _default_center(shape: tuple[int, int]) -> tuple[float, float]:
@@ -903,6 +1061,270 @@ SHAPES: Mapping[str, ShapeModel] = types.MappingProxyType(
                 to_params=_joint_cone_params,
                 seed=_joint_cone_seed,
             ),
+        ),
+    }
+)
+
+
+# ---------------------------------------------------------------------------
+# Clutter shape models (not fitted by default)
+
+# Cuboid (5-D, coordinate descent: half-width, length, axis, burial, height) --
+
+
+def _cuboid_start(est: Any, step: float, cap: Callable[[str], float]) -> dict[str, float]:
+    minor = est.minor_m if np.isfinite(est.minor_m) else est.shadow_width_m
+    return {
+        "radius_m": min(max(0.5 * minor, step), cap("radius_m")),
+        "length_m": min(max(_size(est), 2 * step), cap("length_m")),
+        "orientation_deg": est.orientation_deg if np.isfinite(est.orientation_deg) else 0.0,
+        "burial_m": 0.0,
+        "height_m": min(max(est.height_m, step), cap("height_m")),
+    }
+
+
+def _cuboid_grids(
+    start: Mapping[str, float],
+    step: float,
+    cap: Callable[[str], float],
+    *,
+    radius_margin: float,
+    length_margin: float,
+    max_steps: int,
+    variants: list[tuple[float, ...]],
+) -> dict[str, np.ndarray]:
+    grids = _cylinder_grids(
+        start,
+        step,
+        cap,
+        radius_margin=radius_margin,
+        length_margin=length_margin,
+        max_steps=max_steps,
+        variants=variants,
+    )
+    h0 = start["height_m"]
+    # A flat top: a burial only lowers the height, so the height is searched instead.
+    grids["burial_m"] = np.zeros(1)
+    grids["height_m"] = axis(
+        max(step, h0 / radius_margin),
+        max(min(h0 * radius_margin, cap("height_m")), step),
+        step,
+        max_steps,
+    )
+    return grids
+
+
+def _cuboid_fine(axes: list[np.ndarray], best: np.ndarray, step: float) -> list[np.ndarray]:
+    r, length, theta, _b, h = best
+    dth = dtheta(step, length)
+    return [
+        local(axes[0], r, step, lo=step),
+        local(axes[1], length, step, lo=2 * step),
+        theta + dth * np.arange(-2, 3),
+        np.zeros(1),
+        local(axes[4], h, step, lo=step),
+    ]
+
+
+def _cuboid_params(p: np.ndarray) -> dict[str, float]:
+    """Reported with the length the longer side (a box turned by 90 degrees is the same)."""
+    width, length, theta = 2.0 * float(p[0]), float(p[1]), float(p[2])
+    if width > length:
+        width, length, theta = length, width, theta + 90.0
+    return {
+        "radius_m": 0.5 * width,  # the half-width: the search's radius axis
+        "width_m": width,
+        "length_m": length,
+        "orientation_deg": theta % 180.0,
+        "burial_m": float(p[3]),
+        "height_m": float(p[4]),
+    }
+
+
+# Torus lying flat (radius x burial, tube ratios as variants) ----------------
+
+#: Tube radius over outer radius of the torus (tyres: sidewall and tread).
+TORUS_TUBE_RATIOS = (0.2, 0.3, 0.4, 0.5)
+
+
+def _torus_params(p: np.ndarray) -> dict[str, float]:
+    return {"radius_m": float(p[0]), "burial_m": float(p[1]), "tube_radius_m": float(p[0] * p[2])}
+
+
+def _torus_full_of(params: Mapping[str, Any]) -> np.ndarray:
+    return 2.0 * np.asarray(params["tube_radius_m"], dtype=np.float64)
+
+
+# Ellipsoid (5-D, coordinate descent) -----------------------------------------
+
+_ASPECTS = np.array([0.5, 0.65, 0.8, 1.0])
+_FLATNESS = np.array([0.3, 0.45, 0.6, 0.8])
+
+
+def _ellipsoid_start(est: Any, step: float, cap: Callable[[str], float]) -> dict[str, float]:
+    size = _size(est)
+    radius = max(0.5 * max(size, est.shadow_width_m), step)
+    minor = est.minor_m if np.isfinite(est.minor_m) else size
+    return {
+        "radius_m": min(radius, cap("radius_m")),
+        "burial_m": 0.0,
+        "orientation_deg": est.orientation_deg if np.isfinite(est.orientation_deg) else 0.0,
+        "aspect": float(np.clip(minor / max(size, 1e-6), _ASPECTS[0], 1.0)),
+        "flatness": 0.45,
+    }
+
+
+def _ellipsoid_grids(
+    start: Mapping[str, float],
+    step: float,
+    cap: Callable[[str], float],
+    *,
+    radius_margin: float,
+    length_margin: float,
+    max_steps: int,
+    variants: list[tuple[float, ...]],
+) -> dict[str, np.ndarray]:
+    radius = _radius_axis(start, step, cap, radius_margin, max_steps)
+    top = 2.0 * _FLATNESS[-1] * radius[-1]
+    return {
+        "radius_m": radius,
+        "burial_m": axis(0.0, max(top - 2 * step, 0.0), step, max_steps),
+        "orientation_deg": np.arange(0.0, 180.0, 15.0),
+        "aspect": _ASPECTS,
+        "flatness": _FLATNESS,
+    }
+
+
+def _ellipsoid_starts(start: dict[str, float]) -> list[dict[str, float]]:
+    return _cylinder_starts(start)
+
+
+def _ellipsoid_fine(axes: list[np.ndarray], best: np.ndarray, step: float) -> list[np.ndarray]:
+    r, b, theta, aspect, flat = best
+    ratio = 0.05 * np.arange(-2, 3)
+    return [
+        local(axes[0], r, step, lo=step),
+        local(axes[1], b, step, lo=0.0),
+        theta + 5.0 * np.arange(-2, 3),
+        np.unique(np.clip(aspect + ratio, _ASPECTS[0], 1.0)),
+        np.unique(np.clip(flat + ratio, 0.2, 1.0)),
+    ]
+
+
+def _ellipsoid_params(p: np.ndarray) -> dict[str, float]:
+    return {
+        "radius_m": float(p[0]),
+        "burial_m": float(p[1]),
+        "orientation_deg": float(p[2] % 180.0),
+        "aspect": float(p[3]),
+        "flatness": float(p[4]),
+    }
+
+
+def _ellipsoid_full_of(params: Mapping[str, Any]) -> np.ndarray:
+    r = np.asarray(params["radius_m"], dtype=np.float64)
+    return 2.0 * r * np.asarray(params["flatness"], dtype=np.float64)
+
+
+#: Highlight elongation does not say which clutter: 1 whatever it is.
+_NO_ELONGATION: Triple = (1.0, 2.0, 1.0)
+
+#: Clutter shape models (DESIGN 4.8), by name: read-only, not fitted by default.
+#: Each is fitted like a mine shape (same line-of-sight shadows, registration and
+#: Hausdorff search) and has ``evidence=None``: it supports no mine class, and when it
+#: explains a view's shadow better than the mine shapes it lowers their
+#: ``omega_haus`` (the reference distance of :func:`mlo.classify.omega_haus`), which
+#: leaves the mass on clutter (see :func:`mlo.classify.classify_contact`,
+#: ``clutter_shapes`` and ``clutter_margin_m``). Dimensions are the plausible sizes
+#: of each kind of clutter, chosen from common objects (not fitted): they cap the
+#: search and give the model's ``omega_par`` (reported, no mass).
+#:
+#: ``cuboid``
+#:     box, crate, block: width, length, height, axis (``cuboid_heights``);
+#: ``torus``
+#:     tyre lying flat: outer radius, tube ratio (:data:`TORUS_TUBE_RATIOS`);
+#: ``long_cylinder``
+#:     pipe, log, drum on its side beyond mine lengths (4-15 m): the cylinder kernel;
+#: ``rock``
+#:     a rounded rock: a lying ellipsoid with its horizontal aspect and flatness searched.
+#:     Not a rough one: a noise-perturbed outline has too many parameters for the
+#:     search and the noise would fit any shadow.
+CLUTTER_SHAPES: Mapping[str, ShapeModel] = types.MappingProxyType(
+    {
+        "cuboid": ShapeModel(
+            name="cuboid",
+            columns=("radius_m", "length_m", "orientation_deg", "burial_m", "height_m"),
+            fitted=("radius_m", "width_m", "length_m", "orientation_deg", "burial_m", "height_m"),
+            required=("radius_m", "length_m", "height_m"),
+            dimensions=types.MappingProxyType(
+                {
+                    "radius_m": (0.2, 0.75, 0.15),
+                    "length_m": (0.5, 3.0, 0.5),
+                    "height_m": (0.2, 1.2, 0.2),
+                }
+            ),
+            elongation=_NO_ELONGATION,
+            evidence=None,
+            search="descent",
+            kernel=lambda dy, dx, c: cuboid_heights(dy, dx, c[0], c[1], c[2], c[3], c[4]),
+            full_height=lambda p: p[:, 4],
+            params_full_height=lambda q: np.asarray(q["height_m"], dtype=np.float64),
+            extent=_cylinder_extent,
+            size=lambda p: p[:, 0] + 0.5 * p[:, 1],
+            to_params=_cuboid_params,
+            start=_cuboid_start,
+            grids=_cuboid_grids,
+            starts=_cylinder_starts,
+            fine=_cuboid_fine,
+        ),
+        "torus": ShapeModel(
+            name="torus",
+            columns=("radius_m", "burial_m", "tube_ratio"),
+            fitted=("radius_m", "burial_m", "tube_radius_m"),
+            required=("radius_m",),
+            dimensions=types.MappingProxyType({"radius_m": (0.25, 0.6, 0.15)}),
+            elongation=_NO_ELONGATION,
+            evidence=None,
+            search="exhaustive",
+            kernel=lambda dy, dx, c: torus_heights(dy, dx, c[0], c[0] * c[2], c[1]),
+            full_height=lambda p: 2.0 * p[:, 0] * p[:, 2],
+            params_full_height=_torus_full_of,
+            extent=_round_extent,
+            size=_radius_size,
+            to_params=_torus_params,
+            start=_partial(_round_start, full_ratio=2.0 * TORUS_TUBE_RATIOS[1]),
+            grids=_partial(_round_grids, height_ratio=_ratio(2.0 * TORUS_TUBE_RATIOS[-1])),
+            variants=lambda _cone_model: [(t,) for t in TORUS_TUBE_RATIOS],
+        ),
+        "long_cylinder": dataclasses.replace(
+            SHAPES["cylinder"],
+            name="long_cylinder",
+            dimensions=types.MappingProxyType(
+                {"radius_m": (0.05, 0.6, 0.1), "length_m": (4.0, 15.0, 1.0)}
+            ),
+            elongation=_NO_ELONGATION,
+            evidence=None,
+            joint=None,
+        ),
+        "rock": ShapeModel(
+            name="rock",
+            columns=("radius_m", "burial_m", "orientation_deg", "aspect", "flatness"),
+            fitted=("radius_m", "burial_m", "orientation_deg", "aspect", "flatness"),
+            required=("radius_m",),
+            dimensions=types.MappingProxyType({"radius_m": (0.2, 1.5, 0.5)}),
+            elongation=_NO_ELONGATION,
+            evidence=None,
+            search="descent",
+            kernel=lambda dy, dx, c: ellipsoid_heights(dy, dx, c[0], c[3], c[4], c[2], c[1]),
+            full_height=lambda p: 2.0 * p[:, 0] * p[:, 4],
+            params_full_height=_ellipsoid_full_of,
+            extent=_round_extent,
+            size=_radius_size,
+            to_params=_ellipsoid_params,
+            start=_ellipsoid_start,
+            grids=_ellipsoid_grids,
+            starts=_ellipsoid_starts,
+            fine=_ellipsoid_fine,
         ),
     }
 )

@@ -92,6 +92,11 @@ def _override(**bounds: float) -> Any:
     return field(default=None, metadata={"omit_none": True, **bounds})
 
 
+def _added_override(**bounds: float) -> Any:
+    """:func:`_override` for a keyword added after results were cached (see :func:`_added_kw`)."""
+    return field(default=None, metadata={"omit_none": True, "hash_default": False, **bounds})
+
+
 def _added_kw(default: Any, **bounds: float) -> Any:
     """A stage-function keyword added after results were cached under this section's hash.
 
@@ -226,6 +231,15 @@ def _type_problem(value: Any, tp: Any) -> str | None:
         return None if ok else "must be a number"
     if tp is str:
         return None if isinstance(value, str) else "must be a string"
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            return "must be a list"
+        (item,) = typing.get_args(tp)
+        for v in value:
+            problem = _type_problem(v, item)
+            if problem is not None:
+                return f"every item {problem} (got {v!r})"
+        return None
     if tp is dict or typing.get_origin(tp) is dict:
         if not isinstance(value, typing.Mapping):
             return "must be a table of keys"
@@ -548,6 +562,14 @@ class ClassifyConfig(Section):
         (metres): a mission-specific classifier. Every class must be given.
     elongation_table : table, optional
         Highlight-elongation membership per class, ``{class: [low, high, floor]}``.
+    clutter_shapes : list of str, optional
+        Clutter models to fit as well (:data:`mlo.shapes.CLUTTER_SHAPES`: ``"cuboid"``,
+        ``"torus"``, ``"long_cylinder"``, ``"rock"``); unset: none. Not the default:
+        on the benchmark surveys they cost more mines than they rejected clutter
+        (``python -m benchmarks clutter``, docs/calibration.md).
+    clutter_margin_m : float, optional
+        How much better a clutter model must fit than the mine shapes before it
+        lowers their memberships, metres, at most 10.
 
     The clutter threshold is ``[evidence] clutter_threshold``.
     """
@@ -570,6 +592,8 @@ class ClassifyConfig(Section):
     refine: bool | None = _override()
     dimensions: dict[str, Any] | None = field(default=None, metadata={"omit_none": True})
     elongation_table: dict[str, Any] | None = field(default=None, metadata={"omit_none": True})
+    clutter_shapes: list[str] | None = _added_override()  # noqa: RUF009 (a field(), default None)
+    clutter_margin_m: float | None = _added_override(le=10.0)
 
     def check_stage(self) -> None:
         """:func:`mlo.classify.validate_classify_parameters`, for each key that is set."""

@@ -24,7 +24,7 @@ from mlo import classify as mc
 from mlo.evidence import decide
 from mlo.extract import extract_view
 from mlo.match import ShadowMatcher, perimeter
-from mlo.shapes import SHAPES
+from mlo.shapes import CLUTTER_SHAPES, SHAPES
 
 SEEDS = (21, 22, 23)
 RECORDS = ("n_evaluated", "n_abandoned", "center_rc", "mean_distance_m", "best_hausdorff_m")
@@ -123,11 +123,18 @@ def _candidates(name, est, rng, n=150):
         return np.column_stack([r, length, theta, rng.uniform(0, 1.5, n) * r])
     if name == "sphere":
         return np.column_stack([r, rng.uniform(0, 1.9, n) * r])
+    if name == "torus":
+        tube = rng.uniform(0.15, 0.5, n)
+        return np.column_stack([r, rng.uniform(0, 1.9, n) * tube * r, tube])
     top, height = rng.uniform(0.2, 0.8, n), rng.uniform(0.4, 1.3, n)
     return np.column_stack([r, rng.uniform(0, 0.9, n) * height * r, top, height])
 
 
-@pytest.mark.parametrize("name", list(SHAPES))
+#: The compiled shapes: the mine shapes and the torus (a clutter model).
+COMPILED = {**SHAPES, "torus": CLUTTER_SHAPES["torus"]}
+
+
+@pytest.mark.parametrize("name", list(COMPILED))
 def test_compiled_shadows_are_the_numpy_shadows(contacts, name):
     rng = np.random.default_rng(7)
     moved = 0
@@ -136,15 +143,14 @@ def test_compiled_shadows_are_the_numpy_shadows(contacts, name):
         problem = mc._Problem(c, est, crop_margin_m=1.0, pad_px=8)
         assert problem.compiled
         p = _candidates(name, est, rng)
-        masks, shifts = problem.shadows(name, p)
-        ref_masks, ref_shifts = problem._shadows_numpy(name, p)
+        model = COMPILED[name]
+        masks, shifts = problem.shadows(model, p)
+        ref_masks, ref_shifts = problem._shadows_numpy(model, p)
         np.testing.assert_array_equal(masks, ref_masks)
         np.testing.assert_array_equal(shifts, ref_shifts)
         moved += int((np.abs(shifts[:, 1]) > mc._MOVE_PX).sum())
         # Perimeters (row-major) and lower bounds as the matcher computes them.
-        lower, starts, points, shifts2, _ = problem._compiled_batch(
-            mc._CELL_CODES[SHAPES[name].kernel], p
-        )
+        lower, starts, points, shifts2, _ = problem._compiled_batch(mc._CELL_CODES[model.kernel], p)
         np.testing.assert_array_equal(shifts2, ref_shifts)
         per = perimeter(ref_masks)
         for k in range(len(p)):
