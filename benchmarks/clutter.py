@@ -490,13 +490,14 @@ def print_margins(margins: pd.DataFrame, clutter_models: Sequence[str]) -> dict[
     print(
         f"\n2. view-level margins (run B): {len(margins)} classified views, "
         f"{int(kinds.isin(MINES).sum())} on a mine, {int(_is_clutter(kinds).sum())} on clutter, "
-        f"{int((kinds == 'none').sum())} on no object"
+        f"{int((kinds == 'none').sum())} on no object; "
+        f"{int(margins['margin_any'].notna().sum())} with a clutter model's distance"
     )
     print(
         "  margin = the model's Hausdorff distance - the smallest of the mine models', m;\n"
         "  AUC: that a clutter view's margin is smaller than a mine view's (0.5: none);\n"
-        "  n: views where the model has a finite distance (a model skipped, e.g. for cheap\n"
-        "  factors of zero, has none)"
+        "  n: views where the model has a finite distance (the clutter models are fitted only\n"
+        "  on views the mine shapes decide a mine class; a model skipped has none)"
     )
     aucs = {}
     for model in [*clutter_models, "any"]:
