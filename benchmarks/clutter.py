@@ -15,7 +15,8 @@ Printed
        and single view: mines called a mine, mines of the right class, clutter
        rejected, false mine calls per km2; clutter rejection per clutter subtype
        (``correct/n``); the classify stage's seconds (summed over the legs' tasks, from
-       the run summary) of A and B and their ratio, against the bar of 1.25x.
+       the run summary) of A and B and their ratio, against the bar of 1.25x (after a
+       short warm-up survey, not counted, in which the workers compile the kernels).
     2. **View-level margins (run B)**: every classified view (``contacts.csv``) is put
        to the nearest truth object within the 5 m gate (its class, or
        ``clutter/<subtype>``; none within the gate: ``none``). Its margin for a
@@ -597,6 +598,26 @@ def _says(figures: dict[str, Any], margin_aucs: dict[str, float], consistency_au
 # ----------------------------------------------------------------------------- main
 
 
+def _warm_up(client, work: Path, clutter_models: Sequence[str]) -> None:
+    """One short survey under every shape, not counted: the workers compile the kernels.
+
+    The shadow kernels are compiled by numba on a process's first classification
+    (:func:`mlo.classify._batch_kernel`), tens of seconds in a fresh clone; without
+    this the first survey's classify time would hold it.
+    """
+    from pipeline.graph import run_survey
+
+    result, _ = _simulate(_quick_spec(0, 2), work / "warm-up")
+    summary = run_survey(
+        result.paths, work / "warm-up-run", _config(clutter_models), scheduler=client
+    )
+    print(
+        f"  warm-up (not counted): a short 2-leg survey, classify "
+        f"{summary.stage_seconds.get('classify', float('nan')):.1f} s",
+        flush=True,
+    )
+
+
 def _clutter_models() -> tuple[str, ...]:
     from mlo.shapes import CLUTTER_SHAPES
 
@@ -615,13 +636,14 @@ def main(quick: bool = False) -> None:
         f"{seeds[0]}-{seeds[-1]}; 2 workers, cache off; A: defaults, B: [classify] "
         f"clutter_shapes = {list(clutter_models)}"
     )
-    print("\n1. fused and single-view figures per survey (A | B)")
+    print(f"\n1. fused and single-view figures per survey ({' | '.join(variants)})")
     rows = []
     margins, consistency = [], []
     cluster, client = _cluster(2)
     try:
         with tempfile.TemporaryDirectory(prefix="mlo-bench-clutter-") as tmp:
             work = Path(tmp)
+            _warm_up(client, work, clutter_models)
             for k, seed in enumerate(seeds):
                 spec = _quick_spec(seed, 2) if quick else survey_spec(seed=seed)
                 result, sim_s = _simulate(spec, work / f"sim{seed}")
