@@ -771,6 +771,14 @@ class FuseConfig(Section):
     joint_round_weight : float or None, default 0.9
         Weight of the joint fit's sphere-against-cone evidence
         (:func:`pipeline.fuse.joint_round_mass`), in [0, 1); ``"none"`` for none.
+    clutter_fit_weight : float or None, default 0.99
+        Weight of the evidence for clutter from clutter models that explain a target's
+        shadows better than the mine shapes (:func:`pipeline.fuse.clutter_fit_mass`),
+        in [0, 1); ``"none"`` for none. It needs ``[classify] clutter_shapes``: without
+        clutter fits it gives nothing.
+    clutter_fit_ramps_m : table or None, default None
+        ``{model: [full, none]}``: the margin (metres) at which a clutter model gives
+        full support and none; unset: :data:`pipeline.fuse.CLUTTER_FIT_RAMPS_M`.
     """
 
     name: ClassVar[str] = "fuse"
@@ -793,6 +801,10 @@ class FuseConfig(Section):
     joint_weight: float | None = _pipeline(0.9)
     joint_min_span_deg: float = _pipeline(30.0)
     joint_round_weight: float | None = _pipeline(0.9)
+    clutter_fit_weight: float | None = _pipeline(0.99)
+    clutter_fit_ramps_m: dict[str, Any] | None = field(
+        default=None, metadata={"pipeline": True, "hashed": True}
+    )
 
     def check_stage(self) -> None:
         """:func:`pipeline.fuse.validate_fuse_options`, key by key."""

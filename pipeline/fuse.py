@@ -61,12 +61,14 @@ from mlo.errors import MLOError
 from mlo.provenance import provenance_record
 
 __all__ = [
+    "CLUTTER_FIT_RAMPS_M",
     "CONSISTENCY_SIGMA",
     "DISCOUNTING",
     "EVIDENCE_SOURCES",
     "JOINT_RAMP_M",
     "JOINT_ROUND_RAMP_M",
     "VIEW_ACCURACY_BY_COT",
+    "ClutterFits",
     "Consistency",
     "EvidenceSource",
     "FalseAlarmViews",
@@ -80,6 +82,8 @@ __all__ = [
     "TargetViews",
     "Truncation",
     "ViewDiscount",
+    "clutter_fit_margin",
+    "clutter_fit_mass",
     "consistency_mass",
     "discount_mine_class",
     "evidence_sources",
@@ -1391,6 +1395,155 @@ class SeabedContext(EvidenceSource):
         return support if support > 0 else None
 
 
+#: Margin ramps of :func:`clutter_fit_mass`, per clutter model: ``(full support, none)``,
+#: metres of the mean over a target's views of the model's Hausdorff distance minus the
+#: best mine shape's. Calibrated from mines only: ``none`` is the 1st percentile of the
+#: mine targets' margins on the calibration surveys (built-in survey seeds 101-108, 102
+#: mine targets called a mine: 0.033 m), ``full`` 0.05 m below it. Only the torus:
+#: of the four clutter models it alone told clutter from mines there (target AUC 0.74,
+#: against 0.49 cuboid, 0.46 long cylinder, 0.62 rock; docs/calibration.md).
+CLUTTER_FIT_RAMPS_M: Mapping[str, tuple[float, float]] = MappingProxyType(
+    {"torus": (-0.017, 0.033)}
+)
+
+
+def clutter_fit_margin(contacts: Sequence[Contact], model: str, *, min_cot: float = 1.0) -> float:
+    """Mean over a target's views of ``model``'s Hausdorff distance minus the best mine shape's.
+
+    Views that fitted the clutter model (``contact.fits[model]`` with a finite
+    distance: :func:`mlo.classify.classify_contact` with ``clutter_shapes``) and a mine
+    shape, at ``ground_range / altitude >= min_cot`` (nearer nadir a shadow is a few
+    pixels that most shapes fit). NaN without such a view.
+    """
+    margins = []
+    for c in contacts:
+        fit = (c.fits or {}).get(model)
+        if fit is None or not np.isfinite(fit.hausdorff_m):
+            continue
+        if c.ground_range_m / max(c.geometry.altitude_m, 1e-6) < min_cot:
+            continue
+        mine = min((c.fits[k].hausdorff_m for k in CLASSES if k in c.fits), default=np.inf)
+        if np.isfinite(mine):
+            margins.append(fit.hausdorff_m - mine)
+    return float(np.mean(margins)) if margins else float("nan")
+
+
+def clutter_fit_mass(
+    contacts: Sequence[Contact],
+    *,
+    ramps_m: Mapping[str, tuple[float, float]] = CLUTTER_FIT_RAMPS_M,
+    weight: float = 0.99,
+    min_cot: float = 1.0,
+) -> tuple[np.ndarray, dict[str, float]]:
+    """Evidence for {clutter} from clutter models that explain a target's shadows.
+
+    A model-based classifier rejects what it has a model of. For each clutter model of
+    ``ramps_m`` the margin :func:`clutter_fit_margin` (averaged over the views: one
+    object, one shape) is turned into a support, 1 at or below the ramp's first value
+    and 0 at or above its second; the largest support times ``weight`` goes to
+    {clutter}, the rest to Theta. The paper's Table 1 gives each mine class a mass
+    from how well its model fits; this is the same reasoning for a model of clutter,
+    as a separate source combined by Dempster's rule. Its limit: it rejects only what
+    the models describe and what the extracted shadows resolve (flat rings, rounded
+    lumps); a clutter object shaped like a mine stays a mine call.
+
+    Returns
+    -------
+    mass : ndarray, shape (16,)
+    margins : dict of str to float
+        Each model's margin (NaN where no view fitted it).
+    """
+    if not 0.0 <= weight < 1.0:
+        msg = f"clutter_fit_weight must be in [0, 1), got {weight!r}"
+        raise FusionError(msg)
+    support = 0.0
+    margins: dict[str, float] = {}
+    for model, (full, none) in ramps_m.items():
+        margin = clutter_fit_margin(contacts, model, min_cot=min_cot)
+        margins[model] = margin
+        if np.isfinite(margin):
+            support = max(support, float(evidence.ramp(margin, none, full)))
+    mass = evidence.mass_from_dict({"clutter": weight * support, "Theta": 1.0 - weight * support})
+    return mass, margins
+
+
+def _check_clutter_fit_ramps(ramps_m: Any) -> None:
+    from mlo.shapes import CLUTTER_SHAPES
+
+    if not isinstance(ramps_m, Mapping) or not ramps_m:
+        msg = (
+            f"clutter_fit_ramps_m must be a table of clutter model -> [full, none], got {ramps_m!r}"
+        )
+        raise FusionError(msg)
+    for model, pair in ramps_m.items():
+        if model not in CLUTTER_SHAPES:
+            msg = (
+                f"clutter_fit_ramps_m: unknown clutter model {model!r}; "
+                f"valid: {list(CLUTTER_SHAPES)}"
+            )
+            raise FusionError(msg)
+        ok = isinstance(pair, (list, tuple)) and len(pair) == 2
+        ok = ok and all(isinstance(v, (int, float)) and np.isfinite(v) for v in pair)
+        if not ok or not pair[0] < pair[1]:
+            msg = (
+                f"clutter_fit_ramps_m[{model!r}] must be [full, none] metres with full < none, "
+                f"got {pair!r}"
+            )
+            raise FusionError(msg)
+
+
+@dataclass(frozen=True)
+class ClutterFits(EvidenceSource):
+    """Clutter models that explain a target's shadows better than mines (:func:`clutter_fit_mass`).
+
+    It needs views that fitted clutter models (``[classify] clutter_shapes``, e.g.
+    ``["torus"]``); without them it gives nothing, so it is on by default and costs
+    nothing until they are asked for.
+
+    Attributes
+    ----------
+    weight : float or None, default 0.99
+        Option ``clutter_fit_weight``; None for none.
+    ramps_m : mapping or None, default None
+        Option ``clutter_fit_ramps_m``: ``{model: [full, none]}`` (default
+        :data:`CLUTTER_FIT_RAMPS_M`).
+    """
+
+    name: ClassVar[str] = "clutter_fit"
+    options: ClassVar[Mapping[str, str]] = MappingProxyType(
+        {"clutter_fit_weight": "weight", "clutter_fit_ramps_m": "ramps_m"}
+    )
+    weight: float | None = 0.99
+    ramps_m: Mapping[str, tuple[float, float]] | None = None
+
+    def __post_init__(self) -> None:
+        if self.weight is not None:
+            clutter_fit_mass([], ramps_m=self._ramps(), weight=self.weight)
+        if self.ramps_m is not None:
+            _check_clutter_fit_ramps(self.ramps_m)
+
+    def _ramps(self) -> Mapping[str, tuple[float, float]]:
+        return CLUTTER_FIT_RAMPS_M if self.ramps_m is None else self.ramps_m
+
+    def record(self) -> dict[str, Any]:
+        return {
+            "clutter_fit_weight": self.weight,
+            "clutter_fit_ramps_m": {
+                k: [float(v) for v in pair] for k, pair in self._ramps().items()
+            },
+        }
+
+    def target_mass(self, target: TargetViews) -> np.ndarray | None:
+        if self.weight is None:
+            return None
+        mass, _ = clutter_fit_mass(target.contacts, ramps_m=self._ramps(), weight=self.weight)
+        return mass if mass[evidence.THETA] < 1.0 else None
+
+    def report(self, mass: np.ndarray) -> float | None:
+        support = float(mass[1 << evidence.FRAME.index("clutter")])  # m({clutter})
+        return support if support > 0 else None
+
+
 @dataclass(frozen=True)
 class Consistency(EvidenceSource):
     """Agreement of a target's per-view parameters (:func:`consistency_mass`).
@@ -1516,6 +1669,7 @@ EVIDENCE_SOURCES: Mapping[str, type[EvidenceSource]] = MappingProxyType(
             MissedViews,
             LowHeight,
             SeabedContext,
+            ClutterFits,
             Consistency,
             JointFits,
         )
