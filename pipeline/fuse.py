@@ -1397,14 +1397,19 @@ class SeabedContext(EvidenceSource):
 
 #: Margin ramps of :func:`clutter_fit_mass`, per clutter model: ``(full support, none)``,
 #: metres of the mean over a target's views of the model's Hausdorff distance minus the
-#: best mine shape's. Calibrated from mines only: ``none`` is the 1st percentile of the
-#: mine targets' margins on the calibration surveys (built-in survey seeds 101-108, 102
-#: mine targets called a mine: 0.033 m), ``full`` 0.05 m below it. Only the torus:
-#: of the four clutter models it alone told clutter from mines there (target AUC 0.74,
-#: against 0.49 cuboid, 0.46 long cylinder, 0.62 rock; docs/calibration.md).
-CLUTTER_FIT_RAMPS_M: Mapping[str, tuple[float, float]] = MappingProxyType(
-    {"torus": (-0.017, 0.033)}
-)
+#: best mine shape's. Chosen, not fitted: support only where the clutter model fits
+#: clearly better than every mine shape (full at 0.05 m better, half a pixel of the
+#: built-in survey). On the calibration surveys (built-in survey seeds 101-108) no mine
+#: target called a mine has a negative torus margin once ties are left out; a ramp that
+#: also gave support to small positive margins (the torus nearly as good as the mines)
+#: rejected more clutter there, but only through ties and near-ties of shadows too small
+#: to tell the shapes apart, i.e. through size, not shape (docs/calibration.md). Only the
+#: torus: the other models, fitted on the same views, told clutter from mines no better
+#: than chance.
+CLUTTER_FIT_RAMPS_M: Mapping[str, tuple[float, float]] = MappingProxyType({"torus": (-0.05, 0.0)})
+
+#: Distances closer than this are a tie (metres): a tie says nothing about the shape.
+_CLUTTER_FIT_TIE_M = 1e-6
 
 
 def clutter_fit_margin(contacts: Sequence[Contact], model: str, *, min_cot: float = 1.0) -> float:
@@ -1413,7 +1418,10 @@ def clutter_fit_margin(contacts: Sequence[Contact], model: str, *, min_cot: floa
     Views that fitted the clutter model (``contact.fits[model]`` with a finite
     distance: :func:`mlo.classify.classify_contact` with ``clutter_shapes``) and a mine
     shape, at ``ground_range / altitude >= min_cot`` (nearer nadir a shadow is a few
-    pixels that most shapes fit). NaN without such a view.
+    pixels that most shapes fit), and where the two distances differ: when they tie
+    (a shadow too small for the shapes to differ, or a distance set by one stray cell
+    that no shape explains) the view says nothing about the shape. NaN without such a
+    view.
     """
     margins = []
     for c in contacts:
@@ -1423,7 +1431,7 @@ def clutter_fit_margin(contacts: Sequence[Contact], model: str, *, min_cot: floa
         if c.ground_range_m / max(c.geometry.altitude_m, 1e-6) < min_cot:
             continue
         mine = min((c.fits[k].hausdorff_m for k in CLASSES if k in c.fits), default=np.inf)
-        if np.isfinite(mine):
+        if np.isfinite(mine) and abs(fit.hausdorff_m - mine) > _CLUTTER_FIT_TIE_M:
             margins.append(fit.hausdorff_m - mine)
     return float(np.mean(margins)) if margins else float("nan")
 

@@ -30,20 +30,23 @@ def _cone_view(cid, leg, torus_m=None, **kw):
 
 
 def test_margin_is_the_mean_over_usable_views():
-    views = [_cone_view("a-1", "a", 0.15), _cone_view("b-1", "b", 0.25), _cone_view("c-1", "c")]
-    # Margins -0.05 and +0.05 (the third view fitted no torus): mean 0.
-    assert clutter_fit_margin(views, "torus") == pytest.approx(0.0)
-    # A view nearer nadir than ground range / altitude 1 does not count.
+    views = [_cone_view("a-1", "a", 0.15), _cone_view("b-1", "b", 0.19), _cone_view("c-1", "c")]
+    # Margins -0.05 and -0.01 (the third view fitted no torus): mean -0.03.
+    assert clutter_fit_margin(views, "torus") == pytest.approx(-0.03)
+    # A view nearer nadir than ground range / altitude 1 does not count ...
     near = _cone_view("d-1", "d", 0.0, ground_range=5.0)
-    assert clutter_fit_margin([*views, near], "torus") == pytest.approx(0.0)
+    assert clutter_fit_margin([*views, near], "torus") == pytest.approx(-0.03)
+    # ... nor a tie (it says nothing about the shape), nor a failed search (inf).
+    tie = _cone_view("e-1", "e", 0.2)
+    assert clutter_fit_margin([*views, tie], "torus") == pytest.approx(-0.03)
+    assert np.isnan(clutter_fit_margin([tie], "torus"))
     assert np.isnan(clutter_fit_margin(views[2:], "torus"))
-    # A view whose torus search found nothing (inf) does not count either.
-    assert np.isnan(clutter_fit_margin([_cone_view("e-1", "e", np.inf)], "torus"))
+    assert np.isnan(clutter_fit_margin([_cone_view("f-1", "f", np.inf)], "torus"))
 
 
 @pytest.mark.parametrize(
     ("torus_m", "support"),
-    [(0.10, 1.0), (0.183, 1.0), (0.2 + 0.008, 0.5), (0.233, 0.0), (0.5, 0.0)],
+    [(0.10, 1.0), (0.15, 1.0), (0.175, 0.5), (0.2 + 0.01, 0.0), (0.5, 0.0)],
 )
 def test_support_follows_the_ramp(torus_m, support):
     mass, margins = clutter_fit_mass([_cone_view("a-1", "a", torus_m)], weight=0.9)
@@ -70,7 +73,7 @@ def test_a_torus_that_explains_every_view_makes_the_target_clutter():
     cones = [_cone_view("a-1", "a", 0.35), _cone_view("b-1", "b", 0.30)]  # torus worse: a mine
     (mine,) = fuse_targets(cones, [0, 0], [0.0, 0.0], [0.0, 0.0])
     assert mine.decision == "cone"
-    tyres = [_cone_view("a-1", "a", 0.12), _cone_view("b-1", "b", 0.14)]  # torus better
+    tyres = [_cone_view("a-1", "a", 0.12), _cone_view("b-1", "b", 0.14)]  # clearly better
     (tyre,) = fuse_targets(tyres, [0, 0], [0.0, 0.0], [0.0, 0.0])
     assert tyre.decision == "clutter"
     assert tyre.info["evidence"]["clutter_fit"] == pytest.approx(0.99)

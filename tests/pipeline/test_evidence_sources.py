@@ -150,7 +150,7 @@ def test_sources_record_what_fusion_recorded_before_they_existed():
         "consistency_sigma": {"cylinder": [11.8, 180.0 / np.sqrt(12.0)], "sphere": [0.224, 0.26]},
         # Added with the clutter models (vacuous without their fits: what fusion did before).
         "clutter_fit_weight": 0.99,
-        "clutter_fit_ramps_m": {"torus": [-0.017, 0.033]},
+        "clutter_fit_ramps_m": {"torus": [-0.05, 0.0]},
     }
     (t,) = fuse_targets([make_contact("a-1", "a", (0.9, 0, 0))], [0], [0.0], [0.0])
     assert t.provenance[-1]["params"] == {
