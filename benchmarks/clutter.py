@@ -37,7 +37,7 @@ Printed
 
 Ends with what the numbers say (printed from them).
 
-``python -m benchmarks clutter [--quick]`` (about 20 minutes on 2 cores); quick mode: two
+``python -m benchmarks clutter [--quick]`` (about 9 minutes on 2 cores); quick mode: two
 short 2-leg surveys (:func:`benchmarks.pipeline._quick_spec`).
 """
 
@@ -581,13 +581,14 @@ def _says(figures: dict[str, Any], margin_aucs: dict[str, float], consistency_au
         if not np.isfinite(auc):
             lines.append(f"The {label} has too few clutter or mine targets for an AUC.")
             continue
-        verdict = (
-            f"exceeds {AUC_USEFUL}: a usable cue among targets fusion called a mine"
-            if auc > AUC_USEFUL
-            else f"is at most {AUC_USEFUL}: a weak cue"
-            if auc > 0.55
-            else "is near or below 0.5: no cue"
-        )
+        if auc > AUC_USEFUL:
+            verdict = f"exceeds {AUC_USEFUL}: a usable cue among the targets fusion called a mine"
+        elif auc > 0.55:
+            verdict = f"is at most {AUC_USEFUL}: a weak cue"
+        elif auc >= 0.45:
+            verdict = "is near 0.5: no cue"
+        else:
+            verdict = "is below 0.5: the clutter targets are the more consistent, no cue"
         lines.append(f"Across views, the {label}'s AUC is {auc:.3f} and {verdict}.")
     import textwrap
 

@@ -141,3 +141,13 @@ def test_counts_and_the_printed_sections(capsys):
     said = " ".join(out.split("what this says")[1].split())  # the paragraph, unwrapped
     assert "rock, any exceed(s) 0.75" in said
     assert "from 0.333 to 0.667 (+1 of 3 objects)" in said
+
+
+def test_the_closing_paragraph_follows_the_numbers(capsys):
+    figures = {"pooled": {}, "times": {"A": 1.0}}
+    clutter._says(figures, {"rock": 0.6}, {"sharing_cost_m": 0.389, "cross_ratio": 0.47})
+    said = " ".join(capsys.readouterr().out.split())
+    assert "Run B was not made" in said
+    assert "no margin's AUC exceeds 0.75" in said
+    assert "sharing cost's AUC is 0.389 and is below 0.5: the clutter targets are" in said
+    assert "crossing width ratio's AUC is 0.470 and is near 0.5: no cue" in said
