@@ -115,7 +115,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -145,6 +145,7 @@ __all__ = [
     "csv_rounded",
     "csv_safe",
     "csv_unescape",
+    "iter_snippets",
     "read_snippets",
     "targets_table",
     "write_outputs",
@@ -868,7 +869,37 @@ def read_snippets(ds: xr.Dataset, index: int) -> tuple[np.ndarray, np.ndarray, n
         raise IndexError(msg)
     start = int(count[:index].sum())
     shape = (int(ds["n_rows"].values[index]), int(ds["n_cols"].values[index]))
-    window = slice(start, start + int(count[index]))
+    return _contact_pixels(ds, start, int(count[index]), shape)
+
+
+def iter_snippets(
+    ds: xr.Dataset, *, block: int = 256
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Every contact's snippet, highlight and shadow mask of a ``contacts.nc``, in order.
+
+    What :func:`read_snippets` gives for each index, read ``block`` contacts at a time
+    (one slice of each ragged array per block, the offsets computed once): reading
+    every contact by index costs a file read per contact and sums the counts before
+    each one, quadratic in the number of contacts.
+    """
+    count = ds["pixel_count"].values.astype(np.int64)
+    ends = np.cumsum(count)
+    n_rows, n_cols = ds["n_rows"].values, ds["n_cols"].values
+    for first in range(0, count.size, block):
+        last = min(first + block, count.size)
+        lo, hi = int(ends[first] - count[first]), int(ends[last - 1])
+        arrays = [ds[name][lo:hi].values for name in ("snippet", "highlight_mask", "shadow_mask")]
+        for i in range(first, last):
+            shape = (int(n_rows[i]), int(n_cols[i]))
+            a, b = int(ends[i] - count[i]) - lo, int(ends[i]) - lo
+            snippet, highlight, shadow = (x[a:b].reshape(shape) for x in arrays)
+            yield snippet, highlight == 1, shadow == 1
+
+
+def _contact_pixels(
+    ds: xr.Dataset, start: int, count: int, shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    window = slice(start, start + count)
     snippet = ds["snippet"][window].values.reshape(shape)
     highlight = ds["highlight_mask"][window].values.reshape(shape) == 1
     shadow = ds["shadow_mask"][window].values.reshape(shape) == 1

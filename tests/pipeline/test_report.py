@@ -19,7 +19,14 @@ import xarray as xr
 
 from mlo.evidence import FRAME, belief, decide
 from pipeline import report
-from pipeline.report import OUTPUT_FILES, RunSummary, Track, read_snippets, write_outputs
+from pipeline.report import (
+    OUTPUT_FILES,
+    RunSummary,
+    Track,
+    iter_snippets,
+    read_snippets,
+    write_outputs,
+)
 from tests.pipeline import _fake_stages as fk
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -177,10 +184,17 @@ def test_contacts_nc_holds_snippets_masks_and_masses(tmp_path, run_data):
     # contiguous ragged array: no padding, every pixel is a contact's
     assert ds.sizes["pixel"] == sum(c.snippet.size for c in contacts)
     assert ds["pixel_count"].attrs["sample_dimension"] == "pixel"
+    every = list(iter_snippets(ds))
+    assert len(every) == len(contacts)
+    for a, b in zip(every, iter_snippets(ds, block=2), strict=True):  # across block edges
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
     for i, c in enumerate(contacts):
         r, k = int(ds["n_rows"][i]), int(ds["n_cols"][i])
         assert (r, k) == c.snippet.shape
         snippet, highlight, shadow = read_snippets(ds, i)
+        for a, b in zip(every[i], (snippet, highlight, shadow), strict=True):
+            np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(snippet, c.snippet.astype(np.float32))
         np.testing.assert_array_equal(highlight, c.highlight_mask)
         np.testing.assert_array_equal(shadow, c.shadow_mask)
