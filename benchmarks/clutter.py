@@ -3,21 +3,46 @@
 Surveys
     The built-in survey (:func:`mlo.sim.simulate.survey_spec`) with seeds 201-210 (none
     of them chose a parameter: see :mod:`benchmarks.accuracy`), each simulated once and
-    run twice, interleaved (A first on odd surveys, B first on even ones), on one
-    2-worker cluster with the cache off: **A** the default configuration, **B** with
-    ``[classify] clutter_shapes`` = every model of :data:`mlo.shapes.CLUTTER_SHAPES`
-    (fitted and reported; a clutter model that explains a shadow better than every
-    mine shape lowers the mines' memberships through the reference distance of
-    :func:`mlo.classify.omega_haus`). Scored by :func:`pipeline.evaluate.score_run`.
+    run three times, interleaved (the order rotated per survey: A B C, B C A, C A B,
+    ...), on one 2-worker cluster with the cache off:
+
+    **A**
+        the default configuration;
+    **B**
+        ``[classify] clutter_shapes = ["torus"]``. The torus is the only clutter model
+        on the compiled shadow path (:func:`mlo.classify._batch_kernel`) and the one
+        whose margin separated clutter from mines at all on the calibration surveys;
+        with its fits the fusion evidence source :class:`pipeline.fuse.ClutterFits`
+        (on by default, vacuous without clutter fits) gives support for clutter where
+        the torus fits a target's views clearly better than every mine shape;
+    **C**
+        ``[classify] clutter_shapes`` = every model of :data:`mlo.shapes.CLUTTER_SHAPES`
+        (a clutter model that explains a shadow better than every mine shape also
+        lowers the mines' memberships through the reference distance of
+        :func:`mlo.classify.omega_haus`).
+
+    Scored by :func:`pipeline.evaluate.score_run`.
+
+Single views
+    The rich single-view simulator of :mod:`benchmarks.classify`
+    (:func:`benchmarks.classify.make_views`: mines and the six clutter kinds as
+    ray-cast solids, never the classifier's own line-of-sight model), its reporting
+    seeds 10-13 with 14 views per mine class and 7 per clutter kind. Each view is
+    classified twice (defaults, and with every clutter model) on two kinds of mask:
+    the simulator's **true** masks (:func:`benchmarks.classify.true_mask_contact`;
+    a view without a true shadow is left out) and the masks **extracted** from its
+    image (:func:`mlo.extract.extract_view`; a view without an extracted shadow or
+    highlight is left out).
 
 Printed
-    1. **A beside B**: per survey, then pooled over the surveys (counts summed), fused
-       and single view: mines called a mine, mines of the right class, clutter
-       rejected, false mine calls per km2; clutter rejection per clutter subtype
-       (``correct/n``); the classify stage's seconds (summed over the legs' tasks, from
-       the run summary) of A and B and their ratio, against the bar of 1.25x (after a
-       short warm-up survey, not counted, in which the workers compile the kernels).
-    2. **View-level margins (run B)**: every classified view (``contacts.csv``) is put
+    1. **A, B and C**: per survey, then pooled over the surveys (counts summed; B - A
+       and C - A), fused and single view: mines called a mine, mines of the right
+       class, clutter rejected, false mine calls per km2; clutter rejection per
+       clutter subtype (``correct/n``); the classify stage's seconds (summed over the
+       legs' tasks, from the run summary) of A, B and C and the ratios B / A and C / A,
+       against the bar of 1.25x (after a short warm-up survey, not counted, in which
+       the workers compile the kernels of every variant's models).
+    2. **View-level margins (run C)**: every classified view (``contacts.csv``) is put
        to the nearest truth object within the 5 m gate (its class, or
        ``clutter/<subtype>``; none within the gate: ``none``). Its margin for a
        clutter model is that model's Hausdorff distance minus the smallest of the mine
@@ -34,16 +59,26 @@ Printed
        (:func:`mlo.classify.initial_estimates`) over pairs of headings 60-120 degrees
        apart as axes (a body of revolution gives about 1). Per kind quantiles and the
        AUC that a clutter target has the larger value.
+    4. **Where the shape information is lost (single views)**: per mask kind (true,
+       extracted) the number of views; per clutter model (and ``any``) the AUC that a
+       clutter view of each subtype, and of all clutter, has a smaller margin (as in
+       section 2) than the mine views, over the views where the model has a finite
+       distance (the clutter models are fitted only where the mine shapes decide a
+       mine class); and the views' decisions (:func:`mlo.evidence.decide`): mines
+       called a mine and clutter rejected without and with the clutter models.
 
 Ends with what the numbers say (printed from them).
 
-``python -m benchmarks clutter [--quick]`` (about 9 minutes on 2 cores); quick mode: two
-short 2-leg surveys (:func:`benchmarks.pipeline._quick_spec`).
+``python -m benchmarks clutter [--quick]`` (about 20 minutes on 2 cores: the surveys
+about 15, the single views about 5); quick mode: two short 2-leg surveys
+(:func:`benchmarks.pipeline._quick_spec`) and the single views of seed 10 with 2 per
+mine class.
 """
 
 from __future__ import annotations
 
 import tempfile
+import textwrap
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -62,13 +97,15 @@ QUICK_SEEDS: tuple[int, ...] = (1, 2)
 MINES: tuple[str, ...] = ("cylinder", "sphere", "cone")
 #: Clutter subtypes of the simulator, in print order.
 SUBTYPES: tuple[str, ...] = ("rock", "boulder", "box", "tyre", "log", "pipe")
+#: Run B's clutter models: the torus, the one on the compiled path.
+TORUS_ONLY: tuple[str, ...] = ("torus",)
 #: Largest distance between a view or target and the truth object it is put to, metres.
 GATE_M: float = 5.0
 #: Smallest axis difference of two headings for a crossing pair of views, degrees.
 CROSSING_DEG: float = 60.0
 #: An AUC above this is called a useful separation in the closing paragraph.
 AUC_USEFUL: float = 0.75
-#: The acceptance bar of B's classification time over A's.
+#: The acceptance bar of B's (and C's) classification time over A's.
 TIME_BAR: float = 1.25
 #: Margin quantiles (section 2) and consistency quantiles (section 3), percent.
 MARGIN_Q: tuple[int, ...] = (10, 25, 50)
@@ -80,6 +117,21 @@ FIGURES: tuple[tuple[str, str, str, str], ...] = (
     ("clutter rejected", "rejected", "rejected", "clutter"),
 )
 LEVELS: tuple[tuple[str, str], ...] = (("fused", "fused"), ("single_view", "single"))
+#: Section 4: seeds and views per mine class of :func:`benchmarks.classify.make_views`
+#: (its reporting seeds), and quick mode's.
+VIEW_SEEDS: tuple[int, ...] = (10, 11, 12, 13)
+VIEW_N: int = 14
+QUICK_VIEW_SEEDS: tuple[int, ...] = (10,)
+QUICK_VIEW_N: int = 2
+#: Section 4's mask kinds, in print order.
+MASKS: tuple[str, ...] = ("true", "extracted")
+#: The clutter subtype each clutter model describes (the closing paragraph).
+MODEL_SUBTYPE: Mapping[str, str] = {
+    "torus": "tyre",
+    "cuboid": "box",
+    "long_cylinder": "pipe",
+    "rock": "rock",
+}
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -239,6 +291,42 @@ def _print_kind_table(title: str, rows: list[dict[str, Any]], quantiles: Sequenc
         print(f"    {r['kind']:16s} {r['n']:5d}{qs}{auc}")
 
 
+def subtype_aucs(margins: pd.DataFrame, models: Sequence[str]) -> pd.DataFrame:
+    """Per model and clutter subtype, the AUC that a clutter view's margin is the smaller.
+
+    Parameters
+    ----------
+    margins : DataFrame
+        ``kind`` and ``margin_<model>`` per view (:func:`view_margins`).
+    models : sequence of str
+        The models (``any`` too, if it has its column).
+
+    Returns
+    -------
+    DataFrame
+        One row per model and column of the table: ``model``, ``kind`` (``mines``, each
+        of :data:`SUBTYPES`, ``all clutter``), ``n`` (views of the kind where the
+        model's margin is finite) and ``auc`` (:func:`rank_auc` of the mine views'
+        margins over the kind's; NaN on ``mines`` and where either is empty).
+    """
+    kinds = margins["kind"].astype(str)
+    mine = kinds.isin(MINES).to_numpy()
+    columns = [
+        *((s, (kinds == f"clutter/{s}").to_numpy()) for s in SUBTYPES),
+        ("all clutter", _is_clutter(kinds).to_numpy()),
+    ]
+    rows = []
+    for model in models:
+        values = pd.to_numeric(margins[f"margin_{model}"], errors="coerce").to_numpy(float)
+        finite = np.isfinite(values)
+        mines = values[mine & finite]
+        rows.append({"model": model, "kind": "mines", "n": len(mines), "auc": float("nan")})
+        for label, sel in columns:
+            v = values[sel & finite]
+            rows.append({"model": model, "kind": label, "n": len(v), "auc": rank_auc(mines, v)})
+    return pd.DataFrame(rows, columns=["model", "kind", "n", "auc"])
+
+
 # ----------------------------------------------------------------------------- runs
 
 
@@ -349,17 +437,23 @@ def target_consistency(client, truth, out: Path, contacts: Sequence[Any]) -> pd.
     )
 
 
-def run_pair(
-    client, seed: int, result, work: Path, clutter_models: Sequence[str], *, b_first: bool
+def run_variants(
+    client,
+    seed: int,
+    result,
+    work: Path,
+    variants: Mapping[str, Sequence[str]],
+    order: Sequence[str],
 ) -> dict[str, Any]:
-    """Run A and B (if ``clutter_models``) on one simulated survey; their figures."""
+    """Run each variant (label -> clutter models) on one simulated survey; their figures.
+
+    Run A (empty clutter models: the defaults) also gives section 3's consistency; the
+    variant with the most clutter models (C) gives section 2's margins.
+    """
     from pipeline.evaluate import score_run
     from pipeline.graph import run_survey
 
-    variants = {"A": (), "B": tuple(clutter_models)}
-    order = [v for v in ("A", "B") if v == "A" or clutter_models]
-    if b_first:
-        order.reverse()
+    most = max(variants, key=lambda v: len(variants[v]))
     out: dict[str, Any] = {"seed": seed}
     for variant in order:
         folder = work / f"{variant}{seed}"
@@ -384,11 +478,125 @@ def run_pair(
             start = time.perf_counter()
             out["consistency"] = target_consistency(client, result.truth, folder, capture.contacts)
             out["consistency_s"] = time.perf_counter() - start
-        else:
+        if variant == most and variants[variant]:
             contacts = pd.read_csv(folder / "contacts.csv", dtype={"target_id": str})
             kinds = truth_kinds(result.truth, contacts["lon"], contacts["lat"])
-            out["margins"] = view_margins(contacts, kinds, clutter_models)
+            out["margins"] = view_margins(contacts, kinds, variants[variant])
     return out
+
+
+def rotated(labels: Sequence[str], k: int) -> list[str]:
+    """``labels`` rotated left by ``k`` (survey ``k``'s run order: none always first).
+
+    Examples
+    --------
+    >>> rotated("ABC", 0), rotated("ABC", 1), rotated("ABC", 5)
+    (['A', 'B', 'C'], ['B', 'C', 'A'], ['C', 'A', 'B'])
+    """
+    labels = list(labels)
+    k %= len(labels)
+    return labels[k:] + labels[:k]
+
+
+# ----------------------------------------------------------------------------- single views
+
+
+def _view_row(contact, kind: str, clutter_models: Sequence[str]) -> dict[str, Any]:
+    """One view's decisions without and with the clutter models, and the latter's distances."""
+    from mlo.classify import classify_contact
+    from mlo.evidence import decide
+
+    base = classify_contact(contact)
+    fitted = classify_contact(contact, clutter_shapes=tuple(clutter_models))
+    distances = {
+        f"{m}_hausdorff_m": fitted.fits[m].hausdorff_m if m in fitted.fits else float("nan")
+        for m in (*MINES, *clutter_models)
+    }
+    return {
+        "kind": kind,
+        "decision": decide(base.mass),
+        "decision_clutter": decide(fitted.mass),
+        **distances,
+    }
+
+
+def single_views(
+    seeds: Sequence[int], n_per_mine_class: int, clutter_models: Sequence[str]
+) -> tuple[pd.DataFrame, dict[str, int]]:
+    """Section 4's views: each simulated view on its true and its extracted masks.
+
+    Returns
+    -------
+    rows : DataFrame
+        One row per view and mask kind: ``seed``, ``masks`` (``true``, ``extracted``),
+        and the columns of :func:`_view_row`.
+    skipped : dict of str to int
+        Per mask kind, the views left out (no true shadow; no extracted shadow or
+        highlight).
+    """
+    from benchmarks.classify import make_views, true_mask_contact
+    from mlo.extract import extract_view
+
+    rows = []
+    skipped = dict.fromkeys(MASKS, 0)
+    start = time.perf_counter()
+    for seed in seeds:
+        views = make_views(seed, n_per_mine_class)
+        for i, item in enumerate(views):
+            kind = item["cls"] if item["cls"] != "clutter" else f"clutter/{item['sub']}"
+            view = item["view"]
+            true = true_mask_contact(view, f"t{seed}-{i}")
+            extracted = extract_view(
+                view.snippet,
+                view.geometry,
+                seed_rc=tuple(view.object["center_rc"]),
+                contact_id=f"x{seed}-{i}",
+            )
+            usable = {
+                "true": bool(true.shadow_mask.any()),
+                "extracted": bool(extracted.shadow_mask.any() and extracted.highlight_mask.any()),
+            }
+            for masks, contact in zip(MASKS, (true, extracted), strict=True):
+                if not usable[masks]:
+                    skipped[masks] += 1
+                    continue
+                rows.append(
+                    {"seed": seed, "masks": masks, **_view_row(contact, kind, clutter_models)}
+                )
+        print(
+            f"  seed {seed}: {len(views)} views simulated and classified "
+            f"({time.perf_counter() - start:.0f} s so far)",
+            flush=True,
+        )
+    return pd.DataFrame(rows), skipped
+
+
+def view_decisions(rows: pd.DataFrame) -> dict[str, Any]:
+    """Mines called a mine and clutter rejected, without and with the clutter models.
+
+    ``rows``: :func:`single_views`' rows of one mask kind. Counts: ``mines``,
+    ``clutter``; ``called``/``called_clutter`` (mine views not decided clutter, without
+    and with), ``rejected``/``rejected_clutter`` (clutter views decided clutter), and
+    ``by_subtype``: subtype -> (rejected without, with, n).
+    """
+    kinds = rows["kind"].astype(str)
+    mine, clutter = kinds.isin(MINES), _is_clutter(kinds)
+    without = rows["decision"].astype(str) == "clutter"
+    with_ = rows["decision_clutter"].astype(str) == "clutter"
+    by_subtype = {}
+    for s in SUBTYPES:
+        sel = kinds == f"clutter/{s}"
+        if sel.any():
+            by_subtype[s] = (int((without & sel).sum()), int((with_ & sel).sum()), int(sel.sum()))
+    return {
+        "mines": int(mine.sum()),
+        "clutter": int(clutter.sum()),
+        "called": int((mine & ~without).sum()),
+        "called_clutter": int((mine & ~with_).sum()),
+        "rejected": int((clutter & without).sum()),
+        "rejected_clutter": int((clutter & with_).sum()),
+        "by_subtype": by_subtype,
+    }
 
 
 # ----------------------------------------------------------------------------- printing
@@ -414,12 +622,14 @@ def _print_survey(r: dict[str, Any], variants: Sequence[str]) -> None:
         parts.append(f"false mine/km2 {false}")
         print(f"    {short:6s} " + "; ".join(parts))
     times = " | ".join(f"{r[v]['classify_s']:.1f}" for v in variants)
-    ratio = f" ({r['B']['classify_s'] / r['A']['classify_s']:.2f}x)" if "B" in variants else ""
+    ratios = ", ".join(
+        f"{v} {r[v]['classify_s'] / r['A']['classify_s']:.2f}x" for v in variants if v != "A"
+    )
     runs = " | ".join(f"{r[v]['run_s']:.0f}" for v in variants)
     failed = sum(r[v]["failed"] for v in variants)
     print(
-        f"    classify s {times}{ratio}; run s {runs}; joint fits of section 3 "
-        f"{r['consistency_s']:.0f} s{f'; FAILED legs {failed}' if failed else ''}",
+        f"    classify s {times}{f' ({ratios})' if ratios else ''}; run s {runs}; joint fits "
+        f"of section 3 {r['consistency_s']:.0f} s{f'; FAILED legs {failed}' if failed else ''}",
         flush=True,
     )
 
@@ -448,48 +658,52 @@ def print_figures(rows: list[dict[str, Any]], variants: Sequence[str]) -> dict[s
     """Section 1, pooled part; returns the pooled counts and times (for the summary)."""
     pooled = {(v, level): _pool(rows, v, level) for v in variants for level, _ in LEVELS}
     names = " | ".join(variants)
-    diff = "B" in variants
-    print(f"\n  pooled over {len(rows)} survey(s)")
+    others = [v for v in variants if v != "A"]
+    print(f"\n  pooled over {len(rows)} survey(s); the last column(s): the count's difference")
     print(
         f"    {'':33s} "
         + "".join(f"{v:>11s}{'':13s}" for v in variants)
-        + ("  B - A (count)" if diff else "")
+        + "".join(f"{f'{v} - A':>7s}" for v in others)
     )
     for level, short in LEVELS:
         lines = [(label, k, n) for label, _, k, n in FIGURES]
         for label, k, n in [*lines, ("false mine calls", "false_mine", "area_km2")]:
             cells = "".join(f"{_pooled_cell(pooled[v, level], k, n):24s}" for v in variants)
-            if diff:
-                cells += f"  {pooled['B', level][k] - pooled['A', level][k]:+d}"
+            cells += "".join(f"{pooled[v, level][k] - pooled['A', level][k]:+7d}" for v in others)
             print(f"    {short:6s} {label:26s} {cells}")
     print(f"\n  clutter rejected per subtype, correct/n ({names})")
-    print(f"    {'subtype':10s} {'single view':>24s} {'fused':>24s}")
+    width = 9 * len(variants)
+    print(f"    {'subtype':10s} {'single view':>{width}s} {'fused':>{width}s}")
     for s in SUBTYPES:
         key = f"clutter/{s}"
         cells = [
             " | ".join(_frac(*pooled[v, level]["by_subtype"].get(key, [0, 0])) for v in variants)
             for level, _ in LEVELS
         ]
-        print(f"    {s:10s} {cells[1]:>24s} {cells[0]:>24s}")
+        print(f"    {s:10s} {cells[1]:>{width}s} {cells[0]:>{width}s}")
     times = {v: sum(r[v]["classify_s"] for r in rows) for v in variants}
     print(
         "\n  classify stage, seconds summed over the legs' tasks and the surveys: "
         + ", ".join(f"{v} {times[v]:.1f}" for v in variants)
     )
-    if "B" in variants:
-        ratio = times["B"] / times["A"]
+    for v in others:
+        ratio = times[v] / times["A"]
         verdict = "met" if ratio <= TIME_BAR else "NOT met"
-        print(f"    B / A = {ratio:.2f}x (bar: at most {TIME_BAR}x: {verdict})")
-        per = [r["B"]["classify_s"] / r["A"]["classify_s"] for r in rows]
-        print(f"    per survey: {min(per):.2f}x to {max(per):.2f}x")
+        per = [r[v]["classify_s"] / r["A"]["classify_s"] for r in rows]
+        print(
+            f"    {v} / A = {ratio:.2f}x (bar: at most {TIME_BAR}x: {verdict}); "
+            f"per survey {min(per):.2f}x to {max(per):.2f}x"
+        )
     return {"pooled": pooled, "times": times}
 
 
-def print_margins(margins: pd.DataFrame, clutter_models: Sequence[str]) -> dict[str, float]:
+def print_margins(
+    margins: pd.DataFrame, clutter_models: Sequence[str], *, run: str = "C"
+) -> dict[str, float]:
     """Section 2; returns each model's AUC (all clutter views against all mine views)."""
     kinds = margins["kind"].astype(str)
     print(
-        f"\n2. view-level margins (run B): {len(margins)} classified views, "
+        f"\n2. view-level margins (run {run}): {len(margins)} classified views, "
         f"{int(kinds.isin(MINES).sum())} on a mine, {int(_is_clutter(kinds).sum())} on clutter, "
         f"{int((kinds == 'none').sum())} on no object; "
         f"{int(margins['margin_any'].notna().sum())} with a clutter model's distance"
@@ -537,14 +751,167 @@ def print_consistency(table: pd.DataFrame) -> dict[str, float]:
     return aucs
 
 
-def _says(figures: dict[str, Any], margin_aucs: dict[str, float], consistency_aucs) -> None:
+def _seed_range(seeds: Sequence[int]) -> str:
+    """``seed 10`` or ``seeds 10-13``."""
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
+
+
+def _print_section4_head(seeds: Sequence[int], n: int, clutter_models: Sequence[str]) -> None:
+    print(
+        f"\n4. where the shape information is lost: single views of the rich simulator "
+        f"(benchmarks.classify.make_views, {_seed_range(seeds)}, {n} per mine class, "
+        f"{max(1, n // 2)} per clutter kind), each on its true and its extracted masks, "
+        f"classified with the defaults and with clutter_shapes = {list(clutter_models)}"
+    )
+
+
+def print_single_views(
+    rows: pd.DataFrame, skipped: Mapping[str, int], clutter_models: Sequence[str]
+) -> dict[str, Any]:
+    """Section 4's tables; returns per mask kind the AUC table and the decisions."""
+    print(
+        "  margin = the model's Hausdorff distance - the smallest of the mine models', m;\n"
+        "  AUC that a clutter view of the subtype has a smaller margin than the mine views\n"
+        "  (0.5: none), over the views where the model has a finite distance (n, in brackets)"
+    )
+    out: dict[str, Any] = {}
+    models = [*clutter_models, "any"]
+    for masks in MASKS:
+        sel = rows[rows["masks"] == masks] if len(rows) else rows
+        if not len(sel):
+            print(f"\n  {masks} masks: no views ({skipped.get(masks, 0)} left out)")
+            continue
+        decisions = view_decisions(sel)
+        left_out = "no true shadow" if masks == "true" else "no extracted shadow or highlight"
+        print(
+            f"\n  {masks} masks: {len(sel)} views ({decisions['mines']} mines, "
+            f"{decisions['clutter']} clutter; {skipped.get(masks, 0)} left out: {left_out})"
+        )
+        margins = view_margins(sel.reset_index(drop=True), sel["kind"], clutter_models)
+        table = subtype_aucs(margins, models)
+        columns = ["mines", *SUBTYPES, "all clutter"]
+        widths = [11] * (len(columns) - 1) + [13]
+        print(
+            f"    {'model':14s}"
+            + "".join(f"{c:>{w}s}" for c, w in zip(columns, widths, strict=True))
+        )
+        for model in models:
+            cells = table[table["model"] == model].set_index("kind")
+            line = ""
+            for c, w in zip(columns, widths, strict=True):
+                n, auc = int(cells.loc[c, "n"]), float(cells.loc[c, "auc"])
+                line += f"{f'({n})' if np.isnan(auc) else f'{auc:.2f} ({n})':>{w}s}"
+            print(f"    {model:14s}{line}")
+        d = decisions
+        print(
+            f"    decisions, without -> with the clutter models: mines called a mine "
+            f"{_rate(d['called'], d['mines']):.3f} -> {_rate(d['called_clutter'], d['mines']):.3f} "
+            f"({d['called']} -> {d['called_clutter']} of {d['mines']}); clutter rejected "
+            f"{_rate(d['rejected'], d['clutter']):.3f} -> "
+            f"{_rate(d['rejected_clutter'], d['clutter']):.3f} "
+            f"({d['rejected']} -> {d['rejected_clutter']} of {d['clutter']})"
+        )
+        print(
+            "    clutter rejected per subtype: "
+            + ", ".join(f"{s} {a} -> {b} of {n}" for s, (a, b, n) in d["by_subtype"].items())
+        )
+        out[masks] = {"aucs": table, "decisions": decisions}
+    return out
+
+
+def _auc_of(table: pd.DataFrame, model: str, kind: str) -> float:
+    sel = table[(table["model"] == model) & (table["kind"] == kind)]
+    return float(sel["auc"].iloc[0]) if len(sel) else float("nan")
+
+
+def _kept(true: float, extracted: float) -> str:
+    """How much of the true masks' separation above chance the extracted masks keep."""
+    if not (np.isfinite(true) and np.isfinite(extracted)) or true <= 0.5:
+        return "-"
+    if extracted <= 0.5:
+        return "none"
+    return f"{(extracted - 0.5) / (true - 0.5):.0%}"
+
+
+def _single_view_lines(views: Mapping[str, Any]) -> list[str]:
+    """The closing paragraph's sentences on section 4."""
+    if not all(m in views for m in MASKS):
+        return ["Section 4 has too few views of a mask kind to compare true and extracted masks."]
+    true, extracted = views["true"]["aucs"], views["extracted"]["aucs"]
+    pairs = []
+    lost, weak, kept, none = [], [], [], []
+    for model in true["model"].unique():
+        subtype = MODEL_SUBTYPE.get(model)
+        if subtype is None:
+            continue
+        t, e = _auc_of(true, model, subtype), _auc_of(extracted, model, subtype)
+        pairs.append(f"{model} against {subtype} {t:.2f} -> {e:.2f} (kept: {_kept(t, e)})")
+        if not np.isfinite(t):
+            none.append(f"{model} ({subtype})")
+        elif t <= AUC_USEFUL:
+            weak.append(model)
+        elif np.isfinite(e) and e > AUC_USEFUL:
+            kept.append(model)
+        else:
+            lost.append(model)
+    t_all, e_all = _auc_of(true, "any", "all clutter"), _auc_of(extracted, "any", "all clutter")
+    lines = [
+        "On single views of the rich simulator, each clutter model's AUC against the subtype "
+        "it describes, true masks -> extracted masks, and the share of the true masks' "
+        f"separation above 0.5 that the extracted masks keep: {'; '.join(pairs)}; the smallest "
+        f"clutter model's against all clutter {t_all:.2f} -> {e_all:.2f} "
+        f"(kept: {_kept(t_all, e_all)})."
+    ]
+    if lost:
+        lines.append(
+            f"The separation of {', '.join(lost)} is there on the true masks (AUC above "
+            f"{AUC_USEFUL}) and lost in extraction (at most {AUC_USEFUL} on the extracted masks)."
+        )
+    if kept:
+        lines.append(
+            f"On the extracted masks, {', '.join(kept)} keep(s) an AUC above {AUC_USEFUL}."
+        )
+    if weak:
+        lines.append(
+            f"Already on the true masks, {', '.join(weak)} separate(s) its subtype at most "
+            f"{AUC_USEFUL}."
+        )
+    if none:
+        lines.append(
+            f"For {', '.join(none)} no view of the subtype, or no mine view, has the "
+            "model's distance."
+        )
+    parts = []
+    for masks in MASKS:
+        d = views[masks]["decisions"]
+        parts.append(
+            f"{masks} masks mines called a mine {_rate(d['called'], d['mines']):.3f} -> "
+            f"{_rate(d['called_clutter'], d['mines']):.3f} and clutter rejected "
+            f"{_rate(d['rejected'], d['clutter']):.3f} -> "
+            f"{_rate(d['rejected_clutter'], d['clutter']):.3f}"
+        )
+    lines.append(
+        f"Fitting the clutter models changed the single-view decisions: {'; '.join(parts)}."
+    )
+    return lines
+
+
+def _says(
+    figures: dict[str, Any],
+    margin_aucs: dict[str, float],
+    consistency_aucs: Mapping[str, float],
+    views: Mapping[str, Any] | None = None,
+) -> None:
     """The closing paragraph, from the numbers."""
     pooled, times = figures["pooled"], figures["times"]
+    labels = {"B": "the torus alone (B)", "C": "every clutter model (C)"}
+    others = [v for v, level in pooled if level == "fused" and v != "A"]
     lines = []
-    if ("B", "fused") in pooled:
-        a, b = pooled["A", "fused"], pooled["B", "fused"]
+    a = pooled.get(("A", "fused"))
+    for v in others:
+        b = pooled[v, "fused"]
         lines.append(
-            f"Fitting the clutter models changed fused clutter rejection from "
+            f"Fitting {labels.get(v, v)} changed fused clutter rejection from "
             f"{_rate(a['rejected'], a['clutter']):.3f} to {_rate(b['rejected'], b['clutter']):.3f} "
             f"({b['rejected'] - a['rejected']:+d} of {a['clutter']} objects), mines called a mine "
             f"from {_rate(a['called'], a['mines']):.3f} to {_rate(b['called'], b['mines']):.3f} "
@@ -552,20 +919,24 @@ def _says(figures: dict[str, Any], margin_aucs: dict[str, float], consistency_au
             f"{b['right'] - a['right']:+d}, false mine calls "
             f"{b['false_mine'] - a['false_mine']:+d}."
         )
-        ratio = times["B"] / times["A"]
+    if others:
+        ratios = [
+            f"{v} {times[v] / times['A']:.2f}x "
+            f"({'within' if times[v] / times['A'] <= TIME_BAR else 'over'} the bar)"
+            for v in others
+        ]
         lines.append(
-            f"Classification took {ratio:.2f}x as long, "
-            f"{'within' if ratio <= TIME_BAR else 'over'} the {TIME_BAR}x bar."
+            f"Classification took, against A and the {TIME_BAR}x bar: {', '.join(ratios)}."
         )
     else:
-        lines.append("Run B was not made (no clutter models): section 1 shows A only.")
+        lines.append("Runs B and C were not made (no clutter models): section 1 shows A only.")
     finite = {k: v for k, v in margin_aucs.items() if np.isfinite(v)}
     if finite:
         best = max(finite, key=finite.__getitem__)
         good = [k for k, v in finite.items() if v > AUC_USEFUL]
         lines.append(
-            f"Per view, the best clutter-against-mine separation is {best}'s margin "
-            f"(AUC {finite[best]:.3f}); "
+            f"Per survey view (run C), the best clutter-against-mine separation is {best}'s "
+            f"margin (AUC {finite[best]:.3f}); "
             + (
                 f"{', '.join(good)} exceed(s) {AUC_USEFUL}."
                 if good
@@ -590,8 +961,8 @@ def _says(figures: dict[str, Any], margin_aucs: dict[str, float], consistency_au
         else:
             verdict = "is below 0.5: the clutter targets are the more consistent, no cue"
         lines.append(f"Across views, the {label}'s AUC is {auc:.3f} and {verdict}.")
-    import textwrap
-
+    if views is not None:
+        lines.extend(_single_view_lines(views))
     print("\nwhat this says")
     print(textwrap.fill(" ".join(lines), width=96, initial_indent="  ", subsequent_indent="  "))
 
@@ -604,7 +975,8 @@ def _warm_up(client, work: Path, clutter_models: Sequence[str]) -> None:
 
     The shadow kernels are compiled by numba on a process's first classification
     (:func:`mlo.classify._batch_kernel`), tens of seconds in a fresh clone; without
-    this the first survey's classify time would hold it.
+    this the first survey's classify time would hold it. ``clutter_models``: the union
+    of every variant's (C's covers B's).
     """
     from pipeline.graph import run_survey
 
@@ -613,48 +985,61 @@ def _warm_up(client, work: Path, clutter_models: Sequence[str]) -> None:
         result.paths, work / "warm-up-run", _config(clutter_models), scheduler=client
     )
     print(
-        f"  warm-up (not counted): a short 2-leg survey, classify "
+        f"  warm-up (not counted): a short 2-leg survey with clutter_shapes = "
+        f"{list(clutter_models)}, classify "
         f"{summary.stage_seconds.get('classify', float('nan')):.1f} s",
         flush=True,
     )
 
 
-def _clutter_models() -> tuple[str, ...]:
+def _variants() -> dict[str, tuple[str, ...]]:
+    """Label -> ``[classify] clutter_shapes``: A none, B the torus, C every clutter model."""
     from mlo.shapes import CLUTTER_SHAPES
 
-    return tuple(CLUTTER_SHAPES)
+    variants: dict[str, tuple[str, ...]] = {"A": ()}
+    if set(TORUS_ONLY) <= set(CLUTTER_SHAPES):
+        variants["B"] = TORUS_ONLY
+    if CLUTTER_SHAPES:
+        variants["C"] = tuple(CLUTTER_SHAPES)
+    return variants
 
 
 def main(quick: bool = False) -> None:
     from mlo.sim.simulate import survey_spec
 
     seeds = QUICK_SEEDS if quick else SEEDS
-    clutter_models = _clutter_models()
-    variants = ("A", "B") if clutter_models else ("A",)
+    view_seeds, view_n = (QUICK_VIEW_SEEDS, QUICK_VIEW_N) if quick else (VIEW_SEEDS, VIEW_N)
+    variants = _variants()
+    labels = list(variants)
+    # every variant's clutter models, in C's order (the warm-up's and section 4's)
+    every = tuple(dict.fromkeys(m for v in reversed(labels) for m in variants[v]))
     command = f"python -m benchmarks clutter{' --quick' if quick else ''}"
     print(
         f"{command}: {'short 2-leg' if quick else 'built-in'} surveys, seeds "
-        f"{seeds[0]}-{seeds[-1]}; 2 workers, cache off; A: defaults, B: [classify] "
-        f"clutter_shapes = {list(clutter_models)}"
+        f"{seeds[0]}-{seeds[-1]}; 2 workers, cache off; "
+        + "; ".join(
+            f"{v}: " + (f"[classify] clutter_shapes = {list(m)}" if m else "defaults")
+            for v, m in variants.items()
+        )
     )
-    print(f"\n1. fused and single-view figures per survey ({' | '.join(variants)})")
+    print(f"\n1. fused and single-view figures per survey ({' | '.join(labels)})")
     rows = []
     margins, consistency = [], []
     cluster, client = _cluster(2)
     try:
         with tempfile.TemporaryDirectory(prefix="mlo-bench-clutter-") as tmp:
             work = Path(tmp)
-            _warm_up(client, work, clutter_models)
+            _warm_up(client, work, every)
             for k, seed in enumerate(seeds):
                 spec = _quick_spec(seed, 2) if quick else survey_spec(seed=seed)
                 result, sim_s = _simulate(spec, work / f"sim{seed}")
-                r = run_pair(client, seed, result, work, clutter_models, b_first=k % 2 == 1)
-                first = f"; {'B' if k % 2 else 'A'} ran first" if len(variants) > 1 else ""
+                order = rotated(labels, k)
+                r = run_variants(client, seed, result, work, variants, order)
                 print(
                     f"  seed {seed}: {len(result.paths)} legs, {len(result.truth['objects'])} "
-                    f"objects, simulated in {sim_s:.0f} s{first}"
+                    f"objects, simulated in {sim_s:.0f} s; run order {' '.join(order)}"
                 )
-                _print_survey(r, variants)
+                _print_survey(r, labels)
                 rows.append(r)
                 consistency.append(r.pop("consistency"))
                 if "margins" in r:
@@ -662,17 +1047,28 @@ def main(quick: bool = False) -> None:
     finally:
         client.close()
         cluster.close()
-    figures = print_figures(rows, variants)
+    figures = print_figures(rows, labels)
     margin_aucs = {}
     if margins:
-        margin_aucs = print_margins(pd.concat(margins, ignore_index=True), clutter_models)
+        margin_aucs = print_margins(
+            pd.concat(margins, ignore_index=True), variants[labels[-1]], run=labels[-1]
+        )
     consistency_aucs = print_consistency(pd.concat(consistency, ignore_index=True))
-    _says(figures, margin_aucs, consistency_aucs)
+    views = None
+    if every:
+        _print_section4_head(view_seeds, view_n, every)
+        view_rows, skipped = single_views(view_seeds, view_n, every)
+        views = print_single_views(view_rows, skipped, every)
+    _says(figures, margin_aucs, consistency_aucs, views)
 
 
 if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks.clutter", description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="two short 2-leg surveys")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="two short 2-leg surveys; the single views of one seed, 2 per mine class",
+    )
     main(quick=parser.parse_args().quick)
