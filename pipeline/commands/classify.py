@@ -9,8 +9,9 @@ them with ``--include-false-alarms``) and writes into DIR:
   ground_range_m, decision, bel_cylinder, bel_sphere, bel_cone, bel_clutter, pl_*``,
   then per class ``<class>_hausdorff_m``, ``<class>_omega_haus``, ``_omega_par``,
   ``_omega_high``, ``_omega_final``, ``_skipped``, the fitted parameters
-  (``<class>_radius_m``, ...), and ``time_ms``; numbers with the fixed precision of
-  ``mlo run``'s tables (:func:`pipeline.report.csv_rounded`), so that a contact
+  (``<class>_radius_m``, ...), the same for each clutter model fitted (``[classify]
+  clutter_shapes``: ``torus_hausdorff_m``, ...), and ``time_ms``; numbers with the fixed
+  precision of ``mlo run``'s tables (:func:`pipeline.report.csv_rounded`), so that a contact
   carries the same text in both;
 - ``classify.json``: parameters, software version, counts per decision, skipped
   classes, evaluations and timing.
@@ -206,7 +207,8 @@ def classified_table(contacts: list[Any]) -> Any:
         }
         row.update({f"bel_{name}": float(bel[1 << i]) for i, name in enumerate(FRAME)})
         row.update({f"pl_{name}": float(pl[1 << i]) for i, name in enumerate(FRAME)})
-        for cls in CLASSES:
+        # The mine classes first, then any other shape fitted ([classify] clutter_shapes).
+        for cls in [*CLASSES, *(k for k in c.fits if k not in CLASSES)]:
             fit = c.fits[cls]
             row[f"{cls}_hausdorff_m"] = fit.hausdorff_m
             for name in ("omega_haus", "omega_par", "omega_high", "omega_final"):

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mlo.contact import SKIP_REASONS
 from mlo.errors import ConfigError, NavigationRepairWarning
 from pipeline.cli import main
 from pipeline.commands import classify as classify_command
@@ -239,3 +240,24 @@ def test_scotsman_detect_classify_and_run_write_the_same_numbers(scotsman_xtf, t
     assert "mlo detect: warning: " in capsys.readouterr().err
     assert main(["classify", str(out_detect)]) == 0
     _same_text(out_run, out_detect)
+
+
+def test_scotsman_clutter_models_written_alike_by_classify_and_run(scotsman_xtf, tmp_path):
+    """[classify] clutter_shapes: mlo classify writes each clutter model's columns as mlo run."""
+    config = tmp_path / "torus.toml"
+    config.write_text('[classify]\nclutter_shapes = ["torus"]\n')
+    out_run, out_detect = tmp_path / "run", tmp_path / "detect"
+    argv = ["run", str(scotsman_xtf), "--out", str(out_run), "--config", str(config)]
+    assert main([*argv, "--scheduler", "synchronous", "--no-progress", "--no-cache"]) == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NavigationRepairWarning)
+        assert main(["detect", str(scotsman_xtf), "--out", str(out_detect)]) == 0
+    assert main(["classify", str(out_detect), "--config", str(config)]) == 0
+    _same_text(out_run, out_detect)
+    done = pd.read_csv(out_detect / "classified.csv", dtype={"torus_skipped": str})
+    assert {"torus_hausdorff_m", "torus_tube_radius_m", "torus_skipped"} <= set(done.columns)
+    # Fitted only where the mine shapes decided a mine class: a view skipped so is clutter.
+    skipped = done["torus_skipped"].eq(SKIP_REASONS["mines_decided_clutter"])
+    assert skipped.any() and done.loc[skipped, "decision"].eq("clutter").all()
+    fitted = done["torus_skipped"].isna()
+    assert fitted.any() and done.loc[fitted, "torus_hausdorff_m"].notna().all()
