@@ -69,8 +69,8 @@ Printed
 
 Ends with what the numbers say (printed from them).
 
-``python -m benchmarks clutter [--quick]`` (about 20 minutes on 2 cores: the surveys
-about 15, the single views about 5); quick mode: two short 2-leg surveys
+``python -m benchmarks clutter [--quick]`` (about 11 minutes on 2 cores, measured 670 s:
+the surveys about 10, the single views about 1); quick mode: two short 2-leg surveys
 (:func:`benchmarks.pipeline._quick_spec`) and the single views of seed 10 with 2 per
 mine class.
 """
