@@ -1108,8 +1108,16 @@ def _contacts_dataset(run: _Run) -> xr.Dataset:
 
 def _write_contacts_nc(run: _Run, path: Path) -> None:
     ds = _contacts_dataset(run)
+    # Byte shuffle before gzip level 1: on the rock-outcrop survey's 18.9 M pixels 1.1 s and
+    # 32.7 MB, against 2.6 s and 50.9 MB with gzip level 4 alone (speckle compresses badly
+    # byte by byte; its exponent bytes, shuffled together, compress well).
     encoding: dict[str, dict[str, Any]] = {
-        name: {"compression": "gzip", "compression_opts": 4, "chunksizes": (1 << 18,)}
+        name: {
+            "compression": "gzip",
+            "compression_opts": 1,
+            "shuffle": True,
+            "chunksizes": (1 << 18,),
+        }
         for name in ("snippet", "highlight_mask", "shadow_mask")
         if ds[name].size
     }
