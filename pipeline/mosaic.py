@@ -55,6 +55,7 @@ import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -432,6 +433,13 @@ def _leg_raster(gr_leg: Any, crs: Any, pixel_m: float, config: Any, tmp: Path) -
     return grid, tmp
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        return os.cpu_count() or 1
+
+
 def write_mosaics(
     out_dir: str | Path,
     legs: Sequence[tuple[str, str]],
@@ -472,28 +480,44 @@ def write_mosaics(
     result = MosaicResult(crs=crs.to_string())
     tmp_dir = Path(tempfile.mkdtemp(prefix=f".mlo-tmp-{os.getpid()}-mosaic-", dir=out_dir))
     try:
-        with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
-            done: list[tuple[str, Grid, Path]] = []
-            for leg_id, path in legs:
-                start = time.perf_counter()
-                name = leg_file_name(leg_id)
-                final = out_dir / MOSAIC_DIR / name
-                try:
+
+        def one_leg(leg: tuple[str, str]) -> tuple[Grid | None, bool, str | None, float]:
+            """``(grid, reused, warning, seconds)`` of one leg's mosaic."""
+            leg_id, path = leg
+            start = time.perf_counter()
+            final = out_dir / MOSAIC_DIR / leg_file_name(leg_id)
+            try:
+                with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):  # per thread
                     key = _leg_key(path, leg_id, config, crs)
                     grid = _up_to_date(final, key)
-                    if grid is None:
-                        gr_leg = _open_gr(path, leg_id, config, stages)
-                        grid, tmp = _leg_raster(gr_leg, rio_crs, pixel_m, config, tmp_dir / name)
-                        del gr_leg
-                        _finish(tmp, grid, final, key=key)
-                    else:
-                        result.reused.append(leg_id)
-                except Exception as exc:  # one leg's failure is a warning, never a failed run
-                    result.warnings[leg_id] = f"not in the mosaic: {type(exc).__name__}: {exc}"
+                    if grid is not None:
+                        return grid, True, None, time.perf_counter() - start
+                    gr_leg = _open_gr(path, leg_id, config, stages)
+                    grid, tmp = _leg_raster(
+                        gr_leg, rio_crs, pixel_m, config, tmp_dir / leg_file_name(leg_id)
+                    )
+                    del gr_leg
+                    _finish(tmp, grid, final, key=key)
+                    return grid, False, None, time.perf_counter() - start
+            except Exception as exc:  # one leg's failure is a warning, never a failed run
+                warning = f"not in the mosaic: {type(exc).__name__}: {exc}"
+                return None, False, warning, time.perf_counter() - start
+
+        # The legs on a thread per core (at most two: each holds a block of its leg):
+        # reading, gridding and GDAL's writes release the GIL for much of the time.
+        with ThreadPoolExecutor(max_workers=min(_cores(), 2, max(len(legs), 1))) as pool:
+            per_leg = list(pool.map(one_leg, legs))
+        with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+            done: list[tuple[str, Grid, Path]] = []
+            for (leg_id, _), (grid, reused, warning, seconds) in zip(legs, per_leg, strict=True):
+                result.seconds[leg_id] = seconds
+                if warning is not None or grid is None:
+                    result.warnings[leg_id] = warning or "not in the mosaic"
                     continue
-                finally:
-                    result.seconds[leg_id] = time.perf_counter() - start
-                result.outputs[f"{MOSAIC_DIR}/{name}"] = final
+                if reused:
+                    result.reused.append(leg_id)
+                final = out_dir / MOSAIC_DIR / leg_file_name(leg_id)
+                result.outputs[f"{MOSAIC_DIR}/{leg_file_name(leg_id)}"] = final
                 done.append((leg_id, grid, final))
             if done:
                 start = time.perf_counter()
