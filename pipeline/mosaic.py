@@ -64,6 +64,7 @@ import numpy as np
 
 from mlo.atomic import atomic_path
 from mlo.errors import MLOWarning
+from pipeline.cores import cpu_cores
 
 __all__ = [
     "BLOCK_SAMPLES",
@@ -433,13 +434,6 @@ def _leg_raster(gr_leg: Any, crs: Any, pixel_m: float, config: Any, tmp: Path) -
     return grid, tmp
 
 
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on every platform
-        return os.cpu_count() or 1
-
-
 def write_mosaics(
     out_dir: str | Path,
     legs: Sequence[tuple[str, str]],
@@ -505,7 +499,7 @@ def write_mosaics(
 
         # The legs on a thread per core (at most two: each holds a block of its leg):
         # reading, gridding and GDAL's writes release the GIL for much of the time.
-        with ThreadPoolExecutor(max_workers=min(_cores(), 2, max(len(legs), 1))) as pool:
+        with ThreadPoolExecutor(max_workers=min(cpu_cores(), 2, max(len(legs), 1))) as pool:
             per_leg = list(pool.map(one_leg, legs))
         with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
             done: list[tuple[str, Grid, Path]] = []

@@ -36,7 +36,6 @@ import hashlib
 import inspect
 import io
 import math
-import os
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -338,11 +337,9 @@ def _pictures(contacts: Sequence[Contact]) -> list[tuple[str | None, int, bytes]
 
     if len(contacts) < 8:
         return [_picture(c) for c in contacts]
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on every platform
-        cores = os.cpu_count() or 1
-    with ThreadPoolExecutor(max_workers=max(1, min(cores, 8))) as pool:
+    from pipeline.cores import cpu_cores
+
+    with ThreadPoolExecutor(max_workers=min(cpu_cores(), 8)) as pool:
         return list(pool.map(_picture, contacts))
 
 

@@ -24,7 +24,6 @@ after the run (:func:`carry_over_review`): from ``--review FILE``, else from
 from __future__ import annotations
 
 import argparse
-import os
 import socket
 import struct
 import sys
@@ -36,6 +35,7 @@ from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 from mlo.errors import ConfigError, MLOError, MLOWarning
+from pipeline.cores import cpu_cores
 from pipeline.outdir import RunLock, check_out_dir
 
 if TYPE_CHECKING:  # imported lazily at run time, so that 'mlo --help' stays fast
@@ -143,13 +143,6 @@ def config_from_args(args: argparse.Namespace) -> PipelineConfig:
     return config
 
 
-def _cpu_cores() -> int:
-    """The CPU cores this process may run on (its affinity mask where there is one)."""
-    if hasattr(os, "sched_getaffinity"):
-        return max(1, len(os.sched_getaffinity(0)))
-    return max(1, os.cpu_count() or 1)
-
-
 def _available_memory() -> int | None:
     """Bytes of memory available to new processes, or None when unknown."""
     try:
@@ -209,7 +202,7 @@ def cap_workers(
         Why ``n < requested``: the limits that set ``n`` (e.g. ``"2 CPU cores"``,
         ``"1 CPU core, 1 leg"``); None when the request stands.
     """
-    cores = _cpu_cores() if cores is None else cores
+    cores = cpu_cores() if cores is None else cores
     available_bytes = _available_memory() if available_bytes is None else available_bytes
     limits = [(max(1, cores), _plural(cores, "CPU core")), (max(1, n_legs), _plural(n_legs, "leg"))]
     if available_bytes is not None:
@@ -447,7 +440,7 @@ def default_scheduler(n_legs: int) -> tuple[int | None, str | None, str]:
     """
     if n_legs <= 1:
         return None, "threads", " (one leg: no cluster to start; --workers N for one)"
-    return max(1, min(_cpu_cores(), n_legs)), None, ""
+    return max(1, min(cpu_cores(), n_legs)), None, ""
 
 
 def execute(

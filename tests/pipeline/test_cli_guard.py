@@ -156,11 +156,11 @@ def test_a_request_the_machine_can_take_stands_silently(legs, tmp_path, capsys, 
 
 
 def test_without_workers_the_default_is_a_worker_per_leg_and_core(legs, tmp_path, capsys, no_work):
-    from pipeline.commands.run import _cpu_cores
+    from pipeline.cores import cpu_cores
 
     with pytest.raises(_Reached) as info:
         main(["run", str(legs), "--out", str(tmp_path / "o")])
-    assert info.value.kwargs["workers"] == max(1, min(_cpu_cores(), 2))
+    assert info.value.kwargs["workers"] == max(1, min(cpu_cores(), 2))
     assert info.value.kwargs["scheduler"] is None
     assert capsys.readouterr().err == ""
 
