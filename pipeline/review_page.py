@@ -286,8 +286,11 @@ def snippet_rgb(contact: Contact, *, synthetic: np.ndarray | None = None) -> np.
     def up(a: np.ndarray) -> np.ndarray:
         return np.repeat(np.repeat(a, fr, axis=0), fc, axis=1)
 
-    rgb = np.repeat((up(grey) * 255.0).round().astype(np.uint8)[..., None], 3, axis=2)
-    rgb[~up(finite)] = NO_DATA_RGB
+    # Grey levels rounded before enlarging (the same values: rounding commutes with
+    # repeating), so only bytes are repeated.
+    rgb = np.repeat(up((grey * 255.0).round().astype(np.uint8))[..., None], 3, axis=2)
+    if not finite.all():
+        rgb[~up(finite)] = NO_DATA_RGB
     layers: list[tuple[str, np.ndarray | None, bool]] = [
         ("shadow", contact.shadow_mask, False),
         ("synthetic", synthetic, True),
@@ -299,11 +302,17 @@ def snippet_rgb(contact: Contact, *, synthetic: np.ndarray | None = None) -> np.
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != snippet.shape or not mask.any():
             continue
-        edge = _edge(up(mask), outer=outer)
+        # Only the mask's box and one snippet pixel around it can hold its outline (and
+        # the second pixel of a wide one: at most one enlarged pixel further, and the
+        # margin is at least three when the outline is doubled): enlarged and outlined there.
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, mask.shape[0])
+        c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, mask.shape[1])
+        edge = _edge(up(mask[r0:r1, c0:c1]), outer=outer)
         if min(fr, fc) > 2:  # two pixels wide on enlarged pictures
             edge[1:] |= edge[:-1].copy()
             edge[:, 1:] |= edge[:, :-1].copy()
-        rgb[edge] = OUTLINE_COLOURS[name]
+        rgb[r0 * fr : r1 * fr, c0 * fc : c1 * fc][edge] = OUTLINE_COLOURS[name]
     return rgb
 
 
