@@ -137,15 +137,17 @@ def test_scotsman_wreck_points_on_the_wreck(tmp_path):
         warnings.simplefilter("ignore")  # navigation repaired: not what this test is about
         leg = open_leg(SCOTSMAN)
     crs = survey_crs(leg["lon"].values, leg["lat"].values)
-    # The peak memory in a process of its own: this one's high-water mark holds whatever
-    # the tests before it in this worker used.
+    # The peak memory in a process of its own, its own address space's (VmHWM,
+    # benchmarks._rss): this process's high-water mark holds whatever the tests before it
+    # in this worker used, and ru_maxrss keeps the parent's across exec.
     child = (
-        "import resource, sys, warnings; warnings.simplefilter('ignore')\n"
+        "import sys, warnings; warnings.simplefilter('ignore')\n"
+        "from benchmarks._rss import peak_rss_mb\n"
         "from pipeline.config import PipelineConfig\n"
         "from pipeline.mosaic import write_mosaics\n"
         "r = write_mosaics(sys.argv[1], [('scotsman/iver2', sys.argv[2])], PipelineConfig(),"
         " sys.argv[3])\n"
-        "print(len(r.warnings), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        "print(len(r.warnings), round(peak_rss_mb()))\n"
     )
     done = subprocess.run(
         [sys.executable, "-c", child, str(tmp_path), str(SCOTSMAN), crs.to_string()],
@@ -154,9 +156,9 @@ def test_scotsman_wreck_points_on_the_wreck(tmp_path):
         check=True,
         cwd=Path(__file__).resolve().parents[2],
     )
-    n_warnings, peak_kb = (int(v) for v in done.stdout.split()[-2:])
+    n_warnings, peak_mb = (int(v) for v in done.stdout.split()[-2:])
     assert n_warnings == 0
-    assert peak_kb / 1024 < 1500  # measured ~330 MB (interpreter and libraries)
+    assert peak_mb < 1500  # measured ~310 MB (interpreter and libraries)
     points = np.genfromtxt(CARIS, delimiter=",", names=True, dtype=None, encoding="utf-8")
     tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
     with rasterio.open(tmp_path / MOSAIC_FILE) as ds:
