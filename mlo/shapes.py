@@ -1195,10 +1195,6 @@ def _ellipsoid_grids(
     }
 
 
-def _ellipsoid_starts(start: dict[str, float]) -> list[dict[str, float]]:
-    return _cylinder_starts(start)
-
-
 def _ellipsoid_fine(axes: list[np.ndarray], best: np.ndarray, step: float) -> list[np.ndarray]:
     r, b, theta, aspect, flat = best
     ratio = 0.05 * np.arange(-2, 3)
@@ -1323,7 +1319,7 @@ CLUTTER_SHAPES: Mapping[str, ShapeModel] = types.MappingProxyType(
             to_params=_ellipsoid_params,
             start=_ellipsoid_start,
             grids=_ellipsoid_grids,
-            starts=_ellipsoid_starts,
+            starts=_cylinder_starts,  # the axis as found, and turned by 90 degrees
             fine=_ellipsoid_fine,
         ),
     }
