@@ -476,22 +476,20 @@ def write_mosaics(
     try:
 
         def one_leg(leg: tuple[str, str]) -> tuple[Grid | None, bool, str | None, float]:
-            """``(grid, reused, warning, seconds)`` of one leg's mosaic."""
+            """``(grid, reused, warning, seconds)`` of one leg's mosaic (grid None: warning)."""
             leg_id, path = leg
             start = time.perf_counter()
-            final = out_dir / MOSAIC_DIR / leg_file_name(leg_id)
+            name = leg_file_name(leg_id)
             try:
                 with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):  # per thread
                     key = _leg_key(path, leg_id, config, crs)
-                    grid = _up_to_date(final, key)
+                    grid = _up_to_date(out_dir / MOSAIC_DIR / name, key)
                     if grid is not None:
                         return grid, True, None, time.perf_counter() - start
                     gr_leg = _open_gr(path, leg_id, config, stages)
-                    grid, tmp = _leg_raster(
-                        gr_leg, rio_crs, pixel_m, config, tmp_dir / leg_file_name(leg_id)
-                    )
+                    grid, tmp = _leg_raster(gr_leg, rio_crs, pixel_m, config, tmp_dir / name)
                     del gr_leg
-                    _finish(tmp, grid, final, key=key)
+                    _finish(tmp, grid, out_dir / MOSAIC_DIR / name, key=key)
                     return grid, False, None, time.perf_counter() - start
             except Exception as exc:  # one leg's failure is a warning, never a failed run
                 warning = f"not in the mosaic: {type(exc).__name__}: {exc}"
@@ -505,14 +503,14 @@ def write_mosaics(
             done: list[tuple[str, Grid, Path]] = []
             for (leg_id, _), (grid, reused, warning, seconds) in zip(legs, per_leg, strict=True):
                 result.seconds[leg_id] = seconds
-                if warning is not None or grid is None:
-                    result.warnings[leg_id] = warning or "not in the mosaic"
+                if grid is None:
+                    result.warnings[leg_id] = str(warning)
                     continue
                 if reused:
                     result.reused.append(leg_id)
-                final = out_dir / MOSAIC_DIR / leg_file_name(leg_id)
-                result.outputs[f"{MOSAIC_DIR}/{leg_file_name(leg_id)}"] = final
-                done.append((leg_id, grid, final))
+                name = f"{MOSAIC_DIR}/{leg_file_name(leg_id)}"
+                result.outputs[name] = out_dir / name
+                done.append((leg_id, grid, out_dir / name))
             if done:
                 start = time.perf_counter()
                 merged = done[0][1]
