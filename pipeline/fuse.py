@@ -1428,7 +1428,7 @@ def clutter_fit_margin(contacts: Sequence[Contact], model: str, *, min_cot: floa
         fit = (c.fits or {}).get(model)
         if fit is None or not np.isfinite(fit.hausdorff_m):
             continue
-        if c.ground_range_m / max(c.geometry.altitude_m, 1e-6) < min_cot:
+        if _cot_grazing(c) < min_cot:
             continue
         mine = min((c.fits[k].hausdorff_m for k in CLASSES if k in c.fits), default=np.inf)
         if np.isfinite(mine) and abs(fit.hausdorff_m - mine) > _CLUTTER_FIT_TIE_M:
