@@ -13,7 +13,7 @@ contacts, the usable km2 and an apportioned share of the detection seconds
 (:func:`apportion_seconds`: the summary keeps seconds per leg, not per seabed class).
 
 Side by side with the previous release in the same run: the commit
-:data:`PREVIOUS` (0.6.0) is exported with ``git archive`` into a temporary folder and
+:data:`PREVIOUS` (0.7.0) is exported with ``git archive`` into a temporary folder and
 the same surveys are run through it in a child process, interleaved with the current
 tree's runs survey by survey (previous 1 worker, current 1 worker, previous 2
 workers, current 2 workers) so that load changes on the machine hit both. Each tree
@@ -43,8 +43,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-#: The previous release (0.6.0 as released), run side by side in full mode.
-PREVIOUS = "b24dc9d"
+#: The previous release (0.7.0 as it landed), run side by side in full mode.
+PREVIOUS = "ff8ce91"
 #: The repository root (the checkout holding ``mlo`` and ``pipeline``).
 REPO = Path(__file__).resolve().parents[1]
 SCOTSMAN = REPO.parent / "shared" / "data" / "scotsman" / "scotsman-iver2.xtf"
@@ -347,7 +347,7 @@ def main(quick: bool = False) -> None:
                 print(f"previous release {PREVIOUS} skipped: {why}")
                 previous = None
             else:
-                print(f"previous release: {PREVIOUS} (0.6.0) exported to {previous}")
+                print(f"previous release: {PREVIOUS} (0.7.0) exported to {previous}")
         surveys: list[tuple[str, str, list[Path]]] = []
         if quick:
             families = [("rock_outcrop", _spec(SEED, "rock_outcrop", True))]
